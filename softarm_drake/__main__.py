@@ -1,0 +1,30 @@
+"""``python -m softarm_drake``: the commands this package offers."""
+
+import sys
+
+COMMANDS = (
+    ("simulate", "run the arm Diagram on a scenario (default: the paper's 30-trial control test)"),
+)
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    lines = [
+        "usage: python -m softarm_drake.<command> [options]   (each has --help)",
+        "",
+        "commands:",
+    ]
+    width = max(len(name) for name, _ in COMMANDS)
+    lines += [f"  {name:<{width}}  {text}" for name, text in COMMANDS]
+    print("\n".join(lines))
+    if argv and argv[0] not in ("-h", "--help"):
+        print(
+            f"\nerror: unknown command {argv[0]!r}; run python -m softarm_drake.<command>",
+            file=sys.stderr,
+        )
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

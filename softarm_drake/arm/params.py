@@ -1,0 +1,432 @@
+"""Parameters of the reduced pneumatic arm model (SPEC §2, §3).
+
+Everything is SI (m, Pa, s, rad). The parameters a user edits live in the
+:class:`ArmParams` dataclass (loadable from YAML through the scenario). The
+calibrated constants the dynamics need (stiffnesses, masses, flow
+resistances) are *derived* from them by :func:`derive_model`, so the four
+published calibration targets hold by construction:
+
+* rest (0 Pa everywhere, lab gravity): tip at (0, 0, 2 ``rest_length_m``);
+* ``pea`` at ``rated_pressure_pa``: tip at (0, 0, 2 ``full_length_m``);
+* at full extension one bellows at the rated pressure bends the tip to
+  ``full_bend_offset_m`` off the axis (the ±202 mm X/Y envelope);
+* the home of the control test, (0, 0, 0.604) m, is held by a ``pea``
+  pressure above the valve dead zone (thanks to the fold preload).
+
+Model summary (pressure-equivalent form: forces are divided by the effective
+area, so every generalised force is in Pa):
+
+Elongation ``e`` of each PEA (PEA1 and PEA2 share one pressure)::
+
+    mu_e * e'' = p_pea + G_e - F_e(e) - c_e * e'
+    F_e(e) = P_pre * tanh(e / eps) + k_e1 * e + k_e3 * e**3
+
+``P_pre`` is the preload of the folded origami (the structure is vacuum-folded
+and stays folded until the pressure beats the elastic energy stored in the
+folds), ``k_e3`` makes the spring stiffen. ``G_e = w_e * g`` is the weight
+hanging on the PEA.
+
+Bending vector ``beta = (beta_x, beta_y)``, angle ``theta = |beta|``::
+
+    mu_b * beta'' = a - F_b(beta) - G_b(beta, l) - c_b * beta'
+    F_b(beta) = (k_b1 + k_b3 * theta**2) * beta
+    G_b = w_b * g * (l / l_full) * sin(theta) * beta / theta
+    a_x = p_b2 - p_b4,   a_y = p_b1 - p_b3
+
+``G_b`` is the restoring moment of the weight below the PBA: a physical
+bending/elongation coupling (a longer arm needs more pressure for the same
+angle), on top of the geometric coupling of eq. 6.
+
+Chambers (polytropic, flow-limited; gas-structure coupling through ``V(q)``)::
+
+    p_i' = n (p_atm + p_i) / V_i(q) * ((P_valve_i - p_i) / R_i - V_i'(q, q'))
+
+The large, deformation-dependent PEA volume (about 0.9 L at rest, 1.5 L at
+full extension) makes the ``pea`` channel slow, and its structural compliance
+``dV/dp`` (extension under pressure) dominates the gas compressibility by an
+order of magnitude: that is the lag that produces the z overshoot the paper
+reports. We chose this model over a plain volume-dependent first-order lag
+because it needs no extra assumption to produce both effects: one flow
+resistance per channel, with physical volumes.
+
+Optional rate-independent hysteresis (Bouc-Wen, n = 1) adds
+``F_h = hysteresis_pressure * z`` with ``z' = q' - (|q'| z + q' |z|) / (2 z_max)``,
+``z`` in [-1, 1] after normalisation. Off by default (the calibration targets
+are stated for the hysteresis-free loading curve).
+"""
+
+import dataclasses as dc
+import hashlib
+import json
+import math
+
+import numpy as np
+
+#: The five pressure channels, in the order used by every port and array.
+CHANNELS = ("pea", "b1", "b2", "b3", "b4")
+N_CHANNELS = len(CHANNELS)
+
+#: Lab gravity, along +z of frame A (z points down along the unbent arm).
+STANDARD_GRAVITY = 9.81
+
+
+@dc.dataclass
+class ArmParams:
+    """User-facing parameters of the reduced arm plant (SI units)."""
+
+    rest_length_m: float = 0.287
+    """Length of each PEA at 0 Pa in lab gravity; tip at rest is 2x this
+    (0.574 m, [XU22 §2.2])."""
+
+    full_length_m: float = 0.495
+    """Length of each PEA with ``pea`` at ``rated_pressure_pa`` in lab gravity
+    (tip at 0.990 m, [XU22 §2.2])."""
+
+    full_bend_offset_m: float = 0.202
+    """|x| (or |y|) of the tip at full extension with one bellows at the rated
+    pressure: the ±202 mm X/Y envelope of [XU22 Fig. 4-5]."""
+
+    rated_pressure_pa: float = 20e3
+    """The FEA setting (20 kPa) the calibration refers to; it also bounds the
+    positive-pressure workspace used for reachability."""
+
+    gravity_m_s2: float = STANDARD_GRAVITY
+    """Gravity along +z of frame A. 9.81 in the lab (default); 0 for the
+    on-orbit configuration."""
+
+    calibration_gravity_m_s2: float = STANDARD_GRAVITY
+    """Gravity under which the calibration targets above were measured."""
+
+    elongation_preload_pa: float = 4.5e3
+    """Pressure at which the vacuum-folded origami PEA starts to unfold. Chosen
+    above the valve dead zone (4 kPa) so that the home position (0.604 m,
+    about 4.9 kPa) can be held by a real valve; no data constrain it more."""
+
+    elongation_preload_softness_m: float = 0.002
+    """Width of the smooth (tanh) fold stop around e = 0."""
+
+    elongation_hardening_fraction: float = 0.4
+    """Share of the elastic pressure at full extension carried by the cubic
+    (stiffening) term of the PEA spring."""
+
+    bending_hardening_fraction: float = 0.3
+    """Share of the elastic bending moment at full bend carried by the cubic
+    (stiffening) term."""
+
+    elongation_gravity_load_pa: float = 400.0
+    """Weight below each PEA, as pressure-equivalent axial load at
+    ``calibration_gravity_m_s2``."""
+
+    bending_gravity_moment_pa: float = 3e3
+    """Restoring gravity moment of the distal half at full length and 90 deg
+    bend, pressure-equivalent, at ``calibration_gravity_m_s2``."""
+
+    elongation_natural_frequency_rad_s: float = 7.0
+    """Undamped natural frequency of the elongation mode at mid stroke."""
+
+    elongation_damping_ratio: float = 0.35
+    """Damping ratio of the elongation mode at mid stroke."""
+
+    bending_natural_frequency_rad_s: float = 9.0
+    """Undamped natural frequency of the bending modes at mid bend."""
+
+    bending_damping_ratio: float = 0.3
+    """Damping ratio of the bending modes at mid bend."""
+
+    pea_effective_area_m2: float = 1.5e-3
+    """Effective piston area of one PEA (about a 44 mm hexagon)."""
+
+    pea_dead_volume_m3: float = 5e-5
+    """Volume of T-pipe and tubing on the ``pea`` channel."""
+
+    pea_gas_time_constant_s: float = 0.15
+    """Gas-only fill time constant R V / (n p_atm) of PEA1&2 at rest. The
+    effective lag is ~10x longer because the structure extends under
+    pressure (see :func:`describe_model`)."""
+
+    bellows_effective_area_m2: float = 5e-4
+    """Effective area of one PBA bellows (25 mm diameter)."""
+
+    bellows_moment_arm_m: float = 0.03
+    """Distance of each bellows from the PBA axis."""
+
+    bellows_rest_volume_m3: float = 2.5e-5
+    """Volume of one bellows and its tubing at zero bend."""
+
+    bellows_gas_time_constant_s: float = 0.2
+    """Gas-only fill time constant of one bellows at zero bend. The bellows
+    lines are long and thin (routed down PEA1 to the PBA), so their
+    resistance is ~48x the pea line's; the pea is still the slow channel
+    because of its volume and structural compliance."""
+
+    bellows_flow_scale: list[float] = dc.field(default_factory=lambda: [1.0, 1.0, 1.0, 1.0])
+    """Per-bellows multiplier of the flow resistance (b1..b4): models unequal
+    tubing. 1 = nominal."""
+
+    polytropic_index: float = 1.2
+    """Polytropic exponent n of the chamber gas (1 isothermal, 1.4 adiabatic)."""
+
+    atmospheric_pressure_pa: float = 101325.0
+    """Ambient absolute pressure; chamber pressures are gauge."""
+
+    hysteresis_pressure_pa: float = 0.0
+    """Half-width of the Bouc-Wen hysteresis loop, pressure-equivalent, on the
+    elongation mode (bending uses ``hysteresis_bending_ratio`` of it). 0 = off."""
+
+    hysteresis_elongation_m: float = 0.005
+    """Displacement over which the elongation hysteresis saturates."""
+
+    hysteresis_bending_rad: float = 0.02
+    """Angle over which the bending hysteresis saturates."""
+
+    hysteresis_bending_ratio: float = 1.0
+    """Bending hysteresis half-width as a multiple of ``hysteresis_pressure_pa``."""
+
+    outer_width_m: float = 0.05
+    """Outer width of PEA1 and PEA2 (cylinder diameter) for collision and display."""
+
+    pba_radius_m: float = 0.025
+    """Radius of the sphere that stands for the PBA in collision and display."""
+
+    tip_ball_radius_m: float = 0.01
+    """Radius of the yellow ball the camera tracks; its centre is the tip."""
+
+    pba_length_m: float = 0.0
+    """Length of the PBA. Only 0 (the paper's zero-length 2-DOF joint) is
+    supported: a nonzero value is refused so kinematics stay consistent."""
+
+
+@dc.dataclass(frozen=True)
+class ArmModel:
+    """Derived constants used by the dynamics (see :func:`derive_model`)."""
+
+    params: ArmParams
+    g: float
+    l_fold: float  # PEA length at e = 0 (fold stop)
+    l_full: float
+    p_pre: float
+    eps: float
+    k_e1: float
+    k_e3: float
+    k_b1: float
+    k_b3: float
+    w_e: float  # Pa per (m/s^2)
+    w_b: float  # Pa per (m/s^2)
+    mu_e: float
+    c_e: float
+    mu_b: float
+    c_b: float
+    n_poly: float
+    p_atm: float
+    area_pea: float
+    v_pea_dead: float
+    area_b: float
+    arm_b: float
+    v_b0: float
+    resistance: np.ndarray  # (5,) Pa s / m^3
+    hyst_e: float
+    hyst_b: float
+    hyst_zmax: np.ndarray  # (3,)
+    g_load_e: float  # w_e * g, Pa
+    gb_per_length: float  # w_b * g / l_full, Pa per m
+    bellows_area_arm: float  # A_b * r_b, m^3 per rad
+    hysteretic: bool
+
+    def fingerprint(self) -> str:
+        """A short hash of every parameter: changes whenever the model does."""
+        blob = json.dumps(dc.asdict(self.params), sort_keys=True).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def _elastic_e(e, p_pre, eps, k1, k3):
+    return p_pre * np.tanh(e / eps) + k1 * e + k3 * e**3
+
+
+def validate_arm_params(p: ArmParams) -> None:
+    """Raise ``ValueError`` naming the first parameter that is out of range."""
+    for f in dc.fields(p):
+        v = getattr(p, f.name)
+        vals = v if isinstance(v, list) else [v]
+        for x in vals:
+            if not math.isfinite(float(x)):
+                raise ValueError(f"arm.{f.name} must be finite, got {v!r}")
+    positive = [
+        "rest_length_m",
+        "full_length_m",
+        "full_bend_offset_m",
+        "rated_pressure_pa",
+        "elongation_preload_softness_m",
+        "elongation_natural_frequency_rad_s",
+        "elongation_damping_ratio",
+        "bending_natural_frequency_rad_s",
+        "bending_damping_ratio",
+        "pea_effective_area_m2",
+        "pea_gas_time_constant_s",
+        "bellows_effective_area_m2",
+        "bellows_moment_arm_m",
+        "bellows_rest_volume_m3",
+        "bellows_gas_time_constant_s",
+        "polytropic_index",
+        "atmospheric_pressure_pa",
+        "hysteresis_elongation_m",
+        "hysteresis_bending_rad",
+        "outer_width_m",
+        "pba_radius_m",
+        "tip_ball_radius_m",
+        "calibration_gravity_m_s2",
+    ]
+    for name in positive:
+        if getattr(p, name) <= 0:
+            raise ValueError(f"arm.{name} must be > 0, got {getattr(p, name)!r}")
+    nonneg = [
+        "gravity_m_s2",
+        "elongation_preload_pa",
+        "elongation_gravity_load_pa",
+        "bending_gravity_moment_pa",
+        "pea_dead_volume_m3",
+        "hysteresis_pressure_pa",
+        "hysteresis_bending_ratio",
+    ]
+    for name in nonneg:
+        if getattr(p, name) < 0:
+            raise ValueError(f"arm.{name} must be >= 0, got {getattr(p, name)!r}")
+    for name in ("elongation_hardening_fraction", "bending_hardening_fraction"):
+        if not 0 <= getattr(p, name) < 1:
+            raise ValueError(f"arm.{name} must be in [0, 1), got {getattr(p, name)!r}")
+    if p.full_length_m <= p.rest_length_m:
+        raise ValueError(
+            f"arm.full_length_m ({p.full_length_m}) must exceed arm.rest_length_m "
+            f"({p.rest_length_m})"
+        )
+    if p.full_bend_offset_m >= p.full_length_m:
+        raise ValueError("arm.full_bend_offset_m must be smaller than arm.full_length_m")
+    if len(p.bellows_flow_scale) != 4 or min(p.bellows_flow_scale) <= 0:
+        raise ValueError("arm.bellows_flow_scale must be 4 positive numbers (b1..b4)")
+    if p.pba_length_m != 0.0:
+        raise ValueError(
+            "arm.pba_length_m: only 0 (zero-length PBA joint, as in the paper) is "
+            "supported; a PBA of finite length would change eq. 6 everywhere"
+        )
+
+
+def derive_model(p: ArmParams) -> ArmModel:
+    """Compute the calibrated constants from ``p`` (see the module docstring)."""
+    validate_arm_params(p)
+    g_cal = p.calibration_gravity_m_s2
+    w_e = p.elongation_gravity_load_pa / g_cal
+    w_b = p.bending_gravity_moment_pa / g_cal
+    ge_cal = w_e * g_cal
+    eps = p.elongation_preload_softness_m
+    p_pre = p.elongation_preload_pa
+    rated = p.rated_pressure_pa
+
+    # Elongation springs: the rest length in lab gravity sits slightly off the
+    # fold stop (the weight pulls against the preload); iterate to consistency.
+    e_rest = 0.0
+    for _ in range(50):
+        l_fold = p.rest_length_m - e_rest
+        e_full = p.full_length_m - l_fold
+        elastic = rated + ge_cal - p_pre * math.tanh(e_full / eps)
+        k_e3 = p.elongation_hardening_fraction * elastic / e_full**3
+        k_e1 = (1 - p.elongation_hardening_fraction) * elastic / e_full
+        # Solve F_e(e_rest) = ge_cal (monotone) by bisection.
+        lo, hi = -0.05, 0.05
+        for _ in range(100):
+            mid = 0.5 * (lo + hi)
+            if _elastic_e(mid, p_pre, eps, k_e1, k_e3) < ge_cal:
+                lo = mid
+            else:
+                hi = mid
+        new = 0.5 * (lo + hi)
+        if abs(new - e_rest) < 1e-12:
+            e_rest = new
+            break
+        e_rest = new
+    l_fold = p.rest_length_m - e_rest
+    e_full = p.full_length_m - l_fold
+
+    # Bending springs, calibrated at full extension, one bellows at rated.
+    theta_f = math.asin(p.full_bend_offset_m / p.full_length_m)
+    elastic_b = rated - w_b * g_cal * math.sin(theta_f)
+    if elastic_b <= 0:
+        raise ValueError("arm.bending_gravity_moment_pa is too large for the calibration")
+    k_b3 = p.bending_hardening_fraction * elastic_b / theta_f**3
+    k_b1 = (1 - p.bending_hardening_fraction) * elastic_b / theta_f
+
+    # Masses and damping from the linearised stiffness at mid stroke / bend.
+    e_mid = 0.5 * e_full
+    slope_e = k_e1 + 3 * k_e3 * e_mid**2
+    mu_e = slope_e / p.elongation_natural_frequency_rad_s**2
+    c_e = 2 * p.elongation_damping_ratio * slope_e / p.elongation_natural_frequency_rad_s
+    th_mid = 0.5 * theta_f
+    slope_b = k_b1 + 3 * k_b3 * th_mid**2
+    mu_b = slope_b / p.bending_natural_frequency_rad_s**2
+    c_b = 2 * p.bending_damping_ratio * slope_b / p.bending_natural_frequency_rad_s
+
+    # Flow resistances from the gas-only time constants at rest.
+    n = p.polytropic_index
+    p_atm = p.atmospheric_pressure_pa
+    v_pea_rest = p.pea_dead_volume_m3 + 2 * p.pea_effective_area_m2 * p.rest_length_m
+    r_pea = p.pea_gas_time_constant_s * n * p_atm / v_pea_rest
+    r_b = p.bellows_gas_time_constant_s * n * p_atm / p.bellows_rest_volume_m3
+    resistance = np.array([r_pea] + [r_b * s for s in p.bellows_flow_scale], dtype=float)
+
+    return ArmModel(
+        params=p,
+        g=p.gravity_m_s2,
+        l_fold=l_fold,
+        l_full=p.full_length_m,
+        p_pre=p_pre,
+        eps=eps,
+        k_e1=k_e1,
+        k_e3=k_e3,
+        k_b1=k_b1,
+        k_b3=k_b3,
+        w_e=w_e,
+        w_b=w_b,
+        mu_e=mu_e,
+        c_e=c_e,
+        mu_b=mu_b,
+        c_b=c_b,
+        n_poly=n,
+        p_atm=p_atm,
+        area_pea=p.pea_effective_area_m2,
+        v_pea_dead=p.pea_dead_volume_m3,
+        area_b=p.bellows_effective_area_m2,
+        arm_b=p.bellows_moment_arm_m,
+        v_b0=p.bellows_rest_volume_m3,
+        resistance=resistance,
+        hyst_e=p.hysteresis_pressure_pa,
+        hyst_b=p.hysteresis_pressure_pa * p.hysteresis_bending_ratio,
+        hyst_zmax=np.array(
+            [p.hysteresis_elongation_m, p.hysteresis_bending_rad, p.hysteresis_bending_rad]
+        ),
+        g_load_e=w_e * p.gravity_m_s2,
+        gb_per_length=w_b * p.gravity_m_s2 / p.full_length_m,
+        bellows_area_arm=p.bellows_effective_area_m2 * p.bellows_moment_arm_m,
+        hysteretic=p.hysteresis_pressure_pa > 0,
+    )
+
+
+def describe_model(m: ArmModel) -> dict:
+    """Derived figures a user should see (effective lags, stiffnesses)."""
+    p = m.params
+    e_home = 0.604 / 2 - m.l_fold
+    slope_home = m.p_pre / m.eps / math.cosh(e_home / m.eps) ** 2 + m.k_e1 + 3 * m.k_e3 * e_home**2
+    v_home = m.v_pea_dead + 2 * m.area_pea * (m.l_fold + e_home)
+    c_gas = v_home / (m.n_poly * (m.p_atm + 5e3))
+    c_struct = 2 * m.area_pea / slope_home
+    slope_b0 = m.k_b1 + m.w_b * m.g * (m.l_fold + e_home) / m.l_full
+    cb_gas = m.v_b0 / (m.n_poly * m.p_atm)
+    cb_struct = m.area_b * m.arm_b / slope_b0
+    return {
+        "fold_length_m": m.l_fold,
+        "k_e1_pa_per_m": m.k_e1,
+        "k_e3_pa_per_m3": m.k_e3,
+        "k_b1_pa_per_rad": m.k_b1,
+        "k_b3_pa_per_rad3": m.k_b3,
+        "pea_effective_time_constant_at_home_s": m.resistance[0] * (c_gas + c_struct),
+        "pea_structural_to_gas_compliance": c_struct / c_gas,
+        "bellows_effective_time_constant_s": m.resistance[1] * (cb_gas + cb_struct),
+        "gravity_m_s2": p.gravity_m_s2,
+    }

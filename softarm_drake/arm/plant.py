@@ -1,0 +1,112 @@
+"""The reduced pneumatic arm plant as a Drake LeafSystem (SPEC §3)."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from softarm_drake.arm import dynamics
+from softarm_drake.arm.params import N_CHANNELS, ArmModel
+
+
+class PneumaticArmPlant(LeafSystem):
+    """Reduced model of the soft arm: chamber pressures, elongation and
+    bending (equations in :mod:`softarm_drake.arm.params`), integrated by
+    :func:`softarm_drake.arm.dynamics.step` (discrete, fixed-step RK4, like
+    MultibodyPlant's ``time_step``) or by Drake's integrator (``time_step=0``)
+    from :func:`softarm_drake.arm.dynamics.derivatives`.
+
+    In discrete mode the state advances at ``(n + 1/2) time_step``, staggered
+    from the digital events (see :mod:`softarm_drake.simulation.timeline`).
+
+    .. pydrake_system::
+
+        name: PneumaticArmPlant
+        input_ports:
+        - valve_pressure
+        output_ports:
+        - tip_position
+        - configuration
+        - chamber_pressure
+        - state
+
+    - ``valve_pressure`` (5, Pa): pressure delivered by each valve
+      (pea, b1, b2, b3, b4).
+    - ``tip_position`` (3, m): centre of the tip ball in frame A.
+    - ``configuration`` (3): PEA length l (m), bending beta_x, beta_y (rad).
+    - ``chamber_pressure`` (5, Pa): gauge pressure in each chamber.
+    - ``state`` (14): the full state (layout in :mod:`.dynamics`).
+    """
+
+    def __init__(self, *, model: ArmModel, time_step: float):
+        super().__init__()
+        if not np.isfinite(time_step) or time_step < 0:
+            raise ValueError(f"time_step must be >= 0, got {time_step!r}")
+        self._model = model
+        self._h = float(time_step)
+        self._input = self.DeclareVectorInputPort("valve_pressure", N_CHANNELS)
+        x0 = dynamics.equilibrium_state(model, np.zeros(N_CHANNELS))
+        if self._h > 0:
+            self._xd = self.DeclareDiscreteState(x0)
+            self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.5 * self._h, self._update)
+            self.DeclareStateOutputPort("state", self._xd)
+        else:
+            self.DeclareContinuousState(BasicVector(x0), dynamics.NQ, dynamics.NQ, 8)
+            self.DeclareVectorOutputPort(
+                "state",
+                dynamics.NX,
+                lambda c, o: o.SetFromVector(self._state(c)),
+                {self.all_state_ticket()},
+            )
+        deps = {self.all_state_ticket()}
+        self.DeclareVectorOutputPort("tip_position", 3, self._calc_tip, deps)
+        self.DeclareVectorOutputPort("configuration", 3, self._calc_config, deps)
+        self.DeclareVectorOutputPort("chamber_pressure", N_CHANNELS, self._calc_pressure, deps)
+
+    @property
+    def model(self) -> ArmModel:
+        return self._model
+
+    @property
+    def time_step(self) -> float:
+        return self._h
+
+    def _state(self, context) -> np.ndarray:
+        if self._h > 0:
+            return context.get_discrete_state(self._xd).get_value()
+        return context.get_continuous_state_vector().CopyToVector()
+
+    def get_state(self, context) -> np.ndarray:
+        """A copy of the 14-vector state in ``context``."""
+        return np.array(self._state(context))
+
+    def set_state(self, context, x) -> None:
+        """Overwrite the state in ``context`` (e.g. to re-home between trials)."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != (dynamics.NX,) or not np.all(np.isfinite(x)):
+            raise ValueError(f"arm state must be {dynamics.NX} finite numbers")
+        if self._h > 0:
+            context.get_mutable_discrete_state(self._xd).SetFromVector(x)
+        else:
+            context.get_mutable_continuous_state_vector().SetFromVector(x)
+
+    def _update(self, context, discrete_state):
+        x = context.get_discrete_state(self._xd).get_value()
+        u = self._input.Eval(context)
+        discrete_state.get_mutable_vector(self._xd).SetFromVector(
+            dynamics.step(self._model, x, u, self._h)
+        )
+
+    def DoCalcTimeDerivatives(self, context, derivatives):
+        x = context.get_continuous_state_vector().CopyToVector()
+        u = self._input.Eval(context)
+        derivatives.get_mutable_vector().SetFromVector(dynamics.derivatives(self._model, x, u))
+
+    def _calc_tip(self, context, output):
+        output.SetFromVector(dynamics.tip_position(self._model, self._state(context)))
+
+    def _calc_config(self, context, output):
+        output.SetFromVector(dynamics.configuration(self._model, self._state(context)))
+
+    def _calc_pressure(self, context, output):
+        output.SetFromVector(self._state(context)[dynamics.P])

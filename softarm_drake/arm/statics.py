@@ -1,0 +1,147 @@
+"""Static maps of the reduced arm: the inverse static map (tip -> pressures),
+the forward static map (pressures -> tip) and the reachable workspace.
+
+The dynamics in :mod:`softarm_drake.arm.dynamics` are written in force form,
+so the *inverse* map is explicit: the pressure needed to hold a configuration
+is its elastic plus gravity load. The forward map solves monotone 1-D
+equations by bisection (vectorised).
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+import numpy as np
+
+from softarm_drake.arm import kinematics
+from softarm_drake.arm.params import N_CHANNELS, ArmModel
+
+#: Tolerance on "needs negative pressure": the fold stop leaves the rest pose
+#: a few Pa below zero demand in lab gravity.
+NEGATIVE_PRESSURE_TOLERANCE_PA = 5.0
+
+
+def elastic_elongation(m: ArmModel, e):
+    """Elastic restoring pressure F_e(e) of one PEA (Pa)."""
+    return m.p_pre * np.tanh(e / m.eps) + e * (m.k_e1 + m.k_e3 * e * e)
+
+
+def bending_coefficient(m: ArmModel, beta, l):
+    """Scalar c with (F_b + G_b)(beta) = c * beta (isotropic bending)."""
+    beta = np.asarray(beta, dtype=float)
+    th2 = beta[..., 0] ** 2 + beta[..., 1] ** 2
+    theta = np.sqrt(th2)
+    return m.k_b1 + m.k_b3 * th2 + m.w_b * m.g * (l / m.l_full) * np.sinc(theta / np.pi)
+
+
+def actuation_for_config(m: ArmModel, l, beta):
+    """Generalised actuation (a_e, a_x, a_y) in Pa that holds (l, beta) at rest."""
+    l = np.asarray(l, dtype=float)
+    beta = np.asarray(beta, dtype=float)
+    e = l - m.l_fold
+    a_e = elastic_elongation(m, e) - m.w_e * m.g
+    c = bending_coefficient(m, beta, l)
+    return np.stack([a_e, c * beta[..., 0], c * beta[..., 1]], axis=-1)
+
+
+def pressures_from_actuation(a) -> np.ndarray:
+    """Map (a_e, a_x, a_y) to the five channel pressures with the least
+    pressure: the bending sign picks the bellows (b2/b4 for x, b1/b3 for y),
+    which is exactly the quadrant rule of SPEC §2. Negative demands clip to 0.
+    """
+    a = np.asarray(a, dtype=float)
+    out = np.zeros(a.shape[:-1] + (N_CHANNELS,))
+    out[..., 0] = np.maximum(a[..., 0], 0.0)
+    out[..., 2] = np.maximum(a[..., 1], 0.0)  # b2 bends toward +x
+    out[..., 4] = np.maximum(-a[..., 1], 0.0)  # b4 bends toward -x
+    out[..., 1] = np.maximum(a[..., 2], 0.0)  # b1 bends toward +y
+    out[..., 3] = np.maximum(-a[..., 2], 0.0)  # b3 bends toward -y
+    return out
+
+
+def actuation_from_pressures(p) -> np.ndarray:
+    """(a_e, a_x, a_y) from the five channel pressures."""
+    p = np.asarray(p, dtype=float)
+    return np.stack([p[..., 0], p[..., 2] - p[..., 4], p[..., 1] - p[..., 3]], axis=-1)
+
+
+def pressures_for_tip(m: ArmModel, tip):
+    """Inverse static map: the pressures that hold the tip at ``tip`` (..., 3).
+
+    Returns (pressures (..., 5), demand (..., 3)); ``demand`` is the raw
+    generalised actuation, whose first entry is negative where the point lies
+    above the rest length (needs vacuum). Non-finite where z <= 0.
+    """
+    l, beta = kinematics.config_from_tip(tip)
+    a = actuation_for_config(m, l, beta)
+    return pressures_from_actuation(a), a
+
+
+@dc.dataclass
+class Reachability:
+    """Result of :func:`reachability` (arrays broadcast like the query)."""
+
+    reachable: np.ndarray
+    pressures: np.ndarray
+    needs_vacuum: np.ndarray
+    over_pressure: np.ndarray
+    no_solution: np.ndarray
+
+
+def reachability(m: ArmModel, tip, max_pressure_pa: float | None = None) -> Reachability:
+    """Which tips can be held with every channel in [0, max_pressure_pa].
+
+    ``max_pressure_pa`` defaults to the rated pressure (20 kPa), which defines
+    the paper's positive-pressure workspace; the controller's own limit
+    (25 kPa) leaves headroom above it.
+    """
+    if max_pressure_pa is None:
+        max_pressure_pa = m.params.rated_pressure_pa
+    tip = np.asarray(tip, dtype=float)
+    finite = np.all(np.isfinite(tip), axis=-1) & (tip[..., 2] > 0)
+    safe_tip = np.where(finite[..., None], tip, np.array([0.0, 0.0, 1.0]))
+    pressures, a = pressures_for_tip(m, safe_tip)
+    l, beta = kinematics.config_from_tip(safe_tip)
+    theta = np.hypot(beta[..., 0], beta[..., 1])
+    no_solution = ~finite | (theta > np.pi / 2)
+    needs_vacuum = a[..., 0] < -NEGATIVE_PRESSURE_TOLERANCE_PA
+    over = np.max(pressures, axis=-1) > max_pressure_pa * (1 + 1e-9)
+    ok = ~no_solution & ~needs_vacuum & ~over
+    return Reachability(
+        ok, pressures, needs_vacuum & ~no_solution, over & ~no_solution, no_solution
+    )
+
+
+def _bisect(fun, lo, hi, target, iterations=80):
+    lo = np.broadcast_to(np.asarray(lo, dtype=float), np.shape(target)).copy()
+    hi = np.broadcast_to(np.asarray(hi, dtype=float), np.shape(target)).copy()
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        below = fun(mid) < target
+        lo = np.where(below, mid, lo)
+        hi = np.where(below, hi, mid)
+    return 0.5 * (lo + hi)
+
+
+def equilibrium_from_pressures(m: ArmModel, pressures):
+    """Forward static map (no hysteresis): pressures (..., 5) -> (e, beta)."""
+    p = np.asarray(pressures, dtype=float)
+    a = actuation_from_pressures(p)
+    target_e = a[..., 0] + m.w_e * m.g
+    e = _bisect(lambda x: elastic_elongation(m, x), -0.2, 1.0, target_e)
+    l = m.l_fold + e
+    mag = np.hypot(a[..., 1], a[..., 2])
+
+    def moment(theta):
+        return (m.k_b1 + m.k_b3 * theta**2) * theta + m.w_b * m.g * (l / m.l_full) * np.sin(theta)
+
+    theta = _bisect(moment, 0.0, np.pi, mag)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        unit = np.where(mag[..., None] > 0, a[..., 1:] / np.where(mag > 0, mag, 1)[..., None], 0.0)
+    return e, theta[..., None] * unit
+
+
+def tip_from_pressures(m: ArmModel, pressures) -> np.ndarray:
+    """Static tip position for the given chamber pressures."""
+    e, beta = equilibrium_from_pressures(m, pressures)
+    return kinematics.tip_from_config(m.l_fold + e, beta)

@@ -1,0 +1,192 @@
+"""Typed scenario files (``diagrams/*.yaml``), in the style of Drake's
+``examples/hardware_sim``: a dataclass per section, every field documented,
+loaded with :func:`pydrake.common.yaml.yaml_load_typed`.
+
+Unknown keys are refused with their full dotted path and the closest known
+key (``yaml_load_typed`` alone names neither); values are then range-checked
+(:func:`validate_scenario`). All coordinates are in frame A, SI units.
+"""
+
+import dataclasses as dc
+import difflib
+import math
+import typing
+from pathlib import Path
+
+import yaml
+from pydrake.common.yaml import yaml_load_typed
+
+from softarm_drake.arm.params import ArmParams, validate_arm_params
+from softarm_drake.controllers.pid_ilc_law import PidIlcParams, validate_pid_ilc_params
+from softarm_drake.errors import InputError
+from softarm_drake.sensors.camera_model import CameraParams, validate_camera_params
+from softarm_drake.valves.proportional import ValveParams, validate_valve_params
+
+
+@dc.dataclass
+class TaskConfig:
+    """The repeated reaching task of the control test [XU22 §3.3]."""
+
+    start_m: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.604])
+    """Home: every trial starts at rest here (the arm is re-homed between trials)."""
+
+    target_m: list[float] = dc.field(default_factory=lambda: [0.100, 0.110, 0.670])
+    """Target tip position."""
+
+    trials: int = 30
+    """Number of repeated trials; the learning memory carries over."""
+
+    trial_duration_s: float = 30.0
+    """Length of each trial."""
+
+    tolerance_m: float = 0.002
+    """|error| band per axis for the reach and settle times."""
+
+
+@dc.dataclass
+class SimulationConfig:
+    """How the Diagram is simulated."""
+
+    time_step_s: float = 0.025
+    """Plant and valve step (fixed-step RK4, like MultibodyPlant's time_step);
+    camera and control periods and offsets must be multiples of it. 0 runs
+    them as continuous systems with Drake's error-controlled integrator."""
+
+    integrator: str = "runge_kutta3"
+    """Drake integrator for ``time_step_s: 0`` (any IntegratorConfig name)."""
+
+    accuracy: float = 1e-6
+    """Integrator accuracy for ``time_step_s: 0``."""
+
+    log_period_s: float = 0.05
+    """Sampling period of the logged trajectories."""
+
+    seed: int = 0
+    """Seed of the camera noise and dropouts."""
+
+    realtime_rate: float = 0.0
+    """Target real-time rate (0 = as fast as possible; 1 to watch live)."""
+
+
+@dc.dataclass
+class VisualizationConfig:
+    """Meshcat options (used with ``--meshcat`` / ``--record``)."""
+
+    publish_period_s: float = 0.05
+    """Meshcat publish period."""
+
+    record_trials: list[int] = dc.field(default_factory=lambda: [1, -1])
+    """Trials kept in a ``--record`` HTML (1-based; -1 = the last)."""
+
+    trail: bool = True
+    """Draw the executed tip trail."""
+
+
+@dc.dataclass
+class Scenario:
+    """Everything that defines one run of the arm Diagram."""
+
+    name: str = "paper_control_test"
+    """Short name, echoed in summaries."""
+
+    description: str = ""
+    """Free text."""
+
+    arm: ArmParams = dc.field(default_factory=ArmParams)
+    """The reduced pneumatic arm plant (SPEC §3)."""
+
+    valves: ValveParams = dc.field(default_factory=ValveParams)
+    """The proportional valves (SPEC §4)."""
+
+    camera: CameraParams = dc.field(default_factory=CameraParams)
+    """The kinematic camera (SPEC §5)."""
+
+    controller: PidIlcParams = dc.field(default_factory=PidIlcParams)
+    """The PID + ILC controller (SPEC §6)."""
+
+    task: TaskConfig = dc.field(default_factory=TaskConfig)
+    """Start, target and repetitions."""
+
+    simulation: SimulationConfig = dc.field(default_factory=SimulationConfig)
+    """Time step, logging, seed."""
+
+    visualization: VisualizationConfig = dc.field(default_factory=VisualizationConfig)
+    """Meshcat."""
+
+
+def _check_keys(data, schema, path: str) -> None:
+    """Raise InputError naming the first key of ``data`` unknown to ``schema``."""
+    if not dc.is_dataclass(schema) or not isinstance(data, dict):
+        return
+    hints = typing.get_type_hints(schema)
+    names = [f.name for f in dc.fields(schema)]
+    for key, value in data.items():
+        where = f"{path}.{key}" if path else str(key)
+        if key not in names:
+            close = difflib.get_close_matches(str(key), names, n=1)
+            hint = f"; did you mean '{close[0]}'?" if close else ""
+            raise InputError(f"unknown scenario key '{where}'{hint} (known: {', '.join(names)})")
+        _check_keys(value, hints[key], where)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Load and validate a scenario file; raises :class:`InputError`."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"scenario file not found: {path}")
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise InputError(f"{path}: not valid YAML: {exc}") from exc
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise InputError(f"{path}: the top level must be a mapping of scenario keys")
+    _check_keys(raw, Scenario, "")
+    try:
+        scenario = yaml_load_typed(schema=Scenario, filename=str(path))
+    except (RuntimeError, ValueError, TypeError) as exc:
+        raise InputError(f"{path}: {exc}") from exc
+    try:
+        validate_scenario(scenario)
+    except ValueError as exc:
+        raise InputError(f"{path}: {exc}") from exc
+    return scenario
+
+
+def _finite_vector(value, n: int, name: str) -> None:
+    if len(value) != n or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in value):
+        raise ValueError(f"{name} must be {n} finite numbers, got {value!r}")
+
+
+def validate_scenario(s: Scenario) -> None:
+    """Range-check every section; raises ``ValueError`` naming the field."""
+    validate_arm_params(s.arm)
+    validate_valve_params(s.valves)
+    validate_camera_params(s.camera)
+    validate_pid_ilc_params(s.controller)
+    t = s.task
+    _finite_vector(t.start_m, 3, "task.start_m")
+    _finite_vector(t.target_m, 3, "task.target_m")
+    if t.trials < 1:
+        raise ValueError(f"task.trials must be >= 1, got {t.trials}")
+    if not (math.isfinite(t.trial_duration_s) and t.trial_duration_s > s.controller.offset_s):
+        raise ValueError("task.trial_duration_s must exceed controller.offset_s")
+    if not (math.isfinite(t.tolerance_m) and t.tolerance_m > 0):
+        raise ValueError("task.tolerance_m must be > 0")
+    sim = s.simulation
+    if not (math.isfinite(sim.time_step_s) and sim.time_step_s >= 0):
+        raise ValueError("simulation.time_step_s must be >= 0")
+    if not (math.isfinite(sim.log_period_s) and sim.log_period_s > 0):
+        raise ValueError("simulation.log_period_s must be > 0")
+    if not (math.isfinite(sim.realtime_rate) and sim.realtime_rate >= 0):
+        raise ValueError("simulation.realtime_rate must be >= 0")
+    if not (
+        math.isfinite(s.visualization.publish_period_s) and s.visualization.publish_period_s > 0
+    ):
+        raise ValueError("visualization.publish_period_s must be > 0")
+    if s.controller.measurement_timeout_s < s.camera.period_s:
+        raise ValueError(
+            "controller.measurement_timeout_s must be at least one camera period "
+            f"({s.camera.period_s} s)"
+        )

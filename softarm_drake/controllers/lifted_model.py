@@ -1,0 +1,189 @@
+"""Lifted (trial-domain) linear model of the closed loop, for norm-optimal ILC.
+
+The nominal closed loop (arm plant, valves, camera sampling and latency, and
+the paper's incremental PID) is linearised about a static equilibrium of the
+reduced model using the *same* step functions the simulation uses, on the
+same timeline (see :mod:`softarm_drake.simulation.timeline`). One physics
+tick of plant + valve is linearised by central differences, composed into a
+control-period map with the command switching at the controller's phase,
+then closed with the PID. Its impulse responses give the block-Toeplitz
+lifted matrix T, mapping the feedforward ff (N steps x 3 axes) to the
+measured tip error (N x 3), time-major.
+
+Everything is vectorised over a leading batch of tasks (knowledge-database
+builds linearise thousands of targets at once).
+
+The linearisation point is the configuration midway (in l and beta) between
+start and target: the arm's stiffening makes the tangent gain at the target
+up to ~2.4x the one at home, and the midpoint tangent is close to the secant
+gain the learning actually sees.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+import numpy as np
+
+from softarm_drake.arm import dynamics, kinematics, statics
+from softarm_drake.arm.params import ArmModel
+from softarm_drake.controllers import quadrant
+from softarm_drake.controllers.pid_ilc_law import PidIlcParams
+from softarm_drake.valves.proportional import ValveParams
+
+NZ = dynamics.NX + 5  # plant state + valve state
+
+
+def _tick(m: ArmModel, vp: ValveParams, h: float, z, cmd):
+    """Smooth (no dead zone / quantisation) plant + valve tick."""
+    x = z[..., : dynamics.NX]
+    v = z[..., dynamics.NX :]
+    a = 1.0 - np.exp(-h / vp.time_constant_s)
+    return np.concatenate([dynamics.step(m, x, v, h), v + a * (cmd - v)], axis=-1)
+
+
+def linearize_tick(m: ArmModel, vp: ValveParams, h: float, x_eq, p_eq):
+    """Jacobians (A (B,19,19), Bu (B,19,5), C (B,3,19)) of one tick at rest."""
+    m = dc.replace(m, hysteretic=False)
+    x_eq = np.atleast_2d(x_eq)
+    p_eq = np.atleast_2d(p_eq)
+    batch = x_eq.shape[0]
+    z_eq = np.concatenate([x_eq, p_eq], axis=-1)
+    scale = np.array([1e-6] * 6 + [1e-2] * 5 + [1e-6] * 3 + [1e-2] * 5)
+    eye = np.eye(NZ) * scale
+    zp = z_eq[:, None, :] + eye[None]
+    zm = z_eq[:, None, :] - eye[None]
+    cmd = np.broadcast_to(p_eq[:, None, :], (batch, NZ, 5))
+    a_mat = (_tick(m, vp, h, zp, cmd) - _tick(m, vp, h, zm, cmd)) / (2 * scale)[None, :, None]
+    a_mat = np.swapaxes(a_mat, 1, 2)
+    du = np.eye(5) * 1e-2
+    zz = np.broadcast_to(z_eq[:, None, :], (batch, 5, NZ))
+    b_mat = (
+        _tick(m, vp, h, zz, p_eq[:, None, :] + du[None])
+        - _tick(m, vp, h, zz, p_eq[:, None, :] - du[None])
+    ) / 2e-2
+    b_mat = np.swapaxes(b_mat, 1, 2)
+    xs = np.eye(dynamics.NX) * 1e-7
+    tp = dynamics.tip_position(m, x_eq[:, None, :] + xs[None])
+    tm = dynamics.tip_position(m, x_eq[:, None, :] - xs[None])
+    c_plant = np.swapaxes((tp - tm) / 2e-7, 1, 2)
+    c_mat = np.concatenate([c_plant, np.zeros((batch, 3, 5))], axis=-1)
+    return a_mat, b_mat, c_mat
+
+
+def linearization_point(m: ArmModel, start, target):
+    """Rest state and pressures midway (in l, beta) between start and target."""
+    l0, b0 = kinematics.config_from_tip(np.atleast_2d(start))
+    l1, b1 = kinematics.config_from_tip(np.atleast_2d(target))
+    tip_mid = kinematics.tip_from_config(0.5 * (l0 + l1), 0.5 * (b0 + b1))
+    return dynamics.state_holding_tip(m, tip_mid)
+
+
+def lifted_matrix(
+    m: ArmModel,
+    vp: ValveParams,
+    c: PidIlcParams,
+    h: float,
+    start,
+    target,
+    n_steps: int,
+) -> np.ndarray:
+    """T (B, 3N, 3N): d(measured error) / d(feedforward), time-major."""
+    target = np.atleast_2d(np.asarray(target, dtype=float))
+    batch = target.shape[0]
+    x_eq, p_eq = linearization_point(m, start, target)
+    a, b, cm = linearize_tick(m, vp, h, x_eq, p_eq)
+    per = int(round(c.period_s / h))
+    m0 = int(round(c.offset_s / h))
+    eye = np.broadcast_to(np.eye(NZ), a.shape)
+    # Command u_{k-1} acts on the first m0 ticks, u_k on the remaining ones.
+    g_late = np.zeros_like(b)
+    power = eye.copy()
+    for _ in range(per - m0):
+        g_late = g_late + power @ b
+        power = power @ a
+    a_late = power
+    g_early = np.zeros_like(b)
+    power = eye.copy()
+    for _ in range(m0):
+        g_early = g_early + power @ b
+        power = power @ a
+    a_early = power
+    phi = a_late @ a_early
+    gamma0 = a_late @ g_early
+    gamma1 = g_late
+    sel = quadrant.selection_matrix(target)  # (B, 5, 3)
+    direction = quadrant.axis_directions(target)  # (B, 3)
+    kp, ki, kd = (np.asarray(g, dtype=float) for g in (c.kp, c.ki, c.kd))
+    ts = c.period_s
+
+    # Impulse responses, one per input axis, simulated in parallel: (B, 3, ...)
+    z = np.zeros((batch, 3, NZ))
+    u_prev = np.zeros((batch, 3, 5))
+    fb = np.zeros((batch, 3, 3))
+    integ = np.zeros((batch, 3, 3))
+    eps_prev = np.zeros((batch, 3, 3))
+    resp = np.zeros((batch, n_steps, 3, 3))  # [b, k, out_axis, in_axis]
+    impulse = np.broadcast_to(np.eye(3), (batch, 3, 3))
+    for k in range(n_steps):
+        err = np.einsum("boz,biz->bio", cm, z)
+        resp[:, k] = np.swapaxes(err, 1, 2)
+        eps = -direction[:, None, :] * err
+        integ = integ + eps * ts
+        deps = eps - eps_prev if k > 0 else np.zeros_like(eps)
+        fb = fb + kp * eps + ki * integ + kd * deps / ts
+        axis_u = fb + (impulse if k == 0 else 0.0)
+        u = np.einsum("bca,bia->bic", sel, axis_u)
+        z = (
+            np.einsum("bij,bkj->bki", phi, z)
+            + np.einsum("bij,bkj->bki", gamma0, u_prev)
+            + np.einsum("bij,bkj->bki", gamma1, u)
+        )
+        u_prev = u
+        eps_prev = eps
+    big = np.zeros((batch, 3 * n_steps, 3 * n_steps))
+    for lag in range(n_steps):
+        block = resp[:, lag]
+        for j in range(n_steps - lag):
+            k = j + lag
+            big[:, 3 * k : 3 * k + 3, 3 * j : 3 * j + 3] = block
+    return big
+
+
+@dc.dataclass
+class LearningDesign:
+    """Norm-optimal learning matrices for a batch of tasks (see the law)."""
+
+    lifted: np.ndarray  # (B, 3N, 3N) T
+    gain_error: np.ndarray  # (B, 3N, 3N)  Δ = gain_error @ e + gain_prior @ (ff - u_ref)
+    gain_prior: np.ndarray  # (B, 3N, 3N)
+    u_ref: np.ndarray  # (B, 3) static axis pressures at the target
+    contraction: np.ndarray  # (B,) 2-norm of the trial-to-trial operator
+
+
+def norm_optimal_design(c: PidIlcParams, lifted: np.ndarray, u_ref: np.ndarray) -> LearningDesign:
+    """Solve the norm-optimal step with prior for every task (batched)."""
+    we = 1.0 / c.ilc.error_scale_m**2
+    wu = 1.0 / c.ilc.step_scale_pa**2
+    wr = 1.0 / c.ilc.prior_scale_pa**2
+    n = lifted.shape[-1]
+    eye = np.eye(n)[None]
+    tt = np.swapaxes(lifted, 1, 2)
+    hess = we * (tt @ lifted) + wr * eye
+    k_inv = hess + wu * eye
+    gain_error = -np.linalg.solve(k_inv, we * tt)
+    gain_prior = -np.linalg.solve(k_inv, np.broadcast_to(wr * eye, k_inv.shape))
+    # Trial-to-trial operator on ff - ff* (learning gain γ): I - γ K H.
+    op = eye - c.ilc.learning_gain * np.linalg.solve(k_inv, hess)
+    contraction = np.linalg.norm(op, ord=2, axis=(1, 2))
+    return LearningDesign(lifted, gain_error, gain_prior, u_ref, contraction)
+
+
+def design(m, vp, c, h, start, target, n_steps) -> LearningDesign:
+    """The norm-optimal learning design for the tasks (start, target)."""
+    lifted = lifted_matrix(m, vp, c, h, start, target, n_steps)
+    target = np.atleast_2d(np.asarray(target, dtype=float))
+    pressures, _ = statics.pressures_for_tip(m, target)
+    ch = quadrant.axis_channels(target)
+    u_ref = np.take_along_axis(pressures, ch, axis=-1)
+    return norm_optimal_design(c, lifted, u_ref)

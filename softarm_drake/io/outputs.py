@@ -1,0 +1,72 @@
+"""Writing command outputs: all-or-nothing directories and strict JSON.
+
+Commands write into a temporary sibling of the output directory and rename
+it into place when everything succeeded, so an error or Ctrl-C never leaves a
+half-written result (SPEC §12).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+def to_jsonable(value):
+    """numpy -> Python; NaN/inf -> None (JSON has neither)."""
+    if isinstance(value, dict):
+        return {str(k): to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return to_jsonable(value.tolist())
+    if isinstance(value, (np.floating, float)):
+        v = float(value)
+        return v if math.isfinite(v) else None
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (np.bool_,)):
+        return bool(value)
+    return value
+
+
+def write_json(path: Path, data) -> None:
+    path.write_text(json.dumps(to_jsonable(data), indent=2, allow_nan=False) + "\n")
+
+
+@contextlib.contextmanager
+def atomic_output_dir(out: str | os.PathLike):
+    """Yield a temporary directory; on success it replaces ``out``."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    os.chmod(tmp, 0o755)
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if out.exists():
+        old = out.with_name(f".{out.name}.old-{os.getpid()}")
+        os.replace(out, old)
+        os.replace(tmp, out)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, out)
+
+
+def atomic_write_file(path: str | os.PathLike, data: bytes | str) -> None:
+    """Write a single file via a temporary file and rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.tmp-", dir=path.parent)
+    mode = "wb" if isinstance(data, bytes) else "w"
+    with os.fdopen(fd, mode) as f:
+        f.write(data)
+    os.replace(tmp, path)

@@ -1,0 +1,82 @@
+"""The top-level arm Diagram: station + controller + target + loggers.
+
+The controller connects to the station *by port name*
+(:func:`connect_controller`), so the same wiring serves the simulated
+station and the rig.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput
+
+from softarm_drake.config.scenario import Scenario
+from softarm_drake.controllers.pid_ilc import PidIlcController
+from softarm_drake.controllers.target import TargetSource
+from softarm_drake.stations.station import MakeSimStation, StationParts
+from softarm_drake.valves.proportional import pressure_resolution
+
+#: controller input <- station output
+MEASUREMENT_PORTS = ("tip_measurement", "tip_valid", "tip_timestamp")
+
+
+@dc.dataclass
+class ArmDiagram:
+    """Handles into the built Diagram."""
+
+    diagram: object
+    station: object
+    parts: StationParts
+    controller: PidIlcController
+    target: TargetSource
+    loggers: dict
+
+
+def make_controller(scenario: Scenario, parts: StationParts) -> PidIlcController:
+    """The PID + ILC controller for ``scenario`` (output resolution from the valves)."""
+    params = scenario.controller
+    if params.output_resolution_pa < 0:
+        params = dc.replace(params, output_resolution_pa=pressure_resolution(scenario.valves))
+    return PidIlcController(
+        params=params,
+        trial_duration_s=scenario.task.trial_duration_s,
+        arm_model=parts.model,
+        valve_params=scenario.valves,
+        time_step=scenario.simulation.time_step_s,
+        start_m=scenario.task.start_m,
+    )
+
+
+def connect_controller(builder, station, controller) -> None:
+    """Wire a controller to a station through their named ports."""
+    for name in MEASUREMENT_PORTS:
+        builder.Connect(station.GetOutputPort(name), controller.GetInputPort(name))
+    builder.Connect(
+        controller.GetOutputPort("pressure_command"), station.GetInputPort("pressure_command")
+    )
+
+
+def build_diagram(scenario: Scenario, *, meshcat=None, scene_setup=None) -> ArmDiagram:
+    """Build the control-test Diagram for ``scenario``."""
+    builder = DiagramBuilder()
+    station_diagram, parts = MakeSimStation(scenario, meshcat=meshcat, scene_setup=scene_setup)
+    station = builder.AddNamedSystem("station", station_diagram)
+    controller = builder.AddNamedSystem("controller", make_controller(scenario, parts))
+    target = builder.AddNamedSystem("target", TargetSource(target_m=scenario.task.target_m))
+    connect_controller(builder, station, controller)
+    builder.Connect(target.GetOutputPort("target"), controller.GetInputPort("target"))
+    period = scenario.simulation.log_period_s
+    loggers = {}
+    for name, port in (
+        ("measured_tip_log", station.GetOutputPort("tip_measurement")),
+        ("command_log", controller.GetOutputPort("pressure_command")),
+        ("status_log", controller.GetOutputPort("status")),
+    ):
+        logger = LogVectorOutput(port, builder, period)
+        logger.set_name(name)
+        loggers[name] = logger
+    diagram = builder.Build()
+    diagram.set_name("softarm")
+    return ArmDiagram(diagram, station, parts, controller, target, loggers)

@@ -1,0 +1,111 @@
+"""Meshcat helpers (SPEC §11): the arm hanging down, target, tip trails and
+self-contained HTML recordings.
+
+Frame A has z pointing down; Meshcat's up is +z. We turn the Meshcat root
+``/drake`` by pi about x for display only, so the arm hangs down on screen
+while every number stays in frame A.
+
+Meshcat listens on localhost unless asked otherwise: Drake's default
+(``host='*'``) would expose the viewer on every interface.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.geometry import (
+    Meshcat,
+    MeshcatParams,
+    MeshcatVisualizer,
+    MeshcatVisualizerParams,
+    Rgba,
+    Role,
+    SceneGraph,
+    Sphere,
+)
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import TrajectorySource
+from pydrake.trajectories import PiecewisePolynomial
+
+from softarm_drake.arm.geometry import add_arm_geometry
+from softarm_drake.arm.params import ArmParams
+
+TRAIL_COLORS = (
+    Rgba(0.1, 0.4, 0.9, 1),
+    Rgba(0.9, 0.2, 0.1, 1),
+    Rgba(0.1, 0.7, 0.2, 1),
+    Rgba(0.6, 0.2, 0.8, 1),
+)
+
+
+def make_meshcat(host: str = "localhost", port: int | None = None) -> Meshcat:
+    """A Meshcat server bound to ``host`` (default localhost only)."""
+    meshcat = Meshcat(MeshcatParams(host=host, port=port, show_stats_plot=False))
+    orient(meshcat)
+    return meshcat
+
+
+def orient(meshcat: Meshcat) -> None:
+    """Arm hanging down on screen; camera looking at the workspace."""
+    meshcat.SetTransform("/drake", RigidTransform(RotationMatrix.MakeXRotation(np.pi)))
+    meshcat.SetCameraPose([0.9, -1.1, -0.25], [0.0, 0.0, -0.6])
+
+
+def draw_target(meshcat: Meshcat, target, name: str = "target") -> None:
+    """A translucent green sphere at the target."""
+    meshcat.SetObject(f"/drake/{name}", Sphere(0.012), Rgba(0.1, 0.8, 0.2, 0.5))
+    meshcat.SetTransform(f"/drake/{name}", RigidTransform(np.asarray(target, dtype=float)))
+
+
+def draw_trail(meshcat: Meshcat, points, name: str, color: Rgba, width: float = 4.0) -> None:
+    """A polyline through ``points`` (n, 3) in frame A."""
+    pts = np.asarray(points, dtype=float)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if len(pts) >= 2:
+        meshcat.SetLine(f"/drake/trails/{name}", pts.T, width, color)
+
+
+def record_html(params: ArmParams, segments, path, *, target=None, publish_period=0.05) -> int:
+    """Replay ``segments`` [(label, t (n,), configuration (n, 3), tip (n, 3))]
+    back to back and write a self-contained Meshcat HTML to ``path``.
+    Returns the file size in bytes."""
+    meshcat = make_meshcat("localhost")
+    builder = DiagramBuilder()
+    scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
+    geometry = add_arm_geometry(builder, params=params, scene_graph=scene_graph)
+    times, configs = [], []
+    offset = 0.0
+    for i, (label, t, config, tip) in enumerate(segments):
+        times.append(np.asarray(t) + offset)
+        configs.append(np.asarray(config))
+        draw_trail(meshcat, tip, label, TRAIL_COLORS[i % len(TRAIL_COLORS)])
+        offset = times[-1][-1] + 0.5
+    t_all = np.concatenate(times)
+    c_all = np.concatenate(configs)
+    keep = np.concatenate([[True], np.diff(t_all) > 1e-9])
+    traj = PiecewisePolynomial.FirstOrderHold(t_all[keep], c_all[keep].T)
+    source = builder.AddNamedSystem("replay", TrajectorySource(traj))
+    builder.Connect(source.get_output_port(), geometry.GetInputPort("configuration"))
+    vis = MeshcatVisualizer.AddToBuilder(
+        builder,
+        scene_graph,
+        meshcat,
+        MeshcatVisualizerParams(
+            role=Role.kIllustration, publish_period=publish_period, prefix="arm"
+        ),
+    )
+    if target is not None:
+        draw_target(meshcat, target)
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    vis.StartRecording()
+    simulator.AdvanceTo(float(t_all[-1]))
+    vis.StopRecording()
+    vis.PublishRecording()
+    orient(meshcat)
+    html = meshcat.StaticHtml()
+    from softarm_drake.io.outputs import atomic_write_file
+
+    atomic_write_file(path, html)
+    return len(html.encode())

@@ -1,0 +1,176 @@
+"""The reduced arm plant: calibration targets, gas-structure coupling,
+gravity, hysteresis, and one source of truth for the dynamics."""
+
+import dataclasses as dc
+
+import numpy as np
+import pytest
+
+from softarm_drake.arm import dynamics, statics
+from softarm_drake.arm.params import ArmParams, derive_model
+
+MODEL = derive_model(ArmParams())
+
+
+def settle(model, pressures, seconds=25.0, h=0.025, x0=None):
+    """Simulate the plant with constant chamber-side valve pressures."""
+    x = dynamics.equilibrium_state(model, np.zeros(5)) if x0 is None else x0
+    u = np.asarray(pressures, dtype=float)
+    for _ in range(int(seconds / h)):
+        x = dynamics.step(model, x, u, h)
+    return x
+
+
+def test_rest_tip_is_0_574_m():
+    x = settle(MODEL, np.zeros(5), x0=dynamics.equilibrium_state(MODEL, [8e3, 0, 3e3, 0, 0]))
+    np.testing.assert_allclose(dynamics.tip_position(MODEL, x), [0, 0, 0.574], atol=1e-3)
+
+
+def test_pea_at_20_kpa_gives_z_0_990_m():
+    x = settle(MODEL, [20e3, 0, 0, 0, 0])
+    tip = dynamics.tip_position(MODEL, x)
+    assert abs(tip[2] - 0.990) < 2e-3 and np.hypot(tip[0], tip[1]) < 1e-9
+
+
+@pytest.mark.parametrize(
+    "bellows, axis, sign",
+    [(1, 1, +1), (2, 0, +1), (3, 1, -1), (4, 0, -1)],
+    ids=["b1:+y", "b2:+x", "b3:-y", "b4:-x"],
+)
+def test_one_bellows_at_20_kpa_reaches_the_202_mm_envelope(bellows, axis, sign):
+    """B4 on +x, B2 on -x, B3 on +y, B1 on -y; the arm bends away from the
+    inflated bellows (SPEC §2)."""
+    p = np.zeros(5)
+    p[0] = 20e3
+    p[bellows] = 20e3
+    tip = dynamics.tip_position(MODEL, settle(MODEL, p, seconds=30))
+    assert abs(sign * tip[axis] - 0.202) < 3e-3
+    assert abs(tip[1 - axis]) < 1e-9
+
+
+def test_home_is_held_above_the_valve_dead_zone():
+    pressures, _ = statics.pressures_for_tip(MODEL, np.array([0.0, 0.0, 0.604]))
+    assert 4e3 < pressures[0] < 6e3 and np.all(pressures[1:] == 0)
+    assert statics.reachability(MODEL, np.array([0.0, 0.0, 0.604])).reachable
+
+
+def test_inverse_static_map_inverts_the_forward_map():
+    rng = np.random.default_rng(3)
+    p = np.zeros((200, 5))
+    p[:, 0] = rng.uniform(5e3, 20e3, 200)
+    p[:, 2] = rng.uniform(0, 20e3, 200)
+    p[:, 1] = rng.uniform(0, 20e3, 200)
+    tips = statics.tip_from_pressures(MODEL, p)
+    back, _ = statics.pressures_for_tip(MODEL, tips)
+    np.testing.assert_allclose(back, p, atol=1e-3)
+
+
+def test_workspace_is_a_curved_shell_not_the_box():
+    reach = lambda *tip: bool(statics.reachability(MODEL, np.array(tip)).reachable)  # noqa: E731
+    assert reach(0, 0, 0.574) and reach(0, 0, 0.99) and reach(0.2, 0, 0.945)
+    assert not reach(0.2, 0.2, 0.99)  # box corner: too far
+    assert not reach(0, 0, 0.55)  # above rest: needs vacuum
+    assert not reach(0.0, 0.0, 1.0)  # beyond full extension
+    assert not reach(0.1, 0.1, float("nan"))
+
+
+def test_pressure_response_is_volume_dependent():
+    """dp/dt for the same pressure difference scales with p_abs / V: the pea
+    chamber fills slower when the PEAs are long (large volume)."""
+    short = dynamics.equilibrium_state(MODEL, [5e3, 0, 0, 0, 0])
+    long = dynamics.equilibrium_state(MODEL, [18e3, 0, 0, 0, 0])
+    dp = 1e3
+    rate_short = dynamics.derivatives(MODEL, short, short[dynamics.P] + dp)[6]
+    rate_long = dynamics.derivatives(MODEL, long, long[dynamics.P] + dp)[6]
+    vol = lambda x: MODEL.v_pea_dead + 2 * MODEL.area_pea * (MODEL.l_fold + x[0])  # noqa: E731
+    assert rate_short / rate_long == pytest.approx(
+        vol(long) / vol(short) * (MODEL.p_atm + short[6]) / (MODEL.p_atm + long[6]), rel=1e-9
+    )
+    assert rate_long < 0.8 * rate_short
+
+
+def test_extension_sucks_pressure_gas_structure_coupling():
+    x = dynamics.equilibrium_state(MODEL, [8e3, 0, 0, 0, 0])
+    x[3] = 0.05  # extending at 5 cm/s with the valve holding
+    assert dynamics.derivatives(MODEL, x, x[dynamics.P])[6] < 0
+
+
+def test_pea_is_slower_than_the_bellows():
+    """63 % rise time of z after a pea step vs of x after a bellows step: the
+    PEA's volume and structural compliance make it the slow channel, although
+    its line resistance is ~48x lower than a bellows line's."""
+    x0 = dynamics.equilibrium_state(MODEL, [6e3, 0, 6e3, 0, 0])
+
+    def rise(channel, coord):
+        p = np.array([6e3, 0, 6e3, 0, 0])
+        p[channel] += 4e3
+        target = dynamics.tip_position(MODEL, dynamics.equilibrium_state(MODEL, p))[coord]
+        start = dynamics.tip_position(MODEL, x0)[coord]
+        x, t = x0.copy(), 0.0
+        while (dynamics.tip_position(MODEL, x)[coord] - start) / (target - start) < 0.632:
+            x = dynamics.step(MODEL, x, p, 0.005)
+            t += 0.005
+        return t
+
+    assert rise(0, 2) > 1.3 * rise(2, 0)
+    assert rise(0, 2) > 1.0
+
+
+def test_zero_gravity_bends_more_and_rests_shorter():
+    orbit = derive_model(ArmParams(gravity_m_s2=0.0))
+    p = np.array([10e3, 0, 10e3, 0, 0])
+    lab_tip = statics.tip_from_pressures(MODEL, p)
+    orbit_tip = statics.tip_from_pressures(orbit, p)
+    assert orbit_tip[0] > lab_tip[0] + 1e-3  # no restoring gravity moment
+    assert statics.tip_from_pressures(orbit, np.zeros(5))[2] <= 0.574
+
+
+def test_hysteresis_makes_a_loop_and_is_off_by_default():
+    def at_10_kpa_from(model, via):
+        x = dynamics.equilibrium_state(model, [10e3, 0, 0, 0, 0])
+        for p in (via, 10e3):
+            x = settle(model, [p, 0, 0, 0, 0], seconds=15, x0=x)
+        return x[0]
+
+    def cycle(model):
+        return at_10_kpa_from(model, 6e3), at_10_kpa_from(model, 14e3)
+
+    hyst = derive_model(ArmParams(hysteresis_pressure_pa=600.0))
+    from_below, from_above = cycle(hyst)
+    assert from_above - from_below > 5e-3  # 2 x 600 Pa / ~60 kPa/m ~ 2 cm
+    b, a = cycle(MODEL)
+    assert abs(a - b) < 1e-6
+
+
+def test_batch_and_single_arm_use_the_same_function():
+    rng = np.random.default_rng(0)
+    for hyst in (0.0, 300.0):
+        m = derive_model(ArmParams(hysteresis_pressure_pa=hyst))
+        x = dynamics.equilibrium_state(m, rng.uniform(0, 20e3, (6, 5))) + rng.normal(
+            0, 1e-3, (6, 14)
+        )
+        u = rng.uniform(0, 20e3, (6, 5))
+        batch = dynamics.step(m, x, u, 0.025)
+        single = np.array([dynamics.step(m, x[i], u[i], 0.025) for i in range(6)])
+        np.testing.assert_allclose(batch, single, rtol=0, atol=1e-12)
+
+
+def test_rk4_step_converges_to_the_continuous_solution():
+    def run(h):
+        x = dynamics.equilibrium_state(MODEL, [5e3, 0, 0, 0, 0])
+        for i in range(int(4.0 / h)):
+            u = [12e3, 15e3, 14e3, 0, 0] if i * h < 2 else [6e3, 5e3, 2e3, 0, 0]
+            x = dynamics.step(MODEL, x, np.array(u, dtype=float), h)
+        return dynamics.tip_position(MODEL, x)
+
+    ref = run(0.001)
+    assert np.abs(run(0.025) - ref).max() < 5e-5  # 0.05 mm at the default step
+
+
+def test_invalid_parameters_are_refused_by_name():
+    with pytest.raises(ValueError, match="arm.full_length_m"):
+        derive_model(dc.replace(ArmParams(), full_length_m=0.2))
+    with pytest.raises(ValueError, match="arm.pba_length_m"):
+        derive_model(dc.replace(ArmParams(), pba_length_m=0.05))
+    with pytest.raises(ValueError, match="arm.rest_length_m"):
+        derive_model(dc.replace(ArmParams(), rest_length_m=float("nan")))

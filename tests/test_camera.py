@@ -1,0 +1,92 @@
+"""The kinematic camera: 5 Hz, latency, noise, quantisation, dropouts."""
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
+
+from softarm_drake.sensors.camera import KinematicCamera
+from softarm_drake.sensors.camera_model import CameraParams, capture
+
+TIP = np.array([0.1, 0.05, 0.7])
+
+
+def camera_sim(params, seed=0):
+    builder = DiagramBuilder()
+    src = builder.AddSystem(ConstantVectorSource(TIP))
+    cam = builder.AddNamedSystem("camera", KinematicCamera(params=params, seed=seed))
+    builder.Connect(src.get_output_port(), cam.GetInputPort("tip_position"))
+    diagram = builder.Build()
+    sim = Simulator(diagram)
+    sim.Initialize()
+    return sim, cam
+
+
+def read(sim, cam):
+    ctx = cam.GetMyContextFromRoot(sim.get_context())
+    return (
+        cam.GetOutputPort("position").Eval(ctx).copy(),
+        cam.GetOutputPort("valid").Eval(ctx)[0],
+        cam.GetOutputPort("timestamp").Eval(ctx)[0],
+    )
+
+
+def test_frames_at_5_hz_shown_after_the_latency():
+    sim, cam = camera_sim(CameraParams(noise_std_m=0.0))
+    _, valid, _ = read(sim, cam)
+    assert valid == 0  # nothing before the first frame has arrived
+    sim.AdvanceTo(0.04)
+    assert read(sim, cam)[1] == 0  # captured at 0, not visible until 0.05
+    sim.AdvanceTo(0.06)
+    pos, valid, stamp = read(sim, cam)
+    assert valid == 1 and stamp == 0.0
+    np.testing.assert_allclose(pos, TIP, atol=0.5e-4)
+    sim.AdvanceTo(0.2 + 0.049)
+    assert read(sim, cam)[2] == 0.0
+    sim.AdvanceTo(0.2 + 0.051)
+    assert read(sim, cam)[2] == pytest.approx(0.2)
+    assert cam.frame_count(cam.GetMyContextFromRoot(sim.get_context())) == 2
+
+
+def test_noise_has_the_configured_sigma_and_is_reproducible():
+    params = CameraParams(noise_std_m=0.0005, resolution_m=0.0)
+    frames = np.array([capture(params, TIP, k, 7, 0.0)[0] for k in range(4000)])
+    assert np.std(frames - TIP, axis=0) == pytest.approx([0.0005] * 3, rel=0.06)
+    again = capture(params, TIP, 123, 7, 0.0)[0]
+    np.testing.assert_array_equal(again, frames[123])
+    assert not np.array_equal(capture(params, TIP, 123, 8, 0.0)[0], frames[123])
+
+
+def test_quantisation():
+    meas, _ = capture(CameraParams(noise_std_m=0.0, resolution_m=0.001), TIP + 0.00026, 0, 0, 0.0)
+    np.testing.assert_allclose(meas, np.round((TIP + 0.00026) * 1000) / 1000)
+
+
+def test_lost_frames_are_flagged_never_faked():
+    params = CameraParams(dropout_windows_s=[[0.3, 0.5]])
+    sim, cam = camera_sim(params)
+    sim.AdvanceTo(0.46)  # frame of 0.4 is in the window
+    pos, valid, stamp = read(sim, cam)
+    assert valid == 0 and np.all(np.isnan(pos)) and stamp == pytest.approx(0.4)
+    sim.AdvanceTo(0.66)
+    assert read(sim, cam)[1] == 1
+    lossy = CameraParams(dropout_probability=0.3)
+    valid = np.array([capture(lossy, TIP, k, 1, 0.0)[1] for k in range(3000)])
+    assert np.mean(~valid) == pytest.approx(0.3, abs=0.03)
+
+
+def test_reinitialising_clears_frames_but_keeps_the_noise_stream_moving():
+    sim, cam = camera_sim(CameraParams())
+    sim.AdvanceTo(1.0)
+    ctx = cam.GetMyContextFromRoot(sim.get_context())
+    count = cam.frame_count(ctx)
+    sim.get_mutable_context().SetTime(0.0)
+    sim.Initialize()
+    assert read(sim, cam)[1] == 0
+    assert cam.frame_count(ctx) == count
+
+
+def test_latency_must_be_shorter_than_a_period():
+    with pytest.raises(ValueError, match="camera.latency_s"):
+        KinematicCamera(params=CameraParams(latency_s=0.3))

@@ -1,0 +1,216 @@
+"""The command line: outputs, bad input (exit 2, nothing written), faults."""
+
+import csv
+import json
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from .conftest import DIAGRAMS, run_module
+
+
+def test_package_lists_its_commands():
+    proc = run_module("softarm_drake")
+    assert proc.returncode == 0
+    assert "simulate" in proc.stdout
+
+
+def test_simulate_help_has_examples():
+    proc = run_module("softarm_drake.simulate", "--help")
+    assert proc.returncode == 0
+    assert (
+        "examples:" in proc.stdout and "--record" in proc.stdout and "--meshcat-host" in proc.stdout
+    )
+
+
+def test_short_run_writes_every_output(tmp_path):
+    out = tmp_path / "run"
+    proc = run_module(
+        "softarm_drake.simulate", "--trials", "2", "--duration", "8", "--out", out, "--quiet"
+    )
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    for key in (
+        "scenario",
+        "start_m",
+        "target_m",
+        "control_period_s",
+        "trial_duration_s",
+        "ilc_law",
+        "pressure_limit_pa",
+        "trials",
+        "trajectory_file",
+    ):
+        assert key in summary
+    assert summary["ilc_law"] == "norm_optimal" and len(summary["trials"]) == 2
+    t1 = summary["trials"][0]
+    for key in (
+        "trial",
+        "rmse_m",
+        "reach_time_s",
+        "settle_time_s",
+        "final_error_m",
+        "max_pressure_pa",
+        "vented",
+    ):
+        assert key in t1
+    assert len(t1["rmse_m"]) == 3 and len(t1["max_pressure_pa"]) == 5
+    for name in ("trials.png", "rmse.png", "diagram.dot", summary["trajectory_file"]):
+        assert (out / name).stat().st_size > 0
+    if shutil.which("dot"):
+        assert (out / "diagram.svg").read_text().lstrip().startswith("<?xml")
+    with (out / summary["trajectory_file"]).open() as f:
+        rows = list(csv.DictReader(f))
+    assert {r["trial"] for r in rows} == {"1", "2"}
+    assert "true_x_m" in rows[0] and "measured_x_m" in rows[0] and "chamber_b4_pa" in rows[0]
+
+
+def bad_scenario(tmp_path, text):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--target", "0.3", "0.3", "0.7"], "outside the reachable workspace"),
+        (["--target", "0.0", "0.0", "0.5"], "z in [0.574, 0.990] m"),
+        (["--trials", "0"], "--trials must be >= 1"),
+        (["--target", "nan", "0", "0.6"], "--target must be finite"),
+        (["--duration", "-3"], "--duration"),
+        (["--scenario", "no/such/file.yaml"], "scenario file not found"),
+    ],
+)
+def test_bad_input_exits_2_and_writes_nothing(tmp_path, args, message):
+    out = tmp_path / "out"
+    proc = run_module("softarm_drake.simulate", *args, "--out", out, "--quiet")
+    assert proc.returncode == 2
+    assert message in proc.stderr
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        (
+            "controller:\n  kpp: [1, 2, 3]\n",
+            "unknown scenario key 'controller.kpp'; did you mean 'kp'?",
+        ),
+        ("arm:\n  rest_length: 0.3\n", "unknown scenario key 'arm.rest_length'"),
+        ("task:\n  target_m: [0.1, .nan, 0.7]\n", "task.target_m must be 3 finite numbers"),
+        ("controller:\n  pressure_limit_pa: [25000, -1, 1, 1, 1]\n", "pressure_limit_pa"),
+        ("task: [1, 2\n", "not valid YAML"),
+        ("arm:\n  gravity_m_s2: heavy\n", "bad.yaml"),
+    ],
+)
+def test_bad_scenario_files_exit_2_naming_the_key(tmp_path, text, message):
+    path = bad_scenario(tmp_path, text)
+    out = tmp_path / "out"
+    proc = run_module("softarm_drake.simulate", "--scenario", path, "--out", out, "--quiet")
+    assert proc.returncode == 2, proc.stderr
+    assert message in proc.stderr
+    assert not out.exists()
+
+
+def test_camera_dropout_vents_and_the_summary_says_so(tmp_path):
+    out = tmp_path / "fault"
+    proc = run_module(
+        "softarm_drake.simulate",
+        "--scenario",
+        DIAGRAMS / "camera_dropout.yaml",
+        "--out",
+        out,
+        "--quiet",
+    )
+    assert proc.returncode == 3
+    assert "vented all channels" in proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    trial = summary["trials"][0]
+    assert summary["any_vented"] and trial["vented"]
+    assert "no valid tip measurement" in trial["vent_reason"]
+    with (out / "trajectory.csv").open() as f:
+        rows = [r for r in csv.DictReader(f) if float(r["t_s"]) >= 12.1]
+    cmd = np.array(
+        [[float(r[f"command_{c}_pa"]) for c in ("pea", "b1", "b2", "b3", "b4")] for r in rows]
+    )
+    assert np.all(cmd == 0)  # every channel vented after the 8 s + 1 s timeout
+
+
+@pytest.mark.parametrize("scenario", sorted(p.name for p in DIAGRAMS.glob("*.yaml")))
+def test_every_scenario_file_runs(tmp_path, scenario):
+    out = tmp_path / "smoke"
+    proc = run_module(
+        "softarm_drake.simulate",
+        "--scenario",
+        DIAGRAMS / scenario,
+        "--trials",
+        "1",
+        "--duration",
+        "4",
+        "--out",
+        out,
+        "--quiet",
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads((out / "summary.json").read_text())["trials"][0]["trial"] == 1
+
+
+@pytest.mark.browser
+@pytest.mark.skipif(
+    shutil.which("chromium") is None, reason="Chromium not installed (apt-get install chromium)"
+)
+def test_meshcat_recording_renders_in_headless_chromium(tmp_path):
+    from PIL import Image
+
+    html = tmp_path / "run.html"
+    proc = run_module(
+        "softarm_drake.simulate",
+        "--trials",
+        "2",
+        "--duration",
+        "6",
+        "--record",
+        html,
+        "--out",
+        tmp_path / "o",
+        "--quiet",
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert html.stat().st_size > 10_000
+    shot = tmp_path / "shot.png"
+    subprocess.run(
+        [
+            "chromium",
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            f"--user-data-dir={tmp_path / 'profile'}",
+            "--window-size=900,700",
+            "--virtual-time-budget=8000",
+            f"--screenshot={shot}",
+            html.as_uri(),
+        ],
+        capture_output=True,
+        timeout=180,
+        check=True,
+    )
+    img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    yellow = (r > 180) & (g > 150) & (b < 90)  # the tip ball
+    green = (g > r + 40) & (g > b + 40)  # the target
+    assert img.std() > 10 and yellow.sum() > 20 and green.sum() > 20
+
+
+def test_meshcat_listens_on_localhost_by_default():
+    from softarm_drake.viz.meshcat_viz import make_meshcat
+
+    meshcat = make_meshcat()
+    assert meshcat.web_url().startswith("http://localhost:")

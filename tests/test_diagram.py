@@ -1,0 +1,123 @@
+"""The Diagram: named systems and ports, the station interface, one source of
+truth (Drake == batch), and learning memory as Drake state."""
+
+import dataclasses as dc
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from softarm_drake.arm.params import derive_model
+from softarm_drake.config.scenario import Scenario
+from softarm_drake.simulation.batch import StationModel, run_trials
+from softarm_drake.simulation.diagram import build_diagram
+from softarm_drake.simulation.timeline import make_timeline
+from softarm_drake.simulation.trials import run_control_test
+from softarm_drake.stations.station import STATION_INPUTS, STATION_OUTPUTS
+from softarm_drake.valves.proportional import pressure_resolution
+
+
+def short_scenario(trials=3, duration=12.0, **sim):
+    s = Scenario()
+    return dc.replace(
+        s,
+        task=dc.replace(s.task, trials=trials, trial_duration_s=duration),
+        simulation=dc.replace(s.simulation, **sim),
+    )
+
+
+def test_every_system_and_port_is_named():
+    ad = build_diagram(Scenario())
+    names = {s.get_name() for s in ad.diagram.GetSystems()}
+    assert {"station", "controller", "target"} <= names
+    station_names = {s.get_name() for s in ad.station.GetSystems()}
+    assert {"arm", "valves", "camera", "scene_graph", "arm_geometry"} <= station_names
+    for system in list(ad.diagram.GetSystems()) + list(ad.station.GetSystems()):
+        assert system.get_name() and not system.get_name().startswith("drake/")
+        for i in range(system.num_input_ports()):
+            assert not system.get_input_port(i).get_name().startswith("u")
+        for i in range(system.num_output_ports()):
+            assert not system.get_output_port(i).get_name().startswith("y")
+
+
+def test_station_exports_exactly_the_interface():
+    ad = build_diagram(Scenario())
+    st = ad.station
+    inputs = {
+        st.get_input_port(i).get_name(): st.get_input_port(i).size()
+        for i in range(st.num_input_ports())
+    }
+    outputs = {
+        st.get_output_port(i).get_name(): st.get_output_port(i).size()
+        for i in range(st.num_output_ports())
+    }
+    assert inputs == STATION_INPUTS
+    assert outputs == STATION_OUTPUTS
+
+
+def test_drake_diagram_and_batch_simulator_agree():
+    """SPEC §7: same task through both; tolerance stated as 0.5 mm, achieved
+    to rounding because both run the same functions on the same timeline."""
+    sc = short_scenario(trials=3, duration=12.0)
+    result = run_control_test(build_diagram(sc), sc)
+    c = dc.replace(sc.controller, output_resolution_pa=pressure_resolution(sc.valves))
+    tl = make_timeline(0.025, sc.camera, c.period_s, c.offset_s, sc.simulation.log_period_s)
+    sm = StationModel(derive_model(sc.arm), sc.valves, sc.camera, c, tl, seed=sc.simulation.seed)
+    batch = run_trials(sm, sc.task.start_m, sc.task.target_m, 3, 12.0, keep_trials=(1, 2, 3))
+    for k in (1, 2, 3):
+        diff = np.abs(batch.logs[k].tip[0] - result.trials[k - 1].true_tip)
+        assert diff.max() < 0.5e-3
+        assert diff.max() < 1e-9  # in practice identical
+    np.testing.assert_allclose(batch.memory[0], result.trials[-1].memory, atol=1e-6)
+
+
+def test_learning_memory_is_drake_state_and_survives_trials():
+    sc = short_scenario(trials=2, duration=8.0)
+    ad = build_diagram(sc)
+    sim = Simulator(ad.diagram)
+    result = run_control_test(ad, sc, simulator=sim)
+    ctx = ad.controller.GetMyContextFromRoot(sim.get_context())
+    assert ad.controller.learned_trials(ctx) == 2
+    assert np.abs(ad.controller.memory(ctx)).max() > 1e3
+    fresh = ad.diagram.CreateDefaultContext()
+    fresh_ctrl = ad.controller.GetMyContextFromRoot(fresh)
+    assert ad.controller.learned_trials(fresh_ctrl) == 0
+    assert np.all(ad.controller.memory(fresh_ctrl) == 0)
+    # trial 1 ran with an empty memory (PID alone): its outputs are all feedback
+    assert result.trials[0].records.shape == (ad.controller.steps_per_trial, 6)
+
+
+def test_continuous_plant_agrees_with_the_discrete_one():
+    """Open loop (a command profile into the station): the fixed-step RK4
+    plant equals the error-controlled continuous one delayed by half a tick
+    (the valves sample the command at the half-ticks), to 0.1 mm."""
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
+
+    from softarm_drake.stations.station import MakeSimStation, station_logs
+
+    times = [0.0, 2.0, 2.0 + 1e-9, 6.0]
+    hold = [[9e3, 14e3, 12e3, 0, 0], [6e3, 5e3, 2e3, 0, 0]]
+    cmd = np.array([hold[0], hold[0], hold[1], hold[1]])
+    logs = []
+    for h, log_period in ((0.025, 0.05), (0.0, 0.005)):
+        sc = short_scenario(time_step_s=h, accuracy=1e-7, log_period_s=log_period)
+        builder = DiagramBuilder()
+        station = builder.AddSystem(MakeSimStation(sc)[0])
+        src = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(times, cmd.T)))
+        builder.Connect(src.get_output_port(), station.GetInputPort("pressure_command"))
+        sim = Simulator(builder.Build())
+        sim.AdvanceTo(6.0)
+        logs.append(station_logs(station, sim.get_context())["true_tip_log"])
+    (t_d, x_d), (t_c, x_c) = logs
+    shifted = np.stack([np.interp(t_d - 0.0125, t_c, x_c[:, i]) for i in range(3)], axis=1)
+    assert np.abs(x_d - shifted).max() < 0.1e-3
+    assert np.abs(x_d[-1] - x_c[-1]).max() < 0.1e-3
+
+
+@pytest.mark.parametrize("bad", [0.03, 0.07])
+def test_events_must_sit_on_the_plant_grid(bad):
+    sc = Scenario()
+    with pytest.raises(ValueError, match="not a multiple"):
+        make_timeline(0.025, sc.camera, 0.2, bad, 0.05)
