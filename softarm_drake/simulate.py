@@ -169,8 +169,8 @@ def trial_summary(tr) -> dict:
     return {
         "trial": tr.trial,
         "rmse_m": m["rmse_m"],
-        "reach_time_s": m["reach_time_s"],
-        "settle_time_s": m["settle_time_s"],
+        "reach_time_s": np.round(m["reach_time_s"], 6),
+        "settle_time_s": np.round(m["settle_time_s"], 6),
         "final_error_m": m["final_error_m"],
         "max_pressure_pa": np.max(tr.chamber_pressure, axis=0),
         "max_command_pa": np.max(tr.command, axis=0),

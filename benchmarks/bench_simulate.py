@@ -1,0 +1,92 @@
+"""Speed of the arm Diagram (issue 2): real-time factor of the 30-trial
+control test, the whole command's wall time, and per-call costs.
+
+    .venv/bin/python benchmarks/bench_simulate.py [--out out/benchmarks]
+
+Writes ``simulate.json`` and prints a table. Not a test: figures depend on
+the machine (README reports those of the 2-core CI machine).
+"""
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+import timeit
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from softarm_drake.arm import dynamics  # noqa: E402
+from softarm_drake.arm.params import ArmParams, derive_model  # noqa: E402
+from softarm_drake.config.scenario import load_scenario  # noqa: E402
+from softarm_drake.simulation.diagram import build_diagram  # noqa: E402
+from softarm_drake.simulation.trials import run_control_test  # noqa: E402
+
+
+def per_call_us(fn, number=2000):
+    return min(timeit.repeat(fn, number=number, repeat=3)) / number * 1e6
+
+
+def main():
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument("--out", type=Path, default=REPO / "out" / "benchmarks")
+    args = p.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+
+    scenario = load_scenario(REPO / "diagrams" / "paper_control_test.yaml")
+    t0 = time.perf_counter()
+    ad = build_diagram(scenario)
+    build_s = time.perf_counter() - t0
+    result = run_control_test(ad, scenario)
+    rtf = result.simulated_time_s / result.wall_time_s
+
+    t0 = time.perf_counter()
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "softarm_drake.simulate",
+            "--quiet",
+            "--out",
+            str(args.out / "simulate_run"),
+        ],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+    )
+    command_s = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise SystemExit(proc.stderr)
+
+    m = derive_model(ArmParams())
+    x = dynamics.equilibrium_state(m, np.array([7e3, 15e3, 14e3, 0, 0]))
+    u = x[dynamics.P] + 500
+    xb = np.repeat(x[None], 10_000, axis=0)
+    ub = np.repeat(u[None], 10_000, axis=0)
+    figures = {
+        "control_test_trials": scenario.task.trials,
+        "simulated_s": result.simulated_time_s,
+        "simulation_wall_s": result.wall_time_s,
+        "realtime_factor": rtf,
+        "diagram_build_s": build_s,
+        "command_wall_s": command_s,
+        "derivatives_one_arm_us": per_call_us(lambda: dynamics.derivatives(m, x, u)),
+        "rk4_step_one_arm_us": per_call_us(lambda: dynamics.step(m, x, u, 0.025)),
+        "rk4_step_per_arm_in_batch_of_10000_us": per_call_us(
+            lambda: dynamics.step(m, xb, ub, 0.025), 20
+        )
+        / 10_000,
+    }
+    (args.out / "simulate.json").write_text(json.dumps(figures, indent=2) + "\n")
+    for k, v in figures.items():
+        print(f"{k:45s} {v:10.3f}" if isinstance(v, float) else f"{k:45s} {v:10d}")
+
+
+if __name__ == "__main__":
+    main()
