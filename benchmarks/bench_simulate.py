@@ -32,9 +32,7 @@ def per_call_us(fn, number=2000):
 
 
 def main():
-    p = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", type=Path, default=REPO / "out" / "benchmarks")
     args = p.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -78,9 +76,7 @@ def main():
         "command_wall_s": command_s,
         "derivatives_one_arm_us": per_call_us(lambda: dynamics.derivatives(m, x, u)),
         "rk4_step_one_arm_us": per_call_us(lambda: dynamics.step(m, x, u, 0.025)),
-        "rk4_step_per_arm_in_batch_of_10000_us": per_call_us(
-            lambda: dynamics.step(m, xb, ub, 0.025), 20
-        )
+        "rk4_step_per_arm_in_batch_of_10000_us": per_call_us(lambda: dynamics.step(m, xb, ub, 0.025), 20)
         / 10_000,
     }
     (args.out / "simulate.json").write_text(json.dumps(figures, indent=2) + "\n")

@@ -4,6 +4,10 @@ import sys
 
 COMMANDS = (
     ("simulate", "run the arm Diagram on a scenario (default: the paper's 30-trial control test)"),
+    (
+        "plan",
+        "obstacle-avoiding tip paths: the paper's A*, optimal A*, OMPL; 'plan compare' benchmarks them",
+    ),
 )
 
 

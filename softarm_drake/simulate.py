@@ -111,9 +111,7 @@ def apply_overrides(scenario: Scenario, args) -> Scenario:
         task = dc.replace(task, target_m=list(args.target))
     if args.duration is not None:
         if not (math.isfinite(args.duration) and args.duration > 0):
-            raise InputError(
-                f"--duration must be a positive number of seconds, got {args.duration}"
-            )
+            raise InputError(f"--duration must be a positive number of seconds, got {args.duration}")
         task = dc.replace(task, trial_duration_s=args.duration)
     sim = scenario.simulation
     if args.seed is not None:
@@ -260,13 +258,9 @@ def main(argv=None) -> int:
     with atomic_output_dir(args.out) as out:
         graph = write_diagram_graph(ad.diagram, out)
         write_trajectory_csv(out / "trajectory.csv", [first] if last is first else [first, last])
-        plots.plot_trials(
-            out / "trials.png", first, last, scenario.task.target_m, scenario.task.tolerance_m
-        )
+        plots.plot_trials(out / "trials.png", first, last, scenario.task.target_m, scenario.task.tolerance_m)
         plots.plot_rmse(out / "rmse.png", [t.metrics["rmse_m"] for t in trials])
-        plots.plot_pressures(
-            out / "pressures.png", first, last, scenario.controller.pressure_limit_pa
-        )
+        plots.plot_pressures(out / "pressures.png", first, last, scenario.controller.pressure_limit_pa)
         record = None
         if args.record is not None:
             from softarm_drake.viz.meshcat_viz import record_html
@@ -325,6 +319,8 @@ def main(argv=None) -> int:
         f"simulated {perf['simulated_time_s']:.0f} s in {perf['simulation_wall_time_s']:.1f} s "
         f"({perf['realtime_factor']:.0f}x real time)"
     )
+    if meshcat is not None and sys.stdin.isatty():
+        input(f"Meshcat is still serving {meshcat.web_url()}; press Enter to exit. ")
     if summary["any_vented"]:
         bad = [t for t in trials if t.vented]
         print(

@@ -146,9 +146,7 @@ def test_batch_and_single_arm_use_the_same_function():
     rng = np.random.default_rng(0)
     for hyst in (0.0, 300.0):
         m = derive_model(ArmParams(hysteresis_pressure_pa=hyst))
-        x = dynamics.equilibrium_state(m, rng.uniform(0, 20e3, (6, 5))) + rng.normal(
-            0, 1e-3, (6, 14)
-        )
+        x = dynamics.equilibrium_state(m, rng.uniform(0, 20e3, (6, 5))) + rng.normal(0, 1e-3, (6, 14))
         u = rng.uniform(0, 20e3, (6, 5))
         batch = dynamics.step(m, x, u, 0.025)
         single = np.array([dynamics.step(m, x[i], u[i], 0.025) for i in range(6)])

@@ -20,16 +20,12 @@ def test_package_lists_its_commands():
 def test_simulate_help_has_examples():
     proc = run_module("softarm_drake.simulate", "--help")
     assert proc.returncode == 0
-    assert (
-        "examples:" in proc.stdout and "--record" in proc.stdout and "--meshcat-host" in proc.stdout
-    )
+    assert "examples:" in proc.stdout and "--record" in proc.stdout and "--meshcat-host" in proc.stdout
 
 
 def test_short_run_writes_every_output(tmp_path):
     out = tmp_path / "run"
-    proc = run_module(
-        "softarm_drake.simulate", "--trials", "2", "--duration", "8", "--out", out, "--quiet"
-    )
+    proc = run_module("softarm_drake.simulate", "--trials", "2", "--duration", "8", "--out", out, "--quiet")
     assert proc.returncode == 0, proc.stderr
     summary = json.loads((out / "summary.json").read_text())
     for key in (
@@ -133,9 +129,7 @@ def test_camera_dropout_vents_and_the_summary_says_so(tmp_path):
     assert "no valid tip measurement" in trial["vent_reason"]
     with (out / "trajectory.csv").open() as f:
         rows = [r for r in csv.DictReader(f) if float(r["t_s"]) >= 12.1]
-    cmd = np.array(
-        [[float(r[f"command_{c}_pa"]) for c in ("pea", "b1", "b2", "b3", "b4")] for r in rows]
-    )
+    cmd = np.array([[float(r[f"command_{c}_pa"]) for c in ("pea", "b1", "b2", "b3", "b4")] for r in rows])
     assert np.all(cmd == 0)  # every channel vented after the 8 s + 1 s timeout
 
 

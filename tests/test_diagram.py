@@ -44,12 +44,10 @@ def test_station_exports_exactly_the_interface():
     ad = build_diagram(Scenario())
     st = ad.station
     inputs = {
-        st.get_input_port(i).get_name(): st.get_input_port(i).size()
-        for i in range(st.num_input_ports())
+        st.get_input_port(i).get_name(): st.get_input_port(i).size() for i in range(st.num_input_ports())
     }
     outputs = {
-        st.get_output_port(i).get_name(): st.get_output_port(i).size()
-        for i in range(st.num_output_ports())
+        st.get_output_port(i).get_name(): st.get_output_port(i).size() for i in range(st.num_output_ports())
     }
     assert inputs == STATION_INPUTS
     assert outputs == STATION_OUTPUTS

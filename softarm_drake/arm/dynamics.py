@@ -18,11 +18,10 @@ State layout (``NX = 14``), leading dimensions are batch::
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from softarm_drake.arm import kinematics, statics
+from softarm_drake.arm.elastic import bending_load_coefficient, elongation_load
 from softarm_drake.arm.params import N_CHANNELS, ArmModel
 
 NQ = 3
@@ -53,25 +52,25 @@ def derivatives(m: ArmModel, x: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Time derivative of the state ``x`` (..., 14) for valve outputs ``u`` (..., 5).
 
     One function for one arm and for a batch: the per-component arithmetic
-    runs on Python floats (``math``) for a single arm, where numpy's per-call
-    overhead would dominate, and on arrays (``numpy``) for a batch.
+    runs on Python floats for a single arm, where numpy's per-call overhead
+    would dominate, and on arrays for a batch. The elastic laws come from
+    :mod:`softarm_drake.arm.elastic` (shared with statics and the planner).
     """
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
     single = x.ndim == 1
     if single:
         comp = x.tolist()
-        tanh, sin, sqrt, fmax = math.tanh, math.sin, math.sqrt, max
+        fmax = max
     else:
         comp = np.moveaxis(x, -1, 0)
-        tanh, sin, sqrt, fmax = np.tanh, np.sin, np.sqrt, np.maximum
+        fmax = np.maximum
     e, bx, by, ve, vbx, vby, p0, p1, p2, p3, p4 = comp[:11]
 
     l = m.l_fold + e
     th2 = bx * bx + by * by
-    theta = fmax(sqrt(th2), 1e-12)
-    c_b = m.k_b1 + m.k_b3 * th2 + m.gb_per_length * l * (sin(theta) / theta)
-    f_e = m.p_pre * tanh(e / m.eps) + e * (m.k_e1 + m.k_e3 * e * e)
+    c_b = bending_load_coefficient(th2, l, m.k_b1, m.k_b3, m.gb_per_length)
+    f_e = elongation_load(e, m.p_pre, m.eps, m.k_e1, m.k_e3)
     force_e = p0 + m.g_load_e - f_e - m.c_e * ve
     force_x = (p2 - p4) - c_b * bx - m.c_b * vbx
     force_y = (p1 - p3) - c_b * by - m.c_b * vby

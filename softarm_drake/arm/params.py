@@ -295,8 +295,7 @@ def validate_arm_params(p: ArmParams) -> None:
             raise ValueError(f"arm.{name} must be in [0, 1), got {getattr(p, name)!r}")
     if p.full_length_m <= p.rest_length_m:
         raise ValueError(
-            f"arm.full_length_m ({p.full_length_m}) must exceed arm.rest_length_m "
-            f"({p.rest_length_m})"
+            f"arm.full_length_m ({p.full_length_m}) must exceed arm.rest_length_m ({p.rest_length_m})"
         )
     if p.full_bend_offset_m >= p.full_length_m:
         raise ValueError("arm.full_bend_offset_m must be smaller than arm.full_length_m")
@@ -398,9 +397,7 @@ def derive_model(p: ArmParams) -> ArmModel:
         resistance=resistance,
         hyst_e=p.hysteresis_pressure_pa,
         hyst_b=p.hysteresis_pressure_pa * p.hysteresis_bending_ratio,
-        hyst_zmax=np.array(
-            [p.hysteresis_elongation_m, p.hysteresis_bending_rad, p.hysteresis_bending_rad]
-        ),
+        hyst_zmax=np.array([p.hysteresis_elongation_m, p.hysteresis_bending_rad, p.hysteresis_bending_rad]),
         g_load_e=w_e * p.gravity_m_s2,
         gb_per_length=w_b * p.gravity_m_s2 / p.full_length_m,
         bellows_area_arm=p.bellows_effective_area_m2 * p.bellows_moment_arm_m,

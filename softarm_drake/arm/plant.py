@@ -93,9 +93,7 @@ class PneumaticArmPlant(LeafSystem):
     def _update(self, context, discrete_state):
         x = context.get_discrete_state(self._xd).get_value()
         u = self._input.Eval(context)
-        discrete_state.get_mutable_vector(self._xd).SetFromVector(
-            dynamics.step(self._model, x, u, self._h)
-        )
+        discrete_state.get_mutable_vector(self._xd).SetFromVector(dynamics.step(self._model, x, u, self._h))
 
     def DoCalcTimeDerivatives(self, context, derivatives):
         x = context.get_continuous_state_vector().CopyToVector()

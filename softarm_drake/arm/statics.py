@@ -14,6 +14,7 @@ import dataclasses as dc
 import numpy as np
 
 from softarm_drake.arm import kinematics
+from softarm_drake.arm.elastic import bending_load_coefficient, elongation_load
 from softarm_drake.arm.params import N_CHANNELS, ArmModel
 
 #: Tolerance on "needs negative pressure": the fold stop leaves the rest pose
@@ -23,15 +24,15 @@ NEGATIVE_PRESSURE_TOLERANCE_PA = 5.0
 
 def elastic_elongation(m: ArmModel, e):
     """Elastic restoring pressure F_e(e) of one PEA (Pa)."""
-    return m.p_pre * np.tanh(e / m.eps) + e * (m.k_e1 + m.k_e3 * e * e)
+    return elongation_load(np.asarray(e, dtype=float), m.p_pre, m.eps, m.k_e1, m.k_e3)
 
 
 def bending_coefficient(m: ArmModel, beta, l):
     """Scalar c with (F_b + G_b)(beta) = c * beta (isotropic bending)."""
     beta = np.asarray(beta, dtype=float)
     th2 = beta[..., 0] ** 2 + beta[..., 1] ** 2
-    theta = np.sqrt(th2)
-    return m.k_b1 + m.k_b3 * th2 + m.w_b * m.g * (l / m.l_full) * np.sinc(theta / np.pi)
+    l = np.broadcast_to(np.asarray(l, dtype=float), th2.shape)
+    return bending_load_coefficient(th2, l, m.k_b1, m.k_b3, m.gb_per_length)
 
 
 def actuation_for_config(m: ArmModel, l, beta):
@@ -107,9 +108,7 @@ def reachability(m: ArmModel, tip, max_pressure_pa: float | None = None) -> Reac
     needs_vacuum = a[..., 0] < -NEGATIVE_PRESSURE_TOLERANCE_PA
     over = np.max(pressures, axis=-1) > max_pressure_pa * (1 + 1e-9)
     ok = ~no_solution & ~needs_vacuum & ~over
-    return Reachability(
-        ok, pressures, needs_vacuum & ~no_solution, over & ~no_solution, no_solution
-    )
+    return Reachability(ok, pressures, needs_vacuum & ~no_solution, over & ~no_solution, no_solution)
 
 
 def _bisect(fun, lo, hi, target, iterations=80):
@@ -133,7 +132,7 @@ def equilibrium_from_pressures(m: ArmModel, pressures):
     mag = np.hypot(a[..., 1], a[..., 2])
 
     def moment(theta):
-        return (m.k_b1 + m.k_b3 * theta**2) * theta + m.w_b * m.g * (l / m.l_full) * np.sin(theta)
+        return bending_load_coefficient(theta**2, l, m.k_b1, m.k_b3, m.gb_per_length) * theta
 
     theta = _bisect(moment, 0.0, np.pi, mag)
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -8,15 +8,11 @@ key (``yaml_load_typed`` alone names neither); values are then range-checked
 """
 
 import dataclasses as dc
-import difflib
 import math
-import typing
 from pathlib import Path
 
-import yaml
-from pydrake.common.yaml import yaml_load_typed
-
 from softarm_drake.arm.params import ArmParams, validate_arm_params
+from softarm_drake.config.yaml_check import load_typed, read_yaml_mapping
 from softarm_drake.controllers.pid_ilc_law import PidIlcParams, validate_pid_ilc_params
 from softarm_drake.errors import InputError
 from softarm_drake.sensors.camera_model import CameraParams, validate_camera_params
@@ -114,39 +110,11 @@ class Scenario:
     """Meshcat."""
 
 
-def _check_keys(data, schema, path: str) -> None:
-    """Raise InputError naming the first key of ``data`` unknown to ``schema``."""
-    if not dc.is_dataclass(schema) or not isinstance(data, dict):
-        return
-    hints = typing.get_type_hints(schema)
-    names = [f.name for f in dc.fields(schema)]
-    for key, value in data.items():
-        where = f"{path}.{key}" if path else str(key)
-        if key not in names:
-            close = difflib.get_close_matches(str(key), names, n=1)
-            hint = f"; did you mean '{close[0]}'?" if close else ""
-            raise InputError(f"unknown scenario key '{where}'{hint} (known: {', '.join(names)})")
-        _check_keys(value, hints[key], where)
-
-
 def load_scenario(path: str | Path) -> Scenario:
     """Load and validate a scenario file; raises :class:`InputError`."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"scenario file not found: {path}")
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise InputError(f"{path}: not valid YAML: {exc}") from exc
-    if raw is None:
-        raw = {}
-    if not isinstance(raw, dict):
-        raise InputError(f"{path}: the top level must be a mapping of scenario keys")
-    _check_keys(raw, Scenario, "")
-    try:
-        scenario = yaml_load_typed(schema=Scenario, filename=str(path))
-    except (RuntimeError, ValueError, TypeError) as exc:
-        raise InputError(f"{path}: {exc}") from exc
+    raw = read_yaml_mapping(path, "scenario")
+    scenario = load_typed(path, Scenario, raw)
     try:
         validate_scenario(scenario)
     except ValueError as exc:
@@ -181,12 +149,9 @@ def validate_scenario(s: Scenario) -> None:
         raise ValueError("simulation.log_period_s must be > 0")
     if not (math.isfinite(sim.realtime_rate) and sim.realtime_rate >= 0):
         raise ValueError("simulation.realtime_rate must be >= 0")
-    if not (
-        math.isfinite(s.visualization.publish_period_s) and s.visualization.publish_period_s > 0
-    ):
+    if not (math.isfinite(s.visualization.publish_period_s) and s.visualization.publish_period_s > 0):
         raise ValueError("visualization.publish_period_s must be > 0")
     if s.controller.measurement_timeout_s < s.camera.period_s:
         raise ValueError(
-            "controller.measurement_timeout_s must be at least one camera period "
-            f"({s.camera.period_s} s)"
+            f"controller.measurement_timeout_s must be at least one camera period ({s.camera.period_s} s)"
         )

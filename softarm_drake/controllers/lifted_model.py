@@ -59,8 +59,7 @@ def linearize_tick(m: ArmModel, vp: ValveParams, h: float, x_eq, p_eq):
     du = np.eye(5) * 1e-2
     zz = np.broadcast_to(z_eq[:, None, :], (batch, 5, NZ))
     b_mat = (
-        _tick(m, vp, h, zz, p_eq[:, None, :] + du[None])
-        - _tick(m, vp, h, zz, p_eq[:, None, :] - du[None])
+        _tick(m, vp, h, zz, p_eq[:, None, :] + du[None]) - _tick(m, vp, h, zz, p_eq[:, None, :] - du[None])
     ) / 2e-2
     b_mat = np.swapaxes(b_mat, 1, 2)
     xs = np.eye(dynamics.NX) * 1e-7

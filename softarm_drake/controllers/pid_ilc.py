@@ -84,9 +84,7 @@ class PidIlcController(LeafSystem):
         self.DeclareVectorOutputPort(
             "pressure_command", 5, self._calc_command, {self.discrete_state_ticket(self._fb)}
         )
-        self.DeclareVectorOutputPort(
-            "status", 2, self._calc_status, {self.discrete_state_ticket(self._fb)}
-        )
+        self.DeclareVectorOutputPort("status", 2, self._calc_status, {self.discrete_state_ticket(self._fb)})
 
     @property
     def params(self) -> law.PidIlcParams:

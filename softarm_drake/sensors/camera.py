@@ -52,15 +52,9 @@ class KinematicCamera(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(params.period_s, params.offset_s, self._capture)
         self.DeclareInitializationDiscreteUpdateEvent(self._clear)
         deps = {self.time_ticket(), self.xd_ticket()}
-        self.DeclareVectorOutputPort(
-            "position", 3, lambda c, o: o.SetFromVector(self._shown(c)[:3]), deps
-        )
-        self.DeclareVectorOutputPort(
-            "valid", 1, lambda c, o: o.SetAtIndex(0, self._shown(c)[3]), deps
-        )
-        self.DeclareVectorOutputPort(
-            "timestamp", 1, lambda c, o: o.SetAtIndex(0, self._shown(c)[4]), deps
-        )
+        self.DeclareVectorOutputPort("position", 3, lambda c, o: o.SetFromVector(self._shown(c)[:3]), deps)
+        self.DeclareVectorOutputPort("valid", 1, lambda c, o: o.SetAtIndex(0, self._shown(c)[3]), deps)
+        self.DeclareVectorOutputPort("timestamp", 1, lambda c, o: o.SetAtIndex(0, self._shown(c)[4]), deps)
 
     @property
     def params(self) -> CameraParams:

@@ -67,9 +67,7 @@ def learning_design(sm: StationModel, start, target, n_steps: int):
     """The norm-optimal design of the tasks (None for other laws)."""
     if sm.controller.ilc.law != "norm_optimal":
         return None
-    return lifted_model.design(
-        sm.arm, sm.valves, sm.controller, sm.timeline.h, start, target, n_steps
-    )
+    return lifted_model.design(sm.arm, sm.valves, sm.controller, sm.timeline.h, start, target, n_steps)
 
 
 def run_trials(
@@ -146,9 +144,7 @@ def run_trials(
                     memory = law.learning_update(c, records, memory, design, target, learned)
                     learned = learned + 1
             if do_cam:
-                meas, valid = capture(
-                    sm.camera, dynamics.tip_position(sm.arm, x), frame, sm.seed, t
-                )
+                meas, valid = capture(sm.camera, dynamics.tip_position(sm.arm, x), frame, sm.seed, t)
                 frame += 1
                 cam_old, cam_new = cam_new, (meas, valid, t)
             if tl.is_log_tick(n):

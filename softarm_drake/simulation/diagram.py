@@ -53,9 +53,7 @@ def connect_controller(builder, station, controller) -> None:
     """Wire a controller to a station through their named ports."""
     for name in MEASUREMENT_PORTS:
         builder.Connect(station.GetOutputPort(name), controller.GetInputPort(name))
-    builder.Connect(
-        controller.GetOutputPort("pressure_command"), station.GetInputPort("pressure_command")
-    )
+    builder.Connect(controller.GetOutputPort("pressure_command"), station.GetInputPort("pressure_command"))
 
 
 def build_diagram(scenario: Scenario, *, meshcat=None, scene_setup=None) -> ArmDiagram:

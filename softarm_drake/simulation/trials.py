@@ -106,9 +106,7 @@ def run_control_test(
         _, status = _log(ad.loggers["status_log"], context)
         met = {
             k: v[0]
-            for k, v in trial_metrics(
-                t, tip[None], np.array([task.target_m]), task.tolerance_m
-            ).items()
+            for k, v in trial_metrics(t, tip[None], np.array([task.target_m]), task.tolerance_m).items()
         }
         fb = ad.controller.feedback_state(ctrl_ctx)
         res = TrialResult(

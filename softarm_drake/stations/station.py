@@ -73,9 +73,7 @@ def MakeSimStation(scenario: Scenario, *, meshcat=None, scene_setup=None):
     h = scenario.simulation.time_step_s
     builder = DiagramBuilder()
     scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
-    valves = builder.AddNamedSystem(
-        "valves", ProportionalValveBank(params=scenario.valves, time_step=h)
-    )
+    valves = builder.AddNamedSystem("valves", ProportionalValveBank(params=scenario.valves, time_step=h))
     arm = builder.AddNamedSystem("arm", PneumaticArmPlant(model=model, time_step=h))
     camera = builder.AddNamedSystem(
         "camera", KinematicCamera(params=scenario.camera, seed=scenario.simulation.seed)

@@ -39,9 +39,19 @@ TRAIL_COLORS = (
 )
 
 
-def make_meshcat(host: str = "localhost", port: int | None = None) -> Meshcat:
-    """A Meshcat server bound to ``host`` (default localhost only)."""
-    meshcat = Meshcat(MeshcatParams(host=host, port=port, show_stats_plot=False))
+def make_meshcat(host: str = "localhost", port: int | None = None, quiet: bool = False) -> Meshcat:
+    """A Meshcat server bound to ``host`` (default localhost only). ``quiet``
+    skips Drake's "listening" message (for servers that only export HTML)."""
+    import logging
+
+    drake_log = logging.getLogger("drake")  # pydrake routes its C++ log here
+    previous = drake_log.level
+    if quiet:
+        drake_log.setLevel(logging.WARNING)
+    try:
+        meshcat = Meshcat(MeshcatParams(host=host, port=port, show_stats_plot=False))
+    finally:
+        drake_log.setLevel(previous)
     orient(meshcat)
     return meshcat
 
@@ -70,7 +80,7 @@ def record_html(params: ArmParams, segments, path, *, target=None, publish_perio
     """Replay ``segments`` [(label, t (n,), configuration (n, 3), tip (n, 3))]
     back to back and write a self-contained Meshcat HTML to ``path``.
     Returns the file size in bytes."""
-    meshcat = make_meshcat("localhost")
+    meshcat = make_meshcat("localhost", quiet=True)
     builder = DiagramBuilder()
     scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
     geometry = add_arm_geometry(builder, params=params, scene_graph=scene_graph)
@@ -91,9 +101,7 @@ def record_html(params: ArmParams, segments, path, *, target=None, publish_perio
         builder,
         scene_graph,
         meshcat,
-        MeshcatVisualizerParams(
-            role=Role.kIllustration, publish_period=publish_period, prefix="arm"
-        ),
+        MeshcatVisualizerParams(role=Role.kIllustration, publish_period=publish_period, prefix="arm"),
     )
     if target is not None:
         draw_target(meshcat, target)

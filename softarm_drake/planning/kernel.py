@@ -1,0 +1,389 @@
+"""Compiled (numba) validity of tip points and motions, and the grid A*.
+
+This is the *analytic* checker of SPEC §8.2. A tip point is invalid when:
+
+* it lies in an expanded obstacle (alert region), code ``IN_OBSTACLE``;
+* PEA1's central axis, mount -> (0, 0, l), crosses an alert region, ``PEA1_HIT``;
+* PEA2's central axis, (0, 0, l) -> tip, crosses one, ``PEA2_HIT``;
+  (l from eq. 6; the axes have no radius: the expansion stands for the width)
+* it is outside the reachable workspace: no configuration (``NO_SOLUTION``),
+  above the rest pose (``NEEDS_VACUUM``) or beyond the pressure bound
+  (``OVER_PRESSURE``), with the same elastic laws as the plant
+  (:mod:`softarm_drake.arm.elastic`).
+
+Alert regions are open sets: touching the border is allowed (an optimal
+path hugs it), entering is not. Numerically, a point or segment counts as
+inside only if it is deeper than ``BORDER_TOLERANCE_M`` (1e-9 m), so float
+rounding of box corners cannot flip the answer; segment/box tests use the
+slab method on the box shrunk by that tolerance (exact).
+A motion from a to b is valid when the tip segment misses every alert box
+(exact) and the points at tip steps of at most ``resolution`` are valid.
+
+:mod:`softarm_drake.planning.checkers` wraps this for Python callers, and the
+Drake checker (SceneGraph queries) is tested to agree with it.
+"""
+
+import math
+
+import numpy as np
+from numba import njit
+
+from softarm_drake.arm.elastic import bending_load_coefficient, elongation_load
+
+#: how deep (m) a point must be inside an alert region to count as inside
+BORDER_TOLERANCE_M = 1e-9
+
+VALID = 0
+NO_SOLUTION = 1
+NEEDS_VACUUM = 2
+OVER_PRESSURE = 3
+IN_OBSTACLE = 4
+PEA1_HIT = 5
+PEA2_HIT = 6
+OUT_OF_BOUNDS = 7
+
+REASONS = {
+    VALID: "valid",
+    NO_SOLUTION: "outside the workspace: no arm configuration reaches it",
+    NEEDS_VACUUM: "outside the workspace: above the rest pose (would need vacuum)",
+    OVER_PRESSURE: "outside the workspace: needs more than the pressure bound",
+    IN_OBSTACLE: "inside an obstacle's alert region",
+    PEA1_HIT: "arm body collides: PEA1's axis crosses an obstacle's alert region",
+    PEA2_HIT: "arm body collides: PEA2's axis crosses an obstacle's alert region",
+    OUT_OF_BOUNDS: "outside the planning box",
+}
+
+#: reach parameter vector layout
+REACH_FIELDS = (
+    "l_fold",
+    "p_pre",
+    "eps",
+    "k_e1",
+    "k_e3",
+    "g_load_e",
+    "k_b1",
+    "k_b3",
+    "gb_per_length",
+    "p_max",
+    "neg_tol",
+)
+
+
+def reach_parameters(model, max_pressure_pa: float) -> np.ndarray:
+    """Pack the arm model constants the kernel needs."""
+    from softarm_drake.arm.statics import NEGATIVE_PRESSURE_TOLERANCE_PA
+
+    return np.array(
+        [
+            model.l_fold,
+            model.p_pre,
+            model.eps,
+            model.k_e1,
+            model.k_e3,
+            model.g_load_e,
+            model.k_b1,
+            model.k_b3,
+            model.gb_per_length,
+            max_pressure_pa,
+            NEGATIVE_PRESSURE_TOLERANCE_PA,
+        ],
+        dtype=np.float64,
+    )
+
+
+@njit(cache=True)
+def segment_hits_box(ax, ay, az, bx, by, bz, mn, mx):
+    """Does the segment a-b enter the box (mn, mx) deeper than the border
+    tolerance? (slab method on the shrunk box)"""
+    a = (ax, ay, az)
+    d = (bx - ax, by - ay, bz - az)
+    tol = BORDER_TOLERANCE_M
+    tmin = 0.0
+    tmax = 1.0
+    for i in range(3):
+        lo = mn[i] + tol
+        hi = mx[i] - tol
+        if abs(d[i]) < 1e-15:
+            if a[i] <= lo or a[i] >= hi:
+                return False
+        else:
+            t1 = (lo - a[i]) / d[i]
+            t2 = (hi - a[i]) / d[i]
+            if t1 > t2:
+                t1, t2 = t2, t1
+            if t1 > tmin:
+                tmin = t1
+            if t2 < tmax:
+                tmax = t2
+            if tmin >= tmax:
+                return False
+    return True
+
+
+@njit(cache=True)
+def collision_status(x, y, z, bmin, bmax):
+    """Geometric part only: 0, IN_OBSTACLE, PEA1_HIT or PEA2_HIT (z > 0 assumed)."""
+    l = (x * x + y * y + z * z) / (2.0 * z)
+    n = bmin.shape[0]
+    tol = BORDER_TOLERANCE_M
+    for k in range(n):
+        if (
+            bmin[k, 0] + tol < x < bmax[k, 0] - tol
+            and bmin[k, 1] + tol < y < bmax[k, 1] - tol
+            and bmin[k, 2] + tol < z < bmax[k, 2] - tol
+        ):
+            return IN_OBSTACLE
+    for k in range(n):
+        if segment_hits_box(0.0, 0.0, 0.0, 0.0, 0.0, l, bmin[k], bmax[k]):
+            return PEA1_HIT
+    for k in range(n):
+        if segment_hits_box(0.0, 0.0, l, x, y, z, bmin[k], bmax[k]):
+            return PEA2_HIT
+    return VALID
+
+
+@njit(cache=True)
+def reach_status(x, y, z, reach):
+    """Workspace part only: 0, NO_SOLUTION, NEEDS_VACUUM or OVER_PRESSURE."""
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)) or z <= 0.0:
+        return NO_SOLUTION
+    l = (x * x + y * y + z * z) / (2.0 * z)
+    r = math.hypot(x, y)
+    theta = math.atan2(r, z - l)
+    if theta > math.pi / 2:
+        return NO_SOLUTION
+    a_e = elongation_load(l - reach[0], reach[1], reach[2], reach[3], reach[4]) - reach[5]
+    if a_e < -reach[10]:
+        return NEEDS_VACUUM
+    p_max = reach[9] * (1.0 + 1e-9)
+    if a_e > p_max:
+        return OVER_PRESSURE
+    if r > 0.0:
+        c = bending_load_coefficient(theta * theta, l, reach[6], reach[7], reach[8])
+        scale = c * theta / r
+        if abs(scale * x) > p_max or abs(scale * y) > p_max:
+            return OVER_PRESSURE
+    return VALID
+
+
+@njit(cache=True)
+def point_status(x, y, z, bmin, bmax, reach):
+    """Validity code of one tip point (obstacle reasons take precedence)."""
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)) or z <= 0.0:
+        return NO_SOLUTION
+    c = collision_status(x, y, z, bmin, bmax)
+    if c != VALID:
+        return c
+    return reach_status(x, y, z, reach)
+
+
+@njit(cache=True)
+def points_status(points, bmin, bmax, reach):
+    """Codes (N,) for tip points (N, 3)."""
+    n = points.shape[0]
+    out = np.empty(n, dtype=np.int8)
+    for i in range(n):
+        out[i] = point_status(points[i, 0], points[i, 1], points[i, 2], bmin, bmax, reach)
+    return out
+
+
+@njit(cache=True)
+def collisions_status(points, bmin, bmax):
+    """Geometric codes only (N,) (the part the Drake checker reproduces)."""
+    n = points.shape[0]
+    out = np.empty(n, dtype=np.int8)
+    for i in range(n):
+        z = points[i, 2]
+        out[i] = collision_status(points[i, 0], points[i, 1], z, bmin, bmax) if z > 0 else -1
+    return out
+
+
+@njit(cache=True)
+def motion_status(ax, ay, az, bx, by, bz, resolution, bmin, bmax, reach):
+    """(code, point checks) of the straight tip motion a -> b."""
+    for k in range(bmin.shape[0]):
+        if segment_hits_box(ax, ay, az, bx, by, bz, bmin[k], bmax[k]):
+            return IN_OBSTACLE, 0
+    length = math.sqrt((bx - ax) ** 2 + (by - ay) ** 2 + (bz - az) ** 2)
+    steps = max(1, int(math.ceil(length / resolution - 1e-9)))
+    for i in range(steps + 1):
+        t = i / steps
+        code = point_status(ax + t * (bx - ax), ay + t * (by - ay), az + t * (bz - az), bmin, bmax, reach)
+        if code != VALID:
+            return code, i + 1
+    return VALID, steps + 1
+
+
+# --- A* on the grid ----------------------------------------------------------
+
+
+@njit(cache=True)
+def _heap_push(keys, vals, size, key, val):
+    if size >= keys.shape[0]:
+        nk = np.empty(keys.shape[0] * 2, dtype=keys.dtype)
+        nv = np.empty(vals.shape[0] * 2, dtype=vals.dtype)
+        nk[:size] = keys[:size]
+        nv[:size] = vals[:size]
+        keys, vals = nk, nv
+    i = size
+    keys[i] = key
+    vals[i] = val
+    while i > 0:
+        p = (i - 1) // 2
+        if keys[p] <= keys[i]:
+            break
+        keys[p], keys[i] = keys[i], keys[p]
+        vals[p], vals[i] = vals[i], vals[p]
+        i = p
+    return keys, vals, size + 1
+
+
+@njit(cache=True)
+def _heap_pop(keys, vals, size):
+    key, val = keys[0], vals[0]
+    size -= 1
+    keys[0], vals[0] = keys[size], vals[size]
+    i = 0
+    while True:
+        lft, rgt, m = 2 * i + 1, 2 * i + 2, i
+        if lft < size and keys[lft] < keys[m]:
+            m = lft
+        if rgt < size and keys[rgt] < keys[m]:
+            m = rgt
+        if m == i:
+            break
+        keys[m], keys[i] = keys[i], keys[m]
+        vals[m], vals[i] = vals[i], vals[m]
+        i = m
+    return key, val, size
+
+
+@njit(cache=True)
+def astar(start, goal, lo, shape, spacing, offsets, paper_mode, bmin, bmax, reach, resolution):
+    """A* from grid node ``start`` to ``goal`` (index triples, absolute:
+    coordinate = index * spacing), on nodes lo .. lo + shape - 1.
+
+    ``paper_mode`` False: standard A* (g = cost so far along the path, h =
+    Euclidean to goal): the shortest grid path. True: [XU22 eq. 7], the open
+    node with the least P = f + g, f the Manhattan distance start -> node and
+    g the Euclidean distance node -> goal (no path-cost relaxation).
+    Open set: a binary heap (lazy deletion); closed set: a flag per node.
+
+    Returns (path (M, 3) absolute indices or empty, expansions, point checks,
+    path cost in metres, expansion order (E,) relative node ids, parent (N,)).
+    """
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    n_nodes = nx * ny * nz
+    g = np.full(n_nodes, np.inf)
+    parent = np.full(n_nodes, -1, dtype=np.int64)
+    state = np.zeros(n_nodes, dtype=np.uint8)  # 0 unknown, 1 valid, 2 invalid
+    closed = np.zeros(n_nodes, dtype=np.bool_)
+    keys = np.empty(1024, dtype=np.float64)
+    vals = np.empty(1024, dtype=np.int64)
+    size = 0
+    checks = 0
+    n_off = offsets.shape[0]
+    step_len = np.empty(n_off)
+    for o in range(n_off):
+        step_len[o] = spacing * math.sqrt(offsets[o, 0] ** 2 + offsets[o, 1] ** 2 + offsets[o, 2] ** 2)
+
+    def rel(i, j, k):
+        return ((i - lo[0]) * ny + (j - lo[1])) * nz + (k - lo[2])
+
+    s_id = rel(start[0], start[1], start[2])
+    g_id = rel(goal[0], goal[1], goal[2])
+    gx, gy, gz = goal[0] * spacing, goal[1] * spacing, goal[2] * spacing
+    sx, sy, sz = start[0] * spacing, start[1] * spacing, start[2] * spacing
+    g[s_id] = 0.0
+    state[s_id] = 1
+    h0 = math.sqrt((sx - gx) ** 2 + (sy - gy) ** 2 + (sz - gz) ** 2)
+    keys, vals, size = _heap_push(keys, vals, size, h0, s_id)
+    expansions = 0
+    found = False
+    order = np.empty(1024, dtype=np.int64)
+    while size > 0:
+        _, cur, size = _heap_pop(keys, vals, size)
+        if closed[cur]:
+            continue
+        closed[cur] = True
+        if expansions >= order.shape[0]:
+            bigger = np.empty(order.shape[0] * 2, dtype=np.int64)
+            bigger[:expansions] = order[:expansions]
+            order = bigger
+        order[expansions] = cur
+        expansions += 1
+        if cur == g_id:
+            found = True
+            break
+        ci = cur // (ny * nz) + lo[0]
+        cj = (cur // nz) % ny + lo[1]
+        ck = cur % nz + lo[2]
+        cx, cy, cz = ci * spacing, cj * spacing, ck * spacing
+        for o in range(n_off):
+            ni, nj, nk = ci + offsets[o, 0], cj + offsets[o, 1], ck + offsets[o, 2]
+            if ni < lo[0] or nj < lo[1] or nk < lo[2]:
+                continue
+            if ni >= lo[0] + nx or nj >= lo[1] + ny or nk >= lo[2] + nz:
+                continue
+            nid = rel(ni, nj, nk)
+            if closed[nid]:
+                continue
+            if paper_mode and parent[nid] != -1:
+                continue  # already discovered: P does not depend on the path
+            px, py, pz = ni * spacing, nj * spacing, nk * spacing
+            if state[nid] == 0:
+                checks += 1
+                state[nid] = 1 if point_status(px, py, pz, bmin, bmax, reach) == VALID else 2
+            if state[nid] == 2:
+                continue
+            ng = g[cur] + step_len[o]
+            if not paper_mode and ng >= g[nid]:
+                continue
+            code, n_checks = motion_status(cx, cy, cz, px, py, pz, resolution, bmin, bmax, reach)
+            checks += n_checks
+            if code != VALID:
+                continue
+            g[nid] = ng
+            parent[nid] = cur
+            h = math.sqrt((px - gx) ** 2 + (py - gy) ** 2 + (pz - gz) ** 2)
+            if paper_mode:
+                manhattan = abs(px - sx) + abs(py - sy) + abs(pz - sz)
+                key = manhattan + h
+            else:
+                key = ng + h
+            keys, vals, size = _heap_push(keys, vals, size, key, nid)
+    if not found:
+        return (
+            np.zeros((0, 3), dtype=np.int64),
+            expansions,
+            checks,
+            np.inf,
+            order[:expansions],
+            parent,
+        )
+    count = 0
+    node = g_id
+    while node != -1:
+        count += 1
+        node = parent[node]
+    path = np.empty((count, 3), dtype=np.int64)
+    node = g_id
+    for m in range(count - 1, -1, -1):
+        path[m, 0] = node // (ny * nz) + lo[0]
+        path[m, 1] = (node // nz) % ny + lo[1]
+        path[m, 2] = node % nz + lo[2]
+        node = parent[node]
+    return path, expansions, checks, g[g_id], order[:expansions], parent
+
+
+@njit(cache=True)
+def motions_status(a, b, resolution, bmin, bmax, reach):
+    """Codes (M,) of the motions a[i] -> b[i] (for building grid graphs)."""
+    m = a.shape[0]
+    out = np.empty(m, dtype=np.int8)
+    for i in range(m):
+        code, _ = motion_status(
+            a[i, 0], a[i, 1], a[i, 2], b[i, 0], b[i, 1], b[i, 2], resolution, bmin, bmax, reach
+        )
+        out[i] = code
+    return out

@@ -1,0 +1,368 @@
+"""Planning (issue 3): validity checkers, A* (both modes), OMPL isolation,
+and the plan command's contract."""
+
+import dataclasses as dc
+import json
+import math
+import os
+import signal
+import sqlite3
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from scipy.sparse.csgraph import dijkstra
+
+from softarm_drake.planning import kernel, ompl_planners
+from softarm_drake.planning.checkers import AnalyticChecker, DrakeChecker, random_points
+from softarm_drake.planning.grid_astar import densify, grid_graph, plan_astar
+from softarm_drake.planning.scene import Obstacle, Scene, load_scene
+
+from .conftest import REPO, run_module
+
+SCENES = sorted((REPO / "planning").glob("*.yaml"))
+FEASIBLE = [p for p in SCENES if p.stem != "infeasible"]
+
+
+def scene_named(stem):
+    return load_scene(REPO / "planning" / f"{stem}.yaml")
+
+
+@pytest.mark.parametrize("path", SCENES, ids=lambda p: p.stem)
+def test_analytic_and_drake_checkers_agree_on_10000_random_points(path):
+    scene = load_scene(path)
+    pts = random_points(scene, 10_000, seed=7)
+    analytic = AnalyticChecker(scene).collision_status(pts)
+    drake = DrakeChecker(scene).collision_status(pts)
+    applies = drake >= 0  # the capsule chains cover every reachable PEA length
+    assert applies.mean() > 0.99
+    assert np.array_equal(analytic[applies] != 0, drake[applies] == 1)
+    assert (analytic != 0).sum() > 100  # the scene actually has obstacles in play
+
+
+def test_segment_box_test_is_exact_at_corners():
+    """Alert regions are open: touching is allowed, entering (even by 1 µm) is not."""
+    mn, mx = np.array([0.0, 0.0, 0.0]), np.array([1.0, 1.0, 1.0])
+    assert kernel.segment_hits_box(-1.0, 0.5, 0.5, 2.0, 0.5, 0.5, mn, mx)
+    assert kernel.segment_hits_box(-0.5, 0.4, 0.5, 0.5, 1.4, 0.5, mn, mx)  # cuts the corner
+    assert kernel.segment_hits_box(-0.5, 0.499999, 0.5, 0.5, 1.499999, 0.5, mn, mx)  # by 1 µm
+    assert not kernel.segment_hits_box(-0.5, 0.5, 0.5, 0.5, 1.5, 0.5, mn, mx)  # touches the edge
+    assert not kernel.segment_hits_box(-0.5, 0.6, 0.5, 0.4, 1.5, 0.5, mn, mx)  # passes the corner
+    assert not kernel.segment_hits_box(1.0, 1.0, 1.0, 2.0, 2.0, 2.0, mn, mx)  # touches a vertex
+    assert not kernel.segment_hits_box(-1.0, 1.0, 0.5, 2.0, 1.0, 0.5, mn, mx)  # slides along a face
+
+
+def test_workspace_part_matches_the_statics_module():
+    from softarm_drake.arm import statics
+
+    scene = scene_named("paper_scene")
+    checker = AnalyticChecker(dc.replace(scene, obstacles=[]))
+    pts = random_points(scene, 20_000, seed=3)
+    reach = statics.reachability(checker.model, pts, scene.max_pressure_pa).reachable
+    assert np.array_equal(checker.status(pts) == kernel.VALID, reach)
+
+
+@pytest.mark.parametrize("path", SCENES, ids=lambda p: p.stem)
+def test_optimal_astar_cost_equals_dijkstra_on_the_same_graph(path):
+    scene = load_scene(path)
+    spacing = 0.02
+    result = plan_astar(scene, spacing=spacing, smooth=False)
+    graph, idx, index_of = grid_graph(scene, spacing)
+    d = result.details
+    if "start_node" not in d:
+        pytest.skip("start or goal has no grid node at this spacing")
+    s, g = index_of[tuple(d["start_node"])], index_of[tuple(d["goal_node"])]
+    dist = dijkstra(graph, indices=s)[g]
+    if result.success:
+        assert result.details["grid_cost_m"] == pytest.approx(dist, rel=1e-12, abs=1e-12)
+    else:
+        assert math.isinf(dist)
+
+
+def test_astar_grid_lengths_match_the_reference():
+    """SPEC §13: shortest 26-connected grid path 0.2615 m at 10 mm, 0.2581 m at 5 mm."""
+    scene = scene_named("paper_scene")
+    assert plan_astar(scene, spacing=0.01).raw_length_m == pytest.approx(0.2615, abs=1e-4)
+    assert plan_astar(scene, spacing=0.005).raw_length_m == pytest.approx(0.2581, abs=1e-4)
+
+
+def test_paper_mode_expands_by_eq7():
+    """Replay the paper-mode search: every expanded node had the least
+    P = Manhattan(start, node) + Euclid(node, goal) of the open set."""
+    scene = scene_named("paper_scene")
+    spacing = 0.01
+    r = plan_astar(scene, spacing=spacing, mode="paper", smooth=False)
+    assert r.success
+    lo = np.array(r.details["grid_lo"])
+    ny, nz = r.details["grid_shape"][1], r.details["grid_shape"][2]
+    start, goal = (
+        np.array(r.details["start_node"]) * spacing,
+        np.array(r.details["goal_node"]) * spacing,
+    )
+
+    def coords(node):
+        return (np.array([node // (ny * nz), (node // nz) % ny, node % nz]) + lo) * spacing
+
+    def priority(node):
+        p = coords(node)
+        return np.abs(p - start).sum() + np.linalg.norm(p - goal)
+
+    order, parent = r.search["order"], r.search["parent"]
+    children = {}
+    for node, par in enumerate(parent):
+        if par >= 0:
+            children.setdefault(int(par), []).append(node)
+    open_set = {int(order[0])}
+    for node in order:
+        node = int(node)
+        best = min(priority(n) for n in open_set)
+        assert priority(node) <= best + 1e-12
+        open_set.discard(node)
+        open_set.update(children.get(node, []))
+
+
+@pytest.mark.parametrize("path", FEASIBLE, ids=lambda p: p.stem)
+@pytest.mark.parametrize("mode", ["optimal", "paper"])
+def test_astar_paths_are_valid_by_both_checkers(path, mode):
+    scene = load_scene(path)
+    r = plan_astar(scene, spacing=0.01, mode=mode)
+    assert r.success, r.message
+    check_path(scene, r.waypoints)
+    check_path(scene, r.raw_waypoints)
+    assert r.length_m <= r.raw_length_m + 1e-12
+
+
+def check_path(scene, waypoints):
+    w = np.asarray(waypoints)
+    np.testing.assert_allclose(w[0], scene.start)
+    np.testing.assert_allclose(w[-1], scene.goal)
+    analytic = AnalyticChecker(scene)
+    assert analytic.path_status(w) == (kernel.VALID, -1)
+    dense = densify(w, scene.motion_resolution_m)
+    assert np.all(analytic.status(dense) == kernel.VALID)
+    assert np.all(DrakeChecker(scene).collision_status(dense) == 0)
+
+
+def test_astar_scales_to_2_mm():
+    r = plan_astar(scene_named("paper_scene"), spacing=0.002)
+    assert r.success and r.details["expansions"] > 10_000
+    assert r.raw_length_m == pytest.approx(0.2587, abs=5e-4)
+
+
+@pytest.mark.parametrize("planner", ["rrtconnect", "bitstar"])
+def test_ompl_paths_are_valid_by_both_checkers(planner):
+    scene = scene_named("paper_scene")
+    rec = ompl_planners.run_isolated(scene, planner, [0], 0.5)[0]
+    assert rec["success"] and not rec["crashed"]
+    check_path(scene, rec["waypoints"])
+    check_path(scene, rec["raw_waypoints"])
+
+
+def test_a_crashing_planner_is_reported_and_the_rest_go_on(monkeypatch):
+    real = ompl_planners.run_once
+
+    def crashy(scene, planner, seed, time_limit, phase):
+        if seed == 1:
+            os.kill(os.getpid(), signal.SIGSEGV)
+        return real(scene, planner, seed, time_limit, phase)
+
+    monkeypatch.setattr(ompl_planners, "run_once", crashy)  # inherited by the forked children
+    recs = ompl_planners.run_isolated(scene_named("paper_scene"), "rrtconnect", [0, 1, 2], 0.3)
+    assert [r["crashed"] for r in recs] == [False, True, False]
+    assert "signal 11" in recs[1]["error"]
+    assert recs[0]["success"] and recs[2]["success"]
+
+
+@st.composite
+def random_box_scene(draw):
+    cx = draw(st.floats(-0.12, 0.12))
+    cy = draw(st.floats(-0.12, 0.12))
+    cz = draw(st.floats(0.62, 0.82))
+    hx, hy, hz = (draw(st.floats(0.01, 0.05)) for _ in range(3))
+    box = Obstacle("b", [cx - hx, cy - hy, cz - hz], [cx + hx, cy + hy, cz + hz])
+    return Scene(name="random", start=[0.0, 0.13, 0.71], goal=[0.13, 0.0, 0.73], obstacles=[box])
+
+
+@given(random_box_scene())
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_paths_never_pass_through_obstacles(scene):
+    checker = AnalyticChecker(scene)
+    if checker.status(np.array([scene.start, scene.goal])).any():
+        return
+    r = plan_astar(scene, spacing=0.02, checker=checker)
+    if not r.success:
+        return
+    dense = densify(r.waypoints, 0.001)
+    (mn,), (mx,) = scene.real_boxes()
+    assert not np.any(np.all((dense >= mn) & (dense <= mx), axis=1))
+    assert np.all(checker.status(dense) == kernel.VALID)
+    assert np.all(DrakeChecker(scene).collision_status(dense) == 0)
+
+
+# --- command line -------------------------------------------------------------
+
+
+def test_plan_writes_its_outputs(tmp_path):
+    out = tmp_path / "p"
+    proc = run_module(
+        "softarm_drake.plan", "--scene", REPO / "planning/paper_scene.yaml", "--out", out, "--quiet"
+    )
+    assert proc.returncode == 0, proc.stderr
+    d = json.loads((out / "plan.json").read_text())
+    for key in (
+        "scene",
+        "planner",
+        "success",
+        "waypoints_m",
+        "raw_waypoints_m",
+        "length_m",
+        "min_clearance_m",
+        "planning_time_s",
+        "validity_checks",
+        "message",
+    ):
+        assert key in d
+    assert d["success"] and d["valid_analytic"] and d["valid_drake"]
+    assert d["min_clearance_m"] >= 0.030 - 1e-6  # axes never inside the alert region
+    assert (out / "plan.png").stat().st_size > 10_000 and (out / "plan.html").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("planner", ["astar", "astar-paper"] + list(ompl_planners.REQUIRED))
+def test_infeasible_scene_exits_1_for_every_planner(tmp_path, planner):
+    out = tmp_path / "p"
+    proc = run_module(
+        "softarm_drake.plan",
+        "--scene",
+        REPO / "planning/infeasible.yaml",
+        "--planner",
+        planner,
+        "--time-limit",
+        "0.3",
+        "--out",
+        out,
+        "--quiet",
+    )
+    assert proc.returncode == 1, proc.stderr
+    d = json.loads((out / "plan.json").read_text())
+    assert d["success"] is False and "no path" in d["message"] and d["waypoints_m"] == []
+
+
+BAD = {
+    "start_in_obstacle": (
+        "start: [0.08, 0.09, 0.70]\n",
+        "start [0.08, 0.09, 0.7] m is invalid: inside an obstacle",
+    ),
+    "goal_arm_collides": ("goal: [0.15, 0.15, 0.90]\n", "goal"),
+    "start_outside": ("start: [0.0, 0.0, 0.50]\n", "outside the workspace"),
+    "unknown_key": (
+        "alert_margn: 0.03\n",
+        "unknown scene key 'alert_margn'; did you mean 'alert_margin'?",
+    ),
+    "nan": ("start: [.nan, 0.1, 0.7]\n", "start must be 3 finite numbers"),
+    "bad_box": (
+        "obstacles:\n  - {name: a, min: [0.1, 0.1, 0.8], max: [0.0, 0.2, 0.9]}\n",
+        "min must be below max",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_scenes_exit_2_saying_why(tmp_path, case):
+    text, message = BAD[case]
+    base = (REPO / "planning/paper_scene.yaml").read_text()
+    lines = [ln for ln in base.splitlines() if not ln.startswith(text.split(":")[0] + ":")]
+    if case == "bad_box":
+        lines = [ln for ln in lines if not ln.startswith(("obstacles", "  -"))]
+    path = tmp_path / "scene.yaml"
+    path.write_text("\n".join(lines) + "\n" + text)
+    out = tmp_path / "o"
+    proc = run_module("softarm_drake.plan", "--scene", path, "--out", out)
+    assert proc.returncode == 2, proc.stderr
+    assert message in proc.stderr
+    assert not out.exists()
+
+
+def test_arm_collision_reason_is_named():
+    scene = scene_named("paper_scene")
+    code = AnalyticChecker(scene).status(np.array([0.15, 0.15, 0.90]))[0]
+    assert code in (kernel.PEA2_HIT, kernel.OVER_PRESSURE)
+    code = AnalyticChecker(scene).status(np.array([0.12, 0.0, 0.80]))[0]
+    assert kernel.REASONS[int(code)].startswith(("arm body collides", "valid", "outside"))
+
+
+def test_unknown_planner_exits_2(tmp_path):
+    proc = run_module(
+        "softarm_drake.plan",
+        "--scene",
+        REPO / "planning/paper_scene.yaml",
+        "--planner",
+        "dstar",
+        "--out",
+        tmp_path / "o",
+    )
+    assert proc.returncode == 2 and "unknown planner 'dstar'" in proc.stderr
+
+
+def test_compare_runs_every_planner_and_writes_a_planner_arena_db(tmp_path):
+    out = tmp_path / "c"
+    proc = run_module(
+        "softarm_drake.plan",
+        "compare",
+        "--scene",
+        REPO / "planning/paper_scene.yaml",
+        "--runs",
+        "1",
+        "--time-limit",
+        "0.3",
+        "--out",
+        out,
+        "--quiet",
+        timeout=900,
+    )
+    assert proc.returncode == 0, proc.stderr
+    d = json.loads((out / "compare.json").read_text())
+    names = [p["name"] for p in d["planners"]]
+    assert set(["astar", "astar-paper", *ompl_planners.REQUIRED]) <= set(names)
+    for p in d["planners"]:
+        assert {"name", "runs", "success_rate", "crashed"} <= set(p) and p["runs"] == 1
+    assert "| planner |" in (out / "compare.md").read_text()
+    db = sqlite3.connect(out / "planner_arena.db")
+    tables = {r[0] for r in db.execute("select name from sqlite_master")}
+    assert {"experiments", "plannerConfigs", "runs", "bestPlannerConfigs"} <= tables
+    assert db.execute("select count(*) from runs").fetchone()[0] == len(names)
+    assert (out / "compare_boxplots.png").exists() and not (tmp_path / ".c.partial.jsonl").exists()
+
+
+def test_compare_resumes_finished_runs(tmp_path):
+    out = tmp_path / "c"
+    partial = tmp_path / ".c.partial.jsonl"
+    marker = {
+        "planner": "astar",
+        "seed": 0,
+        "success": False,
+        "crashed": False,
+        "waypoints": [],
+        "raw_waypoints": [],
+        "message": "from an earlier, interrupted comparison",
+    }
+    partial.write_text(json.dumps(marker) + "\n{truncated")
+    proc = run_module(
+        "softarm_drake.plan",
+        "compare",
+        "--scene",
+        REPO / "planning/paper_scene.yaml",
+        "--runs",
+        "1",
+        "--planners",
+        "astar,astar-paper",
+        "--out",
+        out,
+        "--resume",
+        "--quiet",
+    )
+    assert proc.returncode == 0, proc.stderr
+    runs = json.loads((out / "runs.json").read_text())
+    assert runs["astar"][0]["message"] == marker["message"]  # reused, not re-run
+    assert runs["astar-paper"][0]["success"]
+    assert not partial.exists()
