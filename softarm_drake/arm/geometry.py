@@ -51,7 +51,10 @@ def pea2_rotation(beta) -> RotationMatrix:
 
 
 def body_poses(config, params: ArmParams, segments: int):
-    """World poses of every body geometry for configuration (l, bx, by)."""
+    """World poses of every body geometry for configuration (l, bx, by).
+
+    PEA2's cylinders stop one ball radius short of the tip: the yellow ball
+    (centred on the tip) is PEA2's end cap, as on the real arm."""
     l, bx, by = (float(v) for v in config)
     poses = []
     for s in segment_centres(l, params.full_length_m, segments):
@@ -59,7 +62,7 @@ def body_poses(config, params: ArmParams, segments: int):
     rot = pea2_rotation([bx, by])
     d = kinematics.pea2_direction(np.array([bx, by]))
     pba = np.array([0.0, 0.0, l])
-    for s in segment_centres(l, params.full_length_m, segments):
+    for s in segment_centres(l - params.tip_ball_radius_m, params.full_length_m, segments):
         poses.append(RigidTransform(rot, pba + s * d))
     poses.append(RigidTransform(pba))
     poses.append(RigidTransform(pba + l * d))

@@ -57,9 +57,25 @@ def make_meshcat(host: str = "localhost", port: int | None = None, quiet: bool =
 
 
 def orient(meshcat: Meshcat) -> None:
-    """Arm hanging down on screen; camera looking at the workspace."""
-    meshcat.SetTransform("/drake", RigidTransform(RotationMatrix.MakeXRotation(np.pi)))
-    meshcat.SetCameraPose([0.9, -1.1, -0.25], [0.0, 0.0, -0.6])
+    """Arm hanging down on screen, the workspace in view."""
+    look_at(meshcat, [0.0, 0.0, 0.5], zoom=2.5)
+
+
+def look_at(meshcat: Meshcat, point_a, zoom: float = 4.0) -> None:
+    """Display-only transform of the root ``/drake``: turn frame A by pi about
+    x (the arm hangs down), move ``point_a`` to the origin (where Meshcat's
+    orbit camera looks) and magnify by ``zoom``. A saved HTML page ignores
+    camera commands, so framing is done on the scene; everything under
+    ``/drake`` stays in frame A. The view is turned 40 deg about the vertical
+    for a three-quarter view."""
+    rot = (RotationMatrix.MakeZRotation(np.radians(-40)) @ RotationMatrix.MakeXRotation(np.pi)).matrix()
+    m = np.eye(4)
+    m[:3, :3] = zoom * rot
+    m[:3, 3] = -zoom * rot @ np.asarray(point_a, dtype=float)
+    meshcat.SetTransform("/drake", m)
+    # The grid and axes would sit at the shifted origin, inside the scene.
+    meshcat.SetProperty("/Grid", "visible", False)
+    meshcat.SetProperty("/Axes", "visible", False)
 
 
 def draw_target(meshcat: Meshcat, target, name: str = "target") -> None:
@@ -105,13 +121,17 @@ def record_html(params: ArmParams, segments, path, *, target=None, publish_perio
     )
     if target is not None:
         draw_target(meshcat, target)
+    look_at(
+        meshcat,
+        [0.0, 0.0, 0.45] if target is None else 0.5 * (np.asarray(target) + [0.0, 0.0, 0.3]),
+        zoom=3.0,
+    )
     diagram = builder.Build()
     simulator = Simulator(diagram)
     vis.StartRecording()
     simulator.AdvanceTo(float(t_all[-1]))
     vis.StopRecording()
     vis.PublishRecording()
-    orient(meshcat)
     html = meshcat.StaticHtml()
     from softarm_drake.io.outputs import atomic_write_file
 
