@@ -21,12 +21,11 @@ import numpy as np
 from softarm_drake.errors import EXIT_FAULT, EXIT_NO_SOLUTION, EXIT_OK, InputError, cli_main
 from softarm_drake.io.outputs import atomic_output_dir, to_jsonable, write_json
 from softarm_drake.planning import kernel
-from softarm_drake.planning.ompl_planners import PLANNERS, REQUIRED
+from softarm_drake.planning.api import ALL_PLANNERS, GRID_PLANNERS
+from softarm_drake.planning.ompl_planners import REQUIRED
 from softarm_drake.planning.scene import load_scene
 
 REPO = Path(__file__).resolve().parents[1]
-GRID_PLANNERS = ("astar", "astar-paper")
-ALL_PLANNERS = GRID_PLANNERS + tuple(PLANNERS)
 COMPARE_DEFAULT = GRID_PLANNERS + REQUIRED + ("aorrtc",)
 
 EXAMPLES = """examples:
@@ -108,48 +107,18 @@ def load_checked_scene(path: Path):
 
 def run_planner(scene, checker, name, args, seed):
     """One run -> record dict (lengths, clearance, validity, ...)."""
-    from softarm_drake.planning.grid_astar import path_length, plan_astar
-    from softarm_drake.planning.ompl_planners import run_isolated
+    from softarm_drake.planning.api import plan_path
 
-    if name in GRID_PLANNERS:
-        r = plan_astar(
-            scene,
-            spacing=args.spacing,
-            connectivity=args.connectivity,
-            mode="optimal" if name == "astar" else "paper",
-            smooth=not args.no_smooth,
-            checker=checker,
-        )
-        rec = {
-            "planner": name,
-            "seed": seed,
-            "success": r.success,
-            "crashed": False,
-            "waypoints": r.waypoints.tolist(),
-            "raw_waypoints": r.raw_waypoints.tolist(),
-            "planning_time_s": r.planning_time_s,
-            "time_to_first_solution_s": r.planning_time_s if r.success else None,
-            "validity_checks": r.validity_checks,
-            "message": r.message,
-            "details": r.details,
-            "simplification_time_s": r.details.get("smoothing_time_s", 0.0),
-        }
-    else:
-        rec = run_isolated(scene, name, [seed], args.time_limit)[0]
-        if rec.get("crashed"):
-            rec["message"] = f"crashed: {rec.get('error')}"
-        elif rec.get("success"):
-            rec["message"] = f"path found ({rec['status']})"
-        else:
-            rec["message"] = f"no path found within {args.time_limit} s ({rec.get('status')})"
-    if rec.get("success"):
-        rec["length_m"] = path_length(rec["waypoints"])
-        rec["raw_length_m"] = path_length(rec["raw_waypoints"])
-    else:
-        rec.setdefault("waypoints", [])
-        rec.setdefault("raw_waypoints", [])
-        rec["length_m"] = rec["raw_length_m"] = None
-    return rec
+    return plan_path(
+        scene,
+        name,
+        spacing=args.spacing,
+        connectivity=args.connectivity,
+        smooth=not args.no_smooth,
+        time_limit=args.time_limit,
+        seed=seed,
+        checker=checker,
+    )
 
 
 def finish_record(rec, scene, checker, clearance):

@@ -37,6 +37,8 @@ EXAMPLES = """examples:
   python -m softarm_drake.simulate --scenario diagrams/paper_control_test_paper_law.yaml
   python -m softarm_drake.simulate --meshcat --trials 2  # watch at http://localhost:7000
   python -m softarm_drake.simulate --record out/run.html --trials 30
+  python -m softarm_drake.simulate --scenario diagrams/paper_obstacle_tracking.yaml   # plan + track
+  python -m softarm_drake.simulate --scenario diagrams/paper_obstacle_tracking.yaml --planner bitstar
 """
 
 
@@ -62,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar=("X", "Y", "Z"),
         help="target tip position in frame A, metres",
     )
-    p.add_argument("--duration", type=float, help="trial duration in seconds")
+    p.add_argument("--duration", type=float, help="trial duration in seconds (tracking: the time limit)")
     p.add_argument("--seed", type=int, help="random seed (camera noise, dropouts)")
     p.add_argument(
         "--out",
@@ -94,6 +96,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="also write the Diagram's Graphviz DOT to FILE (debugging aid)",
     )
+    p.add_argument("--scene", type=Path, help="tracking scenarios: obstacle scene (overrides tracking.scene)")
+    p.add_argument("--planner", help="tracking scenarios: planner (overrides tracking.planner)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
@@ -212,6 +216,10 @@ def write_trajectory_csv(path: Path, trials) -> None:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     scenario = apply_overrides(load_scenario(args.scenario), args)
+    if scenario.tracking is not None:
+        return tracking_main(args, scenario)
+    if args.scene is not None or args.planner is not None:
+        raise InputError("--scene and --planner apply to tracking scenarios (with a 'tracking:' section)")
     check_task(scenario)
 
     # Heavy imports after the input checks: bad input fails fast.
@@ -328,6 +336,129 @@ def main(argv=None) -> int:
             f"{REASON_TEXT.get(bad[0].vent_reason)}",
             file=sys.stderr,
         )
+        return EXIT_FAULT
+    return EXIT_OK
+
+
+def tracking_main(args, scenario) -> int:
+    """Plan on the scene, then track the path through the Diagram."""
+    from softarm_drake.tracking.run import plan_for_tracking, resolve_scene, run_tracking, tracking_metrics
+
+    if args.planner is not None:
+        from softarm_drake.planning.api import ALL_PLANNERS
+
+        if args.planner not in ALL_PLANNERS:
+            raise InputError(f"unknown planner {args.planner!r}; choose from {', '.join(ALL_PLANNERS)}")
+        scenario = dc.replace(scenario, tracking=dc.replace(scenario.tracking, planner=args.planner))
+    if args.duration is not None:
+        scenario = dc.replace(scenario, tracking=dc.replace(scenario.tracking, max_duration_s=args.duration))
+    scene, scene_file = resolve_scene(scenario, args.scenario, args.scene)
+    cfg = scenario.tracking
+    plan = plan_for_tracking(scene, cfg)  # NoSolutionError -> exit 1, before simulating
+    path = np.asarray(plan["waypoints"] if cfg.smooth else plan["raw_waypoints"])
+    meshcat = None
+    if args.meshcat:
+        from softarm_drake.planning.viz import show_in_meshcat
+        from softarm_drake.viz.meshcat_viz import make_meshcat
+
+        meshcat = make_meshcat(args.meshcat_host, args.meshcat_port)
+        show_in_meshcat(meshcat, scene, {"planned": path})
+        print(f"Meshcat: {meshcat.web_url()}", flush=True)
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=cfg.max_duration_s, unit="s", desc="tracking", file=sys.stderr)
+
+    def progress(t, index, count):
+        if bar is not None:
+            bar.n = t
+            bar.set_postfix_str(f"waypoint {index + 1}/{count}")
+            bar.refresh()
+
+    t0 = time.perf_counter()
+    result = run_tracking(scenario, scene, path, meshcat=meshcat, progress=progress)
+    if bar is not None:
+        bar.close()
+    metrics = tracking_metrics(scene, path, result, cfg.goal_tolerance_m)
+    from softarm_drake.tracking import plots as tplots
+    from softarm_drake.viz.graphviz import write_diagram_graph
+
+    with atomic_output_dir(args.out) as out:
+        tplots.plot_paths(
+            out / "tracking_paths.png",
+            scene,
+            path,
+            result.true_tip,
+            f"{scene.name}: planned ({cfg.planner}) vs executed (cf. XU22 Fig. 11)",
+        )
+        tplots.plot_obstacle_distance(
+            out / "obstacle_distance.png", scene, result.t, result.true_tip, result.target
+        )
+        tplots.plot_tracking_xyz(
+            out / "tracking_xyz.png",
+            result.t,
+            result.true_tip,
+            result.target,
+            result.body_t,
+            result.body_clearance,
+        )
+        from softarm_drake.simulation.diagram import build_diagram
+
+        graph = write_diagram_graph(build_diagram(scenario).diagram, out)
+        record = None
+        if args.record is not None:
+            from softarm_drake.viz.meshcat_viz import record_html
+
+            size = record_html(
+                scenario.arm,
+                [("executed", result.t, result.configuration, result.true_tip)],
+                args.record,
+                target=scene.goal,
+                scene=scene,
+                planned=path,
+            )
+            record = {"file": str(args.record), "bytes": size}
+        summary = {
+            "scenario": scenario.name,
+            "scenario_file": str(args.scenario),
+            "scene": scene.name,
+            "scene_file": str(scene_file),
+            "planner": cfg.planner,
+            **metrics,
+            "repulsion": cfg.repulsion,
+            "antagonistic_bias_pa": scenario.controller.antagonistic_bias_pa,
+            "feedforward": scenario.controller.feedforward,
+            "vented": result.vented,
+            "planned_length_m": plan["length_m"],
+            "planned_waypoints_m": path,
+            "tracked_waypoint_count": int(len(np.asarray(path))),
+            "executed": np.column_stack([result.t, result.true_tip]),
+            "plots": ["tracking_paths.png", "obstacle_distance.png", "tracking_xyz.png"],
+            "diagram": graph,
+            "recording": record,
+            "performance": {
+                "simulated_time_s": result.simulated_time_s,
+                "simulation_wall_time_s": result.wall_time_s,
+                "realtime_factor": result.simulated_time_s / max(result.wall_time_s, 1e-9),
+                "command_wall_time_s": time.perf_counter() - t0,
+            },
+        }
+        write_json(out / "summary.json", summary)
+    print(
+        f"{scene.name} with {cfg.planner}: goal {'reached' if metrics['reached_goal'] else 'NOT reached'} "
+        f"(final error {metrics['final_error_m'] * 1e3:.2f} mm), max path deviation "
+        f"{metrics['max_path_deviation_m'] * 1e3:.2f} mm, min body clearance "
+        f"{metrics['min_body_obstacle_distance_m'] * 1e3:.1f} mm, contact {metrics['contact']}, "
+        f"{metrics['time_in_alert_region_s']:.1f} s in the alert region"
+    )
+    perf = summary["performance"]
+    print(
+        f"simulated {perf['simulated_time_s']:.0f} s in {perf['simulation_wall_time_s']:.1f} s "
+        f"({perf['realtime_factor']:.0f}x real time); wrote {args.out}/summary.json and plots"
+    )
+    if result.vented:
+        print(f"FAULT: the controller vented: {REASON_TEXT.get(result.vent_reason)}", file=sys.stderr)
         return EXIT_FAULT
     return EXIT_OK
 

@@ -149,7 +149,11 @@ def test_every_scenario_file_runs(tmp_path, scenario):
         "--quiet",
     )
     assert proc.returncode == 0, proc.stderr
-    assert json.loads((out / "summary.json").read_text())["trials"][0]["trial"] == 1
+    summary = json.loads((out / "summary.json").read_text())
+    if "tracking" in scenario:
+        assert summary["scene"] and len(summary["executed"]) > 10  # a tracking run, cut at 4 s
+    else:
+        assert summary["trials"][0]["trial"] == 1
 
 
 @pytest.mark.browser

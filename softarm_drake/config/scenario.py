@@ -79,6 +79,57 @@ class VisualizationConfig:
 
 
 @dc.dataclass
+class TrackingConfig:
+    """Obstacle-avoiding trajectory tracking (SPEC §8.5): plan, then drive the
+    planned path through the arm Diagram one waypoint at a time."""
+
+    scene: str = "planning/paper_scene.yaml"
+    """Scene file (relative to the repository root or to this scenario file)."""
+
+    planner: str = "astar"
+    """Planner name (as ``python -m softarm_drake.plan --planner``)."""
+
+    spacing_m: float = 0.01
+    """A* grid spacing."""
+
+    connectivity: int = 26
+    """A* grid connectivity (6, 18, 26)."""
+
+    smooth: bool = True
+    """Track the smoothed path (else the raw grid path)."""
+
+    planner_time_limit_s: float = 1.0
+    """OMPL planning time."""
+
+    planner_seed: int = 0
+    """OMPL seed."""
+
+    waypoint_spacing_m: float = 0.005
+    """The planned path is resampled to waypoints at most this far apart."""
+
+    reach_tolerance_m: float = 0.003
+    """A waypoint counts as reached when the measured tip is this close."""
+
+    goal_tolerance_m: float = 0.002
+    """The goal counts as held within this distance."""
+
+    hold_time_s: float = 2.0
+    """The run ends once the goal has been held this long."""
+
+    repulsion: bool = True
+    """Push the target out of alert regions the measured tip enters."""
+
+    repulsion_gain: float = 2.0
+    """Target offset per metre of intrusion."""
+
+    repulsion_band_m: float = 0.0
+    """Repulsion starts this far outside the alert region (0: only inside)."""
+
+    max_duration_s: float = 180.0
+    """Give up after this long."""
+
+
+@dc.dataclass
 class Scenario:
     """Everything that defines one run of the arm Diagram."""
 
@@ -108,6 +159,11 @@ class Scenario:
 
     visualization: VisualizationConfig = dc.field(default_factory=VisualizationConfig)
     """Meshcat."""
+
+    tracking: TrackingConfig | None = None
+    """If given, the run tracks a planned obstacle-avoiding path (task.start_m
+    and task.target_m are then the scene's start and goal) instead of the
+    repeated reaching trials."""
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -151,6 +207,25 @@ def validate_scenario(s: Scenario) -> None:
         raise ValueError("simulation.realtime_rate must be >= 0")
     if not (math.isfinite(s.visualization.publish_period_s) and s.visualization.publish_period_s > 0):
         raise ValueError("visualization.publish_period_s must be > 0")
+    if s.tracking is not None:
+        tr = s.tracking
+        for name in (
+            "spacing_m",
+            "planner_time_limit_s",
+            "waypoint_spacing_m",
+            "reach_tolerance_m",
+            "goal_tolerance_m",
+            "max_duration_s",
+        ):
+            v = getattr(tr, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"tracking.{name} must be > 0, got {v!r}")
+        for name in ("hold_time_s", "repulsion_gain", "repulsion_band_m"):
+            v = getattr(tr, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"tracking.{name} must be >= 0, got {v!r}")
+        if tr.connectivity not in (6, 18, 26):
+            raise ValueError("tracking.connectivity must be 6, 18 or 26")
     if s.controller.measurement_timeout_s < s.camera.period_s:
         raise ValueError(
             f"controller.measurement_timeout_s must be at least one camera period ({s.camera.period_s} s)"

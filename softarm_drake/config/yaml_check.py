@@ -17,6 +17,9 @@ from softarm_drake.errors import InputError
 
 def check_keys(data, schema, path: str = "", what: str = "scenario") -> None:
     """Raise InputError naming the first key of ``data`` unknown to ``schema``."""
+    args = typing.get_args(schema)
+    if type(None) in args and len(args) == 2:  # Optional[X]
+        schema = args[0] if args[1] is type(None) else args[1]
     if isinstance(data, list):
         args = typing.get_args(schema)
         if args:

@@ -25,7 +25,7 @@ import dataclasses as dc
 
 import numpy as np
 
-from softarm_drake.arm import dynamics, kinematics, statics
+from softarm_drake.arm import dynamics, kinematics
 from softarm_drake.arm.params import ArmModel
 from softarm_drake.controllers import quadrant
 from softarm_drake.controllers.pid_ilc_law import PidIlcParams
@@ -70,12 +70,15 @@ def linearize_tick(m: ArmModel, vp: ValveParams, h: float, x_eq, p_eq):
     return a_mat, b_mat, c_mat
 
 
-def linearization_point(m: ArmModel, start, target):
-    """Rest state and pressures midway (in l, beta) between start and target."""
+def linearization_point(m: ArmModel, start, target, bias: float = 0.0):
+    """Rest state, chamber pressures and axis outputs midway (in l, beta)
+    between start and target, for the actuation mode given by ``bias``."""
     l0, b0 = kinematics.config_from_tip(np.atleast_2d(start))
     l1, b1 = kinematics.config_from_tip(np.atleast_2d(target))
     tip_mid = kinematics.tip_from_config(0.5 * (l0 + l1), 0.5 * (b0 + b1))
-    return dynamics.state_holding_tip(m, tip_mid)
+    axis = quadrant.static_axis_outputs(m, tip_mid, bias)
+    pressures = quadrant.channels_from_axes(axis, np.atleast_2d(target), bias)
+    return dynamics.equilibrium_state(m, pressures), pressures, axis
 
 
 def lifted_matrix(
@@ -90,7 +93,8 @@ def lifted_matrix(
     """T (B, 3N, 3N): d(measured error) / d(feedforward), time-major."""
     target = np.atleast_2d(np.asarray(target, dtype=float))
     batch = target.shape[0]
-    x_eq, p_eq = linearization_point(m, start, target)
+    bias = c.antagonistic_bias_pa
+    x_eq, p_eq, axis_eq = linearization_point(m, start, target, bias)
     a, b, cm = linearize_tick(m, vp, h, x_eq, p_eq)
     per = int(round(c.period_s / h))
     m0 = int(round(c.offset_s / h))
@@ -111,8 +115,8 @@ def lifted_matrix(
     phi = a_late @ a_early
     gamma0 = a_late @ g_early
     gamma1 = g_late
-    sel = quadrant.selection_matrix(target)  # (B, 5, 3)
-    direction = quadrant.axis_directions(target)  # (B, 3)
+    sel = quadrant.channel_jacobian(target, bias, axis_eq)  # (B, 5, 3)
+    direction, _, _ = quadrant.axis_layout(target, bias, c.pressure_limit_pa)  # (B, 3)
     kp, ki, kd = (np.asarray(g, dtype=float) for g in (c.kp, c.ki, c.kd))
     ts = c.period_s
 
@@ -182,7 +186,7 @@ def design(m, vp, c, h, start, target, n_steps) -> LearningDesign:
     """The norm-optimal learning design for the tasks (start, target)."""
     lifted = lifted_matrix(m, vp, c, h, start, target, n_steps)
     target = np.atleast_2d(np.asarray(target, dtype=float))
-    pressures, _ = statics.pressures_for_tip(m, target)
-    ch = quadrant.axis_channels(target)
-    u_ref = np.take_along_axis(pressures, ch, axis=-1)
+    u_ref = quadrant.static_axis_outputs(m, target, c.antagonistic_bias_pa)
+    if c.feedforward == "static_map":
+        u_ref = np.zeros_like(u_ref)  # the static map already supplies it
     return norm_optimal_design(c, lifted, u_ref)

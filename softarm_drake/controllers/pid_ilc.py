@@ -129,6 +129,8 @@ class PidIlcController(LeafSystem):
     # --- events -------------------------------------------------------------
     def _reset_trial(self, context, discrete_state):
         s = law.FeedbackState.initial(1, context.get_time())
+        if self._p.feedforward != "none" and self._target.HasValue(context):
+            s.command = law.initial_command(self._p, self._target.Eval(context), self._arm)
         discrete_state.get_mutable_vector(self._fb).SetFromVector(s.pack()[0])
         discrete_state.get_mutable_vector(self._rec).SetFromVector(np.full(self._n * 6, np.nan))
 
@@ -147,6 +149,7 @@ class PidIlcController(LeafSystem):
             self._stamp.Eval(context)[0],
             target,
             context.get_time(),
+            self._arm,
         )
         discrete_state.get_mutable_vector(self._fb).SetFromVector(s.pack()[0])
         discrete_state.get_mutable_vector(self._rec).SetFromVector(records.ravel())

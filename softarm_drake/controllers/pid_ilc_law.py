@@ -61,6 +61,7 @@ import numpy as np
 from softarm_drake.controllers import quadrant
 
 LAWS = ("norm_optimal", "paper", "paper_feedforward", "none")
+FEEDFORWARDS = ("none", "static_map")
 
 #: Reason codes of the ``status`` output.
 REASON_NONE = 0
@@ -147,6 +148,20 @@ class PidIlcParams:
     limit-cycles over several mm. -1 = take it from the valve model
     (station factory); 0 = no rounding."""
 
+    feedforward: str = "none"
+    """``none`` (the paper) or ``static_map``: add the inverse static map of
+    the current target (model-based pressures that hold it at rest), so a new
+    target is answered at once and the PID only removes the residual; used
+    for waypoint tracking."""
+
+    antagonistic_bias_pa: float = 0.0
+    """0 = the paper's quadrant rule (one bellows per axis, the other vented).
+    > 0: both bellows of an axis carry this bias and the signed bending
+    demand is added to one of them (co-contraction). With the 4 kPa valve dead
+    zone a single bellows cannot hold small bends (|x| or |y| below ~40 mm);
+    a bias above the dead zone can. Net bending then reaches
+    pressure_limit - bias."""
+
     ilc: IlcParams = dc.field(default_factory=IlcParams)
     """Learning law and its parameters."""
 
@@ -172,6 +187,11 @@ def validate_pid_ilc_params(c: PidIlcParams) -> None:
         c.output_resolution_pa < 0 and c.output_resolution_pa != -1
     ):
         raise ValueError("controller.output_resolution_pa must be >= 0 or -1 (from the valves)")
+    if c.feedforward not in FEEDFORWARDS:
+        raise ValueError(f"controller.feedforward must be one of {FEEDFORWARDS}, got {c.feedforward!r}")
+    bias = c.antagonistic_bias_pa
+    if not (math.isfinite(bias) and 0 <= bias < min(c.pressure_limit_pa[1:])):
+        raise ValueError("controller.antagonistic_bias_pa must be in [0, the bellows' pressure limit)")
     if c.ilc.law not in LAWS:
         raise ValueError(f"controller.ilc.law must be one of {LAWS}, got {c.ilc.law!r}")
     if len(c.ilc.paper_set_pa) != 3 or min(c.ilc.paper_set_pa) < 0:
@@ -202,6 +222,7 @@ class FeedbackState:
     reason: np.ndarray  # (B,) reason code
     command: np.ndarray  # (B, 5) channel pressures commanded
     residual: np.ndarray  # (B, 3) error-diffusion residual per axis (Pa)
+    direction: np.ndarray  # (B, 3) actuation sign of the bellows in use (0 = none yet)
 
     FIELDS = (
         ("k", 1),
@@ -213,8 +234,8 @@ class FeedbackState:
         ("reason", 1),
         ("command", 5),
         ("residual", 3),
+        ("direction", 3),
     )
-    SIZE = 21
 
     @classmethod
     def slice_of(cls, name: str) -> slice:
@@ -252,7 +273,22 @@ class FeedbackState:
             reason=np.zeros(batch),
             command=np.zeros((batch, 5)),
             residual=np.zeros((batch, 3)),
+            direction=np.zeros((batch, 3)),
         )
+
+
+def initial_command(c: PidIlcParams, target, model=None) -> np.ndarray:
+    """The command before the first update (B, 5): 0 Pa on every channel, as
+    in the paper (P_out,0 = 0), except with ``feedforward: static_map``, which
+    starts bumplessly from the pressures that hold the initial target."""
+    target = np.atleast_2d(np.asarray(target, dtype=float))
+    if c.feedforward != "static_map" or model is None or not np.all(np.isfinite(target)):
+        return np.zeros((target.shape[0], 5))
+    bias = c.antagonistic_bias_pa
+    if bias > 0 and c.output_resolution_pa > 0:
+        bias = round(bias / c.output_resolution_pa) * c.output_resolution_pa
+    axis = quadrant.static_axis_outputs(model, target, bias)
+    return quadrant.channels_from_axes(axis, target, bias)
 
 
 def control_update(
@@ -265,12 +301,14 @@ def control_update(
     meas_time,
     target,
     t: float,
+    model=None,
 ):
     """One control update. Mutates and returns (s, records).
 
     ``records`` (B, N, 6): per step the measured error e (3, NaN if none) and
     the axis outputs (3). ``memory`` (B, N, 3): the learning memory (law
     ``paper``: previous trial's axis outputs; ``norm_optimal``: feedforward).
+    ``model`` (ArmModel) is needed for ``feedforward: static_map``.
     """
     meas = np.atleast_2d(np.asarray(meas, dtype=float))
     target = np.atleast_2d(np.asarray(target, dtype=float))
@@ -297,13 +335,22 @@ def control_update(
     s.vented = np.where(new_fault, 1.0, s.vented)
     active = good & (s.vented == 0)
 
-    direction = quadrant.axis_directions(np.where(bad_target[:, None], 0.0, target))
+    safe_target = np.where(bad_target[:, None], 0.0, target)
+    res = c.output_resolution_pa
+    bias = c.antagonistic_bias_pa
+    if bias > 0 and res > 0:
+        bias = round(bias / res) * res  # on the DAC grid
+    direction, lo_axis, lim_axis = quadrant.axis_layout(safe_target, bias, c.pressure_limit_pa)
+    # A bellows change (paper mode, target crossed an axis) restarts that axis.
+    switched = (s.direction != 0) & (s.direction != direction)
+    for name in ("fb", "integ", "residual"):
+        setattr(s, name, np.where(switched, 0.0, getattr(s, name)))
+    s.eps_prev = np.where(switched, np.nan, s.eps_prev)
+    s.direction = direction
     err = meas - target
     eps = -direction * err
     ts = c.period_s
     kp, ki, kd = (np.asarray(g, dtype=float) for g in (c.kp, c.ki, c.kd))
-    lim_ch = np.asarray(c.pressure_limit_pa, dtype=float)
-    lim_axis = lim_ch[quadrant.axis_channels(np.where(bad_target[:, None], 0.0, target))]
 
     integ_new = s.integ + eps * ts
     deps = np.where(np.isnan(s.eps_prev), 0.0, eps - s.eps_prev)
@@ -319,9 +366,13 @@ def control_update(
         ff = np.where(in_range[:, None], np.minimum(mem_k, c.ilc.paper_set_pa), 0.0)
     else:
         ff = np.zeros_like(mem_k)
+    if c.feedforward == "static_map":
+        if model is None:
+            raise ValueError("feedforward static_map needs the arm model")
+        ff = ff + quadrant.static_axis_outputs(model, safe_target, bias)
     fb_new = s.fb + p_comp
     raw = fb_new + ff
-    out = np.clip(raw, 0.0, lim_axis)
+    out = np.clip(raw, lo_axis, lim_axis)
     clamped = raw != out
     fb_new = np.where(clamped, out - ff, fb_new)  # back-calculation anti-windup
     integ_new = np.where(clamped, s.integ, integ_new)  # conditional integration
@@ -330,14 +381,13 @@ def control_update(
     s.fb = np.where(act, fb_new, s.fb)
     s.integ = np.where(act, integ_new, s.integ)
     s.eps_prev = np.where(act, eps, s.eps_prev)
-    held_axis = np.clip(s.fb + ff, 0.0, lim_axis)  # no new measurement: hold
+    held_axis = np.clip(s.fb + ff, lo_axis, lim_axis)  # no new measurement: hold
     axis_out = np.where(act, out, held_axis)
-    res = c.output_resolution_pa
     if res > 0:  # sigma-delta rounding to the DAC levels
         wanted = axis_out + s.residual
-        axis_out = np.clip(np.round(wanted / res) * res, 0.0, lim_axis)
+        axis_out = np.clip(np.round(wanted / res) * res, lo_axis, lim_axis)
         s.residual = np.clip(wanted - axis_out, -res, res)
-    command = quadrant.axis_to_channels(axis_out, np.where(bad_target[:, None], 0.0, target))
+    command = quadrant.channels_from_axes(axis_out, safe_target, bias)
     vent = s.vented > 0
     s.command = np.where(vent[:, None], 0.0, command)
     axis_out = np.where(vent[:, None], 0.0, axis_out)
@@ -379,7 +429,6 @@ def learning_update(c: PidIlcParams, records, memory, design=None, target=None, 
         base = np.where(empty[:, None], prior, base)
     step = np.einsum("bij,bj->bi", design.gain_error, err)
     step += np.einsum("bij,bj->bi", design.gain_prior, base - prior)
-    lim_ch = np.asarray(c.pressure_limit_pa, dtype=float)
-    lim_axis = lim_ch[quadrant.axis_channels(target)][:, None, :]
+    _, lo_axis, hi_axis = quadrant.axis_layout(target, c.antagonistic_bias_pa, c.pressure_limit_pa)
     new = base + c.ilc.learning_gain * step
-    return np.clip(new.reshape(batch, n_steps, 3), 0.0, lim_axis)
+    return np.clip(new.reshape(batch, n_steps, 3), lo_axis[:, None, :], hi_axis[:, None, :])

@@ -101,14 +101,10 @@ def plot_plan(path: Path, scene, paths: dict, title: str = "") -> None:
     plt.close(fig)
 
 
-def show_in_meshcat(meshcat, scene, paths: dict) -> None:
-    """Obstacles solid, alert regions transparent, the arm at start and goal,
-    each path in its own colour; the legend is the controls panel (one
-    button per path, named with its colour) and the scene tree."""
-    from pydrake.geometry import Box, Cylinder, Rgba, Sphere
+def show_obstacles(meshcat, scene) -> None:
+    """Obstacles solid, alert regions transparent (frame A, under /drake)."""
+    from pydrake.geometry import Box, Rgba
     from pydrake.math import RigidTransform
-
-    from softarm_drake.arm.geometry import body_poses
 
     (rmin, rmax), (amin, amax) = scene.real_boxes(), scene.expanded_boxes()
     for k, (mn, mx, amn, amx) in enumerate(zip(rmin, rmax, amin, amax, strict=True)):
@@ -117,6 +113,17 @@ def show_in_meshcat(meshcat, scene, paths: dict) -> None:
         meshcat.SetTransform(f"/drake/obstacles/{name}", RigidTransform((mn + mx) / 2))
         meshcat.SetObject(f"/drake/alert/{name}", Box(*(amx - amn)), Rgba(1.0, 0.65, 0.0, 0.18))
         meshcat.SetTransform(f"/drake/alert/{name}", RigidTransform((amn + amx) / 2))
+
+
+def show_in_meshcat(meshcat, scene, paths: dict) -> None:
+    """Obstacles solid, alert regions transparent, the arm at start and goal,
+    each path in its own colour; the legend is the controls panel (one
+    button per path, named with its colour) and the scene tree."""
+    from pydrake.geometry import Cylinder, Rgba, Sphere
+
+    from softarm_drake.arm.geometry import body_poses
+
+    show_obstacles(meshcat, scene)
     arm = scene.arm
     for label, tip, color in (
         ("start", scene.start, Rgba(0.2, 0.7, 0.2, 0.45)),

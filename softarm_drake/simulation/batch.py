@@ -112,6 +112,7 @@ def run_trials(
         x = x_home.copy()
         v = p_home.copy()
         s = law.FeedbackState.initial(batch)
+        s.command = law.initial_command(c, target, sm.arm)
         records = np.full((batch, n_steps, 6), np.nan)
         cam_new = (np.full((batch, 3), np.nan), np.zeros(batch, bool), -np.inf)
         cam_old = (np.full((batch, 3), np.nan), np.zeros(batch, bool), -np.inf)
@@ -138,7 +139,7 @@ def run_trials(
                 lat = sm.camera.latency_s
                 shown = cam_new if cam_new[2] + lat <= t + 1e-9 else cam_old
                 s, records = law.control_update(
-                    c, s, records, memory, shown[0], shown[1], shown[2], target, t
+                    c, s, records, memory, shown[0], shown[1], shown[2], target, t, sm.arm
                 )
                 if int(s.k[0]) == n_steps:
                     memory = law.learning_update(c, records, memory, design, target, learned)

@@ -30,7 +30,7 @@ class ArmDiagram:
     station: object
     parts: StationParts
     controller: PidIlcController
-    target: TargetSource
+    target: object
     loggers: dict
 
 
@@ -56,21 +56,31 @@ def connect_controller(builder, station, controller) -> None:
     builder.Connect(controller.GetOutputPort("pressure_command"), station.GetInputPort("pressure_command"))
 
 
-def build_diagram(scenario: Scenario, *, meshcat=None, scene_setup=None) -> ArmDiagram:
-    """Build the control-test Diagram for ``scenario``."""
+def build_diagram(scenario: Scenario, *, meshcat=None, scene_setup=None, target_source=None) -> ArmDiagram:
+    """Build the Diagram for ``scenario``.
+
+    ``target_source`` (default: a fixed :class:`TargetSource` at the task's
+    target) is any system with a ``target`` output; if it has
+    ``tip_measurement`` / ``tip_valid`` inputs (e.g. the tracking
+    :class:`~softarm_drake.tracking.waypoints.WaypointSource`) they are fed
+    from the station by name. ``scene_setup`` is passed to the station."""
     builder = DiagramBuilder()
     station_diagram, parts = MakeSimStation(scenario, meshcat=meshcat, scene_setup=scene_setup)
     station = builder.AddNamedSystem("station", station_diagram)
     controller = builder.AddNamedSystem("controller", make_controller(scenario, parts))
-    target = builder.AddNamedSystem("target", TargetSource(target_m=scenario.task.target_m))
+    target = builder.AddNamedSystem("target", target_source or TargetSource(target_m=scenario.task.target_m))
     connect_controller(builder, station, controller)
     builder.Connect(target.GetOutputPort("target"), controller.GetInputPort("target"))
+    for name in ("tip_measurement", "tip_valid"):
+        if target.HasInputPort(name):
+            builder.Connect(station.GetOutputPort(name), target.GetInputPort(name))
     period = scenario.simulation.log_period_s
     loggers = {}
     for name, port in (
         ("measured_tip_log", station.GetOutputPort("tip_measurement")),
         ("command_log", controller.GetOutputPort("pressure_command")),
         ("status_log", controller.GetOutputPort("status")),
+        ("target_log", target.GetOutputPort("target")),
     ):
         logger = LogVectorOutput(port, builder, period)
         logger.set_name(name)

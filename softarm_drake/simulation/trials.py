@@ -68,8 +68,16 @@ def _log(logger, root):
 
 
 def rehome(ad: ArmDiagram, context, start) -> None:
-    """Put the station at rest at ``start`` (valves holding it)."""
-    x, pressures = dynamics.state_holding_tip(ad.parts.model, np.asarray(start, dtype=float))
+    """Put the station at rest at ``start``, the valves holding it with the
+    pressures of the controller's actuation mode (the antagonistic bias on
+    both bellows, if any)."""
+    from softarm_drake.controllers import quadrant
+
+    start = np.atleast_2d(np.asarray(start, dtype=float))
+    bias = ad.controller.params.antagonistic_bias_pa
+    axis = quadrant.static_axis_outputs(ad.parts.model, start, bias)
+    pressures = quadrant.channels_from_axes(axis, start, bias)[0]
+    x = dynamics.equilibrium_state(ad.parts.model, pressures)
     ad.parts.arm.set_state(ad.parts.arm.GetMyMutableContextFromRoot(context), x)
     ad.parts.valves.set_pressure(ad.parts.valves.GetMyMutableContextFromRoot(context), pressures)
 

@@ -63,8 +63,9 @@ def MakeSimStation(scenario: Scenario, *, meshcat=None, scene_setup=None):
         scenario: the loaded scenario.
         meshcat: optional ``pydrake.geometry.Meshcat``; adds a
             MeshcatVisualizer (illustration role) on the station's SceneGraph.
-        scene_setup: optional ``f(builder, scene_graph)`` registering more
-            geometry (e.g. obstacles) before the diagram is built.
+        scene_setup: optional ``f(builder, scene_graph, arm_geometry)``
+            registering more geometry (e.g. obstacles) and systems that use it
+            before the diagram is built.
 
     Returns:
         (diagram, StationParts)
@@ -83,7 +84,7 @@ def MakeSimStation(scenario: Scenario, *, meshcat=None, scene_setup=None):
     builder.Connect(arm.GetOutputPort("configuration"), geometry.GetInputPort("configuration"))
     builder.Connect(arm.GetOutputPort("tip_position"), camera.GetInputPort("tip_position"))
     if scene_setup is not None:
-        scene_setup(builder, scene_graph)
+        scene_setup(builder, scene_graph, geometry)
 
     builder.ExportInput(valves.GetInputPort("pressure_command"), "pressure_command")
     builder.ExportOutput(camera.GetOutputPort("position"), "tip_measurement")

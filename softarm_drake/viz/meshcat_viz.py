@@ -92,10 +92,13 @@ def draw_trail(meshcat: Meshcat, points, name: str, color: Rgba, width: float = 
         meshcat.SetLine(f"/drake/trails/{name}", pts.T, width, color)
 
 
-def record_html(params: ArmParams, segments, path, *, target=None, publish_period=0.05) -> int:
+def record_html(
+    params: ArmParams, segments, path, *, target=None, publish_period=0.05, scene=None, planned=None
+) -> int:
     """Replay ``segments`` [(label, t (n,), configuration (n, 3), tip (n, 3))]
-    back to back and write a self-contained Meshcat HTML to ``path``.
-    Returns the file size in bytes."""
+    back to back and write a self-contained Meshcat HTML to ``path``; a
+    planning ``scene`` adds its obstacles and alert regions, ``planned`` the
+    planned path. Returns the file size in bytes."""
     meshcat = make_meshcat("localhost", quiet=True)
     builder = DiagramBuilder()
     scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
@@ -121,6 +124,12 @@ def record_html(params: ArmParams, segments, path, *, target=None, publish_perio
     )
     if target is not None:
         draw_target(meshcat, target)
+    if scene is not None:
+        from softarm_drake.planning.viz import show_obstacles
+
+        show_obstacles(meshcat, scene)
+    if planned is not None:
+        meshcat.SetLine("/drake/planned", np.asarray(planned, dtype=float).T, 3.0, Rgba(0, 0, 0, 1))
     look_at(
         meshcat,
         [0.0, 0.0, 0.45] if target is None else 0.5 * (np.asarray(target) + [0.0, 0.0, 0.3]),

@@ -1,0 +1,98 @@
+"""Safety during tracking (SPEC §8.5): the real arm body against the real,
+unexpanded obstacles, with Drake geometry queries."""
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import (
+    Box,
+    CollisionFilterDeclaration,
+    GeometryInstance,
+    GeometrySet,
+    IllustrationProperties,
+    MakePhongIllustrationProperties,
+    ProximityProperties,
+    QueryObject,
+)
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import LeafSystem
+from pydrake.systems.primitives import LogVectorOutput
+
+OBSTACLE_RGBA = [0.63, 0.32, 0.18, 1.0]
+ALERT_RGBA = [1.0, 0.65, 0.0, 0.18]
+
+
+class BodyClearanceMonitor(LeafSystem):
+    """Least signed distance between any part of the arm's body (PEA1 and PEA2
+    cylinders of the arm's width, the PBA, the tip ball) and the obstacles.
+
+    .. pydrake_system::
+
+        name: BodyClearanceMonitor
+        input_ports:
+        - query
+        output_ports:
+        - body_clearance
+        - contact
+
+    - ``query``: SceneGraph's QueryObject.
+    - ``body_clearance`` (1, m): least distance (negative = penetration).
+    - ``contact`` (1): 1 if the body touches or penetrates an obstacle.
+    """
+
+    def __init__(self, *, arm_ids, obstacle_ids):
+        super().__init__()
+        self._arm = set(arm_ids)
+        self._obstacles = set(obstacle_ids)
+        self._query = self.DeclareAbstractInputPort("query", AbstractValue.Make(QueryObject()))
+        self.DeclareVectorOutputPort("body_clearance", 1, lambda c, o: o.SetAtIndex(0, self.clearance(c)))
+        self.DeclareVectorOutputPort(
+            "contact", 1, lambda c, o: o.SetAtIndex(0, float(self.clearance(c) <= 0))
+        )
+
+    def clearance(self, context) -> float:
+        if not self._obstacles:
+            return float("inf")
+        query = self._query.Eval(context)
+        best = np.inf
+        for pair in query.ComputeSignedDistancePairwiseClosestPoints(max_distance=2.0):
+            a, b = pair.id_A, pair.id_B
+            if (a in self._arm and b in self._obstacles) or (b in self._arm and a in self._obstacles):
+                best = min(best, pair.distance)
+        return float(best)
+
+
+def add_obstacles(builder, scene_graph, geometry, scene, *, log_period_s: float):
+    """Register the scene's obstacles (proximity + illustration) and alert
+    regions (illustration only, transparent) in ``scene_graph``, and add a
+    :class:`BodyClearanceMonitor` with a logger named ``body_clearance_log``."""
+    source = scene_graph.RegisterSource("obstacles")
+    obstacle_ids = []
+    (rmin, rmax), (amin, amax) = scene.real_boxes(), scene.expanded_boxes()
+    for k, obstacle in enumerate(scene.obstacles):
+        mn, mx = rmin[k], rmax[k]
+        gid = scene_graph.RegisterAnchoredGeometry(
+            source,
+            GeometryInstance(RigidTransform((mn + mx) / 2), Box(*(mx - mn)), f"obstacle_{obstacle.name}"),
+        )
+        scene_graph.AssignRole(source, gid, ProximityProperties())
+        scene_graph.AssignRole(source, gid, MakePhongIllustrationProperties(OBSTACLE_RGBA))
+        obstacle_ids.append(gid)
+        aid = scene_graph.RegisterAnchoredGeometry(
+            source,
+            GeometryInstance(
+                RigidTransform((amin[k] + amax[k]) / 2), Box(*(amax[k] - amin[k])), f"alert_{obstacle.name}"
+            ),
+        )
+        props: IllustrationProperties = MakePhongIllustrationProperties(ALERT_RGBA)
+        scene_graph.AssignRole(source, aid, props)
+    arm_ids = list(geometry.geometry_ids.values())
+    scene_graph.collision_filter_manager().Apply(
+        CollisionFilterDeclaration().ExcludeWithin(GeometrySet(arm_ids))
+    )
+    monitor = builder.AddNamedSystem(
+        "body_monitor", BodyClearanceMonitor(arm_ids=arm_ids, obstacle_ids=obstacle_ids)
+    )
+    builder.Connect(scene_graph.get_query_output_port(), monitor.GetInputPort("query"))
+    logger = LogVectorOutput(monitor.GetOutputPort("body_clearance"), builder, log_period_s)
+    logger.set_name("body_clearance_log")
+    return monitor

@@ -1,0 +1,197 @@
+"""Trajectory tracking (issue 4): acceptance on the scenes, the waypoint
+source, the body monitor and the antagonistic actuation."""
+
+import base64
+import dataclasses as dc
+import json
+import re
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
+
+from softarm_drake.config.scenario import load_scenario
+from softarm_drake.controllers import quadrant
+from softarm_drake.tracking.distances import box_signed_distance, polyline_distance, resample
+from softarm_drake.tracking.waypoints import WaypointSource
+
+from .conftest import DIAGRAMS, REPO, run_module
+
+TRACKING = DIAGRAMS / "paper_obstacle_tracking.yaml"
+
+
+def track(tmp_path, *args, scenario=TRACKING):
+    out = tmp_path / "t"
+    proc = run_module("softarm_drake.simulate", "--scenario", scenario, *args, "--out", out, "--quiet")
+    return proc, out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scene", ["paper_scene", "two_obstacles", "narrow_passage"])
+def test_tracking_reaches_the_goal_close_to_the_plan_without_contact(tmp_path, scene):
+    proc, out = track(tmp_path, "--scene", REPO / "planning" / f"{scene}.yaml")
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["scene"] == scene and s["planner"] == "astar"
+    assert s["reached_goal"] and s["final_error_m"] <= 0.002
+    assert s["max_path_deviation_m"] < 0.005
+    assert s["rms_path_deviation_m"] < s["max_path_deviation_m"]
+    assert not s["contact"] and s["min_body_obstacle_distance_m"] > 0
+    assert s["time_in_alert_region_s"] >= 0
+    executed = np.array(s["executed"])
+    assert executed.shape[1] == 4 and np.all(np.diff(executed[:, 0]) > 0)
+    np.testing.assert_allclose(
+        s["planned_waypoints_m"][0], json.loads(json.dumps(s["planned_waypoints_m"]))[0]
+    )
+    for name in ("tracking_paths.png", "obstacle_distance.png", "tracking_xyz.png"):
+        assert (out / name).stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_tracking_without_repulsion_completes(tmp_path):
+    proc, out = track(tmp_path, scenario=DIAGRAMS / "paper_obstacle_tracking_no_repulsion.yaml")
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["repulsion"] is False and s["reached_goal"]
+
+
+def test_infeasible_scene_fails_before_simulating(tmp_path):
+    proc, out = track(tmp_path, "--scene", REPO / "planning" / "infeasible.yaml")
+    assert proc.returncode == 1
+    assert "found no path" in proc.stderr and "open set emptied" in proc.stderr
+    assert not out.exists()
+
+
+def test_invalid_tracking_inputs_exit_2(tmp_path):
+    proc, _ = track(tmp_path, "--planner", "dijkstra")
+    assert proc.returncode == 2 and "unknown planner 'dijkstra'" in proc.stderr
+    proc, _ = track(tmp_path, "--scene", tmp_path / "missing.yaml")
+    assert proc.returncode == 2 and "scene file not found" in proc.stderr
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(TRACKING.read_text().replace("reach_tolerance_m", "reach_tolerence_m"))
+    proc, _ = track(tmp_path, scenario=bad)
+    assert proc.returncode == 2 and "unknown scenario key 'tracking.reach_tolerence_m'" in proc.stderr
+
+
+def test_tracking_a_short_run_with_a_recording(tmp_path):
+    html = tmp_path / "t.html"
+    proc, out = track(tmp_path, "--duration", "6", "--record", html)
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["duration_s"] <= 6.0 + 1e-9 and not s["reached_goal"]
+    assert html.stat().st_size > 100_000
+    commands = b"".join(
+        base64.b64decode(chunk)
+        for chunk in re.findall(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)", html.read_text())
+    )
+    assert b"/drake/obstacles/box1" in commands and b"/drake/alert/box1" in commands
+    assert b"/drake/planned" in commands
+
+
+# --- pieces ---------------------------------------------------------------------
+
+
+def waypoint_sim(tip, waypoints, **kw):
+    builder = DiagramBuilder()
+    meas = builder.AddSystem(ConstantVectorSource(np.asarray(tip, dtype=float)))
+    valid = builder.AddSystem(ConstantVectorSource([1.0]))
+    src = builder.AddNamedSystem("wp", WaypointSource(waypoints=waypoints, period_s=0.2, offset_s=0.05, **kw))
+    builder.Connect(meas.get_output_port(), src.GetInputPort("tip_measurement"))
+    builder.Connect(valid.get_output_port(), src.GetInputPort("tip_valid"))
+    sim = Simulator(builder.Build())
+    sim.Initialize()
+    return sim, src
+
+
+def test_waypoints_advance_when_reached_and_the_goal_is_held():
+    w = np.array([[0.0, 0.0, 0.6], [0.0, 0.0, 0.602], [0.0, 0.0, 0.65]])
+    sim, src = waypoint_sim([0.0, 0.0, 0.6005], w, reach_tolerance_m=0.003, hold_time_s=1.0)
+    sim.AdvanceTo(1.0)
+    ctx = src.GetMyContextFromRoot(sim.get_context())
+    assert src.GetOutputPort("waypoint_index").Eval(ctx)[0] == 2  # both near points taken
+    np.testing.assert_allclose(src.GetOutputPort("target").Eval(ctx), w[2])
+    assert not src.is_done(ctx)  # far from the goal
+    sim2, src2 = waypoint_sim([0.0, 0.0, 0.6495], w[2:], hold_time_s=1.0)
+    sim2.AdvanceTo(1.3)
+    assert src2.is_done(src2.GetMyContextFromRoot(sim2.get_context()))
+
+
+def test_repulsion_pushes_the_target_out_of_the_alert_region():
+    mins, maxs = np.array([[0.0, 0.0, 0.6]]), np.array([[0.1, 0.1, 0.8]])
+    src = WaypointSource(
+        waypoints=[[0.0, 0.0, 0.7]],
+        period_s=0.2,
+        offset_s=0.05,
+        alert_mins=mins,
+        alert_maxs=maxs,
+        repulsion_gain=2.0,
+    )
+    off = src.repulsion(np.array([0.004, 0.05, 0.7]))  # 4 mm inside the -x face
+    np.testing.assert_allclose(off, [-0.008, 0.0, 0.0], atol=1e-12)
+    assert np.all(src.repulsion(np.array([-0.01, 0.05, 0.7])) == 0)  # outside: nothing
+    off_src = WaypointSource(waypoints=[[0.0, 0.0, 0.7]], period_s=0.2, offset_s=0.05)
+    assert np.all(off_src.repulsion(np.array([0.004, 0.05, 0.7])) == 0)
+
+
+def test_distances():
+    sd, n = box_signed_distance([[0.5, 0.5, 2.0], [0.5, 0.5, 0.9]], [[0, 0, 0]], [[1, 1, 1]])
+    np.testing.assert_allclose(sd.ravel(), [1.0, -0.1])
+    np.testing.assert_allclose(n[:, 0], [[0, 0, 1], [0, 0, 1]])
+    assert polyline_distance([[0.5, 1.0, 0.0]], [[0, 0, 0], [1, 0, 0]])[0] == pytest.approx(1.0)
+    r = resample([[0, 0, 0], [0.012, 0, 0]], 0.005)
+    assert len(r) == 4 and np.allclose(r[-1], [0.012, 0, 0])
+
+
+def test_body_monitor_measures_the_arm_body_against_real_obstacles():
+    """A straight arm at rest and a box 100 mm to its side: clearance = 100 mm
+    minus the arm's radius (25 mm)."""
+    from softarm_drake.planning.scene import Obstacle, Scene
+    from softarm_drake.simulation.diagram import build_diagram
+    from softarm_drake.simulation.trials import rehome
+    from softarm_drake.tracking.monitor import add_obstacles
+
+    sc = load_scenario(DIAGRAMS / "paper_control_test.yaml")
+    scene = Scene(
+        obstacles=[Obstacle("b", [0.1, -0.05, 0.2], [0.2, 0.05, 0.5])], start=[0, 0, 0.574], goal=[0, 0, 0.6]
+    )
+    ad = build_diagram(sc, scene_setup=lambda b, sg, g: add_obstacles(b, sg, g, scene, log_period_s=0.05))
+    ctx = ad.diagram.CreateDefaultContext()
+    rehome(ad, ctx, [0.0, 0.0, 0.574])
+    monitor = ad.station.GetSubsystemByName("body_monitor")
+    mctx = monitor.GetMyContextFromRoot(ctx)
+    assert monitor.GetOutputPort("body_clearance").Eval(mctx)[0] == pytest.approx(0.1 - 0.025, abs=1e-6)
+    assert monitor.GetOutputPort("contact").Eval(mctx)[0] == 0
+
+
+def test_antagonistic_channels_keep_both_bellows_above_the_dead_zone():
+    u = np.array([[300.0, -2000.0, 7000.0]])
+    ch = quadrant.channels_from_axes(u, np.array([[0.1, 0.1, 0.7]]), 4500.0)[0]
+    assert ch[0] == 7000.0
+    assert ch[2] - ch[4] == pytest.approx(300.0) and ch[1] - ch[3] == pytest.approx(-2000.0)
+    assert ch[1:].min() >= 4500.0
+
+
+@pytest.mark.parametrize("bias, holds", [(0.0, False), (4500.0, True)])
+def test_small_bends_need_the_antagonistic_bias(bias, holds):
+    """A target 10 mm off the axis: with one bellows (paper rule) the dead zone
+    makes it unholdable; with the bias the tip holds it."""
+    from softarm_drake.simulation.diagram import build_diagram
+    from softarm_drake.simulation.trials import run_control_test
+
+    sc = load_scenario(DIAGRAMS / "paper_control_test.yaml")
+    ctrl = dc.replace(
+        sc.controller,
+        antagonistic_bias_pa=bias,
+        feedforward="static_map",
+        kp=[800.0, 800.0, 300.0],
+        ilc=dc.replace(sc.controller.ilc, law="none"),
+    )
+    task = dc.replace(
+        sc.task, trials=1, trial_duration_s=25.0, target_m=[0.010, 0.0, 0.620], start_m=[0.0, 0.0, 0.620]
+    )
+    sc = dc.replace(sc, controller=ctrl, task=task)
+    tr = run_control_test(build_diagram(sc), sc).trials[0]
+    error = np.abs(tr.true_tip[-40:, 0] - 0.010).max()
+    assert (error < 0.002) == holds
