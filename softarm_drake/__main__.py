@@ -8,6 +8,10 @@ COMMANDS = (
         "plan",
         "obstacle-avoiding tip paths: the paper's A*, optimal A*, OMPL; 'plan compare' benchmarks them",
     ),
+    (
+        "knowledge",
+        "the experiential knowledge database: build (resumable, process pool or Dask), info, lookup",
+    ),
 )
 
 

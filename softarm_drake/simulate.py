@@ -96,6 +96,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="also write the Diagram's Graphviz DOT to FILE (debugging aid)",
     )
+    p.add_argument(
+        "--knowledge",
+        type=Path,
+        metavar="FILE",
+        help="knowledge database to seed the learning memory (overrides knowledge_file)",
+    )
     p.add_argument("--scene", type=Path, help="tracking scenarios: obstacle scene (overrides tracking.scene)")
     p.add_argument("--planner", help="tracking scenarios: planner (overrides tracking.planner)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -166,6 +172,39 @@ def resolve_trials(wanted, n: int) -> list[int]:
     return sorted({k if k > 0 else n + k + 1 for k in wanted if k != 0 and -n <= k <= n})
 
 
+def open_knowledge(scenario: Scenario, args):
+    """Open the knowledge database the run asks for (None if none)."""
+    name = (
+        args.knowledge
+        if args.knowledge is not None
+        else (Path(scenario.knowledge_file) if scenario.knowledge_file else None)
+    )
+    if name is None:
+        return None
+    path = name if name.is_absolute() or name.exists() or args.knowledge is not None else REPO / name
+    from softarm_drake.knowledge.build import BuildSpec
+    from softarm_drake.knowledge.seed import seed_for
+    from softarm_drake.knowledge.store import KnowledgeStore
+
+    store = KnowledgeStore(path)
+    match = store.header.get("params_hash") == BuildSpec(scenario=scenario).params_hash()
+    if not match:
+        print(
+            f"warning: {path} was built with other plant/controller parameters than this scenario "
+            "(parameter hashes differ); its feedforward may fit less well",
+            file=sys.stderr,
+        )
+    target = np.asarray(scenario.task.target_m, dtype=float)
+    point, _ = store.nearest_reachable(target)
+    bias = scenario.controller.antagonistic_bias_pa
+    return {
+        "file": str(path),
+        "knowledge_point_m": point,
+        "params_hash_match": match,
+        "memory": lambda n: seed_for(store, target, n, bias)[0],
+    }
+
+
 def trial_summary(tr) -> dict:
     m = tr.metrics
     return {
@@ -221,6 +260,7 @@ def main(argv=None) -> int:
     if args.scene is not None or args.planner is not None:
         raise InputError("--scene and --planner apply to tracking scenarios (with a 'tracking:' section)")
     check_task(scenario)
+    knowledge = open_knowledge(scenario, args)
 
     # Heavy imports after the input checks: bad input fails fast.
     from softarm_drake.simulation.diagram import build_diagram
@@ -256,7 +296,17 @@ def main(argv=None) -> int:
 
             draw_trail(meshcat, tr.true_tip, f"trial_{tr.trial}", TRAIL_COLORS[(tr.trial - 1) % 4])
 
-    result = run_control_test(ad, scenario, on_trial=on_trial)
+    before_trial = None
+    if knowledge is not None:
+
+        def before_trial(trial, context):
+            if trial == 1:
+                ctrl = ad.controller
+                ctrl.set_memory(
+                    ctrl.GetMyMutableContextFromRoot(context), knowledge["memory"](ctrl.steps_per_trial)
+                )
+
+    result = run_control_test(ad, scenario, on_trial=on_trial, before_trial=before_trial)
     if bar is not None:
         bar.close()
     wall_total = time.perf_counter() - t0
@@ -302,6 +352,7 @@ def main(argv=None) -> int:
             "plots": ["trials.png", "rmse.png", "pressures.png"],
             "diagram": graph,
             "recording": record,
+            "knowledge": None if knowledge is None else {k: v for k, v in knowledge.items() if k != "memory"},
             "performance": {
                 "simulated_time_s": result.simulated_time_s,
                 "simulation_wall_time_s": result.wall_time_s,

@@ -133,8 +133,12 @@ def test_camera_dropout_vents_and_the_summary_says_so(tmp_path):
     assert np.all(cmd == 0)  # every channel vented after the 8 s + 1 s timeout
 
 
-@pytest.mark.parametrize("scenario", sorted(p.name for p in DIAGRAMS.glob("*.yaml")))
+@pytest.mark.parametrize(
+    "scenario",
+    sorted(p.name for p in DIAGRAMS.glob("*.yaml") if "knowledge_file" not in p.read_text()),
+)
 def test_every_scenario_file_runs(tmp_path, scenario):
+    """(Scenarios naming a knowledge database are run in test_knowledge.py.)"""
     out = tmp_path / "smoke"
     proc = run_module(
         "softarm_drake.simulate",

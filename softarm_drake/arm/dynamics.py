@@ -1,7 +1,7 @@
 """The one source of truth for the arm's dynamics (SPEC §3.4).
 
-:func:`derivatives` is a vectorised numpy function of (state, valve pressures,
-model); the Drake LeafSystem (:mod:`softarm_drake.arm.plant`) and the batch
+:func:`derivatives` is a compiled (numba) function of (state, valve pressures,
+model) for one arm or a batch of arms; the Drake LeafSystem (:mod:`softarm_drake.arm.plant`) and the batch
 simulator (:mod:`softarm_drake.simulation.batch`) both call it, through
 :func:`step` when the plant is discrete. The equations are in the docstring
 of :mod:`softarm_drake.arm.params`.
@@ -19,6 +19,7 @@ State layout (``NX = 14``), leading dimensions are batch::
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from softarm_drake.arm import kinematics, statics
 from softarm_drake.arm.elastic import bending_load_coefficient, elongation_load
@@ -48,79 +49,119 @@ STATE_NAMES = (
 )
 
 
+# Kernel parameter layout (see ArmModel.kernel_params).
+_L_FOLD, _P_PRE, _EPS, _KE1, _KE3, _KB1, _KB3, _GBL, _GLE, _CE, _CB, _MUE, _MUB = range(13)
+_HYST, _HE, _HB, _Z0, _Z1, _Z2, _SAB, _VB0, _VPD, _APEA, _NPOLY, _PATM = range(13, 25)
+_R = 25  # five flow resistances follow
+
+
+@njit(cache=True)
+def _derivative_one(x, u, k, out):
+    """The equations of :mod:`softarm_drake.arm.params` for one arm."""
+    e, bx, by, ve, vbx, vby = x[0], x[1], x[2], x[3], x[4], x[5]
+    l = k[_L_FOLD] + e
+    th2 = bx * bx + by * by
+    c_b = bending_load_coefficient(th2, l, k[_KB1], k[_KB3], k[_GBL])
+    f_e = elongation_load(e, k[_P_PRE], k[_EPS], k[_KE1], k[_KE3])
+    force_e = x[6] + k[_GLE] - f_e - k[_CE] * ve
+    force_x = (x[8] - x[10]) - c_b * bx - k[_CB] * vbx
+    force_y = (x[7] - x[9]) - c_b * by - k[_CB] * vby
+    if k[_HYST] > 0:
+        for i in range(3):
+            qd, z = x[3 + i], x[11 + i]
+            out[11 + i] = (qd - 0.5 * (abs(qd) * z + qd * abs(z))) / k[_Z0 + i]
+        force_e -= k[_HE] * x[11]
+        force_x -= k[_HB] * x[12]
+        force_y -= k[_HB] * x[13]
+    else:
+        out[11] = 0.0
+        out[12] = 0.0
+        out[13] = 0.0
+    out[0], out[1], out[2] = ve, vbx, vby
+    out[3] = force_e / k[_MUE]
+    out[4] = force_x / k[_MUB]
+    out[5] = force_y / k[_MUB]
+    # Chamber volumes and their rates (gas-structure coupling).
+    s, v0 = k[_SAB], k[_VB0]
+    vmin = 0.2 * v0
+    vol0 = k[_VPD] + 2.0 * k[_APEA] * l
+    vols = (
+        vol0,
+        max(v0 + s * by, vmin),
+        max(v0 + s * bx, vmin),
+        max(v0 - s * by, vmin),
+        max(v0 - s * bx, vmin),
+    )
+    dvols = (2.0 * k[_APEA] * ve, s * vby, s * vbx, -s * vby, -s * vbx)
+    for i in range(5):
+        p = x[6 + i]
+        out[6 + i] = (k[_NPOLY] * (k[_PATM] + p) / vols[i]) * ((u[i] - p) / k[_R + i] - dvols[i])
+
+
+@njit(cache=True)
+def _derivatives_kernel(xs, us, k, out):
+    for a in range(xs.shape[0]):
+        _derivative_one(xs[a], us[a], k, out[a])
+
+
+@njit(cache=True)
+def _rk4_kernel(xs, us, k, h, substeps, out):
+    n = xs.shape[1]
+    k1 = np.empty(n)
+    k2 = np.empty(n)
+    k3 = np.empty(n)
+    k4 = np.empty(n)
+    y = np.empty(n)
+    dt = h / substeps
+    for a in range(xs.shape[0]):
+        x = xs[a].copy()
+        u = us[a]
+        for _ in range(substeps):
+            _derivative_one(x, u, k, k1)
+            for i in range(n):
+                y[i] = x[i] + 0.5 * dt * k1[i]
+            _derivative_one(y, u, k, k2)
+            for i in range(n):
+                y[i] = x[i] + 0.5 * dt * k2[i]
+            _derivative_one(y, u, k, k3)
+            for i in range(n):
+                y[i] = x[i] + dt * k3[i]
+            _derivative_one(y, u, k, k4)
+            for i in range(n):
+                x[i] = x[i] + (dt / 6.0) * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+        out[a] = x
+
+
+def _flatten(x, u):
+    x = np.asarray(x, dtype=float)
+    u = np.asarray(u, dtype=float)
+    if x.ndim == 1 and u.ndim == 1:  # one arm: the Drake plant's hot path
+        return x.reshape(1, NX), u.reshape(1, 5), ()
+    lead = np.broadcast_shapes(x.shape[:-1], u.shape[:-1])
+    xs = np.ascontiguousarray(np.broadcast_to(x, lead + (NX,))).reshape(-1, NX)
+    us = np.ascontiguousarray(np.broadcast_to(u, lead + (5,))).reshape(-1, 5)
+    return xs, us, lead
+
+
 def derivatives(m: ArmModel, x: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Time derivative of the state ``x`` (..., 14) for valve outputs ``u`` (..., 5).
 
-    One function for one arm and for a batch: the per-component arithmetic
-    runs on Python floats for a single arm, where numpy's per-call overhead
-    would dominate, and on arrays for a batch. The elastic laws come from
-    :mod:`softarm_drake.arm.elastic` (shared with statics and the planner).
+    One compiled kernel for one arm and for a batch (leading dimensions are
+    arms); the elastic laws come from :mod:`softarm_drake.arm.elastic`
+    (shared with statics and the planner).
     """
-    x = np.asarray(x, dtype=float)
-    u = np.asarray(u, dtype=float)
-    single = x.ndim == 1
-    if single:
-        comp = x.tolist()
-        fmax = max
-    else:
-        comp = np.moveaxis(x, -1, 0)
-        fmax = np.maximum
-    e, bx, by, ve, vbx, vby, p0, p1, p2, p3, p4 = comp[:11]
-
-    l = m.l_fold + e
-    th2 = bx * bx + by * by
-    c_b = bending_load_coefficient(th2, l, m.k_b1, m.k_b3, m.gb_per_length)
-    f_e = elongation_load(e, m.p_pre, m.eps, m.k_e1, m.k_e3)
-    force_e = p0 + m.g_load_e - f_e - m.c_e * ve
-    force_x = (p2 - p4) - c_b * bx - m.c_b * vbx
-    force_y = (p1 - p3) - c_b * by - m.c_b * vby
-
-    if m.hysteretic:
-        z = x[..., H]
-        qd = x[..., V]
-        zdot = (qd - 0.5 * (np.abs(qd) * z + qd * np.abs(z))) / m.hyst_zmax
-        force_e = force_e - m.hyst_e * z[..., 0]
-        force_x = force_x - m.hyst_b * z[..., 1]
-        force_y = force_y - m.hyst_b * z[..., 2]
-    else:
-        zdot = np.zeros(x.shape[:-1] + (3,))
-
-    # Chamber volumes and their rates (gas-structure coupling).
-    s = m.bellows_area_arm
-    v0, vmin = m.v_b0, 0.2 * m.v_b0
-    vol = _stack(
-        [
-            m.v_pea_dead + 2.0 * m.area_pea * l,
-            fmax(v0 + s * by, vmin),
-            fmax(v0 + s * bx, vmin),
-            fmax(v0 - s * by, vmin),
-            fmax(v0 - s * bx, vmin),
-        ]
-    )
-    dvol = _stack([2.0 * m.area_pea * ve, s * vby, s * vbx, -s * vby, -s * vbx])
-    p = x[..., P]
-    pdot = (m.n_poly * (m.p_atm + p) / vol) * ((u - p) / m.resistance - dvol)
-    acc = _stack([force_e / m.mu_e, force_x / m.mu_b, force_y / m.mu_b])
-    return np.concatenate([x[..., V], acc, pdot, zdot], axis=-1)
-
-
-def _stack(items) -> np.ndarray:
-    """np.stack(items, axis=-1), without its overhead for numpy scalars."""
-    if isinstance(items[0], float):  # single arm: Python floats
-        return np.array(items)
-    return np.stack(np.broadcast_arrays(*items), axis=-1)
+    xs, us, lead = _flatten(x, u)
+    out = np.empty_like(xs)
+    _derivatives_kernel(xs, us, m.kernel_params, out)
+    return out.reshape(lead + (NX,))
 
 
 def step(m: ArmModel, x: np.ndarray, u: np.ndarray, h: float, substeps: int = 1) -> np.ndarray:
-    """Advance ``x`` by ``h`` seconds with ``u`` held (classical RK4)."""
-    dt = h / substeps
-    for _ in range(substeps):
-        k1 = derivatives(m, x, u)
-        k2 = derivatives(m, x + (0.5 * dt) * k1, u)
-        k3 = derivatives(m, x + (0.5 * dt) * k2, u)
-        k4 = derivatives(m, x + dt * k3, u)
-        x = x + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
-    return x
+    """Advance ``x`` by ``h`` seconds with ``u`` held (classical RK4, compiled)."""
+    xs, us, lead = _flatten(x, u)
+    out = np.empty_like(xs)
+    _rk4_kernel(xs, us, m.kernel_params, float(h), int(substeps), out)
+    return out.reshape(lead + (NX,))
 
 
 def pea_length(m: ArmModel, x) -> np.ndarray:

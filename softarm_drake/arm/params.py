@@ -56,6 +56,7 @@ are stated for the hysteresis-free loading curve).
 """
 
 import dataclasses as dc
+import functools
 import hashlib
 import json
 import math
@@ -231,6 +232,37 @@ class ArmModel:
     gb_per_length: float  # w_b * g / l_full, Pa per m
     bellows_area_arm: float  # A_b * r_b, m^3 per rad
     hysteretic: bool
+
+    @functools.cached_property
+    def kernel_params(self) -> np.ndarray:
+        """The constants packed for the compiled dynamics kernel
+        (layout in :mod:`softarm_drake.arm.dynamics`)."""
+        head = [
+            self.l_fold,
+            self.p_pre,
+            self.eps,
+            self.k_e1,
+            self.k_e3,
+            self.k_b1,
+            self.k_b3,
+            self.gb_per_length,
+            self.g_load_e,
+            self.c_e,
+            self.c_b,
+            self.mu_e,
+            self.mu_b,
+            1.0 if self.hysteretic else 0.0,
+            self.hyst_e,
+            self.hyst_b,
+            *self.hyst_zmax,
+            self.bellows_area_arm,
+            self.v_b0,
+            self.v_pea_dead,
+            self.area_pea,
+            self.n_poly,
+            self.p_atm,
+        ]
+        return np.array(head + list(self.resistance), dtype=float)
 
     def fingerprint(self) -> str:
         """A short hash of every parameter: changes whenever the model does."""

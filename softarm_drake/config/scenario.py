@@ -160,6 +160,12 @@ class Scenario:
     visualization: VisualizationConfig = dc.field(default_factory=VisualizationConfig)
     """Meshcat."""
 
+    knowledge_file: str = ""
+    """Experiential knowledge database (``python -m softarm_drake.knowledge
+    build``): if given, trial 1 starts with the learnt feedforward of the
+    knowledge point nearest the target. Relative paths: from the working
+    directory, else the repository root."""
+
     tracking: TrackingConfig | None = None
     """If given, the run tracks a planned obstacle-avoiding path (task.start_m
     and task.target_m are then the scene's start and goal) instead of the

@@ -155,38 +155,53 @@ def lifted_matrix(
 
 @dc.dataclass
 class LearningDesign:
-    """Norm-optimal learning matrices for a batch of tasks (see the law)."""
+    """Norm-optimal learning of a batch of tasks (see the law).
+
+    The step is Δ = -K (we Tᵀ e + wr (ff - u_ref)) with K = (H + wu I)⁻¹,
+    H = we TᵀT + wr I: the minimiser of the norm-optimal cost with prior."""
 
     lifted: np.ndarray  # (B, 3N, 3N) T
-    gain_error: np.ndarray  # (B, 3N, 3N)  Δ = gain_error @ e + gain_prior @ (ff - u_ref)
-    gain_prior: np.ndarray  # (B, 3N, 3N)
-    u_ref: np.ndarray  # (B, 3) static axis pressures at the target
-    contraction: np.ndarray  # (B,) 2-norm of the trial-to-trial operator
+    inverse: np.ndarray  # (B, 3N, 3N) K
+    we: float
+    wr: float
+    u_ref: np.ndarray  # (B, 3) static axis outputs at the target (the prior)
+    contraction: np.ndarray  # (B,) 2-norm of the trial-to-trial operator (or its bound)
+
+    def step(self, err, base) -> np.ndarray:
+        """Δ (B, 3N) for errors (B, 3N) and feedforward ``base`` (B, 3N)."""
+        prior = np.tile(self.u_ref, (1, err.shape[1] // 3))
+        rhs = self.we * np.einsum("bji,bj->bi", self.lifted, err) + self.wr * (base - prior)
+        return -np.einsum("bij,bj->bi", self.inverse, rhs)
 
 
-def norm_optimal_design(c: PidIlcParams, lifted: np.ndarray, u_ref: np.ndarray) -> LearningDesign:
-    """Solve the norm-optimal step with prior for every task (batched)."""
+def norm_optimal_design(c: PidIlcParams, lifted: np.ndarray, u_ref: np.ndarray, exact_norm: bool = True):
+    """Factor the norm-optimal step with prior for every task (batched).
+
+    The trial-to-trial operator on ff - ff* is I - γ K H, a function of H: its
+    2-norm is 1 - γ h_min / (h_min + wu) with h_min the least eigenvalue of H
+    (>= wr). ``exact_norm=False`` reports that bound with h_min = wr (for
+    large batches); it is what the exact value is whenever T has a nearly
+    unobservable direction, as it does here (the last steps)."""
     we = 1.0 / c.ilc.error_scale_m**2
     wu = 1.0 / c.ilc.step_scale_pa**2
     wr = 1.0 / c.ilc.prior_scale_pa**2
     n = lifted.shape[-1]
     eye = np.eye(n)[None]
-    tt = np.swapaxes(lifted, 1, 2)
-    hess = we * (tt @ lifted) + wr * eye
-    k_inv = hess + wu * eye
-    gain_error = -np.linalg.solve(k_inv, we * tt)
-    gain_prior = -np.linalg.solve(k_inv, np.broadcast_to(wr * eye, k_inv.shape))
-    # Trial-to-trial operator on ff - ff* (learning gain γ): I - γ K H.
-    op = eye - c.ilc.learning_gain * np.linalg.solve(k_inv, hess)
-    contraction = np.linalg.norm(op, ord=2, axis=(1, 2))
-    return LearningDesign(lifted, gain_error, gain_prior, u_ref, contraction)
+    hess = we * (np.swapaxes(lifted, 1, 2) @ lifted) + wr * eye
+    inverse = np.linalg.inv(hess + wu * eye)
+    if exact_norm:
+        h_min = np.linalg.eigvalsh(hess)[:, 0]
+    else:
+        h_min = np.full(lifted.shape[0], wr)
+    contraction = 1.0 - c.ilc.learning_gain * h_min / (h_min + wu)
+    return LearningDesign(lifted, inverse, we, wr, u_ref, contraction)
 
 
-def design(m, vp, c, h, start, target, n_steps) -> LearningDesign:
+def design(m, vp, c, h, start, target, n_steps, exact_norm: bool = True) -> LearningDesign:
     """The norm-optimal learning design for the tasks (start, target)."""
     lifted = lifted_matrix(m, vp, c, h, start, target, n_steps)
     target = np.atleast_2d(np.asarray(target, dtype=float))
     u_ref = quadrant.static_axis_outputs(m, target, c.antagonistic_bias_pa)
     if c.feedforward == "static_map":
         u_ref = np.zeros_like(u_ref)  # the static map already supplies it
-    return norm_optimal_design(c, lifted, u_ref)
+    return norm_optimal_design(c, lifted, u_ref, exact_norm)

@@ -427,8 +427,7 @@ def learning_update(c: PidIlcParams, records, memory, design=None, target=None, 
         shift = np.einsum("bij,bj->bi", design.lifted, prior - base)
         err = np.where(empty[:, None], err + shift, err)
         base = np.where(empty[:, None], prior, base)
-    step = np.einsum("bij,bj->bi", design.gain_error, err)
-    step += np.einsum("bij,bj->bi", design.gain_prior, base - prior)
+    step = design.step(err, base)
     _, lo_axis, hi_axis = quadrant.axis_layout(target, c.antagonistic_bias_pa, c.pressure_limit_pa)
     new = base + c.ilc.learning_gain * step
     return np.clip(new.reshape(batch, n_steps, 3), lo_axis[:, None, :], hi_axis[:, None, :])

@@ -63,11 +63,13 @@ class BatchResult:
     convergence_norm: np.ndarray | None
 
 
-def learning_design(sm: StationModel, start, target, n_steps: int):
+def learning_design(sm: StationModel, start, target, n_steps: int, exact_norm: bool = True):
     """The norm-optimal design of the tasks (None for other laws)."""
     if sm.controller.ilc.law != "norm_optimal":
         return None
-    return lifted_model.design(sm.arm, sm.valves, sm.controller, sm.timeline.h, start, target, n_steps)
+    return lifted_model.design(
+        sm.arm, sm.valves, sm.controller, sm.timeline.h, start, target, n_steps, exact_norm
+    )
 
 
 def run_trials(
@@ -82,12 +84,15 @@ def run_trials(
     frame_index0: int = 0,
     design=None,
     on_trial=None,
+    metrics: bool = True,
 ) -> BatchResult:
     """Run ``trials`` repeated trials from ``start`` to ``target`` (B, 3).
 
     Between trials every arm is re-homed (static equilibrium at ``start``)
     and the learning memory carries over. ``keep_trials`` lists 1-based trial
-    numbers whose full logs are returned.
+    numbers whose full logs are returned. ``metrics=False`` skips the tip
+    logs and per-trial metrics (knowledge-database builds only need the
+    controller's outputs).
     """
     start = np.atleast_2d(np.asarray(start, dtype=float))
     target = np.atleast_2d(np.asarray(target, dtype=float))
@@ -148,7 +153,7 @@ def run_trials(
                 meas, valid = capture(sm.camera, dynamics.tip_position(sm.arm, x), frame, sm.seed, t)
                 frame += 1
                 cam_old, cam_new = cam_new, (meas, valid, t)
-            if tl.is_log_tick(n):
+            if metrics and tl.is_log_tick(n):
                 log_t[li] = t
                 log_tip[:, li] = dynamics.tip_position(sm.arm, x)
                 if keep:
@@ -164,9 +169,10 @@ def run_trials(
             cmd = s.command
             max_cmd = np.maximum(max_cmd, cmd)
             x, v = dynamics.step(sm.arm, x, v, h), valve_step(sm.valves, v, cmd, h)
-            max_p = np.maximum(max_p, x[:, dynamics.P])
-            min_p = np.minimum(min_p, x[:, dynamics.P])
-        met = trial_metrics(log_t[:li], log_tip[:, :li], target, sm.tolerance_m)
+            if metrics:
+                max_p = np.maximum(max_p, x[:, dynamics.P])
+                min_p = np.minimum(min_p, x[:, dynamics.P])
+        met = trial_metrics(log_t[:li], log_tip[:, :li], target, sm.tolerance_m) if metrics else {}
         res.metrics.append(met)
         res.max_command_pa.append(max_cmd)
         res.max_pressure_pa.append(max_p)
