@@ -261,6 +261,8 @@ def main(argv=None) -> int:
         raise InputError("--scene and --planner apply to tracking scenarios (with a 'tracking:' section)")
     check_task(scenario)
     knowledge = open_knowledge(scenario, args)
+    if knowledge is not None and scenario.controller_kind != "pid_ilc":
+        raise InputError("a knowledge database seeds the learning memory: it needs controller_kind pid_ilc")
 
     # Heavy imports after the input checks: bad input fails fast.
     from softarm_drake.simulation.diagram import build_diagram
@@ -337,7 +339,8 @@ def main(argv=None) -> int:
             "target_m": scenario.task.target_m,
             "control_period_s": scenario.controller.period_s,
             "trial_duration_s": scenario.task.trial_duration_s,
-            "ilc_law": scenario.controller.ilc.law,
+            "controller_kind": scenario.controller_kind,
+            "ilc_law": scenario.controller.ilc.law if scenario.controller_kind == "pid_ilc" else "none",
             "pressure_limit_pa": max(scenario.controller.pressure_limit_pa),
             "pressure_limit_per_channel_pa": scenario.controller.pressure_limit_pa,
             "gravity_m_s2": scenario.arm.gravity_m_s2,

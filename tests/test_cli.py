@@ -14,7 +14,11 @@ from .conftest import DIAGRAMS, run_module
 def test_package_lists_its_commands():
     proc = run_module("softarm_drake")
     assert proc.returncode == 0
-    assert "simulate" in proc.stdout
+    from softarm_drake.__main__ import COMMANDS
+
+    for name, _ in COMMANDS:
+        assert f"  {name} " in proc.stdout
+        assert run_module(f"softarm_drake.{name}", "--help").returncode == 0, name
 
 
 def test_simulate_help_has_examples():
@@ -135,10 +139,15 @@ def test_camera_dropout_vents_and_the_summary_says_so(tmp_path):
 
 @pytest.mark.parametrize(
     "scenario",
-    sorted(p.name for p in DIAGRAMS.glob("*.yaml") if "knowledge_file" not in p.read_text()),
+    sorted(
+        p.name
+        for p in DIAGRAMS.glob("*.yaml")
+        if "knowledge_file" not in p.read_text() and not p.name.startswith(("finger_", "rig"))
+    ),
 )
 def test_every_scenario_file_runs(tmp_path, scenario):
-    """(Scenarios naming a knowledge database are run in test_knowledge.py.)"""
+    """(Scenarios naming a knowledge database run in test_knowledge.py, the
+    finger scenario in test_compare_controllers.py, the rig ones in test_rig.py.)"""
     out = tmp_path / "smoke"
     proc = run_module(
         "softarm_drake.simulate",

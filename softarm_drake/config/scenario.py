@@ -13,8 +13,10 @@ from pathlib import Path
 
 from softarm_drake.arm.params import ArmParams, validate_arm_params
 from softarm_drake.config.yaml_check import load_typed, read_yaml_mapping
+from softarm_drake.controllers.axis_controllers import KINDS, AxisControllersConfig, validate_axis_controllers
 from softarm_drake.controllers.pid_ilc_law import PidIlcParams, validate_pid_ilc_params
 from softarm_drake.errors import InputError
+from softarm_drake.rig.config import RigConfig, validate_rig, validate_rig_timing
 from softarm_drake.sensors.camera_model import CameraParams, validate_camera_params
 from softarm_drake.valves.proportional import ValveParams, validate_valve_params
 
@@ -149,7 +151,17 @@ class Scenario:
     """The kinematic camera (SPEC §5)."""
 
     controller: PidIlcParams = dc.field(default_factory=PidIlcParams)
-    """The PID + ILC controller (SPEC §6)."""
+    """The PID + ILC controller (SPEC §6). Its period, phase, pressure
+    limits, measurement timeout, DAC resolution, feedforward and antagonistic
+    bias apply to every ``controller_kind``."""
+
+    controller_kind: str = "pid_ilc"
+    """``pid_ilc`` (the paper's, default), ``pid`` (filtered-derivative PID
+    per axis), ``fopid`` (fractional PID per axis) or ``mpc`` (MIMO MPC on
+    the linearised station), see :mod:`softarm_drake.controllers.axis_controllers`."""
+
+    axis_controllers: AxisControllersConfig = dc.field(default_factory=AxisControllersConfig)
+    """Gains and settings of the ``pid``, ``fopid`` and ``mpc`` kinds."""
 
     task: TaskConfig = dc.field(default_factory=TaskConfig)
     """Start, target and repetitions."""
@@ -170,6 +182,18 @@ class Scenario:
     """If given, the run tracks a planned obstacle-avoiding path (task.start_m
     and task.target_m are then the scene's start and goal) instead of the
     repeated reaching trials."""
+
+    station: str = "sim"
+    """``sim``: the simulated station (valves, plant, camera in this
+    process). ``rig``: the hardware interface over LCM (a rig, or
+    ``python -m softarm_drake.rig_emulator``), with the same ports."""
+
+    rig: RigConfig = dc.field(default_factory=RigConfig)
+    """LCM URL, channels, lockstep or real time, watchdog (``station: rig``
+    and the rig emulator)."""
+
+
+STATIONS = ("sim", "rig")
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -195,6 +219,9 @@ def validate_scenario(s: Scenario) -> None:
     validate_valve_params(s.valves)
     validate_camera_params(s.camera)
     validate_pid_ilc_params(s.controller)
+    if s.controller_kind not in KINDS:
+        raise ValueError(f"controller_kind must be one of {KINDS}, got {s.controller_kind!r}")
+    validate_axis_controllers(s.axis_controllers)
     t = s.task
     _finite_vector(t.start_m, 3, "task.start_m")
     _finite_vector(t.target_m, 3, "task.target_m")
@@ -232,6 +259,15 @@ def validate_scenario(s: Scenario) -> None:
                 raise ValueError(f"tracking.{name} must be >= 0, got {v!r}")
         if tr.connectivity not in (6, 18, 26):
             raise ValueError("tracking.connectivity must be 6, 18 or 26")
+    if s.station not in STATIONS:
+        raise ValueError(f"station must be one of {STATIONS}, got {s.station!r}")
+    validate_rig(s.rig)
+    if s.station == "rig":
+        validate_rig_timing(s)
+        if s.tracking is not None:
+            raise ValueError("tracking runs on the simulated station only (station: sim)")
+        if s.simulation.time_step_s == 0:
+            raise ValueError("station 'rig' needs the discrete plant timeline (simulation.time_step_s > 0)")
     if s.controller.measurement_timeout_s < s.camera.period_s:
         raise ValueError(
             f"controller.measurement_timeout_s must be at least one camera period ({s.camera.period_s} s)"

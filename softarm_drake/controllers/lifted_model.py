@@ -81,18 +81,46 @@ def linearization_point(m: ArmModel, start, target, bias: float = 0.0):
     return dynamics.equilibrium_state(m, pressures), pressures, axis
 
 
-def lifted_matrix(
-    m: ArmModel,
-    vp: ValveParams,
-    c: PidIlcParams,
-    h: float,
-    start,
-    target,
-    n_steps: int,
-) -> np.ndarray:
-    """T (B, 3N, 3N): d(measured error) / d(feedforward), time-major."""
+@dc.dataclass
+class PeriodModel:
+    """The station linearised over one control period (batched), command
+    switching at the controller's phase: with z the plant + valve state and
+    u the channel command held from the update, z⁺ = Φ z + Γ0 u_prev + Γ1 u
+    (u_prev acts until the update, u after it); the tip deviation is C z.
+    Axis outputs map to channels through ``selection`` (B, 5, 3)."""
+
+    phi: np.ndarray  # (B, NZ, NZ)
+    gamma0: np.ndarray  # (B, NZ, 5)
+    gamma1: np.ndarray  # (B, NZ, 5)
+    c: np.ndarray  # (B, 3, NZ)
+    selection: np.ndarray  # (B, 5, 3)
+    direction: np.ndarray  # (B, 3)
+    x_eq: np.ndarray  # (B, NX) plant state at the linearisation point
+    p_eq: np.ndarray  # (B, 5) channel pressures there
+    axis_eq: np.ndarray  # (B, 3) axis outputs there
+
+
+def drop_inert_states(a, b, c, x0_zero=True):
+    """Remove the states a linear model can never move: x_i⁺ = x_i with no
+    input (e.g. the Bouc-Wen hysteresis states when hysteresis is off, which
+    linearise to poles at z = 1). Starting at 0 they stay 0, so dropping them
+    is exact. Returns (a, b, c, kept indices)."""
+    a, b, c = (np.asarray(v, dtype=float) for v in (a, b, c))
+    n = a.shape[0]
+    inert = [
+        i
+        for i in range(n)
+        if abs(a[i, i] - 1.0) < 1e-12
+        and np.all(np.abs(np.delete(a[i], i)) < 1e-12)
+        and np.all(np.abs(b[i]) < 1e-12)
+    ]
+    keep = np.array([i for i in range(n) if i not in inert], dtype=int)
+    return a[np.ix_(keep, keep)], b[keep], c[:, keep], keep
+
+
+def period_model(m: ArmModel, vp: ValveParams, c: PidIlcParams, h: float, start, target) -> PeriodModel:
+    """The control-period model at the midpoint linearisation (module docstring)."""
     target = np.atleast_2d(np.asarray(target, dtype=float))
-    batch = target.shape[0]
     bias = c.antagonistic_bias_pa
     x_eq, p_eq, axis_eq = linearization_point(m, start, target, bias)
     a, b, cm = linearize_tick(m, vp, h, x_eq, p_eq)
@@ -112,11 +140,35 @@ def lifted_matrix(
         g_early = g_early + power @ b
         power = power @ a
     a_early = power
-    phi = a_late @ a_early
-    gamma0 = a_late @ g_early
-    gamma1 = g_late
-    sel = quadrant.channel_jacobian(target, bias, axis_eq)  # (B, 5, 3)
-    direction, _, _ = quadrant.axis_layout(target, bias, c.pressure_limit_pa)  # (B, 3)
+    sel = quadrant.channel_jacobian(target, bias, axis_eq)
+    direction, _, _ = quadrant.axis_layout(target, bias, c.pressure_limit_pa)
+    return PeriodModel(
+        phi=a_late @ a_early,
+        gamma0=a_late @ g_early,
+        gamma1=g_late,
+        c=cm,
+        selection=sel,
+        direction=direction,
+        x_eq=x_eq,
+        p_eq=p_eq,
+        axis_eq=axis_eq,
+    )
+
+
+def lifted_matrix(
+    m: ArmModel,
+    vp: ValveParams,
+    c: PidIlcParams,
+    h: float,
+    start,
+    target,
+    n_steps: int,
+) -> np.ndarray:
+    """T (B, 3N, 3N): d(measured error) / d(feedforward), time-major."""
+    target = np.atleast_2d(np.asarray(target, dtype=float))
+    batch = target.shape[0]
+    pm = period_model(m, vp, c, h, start, target)
+    phi, gamma0, gamma1, cm, sel, direction = (pm.phi, pm.gamma0, pm.gamma1, pm.c, pm.selection, pm.direction)
     kp, ki, kd = (np.asarray(g, dtype=float) for g in (c.kp, c.ki, c.kd))
     ts = c.period_s
 

@@ -284,11 +284,51 @@ def initial_command(c: PidIlcParams, target, model=None) -> np.ndarray:
     target = np.atleast_2d(np.asarray(target, dtype=float))
     if c.feedforward != "static_map" or model is None or not np.all(np.isfinite(target)):
         return np.zeros((target.shape[0], 5))
-    bias = c.antagonistic_bias_pa
-    if bias > 0 and c.output_resolution_pa > 0:
-        bias = round(bias / c.output_resolution_pa) * c.output_resolution_pa
+    bias = dac_bias(c, c.antagonistic_bias_pa)
     axis = quadrant.static_axis_outputs(model, target, bias)
     return quadrant.channels_from_axes(axis, target, bias)
+
+
+def check_measurement(timeout_s: float, s: "FeedbackState", meas, valid, meas_time, target, t: float):
+    """The watchdog shared by every arm controller (SPEC §12). Updates
+    ``s.last_valid_t``, ``s.vented`` and ``s.reason`` in place; returns
+    (good: a usable new frame, active: good and not vented, bad_target)."""
+    finite = np.all(np.isfinite(meas), axis=-1)
+    bad_value = valid & (
+        ~finite | np.any(np.abs(np.where(finite[:, None], meas, 0)) > MEASUREMENT_RANGE_M, axis=-1)
+    )
+    good = valid & ~bad_value
+    s.last_valid_t = np.where(good, meas_time, s.last_valid_t)
+    timed_out = (t - s.last_valid_t) > timeout_s + 1e-9
+    bad_target = ~np.all(np.isfinite(target), axis=-1)
+    new_fault = (s.vented == 0) & (bad_value | timed_out | bad_target)
+    reason = np.where(bad_value, REASON_BAD_MEASUREMENT, REASON_CAMERA_TIMEOUT)
+    reason = np.where(bad_target, REASON_BAD_TARGET, reason)
+    s.reason = np.where(new_fault, reason, s.reason)
+    s.vented = np.where(new_fault, 1.0, s.vented)
+    return good, good & (s.vented == 0), bad_target
+
+
+def dac_bias(c, bias: float) -> float:
+    """The antagonistic bias on the DAC grid (when the output is rounded)."""
+    res = c.output_resolution_pa
+    return round(bias / res) * res if bias > 0 and res > 0 else bias
+
+
+def emit_command(c, s: "FeedbackState", axis_out, lo_axis, hi_axis, target, bias: float):
+    """The output stage shared by every arm controller: sigma-delta rounding
+    of the axis outputs to the DAC levels, the quadrant rule to the five
+    channels, 0 Pa on every channel once vented. Sets ``s.command`` and
+    ``s.residual``; returns the axis outputs actually sent (0 when vented)."""
+    res = c.output_resolution_pa
+    if res > 0:  # sigma-delta rounding to the DAC levels
+        wanted = axis_out + s.residual
+        axis_out = np.clip(np.round(wanted / res) * res, lo_axis, hi_axis)
+        s.residual = np.clip(wanted - axis_out, -res, res)
+    command = quadrant.channels_from_axes(axis_out, target, bias)
+    vent = s.vented > 0
+    s.command = np.where(vent[:, None], 0.0, command)
+    return np.where(vent[:, None], 0.0, axis_out)
 
 
 def control_update(
@@ -320,26 +360,12 @@ def control_update(
     kk = np.minimum(k, n_steps - 1)
     rows = np.arange(batch)
 
-    finite = np.all(np.isfinite(meas), axis=-1)
-    bad_value = valid & (
-        ~finite | np.any(np.abs(np.where(finite[:, None], meas, 0)) > MEASUREMENT_RANGE_M, axis=-1)
+    good, active, bad_target = check_measurement(
+        c.measurement_timeout_s, s, meas, valid, meas_time, target, t
     )
-    good = valid & ~bad_value
-    s.last_valid_t = np.where(good, meas_time, s.last_valid_t)
-    timed_out = (t - s.last_valid_t) > c.measurement_timeout_s + 1e-9
-    bad_target = ~np.all(np.isfinite(target), axis=-1)
-    new_fault = (s.vented == 0) & (bad_value | timed_out | bad_target)
-    reason = np.where(bad_value, REASON_BAD_MEASUREMENT, REASON_CAMERA_TIMEOUT)
-    reason = np.where(bad_target, REASON_BAD_TARGET, reason)
-    s.reason = np.where(new_fault, reason, s.reason)
-    s.vented = np.where(new_fault, 1.0, s.vented)
-    active = good & (s.vented == 0)
 
     safe_target = np.where(bad_target[:, None], 0.0, target)
-    res = c.output_resolution_pa
-    bias = c.antagonistic_bias_pa
-    if bias > 0 and res > 0:
-        bias = round(bias / res) * res  # on the DAC grid
+    bias = dac_bias(c, c.antagonistic_bias_pa)
     direction, lo_axis, lim_axis = quadrant.axis_layout(safe_target, bias, c.pressure_limit_pa)
     # A bellows change (paper mode, target crossed an axis) restarts that axis.
     switched = (s.direction != 0) & (s.direction != direction)
@@ -382,15 +408,7 @@ def control_update(
     s.integ = np.where(act, integ_new, s.integ)
     s.eps_prev = np.where(act, eps, s.eps_prev)
     held_axis = np.clip(s.fb + ff, lo_axis, lim_axis)  # no new measurement: hold
-    axis_out = np.where(act, out, held_axis)
-    if res > 0:  # sigma-delta rounding to the DAC levels
-        wanted = axis_out + s.residual
-        axis_out = np.clip(np.round(wanted / res) * res, lo_axis, lim_axis)
-        s.residual = np.clip(wanted - axis_out, -res, res)
-    command = quadrant.channels_from_axes(axis_out, safe_target, bias)
-    vent = s.vented > 0
-    s.command = np.where(vent[:, None], 0.0, command)
-    axis_out = np.where(vent[:, None], 0.0, axis_out)
+    axis_out = emit_command(c, s, np.where(act, out, held_axis), lo_axis, lim_axis, safe_target, bias)
 
     rec = records[rows, kk]
     rec_err = np.where(good[:, None], err, np.nan)

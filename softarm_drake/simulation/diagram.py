@@ -34,11 +34,26 @@ class ArmDiagram:
     loggers: dict
 
 
-def make_controller(scenario: Scenario, parts: StationParts) -> PidIlcController:
-    """The PID + ILC controller for ``scenario`` (output resolution from the valves)."""
+def make_controller(scenario: Scenario, parts: StationParts):
+    """The controller ``scenario.controller_kind`` names (PID + ILC by
+    default), output resolution from the valves. Every kind has the same
+    ports."""
     params = scenario.controller
     if params.output_resolution_pa < 0:
         params = dc.replace(params, output_resolution_pa=pressure_resolution(scenario.valves))
+    if scenario.controller_kind != "pid_ilc":
+        from softarm_drake.controllers.axis_controllers import ArmAxisController
+
+        return ArmAxisController(
+            kind=scenario.controller_kind,
+            params=params,
+            config=scenario.axis_controllers,
+            trial_duration_s=scenario.task.trial_duration_s,
+            arm_model=parts.model,
+            valve_params=scenario.valves,
+            time_step=scenario.simulation.time_step_s,
+            start_m=scenario.task.start_m,
+        )
     return PidIlcController(
         params=params,
         trial_duration_s=scenario.task.trial_duration_s,

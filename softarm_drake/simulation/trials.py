@@ -137,6 +137,6 @@ def run_control_test(
             on_trial(res)
     wall = time.perf_counter() - wall0
     contraction = None
-    if scenario.controller.ilc.law == "norm_optimal":
+    if scenario.controller_kind == "pid_ilc" and scenario.controller.ilc.law == "norm_optimal":
         contraction = float(ad.controller.design_for(task.target_m).contraction[0])
     return ControlTestResult(results, wall, task.trials * task.trial_duration_s, contraction)

@@ -1,0 +1,1 @@
+"""Analysis of linear models: stability, margins, frequency responses."""

@@ -1,0 +1,161 @@
+"""The arm's controllers on one table: the paper's control test run with PID
++ ILC (trial 1 = PID alone, trial 30 = learnt), and with the ``pid``,
+``fopid`` and ``mpc`` controller kinds (SPEC §9.5 on the arm).
+
+Per-axis tuning (``tune_arm_axes``) uses the station's control-period model
+linearised midway between start and target
+(:func:`softarm_drake.controllers.lifted_model.period_model`), one SISO
+plant per axis (axis output -> coordinate along its actuation direction),
+and the same ISE/IAE/ITAE tuner as the finger.
+"""
+
+import dataclasses as dc
+
+import control as ct
+import numpy as np
+
+from softarm_drake.arm.params import derive_model
+from softarm_drake.controllers import lifted_model, tuning
+from softarm_drake.simulation.metrics import step_metrics
+
+
+def axis_plants(scenario) -> list[ct.StateSpace]:
+    """SISO discrete plants (Ts = controller period), one per axis."""
+    model = derive_model(scenario.arm)
+    c = scenario.controller
+    h = scenario.simulation.time_step_s or 0.025
+    pm = lifted_model.period_model(
+        model, scenario.valves, c, h, scenario.task.start_m, scenario.task.target_m
+    )
+    phi, g0, g1, cm, sel, direction = (
+        pm.phi[0],
+        pm.gamma0[0],
+        pm.gamma1[0],
+        pm.c[0],
+        pm.selection[0],
+        pm.direction[0],
+    )
+    nz = phi.shape[0]
+    plants = []
+    for i in range(3):
+        s_i = sel[:, i : i + 1]
+        a = np.block([[phi, g0 @ s_i], [np.zeros((1, nz)), np.zeros((1, 1))]])
+        b = np.vstack([g1 @ s_i, np.ones((1, 1))])
+        cc = direction[i] * np.hstack([cm[i : i + 1], np.zeros((1, 1))])
+        a, b, cc, _ = lifted_model.drop_inert_states(a, b, cc)
+        plants.append(ct.ss(a, b, cc, np.zeros((1, 1)), c.period_s))
+    return plants
+
+
+def tune_arm_axes(scenario, kind: str, criterion: str = "ITAE", duration_s: float = 20.0) -> dict:
+    """Tuned per-axis gains for ``kind`` ('pid' or 'fopid')."""
+    c = scenario.controller
+    steps = np.abs(np.asarray(scenario.task.target_m) - np.asarray(scenario.task.start_m))
+    out = {}
+    for i, plant in enumerate(axis_plants(scenario)):
+        res = tuning.tune(
+            kind,
+            plant,
+            dt=c.period_s,
+            reference=float(steps[i]),
+            duration_s=duration_s,
+            criterion=criterion,
+            u_limit=c.pressure_limit_pa[0],
+            band=scenario.axis_controllers.oustaloup,
+            n_filter=scenario.axis_controllers.pid.n_filter,
+            max_evaluations=600,
+        )
+        out["xyz"[i]] = res.params
+    return out
+
+
+def with_gains(cfg, kind: str, gains: dict):
+    """``cfg`` (AxisControllersConfig) with per-axis ``gains`` for ``kind``."""
+    from softarm_drake.controllers.axis_controllers import AxisPidGains, FopidAxis
+
+    axes = [gains[a] for a in "xyz"]
+    if kind == "pid":
+        pid = AxisPidGains(
+            kp=[g["kp"] for g in axes],
+            ki=[g["ki"] for g in axes],
+            kd=[g["kd"] for g in axes],
+            n_filter=cfg.pid.n_filter,
+        )
+        return dc.replace(cfg, pid=pid)
+    return dc.replace(cfg, fopid=[FopidAxis(**g) for g in axes])
+
+
+def run_arm_comparison(diagrams_dir, entries, log, duration=None, tune_criterion=None):
+    """Run each (name, scenario file, trial to report) and tabulate.
+    ``tune_criterion``: retune the ``pid`` and ``fopid`` scenarios' gains
+    first (reported in ``info['tuned_gains']``) and run with them."""
+    from softarm_drake.config.scenario import load_scenario
+    from softarm_drake.simulation.diagram import build_diagram
+    from softarm_drake.simulation.trials import run_control_test
+
+    cache = {}
+    tuned = {}
+    rows, runs = [], {}
+    target = None
+    for name, file, which in entries:
+        if file not in cache:
+            sc = load_scenario(diagrams_dir / file)
+            if tune_criterion and sc.controller_kind in ("pid", "fopid"):
+                log(f"arm: tuning {sc.controller_kind.upper()} by {tune_criterion} ...")
+                gains = tune_arm_axes(sc, sc.controller_kind, tune_criterion)
+                tuned[sc.controller_kind] = gains
+                sc = dc.replace(
+                    sc, axis_controllers=with_gains(sc.axis_controllers, sc.controller_kind, gains)
+                )
+            if duration is not None:
+                sc = dc.replace(sc, task=dc.replace(sc.task, trial_duration_s=duration))
+            log(f"arm: {file} ({sc.task.trials} trials) ...")
+            ad = build_diagram(sc)
+            res = run_control_test(ad, sc)
+            solve = list(getattr(ad.controller, "solve_times_s", []))
+            cache[file] = (sc, res, solve)
+        sc, res, solve = cache[file]
+        tr = res.trials[(which or len(res.trials)) - 1]
+        target = sc.task.target_m
+        start = np.asarray(sc.task.start_m)
+        axes = []
+        for k in range(3):
+            m = step_metrics(tr.t, tr.true_tip[:, k], target[k], y0=start[k])
+            axes.append(m)
+        row = {"name": name, "scenario": file, "trial": tr.trial}
+        for key in ("ISE", "IAE", "ITAE", "RMSE", "rise_time_s", "settling_time_s", "overshoot_percent"):
+            row[key] = [a[key] for a in axes]
+        row["reach_time_s"] = [None if not np.isfinite(v) else float(v) for v in tr.metrics["reach_time_s"]]
+        row["settle_2mm_time_s"] = [
+            None if not np.isfinite(v) else float(v) for v in tr.metrics["settle_time_s"]
+        ]
+        row["final_error_m"] = [float(v) for v in tr.metrics["final_error_m"]]
+        row["vented"] = tr.vented
+        if solve:
+            row["mpc_solve_time_median_s"] = float(np.median(solve))
+            row["mpc_solve_time_p99_s"] = float(np.percentile(solve, 99))
+        rows.append(row)
+        runs[name] = {"t": tr.t, "tip": tr.true_tip}
+    info = {"target_m": list(target), "table_md": arm_table(rows)}
+    if tuned:
+        info["tuned_gains"] = tuned
+    return rows, runs, info, {}
+
+
+def arm_table(rows) -> str:
+    def trip(v, scale=1.0, fmt="{:.1f}"):
+        return " / ".join("—" if x is None else fmt.format(x * scale) for x in v)
+
+    lines = [
+        "| controller | RMSE x/y/z (mm) | IAE x/y/z (mm s) | ITAE x/y/z (mm s²) | rise 10–90 % (s) | "
+        "reaches 2 mm (s) | stays within 2 mm from (s) | overshoot (%) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['name']} | {trip(r['RMSE'], 1e3)} | {trip(r['IAE'], 1e3)} | "
+            f"{trip(r['ITAE'], 1e3, '{:.0f}')} | "
+            f"{trip(r['rise_time_s'])} | {trip(r['reach_time_s'])} | {trip(r['settle_2mm_time_s'])} | "
+            f"{trip(r['overshoot_percent'])} |"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,152 @@
+"""Fractional-order operators and the FOPID controller (SPEC §9.5).
+
+No maintained Python library ships Oustaloup's filter with FOMCON's
+conventions, so it is written here (and tested against FOMCON's numbers).
+
+Oustaloup's recursive approximation of s^α on [ω_b, ω_h] with order N
+(2N + 1 zero/pole pairs), FOMCON ``oustapp``::
+
+    μ   = ω_h / ω_b,   k = -N .. N
+    z_k = -ω_b μ^((k + N + ½ - ½α) / (2N + 1))
+    p_k = -ω_b μ^((k + N + ½ + ½α) / (2N + 1))
+    K   = ω_h^α
+
+    s^α ≈ K Π (s - z_k) / (s - p_k)
+
+The FOPID is K_p + K_i / s^λ + K_d s^μ (parallel form; the paper's gains are
+given so; SPEC's K_p(1 + 1/(τ_i s^λ) + τ_d s^μ) is the same with
+K_i = K_p/τ_i, K_d = K_p τ_d). The integral term is realised as
+s^(1-λ) / s: a true integrator (zero steady-state error, as an integer PID
+has) times the Oustaloup filter of s^(1-λ), rather than the band-limited
+filter of s^-λ, whose finite DC gain would leave an offset.
+"""
+
+import dataclasses as dc
+import math
+
+import control as ct
+import numpy as np
+
+
+@dc.dataclass
+class OustaloupParams:
+    """Band and order of Oustaloup's approximation (FOMCON's defaults)."""
+
+    omega_low_rad_s: float = 1e-3
+    """ω_b, lower edge of the fitting band."""
+
+    omega_high_rad_s: float = 1e3
+    """ω_h, upper edge of the fitting band."""
+
+    order: int = 5
+    """N: the filter has 2N + 1 zeros and poles."""
+
+
+#: FOMCON's default band and order (1e-3..1e3 rad/s, N = 5)
+DEFAULT_BAND = OustaloupParams()
+
+
+def validate_oustaloup(p: OustaloupParams) -> None:
+    if not (math.isfinite(p.omega_low_rad_s) and math.isfinite(p.omega_high_rad_s)):
+        raise ValueError("Oustaloup band edges must be finite")
+    if not 0 < p.omega_low_rad_s < p.omega_high_rad_s:
+        raise ValueError(
+            f"Oustaloup band must satisfy 0 < omega_low < omega_high, got "
+            f"[{p.omega_low_rad_s}, {p.omega_high_rad_s}] rad/s"
+        )
+    if int(p.order) != p.order or p.order < 1:
+        raise ValueError(f"Oustaloup order must be an integer >= 1, got {p.order}")
+
+
+def oustaloup_zpk(alpha: float, band: OustaloupParams = DEFAULT_BAND):
+    """(zeros, poles, gain) of the approximation of s^alpha (FOMCON ``oustapp``)."""
+    validate_oustaloup(band)
+    if not (math.isfinite(alpha) and -1 < alpha < 1):
+        raise ValueError(f"Oustaloup approximates s^alpha for -1 < alpha < 1, got alpha = {alpha}")
+    wb, wh, n = band.omega_low_rad_s, band.omega_high_rad_s, int(band.order)
+    mu = wh / wb
+    k = np.arange(-n, n + 1)
+    zeros = -wb * mu ** ((k + n + 0.5 - 0.5 * alpha) / (2 * n + 1))
+    poles = -wb * mu ** ((k + n + 0.5 + 0.5 * alpha) / (2 * n + 1))
+    return zeros, poles, wh**alpha
+
+
+def oustaloup_ss(alpha: float, band: OustaloupParams = DEFAULT_BAND) -> ct.StateSpace:
+    """The approximation as a state-space cascade of first-order sections
+    K Π (1 + (p_k - z_k) / (s - p_k)): no polynomial of degree 2N + 1 is ever
+    formed (its coefficients span 20 decades at FOMCON's default band)."""
+    if alpha == 0:
+        return ct.ss([], [], [], [[1.0]])
+    zeros, poles, gain = oustaloup_zpk(alpha, band)
+    sys = ct.ss([], [], [], [[gain]])
+    for z, p in zip(zeros, poles, strict=True):
+        sys = ct.series(sys, ct.ss([[p]], [[1.0]], [[p - z]], [[1.0]]))
+    return sys
+
+
+def oustaloup_tf(alpha: float, band: OustaloupParams = DEFAULT_BAND) -> ct.TransferFunction:
+    """The approximation as a transfer function (for display; compute with
+    :func:`oustaloup_ss`)."""
+    if alpha == 0:
+        return ct.tf([1.0], [1.0])
+    zeros, poles, gain = oustaloup_zpk(alpha, band)
+    return ct.tf(gain * np.real(np.poly(zeros)), np.real(np.poly(poles)))
+
+
+@dc.dataclass
+class FopidGains:
+    """K_p + K_i / s^λ + K_d s^μ (the paper's FOPID: 50, 100, 0.5, 0.8, 0.5)."""
+
+    kp: float = 50.0
+    ki: float = 100.0
+    kd: float = 0.5
+    lam: float = 0.8
+    """λ, order of the integral, in (0, 2)."""
+    mu: float = 0.5
+    """μ, order of the derivative, in [0, 1)."""
+
+
+def validate_fopid(g: FopidGains) -> None:
+    for name in ("kp", "ki", "kd"):
+        v = getattr(g, name)
+        if not (math.isfinite(v) and v >= 0):
+            raise ValueError(f"FOPID gain {name} must be finite and >= 0, got {v}")
+    if not 0 < g.lam < 2:
+        raise ValueError(f"FOPID lambda must be in (0, 2), got {g.lam}")
+    if not 0 <= g.mu < 1:
+        raise ValueError(f"FOPID mu must be in [0, 1), got {g.mu}")
+
+
+def fopid_ss(g: FopidGains, band: OustaloupParams = DEFAULT_BAND) -> ct.StateSpace:
+    """State-space realisation of the FOPID (see the module docstring):
+    K_p + K_i s^(1-λ)/s + K_d s^μ, 2 (2N + 1) + 1 states at most."""
+    validate_fopid(g)
+    parts = [ct.ss([], [], [], [[g.kp]])]
+    if g.ki:
+        integrator = ct.ss([[0.0]], [[1.0]], [[1.0]], [[0.0]])
+        # 1 / s^λ = s^(1-λ) / s, with 1 - λ in (-1, 1) for λ in (0, 2)
+        integral = ct.series(oustaloup_ss(1.0 - g.lam, band), integrator)
+        parts.append(g.ki * integral)
+    if g.kd:
+        parts.append(g.kd * oustaloup_ss(g.mu, band))
+    sys = parts[0]
+    for p in parts[1:]:
+        sys = ct.parallel(sys, p)
+    return sys
+
+
+def pid_tf(kp: float, ki: float, kd: float, n: float) -> ct.TransferFunction:
+    """PID with a first-order filter on the derivative:
+    K_p + K_i / s + K_d N s / (s + N) (MATLAB/Simulink's parallel form)."""
+    for name, v in (("kp", kp), ("ki", ki), ("kd", kd)):
+        if not (math.isfinite(v) and v >= 0):
+            raise ValueError(f"PID gain {name} must be finite and >= 0, got {v}")
+    if kd > 0 and not (math.isfinite(n) and n > 0):
+        raise ValueError(f"PID derivative filter N must be > 0, got {n}")
+    s = ct.tf("s")
+    c = ct.tf([kp], [1.0])
+    if ki:
+        c = c + ki / s
+    if kd:
+        c = c + kd * n * s / (s + n)
+    return c

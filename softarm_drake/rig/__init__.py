@@ -1,0 +1,1 @@
+"""The rig interface (SPEC §10): LCM messages, the rig emulator, the serial MCU bridge."""

@@ -1,0 +1,1 @@
+"""Generated LCM types (lcm-gen; see softarm_lcm.lcm)."""

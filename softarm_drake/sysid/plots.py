@@ -1,0 +1,58 @@
+"""Figures of an identification run: validation fit and residual tests
+(Bode and pole-zero maps come from :mod:`softarm_drake.analysis.stability`)."""
+
+import numpy as np
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_fit(rec, results, n_est: int, path, y_label="deformation (mm)", y_scale=1e3) -> None:
+    """Measured vs simulated output on the validation half."""
+    plt = _plt()
+    fig, (ax, au) = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
+    t = rec.t[n_est:]
+    ax.plot(t, rec.y[n_est:] * y_scale, color="0.6", lw=1.0, label="measured")
+    for r in results:
+        ax.plot(t, r.y_sim[n_est:] * y_scale, lw=1.1, label=f"{r.method.upper()} (fit {r.fit_percent:.1f} %)")
+    ax.set(ylabel=y_label, title="validation half: simulated from the input alone")
+    ax.legend(fontsize=8, ncol=3)
+    ax.grid(alpha=0.3)
+    au.plot(t, rec.u[n_est:] / 1e3, color="C7", lw=0.9)
+    au.set(xlabel="time (s)", ylabel="input (kPa)")
+    au.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_residuals(results, path) -> None:
+    """Per method: residual autocorrelation and input cross-correlation with
+    the 99 % band."""
+    plt = _plt()
+    fig, axes = plt.subplots(len(results), 2, figsize=(11, 2.4 * len(results) + 0.6), squeeze=False)
+    for row, r in zip(axes, results, strict=True):
+        res = r.residuals
+        b = res["bound_99"]
+        for ax, lags, vals, what, ok in (
+            (row[0], res["auto_lags"], res["auto"], "autocorrelation of e", res["whiteness_ok"]),
+            (row[1], res["cross_lags"], res["cross"], "cross-correlation e-u", res["independence_ok"]),
+        ):
+            out = np.abs(vals) > b
+            ax.vlines(lags, 0, vals, color="C0")
+            ax.plot(lags[out], vals[out], "o", color="C3", ms=4)
+            ax.axhspan(-b, b, color="C2", alpha=0.15, label="99 % band")
+            ax.axhline(0, color="k", lw=0.6)
+            ax.set_title(f"{r.method.upper()}: {what} ({'pass' if ok else 'FAIL'})", fontsize=9)
+            ax.set_xlabel("lag (samples)", fontsize=8)
+            ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
