@@ -17,6 +17,14 @@ COMMANDS = (
         "compare_controllers",
         "PID vs FOPID vs MPC step responses: the paper's G(s), the finger rig, an identified model, the arm",
     ),
+    (
+        "rig_emulator",
+        "the rig (valves, plant, camera) behind its LCM channels, for simulate --scenario diagrams/rig.yaml",
+    ),
+    (
+        "serial_bridge",
+        "LCM <-> the valve MCU over serial: framed protocol with CRC-16, heartbeat, fail-safe vent",
+    ),
 )
 
 

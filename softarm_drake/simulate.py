@@ -39,6 +39,7 @@ EXAMPLES = """examples:
   python -m softarm_drake.simulate --record out/run.html --trials 30
   python -m softarm_drake.simulate --scenario diagrams/paper_obstacle_tracking.yaml   # plan + track
   python -m softarm_drake.simulate --scenario diagrams/paper_obstacle_tracking.yaml --planner bitstar
+  python -m softarm_drake.simulate --scenario diagrams/rig.yaml --trials 3   # against the rig (LCM)
 """
 
 
@@ -104,6 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--scene", type=Path, help="tracking scenarios: obstacle scene (overrides tracking.scene)")
     p.add_argument("--planner", help="tracking scenarios: planner (overrides tracking.planner)")
+    p.add_argument("--lcm-url", help="station rig: DrakeLcm URL (overrides rig.lcm_url)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
@@ -127,6 +129,10 @@ def apply_overrides(scenario: Scenario, args) -> Scenario:
     if args.seed is not None:
         sim = dc.replace(sim, seed=args.seed)
     scenario = dc.replace(scenario, task=task, simulation=sim)
+    if getattr(args, "lcm_url", None) is not None:
+        if scenario.station != "rig":
+            raise InputError("--lcm-url applies to scenarios with station: rig")
+        scenario = dc.replace(scenario, rig=dc.replace(scenario.rig, lcm_url=args.lcm_url))
     try:
         validate_scenario(scenario)
     except ValueError as exc:
@@ -205,6 +211,12 @@ def open_knowledge(scenario: Scenario, args):
     }
 
 
+def _col(f, a):
+    """Per-column max/min, NaN for a log with no samples (a rig lost at once)."""
+    a = np.asarray(a, dtype=float)
+    return f(a, axis=0) if a.shape[0] else np.full(a.shape[1] if a.ndim == 2 else 5, np.nan)
+
+
 def trial_summary(tr) -> dict:
     m = tr.metrics
     return {
@@ -213,11 +225,13 @@ def trial_summary(tr) -> dict:
         "reach_time_s": np.round(m["reach_time_s"], 6),
         "settle_time_s": np.round(m["settle_time_s"], 6),
         "final_error_m": m["final_error_m"],
-        "max_pressure_pa": np.max(tr.chamber_pressure, axis=0),
-        "max_command_pa": np.max(tr.command, axis=0),
-        "min_chamber_pressure_pa": np.min(tr.chamber_pressure, axis=0),
+        "max_pressure_pa": _col(np.max, tr.chamber_pressure),
+        "max_command_pa": _col(np.max, tr.command),
+        "min_chamber_pressure_pa": _col(np.min, tr.chamber_pressure),
         "vented": tr.vented,
-        "vent_reason": REASON_TEXT.get(tr.vent_reason, str(tr.vent_reason)) if tr.vented else None,
+        "vent_reason": (tr.link_fault or REASON_TEXT.get(tr.vent_reason, str(tr.vent_reason)))
+        if tr.vented
+        else None,
     }
 
 
@@ -268,6 +282,10 @@ def main(argv=None) -> int:
     from softarm_drake.simulation.diagram import build_diagram
     from softarm_drake.simulation.trials import run_control_test
 
+    if scenario.station == "rig" and args.meshcat:
+        raise InputError(
+            "--meshcat shows the simulated station; with station: rig use --record after the run"
+        )
     meshcat = None
     if args.meshcat:
         from softarm_drake.viz.meshcat_viz import draw_target, make_meshcat
@@ -356,6 +374,8 @@ def main(argv=None) -> int:
             "diagram": graph,
             "recording": record,
             "knowledge": None if knowledge is None else {k: v for k, v in knowledge.items() if k != "memory"},
+            "station": scenario.station,
+            "rig": rig_summary(ad, scenario, trials),
             "performance": {
                 "simulated_time_s": result.simulated_time_s,
                 "simulation_wall_time_s": result.wall_time_s,
@@ -385,13 +405,29 @@ def main(argv=None) -> int:
         input(f"Meshcat is still serving {meshcat.web_url()}; press Enter to exit. ")
     if summary["any_vented"]:
         bad = [t for t in trials if t.vented]
-        print(
-            f"FAULT: the controller vented all channels in trial {bad[0].trial}: "
-            f"{REASON_TEXT.get(bad[0].vent_reason)}",
-            file=sys.stderr,
-        )
+        why = bad[0].link_fault or REASON_TEXT.get(bad[0].vent_reason)
+        print(f"FAULT: the controller vented all channels in trial {bad[0].trial}: {why}", file=sys.stderr)
         return EXIT_FAULT
     return EXIT_OK
+
+
+def rig_summary(ad, scenario, trials) -> dict | None:
+    """Link figures of a ``station: rig`` run (None for the simulated station)."""
+    if scenario.station != "rig":
+        return None
+    link = ad.parts.link
+    lat = np.asarray(link.latencies_s) * 1e3
+    return {
+        "lcm_url": scenario.rig.lcm_url,
+        "mode": "lockstep" if scenario.rig.lockstep else "real time",
+        "channels": dc.asdict(scenario.rig.channels),
+        "link_fault": next((t.link_fault for t in trials if t.link_fault), None),
+        "latency_ms": None
+        if lat.size == 0
+        else {"n": int(lat.size), "median": float(np.median(lat)), "p99": float(np.percentile(lat, 99))},
+        "tip_messages_received": link.tip_messages_received,
+        "tip_messages_missing": link.tip_messages_missing(),
+    }
 
 
 def tracking_main(args, scenario) -> int:

@@ -71,16 +71,31 @@ def connect_controller(builder, station, controller) -> None:
     builder.Connect(controller.GetOutputPort("pressure_command"), station.GetInputPort("pressure_command"))
 
 
-def build_diagram(scenario: Scenario, *, meshcat=None, scene_setup=None, target_source=None) -> ArmDiagram:
+def make_station(scenario: Scenario, *, meshcat=None, scene_setup=None, lcm=None):
+    """``scenario.station``: the simulated station or the hardware interface
+    (same ports, :mod:`softarm_drake.stations.hardware`)."""
+    if scenario.station == "rig":
+        from softarm_drake.stations.hardware import MakeHardwareStation
+
+        if meshcat is not None or scene_setup is not None:
+            raise ValueError("Meshcat and scene geometry need the simulated station (station: sim)")
+        return MakeHardwareStation(scenario, lcm=lcm)
+    return MakeSimStation(scenario, meshcat=meshcat, scene_setup=scene_setup)
+
+
+def build_diagram(
+    scenario: Scenario, *, meshcat=None, scene_setup=None, target_source=None, lcm=None
+) -> ArmDiagram:
     """Build the Diagram for ``scenario``.
 
     ``target_source`` (default: a fixed :class:`TargetSource` at the task's
     target) is any system with a ``target`` output; if it has
     ``tip_measurement`` / ``tip_valid`` inputs (e.g. the tracking
     :class:`~softarm_drake.tracking.waypoints.WaypointSource`) they are fed
-    from the station by name. ``scene_setup`` is passed to the station."""
+    from the station by name. ``scene_setup`` is passed to the station;
+    ``lcm`` (a ``DrakeLcm``) to the hardware station."""
     builder = DiagramBuilder()
-    station_diagram, parts = MakeSimStation(scenario, meshcat=meshcat, scene_setup=scene_setup)
+    station_diagram, parts = make_station(scenario, meshcat=meshcat, scene_setup=scene_setup, lcm=lcm)
     station = builder.AddNamedSystem("station", station_diagram)
     controller = builder.AddNamedSystem("controller", make_controller(scenario, parts))
     target = builder.AddNamedSystem("target", target_source or TargetSource(target_m=scenario.task.target_m))

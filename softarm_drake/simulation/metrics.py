@@ -11,6 +11,15 @@ from __future__ import annotations
 import numpy as np
 
 
+def _nanmean(a):
+    a = np.asarray(a, dtype=float)
+    if not np.isnan(a).any():
+        return np.mean(a, axis=1)
+    n = np.sum(~np.isnan(a), axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, np.nansum(a, axis=1) / np.maximum(n, 1), np.nan)
+
+
 def trial_metrics(t, tip, target, tolerance_m: float = 0.002) -> dict:
     """Metrics for logged true tips ``tip`` (B, n, 3) at times ``t`` (n,)."""
     t = np.asarray(t, dtype=float)
@@ -30,7 +39,9 @@ def trial_metrics(t, tip, target, tolerance_m: float = 0.002) -> dict:
     settled = settle_idx < n
     settle = np.where(settled, t[np.minimum(settle_idx, n - 1)], np.nan)
     return {
-        "rmse_m": np.sqrt(np.mean(err**2, axis=1)),
+        # nanmean: a rig whose telemetry stopped (lost link) leaves NaN
+        # samples; the simulation never does
+        "rmse_m": np.sqrt(_nanmean(err**2)),
         "reach_time_s": reach,
         "settle_time_s": settle,
         "final_error_m": err[:, -1, :],

@@ -40,6 +40,7 @@ class TrialResult:
     vent_reason: int
     memory: np.ndarray  # (N, 3) learning memory after the trial
     records: np.ndarray  # (N, 6) controller's per-step errors and outputs
+    link_fault: str = ""  # rig station: why the link watchdog vented ('' = never)
 
 
 @dc.dataclass
@@ -58,7 +59,10 @@ def make_simulator(ad: ArmDiagram, scenario: Scenario) -> Simulator:
             SimulatorConfig(integration_scheme=sim.integrator, accuracy=sim.accuracy),
             simulator,
         )
-    simulator.set_target_realtime_rate(sim.realtime_rate)
+    rate = sim.realtime_rate
+    if scenario.station == "rig" and not scenario.rig.lockstep:
+        rate = 1.0  # a real rig runs on the wall clock
+    simulator.set_target_realtime_rate(rate)
     return simulator
 
 
@@ -68,18 +72,61 @@ def _log(logger, root):
 
 
 def rehome(ad: ArmDiagram, context, start) -> None:
-    """Put the station at rest at ``start``, the valves holding it with the
-    pressures of the controller's actuation mode (the antagonistic bias on
-    both bellows, if any)."""
+    """Put the simulated station at rest at ``start`` (see :func:`rehome_station`)."""
+    rehome_station(ad.parts, ad.controller.params, context, start)
+
+
+def home_pressures(model, controller_params, start) -> np.ndarray:
+    """The channel pressures that hold the arm at ``start`` in the
+    controller's actuation mode (the antagonistic bias on both bellows, if any)."""
     from softarm_drake.controllers import quadrant
 
     start = np.atleast_2d(np.asarray(start, dtype=float))
-    bias = ad.controller.params.antagonistic_bias_pa
-    axis = quadrant.static_axis_outputs(ad.parts.model, start, bias)
-    pressures = quadrant.channels_from_axes(axis, start, bias)[0]
-    x = dynamics.equilibrium_state(ad.parts.model, pressures)
-    ad.parts.arm.set_state(ad.parts.arm.GetMyMutableContextFromRoot(context), x)
-    ad.parts.valves.set_pressure(ad.parts.valves.GetMyMutableContextFromRoot(context), pressures)
+    bias = controller_params.antagonistic_bias_pa
+    axis = quadrant.static_axis_outputs(model, start, bias)
+    return quadrant.channels_from_axes(axis, start, bias)[0]
+
+
+def rehome_station(parts, controller_params, context, start) -> None:
+    """Put a simulated station at rest at ``start``, the valves holding it
+    with :func:`home_pressures`. ``context``: the root context holding the
+    station's systems."""
+    pressures = home_pressures(parts.model, controller_params, start)
+    x = dynamics.equilibrium_state(parts.model, pressures)
+    parts.arm.set_state(parts.arm.GetMyMutableContextFromRoot(context), x)
+    parts.valves.set_pressure(parts.valves.GetMyMutableContextFromRoot(context), pressures)
+
+
+class SimTrials:
+    """What a trial needs from the simulated station: re-home, clear and
+    read its ground-truth logs."""
+
+    def __init__(self, ad: ArmDiagram, scenario: Scenario):
+        self.ad, self.scenario = ad, scenario
+
+    def start_trial(self, context, trial: int) -> None:
+        rehome(self.ad, context, self.scenario.task.start_m)
+        clear_station_logs(self.ad.station, context)
+
+    def after_initialize(self, context, trial: int) -> None:
+        pass
+
+    def end_trial(self, context, trial: int, t_end: float) -> dict:
+        return station_logs(self.ad.station, context)
+
+    def link_fault(self, context) -> str:
+        return ""
+
+    def finish(self, context) -> None:
+        pass
+
+
+def trial_hooks(ad: ArmDiagram, scenario: Scenario):
+    if scenario.station == "rig":
+        from softarm_drake.rig.client import RigTrials
+
+        return RigTrials(ad, scenario)
+    return SimTrials(ad, scenario)
 
 
 def run_control_test(
@@ -97,17 +144,18 @@ def run_control_test(
     ctrl_ctx = ad.controller.GetMyContextFromRoot(context)
     results = []
     wall0 = time.perf_counter()
+    hooks = trial_hooks(ad, scenario)
     for trial in range(1, task.trials + 1):
         context.SetTime(0.0)
-        rehome(ad, context, task.start_m)
-        clear_station_logs(ad.station, context)
+        hooks.start_trial(context, trial)
         for logger in ad.loggers.values():
             logger.FindMutableLog(context).Clear()
         if before_trial is not None:
             before_trial(trial, context)
         simulator.Initialize()
+        hooks.after_initialize(context, trial)
         simulator.AdvanceTo(task.trial_duration_s)
-        truth = station_logs(ad.station, context)
+        truth = hooks.end_trial(context, trial, task.trial_duration_s)
         t, tip = truth["true_tip_log"]
         _, meas = _log(ad.loggers["measured_tip_log"], context)
         _, cmd = _log(ad.loggers["command_log"], context)
@@ -127,16 +175,20 @@ def run_control_test(
             valve_pressure=truth["valve_pressure_log"][1],
             configuration=truth["configuration_log"][1],
             metrics=met,
-            vented=bool(fb.vented[0] > 0),
+            vented=bool(fb.vented[0] > 0) or bool(hooks.link_fault(context)),
             vent_reason=int(fb.reason[0]),
+            link_fault=hooks.link_fault(context),
             memory=ad.controller.memory(ctrl_ctx),
             records=ad.controller.records(ctrl_ctx),
         )
         results.append(res)
         if on_trial is not None:
             on_trial(res)
+        if res.link_fault:
+            break  # the rig is gone or unsafe: no further trials
+    hooks.finish(context)
     wall = time.perf_counter() - wall0
     contraction = None
     if scenario.controller_kind == "pid_ilc" and scenario.controller.ilc.law == "norm_optimal":
         contraction = float(ad.controller.design_for(task.target_m).contraction[0])
-    return ControlTestResult(results, wall, task.trials * task.trial_duration_s, contraction)
+    return ControlTestResult(results, wall, len(results) * task.trial_duration_s, contraction)

@@ -56,7 +56,16 @@ class StationParts:
     scene_graph: SceneGraph
 
 
-def MakeSimStation(scenario: Scenario, *, meshcat=None, scene_setup=None):
+#: extra outputs of ``MakeSimStation(..., export_truth=True)`` (the rig
+#: emulator publishes them as telemetry): name -> (system, port)
+TRUTH_PORTS = {
+    "true_tip": ("arm", "tip_position"),
+    "configuration": ("arm", "configuration"),
+    "valve_pressure": ("valves", "pressure"),
+}
+
+
+def MakeSimStation(scenario: Scenario, *, meshcat=None, scene_setup=None, export_truth: bool = False):
     """Build the simulated station Diagram (named ``station``).
 
     Args:
@@ -66,6 +75,8 @@ def MakeSimStation(scenario: Scenario, *, meshcat=None, scene_setup=None):
         scene_setup: optional ``f(builder, scene_graph, arm_geometry)``
             registering more geometry (e.g. obstacles) and systems that use it
             before the diagram is built.
+        export_truth: also export the ground truth (:data:`TRUTH_PORTS`);
+            the controller's station never does (the rig has no such ports).
 
     Returns:
         (diagram, StationParts)
@@ -93,6 +104,9 @@ def MakeSimStation(scenario: Scenario, *, meshcat=None, scene_setup=None):
     builder.ExportOutput(arm.GetOutputPort("chamber_pressure"), "chamber_pressure")
 
     systems = {"arm": arm, "valves": valves}
+    if export_truth:
+        for name, (sys_name, port) in TRUTH_PORTS.items():
+            builder.ExportOutput(systems[sys_name].GetOutputPort(port), name)
     for name, (sys_name, port) in _TRUTH.items():
         logger = LogVectorOutput(
             systems[sys_name].GetOutputPort(port), builder, scenario.simulation.log_period_s

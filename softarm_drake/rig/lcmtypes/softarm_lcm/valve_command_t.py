@@ -15,11 +15,11 @@ import struct
 class valve_command_t(object):
     """ Controller -> rig, channel SOFTARM_VALVE_COMMAND. """
 
-    __slots__ = ["utime", "wall_utime", "trial", "sequence", "measurement_sequence", "mode", "pressure_pa"]
+    __slots__ = ["utime", "wall_utime", "trial", "sequence", "measurement_sequence", "mode", "trial_end_s", "pressure_pa"]
 
-    __typenames__ = ["int64_t", "int64_t", "int32_t", "int64_t", "int64_t", "int8_t", "double"]
+    __typenames__ = ["int64_t", "int64_t", "int32_t", "int64_t", "int64_t", "int8_t", "double", "double"]
 
-    __dimensions__ = [None, None, None, None, None, None, [5]]
+    __dimensions__ = [None, None, None, None, None, None, None, [5]]
 
     def __init__(self):
         self.utime = 0
@@ -54,9 +54,15 @@ class valve_command_t(object):
         LCM Type: int8_t
         """
 
+        self.trial_end_s = 0.0
+        """
+        0 PRESSURE, 1 VENT (every channel 0 Pa), 2 END_TRIAL, 3 SHUTDOWN
+        LCM Type: double
+        """
+
         self.pressure_pa = [ 0.0 for dim0 in range(5) ]
         """
-        0 PRESSURE, 1 VENT (every channel 0 Pa), 2 END (run over)
+        the trial's planned length (trial clock, s); 0 = open-ended
         LCM Type: double[5]
         """
 
@@ -68,7 +74,7 @@ class valve_command_t(object):
         return buf.getvalue()
 
     def _encode_one(self, buf):
-        buf.write(struct.pack(">qqiqqb", self.utime, self.wall_utime, self.trial, self.sequence, self.measurement_sequence, self.mode))
+        buf.write(struct.pack(">qqiqqbd", self.utime, self.wall_utime, self.trial, self.sequence, self.measurement_sequence, self.mode, self.trial_end_s))
         buf.write(struct.pack('>5d', *self.pressure_pa[:5]))
 
     @staticmethod
@@ -84,14 +90,14 @@ class valve_command_t(object):
     @staticmethod
     def _decode_one(buf):
         self = valve_command_t()
-        self.utime, self.wall_utime, self.trial, self.sequence, self.measurement_sequence, self.mode = struct.unpack(">qqiqqb", buf.read(37))
+        self.utime, self.wall_utime, self.trial, self.sequence, self.measurement_sequence, self.mode, self.trial_end_s = struct.unpack(">qqiqqbd", buf.read(45))
         self.pressure_pa = struct.unpack('>5d', buf.read(40))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if valve_command_t in parents: return 0
-        tmphash = (0x84b7ec2938afb41e) & 0xffffffffffffffff
+        tmphash = (0x6ff9487cfd0791bc) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -1,0 +1,455 @@
+"""The rig emulator (SPEC §10): the simulated station (valves, plant,
+camera; :func:`~softarm_drake.stations.station.MakeSimStation`) behind the
+rig's LCM channels, in its own process, so anyone can run the rig path
+without hardware.
+
+Protocol, per trial (channels and types in :mod:`softarm_drake.rig.messages`):
+
+1. A valve command with ``sequence`` 0 and a new ``trial`` index starts a
+   trial: the emulator homes the arm (the simulation's own re-homing, so
+   trial 1 from a fresh start equals trial 1 of ``simulate``), restarts its
+   trial clock and applies that command from t = 0.
+2. When the camera shows frame k (t_k), the emulator publishes a rig status
+   (telemetry samples since the last one: pressure readings and its ground
+   truth) and then the tip measurement k.
+3. Command k + 1 (computed by the controller at t_k) is applied from t_k on.
+   *Lockstep*: the emulator waits for it ``publish_delay_s`` after t_k, i.e.
+   before the valves' next tick, so the run equals the pure simulation.
+   *Real time*: the emulator runs at wall-clock rate and applies whatever
+   command is newest.
+4. END_TRIAL (``utime`` = trial length): the emulator runs to that time and
+   publishes the final status (``final = true``) with the last samples.
+
+Safety on the rig side: a command that is out of range (negative, above the
+controller's limits, not finite, unknown mode) is counted, never applied,
+and vents every channel; so does a lost command link (no awaited command for
+``link_timeout_s``, lockstep; no command at all for that long, real time).
+The status channel says why.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+import math
+import time
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.lcm import DrakeLcm
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
+from pydrake.systems.lcm import LcmInterfaceSystem, LcmSubscriberSystem
+
+from softarm_drake.config.scenario import Scenario
+from softarm_drake.rig import messages as m
+from softarm_drake.stations.station import MakeSimStation
+
+_TRUTH_INPUTS = (
+    ("chamber_pressure", 5),
+    ("valve_pressure", 5),
+    ("true_tip", 3),
+    ("configuration", 3),
+)
+_FIELDS = {
+    "chamber_pressure": "chamber_pressure_pa",
+    "valve_pressure": "valve_pressure_pa",
+    "true_tip": "true_tip_m",
+    "configuration": "configuration",
+}
+
+
+@dc.dataclass
+class EmulatorState:
+    trial: int = 0
+    vented: bool = False
+    reason: str = ""
+    pressures: tuple = (0.0,) * 5  # the command being applied (Pa)
+    sequence: int = -1  # its sequence
+
+
+class RigEmulatorIo(LeafSystem):
+    """The emulator's side of the LCM link.
+
+    .. pydrake_system::
+
+        name: RigEmulatorIo
+        input_ports:
+        - command_message
+        - tip_measurement
+        - tip_valid
+        - tip_timestamp
+        - chamber_pressure
+        - valve_pressure
+        - true_tip
+        - configuration
+        output_ports:
+        - pressure_command
+
+    - ``command_message`` (abstract ``valve_command_t``), from the subscriber.
+    - station outputs (the camera and the ground truth).
+    - ``pressure_command`` (5, Pa): to the station's valves; 0 when vented.
+
+    The command applied is state, set by an event: in lockstep by the gate
+    (the awaited command, by sequence), in real time by a 10 ms check (the
+    newest command of the trial). Trial-control messages on the same
+    channel (END_TRIAL, SHUTDOWN) and rejected commands never reach the
+    valves.
+    """
+
+    def __init__(self, *, scenario: Scenario, lcm: DrakeLcm):
+        super().__init__()
+        self._s = scenario
+        self._rig = scenario.rig
+        self._lcm = lcm
+        c, cam = scenario.controller, scenario.camera
+        self._period, self._offset = c.period_s, c.offset_s
+        self._limits = list(c.pressure_limit_pa)
+        self._frame_period = cam.period_s
+        self._frame_offset = cam.offset_s + cam.latency_s
+        self._cmd = self.DeclareAbstractInputPort("command_message", AbstractValue.Make(m.valve_command_t()))
+        self._tip = self.DeclareVectorInputPort("tip_measurement", 3)
+        self._valid = self.DeclareVectorInputPort("tip_valid", 1)
+        self._stamp = self.DeclareVectorInputPort("tip_timestamp", 1)
+        self._truth = {name: self.DeclareVectorInputPort(name, n) for name, n in _TRUTH_INPUTS}
+        self._state = self.DeclareAbstractState(AbstractValue.Make(EmulatorState()))
+        self.DeclareVectorOutputPort("pressure_command", BasicVector(5), self._calc_command)
+        log = scenario.simulation.log_period_s
+        self._log_period = log
+        self.DeclarePeriodicPublishEvent(log, 0.0, self._sample)
+        on_grid = _on_grid(self._frame_offset, log) and _on_grid(self._frame_period, log)
+        self._frames_in_sample = on_grid
+        if not on_grid:
+            self.DeclarePeriodicPublishEvent(self._frame_period, self._frame_offset, self._frame)
+        if self._rig.lockstep:
+            self.DeclarePeriodicUnrestrictedUpdateEvent(
+                self._period, self._offset + self._rig.publish_delay_s, self._gate
+            )
+        else:
+            self.DeclarePeriodicUnrestrictedUpdateEvent(0.01, 0.0, self._watch)
+        # raw subscription: every command, once
+        self.received = 0
+        self.rejected = 0
+        self.command_sequences: dict[int, set] = {}  # trial -> sequences received (loss = gaps)
+        self._missing = 0
+        self.final_messages: dict[int, bytes] = {}  # trial -> its final status, for repeats
+        self.duplicates: set[tuple[int, int]] = set()
+        self._last_frame: tuple[bytes, bytes] | None = None  # (status, tip) of the last frame
+        self._last_status = b""
+        self.resend_final: set[int] = set()
+        self.commands: dict[tuple[int, int], m.valve_command_t] = {}
+        self.start_request: m.valve_command_t | None = None
+        self.end_requests: dict[int, float] = {}
+        self.shutdown = False
+        self._reject_reason = ""
+        self._last_cmd_wall = time.monotonic()
+        self._samples: list[tuple] = []
+        self._status_seq = 0
+        self.published_frames = 0
+        self.trial_over = False
+        lcm.Subscribe(self._rig.channels.valve_command, self._on_command)
+
+    # --- raw LCM ---------------------------------------------------------------------
+    def _on_command(self, data: bytes) -> None:
+        try:
+            msg = m.valve_command_t.decode(data)
+        except ValueError:
+            self.rejected += 1
+            self._reject_reason = "undecodable valve command"
+            return
+        self.received += 1
+        self._last_cmd_wall = time.monotonic()
+        if msg.mode == m.MODE_SHUTDOWN:
+            self.shutdown = True
+            return
+        if msg.mode == m.MODE_END_TRIAL:
+            if msg.trial in self.final_messages:
+                self.resend_final.add(msg.trial)  # our final status was lost: say it again
+            self.end_requests[msg.trial] = msg.utime * 1e-6
+            return
+        key = (msg.trial, msg.sequence)
+        if key in self.commands:
+            self.duplicates.add(key)  # the controller is still waiting for our answer to it
+            return
+        if why := m.check_command(msg, self._limits):
+            self.rejected += 1
+            self._reject_reason = f"rejected a valve command: {why}"
+        if msg.sequence == 0:
+            self.start_request = msg
+        self.commands[key] = msg
+        self.command_sequences.setdefault(msg.trial, set()).add(msg.sequence)
+
+    # --- trial control ---------------------------------------------------------------
+    def begin(self, context, trial: int, first) -> None:
+        """Start ``trial`` applying ``first`` (its sequence-0 command)."""
+        st = context.get_mutable_abstract_state(int(self._state)).get_mutable_value()
+        st.trial, st.vented, st.reason = int(trial), False, ""
+        st.pressures, st.sequence = self._accepted(first), 0
+        self._samples.clear()
+        self._reject_reason = ""
+        self.trial_over = False
+        # only this trial's commands from its start on (a new run reuses trial numbers)
+        self.commands = {(trial, 0): first}
+        self.command_sequences[trial] = {0}
+        self._last_frame = None
+        self._last_cmd_wall = time.monotonic()
+
+    def commands_missing(self) -> int:
+        """Valve commands never received: gaps in the sequence numbers of
+        the trials served (counted at each trial's end)."""
+        return self._missing
+
+    def _count_missing(self, trial: int) -> None:
+        q = self.command_sequences.get(trial, set())
+        self._missing += max(q) + 1 - len(q) if q else 0
+
+    def state(self, context) -> EmulatorState:
+        return context.get_abstract_state(int(self._state)).get_value()
+
+    def publish_final(self, context, t_end: float) -> None:
+        self._publish_status(context, final=True, t_end=t_end)
+        self._count_missing(self.state(context).trial)
+
+    def _accepted(self, msg) -> tuple:
+        if msg.mode == m.MODE_PRESSURE and not m.check_command(msg, self._limits):
+            return tuple(float(p) for p in msg.pressure_pa)
+        return (0.0,) * 5
+
+    def _apply(self, state, msg) -> None:
+        st = state.get_mutable_abstract_state(int(self._state)).get_mutable_value()
+        st.pressures, st.sequence = self._accepted(msg), int(msg.sequence)
+
+    # --- events ------------------------------------------------------------------------
+    def _vent(self, state, reason: str) -> None:
+        st = state.get_mutable_abstract_state(int(self._state)).get_mutable_value()
+        if not st.vented:
+            st.vented, st.reason = True, reason
+
+    def _gate(self, context, state) -> None:
+        st = self.state(context)
+        if st.vented or self.trial_over:
+            return
+        k = int(round((context.get_time() - self._offset - self._rig.publish_delay_s) / self._period))
+        want = (st.trial, k + 1)
+        deadline = time.monotonic() + self._rig.link_timeout_s
+        self.duplicates.clear()
+        while (
+            want not in self.commands
+            and st.trial not in self.end_requests
+            and not self.shutdown
+            and time.monotonic() < deadline
+        ):
+            self._lcm.HandleSubscriptions(5)
+            if (st.trial, k) in self.duplicates and self._last_frame is not None:
+                # the controller repeats command k: it never got frame k; say it again
+                status, tip = self._last_frame
+                self._lcm.Publish(self._rig.channels.rig_status, status)
+                self._lcm.Publish(self._rig.channels.tip_measurement, tip)
+                self.duplicates.clear()
+        if want in self.commands or st.trial in self.end_requests:
+            if want in self.commands:
+                self._apply(state, self.commands[want])
+            if self._reject_reason:
+                self._vent(state, self._reject_reason)
+            return
+        self._vent(
+            state, f"lost command link: no valve command {want[1]} within {self._rig.link_timeout_s:g} s"
+        )
+        self.trial_over = True
+
+    def _watch(self, context, state) -> None:
+        st = self.state(context)
+        if st.vented:
+            return
+        msg = self._cmd.Eval(context)  # the newest command (real time)
+        if (
+            msg.trial == st.trial
+            and msg.mode in (m.MODE_PRESSURE, m.MODE_VENT)
+            and msg.sequence > st.sequence
+        ):
+            self._apply(state, msg)
+        if self._reject_reason:
+            self._vent(state, self._reject_reason)
+        elif time.monotonic() - self._last_cmd_wall > self._rig.link_timeout_s:
+            self._vent(state, f"lost command link: no valve command for {self._rig.link_timeout_s:g} s")
+
+    def _sample(self, context) -> None:
+        t = context.get_time()
+        self._samples.append((t, *(np.array(self._truth[n].Eval(context)) for n, _ in _TRUTH_INPUTS)))
+        if (
+            self._frames_in_sample
+            and _on_grid(t - self._frame_offset, self._frame_period)
+            and t >= self._frame_offset - 1e-9
+        ):
+            self._frame(context)
+
+    def _frame(self, context) -> None:
+        t = context.get_time()
+        self._publish_status(context, final=False)
+        msg = m.tip_measurement_t()
+        msg.utime = m.to_utime(t)
+        msg.trial = self.state(context).trial
+        msg.sequence = int(round((t - self._frame_offset) / self._frame_period))
+        msg.valid = bool(self._valid.Eval(context)[0] > 0.5)
+        msg.capture_time_s = float(self._stamp.Eval(context)[0])
+        msg.position_m = [float(v) for v in self._tip.Eval(context)]
+        msg.wall_utime = m.wall_utime()
+        data = msg.encode()
+        self._lcm.Publish(self._rig.channels.tip_measurement, data)
+        self._last_frame = (self._last_status, data)
+        self.published_frames += 1
+
+    def _publish_status(self, context, *, final: bool, t_end: float = math.inf) -> None:
+        st = self.state(context)
+        rows = [r for r in self._samples if r[0] <= t_end + 1e-9]
+        self._samples = []
+        samples = {"t_s": [r[0] for r in rows]}
+        for i, (name, width) in enumerate(_TRUTH_INPUTS, start=1):
+            samples[_FIELDS[name]] = np.array([r[i] for r in rows]).reshape(-1, width)
+        msg = m.make_status(
+            t_s=context.get_time() if math.isinf(t_end) else t_end,
+            trial=st.trial,
+            sequence=self._status_seq,
+            state=m.STATE_VENTED if st.vented else m.STATE_OK,
+            reason=st.reason,
+            final=final,
+            samples=samples,
+            received=self.received,
+            rejected=self.rejected,
+        )
+        self._status_seq += 1
+        data = msg.encode()
+        if final:
+            self.final_messages = {st.trial: data}
+        self._last_status = data
+        self._lcm.Publish(self._rig.channels.rig_status, data)
+
+    def repeat_finals(self) -> None:
+        for trial in list(self.resend_final):
+            if trial in self.final_messages:
+                self._lcm.Publish(self._rig.channels.rig_status, self.final_messages[trial])
+        self.resend_final.clear()
+
+    def _calc_command(self, context, output) -> None:
+        st = self.state(context)
+        output.SetFromVector(np.zeros(5) if st.vented else np.asarray(st.pressures, dtype=float))
+
+
+def _on_grid(t: float, step: float) -> bool:
+    q = t / step
+    return abs(q - round(q)) < 1e-6
+
+
+class RigEmulator:
+    """The emulator process's Diagram and its serving loop."""
+
+    def __init__(self, scenario: Scenario, *, lcm_url: str | None = None, log=print):
+        self.scenario = scenario
+        self.log = log
+        self.lcm = DrakeLcm(lcm_url or scenario.rig.lcm_url)
+        builder = DiagramBuilder()
+        station_diagram, self.parts = MakeSimStation(scenario, export_truth=True)
+        station = builder.AddNamedSystem("station", station_diagram)
+        builder.AddNamedSystem("lcm_interface", LcmInterfaceSystem(self.lcm))
+        sub = builder.AddNamedSystem(
+            "command_subscriber",
+            LcmSubscriberSystem.Make(scenario.rig.channels.valve_command, m.valve_command_t, self.lcm),
+        )
+        io = builder.AddNamedSystem("rig_io", RigEmulatorIo(scenario=scenario, lcm=self.lcm))
+        builder.Connect(sub.get_output_port(), io.GetInputPort("command_message"))
+        for name in ("tip_measurement", "tip_valid", "tip_timestamp", "chamber_pressure") + tuple(
+            n for n, _ in _TRUTH_INPUTS if n != "chamber_pressure"
+        ):
+            builder.Connect(station.GetOutputPort(name), io.GetInputPort(name))
+        builder.Connect(io.GetOutputPort("pressure_command"), station.GetInputPort("pressure_command"))
+        self.diagram = builder.Build()
+        self.diagram.set_name("rig_emulator")
+        self.io = io
+        self.trials_served = 0
+        self._new_simulator()
+
+    def _new_simulator(self) -> None:
+        self.simulator = Simulator(self.diagram)
+        self.simulator.set_target_realtime_rate(0.0 if self.scenario.rig.lockstep else 1.0)
+
+    def serve(self, *, max_trials: int | None = None, idle_timeout_s: float | None = None) -> int:
+        """Serve trials until SHUTDOWN (returns 0), ``max_trials`` or an idle
+        timeout (no trial start for that long; returns 0)."""
+        from softarm_drake.simulation.trials import rehome_station
+
+        io = self.io
+        last = 0
+        idle0 = time.monotonic()
+        while True:
+            while io.start_request is None or io.start_request.trial == last:
+                if io.shutdown:
+                    return 0
+                if idle_timeout_s is not None and time.monotonic() - idle0 > idle_timeout_s:
+                    return 0
+                self.lcm.HandleSubscriptions(20)
+                io.repeat_finals()
+            start = io.start_request
+            trial = start.trial
+            if trial == 1 and self.trials_served:
+                self._new_simulator()  # a new run: fresh camera noise stream, as a fresh simulate
+            context = self.simulator.get_mutable_context()
+            context.SetTime(0.0)
+            rehome_station(self.parts, self.scenario.controller, context, self.scenario.task.start_m)
+            io.begin(io.GetMyMutableContextFromRoot(context), trial, start)
+            self.simulator.Initialize()
+            self.log(f"trial {trial}: started")
+            t_end = self._run_trial(context, trial)
+            io.publish_final(io.GetMyContextFromRoot(context), t_end)
+            st = io.state(io.GetMyContextFromRoot(context))
+            self.log(
+                f"trial {trial}: ended at {t_end:.2f} s"
+                + (f" (VENTED: {st.reason})" if st.vented else "")
+                + f"; commands received {io.received}, rejected {io.rejected}"
+            )
+            self.trials_served += 1
+            last = trial
+            idle0 = time.monotonic()
+            if max_trials is not None and self.trials_served >= max_trials:
+                self._linger(1.0)  # answer a repeated END_TRIAL if our final status was lost
+                return 0
+
+    def _linger(self, seconds: float) -> None:
+        t_end = time.monotonic() + seconds
+        while time.monotonic() < t_end and not self.io.shutdown:
+            self.lcm.HandleSubscriptions(20)
+            self.io.repeat_finals()
+
+    def _wait_for_end(self, trial: int) -> None:
+        io = self.io
+        deadline = time.monotonic() + self.scenario.rig.link_timeout_s
+        while trial not in io.end_requests and not io.shutdown and time.monotonic() < deadline:
+            if io.start_request is not None and io.start_request.trial != trial:
+                return
+            self.lcm.HandleSubscriptions(5)
+        if trial not in io.end_requests and not io.shutdown:
+            io.trial_over = True
+
+    def _run_trial(self, context, trial: int) -> float:
+        io = self.io
+        step = self.scenario.controller.period_s
+        while True:
+            if trial in io.end_requests:
+                t_end = io.end_requests[trial]
+                if context.get_time() < t_end:
+                    self.simulator.AdvanceTo(t_end)
+                return t_end
+            if io.shutdown or io.trial_over:
+                return context.get_time()
+            if io.start_request is not None and io.start_request.trial != trial:
+                return context.get_time()  # the controller moved on
+            t_next = (math.floor(context.get_time() / step + 1e-9) + 1) * step  # on the grid, no drift
+            planned = io.start_request.trial_end_s if io.start_request is not None else 0.0
+            if planned > 0:
+                if context.get_time() >= planned - 1e-12:
+                    # the planned end: wait for END_TRIAL (its final telemetry) without
+                    # simulating past it, as Simulator.AdvanceTo(T) in the simulation
+                    self._wait_for_end(trial)
+                    continue
+                t_next = min(t_next, planned)
+            self.simulator.AdvanceTo(t_next)
+            if not self.scenario.rig.lockstep:
+                self.lcm.HandleSubscriptions(0)
