@@ -173,6 +173,39 @@ def test_two_processes_reproduce_the_pure_simulation(tmp_path):
     assert lat["n"] == 3 * 150 and lat["median"] > 0  # one per control update
 
 
+@needs_multicast
+def test_real_time_mode_tracks_the_pure_simulation(tmp_path):
+    """``rig.lockstep: false``: both processes on the wall clock (a real
+    rig). Not exact (the emulator applies a command at its 10 ms poll), but
+    within 2 mm RMSE of the simulation on a 4 s trial."""
+    import yaml
+
+    url = _free_url()
+    emu_scn, rig_scn = (_lenient(tmp_path, n) for n in ("rig_emulator.yaml", "rig.yaml"))
+    for path in (emu_scn, rig_scn):
+        data = yaml.safe_load(path.read_text())
+        data["rig"]["lockstep"] = False
+        path.write_text(yaml.safe_dump(data))
+    emu = _emulator(url, "--trials", 1, "--out", tmp_path / "emu", scenario=emu_scn)
+    try:
+        rig = _simulate_rig(url, tmp_path / "rig", "--trials", 1, "--duration", 4, scenario=rig_scn)
+        assert rig.returncode == 0, rig.stderr
+        assert emu.wait(timeout=60) == 0, open(emu.log_path).read()
+    finally:
+        emu.kill()
+    sim = run_module(
+        "softarm_drake.simulate", "--trials", 1, "--duration", 4, "--out", tmp_path / "sim", "--quiet"
+    )
+    assert sim.returncode == 0, sim.stderr
+    a = json.loads((tmp_path / "sim" / "summary.json").read_text())["trials"][0]
+    s = json.loads((tmp_path / "rig" / "summary.json").read_text())
+    b = s["trials"][0]
+    assert s["rig"]["mode"] == "real time" and s["rig"]["link_fault"] is None
+    assert s["performance"]["realtime_factor"] == pytest.approx(1.0, abs=0.2)
+    assert np.allclose(a["rmse_m"], b["rmse_m"], atol=0.002)
+    assert s["rig"]["tip_messages_missing"] == 0
+
+
 def _listen(url, channel, kind, stop, out):
     from pydrake.lcm import DrakeLcm
 
