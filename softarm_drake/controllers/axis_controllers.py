@@ -278,8 +278,7 @@ class ArmAxisController(LeafSystem):
             d = self.design_for(target)
             # the re-homed station, in deviations from the linearisation point
             bias = self._p.antagonistic_bias_pa
-            axis_home = quadrant.static_axis_outputs(self._arm, self._start, bias)
-            p_home = quadrant.channels_from_axes(axis_home, self._start, bias)[0]
+            p_home = quadrant.holding_pressures(self._arm, self._start, bias)[0]
             x_home = dynamics.equilibrium_state(self._arm, p_home)
             u0 = np.zeros(3)  # P_out,0 = 0, as the paper
             if self._p.feedforward == "static_map":

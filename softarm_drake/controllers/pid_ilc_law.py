@@ -284,9 +284,7 @@ def initial_command(c: PidIlcParams, target, model=None) -> np.ndarray:
     target = np.atleast_2d(np.asarray(target, dtype=float))
     if c.feedforward != "static_map" or model is None or not np.all(np.isfinite(target)):
         return np.zeros((target.shape[0], 5))
-    bias = dac_bias(c, c.antagonistic_bias_pa)
-    axis = quadrant.static_axis_outputs(model, target, bias)
-    return quadrant.channels_from_axes(axis, target, bias)
+    return quadrant.holding_pressures(model, target, dac_bias(c, c.antagonistic_bias_pa))
 
 
 def check_measurement(timeout_s: float, s: "FeedbackState", meas, valid, meas_time, target, t: float):

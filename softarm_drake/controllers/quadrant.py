@@ -114,3 +114,11 @@ def static_axis_outputs(model, target, bias: float) -> np.ndarray:
     if bias <= 0:
         axis[..., :2] = np.maximum(axis_directions(target)[..., :2] * axis[..., :2], 0.0)
     return np.nan_to_num(axis)
+
+
+def holding_pressures(model, tip, bias: float) -> np.ndarray:
+    """The channel pressures (B, 5) that hold ``tip`` (B, 3) at rest in the
+    actuation mode given by ``bias``: :func:`static_axis_outputs` through
+    :func:`channels_from_axes`."""
+    tip = np.atleast_2d(np.asarray(tip, dtype=float))
+    return channels_from_axes(static_axis_outputs(model, tip, bias), tip, bias)

@@ -76,22 +76,14 @@ def rehome(ad: ArmDiagram, context, start) -> None:
     rehome_station(ad.parts, ad.controller.params, context, start)
 
 
-def home_pressures(model, controller_params, start) -> np.ndarray:
-    """The channel pressures that hold the arm at ``start`` in the
-    controller's actuation mode (the antagonistic bias on both bellows, if any)."""
-    from softarm_drake.controllers import quadrant
-
-    start = np.atleast_2d(np.asarray(start, dtype=float))
-    bias = controller_params.antagonistic_bias_pa
-    axis = quadrant.static_axis_outputs(model, start, bias)
-    return quadrant.channels_from_axes(axis, start, bias)[0]
-
-
 def rehome_station(parts, controller_params, context, start) -> None:
     """Put a simulated station at rest at ``start``, the valves holding it
-    with :func:`home_pressures`. ``context``: the root context holding the
+    with the pressures of the controller's actuation mode (the antagonistic
+    bias on both bellows, if any). ``context``: the root context holding the
     station's systems."""
-    pressures = home_pressures(parts.model, controller_params, start)
+    from softarm_drake.controllers import quadrant
+
+    pressures = quadrant.holding_pressures(parts.model, start, controller_params.antagonistic_bias_pa)[0]
     x = dynamics.equilibrium_state(parts.model, pressures)
     parts.arm.set_state(parts.arm.GetMyMutableContextFromRoot(context), x)
     parts.valves.set_pressure(parts.valves.GetMyMutableContextFromRoot(context), pressures)
