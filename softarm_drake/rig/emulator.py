@@ -42,6 +42,7 @@ from pydrake.systems.lcm import LcmInterfaceSystem, LcmSubscriberSystem
 
 from softarm_drake.config.scenario import Scenario
 from softarm_drake.rig import messages as m
+from softarm_drake.simulation.timeline import make_timeline
 from softarm_drake.stations.station import MakeSimStation
 
 _TRUTH_INPUTS = (
@@ -101,11 +102,16 @@ class RigEmulatorIo(LeafSystem):
         self._s = scenario
         self._rig = scenario.rig
         self._lcm = lcm
-        c, cam = scenario.controller, scenario.camera
-        self._period, self._offset = c.period_s, c.offset_s
+        c = scenario.controller
         self._limits = list(c.pressure_limit_pa)
-        self._frame_period = cam.period_s
-        self._frame_offset = cam.offset_s + cam.latency_s
+        # frame k is shown at control update k (validate_rig_timing): one timeline for both
+        self._tl = tl = make_timeline(
+            scenario.simulation.time_step_s,
+            scenario.camera,
+            c.period_s,
+            c.offset_s,
+            scenario.simulation.log_period_s,
+        )
         self._cmd = self.DeclareAbstractInputPort("command_message", AbstractValue.Make(m.valve_command_t()))
         self._tip = self.DeclareVectorInputPort("tip_measurement", 3)
         self._valid = self.DeclareVectorInputPort("tip_valid", 1)
@@ -113,16 +119,17 @@ class RigEmulatorIo(LeafSystem):
         self._truth = {name: self.DeclareVectorInputPort(name, n) for name, n in _TRUTH_INPUTS}
         self._state = self.DeclareAbstractState(AbstractValue.Make(EmulatorState()))
         self.DeclareVectorOutputPort("pressure_command", BasicVector(5), self._calc_command)
-        log = scenario.simulation.log_period_s
-        self._log_period = log
-        self.DeclarePeriodicPublishEvent(log, 0.0, self._sample)
-        on_grid = _on_grid(self._frame_offset, log) and _on_grid(self._frame_period, log)
-        self._frames_in_sample = on_grid
-        if not on_grid:
-            self.DeclarePeriodicPublishEvent(self._frame_period, self._frame_offset, self._frame)
+        self.DeclarePeriodicPublishEvent(scenario.simulation.log_period_s, 0.0, self._sample)
+        # frames on the log grid are published by the sampling event itself,
+        # after its sample, so the order of the two is fixed
+        self._frames_in_sample = (
+            tl.control_offset % tl.log_period == 0 and tl.control_period % tl.log_period == 0
+        )
+        if not self._frames_in_sample:
+            self.DeclarePeriodicPublishEvent(c.period_s, tl.control_update_time(0), self._frame)
         if self._rig.lockstep:
             self.DeclarePeriodicUnrestrictedUpdateEvent(
-                self._period, self._offset + self._rig.publish_delay_s, self._gate
+                c.period_s, c.offset_s + self._rig.publish_delay_s, self._gate
             )
         else:
             self.DeclarePeriodicUnrestrictedUpdateEvent(0.01, 0.0, self._watch)
@@ -228,7 +235,7 @@ class RigEmulatorIo(LeafSystem):
         st = self.state(context)
         if st.vented or self.trial_over:
             return
-        k = int(round((context.get_time() - self._offset - self._rig.publish_delay_s) / self._period))
+        k = self._tl.nearest_control_update(context.get_time())
         want = (st.trial, k + 1)
         deadline = time.monotonic() + self._rig.link_timeout_s
         self.duplicates.clear()
@@ -275,11 +282,7 @@ class RigEmulatorIo(LeafSystem):
     def _sample(self, context) -> None:
         t = context.get_time()
         self._samples.append((t, *(np.array(self._truth[n].Eval(context)) for n, _ in _TRUTH_INPUTS)))
-        if (
-            self._frames_in_sample
-            and _on_grid(t - self._frame_offset, self._frame_period)
-            and t >= self._frame_offset - 1e-9
-        ):
+        if self._frames_in_sample and self._tl.is_control_tick(round(t / self._tl.h)):
             self._frame(context)
 
     def _frame(self, context) -> None:
@@ -288,7 +291,7 @@ class RigEmulatorIo(LeafSystem):
         msg = m.tip_measurement_t()
         msg.utime = m.to_utime(t)
         msg.trial = self.state(context).trial
-        msg.sequence = int(round((t - self._frame_offset) / self._frame_period))
+        msg.sequence = self._tl.nearest_control_update(t)
         msg.valid = bool(self._valid.Eval(context)[0] > 0.5)
         msg.capture_time_s = float(self._stamp.Eval(context)[0])
         msg.position_m = [float(v) for v in self._tip.Eval(context)]
@@ -332,11 +335,6 @@ class RigEmulatorIo(LeafSystem):
     def _calc_command(self, context, output) -> None:
         st = self.state(context)
         output.SetFromVector(np.zeros(5) if st.vented else np.asarray(st.pressures, dtype=float))
-
-
-def _on_grid(t: float, step: float) -> bool:
-    q = t / step
-    return abs(q - round(q)) < 1e-6
 
 
 class RigEmulator:

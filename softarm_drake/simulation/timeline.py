@@ -48,6 +48,20 @@ class Timeline:
     def is_log_tick(self, n: int) -> bool:
         return n % self.log_period == 0
 
+    def control_update_time(self, k: int) -> float:
+        """t_k: the time of the k-th control update (k = 0, 1, ...)."""
+        return (self.control_offset + k * self.control_period) * self.h
+
+    def nearest_control_update(self, t: float) -> int:
+        """k of the control update nearest ``t``."""
+        return int(round((t / self.h - self.control_offset) / self.control_period))
+
+    def control_updates_by(self, t: float) -> int:
+        """How many control updates have happened by ``t`` (one at ``t`` counts)."""
+        if t < self.control_update_time(0) - 1e-9:
+            return 0
+        return int(math.floor((t / self.h - self.control_offset) / self.control_period + 1e-6)) + 1
+
 
 def _ticks(value: float, h: float, name: str) -> int:
     n = value / h

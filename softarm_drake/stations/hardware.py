@@ -36,6 +36,7 @@ from pydrake.systems.lcm import LcmInterfaceSystem, LcmPublisherSystem, LcmSubsc
 from softarm_drake.arm.params import ArmModel, derive_model
 from softarm_drake.config.scenario import Scenario
 from softarm_drake.rig import messages as m
+from softarm_drake.simulation.timeline import make_timeline
 
 #: link states (the ``link_state`` output and the controller status message)
 LINK_OK, LINK_FAULT = 0, 1
@@ -95,7 +96,13 @@ class RigLink(LeafSystem):
         self._rig = scenario.rig
         self._lcm = lcm
         c = scenario.controller
-        self._period, self._offset = c.period_s, c.offset_s
+        self._tl = make_timeline(
+            scenario.simulation.time_step_s,
+            scenario.camera,
+            c.period_s,
+            c.offset_s,
+            scenario.simulation.log_period_s,
+        )
         self._limits = list(c.pressure_limit_pa)
         self._trial_end = float(scenario.task.trial_duration_s)
         self._tip_sub, self._status_sub = tip_subscriber, status_subscriber
@@ -118,7 +125,7 @@ class RigLink(LeafSystem):
         # due (as a rig's controller triggered by frame arrival), never on a
         # stale one; in real time the wait is the frame's transport delay
         self.DeclarePeriodicUnrestrictedUpdateEvent(
-            self._period, self._offset - self._rig.gate_lead_s, self._gate
+            c.period_s, c.offset_s - self._rig.gate_lead_s, self._gate
         )
         # raw subscriptions: what has arrived (the subscribers hold the newest)
         self._seen_tip: tuple[int, int] = (-1, -1)  # (trial, sequence)
@@ -205,14 +212,11 @@ class RigLink(LeafSystem):
         if not st.fault:
             st.fault, st.fault_time_s = reason, t
 
-    def _sequence_due(self, t: float) -> int:
-        return int(round((t + self._rig.gate_lead_s - self._offset) / self._period))
-
     def _gate(self, context, state) -> None:
         st = context.get_abstract_state(int(self._state)).get_value()
         if st.fault:
             return
-        want = (st.trial, self._sequence_due(context.get_time()))
+        want = (st.trial, self._tl.nearest_control_update(context.get_time()))
         timeout = self._rig.startup_timeout_s if want[1] == 0 else self._rig.link_timeout_s
         deadline = time.monotonic() + timeout
         resend = time.monotonic() + 0.2
@@ -281,9 +285,7 @@ class RigLink(LeafSystem):
 
     def command_sequence(self, t: float) -> int:
         """0 before the first update, k + 1 after update k."""
-        if t < self._offset - 1e-9:
-            return 0
-        return int(math.floor((t - self._offset) / self._period + 1e-6)) + 1
+        return self._tl.control_updates_by(t)
 
     def _calc_command(self, context, output):
         st = context.get_abstract_state(int(self._state)).get_value()
@@ -293,7 +295,7 @@ class RigLink(LeafSystem):
         bad = not np.all(np.isfinite(cmd)) or np.any(cmd < 0) or np.any(cmd > np.asarray(self._limits))
         mode = m.MODE_VENT if (st.fault or bad) else m.MODE_PRESSURE
         msg = m.make_command(
-            t_s=0.0 if seq == 0 else self._offset + (seq - 1) * self._period,
+            t_s=0.0 if seq == 0 else self._tl.control_update_time(seq - 1),
             trial=st.trial,
             sequence=seq,
             measurement_sequence=seq - 1,
