@@ -10,7 +10,6 @@ from pathlib import Path
 import control as ct
 import numpy as np
 
-from softarm_drake.controllers import tuning
 from softarm_drake.errors import InputError
 
 
@@ -89,19 +88,3 @@ def load_sysid(path: Path, method: str | None = None) -> DesignModel:
     if not math.isfinite(model.dc_gain()) or model.dc_gain() == 0:
         raise InputError(f"{path}: the {name} model has no usable DC gain")
     return model
-
-
-def tuned_gains(kind, model: DesignModel, *, dt, reference, duration_s, criterion, u_limit, band, n_filter):
-    """Gains of ``kind`` tuned on ``model`` sampled at ``dt``."""
-    res = tuning.tune(
-        kind,
-        model.at(dt),
-        dt=dt,
-        reference=reference,
-        duration_s=duration_s,
-        criterion=criterion,
-        u_limit=u_limit,
-        band=band,
-        n_filter=n_filter,
-    )
-    return res

@@ -25,7 +25,6 @@ class RigTrials:
         self.ad, self.scenario = ad, scenario
         self.parts = ad.parts
         self.link = ad.parts.link
-        self._pub_ctx = {}
 
     def _ctx(self, system, context):
         return system.GetMyContextFromRoot(context)

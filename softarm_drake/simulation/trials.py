@@ -157,6 +157,7 @@ def run_control_test(
             for k, v in trial_metrics(t, tip[None], np.array([task.target_m]), task.tolerance_m).items()
         }
         fb = ad.controller.feedback_state(ctrl_ctx)
+        link_fault = hooks.link_fault(context)
         res = TrialResult(
             trial=trial,
             t=t,
@@ -167,9 +168,9 @@ def run_control_test(
             valve_pressure=truth["valve_pressure_log"][1],
             configuration=truth["configuration_log"][1],
             metrics=met,
-            vented=bool(fb.vented[0] > 0) or bool(hooks.link_fault(context)),
+            vented=bool(fb.vented[0] > 0) or bool(link_fault),
             vent_reason=int(fb.reason[0]),
-            link_fault=hooks.link_fault(context),
+            link_fault=link_fault,
             memory=ad.controller.memory(ctrl_ctx),
             records=ad.controller.records(ctrl_ctx),
         )

@@ -91,7 +91,7 @@ class RigLink(LeafSystem):
     the reason goes out on the controller status channel.
     """
 
-    def __init__(self, *, scenario: Scenario, lcm: DrakeLcm, tip_subscriber, status_subscriber):
+    def __init__(self, *, scenario: Scenario, lcm: DrakeLcm):
         super().__init__()
         self._rig = scenario.rig
         self._lcm = lcm
@@ -105,7 +105,6 @@ class RigLink(LeafSystem):
         )
         self._limits = list(c.pressure_limit_pa)
         self._trial_end = float(scenario.task.trial_duration_s)
-        self._tip_sub, self._status_sub = tip_subscriber, status_subscriber
         self._tip_in = self.DeclareAbstractInputPort("tip_message", AbstractValue.Make(m.tip_measurement_t()))
         self._status_in = self.DeclareAbstractInputPort("status_message", AbstractValue.Make(m.status_t()))
         self._cmd_in = self.DeclareVectorInputPort("pressure_command", 5)
@@ -357,9 +356,7 @@ def MakeHardwareStation(scenario: Scenario, *, lcm: DrakeLcm | None = None):
     status_sub = builder.AddNamedSystem(
         "status_subscriber", LcmSubscriberSystem.Make(r.channels.rig_status, m.status_t, lcm)
     )
-    link = builder.AddNamedSystem(
-        "rig_link", RigLink(scenario=scenario, lcm=lcm, tip_subscriber=tip_sub, status_subscriber=status_sub)
-    )
+    link = builder.AddNamedSystem("rig_link", RigLink(scenario=scenario, lcm=lcm))
     publish_at = c.offset_s + r.publish_delay_s
     cmd_pub, status_pub = (
         builder.AddNamedSystem(
