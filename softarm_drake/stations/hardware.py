@@ -85,10 +85,11 @@ class RigLink(LeafSystem):
     Watchdog: the gate (``rig.gate_lead_s`` before each control update)
     waits for the tip measurement that update is due, at most
     ``rig.link_timeout_s`` of wall time (``rig.startup_timeout_s`` for the
-    first frame of a trial). A timeout, an out-of-range
-    message or a malformed status latches a fault: every later command on
-    the wire is VENT, ``tip_valid`` is 0 (so the controller vents too), and
-    the reason goes out on the controller status channel.
+    first frame of a trial). Every message is checked once, when it
+    arrives; a timeout, an out-of-range message or a malformed status
+    latches a fault at that gate: every later command on the wire is VENT,
+    ``tip_valid`` is 0 (so the controller vents too), and the reason goes
+    out on the controller status channel.
     """
 
     def __init__(self, *, scenario: Scenario, lcm: DrakeLcm):
@@ -130,7 +131,10 @@ class RigLink(LeafSystem):
         self._seen_tip: tuple[int, int] = (-1, -1)  # (trial, sequence)
         self._telemetry: dict[int, m.status_t] = {}
         self._final_trial = -1
-        self._rig_fault = ""
+        self._trial = 0  # the trial the raw handlers check messages against
+        # a fault found by a raw handler, latched by the next gate: every
+        # message is checked once, when it arrives, whatever the timing
+        self._pending_fault = ""
         lcm.Subscribe(self._rig.channels.tip_measurement, self._on_tip)
         lcm.Subscribe(self._rig.channels.rig_status, self._on_status)
         self.tip_messages_received = 0
@@ -144,6 +148,8 @@ class RigLink(LeafSystem):
             msg = m.tip_measurement_t.decode(data)
         except ValueError:
             return  # a foreign or corrupt message: the subscriber system rejects it too
+        if msg.trial == self._trial and (why := m.check_measurement(msg, self._rig, self._trial)):
+            self._pending_fault = self._pending_fault or why
         self._seen_tip = (msg.trial, msg.sequence)
         self.tip_messages_received += 1
         self.tip_sequences.setdefault(msg.trial, set()).add(msg.sequence)
@@ -158,14 +164,16 @@ class RigLink(LeafSystem):
         if msg.final:
             self._final_trial = max(self._final_trial, msg.trial)
         if msg.state == m.STATE_FAULT and msg.reason:
-            self._rig_fault = f"rig reports: {msg.reason}"
+            self._pending_fault = self._pending_fault or f"rig reports: {msg.reason}"
+        elif why := m.check_status(msg, self._rig, self._trial):
+            self._pending_fault = self._pending_fault or why
 
     # --- trial control (called by the trial runner) -------------------------------
     def start_trial(self, context, trial: int) -> None:
         st = context.get_mutable_abstract_state(int(self._state)).get_mutable_value()
         if st.fault:
             raise RuntimeError(f"the rig link is down ({st.fault}); no further trials")
-        st.trial = int(trial)
+        st.trial = self._trial = int(trial)
         self._telemetry.pop(trial, None)
 
     def latch_external(self, context, reason: str) -> None:
@@ -221,7 +229,7 @@ class RigLink(LeafSystem):
         resend = time.monotonic() + 0.2
         while self._seen_tip != want and time.monotonic() < deadline:
             self._lcm.HandleSubscriptions(5)
-            if self._rig_fault:
+            if self._pending_fault:
                 break
             if time.monotonic() > resend:
                 # UDP keeps no promise (and the trial's first command may go out
@@ -232,27 +240,14 @@ class RigLink(LeafSystem):
                 msg = self.GetOutputPort("valve_command_message").Eval(context)
                 self._lcm.Publish(self._rig.channels.valve_command, msg.encode())
                 resend = time.monotonic() + 0.2
-        if self._rig_fault:
-            self._latch(state, context.get_time(), self._rig_fault)
+        if self._pending_fault:
+            self._latch(state, context.get_time(), self._pending_fault)
         elif self._seen_tip != want:
             self._latch(
                 state,
                 context.get_time(),
                 f"lost link: no tip measurement {want[1]} of trial {want[0]} within {timeout:g} s",
             )
-        self._check_messages(context, state)
-
-    def _check_messages(self, context, state) -> None:
-        """Out-of-range data latch a fault. (The subscriber copies a message
-        into the Context at the step after the gate pumped it, so the
-        output functions check it again themselves.)"""
-        st = context.get_abstract_state(int(self._state)).get_value()
-        tip = self._tip_in.Eval(context)
-        if tip.trial == st.trial and (why := m.check_measurement(tip, self._rig, st.trial)):
-            self._latch(state, context.get_time(), why)
-        status = self._status_in.Eval(context)
-        if why := m.check_status(status, self._rig, st.trial):
-            self._latch(state, context.get_time(), why)
 
     # --- outputs -------------------------------------------------------------------
     def _shown(self, context) -> tuple[np.ndarray, float, float]:
