@@ -1,4 +1,4 @@
-"""Controller-toolchain figures (issue 6): MPC solve time per step, system
+"""Controller-toolchain figures: MPC solve time per step, system
 identification time per method, FOPID filter evaluation cost.
 
     .venv/bin/python benchmarks/bench_control.py [--steps 20000] [--out out/bench_control.json]
@@ -36,10 +36,11 @@ from softarm_drake.comparison import paper as pp  # noqa: E402
 from softarm_drake.controllers import fractional as fr  # noqa: E402
 from softarm_drake.controllers.lti import discretize, lti_update  # noqa: E402
 from softarm_drake.controllers.mpc import CondensedMpc, strictly_proper  # noqa: E402
+from softarm_drake.controllers.settings import FopidGains, OustaloupParams  # noqa: E402
 from softarm_drake.finger.scenario import load_finger_scenario  # noqa: E402
 from softarm_drake.finger.station import generate_identification_data  # noqa: E402
-from softarm_drake.sysid.data import validate_record  # noqa: E402
-from softarm_drake.sysid.methods import DEFAULT_ORDERS, METHODS, identify  # noqa: E402
+from softarm_drake.identification.data import validate_record  # noqa: E402
+from softarm_drake.identification.methods import DEFAULT_ORDERS, METHODS, identify  # noqa: E402
 
 
 def stats(samples_s) -> dict:
@@ -124,8 +125,8 @@ def bench_sysid() -> tuple[dict, object]:
 
 
 def bench_fopid(n_calls: int) -> dict:
-    gains = fr.FopidGains(kp=2.0, ki=1.0, kd=0.1, lam=0.9, mu=0.5)
-    law = discretize(fr.fopid_ss(gains, fr.OustaloupParams(1e-2, 1e3, 5)), 1e-3)
+    gains = FopidGains(kp=2.0, ki=1.0, kd=0.1, lam=0.9, mu=0.5)
+    law = discretize(fr.fopid_ss(gains, OustaloupParams(1e-2, 1e3, 5)), 1e-3)
     x = np.zeros(law.n)
     lti_update(law, x, 0.1, -1e9, 1e9)  # compile / warm up
     t0 = time.perf_counter()
@@ -134,7 +135,7 @@ def bench_fopid(n_calls: int) -> dict:
     per_call = (time.perf_counter() - t0) / n_calls
     # the same law as a Drake LeafSystem against a linear plant, 10 s at 1 kHz
     ctrl = loops.fopid_system(
-        dict(kp=2.0, ki=1.0, kd=0.1, lam=0.9, mu=0.5), fr.OustaloupParams(1e-2, 1e3, 5), 1e-3, -1e9, 1e9
+        dict(kp=2.0, ki=1.0, kd=0.1, lam=0.9, mu=0.5), OustaloupParams(1e-2, 1e3, 5), 1e-3, -1e9, 1e9
     )
     plant = ct.sample_system(ct.ss(ct.tf([1.0], [0.1, 1.0])), 1e-3, method="zoh")
     run = loops.run_linear_plant(plant, ctrl, 1.0, 10.0, 1e-3)

@@ -1,4 +1,4 @@
-"""Knowledge-database figures (issue 5): build rate, batch vs Drake speed,
+"""Knowledge-database figures: build rate, batch vs Drake speed,
 lookup time, and seeded trial 1 against PID alone on five targets.
 
     .venv/bin/python benchmarks/bench_knowledge.py [--db out/knowledge.kdb] [--build]
@@ -24,10 +24,10 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from softarm_drake.config.scenario import load_scenario  # noqa: E402
-from softarm_drake.knowledge.build import BuildSpec, build_chunk, reachable_mask  # noqa: E402
-from softarm_drake.knowledge.store import KnowledgeStore  # noqa: E402
+from softarm_drake.knowledgebase.build import BuildSpec, build_chunk, reachable_mask  # noqa: E402
+from softarm_drake.knowledgebase.store import KnowledgeStore  # noqa: E402
 from softarm_drake.simulation.diagram import build_diagram  # noqa: E402
-from softarm_drake.simulation.trials import run_control_test  # noqa: E402
+from softarm_drake.simulation.trials import run_trials  # noqa: E402
 
 #: the paper's target, three others, and the paper's off-grid lookup example
 TARGETS = [
@@ -75,7 +75,7 @@ def main():
 
     # Batch simulator vs Drake Diagram: arm-trial-seconds per wall second.
     scenario = load_scenario(REPO / "diagrams" / "paper_control_test.yaml")
-    spec = BuildSpec(scenario=scenario)
+    spec = BuildSpec.from_scenario(scenario)
     targets = spec.points()[reachable_mask(spec)][:2048]
     build_chunk(spec, 0, targets[:4])  # compile the kernels first
     t0 = time.perf_counter()
@@ -83,7 +83,7 @@ def main():
     batch_wall = time.perf_counter() - t0
     batch_rate = len(targets) * spec.trials * spec.trial_duration_s / batch_wall
     ad = build_diagram(scenario)
-    result = run_control_test(ad, scenario)
+    result = run_trials(ad, scenario)
     drake_rate = result.simulated_time_s / result.wall_time_s
     figures.update(
         batch_chunk_points=len(targets),

@@ -1,4 +1,4 @@
-"""Planning speed (issue 3): A* (both modes) at 10 mm and 2 mm on the paper's
+"""Planning speed: A* (both modes) at 10 mm and 2 mm on the paper's
 scene, validity checks per second (analytic vs Drake).
 
     .venv/bin/python benchmarks/bench_planning.py [--out out/benchmarks]

@@ -1,4 +1,4 @@
-"""Rig-link figures (issue 7): latency from tip measurement received to
+"""Rig-link figures: latency from tip measurement received to
 valve command published (median, p99), message loss, and agreement with
 the pure simulation, over UDP multicast on loopback, two processes.
 

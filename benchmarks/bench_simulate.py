@@ -1,4 +1,4 @@
-"""Speed of the arm Diagram (issue 2): real-time factor of the 30-trial
+"""Speed of the arm Diagram: real-time factor of the 30-trial
 control test, the whole command's wall time, and per-call costs.
 
     .venv/bin/python benchmarks/bench_simulate.py [--out out/benchmarks]
@@ -24,7 +24,7 @@ from softarm_drake.arm import dynamics  # noqa: E402
 from softarm_drake.arm.params import ArmParams, derive_model  # noqa: E402
 from softarm_drake.config.scenario import load_scenario  # noqa: E402
 from softarm_drake.simulation.diagram import build_diagram  # noqa: E402
-from softarm_drake.simulation.trials import run_control_test  # noqa: E402
+from softarm_drake.simulation.trials import run_trials  # noqa: E402
 
 
 def per_call_us(fn, number=2000):
@@ -41,7 +41,7 @@ def main():
     t0 = time.perf_counter()
     ad = build_diagram(scenario)
     build_s = time.perf_counter() - t0
-    result = run_control_test(ad, scenario)
+    result = run_trials(ad, scenario)
     rtf = result.simulated_time_s / result.wall_time_s
 
     t0 = time.perf_counter()

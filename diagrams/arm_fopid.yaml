@@ -1,5 +1,5 @@
 # The paper's control test (home -> (0.100, 0.110, 0.670) m) with the arm's
-# fopid controller instead of PID + ILC (SPEC §9.5 on the arm). No learning:
+# fopid controller instead of PID + ILC (docs/identification.md on the arm). No learning:
 # the trials repeat; compare with paper_control_test.yaml (PID + ILC) in
 #   python -m softarm_drake.compare_controllers --plant arm
 name: arm_fopid

@@ -1,4 +1,4 @@
-# Fault injection (SPEC §12): the camera loses every frame from 8 s to 11 s.
+# Fault injection (docs/architecture.md): the camera loses every frame from 8 s to 11 s.
 # After controller.measurement_timeout_s (1 s) without a valid frame the
 # controller vents all channels to 0 Pa and latches the fault; the summary
 # reports it and the command exits with code 3.

@@ -4,7 +4,8 @@
 name: continuous_plant
 simulation:
   time_step_s: 0.0
-  integrator: runge_kutta3
+simulator_config:           # Drake's SimulatorConfig
+  integration_scheme: runge_kutta3
   accuracy: 1.0e-4
 task:
   trials: 3

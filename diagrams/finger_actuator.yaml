@@ -1,4 +1,4 @@
-# The [MEE25] finger-like bending actuator on a solenoid-valve rig (SPEC §9).
+# The [MEE25] finger-like bending actuator on a solenoid-valve rig (docs/identification.md).
 # Used by: python -m softarm_drake.sysid --generate
 #          python -m softarm_drake.compare_controllers --plant finger
 # Every field is documented in softarm_drake/finger/scenario.py and model.py.

@@ -1,4 +1,4 @@
-# On-orbit configuration (SPEC §1): zero gravity. The static map was
+# On-orbit configuration (docs/model.md): zero gravity. The static map was
 # calibrated in the lab; without the arm's weight the PEAs extend less for the
 # same pressure and bend more (no restoring gravity moment).
 name: on_orbit

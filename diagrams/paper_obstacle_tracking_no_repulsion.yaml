@@ -14,7 +14,7 @@
 # target, winds up and overshoots corners by ~10 mm).
 name: paper_obstacle_tracking_no_repulsion
 tracking:
-  scene: planning/paper_scene.yaml
+  scene: paper_scene   # a built-in scene (planning/paper_scene.yaml) or a file path
   planner: astar
   spacing_m: 0.01
   waypoint_spacing_m: 0.005

@@ -4,7 +4,7 @@
 # cannot hold the bends near the axes (valve dead zone): see the README table.
 name: paper_obstacle_tracking_paper_pid
 tracking:
-  scene: planning/paper_scene.yaml
+  scene: paper_scene   # a built-in scene (planning/paper_scene.yaml) or a file path
   planner: astar
   spacing_m: 0.01
   waypoint_spacing_m: 0.005

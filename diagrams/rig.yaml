@@ -1,4 +1,4 @@
-# The paper's control test against the rig over LCM (SPEC §10): the same
+# The paper's control test against the rig over LCM (docs/rig.md): the same
 # controller diagram, the hardware-interface station instead of the
 # simulated one. Start the rig first (or the emulator:
 #   python -m softarm_drake.rig_emulator &

@@ -1,4 +1,4 @@
-"""Compare PID, FOPID and MPC on one plant (SPEC §9.5–9.7).
+"""Compare PID, FOPID and MPC on one plant (``docs/identification.md``).
 
 python -m softarm_drake.compare_controllers [--plant paper|finger|identified|arm]
                                             [--reference PA] [--out DIR]
@@ -15,7 +15,6 @@ python -m softarm_drake.compare_controllers [--plant paper|finger|identified|arm
   (PID + ILC, PID, FOPID, MPC), per-axis step metrics of the true tip.
 """
 
-import argparse
 import dataclasses as dc
 import math
 import sys
@@ -24,13 +23,14 @@ from pathlib import Path
 
 import numpy as np
 
-from softarm_drake.errors import EXIT_OK, InputError, cli_main
+from softarm_drake import cli
+from softarm_drake.errors import EXIT_OK, InputError
 from softarm_drake.io.outputs import atomic_output_dir, write_json
+from softarm_drake.io.tables import markdown_table, sig
 
-REPO = Path(__file__).resolve().parents[1]
 METRIC_KEYS = ("ISE", "IAE", "ITAE", "RMSE", "rise_time_s", "settling_time_s", "overshoot_percent")
 
-EXAMPLES = """examples:
+EXAMPLES = """\
   python -m softarm_drake.compare_controllers --plant finger    # identify, tune, run on the rig
   python -m softarm_drake.compare_controllers --plant finger --reference 20000 --criterion IAE
   python -m softarm_drake.compare_controllers --plant paper     # the paper's tables beside ours
@@ -43,20 +43,16 @@ paper: the step amplitude in G's units (default 1); arm: not used (the control t
 
 
 def build_parser():
-    p = argparse.ArgumentParser(
-        prog="python -m softarm_drake.compare_controllers",
-        description="Step-response comparison of PID, FOPID and MPC (ISE, IAE, ITAE, RMSE, rise, settling, "
+    p = cli.parser(
+        "compare_controllers",
+        "Step-response comparison of PID, FOPID and MPC (ISE, IAE, ITAE, RMSE, rise, settling, "
         "overshoot), with stability margins and plots.",
-        epilog=EXAMPLES,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        EXAMPLES,
     )
     p.add_argument("--plant", choices=("paper", "finger", "identified", "arm"), default="finger")
     p.add_argument("--reference", type=float, help="see below (Pa; paper: step amplitude)")
-    p.add_argument(
-        "--scenario",
-        type=Path,
-        default=REPO / "diagrams" / "finger_actuator.yaml",
-        help="finger scenario (finger, identified)",
+    cli.add_scenario(
+        p, "finger_actuator", help="finger scenario (finger, identified): a file or built-in name"
     )
     p.add_argument("--model", type=Path, default=Path("out/sysid/sysid.json"), help="sysid.json (identified)")
     p.add_argument(
@@ -71,10 +67,8 @@ def build_parser():
         action="store_true",
         help="arm: retune the pid and fopid scenarios' gains on the linearised station first (--criterion)",
     )
-    p.add_argument(
-        "--out", type=Path, default=Path("out/compare"), help="output directory (default out/compare)"
-    )
-    p.add_argument("--quiet", action="store_true")
+    cli.add_out(p, "out/compare")
+    cli.add_quiet(p)
     return p
 
 
@@ -85,24 +79,8 @@ def _row(name, metrics, **extra):
     return row
 
 
-def _fmt(v, unit=""):
-    if v is None:
-        return "—"
-    if isinstance(v, float):
-        if v == 0:
-            return "0"
-        a = abs(v)
-        return f"{v:.4g}{unit}" if 1e-3 <= a < 1e5 else f"{v:.3e}{unit}"
-    return str(v)
-
-
-def markdown_table(rows, keys=METRIC_KEYS) -> str:
-    head = "| controller | " + " | ".join(keys) + " |"
-    sep = "|---" * (len(keys) + 1) + "|"
-    lines = [head, sep]
-    for r in rows:
-        lines.append(f"| {r['name']} | " + " | ".join(_fmt(r.get(k)) for k in keys) + " |")
-    return "\n".join(lines)
+def metrics_table(rows, keys=METRIC_KEYS) -> str:
+    return markdown_table(["controller", *keys], [[r["name"], *(sig(r.get(k)) for k in keys)] for r in rows])
 
 
 # --- finger / identified ----------------------------------------------------------
@@ -112,8 +90,8 @@ def _design(plant_kind, scenario, args, log):
     if plant_kind == "identified":
         return load_sysid(args.model, args.method)
     from softarm_drake.finger.station import generate_identification_data
-    from softarm_drake.sysid.data import validate_record
-    from softarm_drake.sysid.methods import DEFAULT_ORDERS, identify
+    from softarm_drake.identification.data import validate_record
+    from softarm_drake.identification.methods import DEFAULT_ORDERS, identify
 
     log(f"identification experiment ({scenario.identification.duration_s:g} s) and OE fit ...")
     g = generate_identification_data(scenario)
@@ -126,11 +104,11 @@ def compare_on_model(plant_kind, scenario, args, log):
     """finger or identified."""
     import control as ct
 
+    from softarm_drake.analysis.metrics import step_metrics
     from softarm_drake.analysis.stability import analyze
     from softarm_drake.comparison import loops
     from softarm_drake.controllers import tuning
     from softarm_drake.finger import model as fm
-    from softarm_drake.simulation.metrics import step_metrics
 
     c = scenario.control
     criterion = args.criterion or c.tuning_criterion
@@ -255,10 +233,10 @@ def compare_on_model(plant_kind, scenario, args, log):
 def compare_paper(args, log):
     import control as ct
 
+    from softarm_drake.analysis.metrics import step_metrics
     from softarm_drake.analysis.stability import analyze
     from softarm_drake.comparison import loops
     from softarm_drake.comparison import paper as pp
-    from softarm_drake.simulation.metrics import step_metrics
 
     r = 1.0 if args.reference is None else args.reference
     if not (math.isfinite(r) and r != 0):
@@ -322,11 +300,11 @@ def compare_paper(args, log):
 
 # --- arm --------------------------------------------------------------------------
 ARM_SCENARIOS = (
-    ("pid_ilc (trial 30)", "paper_control_test.yaml", None),
-    ("pid_ilc (trial 1)", "paper_control_test.yaml", 1),
-    ("pid", "arm_pid.yaml", None),
-    ("fopid", "arm_fopid.yaml", None),
-    ("mpc", "arm_mpc.yaml", None),
+    ("pid_ilc (trial 30)", "paper_control_test", None),
+    ("pid_ilc (trial 1)", "paper_control_test", 1),
+    ("pid", "arm_pid", None),
+    ("fopid", "arm_fopid", None),
+    ("mpc", "arm_mpc", None),
 )
 
 
@@ -334,7 +312,6 @@ def compare_arm(args, log):
     from softarm_drake.comparison.arm import run_arm_comparison
 
     return run_arm_comparison(
-        REPO / "diagrams",
         ARM_SCENARIOS,
         log,
         duration=args.duration,
@@ -355,11 +332,11 @@ def write_report(out: Path, plant: str, rows, runs, info, loops_l):
     if plant == "arm":
         md += [info["table_md"], ""]
     else:
-        md += [markdown_table(rows), ""]
+        md += [metrics_table(rows), ""]
     if plant == "paper":
         md += ["## The paper's tables (as printed)", ""]
         paper_rows = [{"name": k, **v} for k, v in info["paper_tables"].items()]
-        md += [markdown_table(paper_rows), "", "## Where and why ours differ", ""]
+        md += [metrics_table(paper_rows), "", "## Where and why ours differ", ""]
         md += [f"- {n}" for n in info["differences"]]
         md.append("")
     if plant in ("finger", "identified"):
@@ -379,7 +356,7 @@ def write_report(out: Path, plant: str, rows, runs, info, loops_l):
     return summary
 
 
-@cli_main
+@cli.command
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if args.tune and args.criterion is None:
@@ -395,7 +372,7 @@ def main(argv=None) -> int:
     if args.plant in ("finger", "identified"):
         from softarm_drake.finger.scenario import load_finger_scenario
 
-        scenario = load_finger_scenario(args.scenario)
+        scenario = load_finger_scenario(cli.resolve_file("scenario", args.scenario))
         rows, runs, info, loops_l = compare_on_model(args.plant, scenario, args, log)
     elif args.plant == "paper":
         rows, runs, info, loops_l = compare_paper(args, log)
@@ -410,4 +387,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    cli.run(main)

@@ -1,82 +1,96 @@
-"""Obstacle-avoiding tip paths: the paper's A*, an optimal A* and OMPL planners.
+"""Obstacle-avoiding tip paths: the paper's A*, an optimal A* and OMPL
+planners (``docs/planning.md``).
 
-    python -m softarm_drake.plan --scene FILE [--planner NAME] ...
-    python -m softarm_drake.plan compare --scene FILE [--runs N] ...
+    python -m softarm_drake.plan [path] --scene FILE|NAME [--planner NAME] ...
+    python -m softarm_drake.plan compare --scene FILE|NAME [--runs N] [--resume] ...
 
+``path`` is the default sub-command (``plan --scene X`` = ``plan path --scene X``).
 Exit codes: 0 path found, 1 no path (the JSON says why), 2 bad input (start
 or goal invalid, unknown key, NaN ...), 3 the planner process crashed.
 """
 
-import argparse
+import hashlib
 import json
 import math
 import statistics
 import sys
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
 
-from softarm_drake.errors import EXIT_FAULT, EXIT_NO_SOLUTION, EXIT_OK, InputError, cli_main
+from softarm_drake import cli
+from softarm_drake.errors import EXIT_FAULT, EXIT_NO_SOLUTION, EXIT_OK, InputError
 from softarm_drake.io.outputs import atomic_output_dir, to_jsonable, write_json
+from softarm_drake.io.tables import fmt, markdown_table
 from softarm_drake.planning import kernel
-from softarm_drake.planning.api import ALL_PLANNERS, GRID_PLANNERS
+from softarm_drake.planning.api import ALL_PLANNERS, GRID_PLANNERS, check_planner, load_checked_scene
 from softarm_drake.planning.ompl_planners import REQUIRED
-from softarm_drake.planning.scene import load_scene
 
-REPO = Path(__file__).resolve().parents[1]
 COMPARE_DEFAULT = GRID_PLANNERS + REQUIRED + ("aorrtc",)
+SUBCOMMANDS = ("path", "compare")
 
-EXAMPLES = """examples:
-  python -m softarm_drake.plan --scene planning/paper_scene.yaml                   # optimal A*, 10 mm grid
-  python -m softarm_drake.plan --scene planning/paper_scene.yaml --planner astar-paper
-  python -m softarm_drake.plan --scene planning/paper_scene.yaml --spacing 0.002
-  python -m softarm_drake.plan --scene planning/narrow_passage.yaml --planner bitstar --time-limit 2
-  python -m softarm_drake.plan compare --scene planning/paper_scene.yaml --runs 5
+EXAMPLES = """\
+  python -m softarm_drake.plan --scene paper_scene                        # optimal A*, 10 mm grid
+  python -m softarm_drake.plan --scene paper_scene --planner astar-paper
+  python -m softarm_drake.plan --scene paper_scene --spacing 0.002
+  python -m softarm_drake.plan --scene narrow_passage --planner bitstar --time-limit 2
+  python -m softarm_drake.plan --scene my_lab/scene.yaml --meshcat
+  python -m softarm_drake.plan compare --scene paper_scene --runs 5 [--resume]
 """
 
 
 def _common(p):
-    p.add_argument("--scene", type=Path, required=True, help="scene YAML (planning/*.yaml)")
+    cli.add_scenario(p, None, kind="scene", required=True)
     p.add_argument("--spacing", type=float, default=0.01, help="A* grid spacing in metres (default 0.01)")
     p.add_argument("--connectivity", type=int, default=26, choices=(6, 18, 26), help="A* grid connectivity")
     p.add_argument("--time-limit", type=float, default=1.0, help="OMPL planning time per run, seconds")
     p.add_argument("--no-smooth", action="store_true", help="report the raw A* grid path only")
-    p.add_argument("--quiet", action="store_true", help="no progress output")
+    cli.add_quiet(p)
 
 
-def build_parsers():
-    plan = argparse.ArgumentParser(
-        prog="python -m softarm_drake.plan",
-        description="Plan an obstacle-avoiding tip path for the soft arm (frame A, metres). "
-        "Validity per SPEC §8.2: alert regions, PEA1/PEA2 central axes (eq. 6), reachable workspace.",
-        epilog=EXAMPLES,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+def build_parser():
+    top = cli.parser(
+        "plan",
+        "Plan an obstacle-avoiding tip path for the soft arm (frame A, metres): alert regions, PEA1 and "
+        "PEA2 central axes (eq. 6), reachable workspace.",
+        EXAMPLES,
     )
-    _common(plan)
-    plan.add_argument("--planner", default="astar", help=f"one of {', '.join(ALL_PLANNERS)}")
-    plan.add_argument("--seed", type=int, default=0, help="seed for OMPL planners")
-    plan.add_argument("--out", type=Path, default=Path("out/plan"), help="output directory")
-    plan.add_argument("--meshcat", action="store_true", help="show the result in a live Meshcat (localhost)")
-    plan.add_argument("--meshcat-host", default="localhost", help="Meshcat interface (default localhost)")
-    compare = argparse.ArgumentParser(
-        prog="python -m softarm_drake.plan compare",
-        description="Run every planner on one scene, N seeds each; writes compare.json, compare.md, "
-        "box plots and an SQLite database for Planner Arena.",
-        epilog=EXAMPLES,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+    sub = top.add_subparsers(dest="command", required=True, metavar="{path,compare}")
+    path = sub.add_parser(
+        "path", help="plan one path (the default)", epilog=top.epilog, formatter_class=top.formatter_class
+    )
+    _common(path)
+    path.add_argument("--planner", default="astar", help=f"one of {', '.join(ALL_PLANNERS)}")
+    path.add_argument("--seed", type=int, default=0, help="seed for OMPL planners")
+    cli.add_out(path, "out/plan")
+    cli.add_meshcat(path)
+    compare = sub.add_parser(
+        "compare",
+        help="every planner on one scene, N seeds each: tables, box plots, a Planner Arena database",
+        epilog=top.epilog,
+        formatter_class=top.formatter_class,
     )
     _common(compare)
     compare.add_argument("--runs", type=int, default=5, help="seeds per planner (default 5)")
     compare.add_argument(
         "--planners", default=",".join(COMPARE_DEFAULT), help="comma-separated planner names"
     )
-    compare.add_argument("--out", type=Path, default=Path("out/plan_compare"), help="output directory")
+    cli.add_out(compare, "out/plan_compare")
     compare.add_argument(
-        "--resume", action="store_true", help="reuse the runs an interrupted comparison finished"
+        "--resume",
+        action="store_true",
+        help="reuse the runs an interrupted comparison with the same settings finished",
     )
-    return plan, compare
+    return top
+
+
+def parse(argv):
+    """Parse ``argv``; a first argument that is not a sub-command means ``path``."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] not in SUBCOMMANDS and argv[0] not in ("-h", "--help"):
+        argv = ["path", *argv]
+    return build_parser().parse_args(argv)
 
 
 def check_args(args) -> None:
@@ -88,21 +102,11 @@ def check_args(args) -> None:
         raise InputError(f"--spacing {args.spacing} m is finer than 0.5 mm: choose at least 0.0005")
 
 
-def load_checked_scene(path: Path):
-    """Scene with valid start and goal, or InputError saying which and why."""
-    from softarm_drake.planning.checkers import AnalyticChecker
-
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        scene = load_scene(path)
-    for w in caught:
-        print(f"warning: {w.message}", file=sys.stderr)
-    checker = AnalyticChecker(scene)
-    for which, point in (("start", scene.start), ("goal", scene.goal)):
-        code = int(checker.status(np.array(point))[0])
-        if code != kernel.VALID:
-            raise InputError(f"{which} {list(point)} m is invalid: {kernel.REASONS[code]}")
-    return scene, checker
+def load_scene_arg(args):
+    """(scene, checker, scene file) of ``--scene`` (InputError if invalid)."""
+    path = cli.resolve_file("scene", args.scene)
+    scene, checker = load_checked_scene(path)
+    return scene, checker, path
 
 
 def run_planner(scene, checker, name, args, seed):
@@ -142,17 +146,10 @@ def finish_record(rec, scene, checker, clearance):
     return rec
 
 
-@cli_main
-def main(argv=None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
-    plan_parser, compare_parser = build_parsers()
-    if argv and argv[0] == "compare":
-        return compare_main(compare_parser.parse_args(argv[1:]))
-    args = plan_parser.parse_args(argv)
+def path_main(args) -> int:
     check_args(args)
-    if args.planner not in ALL_PLANNERS:
-        raise InputError(f"unknown planner {args.planner!r}; choose from {', '.join(ALL_PLANNERS)}")
-    scene, checker = load_checked_scene(args.scene)
+    check_planner(args.planner)
+    scene, checker, scene_file = load_scene_arg(args)
     from softarm_drake.planning.clearance import ClearanceQuery
     from softarm_drake.planning.viz import plot_plan
 
@@ -160,7 +157,7 @@ def main(argv=None) -> int:
     rec = finish_record(rec, scene, checker, ClearanceQuery(scene))
     summary = {
         "scene": scene.name,
-        "scene_file": str(args.scene),
+        "scene_file": str(scene_file),
         "planner": args.planner,
         "success": bool(rec.get("success")),
         "waypoints_m": rec["waypoints"],
@@ -177,16 +174,14 @@ def main(argv=None) -> int:
         "crashed": bool(rec.get("crashed")),
         "message": rec["message"],
         "settings": {
-            "spacing_m": args.spacing,
-            "connectivity": args.connectivity,
-            "time_limit_s": args.time_limit,
+            **planning_settings(args),
             "seed": args.seed,
-            "smooth": not args.no_smooth,
             "alert_margin_m": scene.alert_margin,
             "motion_resolution_m": scene.motion_resolution_m,
         },
         "details": rec.get("details", {}),
     }
+    meshcat = cli.start_meshcat(args)
     with atomic_output_dir(args.out) as out:
         write_json(out / "plan.json", summary)
         paths = (
@@ -196,34 +191,42 @@ def main(argv=None) -> int:
         )
         paths[args.planner] = rec["waypoints"]
         plot_plan(out / "plan.png", scene, paths, f"{scene.name}: {args.planner} — {rec['message']}")
-        _write_meshcat(out / "plan.html", scene, paths, live=args.meshcat, host=args.meshcat_host)
+        write_meshcat_page(out / "plan.html", scene, paths, meshcat)
     if not args.quiet:
-        length = f"{rec['length_m']:.4f} m" if rec["length_m"] is not None else "-"
-        print(f"{args.planner}: {rec['message']}; length {length}")
+        print(f"{args.planner}: {rec['message']}; length {fmt(rec['length_m'], digits=4, unit=' m')}")
         print(f"wrote {args.out}/plan.json, plan.png, plan.html")
+    cli.keep_meshcat_open(meshcat)
     if rec.get("crashed"):
         return EXIT_FAULT
     return EXIT_OK if rec.get("success") else EXIT_NO_SOLUTION
 
 
-def _write_meshcat(path, scene, paths, live=False, host="localhost"):
+def write_meshcat_page(path, scene, paths, meshcat=None):
+    """The scene and paths as a self-contained Meshcat page (and in the live
+    viewer, if one is open)."""
     from softarm_drake.io.outputs import atomic_write_file
     from softarm_drake.planning.viz import show_in_meshcat
     from softarm_drake.viz.meshcat_viz import make_meshcat
 
-    meshcat = make_meshcat(host if live else "localhost", quiet=not live)
+    if meshcat is None:
+        meshcat = make_meshcat("localhost", quiet=True)
     show_in_meshcat(meshcat, scene, paths)
     atomic_write_file(path, meshcat.StaticHtml())
-    if live:
-        print(f"Meshcat: {meshcat.web_url()}")
-        if sys.stdin.isatty():
-            input("press Enter to exit ")
+
+
+def planning_settings(args) -> dict:
+    return {
+        "spacing_m": args.spacing,
+        "connectivity": args.connectivity,
+        "time_limit_s": args.time_limit,
+        "smooth": not args.no_smooth,
+    }
 
 
 def _summarise(name, records, runs):
     ok = [r for r in records if r.get("success") and r.get("valid")]
 
-    def med(key):  # noqa: E306
+    def med(key):
         vals = [r[key] for r in ok if r.get(key) is not None]
         return statistics.median(vals) if vals else None
 
@@ -255,34 +258,90 @@ def _summarise(name, records, runs):
     }
 
 
-def _fmt(v, unit="", scale=1.0, digits=3):
-    if v is None:
-        return "-"
-    return f"{v * scale:.{digits}f}{unit}"
+COMPARE_COLUMNS = (
+    "planner",
+    "success",
+    "crashed",
+    "first solution (median, IQR)",
+    "raw length",
+    "simplified length (median / best)",
+    "min clearance",
+    "validity checks",
+)
 
 
 def compare_markdown(scene_name, planners, time_limit, runs) -> str:
-    lines = [
-        f"Scene `{scene_name}`, {runs} runs per planner, OMPL time limit {time_limit} s; lengths in metres.",
-        "",
-        "| planner | success | crashed | first solution (median, IQR) | raw length | simplified length "
-        "(median / best) | min clearance | validity checks |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
+    rows = []
     for p in planners:
-        first = _fmt(p["time_to_first_solution_median_s"], " s", 1, 3)
+        first = fmt(p["time_to_first_solution_median_s"], unit=" s")
         if p["time_to_first_solution_iqr_s"] is not None:
             first += f" ± {p['time_to_first_solution_iqr_s']:.3f}"
-        raw = _fmt(p["raw_length_median_m"], "", 1, 4)
-        simplified = _fmt(p["simplified_length_median_m"], "", 1, 4)
-        best = _fmt(p["simplified_length_best_m"], "", 1, 4)
-        clearance = _fmt(p["min_clearance_m"], " mm", 1e3, 1)
-        checks = _fmt(p["validity_checks_median"], "", 1, 0)
-        lines.append(
-            f"| {p['name']} | {p['success_rate']:.0%} | {p['crashed']} | {first} | {raw} | "
-            f"{simplified} / {best} | {clearance} | {checks} |"
+        rows.append(
+            [
+                p["name"],
+                f"{p['success_rate']:.0%}",
+                p["crashed"],
+                first,
+                fmt(p["raw_length_median_m"], digits=4),
+                " / ".join(
+                    fmt(p[k], digits=4) for k in ("simplified_length_median_m", "simplified_length_best_m")
+                ),
+                fmt(p["min_clearance_m"], digits=1, scale=1e3, unit=" mm"),
+                fmt(p["validity_checks_median"], digits=0),
+            ]
         )
-    return "\n".join(lines) + "\n"
+    intro = (
+        f"Scene `{scene_name}`, {runs} runs per planner, OMPL time limit {time_limit} s; lengths in m.\n\n"
+    )
+    return intro + markdown_table(COMPARE_COLUMNS, rows)
+
+
+def comparison_key(scene, args) -> str:
+    """A hash of everything that changes a comparison's runs: the scene's
+    content (start, goal, obstacles, margin, bounds, arm), the grid, the time
+    limit, smoothing, the OMPL planner table and the package version.
+    Checkpoints of other settings are never mixed in."""
+    import dataclasses as dc
+
+    from softarm_drake import __version__
+    from softarm_drake.planning.ompl_planners import PLANNERS
+
+    blob = json.dumps(
+        to_jsonable(
+            {
+                "scene": {k: v for k, v in dc.asdict(scene).items() if k not in ("name", "description")},
+                **planning_settings(args),
+                "ompl_planners": PLANNERS,
+                "version": __version__,
+            }
+        ),
+        sort_keys=True,
+    )
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def read_checkpoints(partial: Path, key: str) -> dict:
+    """The finished runs of an interrupted comparison with the same settings
+    (its first line holds their key); InputError for another comparison's."""
+    lines = partial.read_text().splitlines()
+    try:
+        header = json.loads(lines[0]) if lines else {}
+    except json.JSONDecodeError:
+        header = {}
+    if header.get("settings_key") != key:
+        raise InputError(
+            f"--resume: {partial} holds runs of a comparison with other settings (scene content, spacing, "
+            f"connectivity, time limit, smoothing or version differ: {header.get('settings') or 'unknown'}); "
+            "rerun without --resume to start afresh"
+        )
+    done = {}
+    for line in lines[1:]:
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue  # a line cut by the interruption
+        done[(rec["planner"], rec["seed"])] = rec
+    return done
 
 
 def compare_main(args) -> int:
@@ -293,28 +352,24 @@ def compare_main(args) -> int:
     unknown = [n for n in names if n not in ALL_PLANNERS]
     if unknown or not names:
         raise InputError(f"unknown planner(s) {unknown}; choose from {', '.join(ALL_PLANNERS)}")
-    scene, checker = load_checked_scene(args.scene)
+    scene, checker, scene_file = load_scene_arg(args)
     from softarm_drake.planning.benchmark_log import log_to_sqlite, write_log
     from softarm_drake.planning.clearance import ClearanceQuery
     from softarm_drake.planning.compare_plots import plot_compare
 
     clearance = ClearanceQuery(scene)
+    key = comparison_key(scene, args)
     partial = args.out.with_name(f".{args.out.name}.partial.jsonl")
     done = {}
     if args.resume and partial.exists():
-        for line in partial.read_text().splitlines():
-            try:
-                rec = json.loads(line)
-            except json.JSONDecodeError:
-                continue  # a line cut by the interruption
-            done[(rec["planner"], rec["seed"])] = rec
-    elif partial.exists():
-        partial.unlink()
+        done = read_checkpoints(partial, key)
+    else:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        header = {"settings_key": key, "settings": {"scene": scene.name, **planning_settings(args)}}
+        partial.write_text(json.dumps(header) + "\n")
     jobs = [(n, s) for n in names for s in range(args.runs)]
     t0 = time.perf_counter()
-    from tqdm import tqdm
-
-    with tqdm(total=len(jobs), unit="run", desc="compare", disable=args.quiet, file=sys.stderr) as bar:
+    with cli.progress(total=len(jobs), unit="run", desc="compare", quiet=args.quiet) as bar:
         bar.update(sum(1 for j in jobs if j in done))
         for name, seed in jobs:
             if (name, seed) in done:
@@ -330,11 +385,12 @@ def compare_main(args) -> int:
     planners = [_summarise(n, records[n], args.runs) for n in names]
     summary = {
         "scene": scene.name,
-        "scene_file": str(args.scene),
+        "scene_file": str(scene_file),
         "runs": args.runs,
         "time_limit_s": args.time_limit,
         "spacing_m": args.spacing,
         "connectivity": args.connectivity,
+        "settings_key": key,
         "planners": planners,
         "total_time_s": total,
     }
@@ -359,7 +415,7 @@ def compare_main(args) -> int:
             ok = [r for r in records[n] if r.get("valid")]
             if ok:
                 best[n] = min(ok, key=lambda r: r["length_m"])["waypoints"]
-        _write_meshcat(out / "compare.html", scene, best)
+        write_meshcat_page(out / "compare.html", scene, best)
     partial.unlink(missing_ok=True)
     if not args.quiet:
         print(compare_markdown(scene.name, planners, args.time_limit, args.runs))
@@ -370,5 +426,11 @@ def compare_main(args) -> int:
     return EXIT_OK
 
 
+@cli.command
+def main(argv=None) -> int:
+    args = parse(argv)
+    return compare_main(args) if args.command == "compare" else path_main(args)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    cli.run(main)

@@ -1,25 +1,21 @@
 """The rig emulator process: plant, valves and camera behind the rig's LCM
-channels (SPEC §10; protocol in :mod:`softarm_drake.rig.emulator`).
+channels (``docs/rig.md``; protocol in :mod:`softarm_drake.emulator.server`).
 
-python -m softarm_drake.rig_emulator [--scenario FILE] [--lcm-url URL] [--trials N]
+python -m softarm_drake.rig_emulator [--scenario FILE|NAME] [--lcm-url URL] [--trials N]
                                      [--idle-timeout S] [--out DIR]
 """
 
-import argparse
 import dataclasses as dc
 import sys
 import time
-from pathlib import Path
 
-from softarm_drake.errors import EXIT_OK, InputError, cli_main
+from softarm_drake import cli
+from softarm_drake.errors import EXIT_OK, InputError
 from softarm_drake.io.outputs import atomic_output_dir, write_json
 
-REPO = Path(__file__).resolve().parents[1]
-DEFAULT_SCENARIO = REPO / "diagrams" / "rig_emulator.yaml"
-
-EXAMPLES = """examples:
+EXAMPLES = """\
   python -m softarm_drake.rig_emulator &                     # serve the rig on the default LCM URL
-  python -m softarm_drake.simulate --scenario diagrams/rig.yaml --trials 3
+  python -m softarm_drake.simulate --scenario rig --trials 3
   python -m softarm_drake.rig_emulator --lcm-url "udpm://239.255.76.67:7668?ttl=0" --trials 3
   python -m softarm_drake.rig_emulator --scenario my_rig.yaml --idle-timeout 600
 
@@ -29,34 +25,28 @@ The emulator serves trials until the controller's run ends (SHUTDOWN), --trials 
 
 
 def build_parser():
-    p = argparse.ArgumentParser(
-        prog="python -m softarm_drake.rig_emulator",
-        description="Emulate the soft-arm rig (valves, plant, camera) behind its LCM channels.",
-        epilog=EXAMPLES,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+    p = cli.parser(
+        "rig_emulator", "Emulate the soft-arm rig (valves, plant, camera) behind its LCM channels.", EXAMPLES
     )
-    p.add_argument(
-        "--scenario",
-        type=Path,
-        default=DEFAULT_SCENARIO,
-        help="scenario (default diagrams/rig_emulator.yaml)",
-    )
-    p.add_argument("--lcm-url", help="DrakeLcm URL (overrides rig.lcm_url)")
+    cli.add_scenario(p, "rig_emulator")
+    cli.add_lcm_url(p)
     p.add_argument("--trials", type=int, help="exit after serving this many trials")
     p.add_argument("--idle-timeout", type=float, help="exit after this long (s) without a trial start")
-    p.add_argument("--out", type=Path, default=Path("out/rig_emulator"), help="summary directory")
-    p.add_argument("--quiet", action="store_true")
+    cli.add_out(p, "out/rig_emulator")
+    cli.add_quiet(p)
     return p
 
 
-@cli_main
+@cli.command
 def main(argv=None) -> int:
     from softarm_drake.config.scenario import load_scenario, validate_scenario
+    from softarm_drake.rig.config import with_lcm_url
 
     args = build_parser().parse_args(argv)
-    scenario = load_scenario(args.scenario)
+    scenario_file = cli.resolve_file("scenario", args.scenario)
+    scenario = load_scenario(scenario_file)
     if args.lcm_url is not None:
-        scenario = dc.replace(scenario, rig=dc.replace(scenario.rig, lcm_url=args.lcm_url))
+        scenario = dc.replace(scenario, rig=with_lcm_url(scenario.rig, args.lcm_url))
     if args.trials is not None and args.trials < 1:
         raise InputError(f"--trials must be >= 1, got {args.trials}")
     if args.idle_timeout is not None and not args.idle_timeout > 0:
@@ -64,20 +54,21 @@ def main(argv=None) -> int:
     try:
         validate_scenario(dc.replace(scenario, station="rig"))
     except ValueError as exc:
-        raise InputError(f"{args.scenario}: {exc}") from exc
+        raise InputError(f"{scenario_file}: {exc}") from exc
 
-    from softarm_drake.rig.emulator import RigEmulator
+    from softarm_drake.emulator.server import RigEmulator
 
     def log(msg):
         if not args.quiet:
             print(f"rig_emulator: {msg}", file=sys.stderr, flush=True)
 
+    url = scenario.rig.lcm.lcm_url
     try:
-        emulator = RigEmulator(scenario, lcm_url=scenario.rig.lcm_url, log=log)
+        emulator = RigEmulator(scenario, log=log)
     except RuntimeError as exc:
-        raise InputError(f"cannot open LCM on {scenario.rig.lcm_url!r}: {exc}") from exc
+        raise InputError(f"cannot open LCM on {url!r}: {exc}") from exc
     mode = "lockstep" if scenario.rig.lockstep else "real time"
-    log(f"serving on {scenario.rig.lcm_url} ({mode}); waiting for a controller")
+    log(f"serving on {url} ({mode}); waiting for a controller")
     t0 = time.perf_counter()
     code = emulator.serve(max_trials=args.trials, idle_timeout_s=args.idle_timeout)
     io = emulator.io
@@ -86,7 +77,8 @@ def main(argv=None) -> int:
             out / "emulator.json",
             {
                 "scenario": scenario.name,
-                "lcm_url": scenario.rig.lcm_url,
+                "scenario_file": str(scenario_file),
+                "lcm_url": url,
                 "mode": mode,
                 "trials_served": emulator.trials_served,
                 "commands_received": io.received,
@@ -101,4 +93,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    cli.run(main)

@@ -1,22 +1,20 @@
-"""LCM <-> the valve MCU over a serial port (SPEC §10).
+"""LCM <-> the valve MCU over a serial port (``docs/rig.md``).
 
-python -m softarm_drake.serial_bridge --port DEV [--baud N] [--lcm-url URL] [--scenario FILE]
+python -m softarm_drake.serial_bridge --port DEV [--baud N] [--lcm-url URL] [--scenario FILE|NAME]
                                       [--duration S] [--out DIR]
 
-Protocol: :mod:`softarm_drake.rig.serial_protocol` (README: "Serial protocol").
+Protocol: :mod:`softarm_drake.rig.serial_protocol`.
 """
 
-import argparse
+import copy
 import sys
 import time
-from pathlib import Path
 
-from softarm_drake.errors import EXIT_FAULT, EXIT_OK, InputError, cli_main
+from softarm_drake import cli
+from softarm_drake.errors import EXIT_FAULT, EXIT_OK, InputError
 from softarm_drake.io.outputs import atomic_output_dir, write_json
 
-REPO = Path(__file__).resolve().parents[1]
-
-EXAMPLES = """examples:
+EXAMPLES = """\
   python -m softarm_drake.serial_bridge --port /dev/ttyACM0
   python -m softarm_drake.serial_bridge --port /dev/ttyUSB0 --baud 921600 --lcm-url "udpm://239.255.76.67:7667?ttl=0"
   python -m softarm_drake.serial_bridge --port /dev/pts/3 --duration 60 --out out/bridge
@@ -27,29 +25,25 @@ pressure readings come back as status_t on SOFTARM_RIG_STATUS. Ctrl-C stops it a
 
 
 def build_parser():
-    p = argparse.ArgumentParser(
-        prog="python -m softarm_drake.serial_bridge",
-        description="Bridge the rig's LCM channels to the valve MCU over serial (framed, CRC-16).",
-        epilog=EXAMPLES,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+    p = cli.parser(
+        "serial_bridge",
+        "Bridge the rig's LCM channels to the valve MCU over serial (framed, CRC-16).",
+        EXAMPLES,
     )
     p.add_argument("--port", required=True, help="serial device, e.g. /dev/ttyACM0")
     p.add_argument("--baud", type=int, default=115200, help="baud rate (default 115200)")
-    p.add_argument("--lcm-url", help="DrakeLcm URL (default: the scenario's rig.lcm_url)")
-    p.add_argument(
-        "--scenario",
-        type=Path,
-        default=REPO / "diagrams" / "rig.yaml",
-        help="channels and pressure limits (default diagrams/rig.yaml)",
+    cli.add_lcm_url(p)
+    cli.add_scenario(
+        p, "rig", help="channels, LCM settings and pressure limits: a scenario file or built-in name"
     )
     p.add_argument("--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)")
     p.add_argument("--mcu-timeout", type=float, default=0.5, help="vent when the MCU is silent this long (s)")
-    p.add_argument("--out", type=Path, default=Path("out/serial_bridge"), help="summary directory")
-    p.add_argument("--quiet", action="store_true")
+    cli.add_out(p, "out/serial_bridge")
+    cli.add_quiet(p)
     return p
 
 
-@cli_main
+@cli.command
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if args.baud <= 0:
@@ -60,7 +54,7 @@ def main(argv=None) -> int:
         raise InputError(f"--mcu-timeout must be > 0 s, got {args.mcu_timeout}")
     from softarm_drake.config.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(cli.resolve_file("scenario", args.scenario))
     import serial
     from pydrake.lcm import DrakeLcm
 
@@ -70,8 +64,11 @@ def main(argv=None) -> int:
         port = serial.Serial(args.port, args.baud, timeout=0)
     except (serial.SerialException, ValueError) as exc:
         raise InputError(f"cannot open serial port {args.port!r}: {exc}") from exc
-    url = args.lcm_url or scenario.rig.lcm_url
-    lcm = DrakeLcm(url)
+    params = copy.copy(scenario.rig.lcm)
+    if args.lcm_url:
+        params.lcm_url = args.lcm_url
+    url = params.lcm_url
+    lcm = DrakeLcm(params)
     bridge = SerialBridge(
         port,
         lcm,
@@ -106,4 +103,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    cli.run(main)

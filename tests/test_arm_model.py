@@ -39,7 +39,7 @@ def test_pea_at_20_kpa_gives_z_0_990_m():
 )
 def test_one_bellows_at_20_kpa_reaches_the_202_mm_envelope(bellows, axis, sign):
     """B4 on +x, B2 on -x, B3 on +y, B1 on -y; the arm bends away from the
-    inflated bellows (SPEC §2)."""
+    inflated bellows (``docs/model.md``)."""
     p = np.zeros(5)
     p[0] = 20e3
     p[bellows] = 20e3

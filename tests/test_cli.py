@@ -137,38 +137,6 @@ def test_camera_dropout_vents_and_the_summary_says_so(tmp_path):
     assert np.all(cmd == 0)  # every channel vented after the 8 s + 1 s timeout
 
 
-@pytest.mark.parametrize(
-    "scenario",
-    sorted(
-        p.name
-        for p in DIAGRAMS.glob("*.yaml")
-        if "knowledge_file" not in p.read_text() and not p.name.startswith(("finger_", "rig"))
-    ),
-)
-def test_every_scenario_file_runs(tmp_path, scenario):
-    """(Scenarios naming a knowledge database run in test_knowledge.py, the
-    finger scenario in test_compare_controllers.py, the rig ones in test_rig.py.)"""
-    out = tmp_path / "smoke"
-    proc = run_module(
-        "softarm_drake.simulate",
-        "--scenario",
-        DIAGRAMS / scenario,
-        "--trials",
-        "1",
-        "--duration",
-        "4",
-        "--out",
-        out,
-        "--quiet",
-    )
-    assert proc.returncode == 0, proc.stderr
-    summary = json.loads((out / "summary.json").read_text())
-    if "tracking" in scenario:
-        assert summary["scene"] and len(summary["executed"]) > 10  # a tracking run, cut at 4 s
-    else:
-        assert summary["trials"][0]["trial"] == 1
-
-
 @pytest.mark.browser
 @pytest.mark.skipif(
     shutil.which("chromium") is None, reason="Chromium not installed (apt-get install chromium)"

@@ -1,6 +1,6 @@
 """The finger actuator rig, the controller comparisons (paper, finger,
 identified, arm) and the arm's alternative controllers under faults
-(issue 6, SPEC §9, §12)."""
+(``docs/identification.md``)."""
 
 import json
 
@@ -229,7 +229,7 @@ def test_arm_controller_runs_the_control_test(tmp_path, kind):
 
 @pytest.mark.parametrize("kind", ["fopid", "mpc"])
 def test_arm_controller_vents_on_camera_dropout(tmp_path, kind):
-    """SPEC §12 holds whatever the controller: the dropout scenario's fault
+    """``docs/architecture.md`` holds whatever the controller: the dropout scenario's fault
     with the FOPID or MPC law."""
     base = (DIAGRAMS / f"arm_{kind}.yaml").read_text()
     fault = (DIAGRAMS / "camera_dropout.yaml").read_text()

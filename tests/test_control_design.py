@@ -1,4 +1,4 @@
-"""Controller design pieces of issue 6: metrics, Oustaloup/FOPID, discrete
+"""Controller design pieces: metrics, Oustaloup/FOPID, discrete
 laws, MPC, tuning."""
 
 import control as ct
@@ -7,11 +7,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from softarm_drake.analysis.metrics import step_metrics
 from softarm_drake.controllers import fractional as fr
 from softarm_drake.controllers.lti import discretize, lti_update
-from softarm_drake.controllers.mpc import CondensedMpc, MpcParams, reference_first_move, strictly_proper
+from softarm_drake.controllers.mpc import CondensedMpc, reference_first_move, strictly_proper
+from softarm_drake.controllers.settings import FopidGains, MpcParams, OustaloupParams
 from softarm_drake.controllers.tuning import closed_loop_step, tune
-from softarm_drake.simulation.metrics import step_metrics
 
 # --- metrics (acceptance 3) -----------------------------------------------------
 
@@ -92,7 +93,7 @@ FOMCON_POLES = [
 
 
 def test_oustaloup_matches_fomcon():
-    z, p, k = fr.oustaloup_zpk(0.5, fr.OustaloupParams(1e-3, 1e3, 5))
+    z, p, k = fr.oustaloup_zpk(0.5, OustaloupParams(1e-3, 1e3, 5))
     np.testing.assert_allclose(np.sort(z)[::-1], FOMCON_ZEROS, rtol=1e-6)
     np.testing.assert_allclose(np.sort(p)[::-1], FOMCON_POLES, rtol=1e-6)
     assert k == pytest.approx(31.6228, rel=1e-6)
@@ -110,7 +111,7 @@ def test_oustaloup_magnitude_within_half_a_db_of_the_ideal_operator():
 
 
 def test_fopid_follows_the_fractional_operator_in_band():
-    g = fr.FopidGains(kp=50, ki=100, kd=0.5, lam=0.8, mu=0.5)
+    g = FopidGains(kp=50, ki=100, kd=0.5, lam=0.8, mu=0.5)
     c = fr.fopid_ss(g)
     w = np.logspace(-1, 2, 30)
     ideal = g.kp + g.ki / (1j * w) ** g.lam + g.kd * (1j * w) ** g.mu
@@ -123,13 +124,13 @@ def test_fopid_follows_the_fractional_operator_in_band():
     "bad, match",
     [
         (dict(alpha=1.5), "alpha"),
-        (dict(band=fr.OustaloupParams(10, 1, 5)), "band"),
-        (dict(band=fr.OustaloupParams(1e-3, 1e3, 0)), "order"),
+        (dict(band=OustaloupParams(10, 1, 5)), "band"),
+        (dict(band=OustaloupParams(1e-3, 1e3, 0)), "order"),
     ],
 )
 def test_oustaloup_rejects_bad_settings(bad, match):
     with pytest.raises(ValueError, match=match):
-        fr.oustaloup_zpk(bad.get("alpha", 0.5), bad.get("band", fr.OustaloupParams()))
+        fr.oustaloup_zpk(bad.get("alpha", 0.5), bad.get("band", OustaloupParams()))
 
 
 # --- discrete laws ---------------------------------------------------------------

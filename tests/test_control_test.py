@@ -1,12 +1,12 @@
-"""Issue 2 acceptance: the paper's control test on the default scenario,
-default seed, 30 trials (SPEC §6.4), through the Drake Diagram."""
+"""Acceptance: the paper's control test on the default scenario,
+default seed, 30 trials (``docs/control.md``), through the Drake Diagram."""
 
 import numpy as np
 import pytest
 
 from softarm_drake.config.scenario import load_scenario
 from softarm_drake.simulation.diagram import build_diagram
-from softarm_drake.simulation.trials import run_control_test
+from softarm_drake.simulation.trials import run_trials
 
 from .conftest import DIAGRAMS
 
@@ -21,7 +21,7 @@ SUCTION_BOUND_PA = 300.0
 def control_test():
     scenario = load_scenario(DIAGRAMS / "paper_control_test.yaml")
     assert scenario.task.trials == 30 and scenario.simulation.seed == 0
-    return scenario, run_control_test(build_diagram(scenario), scenario)
+    return scenario, run_trials(build_diagram(scenario), scenario)
 
 
 def test_trial_1_pid_alone_needs_at_least_15_s(control_test):

@@ -8,6 +8,7 @@ import pytest
 
 from softarm_drake.arm.params import ArmParams, derive_model
 from softarm_drake.controllers import lifted_model, quadrant
+from softarm_drake.controllers import output_stage as stage
 from softarm_drake.controllers import pid_ilc_law as law
 from softarm_drake.valves.proportional import ValveParams
 
@@ -34,13 +35,13 @@ def step(params, s, meas, t, valid=True, target=TARGET, n=150, stamp=None):
     ],
 )
 def test_quadrant_rule(target, channels):
-    """SPEC §2 table: Q1 B2/B1, Q2 B4/B1, Q3 B4/B3, Q4 B2/B3; pea drives z."""
+    """``docs/model.md`` table: Q1 B2/B1, Q2 B4/B1, Q3 B4/B3, Q4 B2/B3; pea drives z."""
     assert quadrant.axis_channels(np.array(target)).tolist() == channels
 
 
 def test_first_output_is_the_paper_increment_from_zero():
     c = dc.replace(P, output_resolution_pa=0.0)
-    s = law.FeedbackState.initial(1)
+    s = stage.FeedbackState.initial(1)
     meas = np.array([0.0, 0.0, 0.604])
     s, _ = step(c, s, meas, 0.05)
     eps = -(meas - TARGET)  # all three axes use "pressure increases the coordinate"
@@ -52,7 +53,7 @@ def test_first_output_is_the_paper_increment_from_zero():
 def test_sign_follows_the_actuator_direction():
     c = dc.replace(P, output_resolution_pa=0.0)
     target = np.array([-0.1, -0.1, 0.67])  # B4 drives x, B3 drives y
-    s = law.FeedbackState.initial(1)
+    s = stage.FeedbackState.initial(1)
     s, _ = step(c, s, np.array([0.0, 0.0, 0.67]), 0.05, target=target)
     assert s.command[0, 4] > 0 and s.command[0, 3] > 0  # more pressure moves the tip toward -x, -y
     assert s.command[0, 2] == 0 and s.command[0, 1] == 0
@@ -60,7 +61,7 @@ def test_sign_follows_the_actuator_direction():
 
 def test_clamp_and_anti_windup():
     c = dc.replace(P, output_resolution_pa=0.0, kp=[1e6, 1e6, 1e6], ki=[1e5] * 3)
-    s = law.FeedbackState.initial(1)
+    s = stage.FeedbackState.initial(1)
     for k in range(10):
         s, _ = step(c, s, np.array([0.0, 0.0, 0.60]), 0.05 + 0.2 * k)
     assert np.all(s.command[0] <= 25e3) and s.command[0, 0] == 25e3
@@ -70,14 +71,14 @@ def test_clamp_and_anti_windup():
 
 
 def test_camera_timeout_vents_and_latches():
-    s = law.FeedbackState.initial(1)
+    s = stage.FeedbackState.initial(1)
     s, _ = step(P, s, np.array([0.0, 0.0, 0.6]), 0.05, stamp=0.0)
     assert s.command[0].sum() > 0
     for t in (0.25, 0.45, 0.65, 0.85):
         s, _ = step(P, s, np.full(3, np.nan), t, valid=False, stamp=0.0)
         assert s.vented[0] == 0
     s, _ = step(P, s, np.full(3, np.nan), 1.05, valid=False, stamp=0.0)
-    assert s.vented[0] == 1 and s.reason[0] == law.REASON_CAMERA_TIMEOUT
+    assert s.vented[0] == 1 and s.reason[0] == stage.REASON_CAMERA_TIMEOUT
     assert np.all(s.command[0] == 0)
     s, _ = step(P, s, np.array([0.0, 0.0, 0.6]), 1.25)  # a good frame does not un-vent
     assert np.all(s.command[0] == 0)
@@ -85,24 +86,24 @@ def test_camera_timeout_vents_and_latches():
 
 @pytest.mark.parametrize(
     "meas, reason",
-    [([np.nan, 0, 0.6], law.REASON_BAD_MEASUREMENT), ([5.0, 0, 0.6], law.REASON_BAD_MEASUREMENT)],
+    [([np.nan, 0, 0.6], stage.REASON_BAD_MEASUREMENT), ([5.0, 0, 0.6], stage.REASON_BAD_MEASUREMENT)],
 )
 def test_bad_measurements_vent(meas, reason):
-    s = law.FeedbackState.initial(1)
+    s = stage.FeedbackState.initial(1)
     s, _ = step(P, s, np.array(meas), 0.05)
     assert s.vented[0] == 1 and s.reason[0] == reason and np.all(s.command[0] == 0)
 
 
 def test_non_finite_target_vents():
-    s = law.FeedbackState.initial(1)
+    s = stage.FeedbackState.initial(1)
     s, _ = step(P, s, np.array([0.0, 0.0, 0.6]), 0.05, target=np.array([np.nan, 0, 0.6]))
-    assert s.vented[0] == 1 and s.reason[0] == law.REASON_BAD_TARGET
+    assert s.vented[0] == 1 and s.reason[0] == stage.REASON_BAD_TARGET
 
 
 def test_sigma_delta_output_keeps_the_mean_on_the_dac_grid():
     res = 218.5
     c = dc.replace(P, output_resolution_pa=res, kp=[0, 0, 0], kd=[0, 0, 0])
-    s = law.FeedbackState.initial(1)
+    s = stage.FeedbackState.initial(1)
     s.fb[:] = [7100.0, 6000.0, 7250.0]
     outs = []
     for k in range(400):
@@ -168,7 +169,7 @@ def test_monotone_convergence_on_the_nominal_model(design):
 
 
 def test_spectral_radius_below_one_does_not_prove_monotone_convergence():
-    """The SPEC §13 anchor: P-type ILC on a first-order plant, spectral radius
+    """The ``docs/planning.md`` anchor: P-type ILC on a first-order plant, spectral radius
     0.5, still blows up before converging; the lifted 2-norm says so."""
     n, a, b = 60, 0.9, 1.0
     markov = b * a ** np.arange(n)
@@ -186,7 +187,7 @@ def test_spectral_radius_below_one_does_not_prove_monotone_convergence():
 def test_paper_law_adds_the_clamped_previous_output_every_step():
     c = dc.replace(P, output_resolution_pa=0.0, kp=[0, 0, 0], kd=[0, 0, 0])
     c = dc.replace(c, ilc=dc.replace(c.ilc, law="paper", paper_set_pa=[100.0] * 3))
-    s = law.FeedbackState.initial(1)
+    s = stage.FeedbackState.initial(1)
     records = np.full((1, 10, 6), np.nan)
     memory = np.full((1, 10, 3), 5e3)  # previous trial's outputs
     for _ in range(3):

@@ -5,24 +5,28 @@ import dataclasses as dc
 
 import numpy as np
 import pytest
-from pydrake.systems.analysis import Simulator
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 
 from softarm_drake.arm.params import derive_model
 from softarm_drake.config.scenario import Scenario
-from softarm_drake.simulation.batch import StationModel, run_trials
+from softarm_drake.signals import STATION_INPUTS, STATION_OUTPUTS
+from softarm_drake.simulation.batch import StationModel, run_batch
 from softarm_drake.simulation.diagram import build_diagram
-from softarm_drake.simulation.timeline import make_timeline
-from softarm_drake.simulation.trials import run_control_test
-from softarm_drake.stations.station import STATION_INPUTS, STATION_OUTPUTS
+from softarm_drake.simulation.trials import run_trials
+from softarm_drake.timeline import make_timeline
 from softarm_drake.valves.proportional import pressure_resolution
 
 
-def short_scenario(trials=3, duration=12.0, **sim):
+def short_scenario(trials=3, duration=12.0, accuracy=None, **sim):
     s = Scenario()
+    config = s.simulator_config
+    if accuracy is not None:
+        config = SimulatorConfig(integration_scheme=config.integration_scheme, accuracy=accuracy)
     return dc.replace(
         s,
         task=dc.replace(s.task, trials=trials, trial_duration_s=duration),
         simulation=dc.replace(s.simulation, **sim),
+        simulator_config=config,
     )
 
 
@@ -30,9 +34,9 @@ def test_every_system_and_port_is_named():
     ad = build_diagram(Scenario())
     names = {s.get_name() for s in ad.diagram.GetSystems()}
     assert {"station", "controller", "target"} <= names
-    station_names = {s.get_name() for s in ad.station.GetSystems()}
+    station_names = {s.get_name() for s in ad.station.diagram.GetSystems()}
     assert {"arm", "valves", "camera", "scene_graph", "arm_geometry"} <= station_names
-    for system in list(ad.diagram.GetSystems()) + list(ad.station.GetSystems()):
+    for system in list(ad.diagram.GetSystems()) + list(ad.station.diagram.GetSystems()):
         assert system.get_name() and not system.get_name().startswith("drake/")
         for i in range(system.num_input_ports()):
             assert not system.get_input_port(i).get_name().startswith("u")
@@ -42,7 +46,7 @@ def test_every_system_and_port_is_named():
 
 def test_station_exports_exactly_the_interface():
     ad = build_diagram(Scenario())
-    st = ad.station
+    st = ad.station.diagram
     inputs = {
         st.get_input_port(i).get_name(): st.get_input_port(i).size() for i in range(st.num_input_ports())
     }
@@ -54,14 +58,14 @@ def test_station_exports_exactly_the_interface():
 
 
 def test_drake_diagram_and_batch_simulator_agree():
-    """SPEC §7: same task through both; tolerance stated as 0.5 mm, achieved
+    """``docs/knowledge.md``: same task through both; tolerance stated as 0.5 mm, achieved
     to rounding because both run the same functions on the same timeline."""
     sc = short_scenario(trials=3, duration=12.0)
-    result = run_control_test(build_diagram(sc), sc)
+    result = run_trials(build_diagram(sc), sc)
     c = dc.replace(sc.controller, output_resolution_pa=pressure_resolution(sc.valves))
     tl = make_timeline(0.025, sc.camera, c.period_s, c.offset_s, sc.simulation.log_period_s)
     sm = StationModel(derive_model(sc.arm), sc.valves, sc.camera, c, tl, seed=sc.simulation.seed)
-    batch = run_trials(sm, sc.task.start_m, sc.task.target_m, 3, 12.0, keep_trials=(1, 2, 3))
+    batch = run_batch(sm, sc.task.start_m, sc.task.target_m, 3, 12.0, keep_trials=(1, 2, 3))
     for k in (1, 2, 3):
         diff = np.abs(batch.logs[k].tip[0] - result.trials[k - 1].true_tip)
         assert diff.max() < 0.5e-3
@@ -73,7 +77,7 @@ def test_learning_memory_is_drake_state_and_survives_trials():
     sc = short_scenario(trials=2, duration=8.0)
     ad = build_diagram(sc)
     sim = Simulator(ad.diagram)
-    result = run_control_test(ad, sc, simulator=sim)
+    result = run_trials(ad, sc, simulator=sim)
     ctx = ad.controller.GetMyContextFromRoot(sim.get_context())
     assert ad.controller.learned_trials(ctx) == 2
     assert np.abs(ad.controller.memory(ctx)).max() > 1e3
@@ -93,7 +97,7 @@ def test_continuous_plant_agrees_with_the_discrete_one():
     from pydrake.systems.primitives import TrajectorySource
     from pydrake.trajectories import PiecewisePolynomial
 
-    from softarm_drake.stations.station import MakeSimStation, station_logs
+    from softarm_drake.stations.sim import MakeSimStation
 
     times = [0.0, 2.0, 2.0 + 1e-9, 6.0]
     hold = [[9e3, 14e3, 12e3, 0, 0], [6e3, 5e3, 2e3, 0, 0]]
@@ -102,12 +106,15 @@ def test_continuous_plant_agrees_with_the_discrete_one():
     for h, log_period in ((0.025, 0.05), (0.0, 0.005)):
         sc = short_scenario(time_step_s=h, accuracy=1e-7, log_period_s=log_period)
         builder = DiagramBuilder()
-        station = builder.AddSystem(MakeSimStation(sc)[0])
+        st = MakeSimStation(sc)
+        station = builder.AddSystem(st.diagram)
         src = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(times, cmd.T)))
         builder.Connect(src.get_output_port(), station.GetInputPort("pressure_command"))
         sim = Simulator(builder.Build())
+        ApplySimulatorConfig(sc.simulator_config, sim)
         sim.AdvanceTo(6.0)
-        logs.append(station_logs(station, sim.get_context())["true_tip_log"])
+        truth = st.ground_truth(sim.get_context())
+        logs.append((truth.t, truth["true_tip"]))
     (t_d, x_d), (t_c, x_c) = logs
     shifted = np.stack([np.interp(t_d - 0.0125, t_c, x_c[:, i]) for i in range(3)], axis=1)
     assert np.abs(x_d - shifted).max() < 0.1e-3

@@ -1,4 +1,4 @@
-"""The experiential knowledge database (issue 5)."""
+"""The experiential knowledge database."""
 
 import json
 import signal
@@ -11,8 +11,8 @@ import pytest
 
 from softarm_drake.config.scenario import load_scenario
 from softarm_drake.errors import InputError
-from softarm_drake.knowledge.build import PAPER_BOX, BuildSpec, build_database
-from softarm_drake.knowledge.store import KnowledgeStore, write_store
+from softarm_drake.knowledgebase.build import PAPER_BOX, BuildSpec, build_database
+from softarm_drake.knowledgebase.store import KnowledgeStore, write_store
 
 from .conftest import DIAGRAMS, REPO, run_module
 
@@ -21,7 +21,7 @@ SCENARIO = load_scenario(DIAGRAMS / "paper_control_test.yaml")
 
 def paper_grid_store(path):
     """A store on the paper's 1 cm grid (synthetic data), for lookups."""
-    spec = BuildSpec(scenario=SCENARIO)
+    spec = BuildSpec.from_scenario(SCENARIO)
     lo, shape = spec.grid()
     n = int(np.prod(shape))
     flags = np.ones(n, np.uint8)
@@ -41,7 +41,7 @@ def paper_grid_store(path):
 
 
 def test_grid_matches_the_paper_box():
-    lo, shape = BuildSpec(scenario=SCENARIO).grid()
+    lo, shape = BuildSpec.from_scenario(SCENARIO).grid()
     assert shape.tolist() == [41, 41, 42]  # multiples of 1 cm in X, Y ±0.202, Z 0.574..0.990
     assert np.allclose(lo * 0.01, [-0.20, -0.20, 0.58])
     assert PAPER_BOX == ((-0.202, -0.202, 0.574), (0.202, 0.202, 0.990))
@@ -131,7 +131,7 @@ def small_spec(**kw):
         spacing_m=0.05, bounds_min=(-0.2, -0.2, 0.6), bounds_max=(0.2, 0.2, 0.95), trials=2, chunk_size=40
     )
     settings.update(kw)
-    return BuildSpec(scenario=SCENARIO, **settings)
+    return BuildSpec.from_scenario(SCENARIO, **settings)
 
 
 BUILD = [

@@ -1,4 +1,4 @@
-"""Planning (issue 3): validity checkers, A* (both modes), OMPL isolation,
+"""Planning: validity checkers, A* (both modes), OMPL isolation,
 and the plan command's contract."""
 
 import dataclasses as dc
@@ -81,7 +81,7 @@ def test_optimal_astar_cost_equals_dijkstra_on_the_same_graph(path):
 
 
 def test_astar_grid_lengths_match_the_reference():
-    """SPEC §13: shortest 26-connected grid path 0.2615 m at 10 mm, 0.2581 m at 5 mm."""
+    """``docs/planning.md``: shortest 26-connected grid path 0.2615 m at 10 mm, 0.2581 m at 5 mm."""
     scene = scene_named("paper_scene")
     assert plan_astar(scene, spacing=0.01).raw_length_m == pytest.approx(0.2615, abs=1e-4)
     assert plan_astar(scene, spacing=0.005).raw_length_m == pytest.approx(0.2581, abs=1e-4)
@@ -334,9 +334,34 @@ def test_compare_runs_every_planner_and_writes_a_planner_arena_db(tmp_path):
     assert (out / "compare_boxplots.png").exists() and not (tmp_path / ".c.partial.jsonl").exists()
 
 
-def test_compare_resumes_finished_runs(tmp_path):
-    out = tmp_path / "c"
-    partial = tmp_path / ".c.partial.jsonl"
+def _compare(out, *extra, planners="astar,astar-paper", spacing="0.01"):
+    return run_module(
+        "softarm_drake.plan",
+        "compare",
+        "--scene",
+        "paper_scene",
+        "--runs",
+        "1",
+        "--planners",
+        planners,
+        "--spacing",
+        spacing,
+        "--out",
+        out,
+        "--quiet",
+        *extra,
+    )
+
+
+def _checkpoint(partial, scene_name="paper_scene", spacing=0.01):
+    """A checkpoint file as an interrupted comparison leaves it: the header
+    with the settings key, one finished run (marked), a line cut short."""
+    import argparse
+
+    from softarm_drake.plan import comparison_key
+
+    args = argparse.Namespace(spacing=spacing, connectivity=26, time_limit=1.0, no_smooth=False)
+    key = comparison_key(scene_named(scene_name), args)
     marker = {
         "planner": "astar",
         "seed": 0,
@@ -346,23 +371,53 @@ def test_compare_resumes_finished_runs(tmp_path):
         "raw_waypoints": [],
         "message": "from an earlier, interrupted comparison",
     }
-    partial.write_text(json.dumps(marker) + "\n{truncated")
-    proc = run_module(
-        "softarm_drake.plan",
-        "compare",
-        "--scene",
-        REPO / "planning/paper_scene.yaml",
-        "--runs",
-        "1",
-        "--planners",
-        "astar,astar-paper",
-        "--out",
-        out,
-        "--resume",
-        "--quiet",
-    )
+    partial.write_text(json.dumps({"settings_key": key}) + "\n" + json.dumps(marker) + "\n{truncated")
+    return marker
+
+
+def test_compare_resumes_finished_runs_of_the_same_settings(tmp_path):
+    out = tmp_path / "c"
+    partial = tmp_path / ".c.partial.jsonl"
+    marker = _checkpoint(partial)
+    proc = _compare(out, "--resume")
     assert proc.returncode == 0, proc.stderr
     runs = json.loads((out / "runs.json").read_text())
     assert runs["astar"][0]["message"] == marker["message"]  # reused, not re-run
     assert runs["astar-paper"][0]["success"]
     assert not partial.exists()
+
+
+@pytest.mark.parametrize(
+    "change, flag",
+    [("spacing", ["--spacing", "0.005"]), ("scene content", []), ("time limit", ["--time-limit", "0.5"])],
+)
+def test_compare_refuses_checkpoints_of_other_settings(tmp_path, change, flag):
+    """Resuming with another scene, spacing or time limit would mix runs of
+    different problems: exit 2, nothing written, the checkpoints kept."""
+    out = tmp_path / "c"
+    partial = tmp_path / ".c.partial.jsonl"
+    if change == "scene content":
+        # same file name, other content: the key follows the content, not the name
+        scene = tmp_path / "paper_scene.yaml"
+        scene.write_text((REPO / "planning/paper_scene.yaml").read_text().replace("0.030", "0.032"))
+        _checkpoint(partial)
+        proc = run_module(
+            "softarm_drake.plan",
+            "compare",
+            "--scene",
+            scene,
+            "--runs",
+            "1",
+            "--planners",
+            "astar",
+            "--out",
+            out,
+            "--quiet",
+            "--resume",
+        )
+    else:
+        _checkpoint(partial)
+        proc = _compare(out, "--resume", *flag)
+    assert proc.returncode == 2, proc.stderr
+    assert "other settings" in proc.stderr and "without --resume" in proc.stderr
+    assert not out.exists() and partial.exists()

@@ -1,4 +1,4 @@
-"""The rig path (issue 7, SPEC §10): port parity, the two-process loopback
+"""The rig path (``docs/rig.md``): port parity, the two-process loopback
 run against the pure simulation, the watchdog, out-of-range data on both
 sides, and the serial protocol and bridge against a pseudo-terminal MCU."""
 
@@ -117,12 +117,13 @@ def _emulator(url, *extra, scenario=DIAGRAMS / "rig_emulator.yaml"):
 def test_hardware_station_has_the_simulated_stations_ports():
     from pydrake.lcm import DrakeLcm
 
+    from softarm_drake.signals import STATION_INPUTS, STATION_OUTPUTS
     from softarm_drake.stations.hardware import MakeHardwareStation
-    from softarm_drake.stations.station import STATION_INPUTS, STATION_OUTPUTS, MakeSimStation
+    from softarm_drake.stations.sim import MakeSimStation
 
     scenario = load_scenario(DIAGRAMS / "rig.yaml")
-    sim, _ = MakeSimStation(scenario)
-    hw, parts = MakeHardwareStation(scenario, lcm=DrakeLcm("memq://"))
+    sim = MakeSimStation(scenario).diagram
+    hw = MakeHardwareStation(scenario, lcm=DrakeLcm("memq://")).diagram
 
     def ports(d):
         ins = {d.get_input_port(i).get_name(): d.get_input_port(i).size() for i in range(d.num_input_ports())}

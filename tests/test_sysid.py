@@ -1,4 +1,4 @@
-"""System identification (issue 6, SPEC §9.3): known systems, conversion,
+"""System identification (``docs/identification.md``): known systems, conversion,
 residual tests, the CLI and its bad-input contract."""
 
 import json
@@ -9,10 +9,10 @@ import pytest
 from scipy import signal
 
 from softarm_drake.errors import InputError
-from softarm_drake.sysid.convert import discrete_to_continuous
-from softarm_drake.sysid.data import Record, validate_record, write_csv
-from softarm_drake.sysid.methods import METHODS, identify, parse_orders
-from softarm_drake.sysid.residuals import residual_tests
+from softarm_drake.identification.convert import discrete_to_continuous
+from softarm_drake.identification.data import Record, validate_record, write_csv
+from softarm_drake.identification.methods import METHODS, identify, parse_orders
+from softarm_drake.identification.residuals import residual_tests
 
 from .conftest import DIAGRAMS, run_module
 

@@ -1,4 +1,4 @@
-"""Trajectory tracking (issue 4): acceptance on the scenes, the waypoint
+"""Trajectory tracking: acceptance on the scenes, the waypoint
 source, the body monitor and the antagonistic actuation."""
 
 import base64
@@ -149,7 +149,6 @@ def test_body_monitor_measures_the_arm_body_against_real_obstacles():
     minus the arm's radius (25 mm)."""
     from softarm_drake.planning.scene import Obstacle, Scene
     from softarm_drake.simulation.diagram import build_diagram
-    from softarm_drake.simulation.trials import rehome
     from softarm_drake.tracking.monitor import add_obstacles
 
     sc = load_scenario(DIAGRAMS / "paper_control_test.yaml")
@@ -158,8 +157,8 @@ def test_body_monitor_measures_the_arm_body_against_real_obstacles():
     )
     ad = build_diagram(sc, scene_setup=lambda b, sg, g: add_obstacles(b, sg, g, scene, log_period_s=0.05))
     ctx = ad.diagram.CreateDefaultContext()
-    rehome(ad, ctx, [0.0, 0.0, 0.574])
-    monitor = ad.station.GetSubsystemByName("body_monitor")
+    ad.station.rehome(ctx, [0.0, 0.0, 0.574])
+    monitor = ad.station.diagram.GetSubsystemByName("body_monitor")
     mctx = monitor.GetMyContextFromRoot(ctx)
     assert monitor.GetOutputPort("body_clearance").Eval(mctx)[0] == pytest.approx(0.1 - 0.025, abs=1e-6)
     assert monitor.GetOutputPort("contact").Eval(mctx)[0] == 0
@@ -178,7 +177,7 @@ def test_small_bends_need_the_antagonistic_bias(bias, holds):
     """A target 10 mm off the axis: with one bellows (paper rule) the dead zone
     makes it unholdable; with the bias the tip holds it."""
     from softarm_drake.simulation.diagram import build_diagram
-    from softarm_drake.simulation.trials import run_control_test
+    from softarm_drake.simulation.trials import run_trials
 
     sc = load_scenario(DIAGRAMS / "paper_control_test.yaml")
     ctrl = dc.replace(
@@ -192,6 +191,6 @@ def test_small_bends_need_the_antagonistic_bias(bias, holds):
         sc.task, trials=1, trial_duration_s=25.0, target_m=[0.010, 0.0, 0.620], start_m=[0.0, 0.0, 0.620]
     )
     sc = dc.replace(sc, controller=ctrl, task=task)
-    tr = run_control_test(build_diagram(sc), sc).trials[0]
+    tr = run_trials(build_diagram(sc), sc).trials[0]
     error = np.abs(tr.true_tip[-40:, 0] - 0.010).max()
     assert (error < 0.002) == holds

@@ -1,11 +1,14 @@
-"""Stability of linear models with python-control (SPEC §9.4): poles, zeros,
+"""Stability of linear models with python-control (``docs/identification.md``): poles, zeros,
 gain and phase margins, frequency responses, and their plots."""
 
 import math
 import warnings
 
 import control as ct
+import matplotlib
 import numpy as np
+
+from softarm_drake.io.figures import save_figure, subplots
 
 
 def _clean(v):
@@ -89,13 +92,9 @@ def frequency_grid(systems, n: int = 400) -> np.ndarray:
 
 def plot_bode(systems: dict, path, title: str = "Bode") -> None:
     """Magnitude (dB) and phase (deg) of each named system on one figure."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     w = frequency_grid(list(systems.values()))
-    fig, (am, ap) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+    fig, (am, ap) = subplots(2, 1, figsize=(8, 6.5), sharex=True)
     for name, sys in systems.items():
         resp = ct.frequency_response(sys, w)
         mag = np.squeeze(resp.magnitude)
@@ -108,19 +107,14 @@ def plot_bode(systems: dict, path, title: str = "Bode") -> None:
         a.grid(True, which="both", alpha=0.3)
     am.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
 
 
 def plot_pole_zero(systems: dict, path, title: str = "poles (x) and zeros (o)") -> None:
     """Pole-zero map; the unit circle is drawn for discrete systems."""
-    import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.5, 6))
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig, ax = subplots(figsize=(6.5, 6))
+    colors = matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
     any_discrete = False
     for i, (name, sys) in enumerate(systems.items()):
         c = colors[i % len(colors)]
@@ -139,5 +133,4 @@ def plot_pole_zero(systems: dict, path, title: str = "poles (x) and zeros (o)") 
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)

@@ -1,4 +1,4 @@
-"""The one source of truth for the arm's dynamics (SPEC §3.4).
+"""The one source of truth for the arm's dynamics (``docs/model.md``).
 
 :func:`derivatives` is a compiled (numba) function of (state, valve pressures,
 model) for one arm or a batch of arms; the Drake LeafSystem (:mod:`softarm_drake.arm.plant`) and the batch
@@ -31,22 +31,6 @@ Q = slice(0, 3)
 V = slice(3, 6)
 P = slice(6, 11)
 H = slice(11, 14)
-STATE_NAMES = (
-    "e",
-    "beta_x",
-    "beta_y",
-    "e_dot",
-    "beta_x_dot",
-    "beta_y_dot",
-    "p_pea",
-    "p_b1",
-    "p_b2",
-    "p_b3",
-    "p_b4",
-    "hyst_e",
-    "hyst_beta_x",
-    "hyst_beta_y",
-)
 
 
 # Kernel parameter layout (see ArmModel.kernel_params).
@@ -162,11 +146,6 @@ def step(m: ArmModel, x: np.ndarray, u: np.ndarray, h: float, substeps: int = 1)
     out = np.empty_like(xs)
     _rk4_kernel(xs, us, m.kernel_params, float(h), int(substeps), out)
     return out.reshape(lead + (NX,))
-
-
-def pea_length(m: ArmModel, x) -> np.ndarray:
-    """Current length l of each PEA."""
-    return m.l_fold + np.asarray(x)[..., 0]
 
 
 def tip_position(m: ArmModel, x) -> np.ndarray:

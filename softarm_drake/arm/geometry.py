@@ -1,4 +1,4 @@
-"""The arm's body in SceneGraph: PEA1, PBA, PEA2 and the tip ball (SPEC §3.5).
+"""The arm's body in SceneGraph: PEA1, PBA, PEA2 and the tip ball (``docs/model.md``).
 
 SceneGraph shapes have fixed sizes, but the PEAs change length. Each PEA is
 therefore ``segments`` overlapping cylinders of length ``full_length / K``

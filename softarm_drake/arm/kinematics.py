@@ -75,7 +75,7 @@ def pea2_direction(beta) -> np.ndarray:
 
 
 def axis_segments(tip):
-    """The two central axes for a tip (SPEC §8.2): returns (mount, pba, tip).
+    """The two central axes for a tip (``docs/planning.md``): returns (mount, pba, tip).
 
     PEA1's axis runs mount -> pba, PEA2's axis pba -> tip.
     """

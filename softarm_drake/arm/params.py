@@ -1,4 +1,4 @@
-"""Parameters of the reduced pneumatic arm model (SPEC §2, §3).
+"""Parameters of the reduced pneumatic arm model (``docs/model.md``).
 
 Everything is SI (m, Pa, s, rad). The parameters a user edits live in the
 :class:`ArmParams` dataclass (loadable from YAML through the scenario). The
@@ -57,8 +57,6 @@ are stated for the hysteresis-free loading curve).
 
 import dataclasses as dc
 import functools
-import hashlib
-import json
 import math
 
 import numpy as np
@@ -143,7 +141,7 @@ class ArmParams:
     pea_gas_time_constant_s: float = 0.15
     """Gas-only fill time constant R V / (n p_atm) of PEA1&2 at rest. The
     effective lag is ~10x longer because the structure extends under
-    pressure (see :func:`describe_model`)."""
+    pressure (``docs/model.md``)."""
 
     bellows_effective_area_m2: float = 5e-4
     """Effective area of one PBA bellows (25 mm diameter)."""
@@ -263,11 +261,6 @@ class ArmModel:
             self.p_atm,
         ]
         return np.array(head + list(self.resistance), dtype=float)
-
-    def fingerprint(self) -> str:
-        """A short hash of every parameter: changes whenever the model does."""
-        blob = json.dumps(dc.asdict(self.params), sort_keys=True).encode()
-        return hashlib.sha256(blob).hexdigest()[:16]
 
 
 def _elastic_e(e, p_pre, eps, k1, k3):
@@ -435,27 +428,3 @@ def derive_model(p: ArmParams) -> ArmModel:
         bellows_area_arm=p.bellows_effective_area_m2 * p.bellows_moment_arm_m,
         hysteretic=p.hysteresis_pressure_pa > 0,
     )
-
-
-def describe_model(m: ArmModel) -> dict:
-    """Derived figures a user should see (effective lags, stiffnesses)."""
-    p = m.params
-    e_home = 0.604 / 2 - m.l_fold
-    slope_home = m.p_pre / m.eps / math.cosh(e_home / m.eps) ** 2 + m.k_e1 + 3 * m.k_e3 * e_home**2
-    v_home = m.v_pea_dead + 2 * m.area_pea * (m.l_fold + e_home)
-    c_gas = v_home / (m.n_poly * (m.p_atm + 5e3))
-    c_struct = 2 * m.area_pea / slope_home
-    slope_b0 = m.k_b1 + m.w_b * m.g * (m.l_fold + e_home) / m.l_full
-    cb_gas = m.v_b0 / (m.n_poly * m.p_atm)
-    cb_struct = m.area_b * m.arm_b / slope_b0
-    return {
-        "fold_length_m": m.l_fold,
-        "k_e1_pa_per_m": m.k_e1,
-        "k_e3_pa_per_m3": m.k_e3,
-        "k_b1_pa_per_rad": m.k_b1,
-        "k_b3_pa_per_rad3": m.k_b3,
-        "pea_effective_time_constant_at_home_s": m.resistance[0] * (c_gas + c_struct),
-        "pea_structural_to_gas_compliance": c_struct / c_gas,
-        "bellows_effective_time_constant_s": m.resistance[1] * (cb_gas + cb_struct),
-        "gravity_m_s2": p.gravity_m_s2,
-    }

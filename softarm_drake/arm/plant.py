@@ -1,4 +1,4 @@
-"""The reduced pneumatic arm plant as a Drake LeafSystem (SPEC §3)."""
+"""The reduced pneumatic arm plant as a Drake LeafSystem (``docs/model.md``)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ class PneumaticArmPlant(LeafSystem):
     from :func:`softarm_drake.arm.dynamics.derivatives`.
 
     In discrete mode the state advances at ``(n + 1/2) time_step``, staggered
-    from the digital events (see :mod:`softarm_drake.simulation.timeline`).
+    from the digital events (see :mod:`softarm_drake.timeline`).
 
     .. pydrake_system::
 

@@ -48,7 +48,7 @@ def actuation_for_config(m: ArmModel, l, beta):
 def pressures_from_actuation(a) -> np.ndarray:
     """Map (a_e, a_x, a_y) to the five channel pressures with the least
     pressure: the bending sign picks the bellows (b2/b4 for x, b1/b3 for y),
-    which is exactly the quadrant rule of SPEC §2. Negative demands clip to 0.
+    which is exactly the quadrant rule of ``docs/model.md``. Negative demands clip to 0.
     """
     a = np.asarray(a, dtype=float)
     out = np.zeros(a.shape[:-1] + (N_CHANNELS,))

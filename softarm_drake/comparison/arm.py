@@ -1,6 +1,6 @@
 """The arm's controllers on one table: the paper's control test run with PID
 + ILC (trial 1 = PID alone, trial 30 = learnt), and with the ``pid``,
-``fopid`` and ``mpc`` controller kinds (SPEC §9.5 on the arm).
+``fopid`` and ``mpc`` controller kinds (``docs/identification.md`` on the arm).
 
 Per-axis tuning (``tune_arm_axes``) uses the station's control-period model
 linearised midway between start and target
@@ -14,9 +14,10 @@ import dataclasses as dc
 import control as ct
 import numpy as np
 
+from softarm_drake.analysis.metrics import step_metrics
 from softarm_drake.arm.params import derive_model
 from softarm_drake.controllers import lifted_model, tuning
-from softarm_drake.simulation.metrics import step_metrics
+from softarm_drake.io.tables import fmt, markdown_table
 
 
 def axis_plants(scenario) -> list[ct.StateSpace]:
@@ -71,7 +72,7 @@ def tune_arm_axes(scenario, kind: str, criterion: str = "ITAE", duration_s: floa
 
 def with_gains(cfg, kind: str, gains: dict):
     """``cfg`` (AxisControllersConfig) with per-axis ``gains`` for ``kind``."""
-    from softarm_drake.controllers.axis_controllers import AxisPidGains, FopidAxis
+    from softarm_drake.controllers.settings import AxisPidGains, FopidAxis
 
     axes = [gains[a] for a in "xyz"]
     if kind == "pid":
@@ -85,13 +86,14 @@ def with_gains(cfg, kind: str, gains: dict):
     return dc.replace(cfg, fopid=[FopidAxis(**g) for g in axes])
 
 
-def run_arm_comparison(diagrams_dir, entries, log, duration=None, tune_criterion=None):
-    """Run each (name, scenario file, trial to report) and tabulate.
+def run_arm_comparison(entries, log, duration=None, tune_criterion=None):
+    """Run each (name, built-in scenario, trial to report) and tabulate.
     ``tune_criterion``: retune the ``pid`` and ``fopid`` scenarios' gains
     first (reported in ``info['tuned_gains']``) and run with them."""
     from softarm_drake.config.scenario import load_scenario
+    from softarm_drake.resources import builtin_path
     from softarm_drake.simulation.diagram import build_diagram
-    from softarm_drake.simulation.trials import run_control_test
+    from softarm_drake.simulation.trials import run_trials
 
     cache = {}
     tuned = {}
@@ -99,7 +101,7 @@ def run_arm_comparison(diagrams_dir, entries, log, duration=None, tune_criterion
     target = None
     for name, file, which in entries:
         if file not in cache:
-            sc = load_scenario(diagrams_dir / file)
+            sc = load_scenario(builtin_path("scenario", file))
             if tune_criterion and sc.controller_kind in ("pid", "fopid"):
                 log(f"arm: tuning {sc.controller_kind.upper()} by {tune_criterion} ...")
                 gains = tune_arm_axes(sc, sc.controller_kind, tune_criterion)
@@ -111,7 +113,7 @@ def run_arm_comparison(diagrams_dir, entries, log, duration=None, tune_criterion
                 sc = dc.replace(sc, task=dc.replace(sc.task, trial_duration_s=duration))
             log(f"arm: {file} ({sc.task.trials} trials) ...")
             ad = build_diagram(sc)
-            res = run_control_test(ad, sc)
+            res = run_trials(ad, sc)
             solve = list(getattr(ad.controller, "solve_times_s", []))
             cache[file] = (sc, res, solve)
         sc, res, solve = cache[file]
@@ -142,20 +144,35 @@ def run_arm_comparison(diagrams_dir, entries, log, duration=None, tune_criterion
     return rows, runs, info, {}
 
 
-def arm_table(rows) -> str:
-    def trip(v, scale=1.0, fmt="{:.1f}"):
-        return " / ".join("—" if x is None else fmt.format(x * scale) for x in v)
+ARM_COLUMNS = (
+    "controller",
+    "RMSE x/y/z (mm)",
+    "IAE x/y/z (mm s)",
+    "ITAE x/y/z (mm s²)",
+    "rise 10–90 % (s)",
+    "reaches 2 mm (s)",
+    "stays within 2 mm from (s)",
+    "overshoot (%)",
+)
 
-    lines = [
-        "| controller | RMSE x/y/z (mm) | IAE x/y/z (mm s) | ITAE x/y/z (mm s²) | rise 10–90 % (s) | "
-        "reaches 2 mm (s) | stays within 2 mm from (s) | overshoot (%) |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        lines.append(
-            f"| {r['name']} | {trip(r['RMSE'], 1e3)} | {trip(r['IAE'], 1e3)} | "
-            f"{trip(r['ITAE'], 1e3, '{:.0f}')} | "
-            f"{trip(r['rise_time_s'])} | {trip(r['reach_time_s'])} | {trip(r['settle_2mm_time_s'])} | "
-            f"{trip(r['overshoot_percent'])} |"
-        )
-    return "\n".join(lines)
+
+def arm_table(rows) -> str:
+    def trip(v, scale=1.0, digits=1):
+        return " / ".join(fmt(x, scale=scale, digits=digits, missing="—") for x in v)
+
+    return markdown_table(
+        ARM_COLUMNS,
+        [
+            [
+                r["name"],
+                trip(r["RMSE"], 1e3),
+                trip(r["IAE"], 1e3),
+                trip(r["ITAE"], 1e3, 0),
+                trip(r["rise_time_s"]),
+                trip(r["reach_time_s"]),
+                trip(r["settle_2mm_time_s"]),
+                trip(r["overshoot_percent"]),
+            ]
+            for r in rows
+        ],
+    )

@@ -47,7 +47,7 @@ class DesignModel:
 
 
 def from_identified(result, source: str) -> DesignModel:
-    """From a :class:`softarm_drake.sysid.methods.Identified`."""
+    """From a :class:`softarm_drake.identification.methods.Identified`."""
     j = result.to_json()
     return _from_json(j, source)
 

@@ -13,7 +13,8 @@ from pydrake.systems.primitives import ConstantVectorSource, LinearSystem, Vecto
 
 from softarm_drake.controllers import fractional as fr
 from softarm_drake.controllers.lti import LtiController, discretize
-from softarm_drake.controllers.mpc import MpcController, MpcParams, strictly_proper
+from softarm_drake.controllers.mpc import MpcController, strictly_proper
+from softarm_drake.controllers.settings import FopidGains, MpcParams, OustaloupParams
 
 
 @dc.dataclass
@@ -71,10 +72,8 @@ def pid_system(gains: dict, n_filter: float, dt: float, u_min: float, u_max: flo
     return LtiController(law=discretize(ct.ss(c), dt), u_min=u_min, u_max=u_max)
 
 
-def fopid_system(
-    gains: dict, band: fr.OustaloupParams, dt: float, u_min: float, u_max: float
-) -> LtiController:
-    g = fr.FopidGains(gains["kp"], gains["ki"], gains["kd"], gains["lam"], gains["mu"])
+def fopid_system(gains: dict, band: OustaloupParams, dt: float, u_min: float, u_max: float) -> LtiController:
+    g = FopidGains(gains["kp"], gains["ki"], gains["kd"], gains["lam"], gains["mu"])
     return LtiController(law=discretize(fr.fopid_ss(g, band), dt), u_min=u_min, u_max=u_max)
 
 

@@ -1,4 +1,4 @@
-"""The [MEE25] reproduction (SPEC §9.7): the paper's G(s), PID, FOPID and
+"""The [MEE25] reproduction (``docs/identification.md``): the paper's G(s), PID, FOPID and
 MPC, and the paper's Tables 1 and 2 beside ours.
 
 The paper's loops were continuous (Simulink); so are our PID and FOPID loops
@@ -12,13 +12,13 @@ import control as ct
 import numpy as np
 
 from softarm_drake.controllers import fractional as fr
-from softarm_drake.controllers.mpc import MpcParams
+from softarm_drake.controllers.settings import FopidGains, MpcParams, OustaloupParams
 
 #: G(s) = (5.75e4 s² + 3.667e4) / (s² + 0.008232 s + 0.0001312)
 PAPER_G_NUM = [5.75e4, 0.0, 3.667e4]
 PAPER_G_DEN = [1.0, 0.008232, 0.0001312]
 PAPER_PID = {"kp": 6.377e-11, "ki": 0.00599, "kd": 40.956, "n": 16.541}
-PAPER_FOPID = fr.FopidGains(kp=50.0, ki=100.0, kd=0.5, lam=0.8, mu=0.5)
+PAPER_FOPID = FopidGains(kp=50.0, ki=100.0, kd=0.5, lam=0.8, mu=0.5)
 PAPER_MPC_DT = 0.001
 #: the paper's MPC: p 10, m 2, Σ(y - r)² + Σ Δu²; it gives no limits, ours
 #: (|u| <= 10, |Δu| <= 1 per ms, in G's input units) never bind on a unit step
@@ -32,7 +32,7 @@ PAPER_MPC = MpcParams(
     du_max=1.0,
 )
 
-#: the paper's tables, as printed (SPEC §9.7)
+#: the paper's tables, as printed (``docs/identification.md``)
 PAPER_TABLE = {
     "pid": {
         "ISE": 115.2,
@@ -82,7 +82,7 @@ def continuous_loop(controller: ct.LTI, t: np.ndarray, r: float):
 def paper_controllers():
     """The paper's PID and FOPID as continuous systems."""
     pid = fr.pid_tf(PAPER_PID["kp"], PAPER_PID["ki"], PAPER_PID["kd"], PAPER_PID["n"])
-    fopid = fr.fopid_ss(PAPER_FOPID, fr.OustaloupParams())
+    fopid = fr.fopid_ss(PAPER_FOPID, OustaloupParams())
     return {"pid": pid, "fopid": fopid}
 
 

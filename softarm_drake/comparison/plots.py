@@ -4,15 +4,7 @@ Bode plots and closed-loop pole-zero maps."""
 import control as ct
 import numpy as np
 
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
+from softarm_drake.io.figures import save_figure, subplots
 
 UNITS = {
     "finger": ("deformation (mm)", 1e3, "pressure set-point (kPa)", 1e-3),
@@ -22,12 +14,11 @@ UNITS = {
 
 
 def plot_steps(out, plant: str, runs: dict, info: dict) -> list[str]:
-    plt = _plt()
     if plant == "arm":
         return _plot_arm(out, runs, info)
     ylab, ys, ulab, us = UNITS[plant]
     ref = info.get("reference_m", info.get("reference", 1.0))
-    fig, (ay, au) = plt.subplots(2, 1, figsize=(10, 7), sharex=True)
+    fig, (ay, au) = subplots(2, 1, figsize=(10, 7), sharex=True)
     for name, r in runs.items():
         ay.plot(r["t"], np.asarray(r["y"]) * ys, label=name.upper())
         au.plot(r["t"], np.asarray(r["u"]) * us, label=name.upper())
@@ -40,15 +31,13 @@ def plot_steps(out, plant: str, runs: dict, info: dict) -> list[str]:
         a.grid(alpha=0.3)
         a.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(out / "step_response.png", dpi=110)
+    save_figure(fig, out / "step_response.png", dpi=110)
     if plant == "paper":  # the first milliseconds, where everything happens
         for a in (ay, au):
             a.set_xlim(0, 0.05)
         ay.set_title("step responses, first 50 ms")
-        fig.savefig(out / "step_response_zoom.png", dpi=110)
-        plt.close(fig)
+        save_figure(fig, out / "step_response_zoom.png", dpi=110)
         return ["step_response.png", "step_response_zoom.png"]
-    plt.close(fig)
     return ["step_response.png"]
 
 
@@ -62,8 +51,7 @@ def plot_loops(out, loops: dict) -> list[str]:
 
 
 def _plot_arm(out, runs, info):
-    plt = _plt()
-    fig, axes = plt.subplots(3, 1, figsize=(10, 9), sharex=True)
+    fig, axes = subplots(3, 1, figsize=(10, 9), sharex=True)
     target = info["target_m"]
     for name, r in runs.items():
         for k, ax in enumerate(axes):
@@ -76,6 +64,5 @@ def _plot_arm(out, runs, info):
     axes[0].set_title("arm control test: true tip per controller")
     axes[-1].set_xlabel("time in trial (s)")
     fig.tight_layout()
-    fig.savefig(out / "step_response.png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / "step_response.png", dpi=110)
     return ["step_response.png"]

@@ -1,20 +1,33 @@
 """Typed scenario files (``diagrams/*.yaml``), in the style of Drake's
 ``examples/hardware_sim``: a dataclass per section, every field documented,
-loaded with :func:`pydrake.common.yaml.yaml_load_typed`.
+loaded with :func:`pydrake.common.yaml.yaml_load_typed`. Where Drake has its
+own config struct the section is that struct (``simulator_config``:
+``SimulatorConfig``; ``rig.lcm``: ``DrakeLcmParams``).
 
 Unknown keys are refused with their full dotted path and the closest known
 key (``yaml_load_typed`` alone names neither); values are then range-checked
 (:func:`validate_scenario`). All coordinates are in frame A, SI units.
+
+Loading a scenario imports only configuration: the controller, rig, arm,
+valve and camera settings modules and Drake's config structs, never a Drake
+system of this package, OSQP or python-control (a test checks it).
 """
 
 import dataclasses as dc
 import math
 from pathlib import Path
 
+from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
+
 from softarm_drake.arm.params import ArmParams, validate_arm_params
 from softarm_drake.config.yaml_check import load_typed, read_yaml_mapping
-from softarm_drake.controllers.axis_controllers import KINDS, AxisControllersConfig, validate_axis_controllers
-from softarm_drake.controllers.pid_ilc_law import PidIlcParams, validate_pid_ilc_params
+from softarm_drake.controllers.settings import (
+    KINDS,
+    AxisControllersConfig,
+    PidIlcParams,
+    validate_axis_controllers,
+    validate_pid_ilc_params,
+)
 from softarm_drake.errors import InputError
 from softarm_drake.rig.config import RigConfig, validate_rig, validate_rig_timing
 from softarm_drake.sensors.camera_model import CameraParams, validate_camera_params
@@ -48,13 +61,7 @@ class SimulationConfig:
     time_step_s: float = 0.025
     """Plant and valve step (fixed-step RK4, like MultibodyPlant's time_step);
     camera and control periods and offsets must be multiples of it. 0 runs
-    them as continuous systems with Drake's error-controlled integrator."""
-
-    integrator: str = "runge_kutta3"
-    """Drake integrator for ``time_step_s: 0`` (any IntegratorConfig name)."""
-
-    accuracy: float = 1e-6
-    """Integrator accuracy for ``time_step_s: 0``."""
+    them as continuous systems with the integrator of ``simulator_config``."""
 
     log_period_s: float = 0.05
     """Sampling period of the logged trajectories."""
@@ -62,12 +69,9 @@ class SimulationConfig:
     seed: int = 0
     """Seed of the camera noise and dropouts."""
 
-    realtime_rate: float = 0.0
-    """Target real-time rate (0 = as fast as possible; 1 to watch live)."""
-
 
 @dc.dataclass
-class VisualizationConfig:
+class MeshcatOptions:
     """Meshcat options (used with ``--meshcat`` / ``--record``)."""
 
     publish_period_s: float = 0.05
@@ -82,11 +86,12 @@ class VisualizationConfig:
 
 @dc.dataclass
 class TrackingConfig:
-    """Obstacle-avoiding trajectory tracking (SPEC §8.5): plan, then drive the
-    planned path through the arm Diagram one waypoint at a time."""
+    """Obstacle-avoiding trajectory tracking (``docs/tracking.md``): plan, then
+    drive the planned path through the arm Diagram one waypoint at a time."""
 
-    scene: str = "planning/paper_scene.yaml"
-    """Scene file (relative to the repository root or to this scenario file)."""
+    scene: str = "paper_scene"
+    """Scene: a file (relative to this scenario file, then the working
+    directory) or the name of a built-in scene (``planning/*.yaml``)."""
 
     planner: str = "astar"
     """Planner name (as ``python -m softarm_drake.plan --planner``)."""
@@ -142,16 +147,16 @@ class Scenario:
     """Free text."""
 
     arm: ArmParams = dc.field(default_factory=ArmParams)
-    """The reduced pneumatic arm plant (SPEC §3)."""
+    """The reduced pneumatic arm plant (``docs/model.md``)."""
 
     valves: ValveParams = dc.field(default_factory=ValveParams)
-    """The proportional valves (SPEC §4)."""
+    """The proportional valves (``docs/model.md``)."""
 
     camera: CameraParams = dc.field(default_factory=CameraParams)
-    """The kinematic camera (SPEC §5)."""
+    """The kinematic camera (``docs/model.md``)."""
 
     controller: PidIlcParams = dc.field(default_factory=PidIlcParams)
-    """The PID + ILC controller (SPEC §6). Its period, phase, pressure
+    """The PID + ILC controller (``docs/control.md``). Its period, phase, pressure
     limits, measurement timeout, DAC resolution, feedforward and antagonistic
     bias apply to every ``controller_kind``."""
 
@@ -169,14 +174,22 @@ class Scenario:
     simulation: SimulationConfig = dc.field(default_factory=SimulationConfig)
     """Time step, logging, seed."""
 
-    visualization: VisualizationConfig = dc.field(default_factory=VisualizationConfig)
+    simulator_config: SimulatorConfig = dc.field(
+        default_factory=lambda: SimulatorConfig(integration_scheme="runge_kutta3", accuracy=1e-6)
+    )
+    """Drake's simulator settings, applied with ``ApplySimulatorConfig`` to
+    every run: ``integration_scheme`` and ``accuracy`` (they matter for
+    ``simulation.time_step_s: 0``; the discrete plant steps itself),
+    ``target_realtime_rate`` (0 = as fast as possible, 1 to watch live)."""
+
+    visualization: MeshcatOptions = dc.field(default_factory=MeshcatOptions)
     """Meshcat."""
 
     knowledge_file: str = ""
     """Experiential knowledge database (``python -m softarm_drake.knowledge
     build``): if given, trial 1 starts with the learnt feedforward of the
-    knowledge point nearest the target. Relative paths: from the working
-    directory, else the repository root."""
+    knowledge point nearest the target. A relative path is taken from the
+    working directory, then from this scenario file's directory."""
 
     tracking: TrackingConfig | None = None
     """If given, the run tracks a planned obstacle-avoiding path (task.start_m
@@ -189,8 +202,17 @@ class Scenario:
     ``python -m softarm_drake.rig_emulator``), with the same ports."""
 
     rig: RigConfig = dc.field(default_factory=RigConfig)
-    """LCM URL, channels, lockstep or real time, watchdog (``station: rig``
+    """LCM, channels, lockstep or real time, watchdog (``station: rig``
     and the rig emulator)."""
+
+
+#: keys that moved, and where to (named in the error for an old file)
+MOVED_KEYS = {
+    "simulation.integrator": "simulator_config.integration_scheme",
+    "simulation.accuracy": "simulator_config.accuracy",
+    "simulation.realtime_rate": "simulator_config.target_realtime_rate",
+    "rig.lcm_url": "rig.lcm.lcm_url",
+}
 
 
 STATIONS = ("sim", "rig")
@@ -200,7 +222,7 @@ def load_scenario(path: str | Path) -> Scenario:
     """Load and validate a scenario file; raises :class:`InputError`."""
     path = Path(path)
     raw = read_yaml_mapping(path, "scenario")
-    scenario = load_typed(path, Scenario, raw)
+    scenario = load_typed(path, Scenario, raw, moved=MOVED_KEYS)
     try:
         validate_scenario(scenario)
     except ValueError as exc:
@@ -236,8 +258,18 @@ def validate_scenario(s: Scenario) -> None:
         raise ValueError("simulation.time_step_s must be >= 0")
     if not (math.isfinite(sim.log_period_s) and sim.log_period_s > 0):
         raise ValueError("simulation.log_period_s must be > 0")
-    if not (math.isfinite(sim.realtime_rate) and sim.realtime_rate >= 0):
-        raise ValueError("simulation.realtime_rate must be >= 0")
+    sc = s.simulator_config
+    if not (math.isfinite(sc.target_realtime_rate) and sc.target_realtime_rate >= 0):
+        raise ValueError("simulator_config.target_realtime_rate must be >= 0")
+    if not (math.isfinite(sc.accuracy) and sc.accuracy > 0):
+        raise ValueError("simulator_config.accuracy must be > 0")
+    if not (math.isfinite(sc.max_step_size) and sc.max_step_size > 0):
+        raise ValueError("simulator_config.max_step_size must be > 0")
+    if sc.integration_scheme not in GetIntegrationSchemes():
+        raise ValueError(
+            f"simulator_config.integration_scheme {sc.integration_scheme!r} is not one of Drake's: "
+            + ", ".join(GetIntegrationSchemes())
+        )
     if not (math.isfinite(s.visualization.publish_period_s) and s.visualization.publish_period_s > 0):
         raise ValueError("visualization.publish_period_s must be > 0")
     if s.tracking is not None:

@@ -1,4 +1,5 @@
-"""Strict YAML loading for typed dataclasses.
+"""Strict YAML loading for typed configuration (dataclasses, and Drake's own
+config structs such as ``SimulatorConfig``).
 
 ``yaml_load_typed`` refuses unknown keys but names neither their path nor a
 likely intended key; :func:`check_keys` does both before typed loading.
@@ -15,8 +16,19 @@ from pydrake.common.yaml import yaml_load_typed
 from softarm_drake.errors import InputError
 
 
-def check_keys(data, schema, path: str = "", what: str = "scenario") -> None:
-    """Raise InputError naming the first key of ``data`` unknown to ``schema``."""
+def _fields(schema) -> dict | None:
+    """{name: type} of a dataclass or a Drake config struct (None otherwise)."""
+    if dc.is_dataclass(schema):
+        return typing.get_type_hints(schema)
+    drake_fields = getattr(schema, "__fields__", None)  # pydrake's DefAttributesUsingSerialize
+    if isinstance(drake_fields, tuple):
+        return {f.name: f.type for f in drake_fields}
+    return None
+
+
+def check_keys(data, schema, path: str = "", what: str = "scenario", moved=None) -> None:
+    """Raise InputError naming the first key of ``data`` unknown to ``schema``
+    (with the closest known key, or where a key in ``moved`` went)."""
     args = typing.get_args(schema)
     if type(None) in args and len(args) == 2:  # Optional[X]
         schema = args[0] if args[1] is type(None) else args[1]
@@ -24,19 +36,21 @@ def check_keys(data, schema, path: str = "", what: str = "scenario") -> None:
         args = typing.get_args(schema)
         if args:
             for i, item in enumerate(data):
-                check_keys(item, args[0], f"{path}[{i}]", what)
+                check_keys(item, args[0], f"{path}[{i}]", what, moved)
         return
-    if not dc.is_dataclass(schema) or not isinstance(data, dict):
+    hints = _fields(schema)
+    if hints is None or not isinstance(data, dict):
         return
-    hints = typing.get_type_hints(schema)
-    names = [f.name for f in dc.fields(schema)]
+    names = list(hints)
     for key, value in data.items():
         where = f"{path}.{key}" if path else str(key)
         if key not in names:
+            if moved and where in moved:
+                raise InputError(f"{what} key '{where}' has moved: it is now '{moved[where]}'")
             close = difflib.get_close_matches(str(key), names, n=1)
             hint = f"; did you mean '{close[0]}'?" if close else ""
             raise InputError(f"unknown {what} key '{where}'{hint} (known: {', '.join(names)})")
-        check_keys(value, hints[key], where, what)
+        check_keys(value, hints[key], where, what, moved)
 
 
 def read_yaml_mapping(path: Path, what: str) -> dict:
@@ -54,9 +68,9 @@ def read_yaml_mapping(path: Path, what: str) -> dict:
     return raw
 
 
-def load_typed(path: Path, schema, raw: dict, what: str = "scenario"):
+def load_typed(path: Path, schema, raw: dict, what: str = "scenario", moved=None):
     """Check keys of ``raw`` then load ``path`` as ``schema``."""
-    check_keys(raw, schema, "", what)
+    check_keys(raw, schema, "", what, moved)
     try:
         return yaml_load_typed(schema=schema, filename=str(path))
     except (RuntimeError, ValueError, TypeError, AssertionError) as exc:

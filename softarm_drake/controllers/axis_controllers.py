@@ -1,4 +1,4 @@
-"""The arm's alternative controllers (SPEC §9.5 on the arm): per-axis PID
+"""The arm's alternative controllers (``docs/identification.md`` on the arm): per-axis PID
 with filtered derivative, per-axis FOPID, or a MIMO MPC, behind the same
 ports, watchdog and output stage as the PID + ILC controller, so a scenario
 swaps them without touching the Diagram.
@@ -24,7 +24,6 @@ and the vent-on-fault watchdog are the same functions.
 """
 
 import dataclasses as dc
-import math
 import time
 
 import control as ct
@@ -34,84 +33,16 @@ from pydrake.systems.framework import LeafSystem
 from softarm_drake.arm import dynamics
 from softarm_drake.controllers import fractional as fr
 from softarm_drake.controllers import lifted_model, quadrant
-from softarm_drake.controllers import pid_ilc_law as law
+from softarm_drake.controllers import output_stage as stage
 from softarm_drake.controllers.lti import DiscreteLti, discretize, lti_update
-from softarm_drake.controllers.mpc import CondensedMpc, MpcParams, validate_mpc
-
-KINDS = ("pid_ilc", "pid", "fopid", "mpc")
-
-
-@dc.dataclass
-class AxisPidGains:
-    """K_p + K_i / s + K_d N s / (s + N) per axis (x, y, z), on ε in metres."""
-
-    kp: list[float] = dc.field(default_factory=lambda: [3000.0, 3000.0, 1250.0])
-    """Pa per m."""
-    ki: list[float] = dc.field(default_factory=lambda: [22500.0, 22500.0, 7500.0])
-    """Pa per (m s)."""
-    kd: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
-    """Pa s per m."""
-    n_filter: float = 5.0
-    """Derivative filter N (rad/s; the 5 Hz loop's Nyquist is 15.7 rad/s)."""
-
-
-def _default_fopid():
-    return [FopidAxis(), FopidAxis(), FopidAxis(kp=1250.0, ki=7500.0)]
-
-
-@dc.dataclass
-class FopidAxis:
-    """K_p + K_i / s^λ + K_d s^μ for one axis (ε in metres)."""
-
-    kp: float = 3000.0
-    ki: float = 22500.0
-    kd: float = 0.0
-    lam: float = 1.0
-    mu: float = 0.5
-
-
-@dc.dataclass
-class AxisControllersConfig:
-    """Settings of the ``pid``, ``fopid`` and ``mpc`` arm controllers."""
-
-    pid: AxisPidGains = dc.field(default_factory=AxisPidGains)
-    """Gains of ``pid``."""
-
-    fopid: list[FopidAxis] = dc.field(default_factory=_default_fopid)
-    """Gains of ``fopid``, one entry per axis (x, y, z)."""
-
-    oustaloup: fr.OustaloupParams = dc.field(default_factory=lambda: fr.OustaloupParams(1e-3, 10.0, 5))
-    """Band and order of ``fopid``'s Oustaloup filters (the band ends below
-    the 5 Hz loop's Nyquist frequency, 15.7 rad/s)."""
-
-    mpc: MpcParams = dc.field(
-        default_factory=lambda: MpcParams(
-            prediction_horizon=10, control_horizon=2, output_weight=1.0, move_weight=1e-11, du_max=5000.0
-        )
-    )
-    """``mpc`` horizons and weights (y in m, u in Pa: 1 mm of error weighs
-    as much as a 0.3 kPa move) and the largest move per period; its input
-    limits are the axis ranges of the actuation mode (u_min/u_max are
-    ignored)."""
-
-
-def validate_axis_controllers(cfg: AxisControllersConfig) -> None:
-    g = cfg.pid
-    for name in ("kp", "ki", "kd"):
-        v = getattr(g, name)
-        if len(v) != 3 or not all(math.isfinite(x) and x >= 0 for x in v):
-            raise ValueError(f"axis_controllers.pid.{name} must be 3 finite gains >= 0")
-    if not (math.isfinite(g.n_filter) and g.n_filter > 0):
-        raise ValueError("axis_controllers.pid.n_filter must be > 0")
-    if len(cfg.fopid) != 3:
-        raise ValueError("axis_controllers.fopid must list 3 axes (x, y, z)")
-    for i, f in enumerate(cfg.fopid):
-        try:
-            fr.validate_fopid(fr.FopidGains(f.kp, f.ki, f.kd, f.lam, f.mu))
-        except ValueError as exc:
-            raise ValueError(f"axis_controllers.fopid[{i}]: {exc}") from None
-    fr.validate_oustaloup(cfg.oustaloup)
-    validate_mpc(dc.replace(cfg.mpc, u_min=-math.inf, u_max=math.inf))
+from softarm_drake.controllers.mpc import CondensedMpc
+from softarm_drake.controllers.settings import (
+    AxisControllersConfig,
+    FopidGains,
+    PidIlcParams,
+    validate_axis_controllers,
+    validate_pid_ilc_params,
+)
 
 
 def axis_laws(kind: str, cfg: AxisControllersConfig, period_s: float) -> list[DiscreteLti]:
@@ -123,7 +54,7 @@ def axis_laws(kind: str, cfg: AxisControllersConfig, period_s: float) -> list[Di
             c = fr.pid_tf(g.kp[i], g.ki[i], g.kd[i], g.n_filter)
         else:
             f = cfg.fopid[i]
-            c = fr.fopid_ss(fr.FopidGains(f.kp, f.ki, f.kd, f.lam, f.mu), cfg.oustaloup)
+            c = fr.fopid_ss(FopidGains(f.kp, f.ki, f.kd, f.lam, f.mu), cfg.oustaloup)
         laws.append(discretize(ct.ss(c), period_s))
     return laws
 
@@ -148,9 +79,7 @@ class ArmMpcDesign:
         return len(self.kept) + 3
 
 
-def arm_mpc_design(
-    arm_model, valve_params, c: law.PidIlcParams, cfg: AxisControllersConfig, h, start, target
-):
+def arm_mpc_design(arm_model, valve_params, c: PidIlcParams, cfg: AxisControllersConfig, h, start, target):
     pm = lifted_model.period_model(arm_model, valve_params, c, h, start, target)
     phi, g0, g1, cm, sel = pm.phi[0], pm.gamma0[0], pm.gamma1[0], pm.c[0], pm.selection[0]
     nz = phi.shape[0]
@@ -159,7 +88,7 @@ def arm_mpc_design(
     cc = np.hstack([cm, np.zeros((3, 3))])
     a, b, cc, keep = lifted_model.drop_inert_states(a, b, cc)
     tgt = np.atleast_2d(target)
-    _, lo, hi = quadrant.axis_layout(tgt, law.dac_bias(c, c.antagonistic_bias_pa), c.pressure_limit_pa)
+    _, lo, hi = quadrant.axis_layout(tgt, stage.dac_bias(c, c.antagonistic_bias_pa), c.pressure_limit_pa)
     axis_eq = pm.axis_eq[0]
     mpc = CondensedMpc(a, b, cc, cfg.mpc, u_lo=lo[0] - axis_eq, u_hi=hi[0] - axis_eq)
     tip_eq = dynamics.tip_position(arm_model, pm.x_eq[0])
@@ -191,7 +120,7 @@ class ArmAxisController(LeafSystem):
         self,
         *,
         kind: str,
-        params: law.PidIlcParams,
+        params: PidIlcParams,
         config: AxisControllersConfig,
         trial_duration_s: float,
         arm_model,
@@ -202,7 +131,7 @@ class ArmAxisController(LeafSystem):
         super().__init__()
         if kind not in ("pid", "fopid", "mpc"):
             raise ValueError(f"ArmAxisController kind must be pid, fopid or mpc, got {kind!r}")
-        law.validate_pid_ilc_params(params)
+        validate_pid_ilc_params(params)
         validate_axis_controllers(config)
         self._kind = kind
         self._p = params
@@ -211,7 +140,7 @@ class ArmAxisController(LeafSystem):
         self._valves = valve_params
         self._h = time_step if time_step > 0 else 0.025
         self._start = np.asarray(start_m, dtype=float).reshape(1, 3)
-        self._n = law.steps_per_trial(params, trial_duration_s)
+        self._n = stage.steps_per_trial(params, trial_duration_s)
         self._designs: dict = {}
         if kind == "mpc":
             self._laws = []
@@ -223,7 +152,7 @@ class ArmAxisController(LeafSystem):
         self._valid = self.DeclareVectorInputPort("tip_valid", 1)
         self._stamp = self.DeclareVectorInputPort("tip_timestamp", 1)
         self._target = self.DeclareVectorInputPort("target", 3)
-        self._fb = self.DeclareDiscreteState(law.FeedbackState.initial(1).pack()[0])
+        self._fb = self.DeclareDiscreteState(stage.FeedbackState.initial(1).pack()[0])
         self._law_state = self.DeclareDiscreteState(np.zeros(max(n_law, 1)))
         self._rec = self.DeclareDiscreteState(np.full(self._n * 6, np.nan))
         self.DeclarePeriodicDiscreteUpdateEvent(params.period_s, params.offset_s, self._update)
@@ -236,7 +165,7 @@ class ArmAxisController(LeafSystem):
 
     # --- the interface trials and summaries use --------------------------------
     @property
-    def params(self) -> law.PidIlcParams:
+    def params(self) -> PidIlcParams:
         return self._p
 
     @property
@@ -247,8 +176,8 @@ class ArmAxisController(LeafSystem):
     def steps_per_trial(self) -> int:
         return self._n
 
-    def feedback_state(self, context) -> law.FeedbackState:
-        return law.FeedbackState.unpack(context.get_discrete_state(self._fb).get_value())
+    def feedback_state(self, context) -> stage.FeedbackState:
+        return stage.FeedbackState.unpack(context.get_discrete_state(self._fb).get_value())
 
     def records(self, context) -> np.ndarray:
         return np.array(context.get_discrete_state(self._rec).get_value()).reshape(self._n, 6)
@@ -267,10 +196,10 @@ class ArmAxisController(LeafSystem):
 
     # --- events -------------------------------------------------------------------
     def _reset_trial(self, context, discrete_state):
-        s = law.FeedbackState.initial(1, context.get_time())
+        s = stage.FeedbackState.initial(1, context.get_time())
         target = self._target.Eval(context) if self._target.HasValue(context) else None
         if self._p.feedforward != "none" and target is not None:
-            s.command = law.initial_command(self._p, target, self._arm)
+            s.command = stage.initial_command(self._p, target, self._arm)
         discrete_state.get_mutable_vector(self._fb).SetFromVector(s.pack()[0])
         discrete_state.get_mutable_vector(self._rec).SetFromVector(np.full(self._n * 6, np.nan))
         v = np.zeros(discrete_state.get_vector(self._law_state).size())
@@ -290,15 +219,15 @@ class ArmAxisController(LeafSystem):
 
     def _update(self, context, discrete_state):
         p = self._p
-        s = law.FeedbackState.unpack(context.get_discrete_state(self._fb).get_value())
+        s = stage.FeedbackState.unpack(context.get_discrete_state(self._fb).get_value())
         meas = np.atleast_2d(self._meas.Eval(context))
         target = np.atleast_2d(self._target.Eval(context))
         valid = np.array([self._valid.Eval(context)[0] > 0.5])
-        good, active, bad_target = law.check_measurement(
+        good, active, bad_target = stage.check_measurement(
             p.measurement_timeout_s, s, meas, valid, self._stamp.Eval(context), target, context.get_time()
         )
         safe_target = np.where(bad_target[:, None], 0.0, target)
-        bias = law.dac_bias(p, p.antagonistic_bias_pa)
+        bias = stage.dac_bias(p, p.antagonistic_bias_pa)
         direction, lo, hi = quadrant.axis_layout(safe_target, bias, p.pressure_limit_pa)
         v = context.get_discrete_state(self._law_state).get_value().copy()
         records = self.records(context)
@@ -322,7 +251,7 @@ class ArmAxisController(LeafSystem):
                 v[i0 : i0 + lw.n] = xs
                 axis_out[i] = u
                 i0 += lw.n
-        sent = law.emit_command(p, s, axis_out[None], lo, hi, safe_target, bias)
+        sent = stage.emit_command(p, s, axis_out[None], lo, hi, safe_target, bias)
         if 0 <= k < self._n:
             records[k] = np.r_[np.where(good[0], err[0], np.nan), sent[0]]
         s.k = s.k + 1
@@ -349,11 +278,11 @@ class ArmAxisController(LeafSystem):
 
     def _calc_command(self, context, output):
         output.SetFromVector(
-            context.get_discrete_state(self._fb).get_value()[law.FeedbackState.slice_of("command")]
+            context.get_discrete_state(self._fb).get_value()[stage.FeedbackState.slice_of("command")]
         )
 
     def _calc_status(self, context, output):
         x = context.get_discrete_state(self._fb).get_value()
         output.SetFromVector(
-            [x[law.FeedbackState.slice_of("vented").start], x[law.FeedbackState.slice_of("reason").start]]
+            [x[stage.FeedbackState.slice_of("vented").start], x[stage.FeedbackState.slice_of("reason").start]]
         )

@@ -1,4 +1,4 @@
-"""Fractional-order operators and the FOPID controller (SPEC §9.5).
+"""Fractional-order operators and the FOPID controller (``docs/identification.md``).
 
 No maintained Python library ships Oustaloup's filter with FOMCON's
 conventions, so it is written here (and tested against FOMCON's numbers).
@@ -14,48 +14,25 @@ Oustaloup's recursive approximation of s^α on [ω_b, ω_h] with order N
     s^α ≈ K Π (s - z_k) / (s - p_k)
 
 The FOPID is K_p + K_i / s^λ + K_d s^μ (parallel form; the paper's gains are
-given so; SPEC's K_p(1 + 1/(τ_i s^λ) + τ_d s^μ) is the same with
+given so; the standard form K_p(1 + 1/(τ_i s^λ) + τ_d s^μ) is the same with
 K_i = K_p/τ_i, K_d = K_p τ_d). The integral term is realised as
 s^(1-λ) / s: a true integrator (zero steady-state error, as an integer PID
 has) times the Oustaloup filter of s^(1-λ), rather than the band-limited
 filter of s^-λ, whose finite DC gain would leave an offset.
 """
 
-import dataclasses as dc
 import math
 
 import control as ct
 import numpy as np
 
-
-@dc.dataclass
-class OustaloupParams:
-    """Band and order of Oustaloup's approximation (FOMCON's defaults)."""
-
-    omega_low_rad_s: float = 1e-3
-    """ω_b, lower edge of the fitting band."""
-
-    omega_high_rad_s: float = 1e3
-    """ω_h, upper edge of the fitting band."""
-
-    order: int = 5
-    """N: the filter has 2N + 1 zeros and poles."""
-
-
-#: FOMCON's default band and order (1e-3..1e3 rad/s, N = 5)
-DEFAULT_BAND = OustaloupParams()
-
-
-def validate_oustaloup(p: OustaloupParams) -> None:
-    if not (math.isfinite(p.omega_low_rad_s) and math.isfinite(p.omega_high_rad_s)):
-        raise ValueError("Oustaloup band edges must be finite")
-    if not 0 < p.omega_low_rad_s < p.omega_high_rad_s:
-        raise ValueError(
-            f"Oustaloup band must satisfy 0 < omega_low < omega_high, got "
-            f"[{p.omega_low_rad_s}, {p.omega_high_rad_s}] rad/s"
-        )
-    if int(p.order) != p.order or p.order < 1:
-        raise ValueError(f"Oustaloup order must be an integer >= 1, got {p.order}")
+from softarm_drake.controllers.settings import (
+    DEFAULT_BAND,
+    FopidGains,
+    OustaloupParams,
+    validate_fopid,
+    validate_oustaloup,
+)
 
 
 def oustaloup_zpk(alpha: float, band: OustaloupParams = DEFAULT_BAND):
@@ -91,30 +68,6 @@ def oustaloup_tf(alpha: float, band: OustaloupParams = DEFAULT_BAND) -> ct.Trans
         return ct.tf([1.0], [1.0])
     zeros, poles, gain = oustaloup_zpk(alpha, band)
     return ct.tf(gain * np.real(np.poly(zeros)), np.real(np.poly(poles)))
-
-
-@dc.dataclass
-class FopidGains:
-    """K_p + K_i / s^λ + K_d s^μ (the paper's FOPID: 50, 100, 0.5, 0.8, 0.5)."""
-
-    kp: float = 50.0
-    ki: float = 100.0
-    kd: float = 0.5
-    lam: float = 0.8
-    """λ, order of the integral, in (0, 2)."""
-    mu: float = 0.5
-    """μ, order of the derivative, in [0, 1)."""
-
-
-def validate_fopid(g: FopidGains) -> None:
-    for name in ("kp", "ki", "kd"):
-        v = getattr(g, name)
-        if not (math.isfinite(v) and v >= 0):
-            raise ValueError(f"FOPID gain {name} must be finite and >= 0, got {v}")
-    if not 0 < g.lam < 2:
-        raise ValueError(f"FOPID lambda must be in (0, 2), got {g.lam}")
-    if not 0 <= g.mu < 1:
-        raise ValueError(f"FOPID mu must be in [0, 1), got {g.mu}")
 
 
 def fopid_ss(g: FopidGains, band: OustaloupParams = DEFAULT_BAND) -> ct.StateSpace:

@@ -3,7 +3,7 @@
 The nominal closed loop (arm plant, valves, camera sampling and latency, and
 the paper's incremental PID) is linearised about a static equilibrium of the
 reduced model using the *same* step functions the simulation uses, on the
-same timeline (see :mod:`softarm_drake.simulation.timeline`). One physics
+same timeline (see :mod:`softarm_drake.timeline`). One physics
 tick of plant + valve is linearised by central differences, composed into a
 control-period map with the command switching at the controller's phase,
 then closed with the PID. Its impulse responses give the block-Toeplitz
@@ -28,7 +28,8 @@ import numpy as np
 from softarm_drake.arm import dynamics, kinematics
 from softarm_drake.arm.params import ArmModel
 from softarm_drake.controllers import quadrant
-from softarm_drake.controllers.pid_ilc_law import PidIlcParams
+from softarm_drake.controllers.pid_ilc_law import pid_increment
+from softarm_drake.controllers.settings import PidIlcParams
 from softarm_drake.valves.proportional import ValveParams
 
 NZ = dynamics.NX + 5  # plant state + valve state
@@ -169,24 +170,21 @@ def lifted_matrix(
     batch = target.shape[0]
     pm = period_model(m, vp, c, h, start, target)
     phi, gamma0, gamma1, cm, sel, direction = (pm.phi, pm.gamma0, pm.gamma1, pm.c, pm.selection, pm.direction)
-    kp, ki, kd = (np.asarray(g, dtype=float) for g in (c.kp, c.ki, c.kd))
-    ts = c.period_s
 
     # Impulse responses, one per input axis, simulated in parallel: (B, 3, ...)
     z = np.zeros((batch, 3, NZ))
     u_prev = np.zeros((batch, 3, 5))
     fb = np.zeros((batch, 3, 3))
     integ = np.zeros((batch, 3, 3))
-    eps_prev = np.zeros((batch, 3, 3))
+    eps_prev = np.full((batch, 3, 3), np.nan)  # no earlier error: Δε = 0 at the first step
     resp = np.zeros((batch, n_steps, 3, 3))  # [b, k, out_axis, in_axis]
     impulse = np.broadcast_to(np.eye(3), (batch, 3, 3))
     for k in range(n_steps):
         err = np.einsum("boz,biz->bio", cm, z)
         resp[:, k] = np.swapaxes(err, 1, 2)
         eps = -direction[:, None, :] * err
-        integ = integ + eps * ts
-        deps = eps - eps_prev if k > 0 else np.zeros_like(eps)
-        fb = fb + kp * eps + ki * integ + kd * deps / ts
+        p_comp, integ = pid_increment(c, eps, integ, eps_prev)
+        fb = fb + p_comp
         axis_u = fb + (impulse if k == 0 else 0.0)
         u = np.einsum("bca,bia->bic", sel, axis_u)
         z = (

@@ -1,5 +1,5 @@
 """Discrete linear controllers (PID with filtered derivative, FOPID) as one
-law and one Drake LeafSystem (SPEC §9.5).
+law and one Drake LeafSystem (``docs/identification.md``).
 
 A continuous controller C(s) (python-control state space, see
 :mod:`.fractional`) is discretised at the controller's sample time with

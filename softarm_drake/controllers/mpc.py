@@ -1,4 +1,4 @@
-"""Linear MPC (SPEC §9.5): condensed QP solved by OSQP with warm start, and
+"""Linear MPC (``docs/identification.md``): condensed QP solved by OSQP with warm start, and
 its Drake LeafSystem.
 
 Model (discrete, strictly proper): x⁺ = A x + B u, y = C x. A plant with
@@ -21,50 +21,12 @@ the previous solution). Variables are scaled by the input range so OSQP's
 tolerances mean the same thing for pascals and for unit-less inputs.
 """
 
-import dataclasses as dc
-import math
-
 import numpy as np
 import osqp
 from pydrake.systems.framework import BasicVector, LeafSystem
 from scipy import sparse
 
-
-@dc.dataclass
-class MpcParams:
-    """Horizons, weights and limits (defaults: the paper's p = 10, m = 2)."""
-
-    prediction_horizon: int = 10
-    """p: predicted output steps."""
-
-    control_horizon: int = 2
-    """m: free moves; the input is held after them."""
-
-    output_weight: float = 1.0
-    """Q (per output, scalar here): weight of (y - r)²."""
-
-    move_weight: float = 1.0
-    """R: weight of Δu² (the paper's cost has Q = R = 1 in its units)."""
-
-    u_min: float = -math.inf
-    u_max: float = math.inf
-    du_max: float = math.inf
-    """Largest |Δu| per update."""
-
-
-def validate_mpc(p: MpcParams) -> None:
-    if int(p.prediction_horizon) != p.prediction_horizon or p.prediction_horizon < 1:
-        raise ValueError(f"MPC prediction_horizon must be an integer >= 1, got {p.prediction_horizon}")
-    if int(p.control_horizon) != p.control_horizon or not 1 <= p.control_horizon <= p.prediction_horizon:
-        raise ValueError("MPC control_horizon must be an integer in [1, prediction_horizon]")
-    for name in ("output_weight", "move_weight"):
-        v = getattr(p, name)
-        if not (math.isfinite(v) and v > 0):
-            raise ValueError(f"MPC {name} must be finite and > 0, got {v}")
-    if not p.u_min < p.u_max:
-        raise ValueError(f"MPC needs u_min < u_max, got [{p.u_min}, {p.u_max}]")
-    if not p.du_max > 0:
-        raise ValueError(f"MPC du_max must be > 0, got {p.du_max}")
+from softarm_drake.controllers.settings import MpcParams, validate_mpc
 
 
 def strictly_proper(a, b, c, d):

@@ -1,4 +1,4 @@
-"""The PID + iterative-learning controller as a Drake LeafSystem (SPEC §6)."""
+"""The PID + iterative-learning controller as a Drake LeafSystem (``docs/control.md``)."""
 
 from __future__ import annotations
 
@@ -7,12 +7,14 @@ from pydrake.systems.framework import LeafSystem
 
 from softarm_drake.arm.params import ArmModel
 from softarm_drake.controllers import lifted_model
+from softarm_drake.controllers import output_stage as stage
 from softarm_drake.controllers import pid_ilc_law as law
+from softarm_drake.controllers.settings import PidIlcParams, validate_pid_ilc_params
 from softarm_drake.valves.proportional import ValveParams
 
-_COMMAND = law.FeedbackState.slice_of("command")
-_VENTED = law.FeedbackState.slice_of("vented")
-_REASON = law.FeedbackState.slice_of("reason")
+_COMMAND = stage.FeedbackState.slice_of("command")
+_VENTED = stage.FeedbackState.slice_of("vented")
+_REASON = stage.FeedbackState.slice_of("reason")
 
 
 class PidIlcController(LeafSystem):
@@ -55,7 +57,7 @@ class PidIlcController(LeafSystem):
     def __init__(
         self,
         *,
-        params: law.PidIlcParams,
+        params: PidIlcParams,
         trial_duration_s: float,
         arm_model: ArmModel,
         valve_params: ValveParams,
@@ -63,9 +65,9 @@ class PidIlcController(LeafSystem):
         start_m,
     ):
         super().__init__()
-        law.validate_pid_ilc_params(params)
+        validate_pid_ilc_params(params)
         self._p = params
-        self._n = law.steps_per_trial(params, trial_duration_s)
+        self._n = stage.steps_per_trial(params, trial_duration_s)
         self._arm = arm_model
         self._valves = valve_params
         self._h = time_step if time_step > 0 else 0.025
@@ -75,7 +77,7 @@ class PidIlcController(LeafSystem):
         self._valid = self.DeclareVectorInputPort("tip_valid", 1)
         self._stamp = self.DeclareVectorInputPort("tip_timestamp", 1)
         self._target = self.DeclareVectorInputPort("target", 3)
-        self._fb = self.DeclareDiscreteState(law.FeedbackState.initial(1).pack()[0])
+        self._fb = self.DeclareDiscreteState(stage.FeedbackState.initial(1).pack()[0])
         self._rec = self.DeclareDiscreteState(np.full(self._n * 6, np.nan))
         self._mem = self.DeclareDiscreteState(np.zeros(self._n * 3))
         self._learned = self.DeclareDiscreteState(np.zeros(1))
@@ -87,7 +89,7 @@ class PidIlcController(LeafSystem):
         self.DeclareVectorOutputPort("status", 2, self._calc_status, {self.discrete_state_ticket(self._fb)})
 
     @property
-    def params(self) -> law.PidIlcParams:
+    def params(self) -> PidIlcParams:
         return self._p
 
     @property
@@ -104,8 +106,8 @@ class PidIlcController(LeafSystem):
         return self._designs[key]
 
     # --- state access -----------------------------------------------------
-    def feedback_state(self, context) -> law.FeedbackState:
-        return law.FeedbackState.unpack(context.get_discrete_state(self._fb).get_value())
+    def feedback_state(self, context) -> stage.FeedbackState:
+        return stage.FeedbackState.unpack(context.get_discrete_state(self._fb).get_value())
 
     def records(self, context) -> np.ndarray:
         """(N, 6): measured error (3, NaN when no frame) and axis outputs (3)."""
@@ -128,14 +130,14 @@ class PidIlcController(LeafSystem):
 
     # --- events -------------------------------------------------------------
     def _reset_trial(self, context, discrete_state):
-        s = law.FeedbackState.initial(1, context.get_time())
+        s = stage.FeedbackState.initial(1, context.get_time())
         if self._p.feedforward != "none" and self._target.HasValue(context):
-            s.command = law.initial_command(self._p, self._target.Eval(context), self._arm)
+            s.command = stage.initial_command(self._p, self._target.Eval(context), self._arm)
         discrete_state.get_mutable_vector(self._fb).SetFromVector(s.pack()[0])
         discrete_state.get_mutable_vector(self._rec).SetFromVector(np.full(self._n * 6, np.nan))
 
     def _update(self, context, discrete_state):
-        s = law.FeedbackState.unpack(context.get_discrete_state(self._fb).get_value())
+        s = stage.FeedbackState.unpack(context.get_discrete_state(self._fb).get_value())
         records = self.records(context)[None]
         memory = self.memory(context)[None]
         target = self._target.Eval(context)

@@ -1,4 +1,4 @@
-"""Quadrant rule of SPEC §2 / [XU22 §3.1]: which bellows drives each axis.
+"""Quadrant rule of ``docs/model.md`` / [XU22 §3.1]: which bellows drives each axis.
 
 B4 sits on +x, B2 on -x, B3 on +y, B1 on -y; an inflated bellows lengthens
 its side, so the arm bends away from it. A target with x >= 0 therefore uses

@@ -1,4 +1,4 @@
-"""Tuning PID and FOPID gains by minimising ISE, IAE or ITAE (SPEC §9.5).
+"""Tuning PID and FOPID gains by minimising ISE, IAE or ITAE (``docs/identification.md``).
 
 The cost of a gain vector is the chosen criterion of the linear closed-loop
 step response: the controller discretised exactly as it will run
@@ -19,9 +19,10 @@ import numpy as np
 from numba import njit
 from scipy.optimize import minimize
 
+from softarm_drake.analysis.metrics import step_metrics
 from softarm_drake.controllers import fractional as fr
 from softarm_drake.controllers.lti import discretize
-from softarm_drake.simulation.metrics import step_metrics
+from softarm_drake.controllers.settings import DEFAULT_BAND, FopidGains, OustaloupParams
 
 CRITERIA = ("ISE", "IAE", "ITAE")
 
@@ -79,14 +80,14 @@ def closed_loop_step(plant_d: ct.StateSpace, controller: ct.StateSpace, r: float
     return np.arange(n) * dt, y, u, a_cl
 
 
-def controller_ss(kind: str, params: np.ndarray, dt: float, band: fr.OustaloupParams, n_filter: float):
+def controller_ss(kind: str, params: np.ndarray, dt: float, band: OustaloupParams, n_filter: float):
     """Discrete controller (python-control) for a parameter vector."""
     if kind == "pid":
         kp, ki, kd = params
         c = fr.pid_tf(kp, ki, kd, n_filter)
     else:
         kp, ki, kd, lam, mu = params
-        c = fr.fopid_ss(fr.FopidGains(kp, ki, kd, lam, mu), band)
+        c = fr.fopid_ss(FopidGains(kp, ki, kd, lam, mu), band)
     law = discretize(ct.ss(c), dt)
     return ct.ss(law.a, law.b, law.c.reshape(1, -1), [[law.d]], dt), law
 
@@ -111,7 +112,7 @@ def tune(
     criterion: str = "ITAE",
     u_limit: float = math.inf,
     u_offset: float = 0.0,
-    band: fr.OustaloupParams = fr.DEFAULT_BAND,
+    band: OustaloupParams = DEFAULT_BAND,
     n_filter: float = 100.0,
     x0=None,
     max_evaluations: int = 400,

@@ -1,5 +1,5 @@
-"""The [MEE25] finger-like bending actuator, reduced (SPEC §9.1), and its
-inflate/exhaust solenoid valve pair (SPEC §4).
+"""The [MEE25] finger-like bending actuator, reduced (``docs/identification.md``), and its
+inflate/exhaust solenoid valve pair (``docs/model.md``).
 
 One chamber pressure p drives the tip deformation d::
 

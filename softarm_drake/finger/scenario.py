@@ -1,4 +1,4 @@
-"""The finger-actuator scenario (SPEC §9): plant, valve loop, sensors,
+"""The finger-actuator scenario (``docs/identification.md``): plant, valve loop, sensors,
 identification experiment and controller settings, one YAML file
 (``diagrams/finger_actuator.yaml``) loaded with ``yaml_load_typed``."""
 
@@ -6,19 +6,20 @@ import dataclasses as dc
 import math
 from pathlib import Path
 
-from softarm_drake.controllers.fractional import (
+from softarm_drake.controllers.settings import (
     FopidGains,
+    MpcParams,
     OustaloupParams,
     validate_fopid,
+    validate_mpc,
     validate_oustaloup,
 )
-from softarm_drake.controllers.mpc import MpcParams, validate_mpc
 from softarm_drake.finger.model import FingerParams, FingerSensorParams, PwmLoopParams, validate_finger
 
 
 @dc.dataclass
 class IdentificationExperiment:
-    """The pressure sequence of the identification experiment (SPEC §9.2)."""
+    """The pressure sequence of the identification experiment (``docs/identification.md``)."""
 
     duration_s: float = 120.0
     """Length of the record (the first half estimates, the second validates)."""

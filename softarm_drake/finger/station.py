@@ -58,7 +58,7 @@ def add_finger_station(
 
 def setpoint_sequence(scenario: FingerScenario) -> tuple[np.ndarray, np.ndarray]:
     """(breakpoints (n+1,), levels (n,)): the identification experiment's
-    random multilevel set-point (SPEC §9.2), reproducible from its seed."""
+    random multilevel set-point (``docs/identification.md``), reproducible from its seed."""
     e = scenario.identification
     rng = np.random.default_rng(e.seed)
     times, levels = [0.0], []

@@ -1,4 +1,4 @@
-"""Drake LeafSystems of the finger actuator rig (SPEC §9.1, §4).
+"""Drake LeafSystems of the finger actuator rig (``docs/identification.md``).
 
 All run on the same 1 ms tick (``PwmLoopParams.tick_s``): discrete updates
 at a tick read every state from before it, so the valve pair acts on the

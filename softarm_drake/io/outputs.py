@@ -2,7 +2,7 @@
 
 Commands write into a temporary sibling of the output directory and rename
 it into place when everything succeeded, so an error or Ctrl-C never leaves a
-half-written result (SPEC §12).
+half-written result (``docs/architecture.md``).
 """
 
 from __future__ import annotations

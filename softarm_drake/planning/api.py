@@ -1,10 +1,43 @@
-"""One entry point for every planner (the ``plan`` command and tracking use it)."""
+"""One entry point for every planner and for loading a scene to plan on
+(the ``plan`` command and tracking use both; ``docs/planning.md``)."""
 
+import sys
+import warnings
+
+import numpy as np
+
+from softarm_drake.errors import InputError
+from softarm_drake.planning import kernel
+from softarm_drake.planning.checkers import AnalyticChecker
 from softarm_drake.planning.grid_astar import path_length, plan_astar
 from softarm_drake.planning.ompl_planners import PLANNERS
+from softarm_drake.planning.scene import load_scene
 
 GRID_PLANNERS = ("astar", "astar-paper")
 ALL_PLANNERS = GRID_PLANNERS + tuple(PLANNERS)
+
+
+def check_planner(name: str) -> None:
+    """InputError unless ``name`` is a planner."""
+    if name not in ALL_PLANNERS:
+        raise InputError(f"unknown planner {name!r}; choose from {', '.join(ALL_PLANNERS)}")
+
+
+def load_checked_scene(path):
+    """(scene, its AnalyticChecker) with valid start and goal, or InputError
+    saying which is invalid and why. A thin alert margin is warned about on
+    stderr."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        scene = load_scene(path)
+    for w in caught:
+        print(f"warning: {w.message}", file=sys.stderr)
+    checker = AnalyticChecker(scene)
+    for which, point in (("start", scene.start), ("goal", scene.goal)):
+        code = int(checker.status(np.array(point))[0])
+        if code != kernel.VALID:
+            raise InputError(f"{which} {list(point)} m is invalid: {kernel.REASONS[code]}")
+    return scene, checker
 
 
 def plan_path(

@@ -1,4 +1,4 @@
-"""Validity checkers for tip points and motions (SPEC §8.2).
+"""Validity checkers for tip points and motions (``docs/planning.md``).
 
 :class:`AnalyticChecker` is the fast, compiled, vectorised implementation
 (:mod:`softarm_drake.planning.kernel`). :class:`DrakeChecker` answers the

@@ -2,13 +2,10 @@
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from softarm_drake.planning.viz import plot_plan  # noqa: E402
+from softarm_drake.io.figures import save_figure, subplots
+from softarm_drake.planning.viz import plot_plan
 
 
 def _box(ax, records, key, scale, ylabel, title):
@@ -27,7 +24,7 @@ def _box(ax, records, key, scale, ylabel, title):
 def plot_compare(out: Path, scene, records: dict) -> None:
     """compare_boxplots.png (first-solution time, lengths, clearance) and
     compare_paths.png (each planner's shortest valid path)."""
-    fig, axes = plt.subplots(1, 4, figsize=(18, 4.8))
+    fig, axes = subplots(1, 4, figsize=(18, 4.8))
     _box(axes[0], records, "time_to_first_solution_s", 1e3, "ms", "time to first solution")
     axes[0].set_yscale("log")
     _box(axes[1], records, "raw_length_m", 1e3, "mm", "raw path length")
@@ -37,8 +34,7 @@ def plot_compare(out: Path, scene, records: dict) -> None:
     axes[3].legend(fontsize=8)
     fig.suptitle(f"planner comparison on {scene.name}")
     fig.tight_layout()
-    fig.savefig(out / "compare_boxplots.png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / "compare_boxplots.png", dpi=110)
     best = {}
     for name, recs in records.items():
         ok = [r for r in recs if r.get("valid")]

@@ -1,4 +1,4 @@
-"""The paper's A* and an optimal A* on a grid (SPEC §8.3).
+"""The paper's A* and an optimal A* on a grid (``docs/planning.md``).
 
 Grid nodes sit at integer multiples of the spacing in frame A, inside the
 scene's planning box; 6-, 18- or 26-connected. A start or goal off the grid

@@ -1,6 +1,6 @@
 """Compiled (numba) validity of tip points and motions, and the grid A*.
 
-This is the *analytic* checker of SPEC §8.2. A tip point is invalid when:
+This is the *analytic* checker of ``docs/planning.md``. A tip point is invalid when:
 
 * it lies in an expanded obstacle (alert region), code ``IN_OBSTACLE``;
 * PEA1's central axis, mount -> (0, 0, l), crosses an alert region, ``PEA1_HIT``;

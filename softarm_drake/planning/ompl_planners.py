@@ -1,4 +1,4 @@
-"""OMPL planners on the same validity checker (SPEC §8.4), ompl 2.x wheels.
+"""OMPL planners on the same validity checker (``docs/planning.md``), ompl 2.x wheels.
 
 The state space is R^3 (the tip, metres, the scene's planning box). The
 validity checker and the motion validator are the compiled analytic kernel
@@ -29,7 +29,7 @@ import numpy as np
 from softarm_drake.planning import kernel
 from softarm_drake.planning.checkers import AnalyticChecker
 
-#: CLI name -> OMPL class (the first seven are required by SPEC §8.4)
+#: CLI name -> OMPL class (the first seven are required by ``docs/planning.md``)
 PLANNERS = {
     "rrtconnect": "RRTConnect",
     "rrtstar": "RRTstar",

@@ -1,4 +1,4 @@
-"""Obstacle scenes for planning (SPEC §8.1): YAML files in ``planning/``.
+"""Obstacle scenes for planning (``docs/planning.md``): YAML files in ``planning/``.
 
 Schema (frame A, metres; every key documented on the dataclasses)::
 

@@ -1,15 +1,13 @@
-"""Figures and Meshcat views of planning results (SPEC §11)."""
+"""Figures and Meshcat views of planning results (``docs/architecture.md``)."""
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.patches import Rectangle
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
-
-from softarm_drake.arm import kinematics  # noqa: E402
+from softarm_drake.arm import kinematics
+from softarm_drake.io.figures import figure, save_figure
 
 COLORS = (
     "#1f77b4",
@@ -47,7 +45,7 @@ def _box_faces(mn, mx):
 
 def plot_plan(path: Path, scene, paths: dict, title: str = "") -> None:
     """3D view and top view (x-y) of obstacles, alert regions and paths (mm)."""
-    fig = plt.figure(figsize=(12, 5.5))
+    fig = figure(figsize=(12, 5.5))
     ax3 = fig.add_subplot(1, 2, 1, projection="3d")
     ax2 = fig.add_subplot(1, 2, 2)
     (rmin, rmax), (amin, amax) = scene.real_boxes(), scene.expanded_boxes()
@@ -64,8 +62,8 @@ def plot_plan(path: Path, scene, paths: dict, title: str = "") -> None:
                 linestyle="--",
             )
         )
-        ax2.add_patch(plt.Rectangle(mn[:2], *(mx - mn)[:2], color="#a0522d", alpha=0.7))
-        ax2.add_patch(plt.Rectangle(amn[:2], *(amx - amn)[:2], fill=False, ls="--", color="#ff8c00"))
+        ax2.add_patch(Rectangle(mn[:2], *(mx - mn)[:2], color="#a0522d", alpha=0.7))
+        ax2.add_patch(Rectangle(amn[:2], *(amx - amn)[:2], fill=False, ls="--", color="#ff8c00"))
     for i, (name, w) in enumerate(paths.items()):
         w = np.asarray(w, dtype=float) * 1e3
         if len(w) == 0:
@@ -97,8 +95,7 @@ def plot_plan(path: Path, scene, paths: dict, title: str = "") -> None:
     ax2.legend(fontsize=7)
     fig.suptitle(title or f"scene {scene.name}: obstacles (brown) and alert regions (orange, dashed)")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
 
 
 def show_obstacles(meshcat, scene) -> None:

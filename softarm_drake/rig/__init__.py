@@ -1,1 +1,1 @@
-"""The rig interface (SPEC §10): LCM messages, the rig emulator, the serial MCU bridge."""
+"""The rig interface (``docs/rig.md``): LCM messages, the rig emulator, the serial MCU bridge."""

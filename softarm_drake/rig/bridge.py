@@ -106,7 +106,7 @@ class SerialBridge:
 
     def _publish(self, t_s: float, pressures) -> None:
         p = np.asarray(pressures, dtype=float).reshape(1, 5)
-        samples = {"t_s": [t_s], "chamber_pressure_pa": p} if np.all(np.isfinite(p)) else {}
+        samples = {"t_s": [t_s], "chamber_pressure": p} if np.all(np.isfinite(p)) else {}
         if samples:
             self.readings.append((t_s, *p[0]))
         msg = m.make_status(

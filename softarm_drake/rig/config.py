@@ -1,5 +1,5 @@
 """The ``rig`` section of a scenario: how the controller reaches the rig
-(SPEC §10). Channels and message types: :mod:`softarm_drake.rig.messages`.
+(``docs/rig.md``). Channels and message types: :mod:`softarm_drake.rig.messages`.
 
 Timeline of one control period (trial clock; k = 0, 1, ...)::
 
@@ -14,9 +14,13 @@ check requires that to be ``t_k``, as on the rig, where the controller runs
 when a frame arrives.
 """
 
+import copy
 import dataclasses as dc
 import math
 
+from pydrake.lcm import DrakeLcmParams
+
+#: UDP multicast with ttl 0: this host only
 DEFAULT_LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
 
 
@@ -41,9 +45,11 @@ class RigChannels:
 class RigConfig:
     """The hardware interface (used when ``station: rig``) and the rig emulator."""
 
-    lcm_url: str = DEFAULT_LCM_URL
-    """``DrakeLcm`` URL. The default is UDP multicast with ttl 0 (this host
-    only); ``--lcm-url`` overrides it."""
+    lcm: DrakeLcmParams = dc.field(default_factory=lambda: DrakeLcmParams(lcm_url=DEFAULT_LCM_URL))
+    """Drake's LCM settings (``lcm_url``, ``channel_suffix``,
+    ``defer_initialization``). The default URL is UDP multicast with ttl 0
+    (this host only); ``--lcm-url`` overrides it. A channel suffix applies to
+    every channel of every process that loads the same scenario."""
 
     channels: RigChannels = dc.field(default_factory=RigChannels)
     """LCM channel names."""
@@ -80,9 +86,16 @@ class RigConfig:
     """How long the controller waits for the rig at each trial start (wall)."""
 
 
+def with_lcm_url(r: RigConfig, url: str) -> RigConfig:
+    """``r`` with another LCM URL (the ``--lcm-url`` option)."""
+    lcm = copy.copy(r.lcm)
+    lcm.lcm_url = url
+    return dc.replace(r, lcm=lcm)
+
+
 def validate_rig(r: RigConfig) -> None:
-    if not r.lcm_url or not isinstance(r.lcm_url, str):
-        raise ValueError("rig.lcm_url must be a non-empty URL string")
+    if not r.lcm.lcm_url or not isinstance(r.lcm.lcm_url, str):
+        raise ValueError("rig.lcm.lcm_url must be a non-empty URL string")
     for name in (
         "link_timeout_s",
         "gate_lead_s",

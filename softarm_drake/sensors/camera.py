@@ -1,4 +1,4 @@
-"""The lab camera tracking the yellow tip ball, as a Drake LeafSystem (SPEC §5)."""
+"""The lab camera tracking the yellow tip ball, as a Drake LeafSystem (``docs/model.md``)."""
 
 from __future__ import annotations
 

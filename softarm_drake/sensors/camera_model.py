@@ -1,4 +1,4 @@
-"""Kinematic camera model (SPEC §5): what the lab's external camera reports
+"""Kinematic camera model (``docs/model.md``): what the lab's external camera reports
 about the yellow tip ball, as pure functions shared by the Drake system and
 the batch simulator.
 

@@ -1,8 +1,8 @@
-"""Vectorised simulation of many arms at once (SPEC §7).
+"""Vectorised simulation of many arms at once (``docs/knowledge.md``).
 
 Same dynamics (:func:`softarm_drake.arm.dynamics.step`), same valve, camera
 and controller functions as the Drake systems, on the same
-:mod:`~softarm_drake.simulation.timeline`; only the bookkeeping differs
+:mod:`~softarm_drake.timeline`; only the bookkeeping differs
 (numpy arrays with a leading batch dimension instead of Drake contexts).
 A test runs one task through both and checks that the tip trajectories agree.
 """
@@ -13,13 +13,15 @@ import dataclasses as dc
 
 import numpy as np
 
+from softarm_drake.analysis.metrics import trial_metrics
 from softarm_drake.arm import dynamics
 from softarm_drake.arm.params import ArmModel
 from softarm_drake.controllers import lifted_model
+from softarm_drake.controllers import output_stage as stage
 from softarm_drake.controllers import pid_ilc_law as law
+from softarm_drake.controllers.settings import PidIlcParams
 from softarm_drake.sensors.camera_model import CameraParams, capture
-from softarm_drake.simulation.metrics import trial_metrics
-from softarm_drake.simulation.timeline import Timeline
+from softarm_drake.timeline import Timeline
 from softarm_drake.valves.proportional import ValveParams, valve_step
 
 
@@ -30,7 +32,7 @@ class StationModel:
     arm: ArmModel
     valves: ValveParams
     camera: CameraParams
-    controller: law.PidIlcParams
+    controller: PidIlcParams
     timeline: Timeline
     seed: int = 0
     tolerance_m: float = 0.002
@@ -72,7 +74,7 @@ def learning_design(sm: StationModel, start, target, n_steps: int, exact_norm: b
     )
 
 
-def run_trials(
+def run_batch(
     sm: StationModel,
     start,
     target,
@@ -102,7 +104,7 @@ def run_trials(
     tl = sm.timeline
     h = tl.h
     n_ticks = int(round(duration_s / h))
-    n_steps = law.steps_per_trial(c, duration_s)
+    n_steps = stage.steps_per_trial(c, duration_s)
     if memory is None:
         memory = np.zeros((batch, n_steps, 3))
     memory = np.array(memory, dtype=float)
@@ -116,8 +118,8 @@ def run_trials(
     for trial in range(1, trials + 1):
         x = x_home.copy()
         v = p_home.copy()
-        s = law.FeedbackState.initial(batch)
-        s.command = law.initial_command(c, target, sm.arm)
+        s = stage.FeedbackState.initial(batch)
+        s.command = stage.initial_command(c, target, sm.arm)
         records = np.full((batch, n_steps, 6), np.nan)
         cam_new = (np.full((batch, 3), np.nan), np.zeros(batch, bool), -np.inf)
         cam_old = (np.full((batch, 3), np.nan), np.zeros(batch, bool), -np.inf)

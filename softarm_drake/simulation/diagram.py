@@ -1,8 +1,16 @@
 """The top-level arm Diagram: station + controller + target + loggers.
 
+::
+
+    softarm (Diagram)
+    ├── station     the simulated station or the rig (same exported ports)
+    ├── controller  PidIlcController or ArmAxisController (same ports)
+    ├── target      TargetSource, or any system with a ``target`` output
+    └── *_log       command, measured tip, status and target loggers
+
 The controller connects to the station *by port name*
 (:func:`connect_controller`), so the same wiring serves the simulated
-station and the rig.
+station and the rig (``docs/architecture.md``).
 """
 
 from __future__ import annotations
@@ -13,13 +21,18 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
 from softarm_drake.config.scenario import Scenario
-from softarm_drake.controllers.pid_ilc import PidIlcController
 from softarm_drake.controllers.target import TargetSource
-from softarm_drake.stations.station import MakeSimStation, StationParts
+from softarm_drake.signals import MEASUREMENT_PORTS
+from softarm_drake.stations.interface import Station
 from softarm_drake.valves.proportional import pressure_resolution
 
-#: controller input <- station output
-MEASUREMENT_PORTS = ("tip_measurement", "tip_valid", "tip_timestamp")
+#: the top-level loggers: name -> (system, output port)
+LOGGERS = {
+    "measured_tip_log": ("station", "tip_measurement"),
+    "command_log": ("controller", "pressure_command"),
+    "status_log": ("controller", "status"),
+    "target_log": ("target", "target"),
+}
 
 
 @dc.dataclass
@@ -27,41 +40,39 @@ class ArmDiagram:
     """Handles into the built Diagram."""
 
     diagram: object
-    station: object
-    parts: StationParts
-    controller: PidIlcController
+    station: Station
+    controller: object
     target: object
     loggers: dict
 
+    @property
+    def station_system(self):
+        """The station Diagram as a subsystem of :attr:`diagram`."""
+        return self.station.diagram
 
-def make_controller(scenario: Scenario, parts: StationParts):
+
+def make_controller(scenario: Scenario, station: Station):
     """The controller ``scenario.controller_kind`` names (PID + ILC by
     default), output resolution from the valves. Every kind has the same
-    ports."""
+    ports (``docs/control.md``)."""
     params = scenario.controller
     if params.output_resolution_pa < 0:
         params = dc.replace(params, output_resolution_pa=pressure_resolution(scenario.valves))
-    if scenario.controller_kind != "pid_ilc":
-        from softarm_drake.controllers.axis_controllers import ArmAxisController
-
-        return ArmAxisController(
-            kind=scenario.controller_kind,
-            params=params,
-            config=scenario.axis_controllers,
-            trial_duration_s=scenario.task.trial_duration_s,
-            arm_model=parts.model,
-            valve_params=scenario.valves,
-            time_step=scenario.simulation.time_step_s,
-            start_m=scenario.task.start_m,
-        )
-    return PidIlcController(
+    common = dict(
         params=params,
         trial_duration_s=scenario.task.trial_duration_s,
-        arm_model=parts.model,
+        arm_model=station.model,
         valve_params=scenario.valves,
         time_step=scenario.simulation.time_step_s,
         start_m=scenario.task.start_m,
     )
+    if scenario.controller_kind != "pid_ilc":
+        from softarm_drake.controllers.axis_controllers import ArmAxisController
+
+        return ArmAxisController(kind=scenario.controller_kind, config=scenario.axis_controllers, **common)
+    from softarm_drake.controllers.pid_ilc import PidIlcController
+
+    return PidIlcController(**common)
 
 
 def connect_controller(builder, station, controller) -> None:
@@ -71,15 +82,17 @@ def connect_controller(builder, station, controller) -> None:
     builder.Connect(controller.GetOutputPort("pressure_command"), station.GetInputPort("pressure_command"))
 
 
-def make_station(scenario: Scenario, *, meshcat=None, scene_setup=None, lcm=None):
+def make_station(scenario: Scenario, *, meshcat=None, scene_setup=None, lcm=None) -> Station:
     """``scenario.station``: the simulated station or the hardware interface
-    (same ports, :mod:`softarm_drake.stations.hardware`)."""
+    (same ports, :mod:`softarm_drake.stations`)."""
     if scenario.station == "rig":
         from softarm_drake.stations.hardware import MakeHardwareStation
 
         if meshcat is not None or scene_setup is not None:
             raise ValueError("Meshcat and scene geometry need the simulated station (station: sim)")
         return MakeHardwareStation(scenario, lcm=lcm)
+    from softarm_drake.stations.sim import MakeSimStation
+
     return MakeSimStation(scenario, meshcat=meshcat, scene_setup=scene_setup)
 
 
@@ -88,33 +101,37 @@ def build_diagram(
 ) -> ArmDiagram:
     """Build the Diagram for ``scenario``.
 
-    ``target_source`` (default: a fixed :class:`TargetSource` at the task's
-    target) is any system with a ``target`` output; if it has
-    ``tip_measurement`` / ``tip_valid`` inputs (e.g. the tracking
-    :class:`~softarm_drake.tracking.waypoints.WaypointSource`) they are fed
-    from the station by name. ``scene_setup`` is passed to the station;
-    ``lcm`` (a ``DrakeLcm``) to the hardware station."""
+    Args:
+        scenario: the loaded scenario.
+        meshcat: optional Meshcat for the simulated station's SceneGraph.
+        scene_setup: passed to the simulated station (extra geometry).
+        target_source: any system with a ``target`` output (default: a fixed
+            :class:`TargetSource` at ``scenario.task.target_m``); if it has
+            ``tip_measurement`` / ``tip_valid`` inputs (e.g. the tracking
+            ``WaypointSource``) they are fed from the station by name.
+        lcm: a ``DrakeLcm`` for the hardware station.
+    """
     builder = DiagramBuilder()
-    station_diagram, parts = make_station(scenario, meshcat=meshcat, scene_setup=scene_setup, lcm=lcm)
-    station = builder.AddNamedSystem("station", station_diagram)
-    controller = builder.AddNamedSystem("controller", make_controller(scenario, parts))
-    target = builder.AddNamedSystem("target", target_source or TargetSource(target_m=scenario.task.target_m))
-    connect_controller(builder, station, controller)
-    builder.Connect(target.GetOutputPort("target"), controller.GetInputPort("target"))
+    station = make_station(scenario, meshcat=meshcat, scene_setup=scene_setup, lcm=lcm)
+    systems = {
+        "station": builder.AddNamedSystem("station", station.diagram),
+        "controller": builder.AddNamedSystem("controller", make_controller(scenario, station)),
+        "target": builder.AddNamedSystem(
+            "target", target_source or TargetSource(target_m=scenario.task.target_m)
+        ),
+    }
+    connect_controller(builder, systems["station"], systems["controller"])
+    builder.Connect(systems["target"].GetOutputPort("target"), systems["controller"].GetInputPort("target"))
     for name in ("tip_measurement", "tip_valid"):
-        if target.HasInputPort(name):
-            builder.Connect(station.GetOutputPort(name), target.GetInputPort(name))
-    period = scenario.simulation.log_period_s
+        if systems["target"].HasInputPort(name):
+            builder.Connect(systems["station"].GetOutputPort(name), systems["target"].GetInputPort(name))
     loggers = {}
-    for name, port in (
-        ("measured_tip_log", station.GetOutputPort("tip_measurement")),
-        ("command_log", controller.GetOutputPort("pressure_command")),
-        ("status_log", controller.GetOutputPort("status")),
-        ("target_log", target.GetOutputPort("target")),
-    ):
-        logger = LogVectorOutput(port, builder, period)
+    for name, (system, port) in LOGGERS.items():
+        logger = LogVectorOutput(
+            systems[system].GetOutputPort(port), builder, scenario.simulation.log_period_s
+        )
         logger.set_name(name)
         loggers[name] = logger
     diagram = builder.Build()
     diagram.set_name("softarm")
-    return ArmDiagram(diagram, station, parts, controller, target, loggers)
+    return ArmDiagram(diagram, station, systems["controller"], systems["target"], loggers)

@@ -1,11 +1,11 @@
-"""The hardware-interface station (SPEC §10): the rig behind LCM, with
+"""The hardware-interface station: the rig behind LCM, with
 exactly the ports of the simulated station
-(:data:`~softarm_drake.stations.station.STATION_INPUTS`,
-:data:`~softarm_drake.stations.station.STATION_OUTPUTS`), so the controller
+(:data:`~softarm_drake.stations.sim.STATION_INPUTS`,
+:data:`~softarm_drake.stations.sim.STATION_OUTPUTS`), so the controller
 diagram is the same (``tests/test_rig.py`` compares names and sizes).
 
 Inside (Drake's LCM systems on one ``DrakeLcm`` whose URL is
-``scenario.rig.lcm_url``)::
+``scenario.rig.lcm``)::
 
     lcm_interface      LcmInterfaceSystem   pumps LCM into the subscribers each step
     tip_subscriber     LcmSubscriberSystem  SOFTARM_TIP_MEASUREMENT -> tip_measurement_t
@@ -16,8 +16,8 @@ Inside (Drake's LCM systems on one ``DrakeLcm`` whose URL is
     status_publisher   LcmPublisherSystem   status_t -> SOFTARM_CONTROLLER_STATUS
 
 The rig's telemetry (pressure readings; an emulator's ground truth) arrives
-in batches on the status channel and is collected for the run's logs
-(:meth:`RigLink.truth_logs`), as the simulated station's ground-truth
+in batches on the status channel and is returned per trial as the run's
+ground truth (:meth:`HardwareStation.end_trial`), as the simulated station's
 loggers are: not ports.
 """
 
@@ -33,10 +33,12 @@ from pydrake.lcm import DrakeLcm
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from pydrake.systems.lcm import LcmInterfaceSystem, LcmPublisherSystem, LcmSubscriberSystem
 
-from softarm_drake.arm.params import ArmModel, derive_model
+from softarm_drake.arm.params import derive_model
 from softarm_drake.config.scenario import Scenario
 from softarm_drake.rig import messages as m
-from softarm_drake.simulation.timeline import make_timeline
+from softarm_drake.signals import GROUND_TRUTH
+from softarm_drake.stations.interface import GroundTruth, Station
+from softarm_drake.timeline import make_timeline
 
 #: link states (the ``link_state`` output and the controller status message)
 LINK_OK, LINK_FAULT = 0, 1
@@ -195,23 +197,16 @@ class RigLink(LeafSystem):
             self._lcm.HandleSubscriptions(10)
         return self._final_trial >= trial
 
-    def truth_logs(self, trial: int, t_end: float) -> dict:
-        """The rig's telemetry of ``trial``: name -> (t (n,), data (n, k))."""
+    def truth_logs(self, trial: int, t_end: float):
+        """The rig's telemetry of ``trial``: (t (n,), {signal: (n, size)})."""
         msgs = [self._telemetry.get(trial, {})[s] for s in sorted(self._telemetry.get(trial, {}))]
         t = np.array([v for msg in msgs for v in msg.t_s], dtype=float)
         keep = t <= t_end + 1e-9
-
-        def stack(name, width):
-            rows = [r for msg in msgs for r in getattr(msg, name)]
-            return np.asarray(rows, dtype=float).reshape(-1, width)[keep]
-
-        t = t[keep]
-        return {
-            "true_tip_log": (t, stack("true_tip_m", 3)),
-            "configuration_log": (t, stack("configuration", 3)),
-            "chamber_pressure_log": (t, stack("chamber_pressure_pa", 5)),
-            "valve_pressure_log": (t, stack("valve_pressure_pa", 5)),
-        }
+        out = {}
+        for s in GROUND_TRUTH:
+            rows = [r for msg in msgs for r in getattr(msg, m.TELEMETRY_FIELDS[s.name])]
+            out[s.name] = np.asarray(rows, dtype=float).reshape(-1, s.size)[keep]
+        return t[keep], out
 
     # --- events --------------------------------------------------------------------
     def _latch(self, state, t: float, reason: str) -> None:
@@ -319,29 +314,122 @@ class RigLink(LeafSystem):
         output.SetFromVector([LINK_FAULT if st.fault else LINK_OK, st.fault_time_s])
 
 
-@dc.dataclass
-class HardwareParts:
-    """Handles into a built hardware station."""
+class HardwareStation(Station):
+    """The rig behind LCM (built by :func:`MakeHardwareStation`).
 
-    model: ArmModel
-    lcm: DrakeLcm
-    link: RigLink
-    command_publisher: LcmPublisherSystem
-    status_publisher: LcmPublisherSystem
+    Trials: re-homing is the rig's job. The first command of a trial
+    (sequence 0, a new trial index) tells it to home and restart its trial
+    clock (an emulator re-homes exactly as the simulation does). After the
+    trial an END_TRIAL command asks for the final telemetry, which is the
+    trial's ground truth; SHUTDOWN ends the run.
+
+    Attributes beyond :class:`~.interface.Station`: ``lcm`` (the
+    ``DrakeLcm``), ``link`` (:class:`RigLink`), ``command_publisher``."""
+
+    kind = "rig"
+
+    def __init__(
+        self, diagram, model, *, scenario: Scenario, lcm: DrakeLcm, link: RigLink, command_publisher
+    ):
+        super().__init__(diagram, model)
+        self.lcm = lcm
+        self.link = link
+        self.command_publisher = command_publisher
+        self._rig = scenario.rig
+
+    def _publish(self, msg) -> None:
+        self.lcm.Publish(self._rig.channels.valve_command, msg.encode())
+
+    def start_trial(self, root_context, trial: int) -> None:
+        self.link.start_trial(self.link.GetMyMutableContextFromRoot(root_context), trial)
+
+    def after_initialize(self, root_context, trial: int) -> None:
+        # the command in force from t = 0 (the controller's initial output):
+        # the rig homes and starts the trial when it arrives
+        pub = self.command_publisher
+        pub.ForcedPublish(pub.GetMyContextFromRoot(root_context))
+
+    def end_trial(self, root_context, trial: int, t_end: float, log_times) -> GroundTruth:
+        msg = m.make_command(
+            t_s=t_end,
+            trial=trial,
+            sequence=-1,
+            measurement_sequence=-1,
+            pressures=np.zeros(5),
+            mode=m.MODE_END_TRIAL,
+        )
+        self._publish(msg)
+        if not self.fault(root_context):
+            timeout = self._rig.link_timeout_s
+            # UDP keeps no promise: repeat END_TRIAL until the final status (its answer) comes
+            got = False
+            deadline = time.monotonic() + timeout
+            while not got and time.monotonic() < deadline:
+                got = self.link.wait_for_final_status(trial, min(0.2, max(deadline - time.monotonic(), 0.0)))
+                if not got:
+                    self._publish(msg)
+            if not got:
+                self.link.latch_external(
+                    self.link.GetMyMutableContextFromRoot(root_context),
+                    f"lost link: no final rig status of trial {trial} within {timeout:g} s",
+                )
+        # on the controller's log grid (the same period as the rig's
+        # telemetry), NaN where telemetry never arrived (a lost link)
+        grid = np.asarray(log_times, dtype=float)
+        t, logs = self.link.truth_logs(trial, t_end)
+        signals = {}
+        idx = np.searchsorted(grid, t - 1e-9)
+        ok = (idx < len(grid)) & (np.abs(grid[np.minimum(idx, max(len(grid) - 1, 0))] - t) < 1e-6)
+        for s in GROUND_TRUTH:
+            full = np.full((len(grid), s.size), np.nan)
+            full[idx[ok]] = logs[s.name][ok]
+            signals[s.name] = full
+        return GroundTruth(grid.copy(), signals, "emulator")
+
+    def fault(self, root_context) -> str:
+        return self.link.fault(self.link.GetMyContextFromRoot(root_context))
+
+    def finish(self, root_context) -> None:
+        self._publish(
+            m.make_command(
+                t_s=0.0,
+                trial=0,
+                sequence=-1,
+                measurement_sequence=-1,
+                pressures=np.zeros(5),
+                mode=m.MODE_SHUTDOWN,
+            )
+        )
+
+    def realtime_rate(self, requested: float) -> float:
+        return requested if self._rig.lockstep else 1.0  # a real rig runs on the wall clock
+
+    def summary(self, trials) -> dict:
+        link = self.link
+        lat = np.asarray(link.latencies_s) * 1e3
+        return {
+            "lcm_url": self._rig.lcm.lcm_url,
+            "channel_suffix": self._rig.lcm.channel_suffix,
+            "mode": "lockstep" if self._rig.lockstep else "real time",
+            "channels": dc.asdict(self._rig.channels),
+            "link_fault": next((tr.link_fault for tr in trials if tr.link_fault), None),
+            "latency_ms": None
+            if lat.size == 0
+            else {"n": int(lat.size), "median": float(np.median(lat)), "p99": float(np.percentile(lat, 99))},
+            "tip_messages_received": link.tip_messages_received,
+            "tip_messages_missing": link.tip_messages_missing(),
+        }
 
 
-def MakeHardwareStation(scenario: Scenario, *, lcm: DrakeLcm | None = None):
-    """Build the hardware-interface station Diagram (named ``station``).
+def MakeHardwareStation(scenario: Scenario, *, lcm: DrakeLcm | None = None) -> HardwareStation:
+    """Build the hardware-interface station.
 
     Args:
-        scenario: the loaded scenario (``rig`` section: URL, channels, timing).
-        lcm: an existing ``DrakeLcm`` (default: one on ``scenario.rig.lcm_url``).
-
-    Returns:
-        (diagram, HardwareParts)
+        scenario: the loaded scenario (``rig`` section: LCM, channels, timing).
+        lcm: an existing ``DrakeLcm`` (default: one from ``scenario.rig.lcm``).
     """
     r = scenario.rig
-    lcm = lcm or DrakeLcm(r.lcm_url)
+    lcm = lcm or DrakeLcm(r.lcm)
     c = scenario.controller
     builder = DiagramBuilder()
     builder.AddNamedSystem("lcm_interface", LcmInterfaceSystem(lcm))
@@ -374,4 +462,6 @@ def MakeHardwareStation(scenario: Scenario, *, lcm: DrakeLcm | None = None):
         builder.ExportOutput(link.GetOutputPort(name), name)
     diagram = builder.Build()
     diagram.set_name("station")
-    return diagram, HardwareParts(derive_model(scenario.arm), lcm, link, cmd_pub, status_pub)
+    return HardwareStation(
+        diagram, derive_model(scenario.arm), scenario=scenario, lcm=lcm, link=link, command_publisher=cmd_pub
+    )

@@ -1,4 +1,4 @@
-"""Safety during tracking (SPEC §8.5): the real arm body against the real,
+"""Safety during tracking (``docs/tracking.md``): the real arm body against the real,
 unexpanded obstacles, with Drake geometry queries."""
 
 import numpy as np
@@ -61,10 +61,12 @@ class BodyClearanceMonitor(LeafSystem):
         return float(best)
 
 
-def add_obstacles(builder, scene_graph, geometry, scene, *, log_period_s: float):
+def add_obstacles(
+    builder, scene_graph, geometry, scene, *, log_period_s: float, log_name: str = "body_clearance_log"
+):
     """Register the scene's obstacles (proximity + illustration) and alert
     regions (illustration only, transparent) in ``scene_graph``, and add a
-    :class:`BodyClearanceMonitor` with a logger named ``body_clearance_log``."""
+    :class:`BodyClearanceMonitor` with a logger named ``log_name``."""
     source = scene_graph.RegisterSource("obstacles")
     obstacle_ids = []
     (rmin, rmax), (amin, amax) = scene.real_boxes(), scene.expanded_boxes()
@@ -94,5 +96,5 @@ def add_obstacles(builder, scene_graph, geometry, scene, *, log_period_s: float)
     )
     builder.Connect(scene_graph.get_query_output_port(), monitor.GetInputPort("query"))
     logger = LogVectorOutput(monitor.GetOutputPort("body_clearance"), builder, log_period_s)
-    logger.set_name("body_clearance_log")
+    logger.set_name(log_name)
     return monitor

@@ -2,14 +2,11 @@
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from softarm_drake.planning.viz import plot_plan  # noqa: E402
-from softarm_drake.tracking.distances import nearest_box_distance  # noqa: E402
+from softarm_drake.io.figures import save_figure, subplots
+from softarm_drake.planning.viz import plot_plan
+from softarm_drake.tracking.distances import nearest_box_distance
 
 
 def plot_paths(path: Path, scene, planned, executed, title: str) -> None:
@@ -20,7 +17,7 @@ def plot_paths(path: Path, scene, planned, executed, title: str) -> None:
 def plot_obstacle_distance(path: Path, scene, t, tip, target) -> None:
     """Tip-to-obstacle-surface distance vs time, with the alert border (cf. XU22 Fig. 12)."""
     rmin, rmax = scene.real_boxes()
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, ax = subplots(figsize=(8, 4))
     if len(rmin):
         ax.plot(
             t, nearest_box_distance(target, rmin, rmax) * 1e3, color="k", lw=1.2, label="planned (target)"
@@ -40,13 +37,12 @@ def plot_obstacle_distance(path: Path, scene, t, tip, target) -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
 
 
 def plot_tracking_xyz(path: Path, t, tip, target, body_t, body_clearance) -> None:
     """x, y, z and target vs time, and the arm body's clearance."""
-    fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
+    fig, axes = subplots(4, 1, figsize=(8, 9), sharex=True)
     for i, name in enumerate("xyz"):
         axes[i].plot(t, target[:, i] * 1e3, "k--", lw=1, label="target (waypoint)")
         axes[i].plot(t, tip[:, i] * 1e3, color="tab:red", label="true tip")
@@ -59,5 +55,4 @@ def plot_tracking_xyz(path: Path, t, tip, target, body_t, body_clearance) -> Non
     axes[3].set_xlabel("time (s)")
     axes[3].grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)

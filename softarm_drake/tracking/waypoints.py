@@ -1,4 +1,4 @@
-"""Feeds a planned path to the controller, one waypoint at a time (SPEC §8.5)."""
+"""Feeds a planned path to the controller, one waypoint at a time (``docs/tracking.md``)."""
 
 import numpy as np
 from pydrake.systems.framework import LeafSystem
@@ -86,6 +86,11 @@ class WaypointSource(LeafSystem):
 
     def is_done(self, context) -> bool:
         return self._x(context)[1] >= self._hold - 1e-9
+
+    def termination(self, context) -> str:
+        """Why the run may end now ('' = not yet): the trial runner's monitor
+        stops the simulation once the goal has been held."""
+        return f"goal held for {self._hold:g} s" if self.is_done(context) else ""
 
     def repulsion(self, tip) -> np.ndarray:
         """Target offset (3,) for a measured tip (zero when off or far)."""

@@ -1,4 +1,4 @@
-"""SMC ITV2050-series proportional pressure regulators (SPEC §4, [XU22 eq. 2]).
+"""SMC ITV2050-series proportional pressure regulators (``docs/model.md``, [XU22 eq. 2]).
 
 Pure, vectorised functions (used by the LeafSystem in
 :mod:`softarm_drake.valves.systems` and by the batch simulator):
@@ -12,7 +12,7 @@ Pure, vectorised functions (used by the LeafSystem in
    [0, P_max];
 4. the delivered pressure follows that target with a first-order lag (0.1 s).
 
-Input choice (documented, SPEC §4 allows either): the valve bank takes a
+Input choice (a documented choice; either is sound): the valve bank takes a
 *pressure set-point* in Pa. The voltage the DAC would send is an output, so
 rig code can publish volts without repeating eq. 2.
 

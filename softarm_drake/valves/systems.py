@@ -1,4 +1,4 @@
-"""The proportional valve bank as a Drake LeafSystem (SPEC §4)."""
+"""The proportional valve bank as a Drake LeafSystem (``docs/model.md``)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The Diagram drawn as DOT and SVG (SPEC §11)."""
+"""The Diagram drawn as DOT and SVG (``docs/architecture.md``)."""
 
 from __future__ import annotations
 

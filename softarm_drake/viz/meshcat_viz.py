@@ -1,4 +1,4 @@
-"""Meshcat helpers (SPEC §11): the arm hanging down, target, tip trails and
+"""Meshcat helpers (``docs/architecture.md``): the arm hanging down, target, tip trails and
 self-contained HTML recordings.
 
 Frame A has z pointing down; Meshcat's up is +z. We turn the Meshcat root

@@ -4,7 +4,7 @@ DO NOT MODIFY BY HAND!!!!
 """
 
 """
-LCM types of the soft-arm rig interface (SPEC §10). SI units; frame A.
+LCM types of the soft-arm rig interface (docs/rig.md). SI units; frame A.
 Regenerate the Python package with:
 lcm-gen -p --ppath softarm_drake/rig/lcmtypes softarm_drake/rig/lcmtypes/softarm_lcm.lcm
 """

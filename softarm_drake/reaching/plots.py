@@ -1,4 +1,4 @@
-"""Matplotlib figures for the control test (SPEC §11): the paper's Fig. 7
+"""Matplotlib figures for the control test (``docs/architecture.md``): the paper's Fig. 7
 (tip vs time, first against last trial) and Fig. 8 (RMSE vs trial).
 Axes show mm and kPa, labelled; data stay SI."""
 
@@ -6,18 +6,16 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from softarm_drake.io.figures import save_figure, subplots
 
 AXES = ("x", "y", "z")
 
 
 def plot_trials(path: Path, first, last, target, tolerance_m: float) -> None:
     """x, y, z vs time of two trials with the target and its band."""
-    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    fig, axes = subplots(3, 1, figsize=(8, 8), sharex=True)
     for i, ax in enumerate(axes):
         tgt = target[i] * 1e3
         ax.axhspan(tgt - tolerance_m * 1e3, tgt + tolerance_m * 1e3, color="0.85", label="±tol")
@@ -39,15 +37,14 @@ def plot_trials(path: Path, first, last, target, tolerance_m: float) -> None:
     axes[-1].set_xlabel("time (s)")
     fig.suptitle("Tip position: first vs last trial (cf. XU22 Fig. 7)")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
 
 
 def plot_rmse(path: Path, rmse_m) -> None:
     """RMSE per axis vs trial number (the paper's Fig. 8)."""
     rmse = np.asarray(rmse_m) * 1e3
     trials = np.arange(1, rmse.shape[0] + 1)
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = subplots(figsize=(7, 4))
     for i in range(3):
         ax.plot(trials, rmse[:, i], "o-", ms=3, label=AXES[i])
     ax.set_xlabel("trial")
@@ -56,13 +53,12 @@ def plot_rmse(path: Path, rmse_m) -> None:
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
 
 
 def plot_pressures(path: Path, first, last, limit_pa) -> None:
     """Commanded and chamber pressures of two trials (kPa)."""
-    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    fig, axes = subplots(2, 1, figsize=(8, 6), sharex=True)
     names = ("pea", "b1", "b2", "b3", "b4")
     for ax, tr in zip(axes, (first, last), strict=True):
         for c in range(5):
@@ -74,5 +70,4 @@ def plot_pressures(path: Path, first, last, limit_pa) -> None:
     axes[0].legend(fontsize=8, ncol=6)
     axes[-1].set_xlabel("time (s)  — solid: chamber, dotted: command")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)

@@ -1,4 +1,4 @@
-"""The experiential knowledge database file (SPEC §6.3).
+"""The experiential knowledge database file (``docs/knowledge.md``).
 
 One file, memory-mapped::
 

@@ -1,27 +1,25 @@
-"""Identify a soft actuator from input/output data (SPEC §9.3).
+"""Identify a soft actuator from input/output data (``docs/identification.md``).
 
 python -m softarm_drake.sysid [--data FILE.csv | --generate] [--methods arx,armax,oe,bj]
                               [--orders METHOD:key=value,...] [--out DIR]
 """
 
-import argparse
 import sys
 import time
 from pathlib import Path
 
-import control as ct
-
-from softarm_drake.errors import EXIT_OK, InputError, cli_main
+from softarm_drake import cli
+from softarm_drake.errors import EXIT_OK, InputError
 from softarm_drake.io.outputs import atomic_output_dir, write_json
 
-REPO = Path(__file__).resolve().parents[2]
-DEFAULT_SCENARIO = REPO / "diagrams" / "finger_actuator.yaml"
+DEFAULT_SCENARIO = "finger_actuator"
 
-EXAMPLES = """examples:
+EXAMPLES = """\
   python -m softarm_drake.sysid --generate                 # the finger rig's experiment, all four methods
   python -m softarm_drake.sysid --data rig_log.csv --methods bj,oe
   python -m softarm_drake.sysid --generate --orders bj:nb=3,nc=3,nd=1,nf=2,nk=0   # the paper's BJ orders
   python -m softarm_drake.sysid --generate --orders arx:na=4,nb=4 --out out/sysid_arx4
+
 
 CSV: a header naming t,u,y (s, Pa, m; other columns ignored), uniformly sampled.
 Orders (MATLAB's convention, nk = input delay in samples, 0 = feedthrough):
@@ -30,12 +28,11 @@ Orders (MATLAB's convention, nk = input delay in samples, 0 = feedthrough):
 
 
 def build_parser():
-    p = argparse.ArgumentParser(
-        prog="python -m softarm_drake.sysid",
-        description="ARX, ARMAX, OE and Box-Jenkins identification with validation fit, residual "
+    p = cli.parser(
+        "sysid",
+        "ARX, ARMAX, OE and Box-Jenkins identification with validation fit, residual "
         "analysis, continuous transfer function, poles, Bode and pole-zero plots.",
-        epilog=EXAMPLES,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        EXAMPLES,
     )
     src = p.add_mutually_exclusive_group()
     src.add_argument("--data", type=Path, help="CSV file with columns t,u,y")
@@ -44,26 +41,23 @@ def build_parser():
         action="store_true",
         help="run the finger actuator's identification experiment (default)",
     )
-    p.add_argument(
-        "--scenario",
-        type=Path,
-        default=DEFAULT_SCENARIO,
-        help="finger scenario for --generate (default diagrams/finger_actuator.yaml)",
-    )
+    cli.add_scenario(p, DEFAULT_SCENARIO, help="finger scenario for --generate: a file or built-in name")
     p.add_argument("--methods", default="arx,armax,oe,bj", help="comma-separated subset of arx,armax,oe,bj")
     p.add_argument("--orders", action="append", metavar="METHOD:k=v,...", help="override orders (repeatable)")
     p.add_argument("--split", type=float, default=0.5, help="estimation fraction (default 0.5)")
-    p.add_argument("--out", type=Path, default=Path("out/sysid"), help="output directory (default out/sysid)")
-    p.add_argument("--quiet", action="store_true")
+    cli.add_out(p, "out/sysid")
+    cli.add_quiet(p)
     return p
 
 
-@cli_main
+@cli.command
 def main(argv=None) -> int:
+    import control as ct
+
     from softarm_drake.analysis.stability import plot_bode, plot_pole_zero
-    from softarm_drake.sysid import data as sd
-    from softarm_drake.sysid.methods import METHODS, identify, parse_orders
-    from softarm_drake.sysid.plots import plot_fit, plot_residuals
+    from softarm_drake.identification import data as sd
+    from softarm_drake.identification.methods import METHODS, identify, parse_orders
+    from softarm_drake.identification.plots import plot_fit, plot_residuals
 
     args = build_parser().parse_args(argv)
     methods = [m.strip().lower() for m in args.methods.split(",") if m.strip()]
@@ -79,7 +73,8 @@ def main(argv=None) -> int:
         from softarm_drake.finger.scenario import load_finger_scenario
         from softarm_drake.finger.station import generate_identification_data
 
-        scenario = load_finger_scenario(args.scenario)
+        scenario_file = cli.resolve_file("scenario", args.scenario)
+        scenario = load_finger_scenario(scenario_file)
         if not args.quiet:
             e = scenario.identification
             print(f"simulating the identification experiment ({e.duration_s:g} s) ...", file=sys.stderr)
@@ -87,7 +82,7 @@ def main(argv=None) -> int:
         rec = sd.validate_record(g.t, g.u, g.y, "generated data")
         source = {
             "kind": "generated",
-            "scenario": str(args.scenario),
+            "scenario": str(scenario_file),
             "experiment": vars(scenario.identification),
         }
     n_est = int(len(rec.t) * args.split)
@@ -132,4 +127,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    cli.run(main)

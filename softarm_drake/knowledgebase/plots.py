@@ -4,6 +4,8 @@ from pathlib import Path
 
 import numpy as np
 
+from softarm_drake.io.figures import save_figure, subplots
+
 #: the paper's lookup example [XU22 §3.2], shown when it lies in the grid
 EXAMPLE_QUERY_M = (0.111, 0.098, 0.733)
 
@@ -13,11 +15,6 @@ def plot_database(store, path: Path) -> Path:
     stored bending pressures on a z slice through the example query, and the
     5-channel sequence of the example's knowledge point (or of the grid's
     central reachable point when the example is outside the grid)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     shape = store.shape
     data = np.asarray(store.data)
     flags = np.asarray(store.flags).reshape(shape).astype(bool)
@@ -33,7 +30,7 @@ def plot_database(store, path: Path) -> Path:
     ix, iy, iz = np.unravel_index(flat, shape)
     j0 = int(np.argmin(np.abs(axes_m[1])))
 
-    fig, ax = plt.subplots(1, 3, figsize=(15, 4.6))
+    fig, ax = subplots(1, 3, figsize=(15, 4.6))
     pea = np.where(flags[:, j0, :], last[:, j0, :, 0], np.nan) / 1e3
     im = ax[0].pcolormesh(axes_m[0], axes_m[2], pea.T, shading="nearest", cmap="viridis")
     fig.colorbar(im, ax=ax[0], label="PEA pressure, last stored step (kPa)")
@@ -58,6 +55,5 @@ def plot_database(store, path: Path) -> Path:
     )
     fig.tight_layout()
     path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return path

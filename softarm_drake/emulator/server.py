@@ -1,5 +1,5 @@
-"""The rig emulator (SPEC §10): the simulated station (valves, plant,
-camera; :func:`~softarm_drake.stations.station.MakeSimStation`) behind the
+"""The rig emulator (``docs/rig.md``): the simulated station (valves, plant,
+camera; :func:`~softarm_drake.stations.sim.MakeSimStation`) behind the
 rig's LCM channels, in its own process, so anyone can run the rig path
 without hardware.
 
@@ -42,21 +42,9 @@ from pydrake.systems.lcm import LcmInterfaceSystem, LcmSubscriberSystem
 
 from softarm_drake.config.scenario import Scenario
 from softarm_drake.rig import messages as m
-from softarm_drake.simulation.timeline import make_timeline
-from softarm_drake.stations.station import MakeSimStation
-
-_TRUTH_INPUTS = (
-    ("chamber_pressure", 5),
-    ("valve_pressure", 5),
-    ("true_tip", 3),
-    ("configuration", 3),
-)
-_FIELDS = {
-    "chamber_pressure": "chamber_pressure_pa",
-    "valve_pressure": "valve_pressure_pa",
-    "true_tip": "true_tip_m",
-    "configuration": "configuration",
-}
+from softarm_drake.signals import GROUND_TRUTH
+from softarm_drake.stations.sim import MakeSimStation
+from softarm_drake.timeline import make_timeline
 
 
 @dc.dataclass
@@ -116,7 +104,7 @@ class RigEmulatorIo(LeafSystem):
         self._tip = self.DeclareVectorInputPort("tip_measurement", 3)
         self._valid = self.DeclareVectorInputPort("tip_valid", 1)
         self._stamp = self.DeclareVectorInputPort("tip_timestamp", 1)
-        self._truth = {name: self.DeclareVectorInputPort(name, n) for name, n in _TRUTH_INPUTS}
+        self._truth = {s.name: self.DeclareVectorInputPort(s.name, s.size) for s in GROUND_TRUTH}
         self._state = self.DeclareAbstractState(AbstractValue.Make(EmulatorState()))
         self.DeclareVectorOutputPort("pressure_command", BasicVector(5), self._calc_command)
         self.DeclarePeriodicPublishEvent(scenario.simulation.log_period_s, 0.0, self._sample)
@@ -281,7 +269,7 @@ class RigEmulatorIo(LeafSystem):
 
     def _sample(self, context) -> None:
         t = context.get_time()
-        self._samples.append((t, *(np.array(self._truth[n].Eval(context)) for n, _ in _TRUTH_INPUTS)))
+        self._samples.append((t, *(np.array(self._truth[s.name].Eval(context)) for s in GROUND_TRUTH)))
         if self._frames_in_sample and self._tl.is_control_tick(round(t / self._tl.h)):
             self._frame(context)
 
@@ -306,8 +294,8 @@ class RigEmulatorIo(LeafSystem):
         rows = [r for r in self._samples if r[0] <= t_end + 1e-9]
         self._samples = []
         samples = {"t_s": [r[0] for r in rows]}
-        for i, (name, width) in enumerate(_TRUTH_INPUTS, start=1):
-            samples[_FIELDS[name]] = np.array([r[i] for r in rows]).reshape(-1, width)
+        for i, s in enumerate(GROUND_TRUTH, start=1):
+            samples[s.name] = np.array([r[i] for r in rows]).reshape(-1, s.size)
         msg = m.make_status(
             t_s=context.get_time() if math.isinf(t_end) else t_end,
             trial=st.trial,
@@ -340,13 +328,13 @@ class RigEmulatorIo(LeafSystem):
 class RigEmulator:
     """The emulator process's Diagram and its serving loop."""
 
-    def __init__(self, scenario: Scenario, *, lcm_url: str | None = None, log=print):
+    def __init__(self, scenario: Scenario, *, log=print):
         self.scenario = scenario
         self.log = log
-        self.lcm = DrakeLcm(lcm_url or scenario.rig.lcm_url)
+        self.lcm = DrakeLcm(scenario.rig.lcm)
         builder = DiagramBuilder()
-        station_diagram, self.parts = MakeSimStation(scenario, export_truth=True)
-        station = builder.AddNamedSystem("station", station_diagram)
+        self.station = MakeSimStation(scenario, export_truth=True)
+        station = builder.AddNamedSystem("station", self.station.diagram)
         builder.AddNamedSystem("lcm_interface", LcmInterfaceSystem(self.lcm))
         sub = builder.AddNamedSystem(
             "command_subscriber",
@@ -354,9 +342,7 @@ class RigEmulator:
         )
         io = builder.AddNamedSystem("rig_io", RigEmulatorIo(scenario=scenario, lcm=self.lcm))
         builder.Connect(sub.get_output_port(), io.GetInputPort("command_message"))
-        for name in ("tip_measurement", "tip_valid", "tip_timestamp", "chamber_pressure") + tuple(
-            n for n, _ in _TRUTH_INPUTS if n != "chamber_pressure"
-        ):
+        for name in ("tip_measurement", "tip_valid", "tip_timestamp") + tuple(s.name for s in GROUND_TRUTH):
             builder.Connect(station.GetOutputPort(name), io.GetInputPort(name))
         builder.Connect(io.GetOutputPort("pressure_command"), station.GetInputPort("pressure_command"))
         self.diagram = builder.Build()
@@ -372,8 +358,6 @@ class RigEmulator:
     def serve(self, *, max_trials: int | None = None, idle_timeout_s: float | None = None) -> int:
         """Serve trials until SHUTDOWN (returns 0), ``max_trials`` or an idle
         timeout (no trial start for that long; returns 0)."""
-        from softarm_drake.simulation.trials import rehome_station
-
         io = self.io
         last = 0
         idle0 = time.monotonic()
@@ -391,7 +375,7 @@ class RigEmulator:
                 self._new_simulator()  # a new run: fresh camera noise stream, as a fresh simulate
             context = self.simulator.get_mutable_context()
             context.SetTime(0.0)
-            rehome_station(self.parts, self.scenario.controller, context, self.scenario.task.start_m)
+            self.station.rehome(context)
             io.begin(io.GetMyMutableContextFromRoot(context), trial, start)
             self.simulator.Initialize()
             self.log(f"trial {trial}: started")

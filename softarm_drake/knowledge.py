@@ -1,25 +1,25 @@
 """The experiential knowledge database [XU22 §3.2]: build, inspect, look up.
 
-python -m softarm_drake.knowledge build [--spacing M] [--trials N] [--out FILE] [--workers N]
-                                        [--executor process|dask] [--resume]
+python -m softarm_drake.knowledge build [--scenario FILE|NAME] [--spacing M] [--trials N] [--out FILE]
+                                        [--workers N] [--executor process|dask] [--resume]
 python -m softarm_drake.knowledge info FILE
 python -m softarm_drake.knowledge lookup FILE X Y Z [--json]
+
+Background and measured figures: ``docs/knowledge.md``.
 """
 
-import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from softarm_drake.errors import EXIT_OK, InputError, cli_main
+from softarm_drake import cli
+from softarm_drake.errors import EXIT_OK, InputError
 
-REPO = Path(__file__).resolve().parents[2]
 DEFAULT_OUT = Path("out/knowledge.kdb")
 
-EXAMPLES = """examples:
+EXAMPLES = """\
   python -m softarm_drake.knowledge build                  # the full 1 cm grid, 30 trials, 2 workers
   python -m softarm_drake.knowledge build --resume         # finish an interrupted build
   python -m softarm_drake.knowledge build --spacing 0.05 --trials 5 --out out/small.kdb
@@ -30,24 +30,18 @@ EXAMPLES = """examples:
 
 
 def build_parser():
-    p = argparse.ArgumentParser(
-        prog="python -m softarm_drake.knowledge",
-        description=__doc__.split("\n")[0],
-        epilog=EXAMPLES,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    p = cli.parser("knowledge", __doc__.split("\n")[0], EXAMPLES)
     sub = p.add_subparsers(dest="command", required=True)
     b = sub.add_parser(
         "build",
         help="simulate every knowledge point and write the database",
-        epilog=EXAMPLES,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=p.epilog,
+        formatter_class=p.formatter_class,
     )
-    b.add_argument(
-        "--scenario",
-        type=Path,
-        default=REPO / "diagrams" / "paper_control_test.yaml",
-        help="plant, valves, camera and controller to use (default: the control test's)",
+    cli.add_scenario(
+        b,
+        "paper_control_test",
+        help="plant, valves, camera and controller to use: a scenario file or built-in name",
     )
     b.add_argument("--spacing", type=float, default=0.01, help="grid spacing in metres (default 0.01)")
     b.add_argument("--trials", type=int, default=30, help="repeated trials per point (default 30)")
@@ -71,7 +65,7 @@ def build_parser():
         help="plant step of the build's simulations in s (default 0.05, see README)",
     )
     b.add_argument("--seed", type=int, default=0, help="camera-noise seed")
-    b.add_argument("--quiet", action="store_true")
+    cli.add_quiet(b)
     i = sub.add_parser("info", help="grid, counts, size, parameters")
     i.add_argument("file", type=Path)
     i.add_argument("--json", action="store_true")
@@ -84,17 +78,15 @@ def build_parser():
 
 
 def cmd_build(args) -> int:
-    from tqdm import tqdm
-
     from softarm_drake.config.scenario import load_scenario
-    from softarm_drake.knowledge.build import PAPER_BOX, BuildSpec, build_database
+    from softarm_drake.knowledgebase.build import PAPER_BOX, BuildSpec, build_database
 
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(cli.resolve_file("scenario", args.scenario))
     lo, hi = (args.bounds[:3], args.bounds[3:]) if args.bounds else PAPER_BOX
     if args.workers < 1:
         raise InputError("--workers must be >= 1")
-    spec = BuildSpec(
-        scenario=scenario,
+    spec = BuildSpec.from_scenario(
+        scenario,
         spacing_m=args.spacing,
         bounds_min=tuple(lo),
         bounds_max=tuple(hi),
@@ -103,7 +95,7 @@ def cmd_build(args) -> int:
         chunk_size=args.chunk_size,
         seed=args.seed,
     )
-    bar = tqdm(total=0, unit="pt", desc="knowledge", disable=args.quiet, file=sys.stderr, smoothing=0.1)
+    bar = cli.progress(total=0, unit="pt", desc="knowledge", quiet=args.quiet)
 
     def progress(done, total):
         bar.total = total
@@ -122,8 +114,8 @@ def cmd_build(args) -> int:
         )
     finally:
         bar.close()
-    from softarm_drake.knowledge.plots import plot_database
-    from softarm_drake.knowledge.store import KnowledgeStore
+    from softarm_drake.knowledgebase.plots import plot_database
+    from softarm_drake.knowledgebase.store import KnowledgeStore
 
     rate = stats["reachable"] / stats["wall_time_s"]
     plot_path = plot_database(KnowledgeStore(args.out, verify=False), args.out.with_suffix(".png"))
@@ -145,12 +137,12 @@ def cmd_build(args) -> int:
 
 
 def cmd_info(args) -> int:
-    from softarm_drake.knowledge.store import KnowledgeStore
+    from softarm_drake.knowledgebase.store import KnowledgeStore
 
     store = KnowledgeStore(args.file)
     info = store.info()
     if args.plot is not None:
-        from softarm_drake.knowledge.plots import plot_database
+        from softarm_drake.knowledgebase.plots import plot_database
 
         info["plot"] = str(plot_database(store, args.plot))
     if args.json:
@@ -182,7 +174,7 @@ def cmd_info(args) -> int:
 
 
 def cmd_lookup(args) -> int:
-    from softarm_drake.knowledge.store import KnowledgeStore
+    from softarm_drake.knowledgebase.store import KnowledgeStore
 
     store = KnowledgeStore(args.file)
     t0 = time.perf_counter()
@@ -203,7 +195,7 @@ def cmd_lookup(args) -> int:
     return EXIT_OK
 
 
-@cli_main
+@cli.command
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     if args.command == "lookup" and not all(np.isfinite(args.xyz)):
@@ -212,4 +204,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    cli.run(main)

@@ -49,7 +49,7 @@ def trial_metrics(t, tip, target, tolerance_m: float = 0.002) -> dict:
 
 
 def step_metrics(t, y, r, *, y0=None, settling_threshold: float = 0.02, rise_limits=(0.1, 0.9)) -> dict:
-    """Step-response metrics of one output (SPEC §9.6); the one function every
+    """Step-response metrics of one output (``docs/identification.md``); the one function every
     controller comparison uses (finger, the paper's G(s), identified models,
     arm axes).
 

@@ -1,4 +1,4 @@
-"""ARX, ARMAX, OE and Box–Jenkins identification (SPEC §9.3) with
+"""ARX, ARMAX, OE and Box–Jenkins identification (``docs/identification.md``) with
 ``sippy-unipi``, plus what it does not give: a validation fit by simulation,
 residual tests, continuous conversion and MATLAB's delay convention.
 
@@ -35,9 +35,9 @@ import numpy as np
 from scipy import signal
 
 from softarm_drake.errors import InputError
-from softarm_drake.sysid.convert import discrete_to_continuous
-from softarm_drake.sysid.data import Record
-from softarm_drake.sysid.residuals import residual_tests
+from softarm_drake.identification.convert import discrete_to_continuous
+from softarm_drake.identification.data import Record
+from softarm_drake.identification.residuals import residual_tests
 
 METHODS = ("arx", "armax", "oe", "bj")
 

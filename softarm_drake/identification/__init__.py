@@ -1,3 +1,3 @@
-"""System identification of soft actuators (SPEC §9.3): ARX, ARMAX, OE and
+"""System identification of soft actuators (``docs/identification.md``): ARX, ARMAX, OE and
 Box–Jenkins models by ``sippy-unipi``, validation, residual analysis and
 continuous-time conversion."""

@@ -3,20 +3,12 @@
 
 import numpy as np
 
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+from softarm_drake.io.figures import save_figure, subplots
 
 
 def plot_fit(rec, results, n_est: int, path, y_label="deformation (mm)", y_scale=1e3) -> None:
     """Measured vs simulated output on the validation half."""
-    plt = _plt()
-    fig, (ax, au) = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
+    fig, (ax, au) = subplots(2, 1, figsize=(11, 6.5), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
     t = rec.t[n_est:]
     ax.plot(t, rec.y[n_est:] * y_scale, color="0.6", lw=1.0, label="measured")
     for r in results:
@@ -28,15 +20,13 @@ def plot_fit(rec, results, n_est: int, path, y_label="deformation (mm)", y_scale
     au.set(xlabel="time (s)", ylabel="input (kPa)")
     au.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
 
 
 def plot_residuals(results, path) -> None:
     """Per method: residual autocorrelation and input cross-correlation with
     the 99 % band."""
-    plt = _plt()
-    fig, axes = plt.subplots(len(results), 2, figsize=(11, 2.4 * len(results) + 0.6), squeeze=False)
+    fig, axes = subplots(len(results), 2, figsize=(11, 2.4 * len(results) + 0.6), squeeze=False)
     for row, r in zip(axes, results, strict=True):
         res = r.residuals
         b = res["bound_99"]
@@ -54,5 +44,4 @@ def plot_residuals(results, path) -> None:
             ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)

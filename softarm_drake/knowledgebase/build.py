@@ -1,4 +1,4 @@
-"""Building the knowledge database (SPEC §6.3, §7).
+"""Building the knowledge database [XU22 §3.2] (``docs/knowledge.md``).
 
 Every reachable point of the grid is a task: 30 repeated trials from home
 with the scenario's controller (norm-optimal ILC by default), simulated by
@@ -34,9 +34,15 @@ PAPER_BOX = ((-0.202, -0.202, 0.574), (0.202, 0.202, 0.990))
 
 @dc.dataclass
 class BuildSpec:
-    """Everything that determines a database's content."""
+    """Everything that determines a database's content: the scenario's plant,
+    valves, camera and controller (plain dataclasses, so a spec pickles to
+    worker processes) and the build settings."""
 
-    scenario: object  # config.scenario.Scenario (plant, valves, camera, controller)
+    arm: object  # ArmParams
+    valves: object  # ValveParams
+    camera: object  # CameraParams
+    controller: object  # PidIlcParams
+    log_period_s: float = 0.05
     spacing_m: float = 0.01
     bounds_min: tuple = PAPER_BOX[0]
     bounds_max: tuple = PAPER_BOX[1]
@@ -47,6 +53,18 @@ class BuildSpec:
     time_step_s: float = 0.05
     chunk_size: int = 2048
     seed: int = 0
+
+    @classmethod
+    def from_scenario(cls, scenario, **settings) -> "BuildSpec":
+        """The spec of a database built for ``scenario`` (a Scenario)."""
+        return cls(
+            arm=scenario.arm,
+            valves=scenario.valves,
+            camera=scenario.camera,
+            controller=scenario.controller,
+            log_period_s=scenario.simulation.log_period_s,
+            **settings,
+        )
 
     def grid(self):
         """(origin index (3,), shape (3,)): grid nodes at multiples of the
@@ -62,12 +80,11 @@ class BuildSpec:
         return (idx + lo) * self.spacing_m
 
     def params(self) -> dict:
-        sc = self.scenario
         return {
-            "arm": dc.asdict(sc.arm),
-            "valves": dc.asdict(sc.valves),
-            "camera": dc.asdict(sc.camera),
-            "controller": dc.asdict(sc.controller),
+            "arm": dc.asdict(self.arm),
+            "valves": dc.asdict(self.valves),
+            "camera": dc.asdict(self.camera),
+            "controller": dc.asdict(self.controller),
         }
 
     def settings(self) -> dict:
@@ -105,11 +122,7 @@ def validate_spec(spec: BuildSpec) -> None:
         raise InputError("--bounds must be 6 finite numbers: xmin ymin zmin xmax ymax zmax, min <= max")
     if np.any(spec.grid()[1] < 1):
         raise InputError("the bounds contain no grid point at this spacing")
-    if (
-        spec.steps
-        > int((spec.trial_duration_s - spec.scenario.controller.offset_s) / spec.scenario.controller.period_s)
-        + 1
-    ):
+    if spec.steps > int((spec.trial_duration_s - spec.controller.offset_s) / spec.controller.period_s) + 1:
         raise InputError("the trial is too short for the stored steps")
 
 
@@ -117,7 +130,7 @@ def reachable_mask(spec: BuildSpec) -> np.ndarray:
     from softarm_drake.arm import statics
     from softarm_drake.arm.params import derive_model
 
-    model = derive_model(spec.scenario.arm)
+    model = derive_model(spec.arm)
     return statics.reachability(model, spec.points()).reachable
 
 
@@ -128,25 +141,24 @@ def chunk_ranges(n: int, size: int) -> list[tuple[int, int]]:
 def build_chunk(spec: BuildSpec, chunk: int, targets: np.ndarray) -> np.ndarray:
     """(n, steps, 5) uint16: the last trial's first ``steps`` channel outputs."""
     from softarm_drake.arm.params import derive_model
+    from softarm_drake.controllers import output_stage as stage
     from softarm_drake.controllers import quadrant
-    from softarm_drake.simulation.batch import StationModel, learning_design, run_trials
-    from softarm_drake.simulation.timeline import make_timeline
+    from softarm_drake.simulation.batch import StationModel, learning_design, run_batch
+    from softarm_drake.timeline import make_timeline
     from softarm_drake.valves.proportional import pressure_resolution
 
-    sc = spec.scenario
-    c = sc.controller
+    c = spec.controller
     if c.output_resolution_pa < 0:
-        c = dc.replace(c, output_resolution_pa=pressure_resolution(sc.valves))
-    tl = make_timeline(spec.time_step_s, sc.camera, c.period_s, c.offset_s, sc.simulation.log_period_s)
+        c = dc.replace(c, output_resolution_pa=pressure_resolution(spec.valves))
+    tl = make_timeline(spec.time_step_s, spec.camera, c.period_s, c.offset_s, spec.log_period_s)
     seed = (spec.seed * 1_000_003 + chunk) % 2**32
-    sm = StationModel(derive_model(sc.arm), sc.valves, sc.camera, c, tl, seed=seed)
-    from softarm_drake.controllers import pid_ilc_law as law
+    sm = StationModel(derive_model(spec.arm), spec.valves, spec.camera, c, tl, seed=seed)
 
-    n_steps = law.steps_per_trial(c, spec.trial_duration_s)
+    n_steps = stage.steps_per_trial(c, spec.trial_duration_s)
     design = None
     if c.ilc.law == "norm_optimal":
         design = learning_design(sm, spec.home_m, targets, n_steps, exact_norm=False)
-    res = run_trials(
+    res = run_batch(
         sm, spec.home_m, targets, spec.trials, spec.trial_duration_s, design=design, metrics=False
     )
     axis = res.outputs[-1][:, : spec.steps]  # (n, steps, 3)
@@ -229,14 +241,14 @@ def build_database(
     header = {
         "grid": {"origin_index": lo.tolist(), "shape": shape.tolist(), "spacing_m": spec.spacing_m},
         "channels": ["pea", "b1", "b2", "b3", "b4"],
-        "step_period_s": spec.scenario.controller.period_s,
-        "step_offset_s": spec.scenario.controller.offset_s,
+        "step_period_s": spec.controller.period_s,
+        "step_offset_s": spec.controller.offset_s,
         "build": spec.settings(),
         "params": spec.params(),
         "params_hash": spec.params_hash(),
         "counts": {"total": int(len(pts)), "reachable": int(reach.sum())},
     }
-    from softarm_drake.knowledge.store import write_store
+    from softarm_drake.knowledgebase.store import write_store
 
     write_store(out, header, reach.astype(np.uint8), data)
     shutil.rmtree(parts, ignore_errors=True)

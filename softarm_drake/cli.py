@@ -1,0 +1,136 @@
+"""One skeleton for every command (``python -m softarm_drake.<command>``).
+
+Each command module builds its parser here, so every command spells its
+options the same way, and runs through :func:`command`, so every command
+fails the same way:
+
+* parser conventions: :func:`parser` (description, ``examples:`` epilog),
+  :func:`add_scenario` (``--scenario FILE|NAME``: a file or a built-in
+  scenario, resolved by :func:`softarm_drake.resources.resolve`),
+  :func:`add_out`, :func:`add_quiet`, :func:`add_lcm_url`,
+  :func:`add_meshcat` (a live Meshcat on localhost unless told otherwise);
+* the error and exit-code path: :func:`command` maps :class:`InputError` to
+  a one-line ``error: ...`` and exit 2, :class:`NoSolutionError` to exit 1,
+  Ctrl-C to exit 130; a command returns 0 or 3 (a fault during the run);
+* output: :func:`progress` (tqdm on stderr, off with ``--quiet``); every
+  printed or written table goes through :mod:`softarm_drake.io.tables`.
+
+Commands write their outputs all-or-nothing (:mod:`softarm_drake.io.outputs`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import sys
+from pathlib import Path
+
+from softarm_drake import resources
+from softarm_drake.errors import EXIT_INPUT, EXIT_NO_SOLUTION, InputError, NoSolutionError
+
+EXIT_INTERRUPTED = 130
+
+
+def command(func):
+    """Decorate a command's ``main(argv) -> int`` with the shared error path."""
+
+    @functools.wraps(func)
+    def wrapper(argv=None):
+        try:
+            return func(argv)
+        except InputError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return EXIT_INPUT
+        except NoSolutionError as exc:
+            print(f"no solution: {exc}", file=sys.stderr)
+            return EXIT_NO_SOLUTION
+        except KeyboardInterrupt:
+            print("interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
+
+    return wrapper
+
+
+def run(main) -> None:
+    """``if __name__ == "__main__": cli.run(main)``."""
+    sys.exit(main())
+
+
+def parser(prog: str, description: str, examples: str = "", **kw) -> argparse.ArgumentParser:
+    """A command's parser: ``python -m softarm_drake.<prog>``, with examples."""
+    return argparse.ArgumentParser(
+        prog=f"python -m softarm_drake.{prog}",
+        description=description,
+        epilog=f"examples:\n{examples.rstrip()}\n" if examples else None,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        **kw,
+    )
+
+
+def add_scenario(
+    p, default: str | None, *, kind: str = "scenario", flag: str = "", required: bool = False, help: str = ""
+):
+    """``--scenario FILE|NAME`` (``--scene`` for ``kind="scene"``): a file, or
+    the name of a built-in one; resolve it with :func:`resolve_file`."""
+    where = {"scenario": "diagrams/", "scene": "planning/"}[kind]
+    text = help or f"{kind} YAML file, or the name of a built-in {kind} ({where}*.yaml)"
+    if default is not None:
+        text += f" (default: {default})"
+    p.add_argument(flag or f"--{kind}", default=default, metavar="FILE|NAME", help=text, required=required)
+
+
+def resolve_file(kind: str, value, *, relative_to=()) -> Path:
+    """The file a ``--scenario`` / ``--scene`` value names (InputError if none)."""
+    return resources.resolve(kind, value, relative_to=relative_to)
+
+
+def add_out(p, default: str):
+    p.add_argument("--out", type=Path, default=Path(default), help=f"output directory (default: {default}/)")
+
+
+def add_quiet(p):
+    p.add_argument("--quiet", action="store_true", help="no progress bar or chatter")
+
+
+def add_lcm_url(p, what: str = "the scenario's rig.lcm.lcm_url"):
+    p.add_argument("--lcm-url", metavar="URL", help=f"DrakeLcm URL (overrides {what})")
+
+
+def add_meshcat(p, *, record: bool = False):
+    p.add_argument("--meshcat", action="store_true", help="serve a live Meshcat view (localhost)")
+    p.add_argument(
+        "--meshcat-host",
+        default="localhost",
+        help="interface Meshcat listens on (default localhost; '*' = every interface, exposed)",
+    )
+    p.add_argument(
+        "--meshcat-port", type=int, default=None, help="Meshcat port (default: first free from 7000)"
+    )
+    if record:
+        p.add_argument(
+            "--record", type=Path, metavar="FILE.html", help="write a self-contained Meshcat recording"
+        )
+
+
+def start_meshcat(args):
+    """The live Meshcat ``--meshcat`` asks for (None without it)."""
+    if not getattr(args, "meshcat", False):
+        return None
+    from softarm_drake.viz.meshcat_viz import make_meshcat
+
+    meshcat = make_meshcat(args.meshcat_host, args.meshcat_port)
+    print(f"Meshcat: {meshcat.web_url()}", flush=True)
+    return meshcat
+
+
+def keep_meshcat_open(meshcat) -> None:
+    """Keep a live viewer up until Enter, when someone is at the terminal."""
+    if meshcat is not None and sys.stdin.isatty():
+        input(f"Meshcat is still serving {meshcat.web_url()}; press Enter to exit. ")
+
+
+def progress(*, total, unit: str, desc: str, quiet: bool):
+    """A tqdm progress bar on stderr (disabled with ``--quiet``)."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit=unit, desc=desc, disable=quiet, file=sys.stderr, smoothing=0.1)

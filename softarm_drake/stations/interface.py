@@ -1,0 +1,91 @@
+"""The station interface: the arm as the controller and the trial runner see
+it, the same for the simulated station (:mod:`.sim`) and the rig behind LCM
+(:mod:`.hardware`).
+
+As in the ``manipulation`` repository's ``MakeHardwareStation(...,
+hardware=bool)``, a station is a Diagram with a fixed set of exported ports
+(:data:`STATION_INPUTS`, :data:`STATION_OUTPUTS`), so the controller Diagram
+connects to it by name and never changes:
+
+- input ``pressure_command`` (5, Pa): set-points for pea, b1, b2, b3, b4;
+- outputs ``tip_measurement`` (3, m), ``tip_valid`` (1), ``tip_timestamp``
+  (1, s): the camera; ``chamber_pressure`` (5, Pa): pressure readings.
+
+Ground truth (what only a simulation knows: the true tip, the arm's
+configuration, chamber and valve pressures) is never a port. Each station
+returns it per trial from :meth:`Station.end_trial` as a :class:`GroundTruth`,
+the simulated one from loggers inside it, the rig from its telemetry.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses as dc
+
+import numpy as np
+
+from softarm_drake.signals import GROUND_TRUTH
+
+
+@dc.dataclass
+class GroundTruth:
+    """One trial's ground truth on the log grid ``t`` (n,): per signal of
+    :data:`GROUND_TRUTH` an (n, size) array (NaN where a sample never arrived),
+    and where it came from (``simulation``, ``emulator`` or ``none``)."""
+
+    t: np.ndarray
+    signals: dict[str, np.ndarray]
+    source: str
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.signals[name]
+
+    @classmethod
+    def missing(cls, t) -> GroundTruth:
+        """No ground truth (a real rig): every signal NaN."""
+        t = np.asarray(t, dtype=float)
+        return cls(t, {s.name: np.full((len(t), s.size), np.nan) for s in GROUND_TRUTH}, "none")
+
+
+class Station(abc.ABC):
+    """A built station: its Diagram (exported ports as above) and the trial
+    hooks the runner (:func:`softarm_drake.simulation.trials.run_trials`) calls.
+
+    Attributes:
+        diagram: the station Diagram (named ``station``).
+        model: the :class:`~softarm_drake.arm.params.ArmModel` the controller
+            designs with (for the rig: the scenario's model of the real arm).
+        kind: ``sim`` or ``rig``.
+    """
+
+    kind: str = ""
+
+    def __init__(self, diagram, model):
+        self.diagram = diagram
+        self.model = model
+
+    @abc.abstractmethod
+    def start_trial(self, root_context, trial: int) -> None:
+        """Before ``Simulator.Initialize()``: the arm at rest at the start pose."""
+
+    def after_initialize(self, root_context, trial: int) -> None:  # noqa: B027 (optional hook)
+        """After ``Initialize()``, before the trial runs."""
+
+    @abc.abstractmethod
+    def end_trial(self, root_context, trial: int, t_end: float, log_times) -> GroundTruth:
+        """After the trial: its ground truth on the controller's log grid."""
+
+    def fault(self, root_context) -> str:
+        """Why the station is unusable ('' = it is fine); the runner stops."""
+        return ""
+
+    def finish(self, root_context) -> None:  # noqa: B027 (optional hook)
+        """After the last trial (or a fault)."""
+
+    def realtime_rate(self, requested: float) -> float:
+        """The real-time rate the simulator must keep (a real rig: 1)."""
+        return requested
+
+    def summary(self, trials) -> dict | None:
+        """Station figures for ``summary.json`` (None for the simulation)."""
+        return None

@@ -1,0 +1,149 @@
+"""The simulated station: valves, the reduced arm plant and the camera in
+one Diagram with the ports of :mod:`.interface` (``docs/model.md``).
+
+Inside::
+
+    valves        ProportionalValveBank   pressure_command -> pressure, voltage
+    arm           PneumaticArmPlant       valve_pressure -> tip_position, configuration,
+                                                            chamber_pressure, state
+    camera        KinematicCamera         tip_position -> position, valid, timestamp
+    arm_geometry  ArmGeometry             configuration -> SceneGraph poses
+    scene_graph   SceneGraph
+    <signal>_log  VectorLogSink           ground truth (GROUND_TRUTH), not ports
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role, SceneGraph
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput
+
+from softarm_drake.arm import dynamics
+from softarm_drake.arm.geometry import add_arm_geometry
+from softarm_drake.arm.params import derive_model
+from softarm_drake.arm.plant import PneumaticArmPlant
+from softarm_drake.config.scenario import Scenario
+from softarm_drake.controllers import quadrant
+from softarm_drake.sensors.camera import KinematicCamera
+from softarm_drake.signals import GROUND_TRUTH
+from softarm_drake.stations.interface import GroundTruth, Station
+from softarm_drake.valves.systems import ProportionalValveBank
+
+
+def truth_logger_name(signal_name: str) -> str:
+    return f"{signal_name}_log"
+
+
+class SimStation(Station):
+    """The simulated station (built by :func:`MakeSimStation`).
+
+    Attributes beyond :class:`~.interface.Station`: ``arm``, ``valves``,
+    ``camera``, ``scene_graph``, ``geometry`` (the systems inside)."""
+
+    kind = "sim"
+
+    def __init__(self, diagram, model, *, systems: dict, start_m, bias_pa: float):
+        super().__init__(diagram, model)
+        self.arm = systems["arm"]
+        self.valves = systems["valves"]
+        self.camera = systems["camera"]
+        self.scene_graph = systems["scene_graph"]
+        self.geometry = systems["arm_geometry"]
+        self._start = np.asarray(start_m, dtype=float)
+        self._bias = float(bias_pa)
+
+    def rehome(self, root_context, start_m=None) -> None:
+        """The arm at rest at ``start_m`` (default: the task's start), the
+        valves delivering the pressures that hold it in the controller's
+        actuation mode (the antagonistic bias on both bellows, if any), as if
+        an operator had homed the arm and let it settle."""
+        start = self._start if start_m is None else np.asarray(start_m, dtype=float)
+        pressures = quadrant.holding_pressures(self.model, start, self._bias)[0]
+        x = dynamics.equilibrium_state(self.model, pressures)
+        self.arm.set_state(self.arm.GetMyMutableContextFromRoot(root_context), x)
+        self.valves.set_pressure(self.valves.GetMyMutableContextFromRoot(root_context), pressures)
+
+    def start_trial(self, root_context, trial: int) -> None:
+        self.rehome(root_context)
+        for s in GROUND_TRUTH:
+            self.diagram.GetSubsystemByName(truth_logger_name(s.name)).FindMutableLog(root_context).Clear()
+
+    def ground_truth(self, root_context) -> GroundTruth:
+        """What the truth loggers hold now."""
+        signals, t = {}, np.zeros(0)
+        for s in GROUND_TRUTH:
+            log = self.diagram.GetSubsystemByName(truth_logger_name(s.name)).FindLog(root_context)
+            t = log.sample_times().copy()
+            signals[s.name] = log.data().T.copy()
+        return GroundTruth(t, signals, "simulation")
+
+    def end_trial(self, root_context, trial: int, t_end: float, log_times) -> GroundTruth:
+        return self.ground_truth(root_context)
+
+
+def MakeSimStation(
+    scenario: Scenario, *, meshcat=None, scene_setup=None, export_truth: bool = False
+) -> SimStation:
+    """Build the simulated station.
+
+    Args:
+        scenario: the loaded scenario.
+        meshcat: optional ``pydrake.geometry.Meshcat``; adds a
+            MeshcatVisualizer (illustration role) on the station's SceneGraph.
+        scene_setup: optional ``f(builder, scene_graph, arm_geometry)``
+            registering more geometry (e.g. obstacles) and systems that use
+            it before the Diagram is built.
+        export_truth: also export the ground truth as ports named after
+            :data:`~.interface.GROUND_TRUTH` (the rig emulator publishes them);
+            a controller's station never does, the rig has no such ports.
+    """
+    model = derive_model(scenario.arm)
+    h = scenario.simulation.time_step_s
+    builder = DiagramBuilder()
+    scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
+    valves = builder.AddNamedSystem("valves", ProportionalValveBank(params=scenario.valves, time_step=h))
+    arm = builder.AddNamedSystem("arm", PneumaticArmPlant(model=model, time_step=h))
+    camera = builder.AddNamedSystem(
+        "camera", KinematicCamera(params=scenario.camera, seed=scenario.simulation.seed)
+    )
+    geometry = add_arm_geometry(builder, params=scenario.arm, scene_graph=scene_graph)
+    builder.Connect(valves.GetOutputPort("pressure"), arm.GetInputPort("valve_pressure"))
+    builder.Connect(arm.GetOutputPort("configuration"), geometry.GetInputPort("configuration"))
+    builder.Connect(arm.GetOutputPort("tip_position"), camera.GetInputPort("tip_position"))
+    if scene_setup is not None:
+        scene_setup(builder, scene_graph, geometry)
+
+    builder.ExportInput(valves.GetInputPort("pressure_command"), "pressure_command")
+    builder.ExportOutput(camera.GetOutputPort("position"), "tip_measurement")
+    builder.ExportOutput(camera.GetOutputPort("valid"), "tip_valid")
+    builder.ExportOutput(camera.GetOutputPort("timestamp"), "tip_timestamp")
+    builder.ExportOutput(arm.GetOutputPort("chamber_pressure"), "chamber_pressure")
+
+    systems = {"arm": arm, "valves": valves, "camera": camera, "scene_graph": scene_graph}
+    for s in GROUND_TRUTH:
+        port = systems[s.system].GetOutputPort(s.port)
+        if export_truth and s.name != "chamber_pressure":  # already a station output
+            builder.ExportOutput(port, s.name)
+        LogVectorOutput(port, builder, scenario.simulation.log_period_s).set_name(truth_logger_name(s.name))
+
+    if meshcat is not None:
+        MeshcatVisualizer.AddToBuilder(
+            builder,
+            scene_graph,
+            meshcat,
+            MeshcatVisualizerParams(
+                role=Role.kIllustration,
+                publish_period=scenario.visualization.publish_period_s,
+                prefix="station",
+            ),
+        )
+    diagram = builder.Build()
+    diagram.set_name("station")
+    return SimStation(
+        diagram,
+        model,
+        systems={**systems, "arm_geometry": geometry},
+        start_m=scenario.task.start_m,
+        bias_pa=scenario.controller.antagonistic_bias_pa,
+    )
