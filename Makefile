@@ -1,5 +1,5 @@
 # make demo  - set up .venv (if needed) and run the paper's control test
-# make test  - set up .venv (if needed), lint, and run the test suite
+# make test  - set up .venv (if needed), lint (ruff, import layers), and run the test suite
 # Both are idempotent: the install step reruns only when pyproject.toml changes.
 PYTHON ?= python3
 VENV   ?= .venv
@@ -23,6 +23,7 @@ demo: setup
 lint: setup
 	$(VENV)/bin/ruff check softarm_drake tests benchmarks
 	$(VENV)/bin/ruff format --check softarm_drake tests benchmarks
+	$(VENV)/bin/lint-imports --no-cache
 
 format: setup
 	$(VENV)/bin/ruff format softarm_drake tests benchmarks

@@ -1,10 +1,11 @@
 """Speed of the arm Diagram: real-time factor of the 30-trial
-control test, the whole command's wall time, and per-call costs.
+control test, the whole command's wall time, and per-call costs; and the
+plant's effective lags (63 % rise times of a step, ``docs/model.md``).
 
     .venv/bin/python benchmarks/bench_simulate.py [--out out/benchmarks]
 
-Writes ``simulate.json`` and prints a table. Not a test: figures depend on
-the machine (README reports those of the 2-core CI machine).
+Writes ``simulate.json`` and prints a table. Not a test: the speed figures
+depend on the machine (``docs/model.md`` reports those of the 2-core machine).
 """
 
 import argparse
@@ -29,6 +30,22 @@ from softarm_drake.simulation.trials import run_trials  # noqa: E402
 
 def per_call_us(fn, number=2000):
     return min(timeit.repeat(fn, number=number, repeat=3)) / number * 1e6
+
+
+def rise_time_63(m, channel: int, coord: int, base, step_pa: float = 4e3, h: float = 0.001) -> float:
+    """63 % rise time of tip coordinate ``coord`` after a ``step_pa`` step on
+    ``channel`` from the rest state held by ``base`` (the plant alone, valve
+    pressure stepped)."""
+    x0 = dynamics.equilibrium_state(m, np.asarray(base, dtype=float))
+    p = np.asarray(base, dtype=float).copy()
+    p[channel] += step_pa
+    end = dynamics.tip_position(m, dynamics.equilibrium_state(m, p))[coord]
+    start = dynamics.tip_position(m, x0)[coord]
+    x, t = x0.copy(), 0.0
+    while (dynamics.tip_position(m, x)[coord] - start) / (end - start) < 0.632:
+        x = dynamics.step(m, x, p, h)
+        t += h
+    return t
 
 
 def main():
@@ -78,6 +95,8 @@ def main():
         "rk4_step_one_arm_us": per_call_us(lambda: dynamics.step(m, x, u, 0.025)),
         "rk4_step_per_arm_in_batch_of_10000_us": per_call_us(lambda: dynamics.step(m, xb, ub, 0.025), 20)
         / 10_000,
+        "pea_step_6_to_10_kpa_z_rise_63_s": rise_time_63(m, 0, 2, [6e3, 0, 6e3, 0, 0]),
+        "b2_step_6_to_10_kpa_x_rise_63_s": rise_time_63(m, 2, 0, [6e3, 0, 6e3, 0, 0]),
     }
     (args.out / "simulate.json").write_text(json.dumps(figures, indent=2) + "\n")
     for k, v in figures.items():

@@ -21,7 +21,7 @@ identification:
   duration_s: 120.0
   sample_period_s: 0.01
   # around the 10 kPa operating point (the static map stiffens 2x over
-  # 0-30 kPa, which caps any linear model's fit near 78 %; see README)
+  # 0-30 kPa, which caps any linear model's fit near 78 %; docs/identification.md)
   min_pressure_pa: 5000.0
   max_pressure_pa: 15000.0
   min_hold_s: 0.3

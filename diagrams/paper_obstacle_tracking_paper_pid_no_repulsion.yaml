@@ -1,7 +1,7 @@
 # The paper's tracking controller for comparison: its PID alone (control-test
 # gains, P_out,0 = 0, quadrant rule, no feedforward, no antagonistic bias),
 # repulsion OFF. It starts by venting the start pose's pressures and
-# cannot hold the bends near the axes (valve dead zone): see the README table.
+# cannot hold the bends near the axes (valve dead zone): docs/tracking.md.
 name: paper_obstacle_tracking_paper_pid_no_repulsion
 tracking:
   scene: paper_scene   # a built-in scene (planning/paper_scene.yaml) or a file path

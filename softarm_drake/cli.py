@@ -7,9 +7,9 @@ fails the same way:
 * parser conventions: :func:`parser` (description, ``examples:`` epilog),
   :func:`add_scenario` (``--scenario FILE|NAME``: a file or a built-in
   scenario, resolved by :func:`softarm_drake.resources.resolve`),
-  :func:`add_out`, :func:`add_quiet`, :func:`add_lcm_url`,
+  :func:`add_outputs` (``--out``, ``--quiet``), :func:`add_lcm_url`,
   :func:`add_meshcat` (a live Meshcat on localhost unless told otherwise);
-* the error and exit-code path: :func:`command` maps :class:`InputError` to
+* the error and exit-code path: :func:`command` parses ``argv`` and maps :class:`InputError` to
   a one-line ``error: ...`` and exit 2, :class:`NoSolutionError` to exit 1,
   Ctrl-C to exit 130; a command returns 0 or 3 (a fault during the run);
 * output: :func:`progress` (tqdm on stderr, off with ``--quiet``); every
@@ -31,24 +31,41 @@ from softarm_drake.errors import EXIT_INPUT, EXIT_NO_SOLUTION, InputError, NoSol
 EXIT_INTERRUPTED = 130
 
 
-def command(func):
-    """Decorate a command's ``main(argv) -> int`` with the shared error path."""
+def command(build_parser, *, default_subcommand: str | None = None):
+    """Decorate a command's ``main(args) -> int``: the wrapper takes ``argv``
+    (default ``sys.argv[1:]``), parses it with ``build_parser()`` (argparse
+    itself exits 2 on malformed options) and runs the shared error path.
 
-    @functools.wraps(func)
-    def wrapper(argv=None):
-        try:
-            return func(argv)
-        except InputError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return EXIT_INPUT
-        except NoSolutionError as exc:
-            print(f"no solution: {exc}", file=sys.stderr)
-            return EXIT_NO_SOLUTION
-        except KeyboardInterrupt:
-            print("interrupted", file=sys.stderr)
-            return EXIT_INTERRUPTED
+    ``default_subcommand``: a first argument that is not one of the parser's
+    sub-commands means this one (``plan --scene X`` = ``plan path --scene X``)."""
 
-    return wrapper
+    def decorate(func):
+        @functools.wraps(func)
+        def wrapper(argv=None):
+            argv = sys.argv[1:] if argv is None else [str(a) for a in argv]
+            parser = build_parser()
+            if default_subcommand is not None and argv and argv[0] not in _subcommands(parser):
+                if argv[0] not in ("-h", "--help"):
+                    argv = [default_subcommand, *argv]
+            try:
+                return func(parser.parse_args(argv))
+            except InputError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                return EXIT_INPUT
+            except NoSolutionError as exc:
+                print(f"no solution: {exc}", file=sys.stderr)
+                return EXIT_NO_SOLUTION
+            except KeyboardInterrupt:
+                print("interrupted", file=sys.stderr)
+                return EXIT_INTERRUPTED
+
+        return wrapper
+
+    return decorate
+
+
+def _subcommands(parser) -> set[str]:
+    return {name for a in parser._actions if isinstance(a, argparse._SubParsersAction) for name in a.choices}
 
 
 def run(main) -> None:
@@ -84,11 +101,13 @@ def resolve_file(kind: str, value, *, relative_to=()) -> Path:
     return resources.resolve(kind, value, relative_to=relative_to)
 
 
-def add_out(p, default: str):
-    p.add_argument("--out", type=Path, default=Path(default), help=f"output directory (default: {default}/)")
-
-
-def add_quiet(p):
+def add_outputs(p, default_out: str | None):
+    """``--out DIR`` (unless ``default_out`` is None: the command names its
+    own output) and ``--quiet``."""
+    if default_out is not None:
+        p.add_argument(
+            "--out", type=Path, default=Path(default_out), help=f"output directory (default: {default_out}/)"
+        )
     p.add_argument("--quiet", action="store_true", help="no progress bar or chatter")
 
 

@@ -62,10 +62,10 @@ def build_parser():
         "--time-step",
         type=float,
         default=0.05,
-        help="plant step of the build's simulations in s (default 0.05, see README)",
+        help="plant step of the build's simulations in s (default 0.05, docs/knowledge.md)",
     )
     b.add_argument("--seed", type=int, default=0, help="camera-noise seed")
-    cli.add_quiet(b)
+    cli.add_outputs(b, None)  # --out is the database file
     i = sub.add_parser("info", help="grid, counts, size, parameters")
     i.add_argument("file", type=Path)
     i.add_argument("--json", action="store_true")
@@ -103,15 +103,8 @@ def cmd_build(args) -> int:
         bar.refresh()
 
     try:
-        stats = build_database(
-            spec,
-            args.out,
-            workers=args.workers,
-            executor=args.executor,
-            resume=args.resume,
-            progress=progress,
-            scheduler=args.scheduler,
-        )
+        options = {k: getattr(args, k) for k in ("workers", "executor", "resume", "scheduler")}
+        stats = build_database(spec, args.out, progress=progress, **options)
     finally:
         bar.close()
     from softarm_drake.knowledgebase.plots import plot_database
@@ -195,9 +188,8 @@ def cmd_lookup(args) -> int:
     return EXIT_OK
 
 
-@cli.command
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+@cli.command(build_parser)
+def main(args) -> int:
     if args.command == "lookup" and not all(np.isfinite(args.xyz)):
         raise InputError(f"X Y Z must be finite numbers, got {args.xyz}")
     return {"build": cmd_build, "info": cmd_info, "lookup": cmd_lookup}[args.command](args)

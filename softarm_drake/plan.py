@@ -13,7 +13,6 @@ import hashlib
 import json
 import math
 import statistics
-import sys
 import time
 from pathlib import Path
 
@@ -46,7 +45,6 @@ def _common(p):
     p.add_argument("--connectivity", type=int, default=26, choices=(6, 18, 26), help="A* grid connectivity")
     p.add_argument("--time-limit", type=float, default=1.0, help="OMPL planning time per run, seconds")
     p.add_argument("--no-smooth", action="store_true", help="report the raw A* grid path only")
-    cli.add_quiet(p)
 
 
 def build_parser():
@@ -63,7 +61,7 @@ def build_parser():
     _common(path)
     path.add_argument("--planner", default="astar", help=f"one of {', '.join(ALL_PLANNERS)}")
     path.add_argument("--seed", type=int, default=0, help="seed for OMPL planners")
-    cli.add_out(path, "out/plan")
+    cli.add_outputs(path, "out/plan")
     cli.add_meshcat(path)
     compare = sub.add_parser(
         "compare",
@@ -76,21 +74,13 @@ def build_parser():
     compare.add_argument(
         "--planners", default=",".join(COMPARE_DEFAULT), help="comma-separated planner names"
     )
-    cli.add_out(compare, "out/plan_compare")
+    cli.add_outputs(compare, "out/plan_compare")
     compare.add_argument(
         "--resume",
         action="store_true",
         help="reuse the runs an interrupted comparison with the same settings finished",
     )
     return top
-
-
-def parse(argv):
-    """Parse ``argv``; a first argument that is not a sub-command means ``path``."""
-    argv = sys.argv[1:] if argv is None else list(argv)
-    if argv and argv[0] not in SUBCOMMANDS and argv[0] not in ("-h", "--help"):
-        argv = ["path", *argv]
-    return build_parser().parse_args(argv)
 
 
 def check_args(args) -> None:
@@ -426,9 +416,8 @@ def compare_main(args) -> int:
     return EXIT_OK
 
 
-@cli.command
-def main(argv=None) -> int:
-    args = parse(argv)
+@cli.command(build_parser, default_subcommand="path")
+def main(args) -> int:
     return compare_main(args) if args.command == "compare" else path_main(args)
 
 

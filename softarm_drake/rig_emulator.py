@@ -32,17 +32,15 @@ def build_parser():
     cli.add_lcm_url(p)
     p.add_argument("--trials", type=int, help="exit after serving this many trials")
     p.add_argument("--idle-timeout", type=float, help="exit after this long (s) without a trial start")
-    cli.add_out(p, "out/rig_emulator")
-    cli.add_quiet(p)
+    cli.add_outputs(p, "out/rig_emulator")
     return p
 
 
-@cli.command
-def main(argv=None) -> int:
+@cli.command(build_parser)
+def main(args) -> int:
     from softarm_drake.config.scenario import load_scenario, validate_scenario
     from softarm_drake.rig.config import with_lcm_url
 
-    args = build_parser().parse_args(argv)
     scenario_file = cli.resolve_file("scenario", args.scenario)
     scenario = load_scenario(scenario_file)
     if args.lcm_url is not None:
@@ -85,6 +83,7 @@ def main(argv=None) -> int:
                 "commands_rejected": io.rejected,
                 "commands_missing": io.commands_missing(),
                 "frames_published": io.published_frames,
+                "max_command_lateness_s": io.max_command_lateness_s if not scenario.rig.lockstep else 0.0,
                 "wall_time_s": time.perf_counter() - t0,
             },
         )

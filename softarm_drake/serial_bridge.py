@@ -38,14 +38,12 @@ def build_parser():
     )
     p.add_argument("--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)")
     p.add_argument("--mcu-timeout", type=float, default=0.5, help="vent when the MCU is silent this long (s)")
-    cli.add_out(p, "out/serial_bridge")
-    cli.add_quiet(p)
+    cli.add_outputs(p, "out/serial_bridge")
     return p
 
 
-@cli.command
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+@cli.command(build_parser)
+def main(args) -> int:
     if args.baud <= 0:
         raise InputError(f"--baud must be > 0, got {args.baud}")
     if args.duration is not None and not args.duration > 0:

@@ -64,7 +64,7 @@ def build_parser():
     )
     p.add_argument("--duration", type=float, help="trial duration in seconds (tracking: the time limit)")
     p.add_argument("--seed", type=int, help="random seed (camera noise, dropouts)")
-    cli.add_out(p, "out/simulate")
+    cli.add_outputs(p, "out/simulate")
     cli.add_meshcat(p, record=True)
     p.add_argument("--graphviz", type=Path, metavar="FILE", help="also write the Diagram's DOT to FILE")
     p.add_argument(
@@ -76,7 +76,6 @@ def build_parser():
     cli.add_scenario(p, None, kind="scene", help="tracking: obstacle scene, a file or a built-in name")
     p.add_argument("--planner", help="tracking: planner (as python -m softarm_drake.plan --planner)")
     cli.add_lcm_url(p)
-    cli.add_quiet(p)
     return p
 
 
@@ -130,9 +129,8 @@ def make_task(scenario, scenario_file, args):
     return kind(scenario, scenario_file, knowledge=args.knowledge)
 
 
-@cli.command
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+@cli.command(build_parser)
+def main(args) -> int:
     scenario_file = cli.resolve_file("scenario", args.scenario)
     scenario = apply_overrides(load_scenario(scenario_file), args)
     task = make_task(scenario, scenario_file, args)

@@ -45,13 +45,12 @@ def build_parser():
     p.add_argument("--methods", default="arx,armax,oe,bj", help="comma-separated subset of arx,armax,oe,bj")
     p.add_argument("--orders", action="append", metavar="METHOD:k=v,...", help="override orders (repeatable)")
     p.add_argument("--split", type=float, default=0.5, help="estimation fraction (default 0.5)")
-    cli.add_out(p, "out/sysid")
-    cli.add_quiet(p)
+    cli.add_outputs(p, "out/sysid")
     return p
 
 
-@cli.command
-def main(argv=None) -> int:
+@cli.command(build_parser)
+def main(args) -> int:
     import control as ct
 
     from softarm_drake.analysis.stability import plot_bode, plot_pole_zero
@@ -59,7 +58,6 @@ def main(argv=None) -> int:
     from softarm_drake.identification.methods import METHODS, identify, parse_orders
     from softarm_drake.identification.plots import plot_fit, plot_residuals
 
-    args = build_parser().parse_args(argv)
     methods = [m.strip().lower() for m in args.methods.split(",") if m.strip()]
     unknown = [m for m in methods if m not in METHODS]
     if unknown or not methods:

@@ -155,35 +155,72 @@ BUILD = [
 
 
 @pytest.mark.slow
-def test_interrupted_build_resumes_to_a_byte_identical_file(tmp_path):
+def test_an_interrupted_build_resumes_to_a_byte_identical_file(tmp_path):
+    """Ctrl-C after the second chunk (raised from the progress callback, so
+    exactly two chunks are on disk whatever the machine's speed): no
+    database file, the two chunks kept; --resume finishes it and the file is
+    byte for byte the uninterrupted build's."""
     reference = tmp_path / "ref.kdb"
     proc = run_module(*BUILD, "--out", reference)
     assert proc.returncode == 0, proc.stderr
     out = tmp_path / "resumed.kdb"
     parts = tmp_path / "resumed.kdb.parts"
-    child = subprocess.Popen(
-        [sys.executable, "-m", *BUILD, "--out", str(out), "--workers", "1"],
-        cwd=REPO,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    deadline = time.time() + 120
-    while time.time() < deadline and len(list(parts.glob("chunk_*.npy"))) < 2:
-        time.sleep(0.05)
-    child.send_signal(signal.SIGKILL)  # kill -9 in the middle of the build
-    child.wait()
-    done_before = len(list(parts.glob("chunk_*.npy")))
-    assert 2 <= done_before < 8 and not out.exists()
+    chunks = []
+
+    def interrupt_after_two(done, total):
+        chunks.append(done)
+        if len(chunks) == 3:  # the first call reports the start (0 done)
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        build_database(small_spec(), out, workers=1, progress=interrupt_after_two)
+    assert not out.exists()
+    assert len(list(parts.glob("chunk_*.npy"))) == 2
     proc = run_module(*BUILD, "--out", out, "--resume")
     assert proc.returncode == 0, proc.stderr
     assert out.read_bytes() == reference.read_bytes()
     assert not parts.exists()
     assert out.stat().st_mode & 0o044 == 0o044 & ~_umask()  # shareable, not mkstemp's 0600
     summary = json.loads(out.with_suffix(".build.json").read_text())
-    assert summary["chunks_resumed"] == done_before and summary["reachable"] > 0
+    assert summary["chunks_resumed"] == 2 and summary["reachable"] > 0
     assert out.with_suffix(".png").stat().st_size > 10_000
     info = KnowledgeStore(out).info()
     assert info["points_total"] == 9 * 9 * 8 and 0 < info["points_reachable"] < info["points_total"]
+
+
+@pytest.mark.slow
+def test_a_build_killed_at_any_moment_resumes_to_the_same_file(tmp_path):
+    """kill -9 as soon as a chunk is on disk (chunks are written atomically,
+    so a kill mid-write leaves no half chunk): --resume gives the
+    uninterrupted build's bytes, reusing every chunk the killed build wrote."""
+    reference = tmp_path / "ref.kdb"
+    assert run_module(*BUILD, "--out", reference).returncode == 0
+    out = tmp_path / "killed.kdb"
+    parts = tmp_path / "killed.kdb.parts"
+    child = subprocess.Popen(
+        [sys.executable, "-m", *BUILD, "--out", str(out), "--workers", "1"],
+        cwd=REPO,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 600  # a limit for a hung build, not a measurement
+    while not list(parts.glob("chunk_*.npy")) and child.poll() is None:
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    import psutil
+
+    workers = psutil.Process(child.pid).children(recursive=True)
+    child.send_signal(signal.SIGKILL)
+    child.wait()
+    kept = len(list(parts.glob("chunk_*.npy")))
+    # the build's worker processes die with it (no orphans left computing or waiting)
+    _, alive = psutil.wait_procs(workers, timeout=60)
+    assert not alive, alive
+    proc = run_module(*BUILD, "--out", out, "--resume")
+    assert proc.returncode == 0, proc.stderr
+    assert out.read_bytes() == reference.read_bytes()
+    if kept:  # the kill came before the build finished (it may not have, on a fast machine)
+        assert json.loads(out.with_suffix(".build.json").read_text())["chunks_resumed"] == kept
 
 
 @pytest.mark.slow

@@ -135,6 +135,9 @@ class RigEmulatorIo(LeafSystem):
         self.start_request: m.valve_command_t | None = None
         self.end_requests: dict[int, float] = {}
         self.shutdown = False
+        #: real time: the largest delay (trial time) between a command's slot
+        #: on the lockstep timeline and the poll that applied it
+        self.max_command_lateness_s = 0.0
         self._reject_reason = ""
         self._last_cmd_wall = time.monotonic()
         self._samples: list[tuple] = []
@@ -262,6 +265,9 @@ class RigEmulatorIo(LeafSystem):
             and msg.sequence > st.sequence
         ):
             self._apply(state, msg)
+            if msg.sequence >= 1:  # how late (trial time) it took effect against the lockstep timeline
+                due = self._tl.control_update_time(msg.sequence - 1) + self._rig.publish_delay_s
+                self.max_command_lateness_s = max(self.max_command_lateness_s, context.get_time() - due)
         if self._reject_reason:
             self._vent(state, self._reject_reason)
         elif time.monotonic() - self._last_cmd_wall > self._rig.link_timeout_s:

@@ -284,6 +284,32 @@ def _single_threaded_children():
                 os.environ[v] = old
 
 
+def _exit_with_parent() -> None:
+    """Worker initializer: a worker ends when the build process does, even
+    when that is killed with SIGKILL (which no Python handler sees). Linux:
+    the kernel sends the worker SIGKILL when its parent dies (prctl
+    PR_SET_PDEATHSIG); elsewhere a thread checks the parent once a second."""
+    import ctypes
+    import signal
+    import sys
+    import threading
+
+    parent = os.getppid()
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(1, int(signal.SIGKILL), 0, 0, 0) == 0:  # PR_SET_PDEATHSIG
+            if os.getppid() != parent:  # the parent died before prctl took effect
+                os._exit(1)
+            return
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
 def _run_process_pool(spec, targets, ranges, todo, parts, workers, progress, finished):
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -291,7 +317,9 @@ def _run_process_pool(spec, targets, ranges, todo, parts, workers, progress, fin
     ctx = mp.get_context("spawn")  # no forked copies of Drake/BLAS state
     with (
         _single_threaded_children(),
-        ProcessPoolExecutor(max_workers=max(1, workers), mp_context=ctx) as pool,
+        ProcessPoolExecutor(
+            max_workers=max(1, workers), mp_context=ctx, initializer=_exit_with_parent
+        ) as pool,
     ):
         futures = [pool.submit(_chunk_task, spec, k, targets[ranges[k][0] : ranges[k][1]]) for k in todo]
         try:
