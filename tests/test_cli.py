@@ -65,6 +65,11 @@ def test_short_run_writes_every_output(tmp_path):
         rows = list(csv.DictReader(f))
     assert {r["trial"] for r in rows} == {"1", "2"}
     assert "true_x_m" in rows[0] and "measured_x_m" in rows[0] and "chamber_b4_pa" in rows[0]
+    # the summary's RMSE is that of the true tip the CSV holds (6 significant digits there)
+    for k, trial in enumerate(summary["trials"], start=1):
+        tip = np.array([[float(r[f"true_{a}_m"]) for a in "xyz"] for r in rows if r["trial"] == str(k)])
+        rmse = np.sqrt(np.mean((tip - summary["target_m"]) ** 2, axis=0))
+        np.testing.assert_allclose(trial["rmse_m"], rmse, rtol=1e-4)
 
 
 def bad_scenario(tmp_path, text):
@@ -193,3 +198,57 @@ def test_meshcat_listens_on_localhost_by_default():
 
     meshcat = make_meshcat()
     assert meshcat.web_url().startswith("http://localhost:")
+
+
+@pytest.mark.parametrize(
+    "scenario, args, refused",
+    [
+        ("paper_obstacle_tracking", ["--trials", "3"], "--trials does not apply to tracking scenarios"),
+        ("paper_obstacle_tracking", ["--target", "0.1", "0.1", "0.7"], "--target does not apply to tracking"),
+        ("paper_obstacle_tracking", ["--knowledge", "k.kdb"], "--knowledge does not apply to tracking"),
+        (
+            "paper_control_test",
+            ["--scene", "paper_scene"],
+            "--scene does not apply to control-test scenarios",
+        ),
+        ("paper_control_test", ["--planner", "bitstar"], "--planner does not apply to control-test"),
+    ],
+)
+def test_an_option_that_does_not_apply_is_refused_never_ignored(tmp_path, scenario, args, refused):
+    out = tmp_path / "o"
+    proc = run_module("softarm_drake.simulate", "--scenario", scenario, *args, "--out", out, "--quiet")
+    assert proc.returncode == 2 and refused in proc.stderr, proc.stderr
+    assert not out.exists()
+
+
+def test_scenario_keys_that_moved_say_where_they_went(tmp_path):
+    path = bad_scenario(tmp_path, "simulation:\n  integrator: runge_kutta2\n")
+    proc = run_module("softarm_drake.simulate", "--scenario", path, "--out", tmp_path / "o")
+    assert proc.returncode == 2
+    assert "'simulation.integrator' has moved: it is now 'simulator_config.integration_scheme'" in proc.stderr
+    path = bad_scenario(tmp_path, "simulator_config:\n  integration_scheme: runge_kutta9\n")
+    proc = run_module("softarm_drake.simulate", "--scenario", path, "--out", tmp_path / "o")
+    assert proc.returncode == 2 and "simulator_config.integration_scheme 'runge_kutta9'" in proc.stderr
+    path = bad_scenario(tmp_path, "simulator_config:\n  accuracyy: 1e-3\n")
+    proc = run_module("softarm_drake.simulate", "--scenario", path, "--out", tmp_path / "o")
+    assert proc.returncode == 2 and "'simulator_config.accuracyy'; did you mean 'accuracy'?" in proc.stderr
+
+
+def test_graphviz_draws_the_diagram_that_ran_for_tracking_too(tmp_path):
+    dot = tmp_path / "d.dot"
+    proc = run_module(
+        "softarm_drake.simulate",
+        "--scenario",
+        "paper_obstacle_tracking",
+        "--duration",
+        "1",
+        "--graphviz",
+        dot,
+        "--out",
+        tmp_path / "o",
+        "--quiet",
+    )
+    assert proc.returncode == 0, proc.stderr
+    for text in (dot.read_text(), (tmp_path / "o" / "diagram.dot").read_text()):
+        assert "WaypointSource" in text or "target" in text
+        assert "body_monitor" in text  # the obstacles' monitor is in the Diagram that ran

@@ -85,8 +85,13 @@ def test_learning_memory_is_drake_state_and_survives_trials():
     fresh_ctrl = ad.controller.GetMyContextFromRoot(fresh)
     assert ad.controller.learned_trials(fresh_ctrl) == 0
     assert np.all(ad.controller.memory(fresh_ctrl) == 0)
-    # trial 1 ran with an empty memory (PID alone): its outputs are all feedback
-    assert result.trials[0].records.shape == (ad.controller.steps_per_trial, 6)
+    # trial 1 ran with an empty memory: its outputs are exactly those of PID alone
+    pid = dc.replace(sc, controller=dc.replace(sc.controller, ilc=dc.replace(sc.controller.ilc, law="none")))
+    alone = run_trials(build_diagram(pid), dc.replace(pid, task=dc.replace(pid.task, trials=1)))
+    np.testing.assert_array_equal(result.trials[0].records, alone.trials[0].records)
+    assert not np.array_equal(
+        result.trials[1].records[:, 3:], alone.trials[0].records[:, 3:]
+    )  # trial 2 learnt
 
 
 def test_continuous_plant_agrees_with_the_discrete_one():

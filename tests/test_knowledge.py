@@ -59,7 +59,7 @@ def test_the_papers_lookup_example(tmp_path):
     out = json.loads(proc.stdout)
     assert out["query_m"] == [0.111, 0.098, 0.733]
     np.testing.assert_allclose(out["knowledge_point_m"], [0.110, 0.100, 0.730])
-    assert isinstance(out["reachable"], bool)
+    assert out["reachable"] is bool(store.flags[flat])  # the node's own flag (the store flags every 7th off)
 
 
 def test_nearest_reachable_skips_points_without_data(tmp_path):

@@ -283,12 +283,23 @@ def test_bad_scenes_exit_2_saying_why(tmp_path, case):
     assert not out.exists()
 
 
-def test_arm_collision_reason_is_named():
+def test_arm_collision_reasons_are_named():
+    """Each way a tip point can be invalid gets its own code and words."""
     scene = scene_named("paper_scene")
-    code = AnalyticChecker(scene).status(np.array([0.15, 0.15, 0.90]))[0]
-    assert code in (kernel.PEA2_HIT, kernel.OVER_PRESSURE)
-    code = AnalyticChecker(scene).status(np.array([0.12, 0.0, 0.80]))[0]
-    assert kernel.REASONS[int(code)].startswith(("arm body collides", "valid", "outside"))
+    checker = AnalyticChecker(scene)
+
+    def reason(*tip):
+        return int(checker.status(np.array(tip))[0])
+
+    assert reason(0.12, 0.0, 0.80) == kernel.VALID  # beside the box, axes clear
+    assert reason(0.08, 0.09, 0.70) == kernel.IN_OBSTACLE  # the tip in the alert region
+    assert reason(0.15, 0.15, 0.90) == kernel.PEA2_HIT  # tip clear, PEA2's axis through the box
+    assert reason(0.0, 0.0, 0.50) == kernel.NEEDS_VACUUM  # above the rest pose
+    # an obstacle on the mount's axis: PEA1's axis (mount to (0, 0, l)) crosses it for any tip
+    blocked = dc.replace(scene, obstacles=[Obstacle("post", [-0.005, -0.005, 0.10], [0.005, 0.005, 0.15])])
+    assert int(AnalyticChecker(blocked).status(np.array([0.12, 0.0, 0.80]))[0]) == kernel.PEA1_HIT
+    assert kernel.REASONS[kernel.PEA1_HIT].startswith("arm body collides: PEA1")
+    assert kernel.REASONS[kernel.PEA2_HIT].startswith("arm body collides: PEA2")
 
 
 def test_unknown_planner_exits_2(tmp_path):

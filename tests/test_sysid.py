@@ -67,10 +67,14 @@ def test_every_method_is_reported_on_the_same_data(noisy_fits):
     for m in METHODS:
         r = noisy_fits[m].to_json()
         assert r["method"] == m
-        assert np.isfinite(r["fit_percent"])
+        assert r["fit_percent"] == pytest.approx(noisy_fits[m].fit_percent)
         assert r["discrete"]["dt"] == pytest.approx(DT)
         assert r["discrete"]["den"][0] == pytest.approx(1.0)  # monic, highest power first
-        assert isinstance(r["residual_whiteness_ok"], bool)
+        # the JSON's poles are those of its own denominator
+        np.testing.assert_allclose(
+            np.sort_complex(np.roots(r["discrete"]["den"])), np.sort_complex(noisy_fits[m].poles), atol=1e-9
+        )
+        assert r["residual_whiteness_ok"] is noisy_fits[m].residuals["whiteness_ok"]
     # OE has the right plant structure: it fits as well as BJ on simulation
     assert noisy_fits["oe"].fit_percent >= 88
     # ARX (equation error, coloured noise) is biased: its residuals are not white

@@ -14,6 +14,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 
 from softarm_drake.config.scenario import load_scenario
 from softarm_drake.controllers import quadrant
+from softarm_drake.planning.scene import load_scene
 from softarm_drake.tracking.distances import box_signed_distance, polyline_distance, resample
 from softarm_drake.tracking.waypoints import WaypointSource
 
@@ -39,12 +40,18 @@ def test_tracking_reaches_the_goal_close_to_the_plan_without_contact(tmp_path, s
     assert s["max_path_deviation_m"] < 0.005
     assert s["rms_path_deviation_m"] < s["max_path_deviation_m"]
     assert not s["contact"] and s["min_body_obstacle_distance_m"] > 0
-    assert s["time_in_alert_region_s"] >= 0
+    # the true tip stays out of the alert regions, but for sub-millimetre grazes of the border
+    margin = load_scene(REPO / "planning" / f"{scene}.yaml").alert_margin
+    assert s["min_tip_obstacle_distance_m"] > margin - 0.5e-3
+    assert s["time_in_alert_region_s"] <= 0.2
+    assert s["goal_held"] and s["duration_s"] < 180  # ended by holding the goal, not the time limit
     executed = np.array(s["executed"])
     assert executed.shape[1] == 4 and np.all(np.diff(executed[:, 0]) > 0)
-    np.testing.assert_allclose(
-        s["planned_waypoints_m"][0], json.loads(json.dumps(s["planned_waypoints_m"]))[0]
-    )
+    scene_file = load_scene(REPO / "planning" / f"{scene}.yaml")
+    planned = np.array(s["planned_waypoints_m"])
+    np.testing.assert_allclose(planned[0], scene_file.start)  # the plan joins start and goal
+    np.testing.assert_allclose(planned[-1], scene_file.goal)
+    np.testing.assert_allclose(executed[0, 1:], scene_file.start, atol=1e-9)  # the run starts at rest there
     for name in ("tracking_paths.png", "obstacle_distance.png", "tracking_xyz.png"):
         assert (out / name).stat().st_size > 10_000
 
