@@ -4,12 +4,16 @@ the pure simulation, over UDP multicast on loopback, two processes.
 
     .venv/bin/python benchmarks/bench_rig.py                 # lockstep, 3 trials of the paper's test
     .venv/bin/python benchmarks/bench_rig.py --soak 600      # + real-time soak: 600 s at 5 Hz
+    .venv/bin/python benchmarks/bench_rig.py --logging 5     # + run-log overhead: 5 pairs with, 5 without
 
 Latency is taken inside the controller process (wall clock): from the
 moment the LCM handler receives tip measurement k to the moment the
 valve command computed from it is encoded for publishing. Loss is the
 number of sequence numbers missing at each receiver (tip measurements at
-the controller, valve commands at the emulator). Writes out/bench_rig.json.
+the controller, valve commands at the emulator). The logging overhead is
+the lockstep run's real-time factor with both processes writing their run
+logs against the same run with ``--no-lcm-log``, alternated, medians
+compared. Writes out/bench_rig.json.
 Not a test: figures depend on the machine.
 """
 
@@ -33,7 +37,7 @@ def free_url() -> str:
         return f"udpm://239.255.76.67:{s.getsockname()[1]}?ttl=0"
 
 
-def run_pair(work: Path, trials: int, duration: float, realtime: bool) -> dict:
+def run_pair(work: Path, trials: int, duration: float, realtime: bool, log: bool = True) -> dict:
     url = free_url()
     work.mkdir(parents=True, exist_ok=True)
     emu_scn = work / "emu.yaml"
@@ -59,6 +63,7 @@ def run_pair(work: Path, trials: int, duration: float, realtime: bool) -> dict:
             "--out",
             work / "emu",
             "--quiet",
+            *([] if log else ["--no-lcm-log"]),
         ],
         cwd=REPO,
     )
@@ -75,6 +80,7 @@ def run_pair(work: Path, trials: int, duration: float, realtime: bool) -> dict:
             "--out",
             work / "rig",
             "--quiet",
+            *([] if log else ["--no-lcm-log"]),
         ],
         cwd=REPO,
         capture_output=True,
@@ -89,10 +95,32 @@ def run_pair(work: Path, trials: int, duration: float, realtime: bool) -> dict:
     return {"wall_s": wall, "summary": rig, "emulator": e}
 
 
+def write_cost_s(path: Path, n: int = 20_000) -> float:
+    """Seconds per event for RunLog to record a rig status with 4 samples."""
+    from softarm_drake.rig import messages as m
+    from softarm_drake.rig.runlog import RunLog
+    from softarm_drake.rig.transport import LcmBus
+
+    log = RunLog(LcmBus("memq://"), path, {"process": "bench"})
+    data = m.make_status(
+        t_s=1.0,
+        trial=1,
+        sequence=1,
+        samples={"t_s": [0.0] * 4, "chamber_pressure": np.zeros((4, 5)), "valve_pressure": np.zeros((4, 5))},
+    ).encode()
+    t0 = time.perf_counter()
+    for _ in range(n):
+        log._write("SOFTARM_RIG_STATUS", data)
+    cost = (time.perf_counter() - t0) / n
+    log.close()
+    return cost
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--trials", type=int, default=3)
     p.add_argument("--soak", type=float, default=0.0, help="also a real-time soak of this many seconds")
+    p.add_argument("--logging", type=int, default=0, help="also the run-log overhead over this many pairs")
     p.add_argument("--out", type=Path, default=REPO / "out" / "bench_rig.json")
     args = p.parse_args()
     result = {}
@@ -143,6 +171,29 @@ def main() -> None:
                 "commands_missing": s["emulator"]["commands_missing"],
                 "link_fault": s["summary"]["rig"]["link_fault"],
                 "rmse_last_trial_m": s["summary"]["trials"][-1]["rmse_m"],
+            }
+        if args.logging > 0:
+            rates = {True: [], False: []}
+            for i in range(args.logging):
+                for log in (True, False):
+                    r = run_pair(work / f"log_{i}_{log}", args.trials, 30.0, realtime=False, log=log)
+                    rates[log].append(r["summary"]["performance"]["realtime_factor"])
+            with_log, without = float(np.median(rates[True])), float(np.median(rates[False]))
+            cost = write_cost_s(work / "cost.lcmlog")
+            events = r["summary"]["lcm_log"]["events"]
+            result["logging_overhead"] = {
+                "write_cost_us_per_event": cost * 1e6,
+                "events_per_3_trial_run_controller": events,
+                "estimated_overhead_percent": 100.0
+                * cost
+                * events
+                / r["summary"]["performance"]["simulation_wall_time_s"],
+                "pairs": args.logging,
+                "realtime_factor_with_logs": with_log,
+                "realtime_factor_without_logs": without,
+                "all_with": rates[True],
+                "all_without": rates[False],
+                "overhead_percent": 100.0 * (1.0 - with_log / without),
             }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))

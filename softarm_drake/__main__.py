@@ -23,7 +23,11 @@ COMMANDS = (
     ),
     (
         "serial_bridge",
-        "LCM <-> the valve MCU over serial: framed protocol with CRC-16, heartbeat, fail-safe vent",
+        "LCM <-> the valve MCU over serial: framed protocol with CRC-16, command watchdog, fail-safe vent",
+    ),
+    (
+        "replay",
+        "a rig run's LCM log: rebuild its summary and plots, --rerun the controller on it, --csv",
     ),
 )
 

@@ -11,7 +11,10 @@ fails the same way:
   :func:`add_meshcat` (a live Meshcat on localhost unless told otherwise);
 * the error and exit-code path: :func:`command` parses ``argv`` and maps :class:`InputError` to
   a one-line ``error: ...`` and exit 2, :class:`NoSolutionError` to exit 1,
-  Ctrl-C to exit 130; a command returns 0 or 3 (a fault during the run);
+  Ctrl-C (SIGINT, always a ``KeyboardInterrupt``, even in a process
+  started with SIGINT ignored) to exit 130, and SIGTERM or SIGHUP (raised as
+  :class:`Terminated`, so every ``finally`` runs) to exit 128 + the signal
+  number (143, 129); a command returns 0 or 3 (a fault during the run);
 * output: :func:`progress` (tqdm on stderr, off with ``--quiet``); every
   printed or written table goes through :mod:`softarm_drake.io.tables`.
 
@@ -21,14 +24,65 @@ Commands write their outputs all-or-nothing (:mod:`softarm_drake.io.outputs`).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import functools
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from softarm_drake import resources
 from softarm_drake.errors import EXIT_INPUT, EXIT_NO_SOLUTION, InputError, NoSolutionError
 
 EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 128 + signal.SIGTERM
+
+
+class Terminated(BaseException):
+    """SIGTERM or SIGHUP (a closed terminal), raised in the main thread so
+    every ``finally`` runs (a process that drives valves vents on its way
+    out). ``str(exc)`` is the signal's name, ``exc.signum`` its number."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated(signum)
+
+
+#: what each handled signal does while a command runs (the previous handlers come back after)
+_HANDLERS = {
+    signal.SIGINT: signal.default_int_handler,
+    signal.SIGTERM: _raise_terminated,
+    signal.SIGHUP: _raise_terminated,
+}
+
+
+def stop_reason(exc: BaseException) -> str:
+    """Why a command stopped, for its summary and last status: Ctrl-C, a
+    signal, or the error."""
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted (SIGINT)"
+    if isinstance(exc, Terminated):
+        return f"terminated ({exc})"
+    return f"an error: {exc!r}"
+
+
+@contextlib.contextmanager
+def signals_held():
+    """Hold SIGINT, SIGTERM and SIGHUP while the block runs (they are
+    delivered when it ends): a second Ctrl-C cannot cut a shutdown path, the
+    VENT and the summary after it, short. Main thread only; elsewhere a no-op."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, set(_HANDLERS))
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def command(build_parser, *, default_subcommand: str | None = None):
@@ -47,6 +101,9 @@ def command(build_parser, *, default_subcommand: str | None = None):
             if default_subcommand is not None and argv and argv[0] not in _subcommands(parser):
                 if argv[0] not in ("-h", "--help"):
                     argv = [default_subcommand, *argv]
+            restore = {}
+            if threading.current_thread() is threading.main_thread():
+                restore = {sig: signal.signal(sig, handler) for sig, handler in _HANDLERS.items()}
             try:
                 return func(parser.parse_args(argv))
             except InputError as exc:
@@ -58,6 +115,12 @@ def command(build_parser, *, default_subcommand: str | None = None):
             except KeyboardInterrupt:
                 print("interrupted", file=sys.stderr)
                 return EXIT_INTERRUPTED
+            except Terminated as exc:
+                print(f"terminated ({exc})", file=sys.stderr)
+                return 128 + exc.signum
+            finally:
+                for sig, handler in restore.items():
+                    signal.signal(sig, handler)
 
         return wrapper
 
@@ -129,6 +192,56 @@ def add_meshcat(p, *, record: bool = False):
         p.add_argument(
             "--record", type=Path, metavar="FILE.html", help="write a self-contained Meshcat recording"
         )
+
+
+def add_lcm_log(p):
+    """``--lcm-log FILE`` / ``--no-lcm-log``: where the run's LCM log goes
+    (default: ``run.lcmlog`` in ``--out``)."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
+        "--lcm-log",
+        type=Path,
+        metavar="FILE",
+        help="write the run's LCM log here (default: run.lcmlog in --out)",
+    )
+    g.add_argument("--no-lcm-log", action="store_true", help="do not record the run's LCM traffic")
+
+
+def open_lcm_log(args, bus, header: dict):
+    """The run log ``--lcm-log`` / ``--no-lcm-log`` ask for (None: none). By
+    default it is written beside ``--out`` while the run goes on (a crashed
+    run keeps it there) and moved into ``--out`` by :func:`place_lcm_log`."""
+    if args.no_lcm_log:
+        return None
+    from softarm_drake.rig.runlog import RunLog
+
+    path = args.lcm_log or args.out.with_name(f".{args.out.name}.run.lcmlog.partial")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    log = RunLog(bus, path, header)
+    log.into_out = args.lcm_log is None
+    return log
+
+
+def place_lcm_log(log, out_dir: Path) -> dict | None:
+    """Close the run log and (by default) move it into ``out_dir`` as
+    ``run.lcmlog``; returns its summary entry."""
+    if log is None:
+        return None
+    log.close()
+    path = log.path
+    if log.into_out:
+        path = out_dir / "run.lcmlog"
+        log.path.replace(path)
+    return {"file": "run.lcmlog" if log.into_out else str(path), "events": log.events}
+
+
+def finish_outputs(args, log, summary: dict, json_name: str) -> None:
+    """``summary`` as ``json_name`` and the run log into ``--out``, all or nothing."""
+    from softarm_drake.io.outputs import atomic_output_dir, write_json
+
+    with atomic_output_dir(args.out) as out:
+        summary["lcm_log"] = place_lcm_log(log, out)
+        write_json(out / json_name, summary)
 
 
 def start_meshcat(args):

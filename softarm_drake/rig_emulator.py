@@ -11,7 +11,6 @@ import time
 
 from softarm_drake import cli
 from softarm_drake.errors import EXIT_OK, InputError
-from softarm_drake.io.outputs import atomic_output_dir, write_json
 
 EXAMPLES = """\
   python -m softarm_drake.rig_emulator &                     # serve the rig on the default LCM URL
@@ -21,6 +20,7 @@ EXAMPLES = """\
 
 The emulator serves trials until the controller's run ends (SHUTDOWN), --trials trials, or
 --idle-timeout seconds without a trial start; lockstep or real time as the scenario's rig.lockstep.
+Every run writes run.lcmlog (an LCM log of the bus) and emulator.json into --out.
 """
 
 
@@ -32,6 +32,7 @@ def build_parser():
     cli.add_lcm_url(p)
     p.add_argument("--trials", type=int, help="exit after serving this many trials")
     p.add_argument("--idle-timeout", type=float, help="exit after this long (s) without a trial start")
+    cli.add_lcm_log(p)
     cli.add_outputs(p, "out/rig_emulator")
     return p
 
@@ -55,6 +56,8 @@ def main(args) -> int:
         raise InputError(f"{scenario_file}: {exc}") from exc
 
     from softarm_drake.emulator.server import RigEmulator
+    from softarm_drake.rig.runlog import scenario_header
+    from softarm_drake.rig.transport import LcmBus
 
     def log(msg):
         if not args.quiet:
@@ -62,33 +65,49 @@ def main(args) -> int:
 
     url = scenario.rig.lcm.lcm_url
     try:
-        emulator = RigEmulator(scenario, log=log)
+        bus = LcmBus(scenario.rig.lcm)
     except RuntimeError as exc:
-        raise InputError(f"cannot open LCM on {url!r}: {exc}") from exc
+        raise InputError(str(exc)) from exc
+    run_log = cli.open_lcm_log(
+        args, bus, scenario_header(scenario, "rig_emulator", scenario_file=str(scenario_file))
+    )
+    emulator = RigEmulator(scenario, bus=bus, log=log)
     mode = "lockstep" if scenario.rig.lockstep else "real time"
     log(f"serving on {url} ({mode}); waiting for a controller")
     t0 = time.perf_counter()
-    code = emulator.serve(max_trials=args.trials, idle_timeout_s=args.idle_timeout)
-    io = emulator.io
-    with atomic_output_dir(args.out) as out:
-        write_json(
-            out / "emulator.json",
-            {
-                "scenario": scenario.name,
-                "scenario_file": str(scenario_file),
-                "lcm_url": url,
-                "mode": mode,
-                "trials_served": emulator.trials_served,
-                "commands_received": io.received,
-                "commands_rejected": io.rejected,
-                "commands_missing": io.commands_missing(),
-                "frames_published": io.published_frames,
-                "max_command_lateness_s": io.max_command_lateness_s if not scenario.rig.lockstep else 0.0,
-                "wall_time_s": time.perf_counter() - t0,
-            },
-        )
-    log(f"done: {emulator.trials_served} trial(s); wrote {args.out}/emulator.json")
-    return code or EXIT_OK
+    reason = "an error"
+    try:
+        emulator.serve(max_trials=args.trials, idle_timeout_s=args.idle_timeout)
+        reason = "SHUTDOWN from the controller" if emulator.io.shutdown else "done serving"
+    except BaseException as exc:
+        reason = cli.stop_reason(exc)
+        raise
+    finally:
+        with cli.signals_held():  # a second Ctrl-C cannot skip the vent
+            emulator.stop(reason)  # vents the trial being served, says why
+            bus.drain()  # our last messages into the run log
+            io = emulator.io
+            cli.finish_outputs(
+                args,
+                run_log,
+                {
+                    "scenario": scenario.name,
+                    "scenario_file": str(scenario_file),
+                    "lcm_url": url,
+                    "mode": mode,
+                    "stopped_because": reason,
+                    "trials_served": emulator.trials_served,
+                    "commands_received": io.received,
+                    "commands_rejected": io.rejected,
+                    "commands_missing": io.commands_missing(),
+                    "frames_published": io.published_frames,
+                    "max_command_lateness_s": io.max_command_lateness_s if not scenario.rig.lockstep else 0.0,
+                    "wall_time_s": time.perf_counter() - t0,
+                },
+                "emulator.json",
+            )
+            log(f"stopped ({reason}): {emulator.trials_served} trial(s); wrote {args.out}/")
+    return EXIT_OK
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ import sys
 import time
 from pathlib import Path
 
-from softarm_drake import cli
+from softarm_drake import cli, runs
 from softarm_drake.config.scenario import load_scenario, validate_scenario
 from softarm_drake.errors import EXIT_FAULT, EXIT_OK, InputError
 from softarm_drake.io.outputs import atomic_output_dir, write_json
@@ -47,6 +47,8 @@ OPTION_FLAGS = {
     "scene": "--scene",
     "planner": "--planner",
     "lcm_url": "--lcm-url",
+    "lcm_log": "--lcm-log",
+    "no_lcm_log": "--no-lcm-log",
 }
 
 
@@ -76,6 +78,7 @@ def build_parser():
     cli.add_scenario(p, None, kind="scene", help="tracking: obstacle scene, a file or a built-in name")
     p.add_argument("--planner", help="tracking: planner (as python -m softarm_drake.plan --planner)")
     cli.add_lcm_url(p)
+    cli.add_lcm_log(p)
     return p
 
 
@@ -98,9 +101,10 @@ def apply_overrides(scenario, args):
     if args.seed is not None:
         sim = dc.replace(sim, seed=args.seed)
     scenario = dc.replace(scenario, task=task, simulation=sim)
+    for name in ("lcm_url", "lcm_log", "no_lcm_log"):
+        if getattr(args, name) not in (None, False) and scenario.station != "rig":
+            raise InputError(f"{OPTION_FLAGS[name]} applies to scenarios with station: rig")
     if args.lcm_url is not None:
-        if scenario.station != "rig":
-            raise InputError("--lcm-url applies to scenarios with station: rig")
         scenario = dc.replace(scenario, rig=with_lcm_url(scenario.rig, args.lcm_url))
     if args.meshcat and scenario.station == "rig":
         raise InputError(
@@ -119,7 +123,7 @@ def make_task(scenario, scenario_file, args):
         from softarm_drake.tracking.task import TrackingTask as kind
     else:
         from softarm_drake.reaching.task import ReachingTask as kind
-    given = [name for name in OPTION_FLAGS if getattr(args, name) is not None]
+    given = [name for name in OPTION_FLAGS if getattr(args, name) not in (None, False)]
     refused = [OPTION_FLAGS[n] for n in given if n not in kind.options]
     if refused:
         what = "tracking scenarios (a 'tracking:' section)" if scenario.tracking else "control-test scenarios"
@@ -138,8 +142,6 @@ def main(args) -> int:
 
     # Heavy imports after the input checks: bad input fails fast.
     from softarm_drake.simulation.diagram import build_diagram
-    from softarm_drake.simulation.trials import run_trials
-    from softarm_drake.viz.graphviz import write_diagram_graph
 
     meshcat = cli.start_meshcat(args)
     if meshcat is not None:
@@ -151,85 +153,37 @@ def main(args) -> int:
     if args.graphviz is not None:
         args.graphviz.parent.mkdir(parents=True, exist_ok=True)
         args.graphviz.write_text(ad.diagram.GetGraphvizString(max_depth=2))
+    run_log = None
+    if ad.station.kind == "rig":
+        from softarm_drake.rig.runlog import scenario_header
 
-    total = scenario.task.trials * scenario.task.trial_duration_s
-    with cli.progress(total=total, unit="s", desc=task.name, quiet=args.quiet) as bar:
-        done = {"s": 0.0}
-
-        def progress(trial, t, root):
-            bar.n = round(done["s"] + t, 1)
-            bar.set_postfix_str(task.progress_note(ad, trial, root), refresh=False)
-            bar.refresh()
-
-        def on_trial(result):
-            done["s"] += scenario.task.trial_duration_s
-            bar.n = round(done["s"], 1)
-            bar.refresh()
-            task.on_trial(result, meshcat)
-
-        run = run_trials(
-            ad,
+        knowledge = getattr(task, "knowledge", None)
+        header = scenario_header(
             scenario,
-            on_trial=on_trial,
-            before_trial=lambda trial, root: task.before_trial(ad, trial, root),
-            collect=lambda root: task.collect(ad, root),
-            progress=None if args.quiet else progress,
+            "simulate",
+            scenario_file=str(scenario_file),
+            knowledge_file=str(Path(knowledge["file"]).resolve()) if knowledge else "",
         )
+        run_log = cli.open_lcm_log(args, ad.station.bus, header)
+    try:
+        return run_and_report(args, scenario, scenario_file, task, ad, meshcat, run_log, t0)
+    finally:
+        if run_log is not None and run_log.path.exists() and run_log.path.name.endswith(".partial"):
+            run_log.close()  # the run did not finish: the log stays beside --out
+            print(f"the run's LCM log is kept at {run_log.path}", file=sys.stderr)
 
+
+def run_and_report(args, scenario, scenario_file, task, ad, meshcat, run_log, t0) -> int:
+    """Run the trials and write the outputs (``main`` after the Diagram is built)."""
+    run = runs.run_task(scenario, task, ad, quiet=args.quiet, meshcat=meshcat)
     with atomic_output_dir(args.out) as out:
-        graph = write_diagram_graph(ad.diagram, out)
-        summary = {
-            "scenario": scenario.name,
-            "scenario_file": str(scenario_file),
-            "station": scenario.station,
-            "seed": scenario.simulation.seed,
-            "time_step_s": scenario.simulation.time_step_s,
-            "ground_truth": run.trials[0].truth_source if run.trials else "none",
-        }
-        summary.update(task.write(out, run, ad))
-        summary["diagram"] = graph
-        summary["recording"] = None
-        if args.record is not None:
-            from softarm_drake.viz.meshcat_viz import record_html
-
-            rec = task.recording(run)
-            size = record_html(
-                scenario.arm,
-                rec["segments"],
-                args.record,
-                target=rec.get("target"),
-                scene=rec.get("scene"),
-                planned=rec.get("planned"),
-            )
-            summary["recording"] = {
-                "file": str(args.record),
-                "bytes": size,
-                **({"trials": rec["trials"]} if "trials" in rec else {}),
-            }
-        summary["rig"] = ad.station.summary(run.trials)
-        summary["performance"] = {
-            "simulated_time_s": run.simulated_time_s,
-            "simulation_wall_time_s": run.wall_time_s,
-            "realtime_factor": run.simulated_time_s / max(run.wall_time_s, 1e-9),
-            "command_wall_time_s": time.perf_counter() - t0,
-        }
+        summary = runs.write_run(
+            out, scenario=scenario, scenario_file=scenario_file, task=task, run=run, ad=ad, record=args.record
+        )
+        summary["lcm_log"] = cli.place_lcm_log(run_log, out)
+        summary["performance"] = runs.performance(run, t0)
         write_json(out / "summary.json", summary)
-
-    files = ", ".join(
-        ["summary.json", *summary["plots"], "diagram.dot"] + (["diagram.svg"] if graph["svg"] else [])
-    )
-    print(f"wrote {args.out}/: {files}")
-    if graph["note"]:
-        print(f"note: {graph['note']}")
-    if summary["recording"]:
-        print(f"wrote recording {args.record} ({summary['recording']['bytes'] / 1e6:.1f} MB)")
-    for line in task.report(summary):
-        print(line)
-    perf = summary["performance"]
-    print(
-        f"simulated {perf['simulated_time_s']:.0f} s in {perf['simulation_wall_time_s']:.1f} s "
-        f"({perf['realtime_factor']:.0f}x real time)"
-    )
+    runs.print_report(args.out, summary, task)
     cli.keep_meshcat_open(meshcat)
     fault = task.fault(run)
     if fault:

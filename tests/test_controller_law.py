@@ -190,8 +190,33 @@ def test_paper_law_adds_the_clamped_previous_output_every_step():
     s = stage.FeedbackState.initial(1)
     records = np.full((1, 10, 6), np.nan)
     memory = np.full((1, 10, 3), 5e3)  # previous trial's outputs
-    for _ in range(3):
-        s, records = law.control_update(c, s, records, memory, TARGET, True, 0.0, TARGET, 0.05)
+    for k in range(3):  # three fresh frames
+        s, records = law.control_update(c, s, records, memory, TARGET, True, 0.2 * k, TARGET, 0.05 + 0.2 * k)
     np.testing.assert_allclose(s.fb[0], [300.0] * 3)  # min(5 kPa, P_set) per step
     new = law.learning_update(c, records, memory)
     np.testing.assert_allclose(new[0, :3], records[0, :3, 3:6])
+
+
+def test_a_repeated_frame_counts_as_no_frame():
+    """The paper's law accumulates its increment: a frame taken twice would
+    double that step. A frame whose capture time is not later than the last
+    one used (a repeat, or an older one) is no frame: the output holds, and
+    the timeout vents if no fresh frame comes."""
+    c = dc.replace(P, output_resolution_pa=0.0, kd=[0, 0, 0])
+    s = law.FeedbackState.initial(1)
+    meas = np.array([0.05, 0.05, 0.62])
+    s, _ = step(c, s, meas, 0.05, stamp=0.0)
+    once = (s.fb.copy(), s.command.copy())
+    s, _ = step(c, s, meas, 0.25, stamp=0.0)  # the same frame again
+    np.testing.assert_array_equal(s.fb, once[0])
+    np.testing.assert_array_equal(s.command, once[1])
+    s, _ = step(c, s, meas, 0.45, stamp=-0.2)  # an older one
+    np.testing.assert_array_equal(s.fb, once[0])
+    for t in (0.65, 0.85, 1.05):  # repeats only: no fresh frame within the timeout
+        s, _ = step(c, s, meas, t, stamp=0.0)
+    assert s.vented[0] == 1 and s.reason[0] == stage.REASON_CAMERA_TIMEOUT
+    assert np.all(s.command[0] == 0)
+    fresh = law.FeedbackState.initial(1)
+    fresh, _ = step(c, fresh, meas, 0.05, stamp=0.0)
+    fresh, _ = step(c, fresh, meas, 0.25, stamp=0.2)  # a fresh frame: the increment again
+    np.testing.assert_allclose(fresh.fb, 2 * once[0])

@@ -6,6 +6,7 @@ import dataclasses as dc
 import numpy as np
 import pytest
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
+from pydrake.systems.framework import LeafSystem
 
 from softarm_drake.arm.params import derive_model
 from softarm_drake.config.scenario import Scenario
@@ -131,3 +132,74 @@ def test_events_must_sit_on_the_plant_grid(bad):
     sc = Scenario()
     with pytest.raises(ValueError, match="not a multiple"):
         make_timeline(0.025, sc.camera, 0.2, bad, 0.05)
+
+
+class FrameTamperer(LeafSystem):
+    """Between the station and the controller: just before control update k
+    (at 0.05 + 0.2 k) it takes the camera's frame, and for k in ``frames``
+    shows instead the previous frame again (``repeat``: the same capture
+    time) or a lost frame (``lost``: no position, not valid, a new time)."""
+
+    PORTS = (("tip_measurement", slice(0, 3)), ("tip_valid", slice(3, 4)), ("tip_timestamp", slice(4, 5)))
+
+    def __init__(self, frames, mode):
+        super().__init__()
+        self._frames, self._mode = set(frames), mode
+        self._inputs = [
+            self.DeclareVectorInputPort(f"{name}_in", sl.stop - sl.start) for name, sl in self.PORTS
+        ]
+        self._shown = self.DeclareDiscreteState(np.r_[np.full(3, np.nan), 0.0, -np.inf])
+        self.DeclarePeriodicDiscreteUpdateEvent(0.2, 0.025, self._take)
+        for name, sl in self.PORTS:
+            self.DeclareVectorOutputPort(
+                name,
+                sl.stop - sl.start,
+                lambda c, o, sl=sl: o.SetFromVector(c.get_discrete_state(self._shown).get_value()[sl]),
+            )
+
+    def _take(self, context, state):
+        shown = np.concatenate([port.Eval(context) for port in self._inputs])
+        if int(round((context.get_time() - 0.025) / 0.2)) in self._frames:
+            if self._mode == "repeat":
+                shown = context.get_discrete_state(self._shown).get_value().copy()
+            else:
+                shown[:3], shown[3] = np.nan, 0.0
+        state.get_mutable_vector(self._shown).SetFromVector(shown)
+
+
+def _run_with(tamper_frames, mode):
+    from pydrake.systems.framework import DiagramBuilder
+
+    from softarm_drake.controllers.target import TargetSource
+    from softarm_drake.simulation.diagram import make_controller
+    from softarm_drake.stations.sim import MakeSimStation
+
+    sc = short_scenario(trials=1, duration=8.0)
+    builder = DiagramBuilder()
+    station = MakeSimStation(sc)
+    st = builder.AddSystem(station.diagram)
+    ctrl = builder.AddSystem(make_controller(sc, station))
+    target = builder.AddSystem(TargetSource(target_m=sc.task.target_m))
+    tam = builder.AddSystem(FrameTamperer(tamper_frames, mode))
+    for name, _ in FrameTamperer.PORTS:
+        builder.Connect(st.GetOutputPort(name), tam.GetInputPort(f"{name}_in"))
+        builder.Connect(tam.GetOutputPort(name), ctrl.GetInputPort(name))
+    builder.Connect(target.get_output_port(), ctrl.GetInputPort("target"))
+    builder.Connect(ctrl.GetOutputPort("pressure_command"), st.GetInputPort("pressure_command"))
+    sim = Simulator(builder.Build())
+    station.start_trial(sim.get_mutable_context(), 1)
+    sim.Initialize()
+    sim.AdvanceTo(8.0)
+    return ctrl.records(ctrl.GetMyContextFromRoot(sim.get_context()))
+
+
+def test_a_camera_that_repeats_frames_gives_what_lost_frames_give():
+    """Fresh frames only, in the Drake Diagram: a frame repeated (same
+    capture time) is no frame, exactly as a lost one; without the rule the
+    paper's accumulating law would take the repeated error twice."""
+    frames = {5, 6, 12, 20}
+    repeated, lost = _run_with(frames, "repeat"), _run_with(frames, "lost")
+    np.testing.assert_array_equal(repeated, lost)
+    assert np.all(np.isnan(repeated[sorted(frames), 0]))  # no error recorded for those updates
+    untouched = _run_with(set(), "repeat")
+    assert not np.array_equal(untouched[:, 3:], repeated[:, 3:])  # the frames mattered

@@ -4,7 +4,7 @@ sides, and the serial protocol and bridge against a pseudo-terminal MCU."""
 
 import json
 import os
-import random
+import signal
 import subprocess
 import sys
 import threading
@@ -15,7 +15,6 @@ import pytest
 
 from softarm_drake.config.scenario import load_scenario
 from softarm_drake.rig import messages as m
-from softarm_drake.rig import serial_protocol as sp
 
 from .conftest import DIAGRAMS, REPO, run_module
 
@@ -111,6 +110,24 @@ def _emulator(url, *extra, scenario=DIAGRAMS / "rig_emulator.yaml"):
     return proc
 
 
+def run_lockstep_pair(tmp, *, trials: int, rig_url=None, controller_url=None) -> None:
+    """The emulator (``--out tmp/emu``) and the controller (``tmp/rig``), lockstep,
+    ``trials`` trials of the control test; both must succeed. The controller
+    may listen on another URL than the emulator (a relay between them)."""
+    rig_url = rig_url or _free_url()
+    emu = _emulator(
+        rig_url, "--trials", trials, "--out", tmp / "emu", scenario=_lenient(tmp, "rig_emulator.yaml")
+    )
+    try:
+        rig = _simulate_rig(
+            controller_url or rig_url, tmp / "rig", "--trials", trials, scenario=_lenient(tmp, "rig.yaml")
+        )
+        assert rig.returncode == 0, rig.stderr
+        assert emu.wait(timeout=60) == 0, open(emu.log_path).read()
+    finally:
+        emu.kill()
+
+
 # --- parity -------------------------------------------------------------------------
 
 
@@ -134,7 +151,7 @@ def test_hardware_station_has_the_simulated_stations_ports():
 
     assert ports(sim) == ports(hw) == (STATION_INPUTS, STATION_OUTPUTS)
     names = {hw.GetSystems()[i].get_name() for i in range(len(hw.GetSystems()))}
-    assert {"lcm_interface", "tip_subscriber", "status_subscriber", "command_publisher"} <= names
+    assert {"rig_link", "command_publisher", "status_publisher"} <= names
 
 
 # --- two processes over UDP multicast -----------------------------------------------
@@ -146,16 +163,7 @@ def test_two_processes_reproduce_the_pure_simulation(tmp_path):
     control test (30 s each): the controller's summary equals the pure
     simulation's (tolerance 1e-9 m / 1e-6 Pa; it is exact: the same discrete
     timeline, the same numbers)."""
-    url = _free_url()
-    emu = _emulator(
-        url, "--trials", 3, "--out", tmp_path / "emu", scenario=_lenient(tmp_path, "rig_emulator.yaml")
-    )
-    try:
-        rig = _simulate_rig(url, tmp_path / "rig", "--trials", 3, scenario=_lenient(tmp_path, "rig.yaml"))
-        assert rig.returncode == 0, rig.stderr
-        assert emu.wait(timeout=60) == 0, open(emu.log_path).read()
-    finally:
-        emu.kill()
+    run_lockstep_pair(tmp_path, trials=3)
     sim = run_module("softarm_drake.simulate", "--trials", 3, "--out", tmp_path / "sim", "--quiet")
     assert sim.returncode == 0, sim.stderr
     a = json.loads((tmp_path / "sim" / "summary.json").read_text())
@@ -454,155 +462,125 @@ def test_lcm_types_are_the_generated_ones(tmp_path):
         assert f.read_text() == (src / "softarm_lcm" / f.name).read_text(), f.name
 
 
-# --- serial protocol and bridge -------------------------------------------------------
+@needs_multicast
+@pytest.mark.parametrize(
+    "sig, code, said", [(signal.SIGINT, 130, "SIGINT"), (signal.SIGTERM, 143, "SIGTERM")]
+)
+def test_a_signal_vents_the_emulator_and_says_why(tmp_path, sig, code, said):
+    """The emulator's rule is the bridge's: stopped by Ctrl-C or SIGTERM mid
+    trial, its valves go to 0 Pa and its last status (in its own run log)
+    says VENTED and why."""
+    from softarm_drake.rig.runlog import read_log
+
+    url = _free_url()
+    scenario = load_scenario(DIAGRAMS / "rig.yaml")
+    commands, stop = [], threading.Event()
+    listener = threading.Thread(
+        target=_listen, args=(url, scenario.rig.channels.valve_command, m.valve_command_t, stop, commands)
+    )
+    listener.start()
+    emu = _emulator(
+        url,
+        *("--out", tmp_path / "emu", "--lcm-log", tmp_path / "elsewhere.lcmlog"),
+        scenario=_lenient(tmp_path, "rig_emulator.yaml"),
+    )
+    ctrl = _spawn(
+        "softarm_drake.simulate",
+        *("--scenario", _lenient(tmp_path, "rig.yaml"), "--lcm-url", url, "--trials", 3),
+        *("--out", tmp_path / "rig", "--quiet", "--no-lcm-log"),
+        log=tmp_path / "ctrl.log",
+    )
+    try:
+        wait_for(lambda: sum(c.trial == 2 and c.mode == m.MODE_PRESSURE for c in commands) >= 3, 300)
+        emu.send_signal(sig)
+        assert emu.wait(timeout=120) == code, open(emu.log_path).read()
+    finally:
+        stop.set()
+        listener.join()
+        emu.kill()
+        ctrl.kill()
+        ctrl.wait()
+    s = json.loads((tmp_path / "emu" / "emulator.json").read_text())
+    assert s["stopped_because"].startswith(("interrupted (SIGINT)", "terminated (SIGTERM)"))
+    log = read_log(tmp_path / "elsewhere.lcmlog")  # --lcm-log: there, not in --out
+    assert not (tmp_path / "emu" / "run.lcmlog").exists()
+    assert s["lcm_log"]["file"].endswith("elsewhere.lcmlog")
+    assert not list(tmp_path.glob("*rig*lcmlog*"))  # --no-lcm-log: no log anywhere
+    assert not log.damage
+    ours = [m.status_t.decode(e.data) for e in log.channel(scenario.rig.channels.rig_status)]
+    last = ours[-1]
+    assert last.trial == 2 and last.final and last.state == m.STATE_VENTED
+    assert "emulator stopped" in last.reason and said in last.reason
+    assert "vented, emulator stopped" in open(emu.log_path).read()
 
 
-def test_crc_and_round_trip():
-    assert sp.crc16_ccitt(b"123456789") == 0x29B1
-    frame = sp.encode(sp.SET_PRESSURES, 7, [1.0, 2.0, 3.0, 4.0, 5.0])
-    parser = sp.FrameParser()
-    (got,) = parser.feed(frame)
-    assert got.type == sp.SET_PRESSURES and got.sequence == 7 and got.values == (1.0, 2.0, 3.0, 4.0, 5.0)
+class DuplicatingRelay(threading.Thread):
+    """Between the emulator (URL ``rig_url``) and the controller
+    (``controller_url``): passes every message on, and sends each tip
+    measurement twice and the one before it once more after it (a
+    duplicated and a stale message for every frame)."""
 
-
-def test_parser_drops_every_corruption_and_keeps_the_good_frames():
-    rng = random.Random(0)
-    good = [sp.encode(sp.PRESSURES, k, [k * 1000, 1.0 * k, 2.0, 3.0, 4.0, 5.0]) for k in range(200)]
-    stream, expected, corrupt = b"", [], 0
-    for k, frame in enumerate(good):
-        kind = rng.random()
-        if kind < 0.15:  # one flipped bit anywhere after the sync
-            b = bytearray(frame)
-            i = rng.randrange(2, len(b))
-            b[i] ^= 1 << rng.randrange(8)
-            stream += bytes(b)
-            corrupt += 1
-        elif kind < 0.2:  # truncated frame followed by the next one
-            stream += frame[: rng.randrange(3, len(frame) - 1)]
-            corrupt += 1
-        else:
-            stream += frame
-            expected.append(k)
-        if rng.random() < 0.1:
-            stream += bytes(rng.randrange(256) for _ in range(rng.randrange(1, 6)))  # line noise
-    parser = sp.FrameParser()
-    got = []
-    for i in range(0, len(stream), 7):  # arbitrary chunking
-        got += parser.feed(stream[i : i + 7])
-    assert [f.sequence for f in got] == expected  # never a corrupt frame accepted
-    assert parser.stats.dropped + parser.stats.garbage_bytes > 0
-    assert parser.stats.dropped <= corrupt  # a truncated frame may also just read as garbage
-
-
-class PtyMcu(threading.Thread):
-    """The MCU on the master side of a pseudo-terminal: applies valid
-    SET_PRESSURES / VENT frames, answers with PRESSURES frames (first-order
-    chamber response), and injects corrupt frames of its own."""
-
-    def __init__(self, fd, corrupt_every=4):
+    def __init__(self, rig_url, controller_url, channels):
         super().__init__(daemon=True)
-        self.fd, self.corrupt_every = fd, corrupt_every
-        self.parser = sp.FrameParser()
-        self.setpoints = [0.0] * 5
-        self.applied = []
-        self.pressure = np.zeros(5)
-        self.sent_corrupt = 0
-        self.stop = threading.Event()
+        import lcm
+
+        self.rig, self.ctrl = lcm.LCM(rig_url), lcm.LCM(controller_url)
+        self.extra = 0
+        self._previous = None
+        self._halt = threading.Event()
+        up = (channels.valve_command, channels.controller_status)
+        down = (channels.rig_status, channels.emulator_truth)
+        for ch in down:
+            self.rig.subscribe(ch, lambda c, d: self.ctrl.publish(c, d)).set_queue_capacity(100_000)
+        for ch in up:
+            self.ctrl.subscribe(ch, lambda c, d: self.rig.publish(c, d)).set_queue_capacity(100_000)
+        self.rig.subscribe(channels.tip_measurement, self._tip).set_queue_capacity(100_000)
+
+    def _tip(self, channel, data):
+        self.ctrl.publish(channel, data)
+        self.ctrl.publish(channel, data)
+        if self._previous is not None:
+            self.ctrl.publish(channel, self._previous)
+        self.extra += 1 + (self._previous is not None)
+        self._previous = data
 
     def run(self):
-        os.set_blocking(self.fd, False)
-        k, last = 0, time.monotonic()
-        while not self.stop.is_set():
-            try:
-                data = os.read(self.fd, 4096)
-            except BlockingIOError:
-                data = b""
-            for f in self.parser.feed(data):
-                if f.type == sp.SET_PRESSURES:
-                    self.setpoints = list(f.values)
-                    self.applied.append(tuple(f.values))
-                elif f.type == sp.VENT:
-                    self.setpoints = [0.0] * 5
-                    self.applied.append("vent")
-            now = time.monotonic()
-            if now - last >= 0.01:
-                self.pressure += (np.array(self.setpoints) - self.pressure) * 0.2
-                frame = sp.encode(sp.PRESSURES, k, [int(now * 1e6) & 0xFFFFFFFF, *self.pressure])
-                if k % self.corrupt_every == 3:
-                    b = bytearray(frame)
-                    b[8] ^= 0x40  # a payload bit: the CRC catches it
-                    frame = bytes(b)
-                    self.sent_corrupt += 1
-                os.write(self.fd, frame)
-                k, last = k + 1, now
-            time.sleep(0.001)
+        import select
+
+        while not self._halt.is_set():
+            ready, _, _ = select.select([self.rig.fileno(), self.ctrl.fileno()], [], [], 0.01)
+            for fd in ready:
+                (self.rig if fd == self.rig.fileno() else self.ctrl).handle()
+
+    def close(self):
+        self._halt.set()
+        self.join()
 
 
-def test_serial_bridge_against_a_pty_mcu():
-    """Acceptance 3: corrupt frames are counted and dropped, never acted on;
-    valid set-points reach the MCU, its readings come back on LCM; an
-    out-of-range command is never forwarded (VENT instead)."""
-    import serial
-    from pydrake.lcm import DrakeLcm
-
-    from softarm_drake.rig.bridge import SerialBridge
-
-    master, slave = os.openpty()
-    mcu = PtyMcu(master)
-    mcu.start()
-    port = serial.Serial(os.ttyname(slave), 115200, timeout=0)
-    scenario = load_scenario(DIAGRAMS / "rig.yaml")
-    lcm = DrakeLcm("memq://")
-    statuses = []
-    lcm.Subscribe(scenario.rig.channels.rig_status, lambda d: statuses.append(m.status_t.decode(d)))
-    bridge = SerialBridge(
-        port, lcm, channels=scenario.rig.channels, pressure_limits_pa=scenario.controller.pressure_limit_pa
-    )
-    target = [10000.0, 2000.0, 0.0, 3000.0, 0.0]
-
-    def poll_until(condition, what):
-        deadline = time.monotonic() + 120  # a limit for a hung peer, not a measurement
-        while not condition():
-            assert time.monotonic() < deadline, f"timed out waiting for {what}"
-            bridge.poll(5)
-
-    def readings():
-        return [row for st in statuses for row in st.chamber_pressure_pa]
-
+@needs_multicast
+def test_a_duplicated_tip_message_changes_nothing(tmp_path):
+    """Every tip measurement arrives twice, and the previous one once more
+    after it: the lockstep run's summary is the pure simulation's all the
+    same, and the duplicates are counted, never used."""
+    rig_url, ctrl_url = _free_url(), _free_url()
+    channels = load_scenario(DIAGRAMS / "rig.yaml").rig.channels
+    relay = DuplicatingRelay(rig_url, ctrl_url, channels)
+    relay.start()
     try:
-        for k, pressures in enumerate([target, [-1.0, 0, 0, 0, 0], target, [1e6, 0, 0, 0, 0], target]):
-            msg = m.make_command(
-                t_s=0.2 * k, trial=1, sequence=k, measurement_sequence=k - 1, pressures=pressures
-            )
-            lcm.Publish(scenario.rig.channels.valve_command, msg.encode())
-            poll_until(lambda k=k: len(mcu.applied) == k + 1, f"the MCU to act on command {k}")
-        # the MCU settles on the last set-point; enough of its frames came back, corrupt ones among them
-        poll_until(
-            lambda: (
-                len(readings()) >= 50
-                and mcu.sent_corrupt >= 10
-                and np.allclose(readings()[-1], target, atol=200)
-            ),
-            "the MCU to reach the set-points",
-        )
+        run_lockstep_pair(tmp_path, trials=1, rig_url=rig_url, controller_url=ctrl_url)
     finally:
-        mcu.stop.set()
-        mcu.join()
-        port.close()
-        os.close(master)
-    s = bridge.summary()
-    assert mcu.sent_corrupt >= 10
+        relay.close()
+    sim = run_module("softarm_drake.simulate", "--trials", 1, "--out", tmp_path / "sim", "--quiet")
+    assert sim.returncode == 0, sim.stderr
+    a = json.loads((tmp_path / "sim" / "summary.json").read_text())["trials"][0]
+    s = json.loads((tmp_path / "rig" / "summary.json").read_text())
+    b = s["trials"][0]
+    for key in SUMMARY_KEYS:
+        assert np.allclose(
+            np.array(a[key], float), np.array(b[key], float), atol=1e-9, rtol=0, equal_nan=True
+        ), key
+    assert relay.extra > 100
     assert (
-        s["bad_crc"] == mcu.sent_corrupt or s["bad_crc"] >= mcu.sent_corrupt - 1
-    )  # the last may be in flight
-    assert s["commands_rejected"] == 2
-    assert mcu.applied == [tuple(target), "vent", tuple(target), "vent", tuple(target)]
-    assert mcu.parser.stats.dropped == 0  # the bridge's own frames are all valid
-    got = np.array(readings())
-    assert np.all(np.isfinite(got)) and got.min() >= 0 and got.max() <= 10000.0 + 1e-6
-
-
-def test_serial_bridge_cli_bad_port(tmp_path):
-    p = run_module("softarm_drake.serial_bridge", "--port", "/dev/nonexistent_tty", "--out", tmp_path / "o")
-    assert p.returncode == 2 and "cannot open serial port" in p.stderr
-    assert not (tmp_path / "o").exists()
+        s["rig"]["tip_messages_duplicate"] >= relay.extra * 0.9
+    )  # (a few may still be in flight at the end)
+    assert s["rig"]["link_fault"] is None

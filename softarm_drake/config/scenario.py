@@ -230,6 +230,25 @@ def load_scenario(path: str | Path) -> Scenario:
     return scenario
 
 
+def scenario_from_text(text: str, origin: str) -> Scenario:
+    """A scenario from YAML text (e.g. the one a run log records), checked
+    as a file is; ``origin`` names it in errors."""
+    import yaml
+
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise InputError(f"{origin}: not valid YAML: {exc}") from exc
+    if not isinstance(raw, dict):
+        raise InputError(f"{origin}: the scenario must be a mapping")
+    scenario = load_typed(Path(origin), Scenario, raw, moved=MOVED_KEYS, text=text)
+    try:
+        validate_scenario(scenario)
+    except ValueError as exc:
+        raise InputError(f"{origin}: {exc}") from exc
+    return scenario
+
+
 def _finite_vector(value, n: int, name: str) -> None:
     if len(value) != n or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in value):
         raise ValueError(f"{name} must be {n} finite numbers, got {value!r}")

@@ -68,10 +68,13 @@ def read_yaml_mapping(path: Path, what: str) -> dict:
     return raw
 
 
-def load_typed(path: Path, schema, raw: dict, what: str = "scenario", moved=None):
-    """Check keys of ``raw`` then load ``path`` as ``schema``."""
+def load_typed(path: Path, schema, raw: dict, what: str = "scenario", moved=None, text: str | None = None):
+    """Check keys of ``raw`` then load ``path`` (or ``text``, named
+    ``path`` in messages) as ``schema``."""
     check_keys(raw, schema, "", what, moved)
     try:
+        if text is not None:
+            return yaml_load_typed(schema=schema, data=text)
         return yaml_load_typed(schema=schema, filename=str(path))
     except (RuntimeError, ValueError, TypeError, AssertionError) as exc:
         raise InputError(f"{path}: {exc}") from exc

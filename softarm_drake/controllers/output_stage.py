@@ -47,6 +47,7 @@ class FeedbackState:
     integ: np.ndarray  # (B, 3) integral of ε (m s)
     eps_prev: np.ndarray  # (B, 3) previous ε (NaN before the first valid one)
     last_valid_t: np.ndarray  # (B,) capture time of the last valid frame
+    last_frame_t: np.ndarray  # (B,) capture time of the newest frame taken (valid or not)
     vented: np.ndarray  # (B,) 1 after a fault
     reason: np.ndarray  # (B,) reason code
     command: np.ndarray  # (B, 5) channel pressures commanded
@@ -59,6 +60,7 @@ class FeedbackState:
         ("integ", 3),
         ("eps_prev", 3),
         ("last_valid_t", 1),
+        ("last_frame_t", 1),
         ("vented", 1),
         ("reason", 1),
         ("command", 5),
@@ -98,6 +100,7 @@ class FeedbackState:
             integ=np.zeros((batch, 3)),
             eps_prev=np.full((batch, 3), np.nan),
             last_valid_t=np.full(batch, t0),
+            last_frame_t=np.full(batch, -np.inf),
             vented=np.zeros(batch),
             reason=np.zeros(batch),
             command=np.zeros((batch, 5)),
@@ -122,14 +125,27 @@ def initial_command(c: PidIlcParams, target, model=None) -> np.ndarray:
 
 
 def check_measurement(timeout_s: float, s: "FeedbackState", meas, valid, meas_time, target, t: float):
-    """The watchdog shared by every arm controller (``docs/control.md``, "Faults"). Updates
-    ``s.last_valid_t``, ``s.vented`` and ``s.reason`` in place; returns
-    (good: a usable new frame, active: good and not vented, bad_target)."""
+    """The watchdog shared by every arm controller (``docs/control.md``, "Faults").
+
+    **Fresh frames only**: a frame counts only when its capture time is
+    strictly later than that of the newest frame taken this trial; a repeated
+    or older frame counts as no frame (a camera that repeats itself, a
+    duplicated message), so an accumulating law never takes one error twice,
+    and the timeout vents if no fresh frame comes.
+
+    Updates ``s.last_frame_t``, ``s.last_valid_t``, ``s.vented`` and
+    ``s.reason`` in place; returns (good: a usable fresh frame, active: good
+    and not vented, bad_target)."""
+    meas_time = np.asarray(meas_time, dtype=float)
+    fresh = meas_time > s.last_frame_t
+    s.last_frame_t = np.where(fresh, meas_time, s.last_frame_t)
     finite = np.all(np.isfinite(meas), axis=-1)
-    bad_value = valid & (
-        ~finite | np.any(np.abs(np.where(finite[:, None], meas, 0)) > MEASUREMENT_RANGE_M, axis=-1)
+    bad_value = (
+        fresh
+        & valid
+        & (~finite | np.any(np.abs(np.where(finite[:, None], meas, 0)) > MEASUREMENT_RANGE_M, axis=-1))
     )
-    good = valid & ~bad_value
+    good = fresh & valid & ~bad_value
     s.last_valid_t = np.where(good, meas_time, s.last_valid_t)
     timed_out = (t - s.last_valid_t) > timeout_s + 1e-9
     bad_target = ~np.all(np.isfinite(target), axis=-1)

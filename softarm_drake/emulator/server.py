@@ -9,22 +9,27 @@ Protocol, per trial (channels and types in :mod:`softarm_drake.rig.messages`):
    trial: the emulator homes the arm (the simulation's own re-homing, so
    trial 1 from a fresh start equals trial 1 of ``simulate``), restarts its
    trial clock and applies that command from t = 0.
-2. When the camera shows frame k (t_k), the emulator publishes a rig status
-   (telemetry samples since the last one: pressure readings and its ground
-   truth) and then the tip measurement k.
+2. When the camera shows frame k (t_k), the emulator publishes its ground
+   truth since the last frame (true tip, configuration) on its own channel,
+   a rig status (what a rig measures: chamber pressures, valve read-back)
+   and then the tip measurement k.
 3. Command k + 1 (computed by the controller at t_k) is applied from t_k on.
    *Lockstep*: the emulator waits for it ``publish_delay_s`` after t_k, i.e.
    before the valves' next tick, so the run equals the pure simulation.
    *Real time*: the emulator runs at wall-clock rate and applies whatever
    command is newest.
 4. END_TRIAL (``utime`` = trial length): the emulator runs to that time and
-   publishes the final status (``final = true``) with the last samples.
+   publishes the final truth and status (``final = true``) with the last
+   samples. SHUTDOWN ends the emulator.
 
-Safety on the rig side: a command that is out of range (negative, above the
-controller's limits, not finite, unknown mode) is counted, never applied,
-and vents every channel; so does a lost command link (no awaited command for
-``link_timeout_s``, lockstep; no command at all for that long, real time).
-The status channel says why.
+Safety on the rig side, the serial bridge's rules: a command that is out of
+range (negative, above the controller's limits, not finite, unknown mode)
+is counted, never applied, and vents every channel for the rest of the
+trial; so does a lost command link (lockstep: no awaited command for
+``rig.link_timeout_s``; real time: no command for ``rig.command_timeout_s``).
+Stopping the emulator in any way (SHUTDOWN, Ctrl-C, SIGTERM, an error)
+vents its valves and says why in a final status (:meth:`RigEmulator.stop`).
+The status channel says why, every time.
 """
 
 from __future__ import annotations
@@ -35,13 +40,12 @@ import time
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.lcm import DrakeLcm
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
-from pydrake.systems.lcm import LcmInterfaceSystem, LcmSubscriberSystem
 
 from softarm_drake.config.scenario import Scenario
 from softarm_drake.rig import messages as m
+from softarm_drake.rig.transport import LcmBus
 from softarm_drake.signals import GROUND_TRUTH
 from softarm_drake.stations.sim import MakeSimStation
 from softarm_drake.timeline import make_timeline
@@ -63,7 +67,6 @@ class RigEmulatorIo(LeafSystem):
 
         name: RigEmulatorIo
         input_ports:
-        - command_message
         - tip_measurement
         - tip_valid
         - tip_timestamp
@@ -74,7 +77,6 @@ class RigEmulatorIo(LeafSystem):
         output_ports:
         - pressure_command
 
-    - ``command_message`` (abstract ``valve_command_t``), from the subscriber.
     - station outputs (the camera and the ground truth).
     - ``pressure_command`` (5, Pa): to the station's valves; 0 when vented.
 
@@ -85,11 +87,11 @@ class RigEmulatorIo(LeafSystem):
     valves.
     """
 
-    def __init__(self, *, scenario: Scenario, lcm: DrakeLcm):
+    def __init__(self, *, scenario: Scenario, bus: LcmBus):
         super().__init__()
         self._s = scenario
         self._rig = scenario.rig
-        self._lcm = lcm
+        self._bus = bus
         c = scenario.controller
         self._limits = list(c.pressure_limit_pa)
         # frame k is shown at control update k (validate_rig_timing): one timeline for both
@@ -100,7 +102,6 @@ class RigEmulatorIo(LeafSystem):
             c.offset_s,
             scenario.simulation.log_period_s,
         )
-        self._cmd = self.DeclareAbstractInputPort("command_message", AbstractValue.Make(m.valve_command_t()))
         self._tip = self.DeclareVectorInputPort("tip_measurement", 3)
         self._valid = self.DeclareVectorInputPort("tip_valid", 1)
         self._stamp = self.DeclareVectorInputPort("tip_timestamp", 1)
@@ -126,13 +127,13 @@ class RigEmulatorIo(LeafSystem):
         self.rejected = 0
         self.command_sequences: dict[int, set] = {}  # trial -> sequences received (loss = gaps)
         self._missing = 0
-        self.final_messages: dict[int, bytes] = {}  # trial -> its final status, for repeats
+        self.final_messages: dict[int, tuple] = {}  # trial -> its final (truth, status), for repeats
         self.duplicates: set[tuple[int, int]] = set()
-        self._last_frame: tuple[bytes, bytes] | None = None  # (status, tip) of the last frame
-        self._last_status = b""
+        self._last_frame: tuple | None = None  # (truth, status, tip) messages of the last frame
         self.resend_final: set[int] = set()
         self.commands: dict[tuple[int, int], m.valve_command_t] = {}
         self.start_request: m.valve_command_t | None = None
+        self._newest: m.valve_command_t | None = None  # the newest command (real time)
         self.end_requests: dict[int, float] = {}
         self.shutdown = False
         #: real time: the largest delay (trial time) between a command's slot
@@ -144,7 +145,7 @@ class RigEmulatorIo(LeafSystem):
         self._status_seq = 0
         self.published_frames = 0
         self.trial_over = False
-        lcm.Subscribe(self._rig.channels.valve_command, self._on_command)
+        bus.subscribe(self._rig.channels.valve_command, self._on_command)
 
     # --- raw LCM ---------------------------------------------------------------------
     def _on_command(self, data: bytes) -> None:
@@ -173,6 +174,8 @@ class RigEmulatorIo(LeafSystem):
             self._reject_reason = f"rejected a valve command: {why}"
         if msg.sequence == 0:
             self.start_request = msg
+        if self._newest is None or (msg.trial, msg.sequence) > (self._newest.trial, self._newest.sequence):
+            self._newest = msg
         self.commands[key] = msg
         self.command_sequences.setdefault(msg.trial, set()).add(msg.sequence)
 
@@ -203,10 +206,6 @@ class RigEmulatorIo(LeafSystem):
     def state(self, context) -> EmulatorState:
         return context.get_abstract_state(int(self._state)).get_value()
 
-    def publish_final(self, context, t_end: float) -> None:
-        self._publish_status(context, final=True, t_end=t_end)
-        self._count_missing(self.state(context).trial)
-
     def _accepted(self, msg) -> tuple:
         if msg.mode == m.MODE_PRESSURE and not m.check_command(msg, self._limits):
             return tuple(float(p) for p in msg.pressure_pa)
@@ -236,12 +235,10 @@ class RigEmulatorIo(LeafSystem):
             and not self.shutdown
             and time.monotonic() < deadline
         ):
-            self._lcm.HandleSubscriptions(5)
+            self._bus.poll(5)
             if (st.trial, k) in self.duplicates and self._last_frame is not None:
                 # the controller repeats command k: it never got frame k; say it again
-                status, tip = self._last_frame
-                self._lcm.Publish(self._rig.channels.rig_status, status)
-                self._lcm.Publish(self._rig.channels.tip_measurement, tip)
+                self._send(*self._last_frame)
                 self.duplicates.clear()
         if want in self.commands or st.trial in self.end_requests:
             if want in self.commands:
@@ -255,12 +252,14 @@ class RigEmulatorIo(LeafSystem):
         self.trial_over = True
 
     def _watch(self, context, state) -> None:
+        self._bus.poll(0)  # real time: what has come since the last check (every 10 ms)
         st = self.state(context)
         if st.vented:
             return
-        msg = self._cmd.Eval(context)  # the newest command (real time)
+        msg = self._newest  # the newest command (real time)
         if (
-            msg.trial == st.trial
+            msg is not None
+            and msg.trial == st.trial
             and msg.mode in (m.MODE_PRESSURE, m.MODE_VENT)
             and msg.sequence > st.sequence
         ):
@@ -270,8 +269,8 @@ class RigEmulatorIo(LeafSystem):
                 self.max_command_lateness_s = max(self.max_command_lateness_s, context.get_time() - due)
         if self._reject_reason:
             self._vent(state, self._reject_reason)
-        elif time.monotonic() - self._last_cmd_wall > self._rig.link_timeout_s:
-            self._vent(state, f"lost command link: no valve command for {self._rig.link_timeout_s:g} s")
+        elif time.monotonic() - self._last_cmd_wall > self._rig.command_timeout_s:
+            self._vent(state, f"lost command link: no valve command for {self._rig.command_timeout_s:g} s")
 
     def _sample(self, context) -> None:
         t = context.get_time()
@@ -281,7 +280,7 @@ class RigEmulatorIo(LeafSystem):
 
     def _frame(self, context) -> None:
         t = context.get_time()
-        self._publish_status(context, final=False)
+        truth, status = self._telemetry(context, final=False)
         msg = m.tip_measurement_t()
         msg.utime = m.to_utime(t)
         msg.trial = self.state(context).trial
@@ -290,20 +289,31 @@ class RigEmulatorIo(LeafSystem):
         msg.capture_time_s = float(self._stamp.Eval(context)[0])
         msg.position_m = [float(v) for v in self._tip.Eval(context)]
         msg.wall_utime = m.wall_utime()
-        data = msg.encode()
-        self._lcm.Publish(self._rig.channels.tip_measurement, data)
-        self._last_frame = (self._last_status, data)
+        self._last_frame = (truth, status, msg)
+        self._send(truth, status, msg)
         self.published_frames += 1
 
-    def _publish_status(self, context, *, final: bool, t_end: float = math.inf) -> None:
+    def _send(self, truth, status, tip=None) -> None:
+        """Truth, then status, then the frame: the controller has the
+        telemetry when the frame that releases its update arrives."""
+        ch = self._rig.channels
+        self._bus.publish(ch.emulator_truth, truth.encode())
+        self._bus.publish(ch.rig_status, status.encode())
+        if tip is not None:
+            self._bus.publish(ch.tip_measurement, tip.encode())
+
+    def _telemetry(self, context, *, final: bool, t_end: float = math.inf):
+        """(truth, status) of the samples since the last frame (up to ``t_end``)."""
         st = self.state(context)
         rows = [r for r in self._samples if r[0] <= t_end + 1e-9]
         self._samples = []
         samples = {"t_s": [r[0] for r in rows]}
         for i, s in enumerate(GROUND_TRUTH, start=1):
             samples[s.name] = np.array([r[i] for r in rows]).reshape(-1, s.size)
-        msg = m.make_status(
-            t_s=context.get_time() if math.isinf(t_end) else t_end,
+        t_s = context.get_time() if math.isinf(t_end) else t_end
+        truth = m.make_truth(t_s=t_s, trial=st.trial, sequence=self._status_seq, final=final, samples=samples)
+        status = m.make_status(
+            t_s=t_s,
             trial=st.trial,
             sequence=self._status_seq,
             state=m.STATE_VENTED if st.vented else m.STATE_OK,
@@ -314,16 +324,18 @@ class RigEmulatorIo(LeafSystem):
             rejected=self.rejected,
         )
         self._status_seq += 1
-        data = msg.encode()
         if final:
-            self.final_messages = {st.trial: data}
-        self._last_status = data
-        self._lcm.Publish(self._rig.channels.rig_status, data)
+            self.final_messages = {st.trial: (truth, status)}
+        return truth, status
+
+    def publish_final(self, context, t_end: float) -> None:
+        self._send(*self._telemetry(context, final=True, t_end=t_end))
+        self._count_missing(self.state(context).trial)
 
     def repeat_finals(self) -> None:
         for trial in list(self.resend_final):
             if trial in self.final_messages:
-                self._lcm.Publish(self._rig.channels.rig_status, self.final_messages[trial])
+                self._send(*self.final_messages[trial])
         self.resend_final.clear()
 
     def _calc_command(self, context, output) -> None:
@@ -332,22 +344,20 @@ class RigEmulatorIo(LeafSystem):
 
 
 class RigEmulator:
-    """The emulator process's Diagram and its serving loop."""
+    """The emulator process's Diagram and its serving loop.
 
-    def __init__(self, scenario: Scenario, *, log=print):
+    ``bus``: its :class:`~softarm_drake.rig.transport.LcmBus` (default: one
+    from ``scenario.rig.lcm``); a run log (:class:`~softarm_drake.rig.runlog.RunLog`)
+    attaches to it."""
+
+    def __init__(self, scenario: Scenario, *, bus: LcmBus | None = None, log=print):
         self.scenario = scenario
         self.log = log
-        self.lcm = DrakeLcm(scenario.rig.lcm)
+        self.bus = bus or LcmBus(scenario.rig.lcm)
         builder = DiagramBuilder()
         self.station = MakeSimStation(scenario, export_truth=True)
         station = builder.AddNamedSystem("station", self.station.diagram)
-        builder.AddNamedSystem("lcm_interface", LcmInterfaceSystem(self.lcm))
-        sub = builder.AddNamedSystem(
-            "command_subscriber",
-            LcmSubscriberSystem.Make(scenario.rig.channels.valve_command, m.valve_command_t, self.lcm),
-        )
-        io = builder.AddNamedSystem("rig_io", RigEmulatorIo(scenario=scenario, lcm=self.lcm))
-        builder.Connect(sub.get_output_port(), io.GetInputPort("command_message"))
+        io = builder.AddNamedSystem("rig_io", RigEmulatorIo(scenario=scenario, bus=self.bus))
         for name in ("tip_measurement", "tip_valid", "tip_timestamp") + tuple(s.name for s in GROUND_TRUTH):
             builder.Connect(station.GetOutputPort(name), io.GetInputPort(name))
         builder.Connect(io.GetOutputPort("pressure_command"), station.GetInputPort("pressure_command"))
@@ -355,7 +365,21 @@ class RigEmulator:
         self.diagram.set_name("rig_emulator")
         self.io = io
         self.trials_served = 0
+        self._trial = None  # the trial being served (None between trials)
         self._new_simulator()
+
+    def stop(self, reason: str) -> None:
+        """Vent and say why: the valves to 0 Pa and a final status (VENTED,
+        ``reason``) for the trial being served, if any."""
+        if self._trial is None:
+            return
+        context = self.simulator.get_mutable_context()
+        io_ctx = self.io.GetMyMutableContextFromRoot(context)
+        st = io_ctx.get_mutable_abstract_state(int(self.io._state)).get_mutable_value()
+        st.vented, st.reason = True, st.reason or f"emulator stopped: {reason}"
+        self.io.publish_final(io_ctx, context.get_time())
+        self.log(f"trial {self._trial}: vented, {st.reason}")
+        self._trial = None
 
     def _new_simulator(self) -> None:
         self.simulator = Simulator(self.diagram)
@@ -373,7 +397,7 @@ class RigEmulator:
                     return 0
                 if idle_timeout_s is not None and time.monotonic() - idle0 > idle_timeout_s:
                     return 0
-                self.lcm.HandleSubscriptions(20)
+                self.bus.poll(20)
                 io.repeat_finals()
             start = io.start_request
             trial = start.trial
@@ -385,8 +409,10 @@ class RigEmulator:
             io.begin(io.GetMyMutableContextFromRoot(context), trial, start)
             self.simulator.Initialize()
             self.log(f"trial {trial}: started")
+            self._trial = trial
             t_end = self._run_trial(context, trial)
             io.publish_final(io.GetMyContextFromRoot(context), t_end)
+            self._trial = None
             st = io.state(io.GetMyContextFromRoot(context))
             self.log(
                 f"trial {trial}: ended at {t_end:.2f} s"
@@ -403,7 +429,7 @@ class RigEmulator:
     def _linger(self, seconds: float) -> None:
         t_end = time.monotonic() + seconds
         while time.monotonic() < t_end and not self.io.shutdown:
-            self.lcm.HandleSubscriptions(20)
+            self.bus.poll(20)
             self.io.repeat_finals()
 
     def _wait_for_end(self, trial: int) -> None:
@@ -412,7 +438,7 @@ class RigEmulator:
         while trial not in io.end_requests and not io.shutdown and time.monotonic() < deadline:
             if io.start_request is not None and io.start_request.trial != trial:
                 return
-            self.lcm.HandleSubscriptions(5)
+            self.bus.poll(5)
         if trial not in io.end_requests and not io.shutdown:
             io.trial_over = True
 
@@ -440,4 +466,4 @@ class RigEmulator:
                 t_next = min(t_next, planned)
             self.simulator.AdvanceTo(t_next)
             if not self.scenario.rig.lockstep:
-                self.lcm.HandleSubscriptions(0)
+                self.bus.poll(0)

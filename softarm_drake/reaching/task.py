@@ -111,6 +111,7 @@ def trial_summary(tr) -> dict:
     return {
         "trial": tr.trial,
         "rmse_m": m["rmse_m"],
+        "measured_rmse_m": m["measured_rmse_m"],
         "reach_time_s": np.round(m["reach_time_s"], 6),
         "settle_time_s": np.round(m["settle_time_s"], 6),
         "final_error_m": m["final_error_m"],
@@ -124,7 +125,7 @@ class ReachingTask(Task):
     """The paper's control test (module docstring)."""
 
     name = "control test"
-    options = ("trials", "target", "knowledge", "lcm_url")
+    options = ("trials", "target", "knowledge", "lcm_url", "lcm_log", "no_lcm_log")
 
     def __init__(self, scenario, scenario_file, *, knowledge: Path | None = None):
         super().__init__(scenario, scenario_file)
@@ -180,7 +181,9 @@ class ReachingTask(Task):
         first, last = trials[0], trials[-1]
         write_trajectory_csv(out / "trajectory.csv", [first] if last is first else [first, last])
         plots.plot_trials(out / "trials.png", first, last, s.task.target_m, s.task.tolerance_m)
-        plots.plot_rmse(out / "rmse.png", [t.metrics["rmse_m"] for t in trials])
+        truth = first.truth_source != "none"  # without it, what needs it is omitted, never made up
+        key = "rmse_m" if truth else "measured_rmse_m"
+        plots.plot_rmse(out / "rmse.png", [t.metrics[key] for t in trials], camera=not truth)
         plots.plot_pressures(out / "pressures.png", first, last, s.controller.pressure_limit_pa)
         return {
             "task": "control_test",
@@ -211,9 +214,12 @@ class ReachingTask(Task):
         def mm(v):
             return " / ".join(fmt(float(x), digits=1, scale=1e3) for x in v)
 
-        return [
-            f"RMSE x / y / z (mm): trial 1 {mm(first['rmse_m'])}, trial {last['trial']} {mm(last['rmse_m'])}"
-        ]
+        if summary.get("ground_truth") == "none":
+            key, what = "measured_rmse_m", "camera RMSE (no ground truth)"
+        else:
+            key, what = "rmse_m", "RMSE"
+        a, b = mm(first[key]), mm(last[key])
+        return [f"{what} x / y / z (mm): trial {first['trial']} {a}, trial {last['trial']} {b}"]
 
     def fault(self, run) -> str:
         bad = [t for t in run.trials if t.vented]

@@ -1,16 +1,39 @@
-"""LCM <-> the valve MCU over serial (pyserial), protocol in
-:mod:`softarm_drake.rig.serial_protocol`.
+"""LCM <-> the valve MCU over serial (``docs/rig.md``, "Serial bridge"):
+the one program here that drives real valves, so every rule below fails safe.
+Frames: :mod:`softarm_drake.rig.mcu.frames`.
 
-* ``valve_command_t`` on the command channel -> SET_PRESSURES (or VENT)
-  frames; commands that fail :func:`~softarm_drake.rig.messages.check_command`
-  are counted and replaced by VENT, never forwarded.
-* PRESSURES frames from the MCU -> ``status_t`` on the rig status channel
-  (one telemetry sample per frame, the MCU clock as its time); a corrupt
-  frame is counted and dropped.
-* A HEARTBEAT every ``heartbeat_s`` keeps the MCU's own watchdog quiet;
-  no valid MCU frame for ``mcu_timeout_s`` makes the bridge vent and report
-  the fault on the status channel.
+Forwarding:
+
+* a ``valve_command_t`` PRESSURE command becomes SET_PRESSURES when it passes
+  :func:`~softarm_drake.rig.messages.check_command`, belongs to the active
+  trial and is newer than the last one forwarded (a duplicate or an older
+  command is never acted on twice); a VENT command becomes VENT;
+* an undecodable or out-of-range command is counted and answered with VENT,
+  and no further command of that trial is forwarded;
+* PRESSURES frames from the MCU become ``status_t`` on the rig status
+  channel, one telemetry sample each (the MCU's clock); a corrupt frame is
+  counted and dropped.
+
+Fail-safe rules:
+
+* **command watchdog**: no valid command from the controller for
+  ``command_timeout_s`` during a trial: VENT to the MCU, the heartbeat stops
+  (so the MCU's own 500 ms watchdog fires too), the reason goes out on the
+  rig status channel. Commands resume only with a new trial's first command
+  (sequence 0);
+* a **heartbeat** every ``heartbeat_s`` only while the controller is alive;
+* **END_TRIAL**: VENT. Between trials no controller watches the arm, so
+  holding pressures would be the unsafe choice; the next trial's first
+  command (the rig's re-homing) pressurises again;
+* **SHUTDOWN**: VENT, then :attr:`SerialBridge.stop_reason` is set and the
+  command exits 0;
+* **MCU silent** for ``mcu_timeout_s``: a fault, VENT, reported;
+* :meth:`SerialBridge.close` sends VENT before anything else; the command
+  calls it from a ``finally`` on every exit (SHUTDOWN, Ctrl-C, SIGTERM, an
+  exception). Only SIGKILL skips it, and then the MCU's watchdog vents.
 """
+
+from __future__ import annotations
 
 import dataclasses as dc
 import time
@@ -18,110 +41,191 @@ import time
 import numpy as np
 
 from softarm_drake.rig import messages as m
-from softarm_drake.rig import serial_protocol as sp
+from softarm_drake.rig.mcu import frames as fr
 
 
 @dc.dataclass
 class BridgeCounters:
     commands_received: int = 0
-    commands_rejected: int = 0
+    commands_rejected: int = 0  # undecodable or out of range: answered with VENT
+    commands_ignored: int = 0  # of another trial, or while latched (vented until a new trial)
+    commands_duplicate: int = 0  # not newer than the last forwarded
     frames_sent: int = 0
+    vents_sent: int = 0
+    heartbeats_sent: int = 0
     mcu_frames: int = 0
     statuses_published: int = 0
 
 
 class SerialBridge:
-    """One serial port, one LCM instance. Call :meth:`poll` in a loop."""
+    """One serial port (anything with ``write``, ``read``, ``in_waiting``),
+    one :class:`~softarm_drake.rig.transport.LcmBus`. Call :meth:`poll` in a
+    loop and :meth:`close` when done (module docstring)."""
 
     def __init__(
         self,
         serial_port,
-        lcm,
+        bus,
         *,
         channels,
         pressure_limits_pa,
         heartbeat_s: float = 0.1,
         mcu_timeout_s: float = 0.5,
+        command_timeout_s: float = 0.5,
+        clock=time.monotonic,
     ):
         self.port = serial_port
-        self.lcm = lcm
+        self.bus = bus
         self.channels = channels
         self.limits = list(pressure_limits_pa)
         self.heartbeat_s = heartbeat_s
         self.mcu_timeout_s = mcu_timeout_s
-        self.parser = sp.FrameParser()
+        self.command_timeout_s = command_timeout_s
+        self.clock = clock
+        self.parser = fr.FrameParser()
         self.counters = BridgeCounters()
         self._seq = 0
         self._status_seq = 0
-        self._trial = 0
-        self._last_heartbeat = 0.0
-        self._last_mcu = time.monotonic()
-        self.fault = ""
-        self.readings: list[tuple] = []  # (mcu time s, 5 pressures) accepted, for the summary
-        lcm.Subscribe(channels.valve_command, self._on_command)
+        self.trial = 0  # the trial whose commands are forwarded (0: none yet)
+        self._last_forwarded = -1  # its last command's sequence
+        self.latched = "between trials"  # why commands are not forwarded ('' = they are)
+        self.fault = ""  # the MCU link's fault
+        self.stop_reason = ""  # set by SHUTDOWN: the command should stop
+        self.mcu_state = fr.MCU_VENTED
+        self._last_command = None  # clock time of the last valid command of the trial
+        now = clock()
+        self._last_heartbeat = now
+        self._last_mcu = now
+        self.readings: list[tuple] = []  # (mcu time s, 5 pressures) accepted
+        self.vent_log: list[tuple] = []  # (clock time, reason) of every VENT sent
+        self.last_command_time = None  # clock time of the last valid command (any trial)
+        bus.subscribe(channels.valve_command, self._on_command)
 
+    # --- to the MCU ----------------------------------------------------------------
     def _send(self, frame_type, values=()) -> None:
-        self.port.write(sp.encode(frame_type, self._seq, values))
+        self.port.write(fr.encode(frame_type, self._seq, values))
         self._seq = (self._seq + 1) & 0xFFFF
         self.counters.frames_sent += 1
 
+    def vent(self, reason: str) -> None:
+        """VENT to the MCU now (every channel to 0 Pa)."""
+        self._send(fr.VENT)
+        self.counters.vents_sent += 1
+        self.vent_log.append((self.clock(), reason))
+
+    def _latch(self, reason: str) -> None:
+        """Vent and forward nothing more until a new trial's first command."""
+        self.vent(reason)
+        self.latched = reason
+
+    # --- from the controller ----------------------------------------------------
     def _on_command(self, data: bytes) -> None:
         try:
             msg = m.valve_command_t.decode(data)
         except ValueError:
             self.counters.commands_rejected += 1
-            self._send(sp.VENT)
+            self._latch("an undecodable valve command")
             return
         self.counters.commands_received += 1
-        if msg.mode in (m.MODE_END_TRIAL, m.MODE_SHUTDOWN):
+        if msg.mode == m.MODE_SHUTDOWN:
+            self._latch("SHUTDOWN from the controller")
+            self.stop_reason = "SHUTDOWN from the controller"
             return
-        self._trial = msg.trial
+        if msg.mode == m.MODE_END_TRIAL:
+            if msg.trial == self.trial and not self.latched:
+                self._latch(f"trial {msg.trial} ended")
+            return
+        # a new trial's first command (a repeat of the active trial's is a duplicate)
+        if msg.sequence == 0 and (msg.trial != self.trial or self.latched):
+            self.trial, self._last_forwarded, self.latched = msg.trial, -1, ""
+        if self.latched or msg.trial != self.trial:
+            self.counters.commands_ignored += 1
+            return
+        if msg.sequence <= self._last_forwarded:
+            self.counters.commands_duplicate += 1
+            return
+        self._last_forwarded = msg.sequence
+        self._last_command = self.last_command_time = self.clock()
         why = m.check_command(msg, self.limits)
         if why:
             self.counters.commands_rejected += 1
-            self._send(sp.VENT)
+            self._latch(f"rejected a valve command: {why}")
         elif msg.mode == m.MODE_VENT or self.fault:
-            self._send(sp.VENT)
+            self.vent("VENT from the controller" if msg.mode == m.MODE_VENT else self.fault)
         else:
-            self._send(sp.SET_PRESSURES, [float(p) for p in msg.pressure_pa])
+            self._send(fr.SET_PRESSURES, [float(p) for p in msg.pressure_pa])
 
-    def poll(self, timeout_ms: int = 10) -> None:
-        """Pump LCM, read the serial port, publish, keep the heartbeat."""
-        self.lcm.HandleSubscriptions(timeout_ms)
+    # --- the loop ------------------------------------------------------------------
+    def poll(self, timeout_ms: int = 5) -> None:
+        """Pump LCM, read the serial port, publish, keep the watchdogs."""
+        self.bus.poll(timeout_ms)
         data = self.port.read(self.port.in_waiting or 1)
-        now = time.monotonic()
+        now = self.clock()
         for frame in self.parser.feed(data):
             self._last_mcu = now
             self.counters.mcu_frames += 1
-            if frame.type == sp.PRESSURES:
+            if frame.type == fr.PRESSURES:
                 t_us, *pressures = frame.values
                 self._publish(t_us * 1e-6, pressures)
-        if now - self._last_heartbeat >= self.heartbeat_s:
-            self._send(sp.HEARTBEAT, [int(now * 1000) & 0xFFFFFFFF])
+            elif frame.type == fr.MCU_STATUS:
+                self.mcu_state = frame.values[0]
+        silent = self._last_command is not None and now - self._last_command > self.command_timeout_s
+        if not self.latched and silent:
+            self._latch(f"controller silent for more than {self.command_timeout_s:g} s: vented")
+            self._publish(float("nan"), [float("nan")] * 5)
+        alive = not self.latched and self._last_command is not None
+        if alive and now - self._last_heartbeat >= self.heartbeat_s:
+            self._send(fr.HEARTBEAT, [int(now * 1000) & 0xFFFFFFFF])
+            self.counters.heartbeats_sent += 1
             self._last_heartbeat = now
         if not self.fault and now - self._last_mcu > self.mcu_timeout_s:
             self.fault = f"lost MCU link: no valid frame for {self.mcu_timeout_s:g} s"
-            self._send(sp.VENT)
+            self.vent(self.fault)
             self._publish(float("nan"), [float("nan")] * 5)
 
-    def _publish(self, t_s: float, pressures) -> None:
+    def state(self) -> tuple[int, str]:
+        """(status_t state, reason) as the rig reports them."""
+        if self.fault:
+            return m.STATE_FAULT, self.fault
+        if self.latched and self.latched.startswith(("controller silent", "rejected", "an undecodable")):
+            return m.STATE_FAULT, self.latched
+        if self.latched or self.mcu_state != fr.MCU_OK:
+            return m.STATE_VENTED, self.latched or "the MCU is vented"
+        return m.STATE_OK, ""
+
+    def _publish(self, t_s: float, pressures, final: bool = False) -> None:
         p = np.asarray(pressures, dtype=float).reshape(1, 5)
         samples = {"t_s": [t_s], "chamber_pressure": p} if np.all(np.isfinite(p)) else {}
         if samples:
             self.readings.append((t_s, *p[0]))
+        state, reason = self.state()
         msg = m.make_status(
             t_s=t_s if np.isfinite(t_s) else 0.0,
-            trial=self._trial,
+            trial=self.trial,
             sequence=self._status_seq,
-            state=m.STATE_FAULT if self.fault else m.STATE_OK,
-            reason=self.fault,
+            state=state,
+            reason=reason,
+            final=final,
             samples=samples,
             received=self.counters.commands_received,
             rejected=self.counters.commands_rejected,
         )
         self._status_seq += 1
-        self.lcm.Publish(self.channels.rig_status, msg.encode())
+        self.bus.publish(self.channels.rig_status, msg.encode())
         self.counters.statuses_published += 1
+
+    def close(self, reason: str) -> None:
+        """VENT first, whatever else fails, then say why on the status channel."""
+        try:
+            self.vent(f"bridge stopping: {reason}")
+            if hasattr(self.port, "flush"):
+                self.port.flush()
+        finally:
+            self.latched = self.latched or f"bridge stopping: {reason}"
+            try:
+                self._publish(float("nan"), [float("nan")] * 5, final=True)
+            except Exception:  # noqa: BLE001 - the VENT went out; a lost status is only a lost message
+                pass
 
     def summary(self) -> dict:
         st = self.parser.stats
@@ -133,4 +237,5 @@ class SerialBridge:
             "unknown_type": st.unknown_type,
             "garbage_bytes": st.garbage_bytes,
             "fault": self.fault or None,
+            "vents": [{"reason": why} for _, why in self.vent_log],
         }

@@ -40,6 +40,10 @@ class RigChannels:
     controller_status: str = "SOFTARM_CONTROLLER_STATUS"
     """Controller -> rig and operators: ``status_t`` (health and the reason of a vent)."""
 
+    emulator_truth: str = "SOFTARM_EMULATOR_TRUTH"
+    """Rig emulator -> anyone: ``emulator_truth_t`` (the simulation's ground
+    truth; a real rig never publishes it)."""
+
 
 @dc.dataclass
 class RigConfig:
@@ -85,6 +89,13 @@ class RigConfig:
     startup_timeout_s: float = 30.0
     """How long the controller waits for the rig at each trial start (wall)."""
 
+    command_timeout_s: float = 0.5
+    """The rig side's command watchdog (wall): during a trial, no valid
+    command for this long vents the valves, on the serial bridge
+    (``--command-timeout`` overrides it) and on the emulator in real time.
+    The lockstep emulator waits ``link_timeout_s`` instead: its simulated arm
+    does not move while it waits."""
+
 
 def with_lcm_url(r: RigConfig, url: str) -> RigConfig:
     """``r`` with another LCM URL (the ``--lcm-url`` option)."""
@@ -101,6 +112,7 @@ def validate_rig(r: RigConfig) -> None:
         "gate_lead_s",
         "publish_delay_s",
         "startup_timeout_s",
+        "command_timeout_s",
         "max_chamber_pressure_pa",
     ):
         v = getattr(r, name)

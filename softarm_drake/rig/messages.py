@@ -9,7 +9,13 @@ SOFTARM_VALVE_COMMAND      valve_command_t       controller -> rig (5 Hz)
 SOFTARM_TIP_MEASUREMENT    tip_measurement_t     rig -> controller (each frame)
 SOFTARM_RIG_STATUS         status_t              rig -> controller (each frame)
 SOFTARM_CONTROLLER_STATUS  status_t              controller -> rig (5 Hz)
+SOFTARM_EMULATOR_TRUTH     emulator_truth_t      emulator -> anyone (each frame)
 ========================== ===================== =============================
+
+Only what a rig measures goes on the rig's channels: ``status_t`` carries
+health, counters, chamber pressure readings and the valves' read-back. An
+emulator's ground truth (true tip, configuration) has its own channel and
+type, which a real rig never publishes.
 """
 
 import math
@@ -17,7 +23,12 @@ import time
 
 import numpy as np
 
-from softarm_drake.rig.lcmtypes.softarm_lcm import status_t, tip_measurement_t, valve_command_t
+from softarm_drake.rig.lcmtypes.softarm_lcm import (
+    emulator_truth_t,
+    status_t,
+    tip_measurement_t,
+    valve_command_t,
+)
 from softarm_drake.signals import GROUND_TRUTH
 
 #: valve_command_t.mode: PRESSURE, VENT (all 0 Pa), END_TRIAL (utime = trial length),
@@ -25,15 +36,15 @@ from softarm_drake.signals import GROUND_TRUTH
 MODE_PRESSURE, MODE_VENT, MODE_END_TRIAL, MODE_SHUTDOWN = 0, 1, 2, 3
 STATE_OK, STATE_VENTED, STATE_FAULT = 0, 1, 2
 
-#: the ``status_t`` telemetry field carrying each ground-truth signal
-TELEMETRY_FIELDS = {
-    "true_tip": "true_tip_m",
-    "configuration": "configuration",
-    "chamber_pressure": "chamber_pressure_pa",
-    "valve_pressure": "valve_pressure_pa",
-}
+#: the field of each ground-truth signal: in ``status_t`` (what a rig
+#: measures) or in ``emulator_truth_t`` (what only a simulation knows)
+STATUS_FIELDS = {"chamber_pressure": "chamber_pressure_pa", "valve_pressure": "valve_pressure_pa"}
+TRUTH_FIELDS = {"true_tip": "true_tip_m", "configuration": "configuration"}
+if set(STATUS_FIELDS) | set(TRUTH_FIELDS) != {s.name for s in GROUND_TRUTH}:
+    raise ImportError("every ground-truth signal needs a message field")
 
 __all__ = [
+    "emulator_truth_t",
     "status_t",
     "tip_measurement_t",
     "valve_command_t",
@@ -41,6 +52,7 @@ __all__ = [
     "to_utime",
     "make_command",
     "make_status",
+    "make_truth",
     "check_measurement",
     "check_status",
     "check_command",
@@ -70,12 +82,25 @@ def make_command(
     return msg
 
 
+def _samples(msg, fields: dict, samples) -> None:
+    """``msg.n``, ``msg.t_s`` and each signal's (n, size) field from
+    ``samples`` (``t_s`` and arrays by signal name; a signal not given is NaN)."""
+    s = samples or {}
+    n = len(s.get("t_s", []))
+    msg.n = n
+    msg.t_s = [float(v) for v in s.get("t_s", [])]
+    for signal in GROUND_TRUTH:
+        if signal.name in fields:
+            width = signal.size
+            arr = np.asarray(s.get(signal.name, np.full((n, width), np.nan)), dtype=float).reshape(n, width)
+            setattr(msg, fields[signal.name], arr.tolist())
+
+
 def make_status(
     *, t_s, trial, sequence, state=STATE_OK, reason="", final=False, samples=None, received=0, rejected=0
 ):
-    """``samples``: ``t_s`` (n,) and, per ground-truth signal name
-    (:data:`~softarm_drake.signals.GROUND_TRUTH`), an (n, size) array; a
-    signal not given is sent as NaN."""
+    """``samples``: ``t_s`` (n,) and the measured signals (``chamber_pressure``,
+    ``valve_pressure``) as (n, 5) arrays."""
     msg = status_t()
     msg.utime = to_utime(t_s)
     msg.trial = int(trial)
@@ -85,14 +110,20 @@ def make_status(
     msg.final = bool(final)
     msg.commands_received = int(received)
     msg.commands_rejected = int(rejected)
-    s = samples or {}
-    n = len(s.get("t_s", []))
-    msg.n = n
-    msg.t_s = [float(v) for v in s.get("t_s", [])]
-    for signal in GROUND_TRUTH:
-        width = signal.size
-        arr = np.asarray(s.get(signal.name, np.full((n, width), np.nan)), dtype=float).reshape(n, width)
-        setattr(msg, TELEMETRY_FIELDS[signal.name], arr.tolist())
+    _samples(msg, STATUS_FIELDS, samples)
+    msg.wall_utime = wall_utime()
+    return msg
+
+
+def make_truth(*, t_s, trial, sequence, final=False, samples=None):
+    """An emulator's ground truth: ``samples`` holds ``t_s`` and ``true_tip``,
+    ``configuration`` (n, 3)."""
+    msg = emulator_truth_t()
+    msg.utime = to_utime(t_s)
+    msg.trial = int(trial)
+    msg.sequence = int(sequence)
+    msg.final = bool(final)
+    _samples(msg, TRUTH_FIELDS, samples)
     msg.wall_utime = wall_utime()
     return msg
 

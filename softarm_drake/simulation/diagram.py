@@ -97,7 +97,14 @@ def make_station(scenario: Scenario, *, meshcat=None, scene_setup=None, lcm=None
 
 
 def build_diagram(
-    scenario: Scenario, *, meshcat=None, scene_setup=None, target_source=None, lcm=None
+    scenario: Scenario,
+    *,
+    meshcat=None,
+    scene_setup=None,
+    target_source=None,
+    lcm=None,
+    station: Station | None = None,
+    controller=None,
 ) -> ArmDiagram:
     """Build the Diagram for ``scenario``.
 
@@ -110,12 +117,19 @@ def build_diagram(
             ``tip_measurement`` / ``tip_valid`` inputs (e.g. the tracking
             ``WaypointSource``) they are fed from the station by name.
         lcm: a ``DrakeLcm`` for the hardware station.
+        station: a built station instead of the one ``scenario.station``
+            names (e.g. a run log played back, :mod:`softarm_drake.replaying`).
+        controller: a controller system instead of the one
+            ``scenario.controller_kind`` names (it needs the same ports).
     """
     builder = DiagramBuilder()
-    station = make_station(scenario, meshcat=meshcat, scene_setup=scene_setup, lcm=lcm)
+    if station is None:
+        station = make_station(scenario, meshcat=meshcat, scene_setup=scene_setup, lcm=lcm)
+    if controller is None:
+        controller = make_controller(scenario, station)
     systems = {
         "station": builder.AddNamedSystem("station", station.diagram),
-        "controller": builder.AddNamedSystem("controller", make_controller(scenario, station)),
+        "controller": builder.AddNamedSystem("controller", controller),
         "target": builder.AddNamedSystem(
             "target", target_source or TargetSource(target_m=scenario.task.target_m)
         ),

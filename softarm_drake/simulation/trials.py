@@ -28,6 +28,7 @@ from pydrake.systems.framework import EventStatus
 from softarm_drake.analysis.metrics import trial_metrics
 from softarm_drake.config.scenario import Scenario
 from softarm_drake.simulation.diagram import ArmDiagram
+from softarm_drake.simulation.reports import vent_reason
 
 
 @dc.dataclass
@@ -132,58 +133,61 @@ def run_trials(
         simulator.set_monitor(monitor)
     results = []
     wall0 = time.perf_counter()
-    for trial in range(1, task.trials + 1):
-        state.update(trial=trial, next_progress=0.0, terminated="")
-        context.SetTime(0.0)
-        ad.station.start_trial(context, trial)
-        for logger in ad.loggers.values():
-            logger.FindMutableLog(context).Clear()
-        if before_trial is not None:
-            before_trial(trial, context)
-        simulator.Initialize()
-        ad.station.after_initialize(context, trial)
-        simulator.AdvanceTo(task.trial_duration_s)
-        t_end = context.get_time()
-        log_t, command = _log(ad.loggers["command_log"], context)
-        truth = ad.station.end_trial(context, trial, t_end, log_t)
-        _, meas = _log(ad.loggers["measured_tip_log"], context)
-        _, target = _log(ad.loggers["target_log"], context)
-        t, tip, meas, command, target = _same_length(truth.t, truth["true_tip"], meas, command, target)
-        n = len(t)
-        met = {
-            k: v[0]
-            for k, v in trial_metrics(t, tip[None], np.array([task.target_m]), task.tolerance_m).items()
-        }
-        fb = ad.controller.feedback_state(ctrl_ctx)
-        link_fault = ad.station.fault(context)
-        res = TrialResult(
-            trial=trial,
-            t=t,
-            true_tip=tip,
-            measured_tip=meas,
-            command=command,
-            target=target,
-            chamber_pressure=truth["chamber_pressure"][:n],
-            valve_pressure=truth["valve_pressure"][:n],
-            configuration=truth["configuration"][:n],
-            metrics=met,
-            vented=bool(fb.vented[0] > 0) or bool(link_fault),
-            vent_reason=int(fb.reason[0]),
-            memory=ad.controller.memory(ctrl_ctx),
-            records=ad.controller.records(ctrl_ctx),
-            duration_s=t_end,
-            terminated=state["terminated"],
-            link_fault=link_fault,
-            truth_source=truth.source,
-            extra={} if collect is None else collect(context),
-        )
-        results.append(res)
-        if on_trial is not None:
-            on_trial(res)
-        if res.link_fault:
-            break  # the station is gone or unsafe: no further trials
-    ad.station.finish(context)
-    wall = time.perf_counter() - wall0
+    try:
+        for trial in range(1, task.trials + 1):
+            state.update(trial=trial, next_progress=0.0, terminated="")
+            context.SetTime(0.0)
+            ad.station.start_trial(context, trial)
+            for logger in ad.loggers.values():
+                logger.FindMutableLog(context).Clear()
+            if before_trial is not None:
+                before_trial(trial, context)
+            simulator.Initialize()
+            ad.station.after_initialize(context, trial)
+            simulator.AdvanceTo(task.trial_duration_s)
+            t_end = context.get_time()
+            log_t, command = _log(ad.loggers["command_log"], context)
+            truth = ad.station.end_trial(context, trial, t_end, log_t)
+            _, meas = _log(ad.loggers["measured_tip_log"], context)
+            _, target = _log(ad.loggers["target_log"], context)
+            t, tip, meas, command, target = _same_length(truth.t, truth["true_tip"], meas, command, target)
+            n = len(t)
+            goal = np.array([task.target_m])
+            met = {k: v[0] for k, v in trial_metrics(t, tip[None], goal, task.tolerance_m).items()}
+            # what the camera saw: the one tracking figure a rig without ground truth has
+            met["measured_rmse_m"] = trial_metrics(t, meas[None], goal, task.tolerance_m)["rmse_m"][0]
+            fb = ad.controller.feedback_state(ctrl_ctx)
+            link_fault = ad.station.fault(context)
+            res = TrialResult(
+                trial=trial,
+                t=t,
+                true_tip=tip,
+                measured_tip=meas,
+                command=command,
+                target=target,
+                chamber_pressure=truth["chamber_pressure"][:n],
+                valve_pressure=truth["valve_pressure"][:n],
+                configuration=truth["configuration"][:n],
+                metrics=met,
+                vented=bool(fb.vented[0] > 0) or bool(link_fault),
+                vent_reason=int(fb.reason[0]),
+                memory=ad.controller.memory(ctrl_ctx),
+                records=ad.controller.records(ctrl_ctx),
+                duration_s=t_end,
+                terminated=state["terminated"],
+                link_fault=link_fault,
+                truth_source=truth.source,
+                extra={} if collect is None else collect(context),
+            )
+            results.append(res)
+            ad.station.trial_outcome(context, trial, t_end, res.vented, vent_reason(res) or "")
+            if on_trial is not None:
+                on_trial(res)
+            if res.link_fault:
+                break  # the station is gone or unsafe: no further trials
+        wall = time.perf_counter() - wall0  # the trials, not the station's teardown
+    finally:
+        ad.station.finish(context)  # every exit: the rig vents, the run ends
     contraction = None
     if scenario.controller_kind == "pid_ilc" and scenario.controller.ilc.law == "norm_optimal":
         contraction = float(ad.controller.design_for(task.target_m).contraction[0])

@@ -1,24 +1,27 @@
-"""The hardware-interface station: the rig behind LCM, with
-exactly the ports of the simulated station
-(:data:`~softarm_drake.stations.sim.STATION_INPUTS`,
-:data:`~softarm_drake.stations.sim.STATION_OUTPUTS`), so the controller
-diagram is the same (``tests/test_rig.py`` compares names and sizes).
+"""The hardware-interface station: the rig behind LCM, with exactly the ports
+of the simulated station (:data:`~softarm_drake.signals.STATION_INPUTS`,
+:data:`~softarm_drake.signals.STATION_OUTPUTS`), so the controller Diagram is
+the same (``tests/test_rig.py`` compares names and sizes). Protocol and
+safety: ``docs/rig.md``.
 
-Inside (Drake's LCM systems on one ``DrakeLcm`` whose URL is
-``scenario.rig.lcm``)::
+Inside::
 
-    lcm_interface      LcmInterfaceSystem   pumps LCM into the subscribers each step
-    tip_subscriber     LcmSubscriberSystem  SOFTARM_TIP_MEASUREMENT -> tip_measurement_t
-    status_subscriber  LcmSubscriberSystem  SOFTARM_RIG_STATUS -> status_t
-    rig_link           RigLink              messages -> station outputs; watchdog;
+    rig_link           RigLink              rig messages -> station outputs; watchdog;
                                             pressure_command -> valve_command_t
     command_publisher  LcmPublisherSystem   valve_command_t -> SOFTARM_VALVE_COMMAND
     status_publisher   LcmPublisherSystem   status_t -> SOFTARM_CONTROLLER_STATUS
 
-The rig's telemetry (pressure readings; an emulator's ground truth) arrives
-in batches on the status channel and is returned per trial as the run's
-ground truth (:meth:`HardwareStation.end_trial`), as the simulated station's
-loggers are: not ports.
+The publishers are Drake's, on a ``DrakeLcm``. RigLink receives through an
+:class:`~softarm_drake.rig.transport.LcmBus` on the same URL, because a
+DrakeLcm subscription keeps one message per channel and a burst would lose
+messages (the module docstring there says more).
+
+What the rig measures (chamber pressure readings, valve read-back) arrives
+on the rig status channel; an emulator's ground truth, if one runs, on its
+own channel. Both are returned per trial from
+:meth:`HardwareStation.end_trial`, as the simulated station's loggers are:
+not ports. Without an emulator the ground truth is ``none``, and every
+figure that needs it is omitted, never made up.
 """
 
 from __future__ import annotations
@@ -31,12 +34,13 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.lcm import DrakeLcm
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
-from pydrake.systems.lcm import LcmInterfaceSystem, LcmPublisherSystem, LcmSubscriberSystem
+from pydrake.systems.lcm import LcmPublisherSystem
 
 from softarm_drake.arm.params import derive_model
 from softarm_drake.config.scenario import Scenario
 from softarm_drake.rig import messages as m
-from softarm_drake.signals import GROUND_TRUTH
+from softarm_drake.rig import telemetry
+from softarm_drake.rig.transport import LcmBus
 from softarm_drake.stations.interface import GroundTruth, Station
 from softarm_drake.timeline import make_timeline
 
@@ -46,11 +50,14 @@ LINK_OK, LINK_FAULT = 0, 1
 
 @dc.dataclass
 class LinkState:
-    """RigLink's abstract state: the trial and the latched fault."""
+    """RigLink's abstract state: the trial, the latched fault, and the rig
+    messages the outputs show (taken at each gate)."""
 
     trial: int = 0
     fault: str = ""
     fault_time_s: float = math.nan
+    frame: object = None  # the newest usable tip_measurement_t of the trial
+    status: object = None  # the newest status_t of the trial
 
 
 class RigLink(LeafSystem):
@@ -61,8 +68,6 @@ class RigLink(LeafSystem):
 
         name: RigLink
         input_ports:
-        - tip_message
-        - status_message
         - pressure_command
         output_ports:
         - tip_measurement
@@ -73,31 +78,36 @@ class RigLink(LeafSystem):
         - controller_status_message
         - link_state
 
-    - ``tip_message`` / ``status_message`` (abstract): from the subscribers.
     - ``pressure_command`` (5, Pa): the controller's set-points.
     - ``tip_measurement`` (3, m), ``tip_valid`` (1), ``tip_timestamp``
       (1, s), ``chamber_pressure`` (5, Pa): as the simulated station.
-      ``tip_valid`` is 0 for a dropout, an out-of-range message, a message
-      of another trial, and from a link fault on.
+      ``tip_valid`` is 0 for a dropout, an out-of-range frame, and from a
+      link fault on.
     - ``valve_command_message`` (abstract ``valve_command_t``): the command,
       VENT from a link fault on.
     - ``controller_status_message`` (abstract ``status_t``).
     - ``link_state`` (2): [0 ok / 1 fault, fault time (s) or NaN].
 
-    Watchdog: the gate (``rig.gate_lead_s`` before each control update)
-    waits for the tip measurement that update is due, at most
-    ``rig.link_timeout_s`` of wall time (``rig.startup_timeout_s`` for the
-    first frame of a trial). Every message is checked once, when it
-    arrives; a timeout, an out-of-range message or a malformed status
-    latches a fault at that gate: every later command on the wire is VENT,
-    ``tip_valid`` is 0 (so the controller vents too), and the reason goes
-    out on the controller status channel.
+    **Fresh frames only.** A frame is kept only when its sequence is newer
+    than the newest one of the trial; a repeated or older message (a
+    duplicate on the wire) never replaces it. The controller then also
+    refuses a frame whose capture time is not later than the last it used.
+
+    **Watchdog.** The gate (``rig.gate_lead_s`` before each control update)
+    waits for the frame that update is due, at most ``rig.link_timeout_s``
+    of wall time (``rig.startup_timeout_s`` for a trial's first frame), and
+    takes the newest frame and status into the state the outputs show.
+    Every message is checked once, when it arrives; a timeout, an
+    out-of-range frame or a malformed status latches a fault at that gate:
+    every later command on the wire is VENT, ``tip_valid`` is 0 (so the
+    controller vents too), and the reason goes out on the controller status
+    channel.
     """
 
-    def __init__(self, *, scenario: Scenario, lcm: DrakeLcm):
+    def __init__(self, *, scenario: Scenario, bus: LcmBus):
         super().__init__()
         self._rig = scenario.rig
-        self._lcm = lcm
+        self._bus = bus
         c = scenario.controller
         self._tl = make_timeline(
             scenario.simulation.time_step_s,
@@ -108,13 +118,9 @@ class RigLink(LeafSystem):
         )
         self._limits = list(c.pressure_limit_pa)
         self._trial_end = float(scenario.task.trial_duration_s)
-        self._tip_in = self.DeclareAbstractInputPort("tip_message", AbstractValue.Make(m.tip_measurement_t()))
-        self._status_in = self.DeclareAbstractInputPort("status_message", AbstractValue.Make(m.status_t()))
         self._cmd_in = self.DeclareVectorInputPort("pressure_command", 5)
         self._state = self.DeclareAbstractState(AbstractValue.Make(LinkState()))
-        self.DeclareVectorOutputPort("tip_measurement", 3, self._calc_tip)
-        self.DeclareVectorOutputPort("tip_valid", 1, self._calc_valid)
-        self.DeclareVectorOutputPort("tip_timestamp", 1, self._calc_stamp)
+        telemetry.declare_camera_outputs(self, self._shown)
         self.DeclareVectorOutputPort("chamber_pressure", 5, self._calc_pressure)
         self.DeclareAbstractOutputPort(
             "valve_command_message", lambda: AbstractValue.Make(m.valve_command_t()), self._calc_command
@@ -129,33 +135,41 @@ class RigLink(LeafSystem):
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             c.period_s, c.offset_s - self._rig.gate_lead_s, self._gate
         )
-        # raw subscriptions: what has arrived (the subscribers hold the newest)
-        self._seen_tip: tuple[int, int] = (-1, -1)  # (trial, sequence)
-        self._telemetry: dict[int, m.status_t] = {}
-        self._final_trial = -1
-        self._trial = 0  # the trial the raw handlers check messages against
-        # a fault found by a raw handler, latched by the next gate: every
-        # message is checked once, when it arrives, whatever the timing
-        self._pending_fault = ""
-        lcm.Subscribe(self._rig.channels.tip_measurement, self._on_tip)
-        lcm.Subscribe(self._rig.channels.rig_status, self._on_status)
+        # the moment the command computed at t_k goes out (the publisher's slot)
+        self.DeclarePeriodicPublishEvent(c.period_s, c.offset_s + self._rig.publish_delay_s, self._on_publish)
+        # what has arrived, by trial: checked once, when it arrives
+        self._frames: dict[int, m.tip_measurement_t] = {}  # trial -> newest frame
+        self._telemetry: dict[int, dict] = {}  # trial -> {status sequence: status_t}
+        self._truth: dict[int, dict] = {}  # trial -> {truth sequence: emulator_truth_t}
+        self._final_status: set[int] = set()
+        self._final_truth: set[int] = set()
+        self._trial = 0  # the trial the handlers check messages against
+        self._pending_fault = ""  # found by a handler, latched by the next gate
+        bus.subscribe(self._rig.channels.tip_measurement, self._on_tip)
+        bus.subscribe(self._rig.channels.rig_status, self._on_status)
+        bus.subscribe(self._rig.channels.emulator_truth, self._on_truth)
         self.tip_messages_received = 0
+        self.tip_messages_duplicate = 0  # repeated or older frames, never used
         self.tip_sequences: dict[int, set] = {}  # trial -> sequences received (loss = gaps)
-        self.latencies_s: list[float] = []  # measurement received -> command published (wall)
+        self.latencies_s: list[float] = []  # frame received -> the command that answers it published (wall)
         self._tip_received_wall: dict[tuple[int, int], float] = {}
 
-    # --- raw LCM handlers (run inside HandleSubscriptions) ----------------------------
+    # --- message handlers (run inside the bus's polls) ------------------------------
     def _on_tip(self, data: bytes) -> None:
         try:
             msg = m.tip_measurement_t.decode(data)
         except ValueError:
-            return  # a foreign or corrupt message: the subscriber system rejects it too
+            return  # not ours, or corrupt
+        self.tip_messages_received += 1
+        newest = self._frames.get(msg.trial)
+        if newest is not None and msg.sequence <= newest.sequence:
+            self.tip_messages_duplicate += 1
+            return
         if msg.trial == self._trial and (why := m.check_measurement(msg, self._rig, self._trial)):
             self._pending_fault = self._pending_fault or why
-        self._seen_tip = (msg.trial, msg.sequence)
-        self.tip_messages_received += 1
+        self._frames[msg.trial] = msg
         self.tip_sequences.setdefault(msg.trial, set()).add(msg.sequence)
-        self._tip_received_wall[(msg.trial, msg.sequence)] = time.perf_counter()
+        self._tip_received_wall[(msg.trial, msg.sequence)] = m.wall_utime()
 
     def _on_status(self, data: bytes) -> None:
         try:
@@ -164,22 +178,35 @@ class RigLink(LeafSystem):
             return
         self._telemetry.setdefault(msg.trial, {})[msg.sequence] = msg
         if msg.final:
-            self._final_trial = max(self._final_trial, msg.trial)
-        if msg.state == m.STATE_FAULT and msg.reason:
+            self._final_status.add(msg.trial)
+        if msg.trial == self._trial and msg.state == m.STATE_FAULT and msg.reason:
             self._pending_fault = self._pending_fault or f"rig reports: {msg.reason}"
         elif why := m.check_status(msg, self._rig, self._trial):
             self._pending_fault = self._pending_fault or why
 
-    # --- trial control (called by the trial runner) -------------------------------
+    def _on_truth(self, data: bytes) -> None:
+        try:
+            msg = m.emulator_truth_t.decode(data)
+        except ValueError:
+            return
+        self._truth.setdefault(msg.trial, {})[msg.sequence] = msg
+        if msg.final:
+            self._final_truth.add(msg.trial)
+
+    # --- trial control (called by the station) --------------------------------------
     def start_trial(self, context, trial: int) -> None:
         st = context.get_mutable_abstract_state(int(self._state)).get_mutable_value()
         if st.fault:
             raise RuntimeError(f"the rig link is down ({st.fault}); no further trials")
         st.trial = self._trial = int(trial)
-        self._telemetry.pop(trial, None)
+        st.frame = st.status = None
+        for store in (self._frames, self._telemetry, self._truth):
+            store.pop(trial, None)
+        self._final_status.discard(trial)
+        self._final_truth.discard(trial)
 
     def latch_external(self, context, reason: str) -> None:
-        """Latch a fault found outside the Diagram (the trial runner's end-of-trial wait)."""
+        """Latch a fault found outside the Diagram (the station's end-of-trial wait)."""
         st = context.get_mutable_abstract_state(int(self._state)).get_mutable_value()
         if not st.fault:
             st.fault, st.fault_time_s = reason, context.get_time()
@@ -191,22 +218,22 @@ class RigLink(LeafSystem):
         """Frames never received: gaps in each trial's sequence numbers."""
         return sum(max(seqs) + 1 - len(seqs) for seqs in self.tip_sequences.values() if seqs)
 
-    def wait_for_final_status(self, trial: int, timeout_s: float) -> bool:
+    def wait_for_final(self, trial: int, timeout_s: float) -> bool:
+        """Poll until the rig's final status of ``trial`` (and, when an
+        emulator publishes its truth, the final truth) has come."""
         deadline = time.monotonic() + timeout_s
-        while self._final_trial < trial and time.monotonic() < deadline:
-            self._lcm.HandleSubscriptions(10)
-        return self._final_trial >= trial
+        while not self.final_received(trial) and time.monotonic() < deadline:
+            self._bus.poll(10)
+        return self.final_received(trial)
 
-    def truth_logs(self, trial: int, t_end: float):
-        """The rig's telemetry of ``trial``: (t (n,), {signal: (n, size)})."""
-        msgs = [self._telemetry.get(trial, {})[s] for s in sorted(self._telemetry.get(trial, {}))]
-        t = np.array([v for msg in msgs for v in msg.t_s], dtype=float)
-        keep = t <= t_end + 1e-9
-        out = {}
-        for s in GROUND_TRUTH:
-            rows = [r for msg in msgs for r in getattr(msg, m.TELEMETRY_FIELDS[s.name])]
-            out[s.name] = np.asarray(rows, dtype=float).reshape(-1, s.size)[keep]
-        return t[keep], out
+    def final_received(self, trial: int) -> bool:
+        return trial in self._final_status and (trial not in self._truth or trial in self._final_truth)
+
+    def messages(self, trial: int) -> tuple[list, list]:
+        """What the rig sent of ``trial``: its statuses and emulator truth
+        messages, each in sequence order."""
+        status, truth = self._telemetry.get(trial, {}), self._truth.get(trial, {})
+        return [status[k] for k in sorted(status)], [truth[k] for k in sorted(truth)]
 
     # --- events --------------------------------------------------------------------
     def _latch(self, state, t: float, reason: str) -> None:
@@ -218,12 +245,17 @@ class RigLink(LeafSystem):
         st = context.get_abstract_state(int(self._state)).get_value()
         if st.fault:
             return
-        want = (st.trial, self._tl.nearest_control_update(context.get_time()))
-        timeout = self._rig.startup_timeout_s if want[1] == 0 else self._rig.link_timeout_s
+        want = self._tl.nearest_control_update(context.get_time())
+        timeout = self._rig.startup_timeout_s if want == 0 else self._rig.link_timeout_s
         deadline = time.monotonic() + timeout
         resend = time.monotonic() + 0.2
-        while self._seen_tip != want and time.monotonic() < deadline:
-            self._lcm.HandleSubscriptions(5)
+
+        def arrived():
+            frame = self._frames.get(st.trial)
+            return frame is not None and frame.sequence >= want
+
+        while not arrived() and time.monotonic() < deadline:
+            self._bus.poll(5)
             if self._pending_fault:
                 break
             if time.monotonic() > resend:
@@ -233,41 +265,45 @@ class RigLink(LeafSystem):
                 # duplicate of the command it last acted on makes it repeat
                 # its last frame (lost on the way back)
                 msg = self.GetOutputPort("valve_command_message").Eval(context)
-                self._lcm.Publish(self._rig.channels.valve_command, msg.encode())
+                self._bus.publish(self._rig.channels.valve_command, msg.encode())
                 resend = time.monotonic() + 0.2
+        self._bus.poll(0)  # what else has come (the status sent with the frame)
+        new = state.get_mutable_abstract_state(int(self._state)).get_mutable_value()
+        new.frame = self._frames.get(st.trial)
+        statuses = self._telemetry.get(st.trial, {})
+        new.status = statuses[max(statuses)] if statuses else None
         if self._pending_fault:
             self._latch(state, context.get_time(), self._pending_fault)
-        elif self._seen_tip != want:
+        elif not arrived():
             self._latch(
                 state,
                 context.get_time(),
-                f"lost link: no tip measurement {want[1]} of trial {want[0]} within {timeout:g} s",
+                f"lost link: no tip measurement {want} of trial {st.trial} within {timeout:g} s",
             )
 
-    # --- outputs -------------------------------------------------------------------
+    def _on_publish(self, context) -> None:
+        """The command answering frame k goes out now: its latency, from the
+        frame's arrival (wall clock) to the command's send stamp, as a
+        replay of the run log measures it."""
+        st = context.get_abstract_state(int(self._state)).get_value()
+        seq = self.command_sequence(context.get_time())
+        got = self._tip_received_wall.pop((st.trial, seq - 1), None)
+        if got is not None:
+            sent = self.GetOutputPort("valve_command_message").Eval(context).wall_utime
+            self.latencies_s.append((sent - got) * 1e-6)
+
+    # --- outputs (functions of the context) --------------------------------------------
     def _shown(self, context) -> tuple[np.ndarray, float, float]:
         """(position, valid, capture time) as the simulated camera shows
         them: the newest frame of this trial verbatim (a dropout frame too),
         NaN / 0 / -inf before the first frame and from a fault on."""
         st = context.get_abstract_state(int(self._state)).get_value()
-        tip = self._tip_in.Eval(context)
-        if st.fault or tip.trial != st.trial or m.check_measurement(tip, self._rig, st.trial):
-            return np.full(3, np.nan), 0.0, -np.inf
-        return np.asarray(tip.position_m, dtype=float), 1.0 if tip.valid else 0.0, float(tip.capture_time_s)
-
-    def _calc_tip(self, context, output):
-        output.SetFromVector(self._shown(context)[0])
-
-    def _calc_valid(self, context, output):
-        output.SetFromVector([self._shown(context)[1]])
-
-    def _calc_stamp(self, context, output):
-        output.SetFromVector([self._shown(context)[2]])
+        return telemetry.shown(st.frame, self._rig, st.trial, st.fault)
 
     def _calc_pressure(self, context, output):
-        status = self._status_in.Eval(context)
         st = context.get_abstract_state(int(self._state)).get_value()
-        if status.trial == st.trial and status.n > 0 and not m.check_status(status, self._rig, st.trial):
+        status = st.status
+        if status is not None and status.n > 0 and not m.check_status(status, self._rig, st.trial):
             output.SetFromVector(np.asarray(status.chamber_pressure_pa[-1], dtype=float))
         else:
             output.SetFromVector(np.full(5, np.nan))
@@ -278,24 +314,21 @@ class RigLink(LeafSystem):
 
     def _calc_command(self, context, output):
         st = context.get_abstract_state(int(self._state)).get_value()
-        t = context.get_time()
-        seq = self.command_sequence(t)
+        seq = self.command_sequence(context.get_time())
         cmd = self._cmd_in.Eval(context)
         bad = not np.all(np.isfinite(cmd)) or np.any(cmd < 0) or np.any(cmd > np.asarray(self._limits))
-        mode = m.MODE_VENT if (st.fault or bad) else m.MODE_PRESSURE
-        msg = m.make_command(
-            t_s=0.0 if seq == 0 else self._tl.control_update_time(seq - 1),
-            trial=st.trial,
-            sequence=seq,
-            measurement_sequence=seq - 1,
-            pressures=cmd,
-            mode=mode,
-            trial_end_s=self._trial_end,
+        shown = st.frame.sequence if telemetry.usable_frame(st.frame, self._rig, st.trial, st.fault) else -1
+        output.set_value(
+            m.make_command(
+                t_s=0.0 if seq == 0 else self._tl.control_update_time(seq - 1),
+                trial=st.trial,
+                sequence=seq,
+                measurement_sequence=shown,
+                pressures=cmd,
+                mode=m.MODE_VENT if (st.fault or bad) else m.MODE_PRESSURE,
+                trial_end_s=self._trial_end,
+            )
         )
-        got = self._tip_received_wall.pop((st.trial, seq - 1), None)
-        if got is not None:
-            self.latencies_s.append(time.perf_counter() - got)
-        output.set_value(msg)
 
     def _calc_status(self, context, output):
         st = context.get_abstract_state(int(self._state)).get_value()
@@ -320,25 +353,28 @@ class HardwareStation(Station):
     Trials: re-homing is the rig's job. The first command of a trial
     (sequence 0, a new trial index) tells it to home and restart its trial
     clock (an emulator re-homes exactly as the simulation does). After the
-    trial an END_TRIAL command asks for the final telemetry, which is the
-    trial's ground truth; SHUTDOWN ends the run.
+    trial an END_TRIAL command asks for its final telemetry, which is the
+    trial's ground truth; at the end of the run (and on any exit: the runner
+    calls :meth:`finish` from a ``finally``) VENT and SHUTDOWN go out.
 
-    Attributes beyond :class:`~.interface.Station`: ``lcm`` (the
-    ``DrakeLcm``), ``link`` (:class:`RigLink`), ``command_publisher``."""
+    Attributes beyond :class:`~.interface.Station`: ``bus`` (the
+    :class:`~softarm_drake.rig.transport.LcmBus` it receives on), ``lcm`` (the
+    ``DrakeLcm`` its publishers use), ``link`` (:class:`RigLink`),
+    ``command_publisher``."""
 
     kind = "rig"
 
-    def __init__(
-        self, diagram, model, *, scenario: Scenario, lcm: DrakeLcm, link: RigLink, command_publisher
-    ):
+    def __init__(self, diagram, model, *, scenario: Scenario, bus, lcm, link: RigLink, command_publisher):
         super().__init__(diagram, model)
+        self.bus = bus
         self.lcm = lcm
         self.link = link
         self.command_publisher = command_publisher
         self._rig = scenario.rig
+        self._finished = False
 
     def _publish(self, msg) -> None:
-        self.lcm.Publish(self._rig.channels.valve_command, msg.encode())
+        self.bus.publish(self._rig.channels.valve_command, msg.encode())
 
     def start_trial(self, root_context, trial: int) -> None:
         self.link.start_trial(self.link.GetMyMutableContextFromRoot(root_context), trial)
@@ -361,11 +397,11 @@ class HardwareStation(Station):
         self._publish(msg)
         if not self.fault(root_context):
             timeout = self._rig.link_timeout_s
-            # UDP keeps no promise: repeat END_TRIAL until the final status (its answer) comes
+            # UDP keeps no promise: repeat END_TRIAL until the final telemetry (its answer) comes
             got = False
             deadline = time.monotonic() + timeout
             while not got and time.monotonic() < deadline:
-                got = self.link.wait_for_final_status(trial, min(0.2, max(deadline - time.monotonic(), 0.0)))
+                got = self.link.wait_for_final(trial, min(0.2, max(deadline - time.monotonic(), 0.0)))
                 if not got:
                     self._publish(msg)
             if not got:
@@ -375,31 +411,35 @@ class HardwareStation(Station):
                 )
         # on the controller's log grid (the same period as the rig's
         # telemetry), NaN where telemetry never arrived (a lost link)
-        grid = np.asarray(log_times, dtype=float)
-        t, logs = self.link.truth_logs(trial, t_end)
-        signals = {}
-        idx = np.searchsorted(grid, t - 1e-9)
-        ok = (idx < len(grid)) & (np.abs(grid[np.minimum(idx, max(len(grid) - 1, 0))] - t) < 1e-6)
-        for s in GROUND_TRUTH:
-            full = np.full((len(grid), s.size), np.nan)
-            full[idx[ok]] = logs[s.name][ok]
-            signals[s.name] = full
-        return GroundTruth(grid.copy(), signals, "emulator")
+        signals, source = telemetry.ground_truth_on(log_times, *self.link.messages(trial), t_end)
+        return GroundTruth(np.array(log_times, dtype=float), signals, source)
 
     def fault(self, root_context) -> str:
         return self.link.fault(self.link.GetMyContextFromRoot(root_context))
 
-    def finish(self, root_context) -> None:
-        self._publish(
-            m.make_command(
-                t_s=0.0,
-                trial=0,
-                sequence=-1,
-                measurement_sequence=-1,
-                pressures=np.zeros(5),
-                mode=m.MODE_SHUTDOWN,
-            )
+    def trial_outcome(self, root_context, trial: int, t_end: float, vented: bool, reason: str) -> None:
+        """The trial's outcome on the controller status channel (``final``):
+        FAULT with the link's fault, VENTED with the controller's reason, or
+        OK. The operator sees it; a replay of the log reads it."""
+        fault = self.fault(root_context)
+        state = m.STATE_FAULT if fault else (m.STATE_VENTED if vented else m.STATE_OK)
+        msg = m.make_status(
+            t_s=t_end, trial=trial, sequence=-1, state=state, reason=fault or reason or "", final=True
         )
+        self.bus.publish(self._rig.channels.controller_status, msg.encode())
+
+    def finish(self, root_context) -> None:
+        """VENT, then SHUTDOWN: the run is over (or being abandoned)."""
+        if self._finished:
+            return
+        self._finished = True
+        for mode in (m.MODE_VENT, m.MODE_SHUTDOWN):
+            self._publish(
+                m.make_command(
+                    t_s=0.0, trial=0, sequence=-1, measurement_sequence=-1, pressures=np.zeros(5), mode=mode
+                )
+            )
+        self.bus.drain()  # the last messages (the trial's outcome, these) into the run log
 
     def realtime_rate(self, requested: float) -> float:
         return requested if self._rig.lockstep else 1.0  # a real rig runs on the wall clock
@@ -418,28 +458,25 @@ class HardwareStation(Station):
             else {"n": int(lat.size), "median": float(np.median(lat)), "p99": float(np.percentile(lat, 99))},
             "tip_messages_received": link.tip_messages_received,
             "tip_messages_missing": link.tip_messages_missing(),
+            "tip_messages_duplicate": link.tip_messages_duplicate,
         }
 
 
-def MakeHardwareStation(scenario: Scenario, *, lcm: DrakeLcm | None = None) -> HardwareStation:
+def MakeHardwareStation(scenario: Scenario, *, lcm: DrakeLcm | None = None, bus: LcmBus | None = None):
     """Build the hardware-interface station.
 
     Args:
         scenario: the loaded scenario (``rig`` section: LCM, channels, timing).
-        lcm: an existing ``DrakeLcm`` (default: one from ``scenario.rig.lcm``).
+        lcm: the ``DrakeLcm`` the publishers use (default: one from ``scenario.rig.lcm``).
+        bus: the :class:`~softarm_drake.rig.transport.LcmBus` RigLink
+            receives on (default: one on the same URL).
     """
     r = scenario.rig
     lcm = lcm or DrakeLcm(r.lcm)
+    bus = bus or LcmBus(r.lcm)
     c = scenario.controller
     builder = DiagramBuilder()
-    builder.AddNamedSystem("lcm_interface", LcmInterfaceSystem(lcm))
-    tip_sub = builder.AddNamedSystem(
-        "tip_subscriber", LcmSubscriberSystem.Make(r.channels.tip_measurement, m.tip_measurement_t, lcm)
-    )
-    status_sub = builder.AddNamedSystem(
-        "status_subscriber", LcmSubscriberSystem.Make(r.channels.rig_status, m.status_t, lcm)
-    )
-    link = builder.AddNamedSystem("rig_link", RigLink(scenario=scenario, lcm=lcm))
+    link = builder.AddNamedSystem("rig_link", RigLink(scenario=scenario, bus=bus))
     publish_at = c.offset_s + r.publish_delay_s
     cmd_pub, status_pub = (
         builder.AddNamedSystem(
@@ -453,8 +490,6 @@ def MakeHardwareStation(scenario: Scenario, *, lcm: DrakeLcm | None = None) -> H
             ("status_publisher", r.channels.controller_status, m.status_t),
         )
     )
-    builder.Connect(tip_sub.get_output_port(), link.GetInputPort("tip_message"))
-    builder.Connect(status_sub.get_output_port(), link.GetInputPort("status_message"))
     builder.Connect(link.GetOutputPort("valve_command_message"), cmd_pub.get_input_port())
     builder.Connect(link.GetOutputPort("controller_status_message"), status_pub.get_input_port())
     builder.ExportInput(link.GetInputPort("pressure_command"), "pressure_command")
@@ -463,5 +498,11 @@ def MakeHardwareStation(scenario: Scenario, *, lcm: DrakeLcm | None = None) -> H
     diagram = builder.Build()
     diagram.set_name("station")
     return HardwareStation(
-        diagram, derive_model(scenario.arm), scenario=scenario, lcm=lcm, link=link, command_publisher=cmd_pub
+        diagram,
+        derive_model(scenario.arm),
+        scenario=scenario,
+        bus=bus,
+        lcm=lcm,
+        link=link,
+        command_publisher=cmd_pub,
     )

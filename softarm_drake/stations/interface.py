@@ -79,6 +79,12 @@ class Station(abc.ABC):
         """Why the station is unusable ('' = it is fine); the runner stops."""
         return ""
 
+    def trial_outcome(  # noqa: B027 (optional hook)
+        self, root_context, trial: int, t_end: float, vented: bool, reason: str
+    ) -> None:
+        """After the trial's result is known: whether the controller vented
+        (or the station faulted) and why ('' = it did not)."""
+
     def finish(self, root_context) -> None:  # noqa: B027 (optional hook)
         """After the last trial (or a fault)."""
 

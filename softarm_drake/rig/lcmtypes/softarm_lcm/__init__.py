@@ -7,3 +7,4 @@ lcm-gen 1.5.3
 from .valve_command_t import valve_command_t as valve_command_t
 from .tip_measurement_t import tip_measurement_t as tip_measurement_t
 from .status_t import status_t as status_t
+from .emulator_truth_t import emulator_truth_t as emulator_truth_t

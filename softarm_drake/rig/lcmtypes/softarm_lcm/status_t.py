@@ -10,15 +10,15 @@ import struct
 class status_t(object):
     """
     Rig -> controller (SOFTARM_RIG_STATUS) and controller -> rig
-    (SOFTARM_CONTROLLER_STATUS): health, and the rig's telemetry since the
-    previous status (pressure readings; an emulator adds its ground truth).
+    (SOFTARM_CONTROLLER_STATUS): health, and what the rig measures since the
+    previous status: chamber pressure readings and the valves' read-back.
     """
 
-    __slots__ = ["utime", "wall_utime", "trial", "sequence", "state", "reason", "final", "commands_received", "commands_rejected", "n", "t_s", "chamber_pressure_pa", "valve_pressure_pa", "true_tip_m", "configuration"]
+    __slots__ = ["utime", "wall_utime", "trial", "sequence", "state", "reason", "final", "commands_received", "commands_rejected", "n", "t_s", "chamber_pressure_pa", "valve_pressure_pa"]
 
-    __typenames__ = ["int64_t", "int64_t", "int32_t", "int64_t", "int8_t", "string", "boolean", "int64_t", "int64_t", "int32_t", "double", "double", "double", "double", "double"]
+    __typenames__ = ["int64_t", "int64_t", "int32_t", "int64_t", "int8_t", "string", "boolean", "int64_t", "int64_t", "int32_t", "double", "double", "double"]
 
-    __dimensions__ = [None, None, None, None, None, None, None, None, None, None, ["n"], ["n", 5], ["n", 5], ["n", 3], ["n", 3]]
+    __dimensions__ = [None, None, None, None, None, None, None, None, None, None, ["n"], ["n", 5], ["n", 5]]
 
     def __init__(self):
         self.utime = 0
@@ -71,14 +71,6 @@ class status_t(object):
 
         self.valve_pressure_pa = []
         """ LCM Type: double[n][5] """
-        self.true_tip_m = []
-        """ LCM Type: double[n][3] """
-        self.configuration = []
-        """
-        emulator: ground truth; a real rig: NaN
-        LCM Type: double[n][3]
-        """
-
 
     def encode(self):
         buf = BytesIO()
@@ -98,10 +90,6 @@ class status_t(object):
             buf.write(struct.pack('>5d', *self.chamber_pressure_pa[i0][:5]))
         for i0 in range(self.n):
             buf.write(struct.pack('>5d', *self.valve_pressure_pa[i0][:5]))
-        for i0 in range(self.n):
-            buf.write(struct.pack('>3d', *self.true_tip_m[i0][:3]))
-        for i0 in range(self.n):
-            buf.write(struct.pack('>3d', *self.configuration[i0][:3]))
 
     @staticmethod
     def decode(data: bytes):
@@ -128,18 +116,12 @@ class status_t(object):
         self.valve_pressure_pa = []
         for i0 in range(self.n):
             self.valve_pressure_pa.append(struct.unpack('>5d', buf.read(40)))
-        self.true_tip_m = []
-        for i0 in range(self.n):
-            self.true_tip_m.append(struct.unpack('>3d', buf.read(24)))
-        self.configuration = []
-        for i0 in range(self.n):
-            self.configuration.append(struct.unpack('>3d', buf.read(24)))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if status_t in parents: return 0
-        tmphash = (0x1d93cd2559aabff8) & 0xffffffffffffffff
+        tmphash = (0x82a0d58d1fb1d9b4) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -1,0 +1,108 @@
+"""The logged commands as a controller: the valve commands of a run log
+played back with the controller's ports and timing, so the trial runner and
+its loggers rebuild the live run's logs from the log alone (``replay``
+without ``--rerun``)."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from softarm_drake.controllers import output_stage as stage
+from softarm_drake.replaying.record import RunRecord
+from softarm_drake.replaying.station import Cursor
+from softarm_drake.rig import messages as m
+
+#: the controller's reason codes by their text (the outcome message carries the text)
+REASON_CODES = {text: code for code, text in stage.REASON_TEXT.items()}
+
+
+class LoggedCommands(LeafSystem):
+    """The logged valve commands with the controllers' ports.
+
+    .. pydrake_system::
+
+        name: LoggedCommands
+        input_ports:
+        - tip_measurement
+        - tip_valid
+        - tip_timestamp
+        - target
+        output_ports:
+        - pressure_command
+        - status
+
+    The inputs are there for the wiring only. ``pressure_command`` is
+    command 0 of the trial from its start and command k + 1 from control
+    update k on (the controllers' periodic update, same period and offset),
+    as the live controller's output was. ``status`` is [vented, reason code]
+    of the trial's recorded outcome.
+    """
+
+    def __init__(
+        self, *, record: RunRecord, cursor: Cursor, period_s: float, offset_s: float, design_for=None
+    ):
+        super().__init__()
+        self._record = record
+        self._cursor = cursor
+        self._design_for = design_for
+        self._period, self._offset = period_s, offset_s
+        for name, size in (("tip_measurement", 3), ("tip_valid", 1), ("tip_timestamp", 1), ("target", 3)):
+            self.DeclareVectorInputPort(name, size)
+        self._cmd = self.DeclareDiscreteState(np.zeros(5))
+        self.DeclarePeriodicDiscreteUpdateEvent(period_s, offset_s, self._update)
+        self.DeclareInitializationDiscreteUpdateEvent(self._start)
+        self.DeclareVectorOutputPort(
+            "pressure_command", 5, self._calc_command, {self.discrete_state_ticket(self._cmd)}
+        )
+        self.DeclareVectorOutputPort("status", 2, self._calc_status)
+
+    def _command(self, sequence: int, previous) -> np.ndarray:
+        cmd = self._record.trial(self._cursor.trial).commands.get(sequence)
+        return previous if cmd is None else np.asarray(cmd.pressure_pa, dtype=float)
+
+    def _start(self, context, state) -> None:
+        state.get_mutable_vector(int(self._cmd)).SetFromVector(self._command(0, np.zeros(5)))
+
+    def _update(self, context, state) -> None:
+        k = int(round((context.get_time() - self._offset) / self._period))
+        previous = np.array(context.get_discrete_state(self._cmd).get_value())
+        state.get_mutable_vector(int(self._cmd)).SetFromVector(self._command(k + 1, previous))
+
+    def _calc_command(self, context, output):
+        output.SetFromVector(context.get_discrete_state(self._cmd).get_value())
+
+    def _outcome(self) -> tuple[float, int]:
+        tr = self._record.trial(self._cursor.trial) if self._cursor.trial else None
+        if tr is None or tr.outcome is None or tr.outcome.state == m.STATE_OK:
+            return 0.0, stage.REASON_NONE
+        return 1.0, REASON_CODES.get(tr.outcome.reason, stage.REASON_NONE)
+
+    def _calc_status(self, context, output):
+        output.SetFromVector(list(self._outcome()))
+
+    # --- what the trial runner reads of a controller -------------------------------------
+    def feedback_state(self, context) -> stage.FeedbackState:
+        fb = stage.FeedbackState.initial(1)
+        vented, reason = self._outcome()
+        fb.vented[0], fb.reason[0] = vented, reason
+        return fb
+
+    def memory(self, context) -> np.ndarray:
+        return np.zeros((0, 3))
+
+    def records(self, context) -> np.ndarray:
+        return np.zeros((0, 6))
+
+    @property
+    def steps_per_trial(self) -> int:
+        return 0
+
+    def set_memory(self, context, memory, learned: int = 1) -> None:
+        """Nothing to seed: the logged commands already carry the seeded feedforward."""
+
+    def design_for(self, target):
+        """The controller's learning design (the summary reports its contraction)."""
+        if self._design_for is None:
+            raise RuntimeError("no controller design to report")
+        return self._design_for(target)

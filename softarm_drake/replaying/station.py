@@ -1,0 +1,199 @@
+"""The log station: a run log played back behind the station ports
+(:data:`~softarm_drake.signals.STATION_INPUTS`,
+:data:`~softarm_drake.signals.STATION_OUTPUTS`), so the controller Diagram
+runs on a recorded rig run offline, unchanged.
+
+What the controller is shown is exactly what it was shown live: each valve
+command records the tip measurement its update used
+(``measurement_sequence``, -1 for none), so the gate before update k shows
+the frame command k + 1 names, through the same rule as the live link
+(:func:`softarm_drake.rig.telemetry.shown`). Ground truth and the measured
+signals come from the logged rig statuses and emulator truth
+(:func:`softarm_drake.rig.telemetry.ground_truth_on`), the link's fault from
+the controller's own statuses. The commands the Diagram computes are kept by
+(trial, sequence), at the moment the live link would have sent them, for
+:mod:`softarm_drake.replaying.compare`.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+
+from softarm_drake.arm.params import derive_model
+from softarm_drake.config.scenario import Scenario
+from softarm_drake.replaying.record import RunRecord
+from softarm_drake.rig import telemetry
+from softarm_drake.stations.interface import GroundTruth, Station
+from softarm_drake.timeline import make_timeline
+
+
+@dc.dataclass
+class Cursor:
+    """The trial being played (shared by the log's systems; set by the station)."""
+
+    trial: int = 0
+
+
+@dc.dataclass
+class PlayerState:
+    frame: object = None  # the tip_measurement_t shown (None: no frame)
+    status: object = None  # the newest rig status at the gate
+
+
+class LogPlayer(LeafSystem):
+    """The logged rig behind the station ports.
+
+    .. pydrake_system::
+
+        name: LogPlayer
+        input_ports:
+        - pressure_command
+        output_ports:
+        - tip_measurement
+        - tip_valid
+        - tip_timestamp
+        - chamber_pressure
+
+    Events: at each gate (``rig.gate_lead_s`` before a control update) the
+    frame and status shown change; at each publish slot the command on
+    ``pressure_command`` is kept (:attr:`computed`).
+    """
+
+    def __init__(self, *, scenario: Scenario, record: RunRecord, cursor: Cursor):
+        super().__init__()
+        self._record = record
+        self._cursor = cursor
+        self._rig = scenario.rig
+        c = scenario.controller
+        self._tl = make_timeline(
+            scenario.simulation.time_step_s,
+            scenario.camera,
+            c.period_s,
+            c.offset_s,
+            scenario.simulation.log_period_s,
+        )
+        self._cmd_in = self.DeclareVectorInputPort("pressure_command", 5)
+        self._state = self.DeclareAbstractState(AbstractValue.Make(PlayerState()))
+        telemetry.declare_camera_outputs(self, self._shown)
+        self.DeclareVectorOutputPort("chamber_pressure", 5, self._calc_pressure)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(
+            c.period_s, c.offset_s - self._rig.gate_lead_s, self._gate
+        )
+        self.DeclarePeriodicPublishEvent(c.period_s, c.offset_s + self._rig.publish_delay_s, self._on_publish)
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._reset)
+        #: (trial, sequence) -> the 5 pressures the Diagram commanded
+        self.computed: dict[tuple[int, int], np.ndarray] = {}
+        #: (trial, sequence) of commands the log lacks (their frames are shown as none)
+        self.missing_commands: list[tuple[int, int]] = []
+
+    def _reset(self, context, state) -> None:
+        state.get_mutable_abstract_state(int(self._state)).set_value(PlayerState())
+
+    def _gate(self, context, state) -> None:
+        tr = self._record.trial(self._cursor.trial)
+        k = self._tl.nearest_control_update(context.get_time())
+        cmd = tr.commands.get(k + 1)
+        new = PlayerState()
+        if cmd is None:
+            if tr.end_s is None or self._tl.control_update_time(k) + self._rig.publish_delay_s < tr.end_s:
+                self.missing_commands.append((tr.trial, k + 1))
+        else:
+            new.frame = tr.frames.get(cmd.measurement_sequence) if cmd.measurement_sequence >= 0 else None
+            new.status = tr.status_before_command(k + 1)
+        state.get_mutable_abstract_state(int(self._state)).set_value(new)
+
+    def record_command(self, context, sequence: int) -> None:
+        """Keep the command on the input as command ``sequence`` of the trial."""
+        self.computed[(self._cursor.trial, sequence)] = np.array(self._cmd_in.Eval(context), dtype=float)
+
+    def _on_publish(self, context) -> None:
+        self.record_command(context, self._tl.control_updates_by(context.get_time()))
+
+    def _shown(self, context):
+        st = context.get_abstract_state(int(self._state)).get_value()
+        return telemetry.shown(st.frame, self._rig, self._cursor.trial, "")
+
+    def _calc_pressure(self, context, output):
+        status = context.get_abstract_state(int(self._state)).get_value().status
+        if status is not None and status.n > 0:
+            output.SetFromVector(np.asarray(status.chamber_pressure_pa[-1], dtype=float))
+        else:
+            output.SetFromVector(np.full(5, np.nan))
+
+
+class LogStation(Station):
+    """A run log as a station (built by :func:`MakeLogStation`); ``player``
+    is its :class:`LogPlayer`, ``record`` the :class:`RunRecord`."""
+
+    kind = "log"
+
+    def __init__(self, diagram, model, *, record: RunRecord, player: LogPlayer, cursor: Cursor, scenario):
+        super().__init__(diagram, model)
+        self.record = record
+        self.player = player
+        self.cursor = cursor
+        self._scenario = scenario
+
+    def start_trial(self, root_context, trial: int) -> None:
+        if trial > len(self.record.trials):
+            raise RuntimeError(f"the log holds {len(self.record.trials)} trial(s), not {trial}")
+        self.cursor.trial = trial
+
+    def after_initialize(self, root_context, trial: int) -> None:
+        self.player.record_command(self.player.GetMyContextFromRoot(root_context), 0)
+
+    def end_trial(self, root_context, trial: int, t_end: float, log_times) -> GroundTruth:
+        tr = self.record.trial(trial)
+        signals, source = telemetry.ground_truth_on(
+            log_times, tr.sorted_statuses(), tr.sorted_truths(), t_end
+        )
+        return GroundTruth(np.array(log_times, dtype=float), signals, source)
+
+    def fault(self, root_context) -> str:
+        return self.record.trial(self.cursor.trial).link_fault() if self.cursor.trial else ""
+
+    def realtime_rate(self, requested: float) -> float:
+        return 0.0  # a log plays as fast as it can
+
+    def summary(self, trials) -> dict:
+        """The rig figures the live summary has, recomputed from the log."""
+        rig = self._scenario.rig
+        header = self.record.header
+        played = self.record.trials[: len(trials)]
+        lat = self.record.latencies_ms()
+        missing = 0
+        for tr in played:
+            if tr.frames:
+                missing += max(tr.frames) + 1 - len(tr.frames)
+        return {
+            "lcm_url": header.get("lcm_url", rig.lcm.lcm_url),
+            "channel_suffix": header.get("channel_suffix", rig.lcm.channel_suffix),
+            "mode": "lockstep" if rig.lockstep else "real time",
+            "channels": dc.asdict(rig.channels),
+            "link_fault": next((tr.link_fault for tr in trials if tr.link_fault), None),
+            "latency_ms": None
+            if lat.size == 0
+            else {"n": int(lat.size), "median": float(np.median(lat)), "p99": float(np.percentile(lat, 99))},
+            "tip_messages_received": sum(tr.tip_messages for tr in played),
+            "tip_messages_missing": missing,
+            "tip_messages_duplicate": sum(tr.tip_duplicates for tr in played),
+        }
+
+
+def MakeLogStation(scenario: Scenario, record: RunRecord) -> LogStation:
+    """The station that plays ``record`` (one trial of it per trial run)."""
+    cursor = Cursor()
+    builder = DiagramBuilder()
+    player = builder.AddNamedSystem("log_player", LogPlayer(scenario=scenario, record=record, cursor=cursor))
+    builder.ExportInput(player.GetInputPort("pressure_command"), "pressure_command")
+    for name in ("tip_measurement", "tip_valid", "tip_timestamp", "chamber_pressure"):
+        builder.ExportOutput(player.GetOutputPort(name), name)
+    diagram = builder.Build()
+    diagram.set_name("station")
+    return LogStation(
+        diagram, derive_model(scenario.arm), record=record, player=player, cursor=cursor, scenario=scenario
+    )

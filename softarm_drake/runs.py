@@ -1,0 +1,110 @@
+"""What every run of the arm Diagram does around the trial runner, for the
+commands that run it (``simulate``, ``replay``): the progress bar, the
+summary and files a run writes, and the lines it prints. One place, so a
+replayed run's outputs are the live run's, key for key."""
+
+from __future__ import annotations
+
+import time
+
+from softarm_drake import cli
+
+
+def run_task(scenario, task, ad, *, quiet: bool, meshcat=None, desc: str | None = None):
+    """:func:`~softarm_drake.simulation.trials.run_trials` with the task's
+    hooks and a progress bar in simulated seconds; returns the RunResult."""
+    from softarm_drake.simulation.trials import run_trials
+
+    total = scenario.task.trials * scenario.task.trial_duration_s
+    with cli.progress(total=total, unit="s", desc=desc or task.name, quiet=quiet) as bar:
+        done = {"s": 0.0}
+
+        def progress(trial, t, root):
+            bar.n = round(done["s"] + t, 1)
+            bar.set_postfix_str(task.progress_note(ad, trial, root), refresh=False)
+            bar.refresh()
+
+        def on_trial(result):
+            done["s"] += scenario.task.trial_duration_s
+            bar.n = round(done["s"], 1)
+            bar.refresh()
+            task.on_trial(result, meshcat)
+
+        return run_trials(
+            ad,
+            scenario,
+            on_trial=on_trial,
+            before_trial=lambda trial, root: task.before_trial(ad, trial, root),
+            collect=lambda root: task.collect(ad, root),
+            progress=None if quiet else progress,
+        )
+
+
+def write_run(out, *, scenario, scenario_file, task, run, ad, record=None) -> dict:
+    """Write the run's files into ``out`` (the task's, the Diagram's graph,
+    an optional ``record`` HTML path) and return the summary (everything
+    but ``lcm_log`` and ``performance``, which the command adds)."""
+    from softarm_drake.viz.graphviz import write_diagram_graph
+
+    graph = write_diagram_graph(ad.diagram, out)
+    summary = {
+        "scenario": scenario.name,
+        "scenario_file": str(scenario_file),
+        "station": scenario.station,
+        "seed": scenario.simulation.seed,
+        "time_step_s": scenario.simulation.time_step_s,
+        "ground_truth": run.trials[0].truth_source if run.trials else "none",
+    }
+    summary.update(task.write(out, run, ad))
+    summary["diagram"] = graph
+    summary["recording"] = None
+    if record is not None:
+        from softarm_drake.viz.meshcat_viz import record_html
+
+        rec = task.recording(run)
+        size = record_html(
+            scenario.arm,
+            rec["segments"],
+            record,
+            target=rec.get("target"),
+            scene=rec.get("scene"),
+            planned=rec.get("planned"),
+        )
+        summary["recording"] = {
+            "file": str(record),
+            "bytes": size,
+            **({"trials": rec["trials"]} if "trials" in rec else {}),
+        }
+    summary["rig"] = ad.station.summary(run.trials)
+    return summary
+
+
+def performance(run, t0: float) -> dict:
+    """Simulated and wall time of ``run`` (the command started at ``t0``)."""
+    return {
+        "simulated_time_s": run.simulated_time_s,
+        "simulation_wall_time_s": run.wall_time_s,
+        "realtime_factor": run.simulated_time_s / max(run.wall_time_s, 1e-9),
+        "command_wall_time_s": time.perf_counter() - t0,
+    }
+
+
+def print_report(out_label, summary: dict, task) -> None:
+    """What a run prints after writing ``summary``."""
+    graph = summary["diagram"]
+    files = ", ".join(
+        ["summary.json", *summary["plots"], "diagram.dot"] + (["diagram.svg"] if graph["svg"] else [])
+    )
+    print(f"wrote {out_label}/: {files}")
+    if graph["note"]:
+        print(f"note: {graph['note']}")
+    rec = summary["recording"]
+    if rec:
+        print(f"wrote recording {rec['file']} ({rec['bytes'] / 1e6:.1f} MB)")
+    for line in task.report(summary):
+        print(line)
+    perf = summary["performance"]
+    print(
+        f"simulated {perf['simulated_time_s']:.0f} s in {perf['simulation_wall_time_s']:.1f} s "
+        f"({perf['realtime_factor']:.0f}x real time)"
+    )

@@ -1,0 +1,451 @@
+"""The serial side of the rig: the frame codec, the reference MCU program
+(run under CPython with pyserial, as a lab would run it before flashing) and
+the serial bridge between it and LCM, joined by a two-pty "wire" that sees
+every frame. Every wait is on a condition, with a generous limit that only
+catches a hung peer."""
+
+import json
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from softarm_drake.config.scenario import load_scenario
+from softarm_drake.rig import messages as m
+from softarm_drake.rig.mcu import frames as fr
+from softarm_drake.rig.ptywire import PtyWire
+from softarm_drake.rig.transport import LcmBus
+
+from .conftest import DIAGRAMS, REPO
+from .test_rig import _free_url
+
+MCU_PROGRAM = REPO / "softarm_drake" / "rig" / "mcu" / "main.py"
+SCENARIO = load_scenario(DIAGRAMS / "rig.yaml")
+CH = SCENARIO.rig.channels
+TARGET = [10000.0, 2000.0, 0.0, 3000.0, 0.0]
+LIMIT_S = 120  # a hung peer, never a measurement
+
+
+def wait_for(condition, what: str, limit_s: float = LIMIT_S, poll=None):
+    deadline = time.monotonic() + limit_s
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        if poll is not None:
+            poll()
+        else:
+            time.sleep(0.005)
+
+
+# --- the codec ------------------------------------------------------------------------
+
+
+def test_crc_and_round_trip():
+    assert fr.crc16_ccitt(b"123456789") == 0x29B1
+    frame = fr.encode(fr.SET_PRESSURES, 7, [1.0, 2.0, 3.0, 4.0, 5.0])
+    parser = fr.FrameParser()
+    (got,) = parser.feed(frame)
+    assert got.type == fr.SET_PRESSURES and got.sequence == 7 and got.values == (1.0, 2.0, 3.0, 4.0, 5.0)
+
+
+def test_parser_drops_every_corruption_and_keeps_the_good_frames():
+    rng = random.Random(0)
+    good = [fr.encode(fr.PRESSURES, k, [k * 1000, 1.0 * k, 2.0, 3.0, 4.0, 5.0]) for k in range(200)]
+    stream, expected, corrupt = b"", [], 0
+    for k, frame in enumerate(good):
+        kind = rng.random()
+        if kind < 0.15:  # one flipped bit anywhere after the sync
+            b = bytearray(frame)
+            i = rng.randrange(2, len(b))
+            b[i] ^= 1 << rng.randrange(8)
+            stream += bytes(b)
+            corrupt += 1
+        elif kind < 0.2:  # truncated frame followed by the next one
+            stream += frame[: rng.randrange(3, len(frame) - 1)]
+            corrupt += 1
+        else:
+            stream += frame
+            expected.append(k)
+        if rng.random() < 0.1:
+            stream += bytes(rng.randrange(256) for _ in range(rng.randrange(1, 6)))  # line noise
+    parser = fr.FrameParser()
+    got = []
+    for i in range(0, len(stream), 7):  # arbitrary chunking
+        got += parser.feed(stream[i : i + 7])
+    assert [f.sequence for f in got] == expected  # never a corrupt frame accepted
+    assert parser.stats.dropped + parser.stats.garbage_bytes > 0
+    assert parser.stats.dropped <= corrupt  # a truncated frame may also just read as garbage
+
+
+# --- the wire and the MCU program ----------------------------------------------------
+
+
+def start_mcu(wire: PtyWire, log: Path) -> subprocess.Popen:
+    """The reference MCU program, unchanged, under CPython on the wire."""
+    f = open(log, "w")  # noqa: SIM115 - the child keeps it
+    return subprocess.Popen(
+        [sys.executable, str(MCU_PROGRAM), "--port", wire.mcu], stdout=f, stderr=subprocess.STDOUT, text=True
+    )
+
+
+@pytest.fixture
+def rig(tmp_path):
+    """A wire with the MCU program on its far end, torn down after the test."""
+    wire = PtyWire()
+    wire.start()
+    mcu = start_mcu(wire, tmp_path / "mcu.log")
+    wait_for(lambda: wire.last_mcu_state() is not None, "the MCU program to come up")
+    yield wire, mcu, tmp_path / "mcu.log"
+    mcu.terminate()
+    mcu.wait(timeout=LIMIT_S)
+    wire.close()
+
+
+def make_bridge(wire, bus, **kw):
+    import serial
+
+    from softarm_drake.rig.bridge import SerialBridge
+
+    port = serial.Serial(wire.host, 115200, timeout=0)
+    bridge = SerialBridge(
+        port, bus, channels=CH, pressure_limits_pa=SCENARIO.controller.pressure_limit_pa, **kw
+    )
+    return bridge, port
+
+
+def command(bus, trial, sequence, pressures, mode=m.MODE_PRESSURE):
+    msg = m.make_command(
+        t_s=0.2 * sequence,
+        trial=trial,
+        sequence=sequence,
+        measurement_sequence=sequence - 1,
+        pressures=pressures,
+        mode=mode,
+    )
+    bus.publish(CH.valve_command, msg.encode())
+
+
+def test_the_bridge_forwards_valid_commands_and_vents_on_the_rest(rig):
+    """Valid set-points reach the MCU, its readings come back on LCM, every
+    corrupt frame is counted and none is acted on; an out-of-range command is
+    never forwarded (VENT instead) and nothing more of that trial is."""
+    wire, _, _ = rig
+    bus = LcmBus("memq://")
+    statuses = []
+    bus.subscribe(CH.rig_status, lambda d: statuses.append(m.status_t.decode(d)))
+    bridge, port = make_bridge(wire, bus, command_timeout_s=30.0)
+    try:
+        # corrupt from here on (opening a port discards what was waiting in it)
+        wait_for(lambda: bridge.counters.mcu_frames > 0, "the bridge hearing the MCU", poll=bridge.poll)
+        wire.corrupt_every = 4
+        plan = [
+            (1, 0, TARGET, TARGET),  # forwarded
+            (1, 0, [9.0] * 5, None),  # a duplicate of the first: not acted on twice
+            (1, 1, [-1.0, 0, 0, 0, 0], "vent"),  # out of range: VENT, and the trial is latched
+            (1, 2, TARGET, None),  # ignored: latched
+            (2, 0, TARGET, TARGET),  # a new trial's first command resumes
+            (2, 1, [1e6, 0, 0, 0, 0], "vent"),  # above the limits
+        ]
+        expected = []
+        for trial, seq, pressures, effect in plan:
+            command(bus, trial, seq, pressures)
+            if effect is not None:
+                expected.append("vent" if effect == "vent" else tuple(pressures))
+            wait_for(
+                lambda: [c for _, c in wire.commands()] == expected, f"{effect} on the wire", poll=bridge.poll
+            )
+            for _ in range(20):  # a while more: nothing else arrives
+                bridge.poll(1)
+            assert [c for _, c in wire.commands()] == expected
+        command(bus, 3, 0, TARGET)
+        wait_for(
+            lambda: wire.last_readings() is not None and np.allclose(wire.last_readings(), TARGET, atol=200),
+            "the MCU to reach the set-points",
+            poll=bridge.poll,
+        )
+        wait_for(
+            lambda: wire.corrupted >= 10 and len(statuses) >= 50,
+            "corrupt frames and readings",
+            poll=bridge.poll,
+        )
+        wire.corrupt_every = 0  # then every corrupt frame sent must be counted, none more
+        wait_for(
+            lambda: bridge.summary()["bad_crc"] >= wire.corrupted, "every corrupt frame", poll=bridge.poll
+        )
+    finally:
+        bridge.close("test over")
+        port.close()
+    s = bridge.summary()
+    assert s["commands_rejected"] == 2 and s["commands_duplicate"] == 1 and s["commands_ignored"] == 1
+    assert s["bad_crc"] == wire.corrupted
+    readings = np.array([row for st in statuses for row in st.chamber_pressure_pa])
+    assert np.all(np.isfinite(readings)) and readings.min() >= 0 and readings.max() <= 10000.0 + 1e-6
+    rejected = [
+        st for st in statuses if st.state == m.STATE_FAULT and "rejected a valve command" in st.reason
+    ]
+    assert rejected  # the reason went out on the status channel
+
+
+def test_a_silent_controller_makes_the_bridge_vent_and_stop_its_heartbeat(rig):
+    """No command for --command-timeout during a trial: VENT, the heartbeat
+    stops (so the MCU's watchdog fires too), the reason goes out, later
+    commands of that trial are ignored, a new trial resumes."""
+    wire, _, mcu_log = rig
+    bus = LcmBus("memq://")
+    statuses = []
+    bus.subscribe(CH.rig_status, lambda d: statuses.append(m.status_t.decode(d)))
+    bridge, port = make_bridge(wire, bus, command_timeout_s=0.5)
+    try:
+        for seq in range(3):
+            command(bus, 1, seq, TARGET)
+            wait_for(lambda seq=seq: len(wire.commands()) == seq + 1, f"command {seq}", poll=bridge.poll)
+        last = time.monotonic()
+        wait_for(lambda: wire.commands()[-1][1] == "vent", "the VENT", poll=bridge.poll)
+        vented_at = wire.commands()[-1][0]
+        assert vented_at - last >= 0.5 * 0.9  # it waited the timeout, no less
+        wait_for(
+            lambda: any("controller silent" in st.reason for st in statuses), "the reason", poll=bridge.poll
+        )
+        heartbeats = [t for t, f in wire.to_mcu if f.type == fr.HEARTBEAT]
+        wait_for(lambda: wire.last_mcu_state() == fr.MCU_VENTED, "the MCU vented", poll=bridge.poll)
+        command(bus, 1, 3, TARGET)  # the same trial, late: refused
+        for _ in range(50):
+            bridge.poll(2)
+        assert wire.commands()[-1][1] == "vent"
+        assert not [
+            t for t, f in wire.to_mcu if f.type == fr.HEARTBEAT and t > vented_at
+        ]  # heartbeat stopped
+        assert heartbeats  # it had been beating while the controller was alive
+        command(bus, 2, 0, TARGET)  # a new trial's first command
+        wait_for(
+            lambda: wire.commands()[-1][1] == tuple(TARGET), "the new trial's set-point", poll=bridge.poll
+        )
+    finally:
+        bridge.close("test over")
+        port.close()
+
+
+@pytest.fixture
+def bridge_process(rig, tmp_path):
+    """``python -m softarm_drake.serial_bridge`` on the wire's host end, on
+    its own LCM URL; yields (wire, process, bus, out dir)."""
+    if not _multicast():
+        pytest.skip("UDP multicast on loopback is unavailable (no multicast route)")
+    wire, mcu, mcu_log = rig
+    url = _free_url()
+    out = tmp_path / "bridge"
+    log = open(tmp_path / "bridge.log", "w")  # noqa: SIM115
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "softarm_drake.serial_bridge",
+            "--port",
+            wire.host,
+            "--lcm-url",
+            url,
+            "--out",
+            out,
+        ],
+        cwd=REPO,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    bus = LcmBus(url)
+    wait_for(
+        lambda: proc.poll() is not None or (tmp_path / "bridge.log").read_text().count("serial_bridge:"),
+        "the bridge",
+    )
+    yield wire, proc, bus, out, tmp_path / "bridge.log", mcu_log
+    proc.kill()
+    proc.wait()
+
+
+def _multicast():
+    from .test_rig import _multicast_works
+
+    return _multicast_works()
+
+
+def _pressurise(wire, bus, trial=1):
+    """Commands until the MCU applies one (the bridge may still be starting)."""
+    seq = 0
+
+    def poll():
+        nonlocal seq
+        command(bus, trial, seq, TARGET)
+        seq += 1
+        time.sleep(0.05)
+
+    wait_for(
+        lambda: any(c == tuple(TARGET) for _, c in wire.commands()), "a set-point on the wire", poll=poll
+    )
+
+
+def test_shutdown_vents_and_ends_the_bridge(bridge_process):
+    wire, proc, bus, out, _, _ = bridge_process
+    _pressurise(wire, bus)
+    command(bus, 1, 10_000, [0] * 5, mode=m.MODE_SHUTDOWN)
+    assert proc.wait(timeout=LIMIT_S) == 0
+    assert wire.commands()[-1][1] == "vent"  # the last command on the wire
+    s = json.loads((out / "bridge.json").read_text())
+    assert s["stopped_because"] == "SHUTDOWN from the controller"
+    assert (out / "run.lcmlog").stat().st_size > 0
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGHUP, 129)])
+def test_a_signal_vents_before_the_bridge_exits(bridge_process, sig, code):
+    wire, proc, bus, out, _, _ = bridge_process
+    _pressurise(wire, bus)
+    proc.send_signal(sig)
+    assert proc.wait(timeout=LIMIT_S) == code
+    assert wire.commands()[-1][1] == "vent"
+    s = json.loads((out / "bridge.json").read_text())
+    said = "interrupted (SIGINT)" if sig == signal.SIGINT else f"terminated ({signal.Signals(sig).name})"
+    assert s["stopped_because"] == said
+
+
+def test_killing_the_controller_vents_and_says_why(bridge_process, tmp_path):
+    """A controller process that publishes at 5 Hz, killed with SIGKILL: the
+    bridge vents after its command timeout, no set-point follows, and the
+    reason goes out on the rig status channel."""
+    wire, proc, bus, out, _, _ = bridge_process
+    statuses = []
+    bus.subscribe(CH.rig_status, lambda d: statuses.append(m.status_t.decode(d)))
+    controller = subprocess.Popen([sys.executable, "-c", CONTROLLER, bus.url, CH.valve_command], cwd=REPO)
+    wait_for(lambda: sum(c == tuple(TARGET) for _, c in wire.commands()) >= 3, "the controller's set-points")
+    controller.kill()
+    controller.wait()
+    killed = time.monotonic()
+    wait_for(lambda: wire.commands()[-1][1] == "vent" and wire.commands()[-1][0] > killed, "the VENT")
+    last_set = max(t for t, c in wire.commands() if c != "vent")
+    vent = next(t for t, c in wire.commands() if c == "vent" and t > last_set)
+    assert vent - last_set >= 0.5 * 0.9  # the bridge waited its timeout (0.5 s): measured in benchmarks
+    wait_for(
+        lambda: any("controller silent" in s.reason for s in statuses),
+        "the reason",
+        poll=lambda: bus.poll(10),
+    )
+    assert all(c == "vent" for t, c in wire.commands() if t > vent)  # no non-zero set-point after it
+
+
+CONTROLLER = """
+import sys, time
+from softarm_drake.rig import messages as m
+from softarm_drake.rig.transport import LcmBus
+bus = LcmBus(sys.argv[1])
+seq = 0
+while True:
+    msg = m.make_command(t_s=0.2 * seq, trial=1, sequence=seq, measurement_sequence=seq - 1,
+                         pressures=[10000.0, 2000.0, 0.0, 3000.0, 0.0])
+    bus.publish(sys.argv[2], msg.encode())
+    seq += 1
+    time.sleep(0.2)
+"""
+
+
+def test_the_mcu_program_vents_on_its_own_when_the_bridge_dies(bridge_process):
+    """kill -9 the bridge (no VENT from it): the MCU's own watchdog vents
+    after 500 ms without a valid frame and says so."""
+    wire, proc, bus, out, _, mcu_log = bridge_process
+    _pressurise(wire, bus)
+    wait_for(lambda: wire.last_mcu_state() == fr.MCU_OK, "the MCU pressurised")
+    proc.kill()
+    proc.wait()
+    wait_for(lambda: wire.last_mcu_state() == fr.MCU_VENTED, "the MCU's own vent")
+    wait_for(lambda: np.allclose(wire.last_readings(), 0.0, atol=50), "the chambers to empty")
+    text = mcu_log.read_text()
+    assert "VENT: watchdog: no valid frame for" in text
+    quiet_ms = int(text.split("no valid frame for ")[1].split(" ms")[0])
+    assert quiet_ms >= 500
+
+
+def test_the_mcu_program_refuses_nan_and_clamps(rig):
+    """Frames straight to the MCU (no bridge): a NaN set-point vents, a
+    negative one is clamped to 0."""
+    import serial
+
+    wire, _, _ = rig
+    port = serial.Serial(wire.host, 115200, timeout=0)
+    try:
+        port.write(fr.encode(fr.SET_PRESSURES, 1, [5000.0, -100.0, 0, 0, 0]))
+        wait_for(
+            lambda: wire.last_mcu_state() == fr.MCU_OK, "the MCU pressurised", poll=lambda: port.read(4096)
+        )
+        wait_for(
+            lambda: np.allclose(wire.last_readings(), [5000.0, 0, 0, 0, 0], atol=100),
+            "the clamped set-points",
+            poll=lambda: (port.write(fr.encode(fr.HEARTBEAT, 2, [0])), port.read(4096), time.sleep(0.01)),
+        )
+        port.write(fr.encode(fr.SET_PRESSURES, 3, [float("nan"), 0, 0, 0, 0]))
+        wait_for(lambda: wire.last_mcu_state() == fr.MCU_VENTED, "the NaN vent", poll=lambda: port.read(4096))
+    finally:
+        port.close()
+
+
+def test_serial_bridge_cli_bad_port(tmp_path):
+    from .conftest import run_module
+
+    p = run_module("softarm_drake.serial_bridge", "--port", "/dev/nonexistent_tty", "--out", tmp_path / "o")
+    assert p.returncode == 2 and "cannot open serial port" in p.stderr
+    assert not (tmp_path / "o").exists()
+
+
+#: what the reference MCU program may import: MicroPython has these (``machine``
+#: only on a board; ``argparse``, ``serial`` and ``signal`` only on the CPython path)
+MICROPYTHON_IMPORTS = {
+    "struct",
+    "sys",
+    "time",
+    "frames",
+    "valve_board",
+    "machine",
+    "argparse",
+    "serial",
+    "signal",
+}
+
+
+def test_the_mcu_program_keeps_to_what_micropython_has():
+    """No dataclasses, typing, annotations or f-string format specs MicroPython
+    lacks; only modules a board has (plus the CPython-only ones, imported
+    inside the CPython path)."""
+    import ast
+
+    for name in ("main.py", "frames.py", "valve_board.py"):
+        tree = ast.parse((MCU_PROGRAM.parent / name).read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import | ast.ImportFrom):
+                mods = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module]
+                assert set(mods) <= MICROPYTHON_IMPORTS, (name, mods)
+            assert not isinstance(node, ast.AnnAssign), (name, "variable annotation")
+            if isinstance(node, ast.FunctionDef):
+                assert node.returns is None and all(a.annotation is None for a in node.args.args), (
+                    name,
+                    node.name,
+                )
+            assert not isinstance(node, ast.Match | ast.NamedExpr), (name, type(node).__name__)
+
+
+def test_the_mcu_program_vents_when_stopped(rig):
+    """SIGTERM (under CPython) stops the MCU program through its ``finally``:
+    it vents on the way out and says why."""
+    import serial
+
+    wire, mcu, mcu_log = rig
+    port = serial.Serial(wire.host, 115200, timeout=0)
+    try:
+        port.write(fr.encode(fr.SET_PRESSURES, 1, [5000.0, 0, 0, 0, 0]))
+        wait_for(
+            lambda: wire.last_mcu_state() == fr.MCU_OK, "the MCU pressurised", poll=lambda: port.read(4096)
+        )
+        mcu.terminate()
+        assert mcu.wait(timeout=LIMIT_S) == 0
+    finally:
+        port.close()
+    assert "VENT: stopped (SIGTERM)" in mcu_log.read_text()

@@ -1,0 +1,299 @@
+"""Every run over LCM recorded, and replayed from the record alone: the
+emulator and the controller over UDP multicast (3 lockstep trials) each write
+``run.lcmlog``; ``replay`` rebuilds the controller's summary and trajectory
+from it, ``--rerun`` recomputes the commands (identical for the same
+controller, different for a changed gain), ``--csv`` exports each channel,
+and damaged or foreign logs get clear messages."""
+
+import csv
+import json
+
+import lcm
+import numpy as np
+import pytest
+
+from softarm_drake.rig import messages as m
+from softarm_drake.rig.runlog import HEADER_CHANNEL
+
+from .conftest import DIAGRAMS, run_module
+from .test_rig import SUMMARY_KEYS, needs_multicast, run_lockstep_pair
+
+pytestmark = needs_multicast
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """One 3-trial lockstep run, both processes logging into their --out."""
+    tmp = tmp_path_factory.mktemp("recorded")
+    run_lockstep_pair(tmp, trials=3)
+    return tmp
+
+
+def _events(path):
+    log = lcm.EventLog(str(path), "r")
+    events = []
+    while (e := log.read_next_event()) is not None:
+        events.append(e)
+    log.close()
+    return events
+
+
+def _summary(path):
+    return json.loads(path.read_text())
+
+
+def _assert_same_trials(a, b):
+    assert len(a["trials"]) == len(b["trials"])
+    for ta, tb in zip(a["trials"], b["trials"], strict=True):
+        for key in (*SUMMARY_KEYS, "measured_rmse_m", "min_chamber_pressure_pa"):
+            x, y = np.array(ta[key], dtype=float), np.array(tb[key], dtype=float)
+            assert np.allclose(x, y, atol=1e-9, rtol=0, equal_nan=True), (ta["trial"], key)
+        assert ta["vented"] == tb["vented"] and ta["vent_reason"] == tb["vent_reason"]
+
+
+def test_both_processes_log_every_channel_in_the_standard_format(recorded):
+    """``lcm.EventLog`` reads both logs; the first event is the header (the
+    scenario and the version), and each log holds every channel of the run."""
+    from softarm_drake import __version__
+
+    for process, sub in (("simulate", "rig"), ("rig_emulator", "emu")):
+        events = _events(recorded / sub / "run.lcmlog")
+        assert events[0].channel == HEADER_CHANNEL
+        header = json.loads(events[0].data)
+        assert header["process"] == process and header["package_version"] == __version__
+        assert "controller:" in header["scenario_yaml"]
+        channels = {e.channel for e in events}
+        assert {
+            "SOFTARM_VALVE_COMMAND",
+            "SOFTARM_TIP_MEASUREMENT",
+            "SOFTARM_RIG_STATUS",
+            "SOFTARM_EMULATOR_TRUTH",
+            "SOFTARM_CONTROLLER_STATUS",
+        } <= channels
+        tips = [m.tip_measurement_t.decode(e.data) for e in events if e.channel == "SOFTARM_TIP_MEASUREMENT"]
+        assert {t.trial for t in tips} == {1, 2, 3} and len({(t.trial, t.sequence) for t in tips}) == 3 * 150
+    s = _summary(recorded / "rig" / "summary.json")
+    assert s["lcm_log"]["file"] == "run.lcmlog" and s["lcm_log"]["events"] == len(
+        _events(recorded / "rig" / "run.lcmlog")
+    )
+    assert _summary(recorded / "emu" / "emulator.json")["lcm_log"]["file"] == "run.lcmlog"
+
+
+def test_replay_reproduces_the_live_summary(recorded, tmp_path):
+    p = run_module(
+        "softarm_drake.replay", recorded / "rig" / "run.lcmlog", "--out", tmp_path / "r", "--quiet"
+    )
+    assert p.returncode == 0, p.stderr
+    live, replayed = _summary(recorded / "rig" / "summary.json"), _summary(tmp_path / "r" / "summary.json")
+    _assert_same_trials(live, replayed)
+    for key in (
+        "rmse_per_trial_m",
+        "target_m",
+        "controller_kind",
+        "ground_truth",
+        "station",
+        "trajectory_trials",
+    ):
+        assert replayed[key] == live[key], key
+    for key in (
+        "tip_messages_received",
+        "tip_messages_missing",
+        "tip_messages_duplicate",
+        "link_fault",
+        "mode",
+    ):
+        assert replayed["rig"][key] == live["rig"][key], key
+    assert replayed["rig"]["latency_ms"]["n"] == live["rig"]["latency_ms"]["n"]
+    assert (tmp_path / "r" / "trajectory.csv").read_text() == (
+        recorded / "rig" / "trajectory.csv"
+    ).read_text()
+    for plot in live["plots"]:
+        assert (tmp_path / "r" / plot).stat().st_size > 10_000
+    assert replayed["replay"]["mode"] == "replay" and replayed["replay"]["damage"] is None
+
+
+def test_rerun_of_the_same_controller_is_identical(recorded, tmp_path):
+    p = run_module(
+        "softarm_drake.replay", recorded / "rig" / "run.lcmlog", "--rerun", "--out", tmp_path / "r", "--quiet"
+    )
+    assert p.returncode == 0, p.stdout + p.stderr
+    r = _summary(tmp_path / "r" / "summary.json")["rerun"]
+    assert r["identical"] and r["commands_compared"] == 3 * 151 and r["max_abs_diff_pa"] == 0.0
+    assert not r["not_recomputed"]
+    assert "identical" in p.stdout
+
+
+def test_rerun_with_a_changed_gain_reports_the_difference(recorded, tmp_path):
+    import yaml
+
+    data = yaml.safe_load((DIAGRAMS / "rig.yaml").read_text())
+    data.setdefault("controller", {})["kp"] = [5000.0, 4500.0, 1500.0]  # x gain up 11 %
+    changed = tmp_path / "changed_gain.yaml"
+    changed.write_text(yaml.safe_dump(data))
+    p = run_module(
+        "softarm_drake.replay",
+        *(
+            recorded / "rig" / "run.lcmlog",
+            "--rerun",
+            "--scenario",
+            changed,
+            "--out",
+            tmp_path / "r",
+            "--quiet",
+        ),
+    )
+    assert p.returncode == 1, p.stderr  # like diff(1): they differ
+    assert "differs from the log's scenario in: controller.kp" in p.stderr
+    r = _summary(tmp_path / "r" / "summary.json")["rerun"]
+    assert not r["identical"] and r["max_abs_diff_pa"] > 100.0
+    assert r["commands_differing"] > 100
+    # the first command (before any measurement) is the same; the change shows from the first feedback on
+    assert all(
+        c["first_differing"] is None or c["first_differing"]["sequence"] >= 1
+        for c in r["per_channel"].values()
+    )
+    assert (tmp_path / "r" / "rerun_commands.png").stat().st_size > 10_000
+
+
+def test_rerun_refuses_a_scenario_with_another_timeline(recorded, tmp_path):
+    import yaml
+
+    data = yaml.safe_load((DIAGRAMS / "rig.yaml").read_text())
+    data.setdefault("controller", {})["period_s"] = 0.1
+    other = tmp_path / "other.yaml"
+    other.write_text(yaml.safe_dump(data))
+    p = run_module(
+        "softarm_drake.replay",
+        *(recorded / "rig" / "run.lcmlog", "--rerun", "--scenario", other, "--out", tmp_path / "r"),
+    )
+    assert p.returncode == 2 and "controller.period_s" in p.stderr
+    assert not (tmp_path / "r").exists()
+
+
+def test_csv_exports_every_channel(recorded, tmp_path):
+    p = run_module(
+        "softarm_drake.replay", recorded / "rig" / "run.lcmlog", "--csv", "--out", tmp_path / "r", "--quiet"
+    )
+    assert p.returncode == 0, p.stderr
+    exported = _summary(tmp_path / "r" / "summary.json")["csv"]["channels"]
+    assert set(exported) == {
+        "SOFTARM_VALVE_COMMAND",
+        "SOFTARM_TIP_MEASUREMENT",
+        "SOFTARM_RIG_STATUS",
+        "SOFTARM_EMULATOR_TRUTH",
+        "SOFTARM_CONTROLLER_STATUS",
+    }
+    with (tmp_path / "r" / "csv" / "SOFTARM_TIP_MEASUREMENT.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == exported["SOFTARM_TIP_MEASUREMENT"]["rows"] >= 450
+    assert {"log_utime", "trial", "sequence", "position_m_0", "position_m_2", "capture_time_s"} <= set(
+        rows[0]
+    )
+    with (tmp_path / "r" / "csv" / "SOFTARM_RIG_STATUS.csv").open() as f:
+        status = list(csv.DictReader(f))
+    assert "chamber_pressure_pa_4" in status[0] and len(status) > 3 * 150  # one row per telemetry sample
+
+
+def test_the_emulator_log_replays_too(recorded, tmp_path):
+    """The emulator heard everything the controller did: its log replays to
+    the same trial figures (with a warning that its scenario is the emulator's)."""
+    p = run_module(
+        "softarm_drake.replay", recorded / "emu" / "run.lcmlog", "--out", tmp_path / "r", "--quiet"
+    )
+    assert p.returncode == 0, p.stderr
+    assert "written by rig_emulator" in p.stderr
+    _assert_same_trials(
+        _summary(recorded / "rig" / "summary.json"), _summary(tmp_path / "r" / "summary.json")
+    )
+
+
+def _rewrite(src, dst, keep=lambda e: True, header=None):
+    out = lcm.EventLog(str(dst), "w", overwrite=True)
+    for e in _events(src):
+        if e.channel == HEADER_CHANNEL and header is not None:
+            out.write_event(e.timestamp, e.channel, json.dumps(header(json.loads(e.data))).encode())
+        elif keep(e):
+            out.write_event(e.timestamp, e.channel, e.data)
+    out.close()
+
+
+def test_a_truncated_log_is_replayed_up_to_the_damage(recorded, tmp_path):
+    data = (recorded / "rig" / "run.lcmlog").read_bytes()
+    cut = tmp_path / "cut.lcmlog"
+    cut.write_bytes(data[: int(len(data) * 0.8)])  # mid-trial 3, mid-event
+    p = run_module("softarm_drake.replay", cut, "--out", tmp_path / "r", "--quiet")
+    assert p.returncode == 0, p.stderr
+    assert "truncated or damaged at byte" in p.stderr and "trial 3 is incomplete" in p.stderr
+    s = _summary(tmp_path / "r" / "summary.json")
+    assert s["replay"]["damage"].startswith("truncated or damaged at byte")
+    live = _summary(recorded / "rig" / "summary.json")
+    _assert_same_trials({"trials": live["trials"][:2]}, s)
+
+
+def test_unusable_logs_exit_2_naming_what_is_wrong(recorded, tmp_path):
+    src = recorded / "rig" / "run.lcmlog"
+    cases = {}
+    cases["not a log"] = (tmp_path / "noise.lcmlog", "no usable LCM event")
+    cases["not a log"][0].write_bytes(np.random.default_rng(0).bytes(5000))
+    cases["empty"] = (tmp_path / "empty.lcmlog", "empty file")
+    cases["empty"][0].write_bytes(b"")
+    cases["first trial cut"] = (tmp_path / "short.lcmlog", "no complete trial")
+    cases["first trial cut"][0].write_bytes(src.read_bytes()[:20_000])
+    no_tips = tmp_path / "no_tips.lcmlog"
+    _rewrite(src, no_tips, keep=lambda e: e.channel != "SOFTARM_TIP_MEASUREMENT")
+    cases["no tips"] = (no_tips, "no tip measurements (channel SOFTARM_TIP_MEASUREMENT)")
+    no_header = tmp_path / "no_header.lcmlog"
+    _rewrite(src, no_header, keep=lambda e: e.channel != HEADER_CHANNEL)
+    cases["no header"] = (no_header, "no softarm_drake run-log header")
+    cases["missing"] = (tmp_path / "nowhere.lcmlog", "LCM log not found")
+    for name, (path, message) in cases.items():
+        p = run_module("softarm_drake.replay", path, "--out", tmp_path / name)
+        assert p.returncode == 2, (name, p.stderr)
+        assert message in p.stderr, (name, p.stderr)
+        assert not (tmp_path / name).exists(), name
+
+
+def test_a_log_from_another_version_warns(recorded, tmp_path):
+    old = tmp_path / "old.lcmlog"
+    _rewrite(recorded / "rig" / "run.lcmlog", old, header=lambda h: {**h, "package_version": "0.0.1"})
+    p = run_module("softarm_drake.replay", old, "--out", tmp_path / "r", "--quiet")
+    assert p.returncode == 0, p.stderr
+    assert "written by softarm_drake 0.0.1" in p.stderr
+
+
+def test_replay_options_are_checked(recorded, tmp_path):
+    p = run_module(
+        "softarm_drake.replay", recorded / "rig" / "run.lcmlog", "--scenario", "rig", "--out", tmp_path / "r"
+    )
+    assert p.returncode == 2 and "--scenario applies with --rerun" in p.stderr
+    p = run_module(
+        "softarm_drake.replay",
+        recorded / "rig" / "run.lcmlog",
+        "--rerun",
+        "--tolerance",
+        "-1",
+        "--out",
+        tmp_path / "r",
+    )
+    assert p.returncode == 2 and "--tolerance" in p.stderr
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_corrupt_message_is_left_out_and_located(recorded, tmp_path):
+    """LCM logs carry no checksum: a message whose bytes no longer decode is
+    left out, and the warning says which event it was."""
+    bad = tmp_path / "corrupt.lcmlog"
+    events = _events(recorded / "rig" / "run.lcmlog")
+    out = lcm.EventLog(str(bad), "w", overwrite=True)
+    for i, e in enumerate(events):
+        data = bytearray(e.data)
+        if i == 900:
+            data[2] ^= 0xFF  # inside the type fingerprint
+        out.write_event(e.timestamp, e.channel, bytes(data))
+    out.close()
+    p = run_module("softarm_drake.replay", bad, "--out", tmp_path / "r", "--quiet")
+    assert p.returncode == 0, p.stderr
+    assert (
+        f"1 message(s) on the rig's channels do not decode (corrupt), the first at event 900 of {len(events)}"
+        in p.stderr
+    )
