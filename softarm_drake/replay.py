@@ -180,6 +180,7 @@ def main(args) -> int:
         controller = LoggedCommands(
             record=record,
             cursor=station.cursor,
+            timeline=station.player.timeline,
             period_s=c.period_s,
             offset_s=c.offset_s,
             design_for=lambda target: make_controller(scenario, station).design_for(target),
@@ -214,8 +215,7 @@ def main(args) -> int:
                     out / "rerun_commands.png",
                     record.trial(worst),
                     station.player.computed,
-                    scenario.controller.period_s,
-                    scenario.controller.offset_s,
+                    station.player.timeline,
                 )
                 summary["plots"].append("rerun_commands.png")
             summary["rerun"] = report

@@ -87,10 +87,10 @@ def report_lines(report: dict) -> list[str]:
     return [head, *table.splitlines()]
 
 
-def plot_commands(path, trial_log, computed: dict, period_s: float, offset_s: float) -> None:
+def plot_commands(path, trial_log, computed: dict, timeline) -> None:
     """Logged vs recomputed set-points of one trial, per channel, and their difference (kPa)."""
     seqs = sorted(s for s in trial_log.commands if (trial_log.trial, s) in computed)
-    t = np.array([0.0 if s == 0 else offset_s + (s - 1) * period_s for s in seqs])
+    t = np.array([0.0 if s == 0 else timeline.control_update_time(s - 1) for s in seqs])
     logged = np.array([trial_log.commands[s].pressure_pa for s in seqs], dtype=float) * 1e-3
     recomputed = np.array([computed[(trial_log.trial, s)] for s in seqs], dtype=float) * 1e-3
     fig, axes = subplots(len(CHANNELS), 2, figsize=(11, 9), sharex=True)

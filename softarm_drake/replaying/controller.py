@@ -40,13 +40,20 @@ class LoggedCommands(LeafSystem):
     """
 
     def __init__(
-        self, *, record: RunRecord, cursor: Cursor, period_s: float, offset_s: float, design_for=None
+        self,
+        *,
+        record: RunRecord,
+        cursor: Cursor,
+        timeline,
+        period_s: float,
+        offset_s: float,
+        design_for=None,
     ):
         super().__init__()
         self._record = record
         self._cursor = cursor
         self._design_for = design_for
-        self._period, self._offset = period_s, offset_s
+        self._tl = timeline  # the log's (:func:`softarm_drake.timeline.make_timeline`)
         for name, size in (("tip_measurement", 3), ("tip_valid", 1), ("tip_timestamp", 1), ("target", 3)):
             self.DeclareVectorInputPort(name, size)
         self._cmd = self.DeclareDiscreteState(np.zeros(5))
@@ -65,7 +72,7 @@ class LoggedCommands(LeafSystem):
         state.get_mutable_vector(int(self._cmd)).SetFromVector(self._command(0, np.zeros(5)))
 
     def _update(self, context, state) -> None:
-        k = int(round((context.get_time() - self._offset) / self._period))
+        k = self._tl.nearest_control_update(context.get_time())
         previous = np.array(context.get_discrete_state(self._cmd).get_value())
         state.get_mutable_vector(int(self._cmd)).SetFromVector(self._command(k + 1, previous))
 

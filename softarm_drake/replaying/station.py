@@ -69,7 +69,7 @@ class LogPlayer(LeafSystem):
         self._cursor = cursor
         self._rig = scenario.rig
         c = scenario.controller
-        self._tl = make_timeline(
+        self._tl = self.timeline = make_timeline(
             scenario.simulation.time_step_s,
             scenario.camera,
             c.period_s,
@@ -165,10 +165,7 @@ class LogStation(Station):
         header = self.record.header
         played = self.record.trials[: len(trials)]
         lat = self.record.latencies_ms()
-        missing = 0
-        for tr in played:
-            if tr.frames:
-                missing += max(tr.frames) + 1 - len(tr.frames)
+        missing = telemetry.frames_missing(tr.frames for tr in played)
         return {
             "lcm_url": header.get("lcm_url", rig.lcm.lcm_url),
             "channel_suffix": header.get("channel_suffix", rig.lcm.channel_suffix),

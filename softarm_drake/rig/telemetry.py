@@ -41,6 +41,12 @@ def declare_camera_outputs(system, shown_of) -> None:
     system.DeclareVectorOutputPort("tip_timestamp", 1, lambda c, out: out.SetFromVector([shown_of(c)[2]]))
 
 
+def frames_missing(sequences_per_trial) -> int:
+    """Frames never received: the gaps in each trial's sequence numbers
+    (an iterable of per-trial collections of the sequences received)."""
+    return sum(max(seqs) + 1 - len(seqs) for seqs in sequences_per_trial if seqs)
+
+
 def on_grid(grid, t, rows, width: int) -> np.ndarray:
     """``rows`` sampled at ``t``, placed on ``grid`` (NaN where absent)."""
     out = np.full((len(grid), width), np.nan)

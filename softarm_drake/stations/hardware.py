@@ -216,7 +216,7 @@ class RigLink(LeafSystem):
 
     def tip_messages_missing(self) -> int:
         """Frames never received: gaps in each trial's sequence numbers."""
-        return sum(max(seqs) + 1 - len(seqs) for seqs in self.tip_sequences.values() if seqs)
+        return telemetry.frames_missing(self.tip_sequences.values())
 
     def wait_for_final(self, trial: int, timeout_s: float) -> bool:
         """Poll until the rig's final status of ``trial`` (and, when an
