@@ -40,7 +40,9 @@ def build_parser():
     )
     p.add_argument("--model", type=Path, default=Path("out/sysid/sysid.json"), help="sysid.json (identified)")
     p.add_argument(
-        "--method", choices=("arx", "armax", "oe", "bj"), help="model of sysid.json (default: best)"
+        "--method",
+        choices=("arx", "armax", "oe", "bj"),
+        help="model of sysid.json (default: the best linear model that did not fail)",
     )
     p.add_argument(
         "--criterion", choices=("ISE", "IAE", "ITAE"), help="tuning criterion (default: scenario's)"

@@ -253,3 +253,36 @@ def test_arm_controller_vents_on_camera_dropout(tmp_path, kind):
     s = json.loads((out / "summary.json").read_text())
     trial = s["trials"][0]
     assert trial["vented"] and "no valid tip measurement" in trial["vent_reason"]
+
+
+def test_identified_design_skips_hammerstein_and_failed_models(tmp_path):
+    """compare_controllers designs on linear models: ``best_linear``, never a
+    Hammerstein model (its B/F has unit gain behind a map) or a failed one."""
+    from softarm_drake.comparison.designs import load_sysid
+    from softarm_drake.errors import InputError
+
+    def entry(method, **extra):
+        return {
+            "method": method,
+            "fit_percent": 90.0,
+            "discrete": {"num": [0.05], "den": [1.0, -0.95], "dt": 0.01},
+            "continuous": {"num": [5.1], "den": [1.0, 5.1], "delay_s": 0.0},
+            **extra,
+        }
+
+    data = {
+        "methods": [
+            entry("oe", status="ok"),
+            entry("bj", status="failed", failure_reason="degenerate F"),
+            entry("hammerstein", status="ok", input_nonlinearity={"kind": "piecewise_linear"}),
+        ],
+        "best": "hammerstein",
+        "best_linear": "oe",
+    }
+    path = tmp_path / "sysid.json"
+    path.write_text(json.dumps(data))
+    assert load_sysid(path).method == "oe"
+    with pytest.raises(InputError, match="input nonlinearity"):
+        load_sysid(path, "hammerstein")
+    with pytest.raises(InputError, match="failed"):
+        load_sysid(path, "bj")

@@ -9,36 +9,26 @@ import pytest
 from scipy import signal
 
 from softarm_drake.errors import InputError
+from softarm_drake.identification import pem
+from softarm_drake.identification import polynomials as poly
 from softarm_drake.identification.convert import discrete_to_continuous
 from softarm_drake.identification.data import Record, validate_record, write_csv
-from softarm_drake.identification.methods import METHODS, identify, parse_orders
+from softarm_drake.identification.methods import (
+    DEFAULT_ORDERS,
+    LINEAR_METHODS,
+    METHODS,
+    assess,
+    best_of,
+    identify,
+    parse_orders,
+    reference_fit,
+)
 from softarm_drake.identification.residuals import residual_tests
+from softarm_drake.identification.selection import select_orders
 
+from . import sysid_family as family
 from .conftest import DIAGRAMS, run_module
-
-DT = 0.01
-# the known plant G = B/F: poles 0.9 and 0.75, B = 0.5 q^-1 + 0.3 q^-2
-F_TRUE = np.array([1.0, -1.65, 0.675])
-B_TRUE = np.array([0.0, 0.5, 0.3])
-# the known noise model H = C/D = (1 + 0.5 q^-1) / (1 - 0.85 q^-1)
-C_TRUE = np.array([1.0, 0.5])
-D_TRUE = np.array([1.0, -0.85])
-BJ_ORDERS = {"nb": 2, "nc": 1, "nd": 1, "nf": 2, "nk": 1}
-
-
-def prbs(n, rng, hold=8):
-    levels = rng.choice([-1.0, 1.0], size=n // hold + 1)
-    return np.repeat(levels, hold)[:n]
-
-
-def bj_record(noise_std, n=4000, seed=0):
-    rng = np.random.default_rng(seed)
-    u = prbs(n, rng)
-    y = signal.lfilter(B_TRUE, F_TRUE, u)
-    if noise_std:
-        y = y + signal.lfilter(C_TRUE, D_TRUE, noise_std * rng.standard_normal(n))
-    t = np.arange(n) * DT
-    return Record(t, u, y)
+from .sysid_family import BJ_ORDERS, DT, bj_record, prbs
 
 
 @pytest.fixture(scope="module")
@@ -89,7 +79,7 @@ def test_noise_free_data_fit_above_99_percent():
         "oe": {"nb": 2, "nf": 2, "nk": 1},
         "bj": BJ_ORDERS,
     }
-    for m in METHODS:
+    for m in LINEAR_METHODS:
         r = identify(rec, m, true_orders[m])
         assert r.fit_percent >= 99, (m, r.fit_percent)
 
@@ -142,6 +132,8 @@ def test_residual_tests_tell_white_from_coloured():
         (["arx:nc=2"], "arx takes na, nb, nk"),
         (["bj:nb=x"], "must be an integer"),
         (["oe:nf=0"], r"must be in \[1, 20\]"),
+        (["hammerstein:segments=1"], r"must be in \[2, 20\]"),
+        (["bj:automatic"], "bj takes"),
         (["arx"], "METHOD:key=value"),
     ],
 )
@@ -157,6 +149,189 @@ def test_record_checks():
         validate_record(t, np.ones(200), u)
     with pytest.raises(InputError, match="uniformly"):
         validate_record(np.r_[t[:100], t[100:] + 0.5], u, u)
+
+
+# --- prediction-error estimation ------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "orders",
+    [
+        {"nb": 3, "nc": 2, "nd": 1, "nf": 2, "nk": 1},  # BJ
+        {"na": 2, "nb": 2, "nc": 1, "nk": 0},  # ARMAX with feedthrough
+        {"nb": 2, "nc": 1, "nd": 1, "nf": 2, "nk": 2, "segments": 4},  # Hammerstein
+    ],
+)
+def test_pem_jacobian_is_the_derivative_of_the_errors(orders):
+    """The analytic Jacobian (filtered signals, chain rule through the
+    reflection parametrisation) against central differences."""
+    rng = np.random.default_rng(4)
+    u, y = rng.standard_normal(400), rng.standard_normal(400)
+    s = pem.Structure(**orders)
+    knots = np.linspace(-2, 2, s.segments + 1) if s.segments else None
+    pred = pem.Predictor(s, u, y, knots)
+    theta = 0.3 * rng.standard_normal(pred.n_theta)
+    jac = pred.jacobian(theta)
+    h = 1e-6
+    num = np.column_stack(
+        [(pred.errors(theta + h * e) - pred.errors(theta - h * e)) / (2 * h) for e in np.eye(pred.n_theta)]
+    )
+    assert np.max(np.abs(jac - num)) <= 1e-6 * np.max(np.abs(num))
+
+
+def test_reflection_parametrisation_covers_exactly_the_stable_polynomials():
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        theta = rng.uniform(-2.0, 2.0, rng.integers(1, 6))  # |k| <= 0.96: inside the clip of to_theta
+        a = poly.from_theta(theta)
+        assert np.all(np.abs(np.roots(a)) < 1)
+        np.testing.assert_allclose(poly.step_up(poly.step_down(a)), a, atol=1e-9)
+    # an unstable polynomial is reflected inside (same magnitude response shape)
+    assert np.all(np.abs(np.roots(poly.stabilise([1.0, -2.5, 1.0]))) < 1)
+
+
+def textbook_bj(seed=0, n=4000):
+    """A second-order actuator, ZOH-sampled at 10 ms, input in Pa up to 3e4,
+    output in m, one sample of delay, ARMA(1,1) noise (C = 1 + 0.5 q^-1,
+    D = 1 - 0.9 q^-1): the kind of data a new user brings."""
+    rng = np.random.default_rng(seed)
+    g = ct.c2d(ct.tf([0.05 * 64 / 3e4], [1, 2 * 0.6 * 8, 64]), DT)
+    b, f = np.squeeze(g.num[0][0]), np.squeeze(g.den[0][0])
+    u = np.repeat(rng.uniform(0, 3e4, n // 10 + 1), 10)[:n]
+    y0 = signal.lfilter(np.r_[0.0, b], f, u)
+    v = signal.lfilter([1.0, 0.5], [1.0, -0.9], rng.standard_normal(n))
+    v *= 0.1 * np.std(y0) / np.std(v)
+    y = y0 + v
+    level = np.mean(y[: n // 2] - y0[: n // 2])
+    true_fit = 100 * (
+        1
+        - np.linalg.norm(y[n // 2 :] - y0[n // 2 :] - level)
+        / np.linalg.norm(y[n // 2 :] - y[n // 2 :].mean())
+    )
+    return Record(np.arange(n) * DT, u, y), np.roots(f), true_fit
+
+
+def test_bj_does_not_collapse_with_over_specified_default_orders():
+    """The default BJ orders (nb 3, nc 3, nd 1, nf 3) and the paper's (nf 2)
+    contain the true structure: the fit must match the true model's, not
+    collapse to F = 1."""
+    rec, true_poles, true_fit = textbook_bj()
+    ref = reference_fit(rec, 0.5)
+    fits = {}
+    for name, orders in (
+        ("default", DEFAULT_ORDERS["bj"]),
+        ("paper", {"nb": 3, "nc": 3, "nd": 1, "nf": 2, "nk": 1}),
+        ("true", {"nb": 2, "nc": 1, "nd": 1, "nf": 2, "nk": 1}),
+    ):
+        r = assess(identify(rec, "bj", orders), ref)
+        fits[name] = r
+        assert r.status == "ok", r.failure_reason
+        assert r.converged
+        assert r.fit_percent >= true_fit - 1.0, (name, r.fit_percent, true_fit)
+        assert family.poles_match(true_poles, r.poles), (name, r.poles)
+        assert r.residuals["whiteness_ok"], (name, r.residuals["whiteness_statistic"])
+    t = fits["true"]
+    np.testing.assert_allclose(t.noise_num, [1.0, 0.5], atol=0.05)
+    np.testing.assert_allclose(t.noise_den, [1.0, -0.9], atol=0.05)
+
+
+def test_known_family_true_orders():
+    """Random plants of order 1-4, delays 0-3, white / ARMA / no noise at
+    10-40 dB, inputs and outputs on scales 1e-3 ... 1e5: BJ with the true
+    orders fits within 1 point of the true model, finds the poles within 2 %
+    (order <= 3; fourth-order plants at 10 dB are beyond any estimator at
+    2 %: docs/identification.md), the noise model within 0.05 and white
+    residuals, in at least 90 % of the seeds."""
+    verdicts = []
+    for seed in range(24):
+        k = family.make(seed)
+        verdicts.append((k, family.verdict(k, identify(k.rec, "bj", k.orders))))
+
+    def rate(key, keep=lambda k: True):
+        xs = [v[key] for k, v in verdicts if key in v and keep(k)]
+        return sum(xs) / len(xs)
+
+    assert rate("fit") >= 0.9
+    assert rate("white") >= 0.9
+    assert rate("noise") >= 0.9
+    assert rate("poles", lambda k: len(k.f) <= 4) >= 0.9
+
+
+@pytest.mark.slow
+def test_known_family_auto_orders():
+    """The order search: BIC-chosen BJ fits within 1 point of the true model."""
+    ok = []
+    for seed in range(8):
+        k = family.make(seed)
+        r = select_orders(k.rec, "bj", 0.5)
+        ok.append(family.verdict(k, r)["fit"])
+        assert r.selection["candidates"], "the search reports its table"
+    assert sum(ok) >= 7, ok
+
+
+def test_whiteness_passes_at_about_the_nominal_rate():
+    """True-structure BJ fits on BJ data: the 99 % Ljung-Box test must pass
+    about 99 % of the time (a test that fails true models is wrong)."""
+    passed, independent = 0, 0
+    seeds = range(40)
+    for seed in seeds:
+        rec = bj_record(noise_std=0.15, n=2000, seed=100 + seed)
+        r = identify(rec, "bj", BJ_ORDERS)
+        passed += r.residuals["whiteness_ok"]
+        independent += r.residuals["independence_ok"]
+    assert passed >= 0.9 * len(seeds), passed
+    assert independent >= 0.85 * len(seeds), independent
+
+
+def test_arx_from_sippy_is_least_squares():
+    """sippy's ARX (kept: it is sound) against an independent least-squares fit."""
+    rec = bj_record(noise_std=0.1, n=2000, seed=7)
+    r = identify(rec, "arx", {"na": 2, "nb": 2, "nk": 1})
+    n = 1000
+    u, y = rec.u[:n] - rec.u[:n].mean(), rec.y[:n] - rec.y[:n].mean()
+    a, b = pem.arx_ls(y, u, 2, 2, 1)
+    np.testing.assert_allclose(np.sort_complex(r.poles), np.sort_complex(np.roots(a)), atol=2e-3)
+
+
+def test_a_failed_method_is_flagged_and_never_best():
+    rec = bj_record(noise_std=0.05, n=2000, seed=2)
+    ref = reference_fit(rec, 0.5)
+    good = assess(identify(rec, "oe", {"nb": 2, "nf": 2, "nk": 1}), ref)
+    bad = identify(rec, "bj", BJ_ORDERS)
+    bad.poles = np.array([0.01])  # as if F had collapsed to 1
+    bad.fit_percent = good.fit_percent + 1  # and still looked best
+    assess(bad, ref)
+    assert bad.status == "failed" and "degenerate F" in bad.failure_reason
+    assert best_of([good, bad]) is good
+    assert bad.to_json()["status"] == "failed"
+
+
+def test_hammerstein_recovers_a_static_input_map():
+    """A saturating static map before a second-order plant: the linear OE
+    model cannot follow it, Hammerstein can, and its map is the static map."""
+    rng = np.random.default_rng(11)
+    n = 4000
+    u = np.repeat(rng.uniform(0, 3e4, n // 30 + 1), 30)[:n]
+
+    def static(p):
+        return 0.234 * (1 - np.exp(-p / 17.7e3))
+
+    b, f = np.array([0.03, 0.02]), np.array([1.0, -1.5, 0.55])  # unit static gain
+    y = signal.lfilter(np.r_[0.0, b], f, static(u)) + 2e-4 * rng.standard_normal(n)
+    rec = Record(np.arange(n) * DT, u, y)
+    lin = identify(rec, "oe", {"nb": 2, "nf": 2, "nk": 1})
+    ham = identify(rec, "hammerstein", {"nb": 2, "nc": 0, "nd": 0, "nf": 2, "nk": 1, "segments": 8})
+    assert ham.fit_percent >= 98 > lin.fit_percent + 3, (ham.fit_percent, lin.fit_percent)
+    nl = ham.to_json()["input_nonlinearity"]
+    knots, values = np.array(nl["knots_u"]), np.array(nl["values_y"])
+    # the map is known up to the output offset
+    err = values - static(knots)
+    assert np.ptp(err) <= 0.01 * np.ptp(static(knots))
+    assert dc_gain_of(ham) == pytest.approx(1.0, rel=1e-6)
+
+
+def dc_gain_of(r):
+    return float(np.sum(r.num) / np.sum(r.den))
 
 
 # --- the command line -------------------------------------------------------------
@@ -211,6 +386,7 @@ def test_bad_csv_exits_2_and_writes_nothing(tmp_path, case):
         (["--methods", "arx,n4sid"], "unknown ['n4sid']"),
         (["--orders", "bj:nq=1"], "bj takes"),
         (["--split", "0.99"], "split"),
+        (["--criterion", "mdl"], "invalid choice"),
         (["--data", "/nonexistent.csv"], "data file not found"),
     ],
 )
@@ -231,8 +407,10 @@ def test_sysid_cli_on_a_csv_writes_the_contract(tmp_path):
     s = json.loads((out / "sysid.json").read_text())
     assert [m["method"] for m in s["methods"]] == ["arx", "oe"]
     assert s["best"] in ("arx", "oe")
+    assert s["failed"] == [] and s["reference"]["method"] in ("arx", "oe")
     for m in s["methods"]:
-        assert set(m) >= {"method", "orders", "fit_percent", "discrete", "continuous", "poles"}
+        assert set(m) >= {"method", "orders", "fit_percent", "discrete", "continuous", "poles", "noise_model"}
+        assert set(m) >= {"converged", "cost", "iterations", "status", "criteria"}
         assert "residual_whiteness_ok" in m
         assert set(m["discrete"]) >= {"num", "den", "dt"}
         assert set(m["continuous"]) >= {"num", "den"}
@@ -261,3 +439,45 @@ def test_sysid_generate_identifies_the_finger(tmp_path):
     # the plant is stable: every identified G has its poles inside the unit circle
     for m in s["methods"]:
         assert all(np.hypot(*p) < 1 for p in m["poles"]), m["method"]
+
+
+def test_sysid_cli_order_search_reports_its_table(tmp_path):
+    data = _good_csv(tmp_path, n=1200)
+    out = tmp_path / "out"
+    p = run_module(
+        "softarm_drake.sysid",
+        "--data",
+        data,
+        "--methods",
+        "oe",
+        "--orders",
+        "auto",
+        "--out",
+        out,
+        timeout=300,
+    )
+    assert p.returncode == 0, p.stderr
+    oe = json.loads((out / "sysid.json").read_text())["methods"][0]
+    sel = oe["order_selection"]
+    assert sel["criterion"] == "bic" and sel["chosen"] == oe["orders"]
+    assert len(sel["candidates"]) > 5
+    assert all("validation_fit_percent" in c and "bic" in c for c in sel["candidates"])
+    assert oe["orders"]["nf"] == 2  # the true plant's order (noise: 0.02 against ±1 input)
+
+
+@pytest.mark.parametrize("seed", [0, 18, 20, 22])
+def test_the_estimate_is_the_global_minimum(seed):
+    """Where the poles miss 2 % (fourth-order plants at low SNR) the data
+    are the limit, not the optimiser: started from the true parameters, the
+    same minimisation reaches no lower cost than the estimate."""
+    k = family.make(seed)
+    n = len(k.rec.t) // 2
+    u, y = k.rec.u[:n], k.rec.y[:n]
+    su, sy = u.std(), y.std()
+    us, ys = (u - u.mean()) / su, (y - y.mean()) / sy
+    s = pem.Structure.of(k.orders)
+    ours = pem.fit(s, us, ys)
+    pred = pem.Predictor(s, us, ys)
+    truth = pem.Polys(a=np.ones(1), b=k.b * su / sy, c=k.c, d=k.d, f=k.f, nk=k.nk)
+    from_truth, _ = pem._minimise(pred, pred.theta_of(truth), 400)
+    assert ours.cost <= from_truth.cost * (1 + 1e-6), (ours.cost, from_truth.cost)

@@ -77,8 +77,17 @@ def load_sysid(path: Path, method: str | None = None) -> DesignModel:
         )
     try:
         data = json.loads(path.read_text())
-        name = method or data["best"]
+        name = method or data.get("best_linear", data["best"])
+        if name is None:
+            raise InputError(f"{path}: every identified model failed; nothing to design on")
         j = next(m for m in data["methods"] if m["method"] == name)
+        if "input_nonlinearity" in j:
+            raise InputError(
+                f"{path}: the {name} model has an input nonlinearity; controllers here are designed on "
+                "linear models (choose one with --method oe, bj, armax or arx)"
+            )
+        if j.get("status") == "failed":
+            raise InputError(f"{path}: the {name} model failed ({j.get('failure_reason')}); choose another")
         model = _from_json(j, f"{path} ({name})")
     except (json.JSONDecodeError, KeyError, StopIteration, TypeError, ValueError) as exc:
         raise InputError(f"{path}: not a sysid.json with a usable model ({exc})") from exc

@@ -9,12 +9,21 @@ no pole on the negative real axis or at 0; if the model has one, the
 bilinear (Tustin) inverse is used instead and ``method`` says so.
 """
 
+import warnings
+
 import control as ct
 import numpy as np
+from scipy import signal
 from scipy.linalg import expm, logm
 
 
 def discrete_to_continuous(num, den, dt: float) -> dict:
+    with warnings.catch_warnings():  # finely sampled models have tiny leading numerator terms
+        warnings.simplefilter("ignore", signal.BadCoefficients)
+        return _d2c(num, den, dt)
+
+
+def _d2c(num, den, dt: float) -> dict:
     num = np.atleast_1d(np.asarray(num, dtype=float))
     den = np.atleast_1d(np.asarray(den, dtype=float))
     delay = 0

@@ -1,28 +1,37 @@
-"""ARX, ARMAX, OE and Box–Jenkins identification (``docs/identification.md``) with
-``sippy-unipi``, plus what it does not give: a validation fit by simulation,
-residual tests, continuous conversion and MATLAB's delay convention.
+"""ARX, ARMAX, OE, Box–Jenkins and Hammerstein identification
+(``docs/identification.md``): estimation, validation fit, residual tests,
+continuous conversion, information criteria and honest failure flags.
 
 Model structures (q⁻¹ the backward shift, e white)::
 
     ARX    A y = B u + e            ARMAX  A y = B u + C e
     OE     y = (B/F) u + e          BJ     y = (B/F) u + (C/D) e
+    Hammerstein  y = (B/F) f(u) + (C/D) e, f piecewise linear, B(1)/F(1) = 1
 
 Orders follow MATLAB's System Identification Toolbox: ``nb`` coefficients
 in B starting at q^-nk, ``nk`` the input delay in samples (``nk = 0``:
-direct feedthrough). sippy's own delay ``theta`` counts *extra* samples on
-top of one it always has (B starts at q⁻¹), so ``theta = nk - 1``; for
-``nk = 0`` the input is advanced by one sample before calling sippy and the
-model multiplied by z afterwards.
+direct feedthrough).
 
-Data are centred (estimation-half means) and scaled to unit variance
-before identification, which keeps sippy's optimiser (CasADi/IPOPT for OE
-and BJ) well conditioned whatever the units. An OE or BJ fit whose F comes
-out unstable is redone with sippy's stability constraint (margin 0.999). The estimation half is the first
-``split`` of the record, the validation half the rest. The fit is the
+ARX is linear least squares and comes from ``sippy-unipi`` (sound; its
+delay ``theta`` counts samples on top of the one it always has, so
+``theta = nk - 1``, and for ``nk = 0`` the input is advanced one sample).
+ARMAX, OE, BJ and Hammerstein are prediction-error fits
+(:mod:`softarm_drake.identification.pem`): sippy's versions of these are
+not sound (see that module).
+
+Data are centred (estimation-part means) and scaled to unit variance
+before identification, whatever the units. The estimation part is the
+first ``split`` of the record, the validation part the rest. The fit is the
 *simulation* fit of MATLAB's ``compare``: the model is run on the whole
 input from rest (plus the constant output level that best explains the
-estimation half) and scored on the validation half,
+estimation part) and scored on the validation part,
 fit = 100 (1 - ‖y - ŷ‖ / ‖y - mean(y)‖).
+
+A result is marked ``status: failed`` (with its reason) when its plant is
+unstable or degenerate (F ≈ 1 although the data have dynamics) or its fit
+is far below that of the simple reference model (the better of ARX and
+OE at the default orders);
+:func:`assess` does that for a set of results.
 """
 
 import contextlib
@@ -35,11 +44,14 @@ import numpy as np
 from scipy import signal
 
 from softarm_drake.errors import InputError
+from softarm_drake.identification import pem
+from softarm_drake.identification import polynomials as poly
 from softarm_drake.identification.convert import discrete_to_continuous
 from softarm_drake.identification.data import Record
 from softarm_drake.identification.residuals import residual_tests
 
-METHODS = ("arx", "armax", "oe", "bj")
+METHODS = ("arx", "armax", "oe", "bj", "hammerstein")
+LINEAR_METHODS = ("arx", "armax", "oe", "bj")
 
 #: which orders each structure takes
 ORDER_KEYS = {
@@ -47,30 +59,53 @@ ORDER_KEYS = {
     "armax": ("na", "nb", "nc", "nk"),
     "oe": ("nb", "nf", "nk"),
     "bj": ("nb", "nc", "nd", "nf", "nk"),
+    "hammerstein": ("nb", "nc", "nd", "nf", "nk", "segments"),
 }
 
-#: defaults. BJ: the paper's nb 3, nc 3, nd 1, nf 2 (its "na 3" has no
-#: place in a BJ model) with nk 1: our plant, like any pneumatic one, cannot
-#: answer within the sample its input changes (the paper's nk 0 is
-#: available: --orders bj:nk=0).
+#: defaults. BJ: the paper's nb 3, nc 3, nd 1 (its "na 3" has no place in
+#: a BJ model) with nf 3 and nk 1. nk 1: our plant, like any pneumatic one,
+#: cannot answer within the sample its input changes (the paper's nk 0 is
+#: --orders bj:nk=0). nf 3 rather than the paper's 2: the maximum-likelihood
+#: BJ fit of the finger at nf 2 weights the fit by the noise model and
+#: simulates 1 point worse than at nf 3 (docs/identification.md); the
+#: paper's orders are --orders bj:nf=2. Hammerstein: an OE plant behind a
+#: six-segment piecewise-linear static map.
 DEFAULT_ORDERS = {
     "arx": {"na": 3, "nb": 3, "nk": 1},
     "armax": {"na": 3, "nb": 3, "nc": 3, "nk": 1},
     "oe": {"nb": 3, "nf": 3, "nk": 1},
-    "bj": {"nb": 3, "nc": 3, "nd": 1, "nf": 2, "nk": 1},
+    "bj": {"nb": 3, "nc": 3, "nd": 1, "nf": 3, "nk": 1},
+    "hammerstein": {"nb": 2, "nc": 0, "nd": 0, "nf": 2, "nk": 1, "segments": 6},
 }
 
+#: an order spec that asks for the search (selection.py)
+AUTO = "auto"
 
-def parse_orders(specs) -> dict:
-    """``["bj:nb=3,nf=2", "arx:na=2"]`` -> orders per method (defaults filled in)."""
+#: a fit this many percentage points below the ARX reference is a failure
+FAILED_BELOW_REFERENCE_PP = 5.0
+
+
+def parse_orders(specs, methods=METHODS) -> dict:
+    """``["bj:nb=3,nf=2", "arx:na=2", "oe:auto", "auto"]`` -> orders per
+    method (defaults filled in; ``"auto"`` where the search is asked for)."""
     orders = {m: dict(o) for m, o in DEFAULT_ORDERS.items()}
     for spec in specs or []:
+        if spec.strip().lower() == AUTO:
+            for m in methods:
+                orders[m] = AUTO
+            continue
         method, sep, rest = spec.partition(":")
         method = method.strip().lower()
         if not sep or method not in METHODS:
             raise InputError(
-                f"--orders {spec!r}: expected METHOD:key=value,... with METHOD one of {', '.join(METHODS)}"
+                f"--orders {spec!r}: expected METHOD:key=value,... or METHOD:auto or auto, "
+                f"with METHOD one of {', '.join(METHODS)}"
             )
+        if rest.strip().lower() == AUTO:
+            orders[method] = AUTO
+            continue
+        if orders[method] == AUTO:
+            orders[method] = dict(DEFAULT_ORDERS[method])
         for item in filter(None, (s.strip() for s in rest.split(","))):
             key, eq, value = item.partition("=")
             key = key.strip()
@@ -82,11 +117,19 @@ def parse_orders(specs) -> dict:
                 v = int(value)
             except ValueError:
                 raise InputError(f"--orders {spec!r}: {key} must be an integer, got {value!r}") from None
-            low = 0 if key in ("nk", "nc", "nd") else 1
+            low = {"nk": 0, "nc": 0, "nd": 0, "segments": 2}.get(key, 1)
             if not low <= v <= 20:
                 raise InputError(f"--orders {spec!r}: {key} must be in [{low}, 20], got {v}")
             orders[method][key] = v
     return orders
+
+
+def structure(method: str, orders: dict) -> pem.Structure:
+    """The general model's orders for one method's orders."""
+    o = {k: orders[k] for k in ORDER_KEYS[method]}
+    if method == "hammerstein":
+        return pem.Structure(**o)
+    return pem.Structure.of(o)
 
 
 def _poly(p) -> np.ndarray:
@@ -121,7 +164,7 @@ class Identified:
     method: str
     orders: dict
     dt: float
-    num: np.ndarray  # G = B/F in z, highest power first (physical units)
+    num: np.ndarray  # G = B/F in z, highest power first (physical units; Hammerstein: unit gain)
     den: np.ndarray
     noise_num: np.ndarray  # H = C/D
     noise_den: np.ndarray
@@ -134,17 +177,39 @@ class Identified:
     poles: np.ndarray
     zeros: np.ndarray
     wall_time_s: float
+    cost: float = float("nan")  # mean squared one-step prediction error, estimation part (y units²)
+    converged: bool = True
+    iterations: int = 0
+    message: str = ""
+    criteria: dict = dc.field(default_factory=dict)  # aic, bic, fpe on the estimation part
+    n_parameters: int = 0
+    estimator: str = ""
+    input_nonlinearity: dict | None = None
+    status: str = "ok"
+    failure_reason: str | None = None
+    selection: dict | None = None  # the order search, when orders were "auto"
+    poles_std: np.ndarray | None = None  # standard deviation of each pole (|Δp|), from the covariance
 
     def to_json(self) -> dict:
-        return {
+        out = {
             "method": self.method,
             "orders": self.orders,
+            "status": self.status,
+            "failure_reason": self.failure_reason,
             "fit_percent": self.fit_percent,
+            "converged": self.converged,
+            "cost": self.cost,
+            "iterations": self.iterations,
+            "optimiser_message": self.message,
+            "estimator": self.estimator,
+            "n_parameters": self.n_parameters,
+            "criteria": self.criteria,
             "discrete": {"num": self.num.tolist(), "den": self.den.tolist(), "dt": self.dt},
             "noise_model": {"num": self.noise_num.tolist(), "den": self.noise_den.tolist()},
             "continuous": self.continuous,
             "poles": [[float(p.real), float(p.imag)] for p in self.poles],
             "zeros": [[float(z.real), float(z.imag)] for z in self.zeros],
+            "poles_std": None if self.poles_std is None else [float(x) for x in self.poles_std],
             "stable": bool(np.all(np.abs(self.poles) < 1)),
             "dc_gain": dc_gain(self.num, self.den),
             "operating_point": {"u_mean": self.u_mean, "y_mean": self.y_mean},
@@ -153,6 +218,11 @@ class Identified:
             "residual_tests": {k: v for k, v in self.residuals.items() if not isinstance(v, np.ndarray)},
             "identification_time_s": self.wall_time_s,
         }
+        if self.input_nonlinearity is not None:
+            out["input_nonlinearity"] = self.input_nonlinearity
+        if self.selection is not None:
+            out["order_selection"] = self.selection
+        return out
 
 
 def dc_gain(num, den) -> float | None:
@@ -160,38 +230,78 @@ def dc_gain(num, den) -> float | None:
     return float(np.sum(num) / s) if abs(s) > 1e-15 else None
 
 
-def _call_sippy(method: str, orders: dict, y, u, dt: float):
+def _call_sippy_arx(orders: dict, y, u, dt: float):
     from sippy_unipi import system_identification
 
     theta = max(orders["nk"] - 1, 0)
-    kw = {"tsample": dt}
-    if method == "arx":
-        kw["ARX_orders"] = [orders["na"], orders["nb"], theta]
-    elif method == "armax":
-        kw["ARMAX_orders"] = [orders["na"], orders["nb"], orders["nc"], theta]
-    elif method == "oe":
-        kw["OE_orders"] = [orders["nb"], orders["nf"], theta]
-    else:
-        kw["BJ_orders"] = [orders["nb"], orders["nc"], orders["nd"], orders["nf"], theta]
     try:  # sippy prints coloured warnings and calls sys.exit on bad orders
         with contextlib.redirect_stdout(io.StringIO()):
-            model = system_identification(y, u, method.upper(), **kw)
-            if method in ("oe", "bj") and np.any(np.abs(np.roots(_poly(model.G.den[0][0]))) >= 1):
-                # unconstrained prediction-error fit came out unstable: refit
-                # with sippy's stability constraint on F (it slows IPOPT down
-                # and can stop short, so it is the fallback, not the default)
-                model = system_identification(y, u, method.upper(), stab_cons=True, stab_marg=0.999, **kw)
-            return model
+            return system_identification(
+                y, u, "ARX", tsample=dt, ARX_orders=[orders["na"], orders["nb"], theta]
+            )
     except SystemExit as exc:
-        raise InputError(f"{method}: sippy refused the orders {orders}: {exc}") from None
+        raise InputError(f"arx: sippy refused the orders {orders}: {exc}") from None
 
 
-def identify(rec: Record, method: str, orders: dict, split: float = 0.5) -> Identified:
-    """Identify one structure on the first ``split`` of ``rec``, validate on the rest."""
+def _arx(orders, uc, yc, n_est, dt):
+    """ARX by sippy: (G num, den, H num, den) in z and the cost, scaled units."""
+    if orders["nk"] == 0:  # advance the input one sample (see the module docstring)
+        model = _call_sippy_arx(orders, yc[: n_est - 1], uc[1:n_est], dt)
+    else:
+        model = _call_sippy_arx(orders, yc[:n_est], uc[:n_est], dt)
+    num, den = _poly(model.G.num[0][0]), _poly(model.G.den[0][0])
+    if orders["nk"] == 0:
+        num = np.r_[num, 0.0]
+        den = np.r_[np.zeros(max(0, len(num) - len(den))), den]
+    num, den = _normalise(num, den)
+    hn, hd = _normalise(model.H.num[0][0], model.H.den[0][0])
+    e = lfilter_tf(den, np.r_[1.0, np.zeros(len(den) - 1)], yc[:n_est]) - lfilter_tf(
+        num, np.r_[1.0, np.zeros(len(den) - 1)], uc[:n_est]
+    )
+    skip = len(den)
+    cost = float(np.mean(e[skip:] ** 2))
+    return num, den, hn, hd, cost, {"converged": True, "iterations": 0, "message": "linear least squares"}
+
+
+def _knots(u_est, segments: int) -> np.ndarray:
+    """Evenly spaced over the estimation input's range."""
+    lo, hi = float(np.min(u_est)), float(np.max(u_est))
+    return np.linspace(lo, hi, segments + 1)
+
+
+def information_criteria(cost: float, n_params: int, n: int) -> dict:
+    """Ljung's normalised AIC and BIC, and Akaike's FPE, of a prediction-error cost."""
+    if not (cost > 0 and math.isfinite(cost)):
+        return {"aic": None, "bic": None, "fpe": None}
+    d = n_params
+    return {
+        "aic": math.log(cost) + 2 * d / n,
+        "bic": math.log(cost) + d * math.log(n) / n,
+        "fpe": cost * (1 + d / n) / (1 - d / n) if d < n else None,
+    }
+
+
+def identify(
+    rec: Record,
+    method: str,
+    orders: dict,
+    split: float = 0.5,
+    *,
+    max_iterations: int = 200,
+    restarts: bool = True,
+) -> Identified:
+    """Identify one structure on the first ``split`` of ``rec``, validate on the rest
+    (``max_iterations`` caps the prediction-error iterations per start;
+    ``restarts=False`` tries the first start only)."""
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
     if not 0.1 <= split <= 0.9:
         raise InputError(f"the estimation split must be in [0.1, 0.9], got {split}")
+    if not isinstance(orders, dict):
+        raise InputError(
+            f"{method}: orders must be a mapping of order names to integers, got {orders!r} "
+            "(the order search is selection.select_orders)"
+        )
     t0 = time.perf_counter()
     n = len(rec.t)
     n_est = int(n * split)
@@ -203,36 +313,62 @@ def identify(rec: Record, method: str, orders: dict, split: float = 0.5) -> Iden
     sy = float(rec.y[:n_est].std()) or 1.0
     uc, yc = (rec.u - u_mean) / su, (rec.y - y_mean) / sy
     dt = rec.dt
-    if orders["nk"] == 0:  # advance the input one sample (see the module docstring)
-        model = _call_sippy(method, orders, yc[: n_est - 1], uc[1:n_est], dt)
+    nonlinearity = None
+    x_phys = rec.u - u_mean  # the linear block's input, physical units
+    poles_std = None
+    if method == "arx":
+        num, den, hn, hd, cost, info = _arx(orders, uc, yc, n_est, dt)
+        n_params = orders["na"] + orders["nb"]
+        estimator = "least squares (sippy-unipi)"
+        num = num * (sy / su)
     else:
-        model = _call_sippy(method, orders, yc[:n_est], uc[:n_est], dt)
-    num, den = _poly(model.G.num[0][0]), _poly(model.G.den[0][0])
-    if orders["nk"] == 0:
-        num = np.r_[num, 0.0]
-        den = np.r_[np.zeros(max(0, len(num) - len(den))), den]
-    num, den = _normalise(num * (sy / su), den)
-    if method in ("arx", "armax", "bj"):
-        hn, hd = _normalise(model.H.num[0][0], model.H.den[0][0])
-    else:
-        hn, hd = np.ones(1), np.ones(1)
-    # the operating-point output: the level that best explains the
-    # estimation half (a record need not start at rest, nor y_mean equal
-    # G(1) u_mean over a finite window)
-    y_lin = lfilter_tf(num, den, rec.u - u_mean)
-    y_sim = y_lin + float(np.mean(rec.y[:n_est] - y_lin[:n_est]))
-    yv, sv = rec.y[n_est:], y_sim[n_est:]
-    denom = np.linalg.norm(yv - yv.mean())
-    fit = float(100 * (1 - np.linalg.norm(yv - sv) / denom)) if denom > 0 else float("nan")
-    if not math.isfinite(fit):
-        fit = float("-inf")
-    # one-step prediction errors e = H^-1 (y - G u) on the validation half;
-    # output errors when H has no stable inverse (noise-free data can give
-    # a C with zeros outside the unit circle: the noise model is then moot)
-    invertible = len(hd) >= len(hn) and (len(hn) == 1 or np.all(np.abs(np.roots(hn)) < 1))
-    e = lfilter_tf(hd, hn, rec.y - y_sim) if invertible else rec.y - y_sim
-    res = residual_tests(e[n_est:], rec.u[n_est:] - u_mean)
-    res["residual_kind"] = "prediction error" if invertible else "output error (noise model not invertible)"
+        s = structure(method, orders)
+        knots = _knots(uc[:n_est], s.segments) if s.segments else None
+        f = pem.fit(s, uc[:n_est], yc[:n_est], knots=knots, max_iterations=max_iterations, restarts=restarts)
+        p = f.polys
+        cost = f.cost
+        info = {
+            "converged": f.converged,
+            "iterations": f.iterations,
+            "message": f"{f.message} (start: {f.restart})",
+        }
+        n_params = s.n_model + s.n_p + s.n_q + 1  # initial conditions and offset are estimated too
+        estimator = "prediction error (Levenberg-Marquardt, stable parametrisation)"
+        den_q = np.convolve(p.a, p.f)
+        if s.segments:
+            num, den = _normalise(*poly.q_to_z(p.b_full, den_q))
+            knots_u = knots * su + u_mean
+            values_y = p.values * sy
+            nonlinearity = {
+                "kind": "piecewise_linear",
+                "knots_u": knots_u.tolist(),
+                "values_y": values_y.tolist(),
+                "meaning": "static map: output change (y units, about y_mean) at constant input; "
+                "the linear block B/F has unit static gain",
+            }
+            x_phys = pem.hat_basis(rec.u, knots_u) @ values_y  # linear extrapolation outside the knots
+        else:
+            num, den = _normalise(*poly.q_to_z(p.b_full * (sy / su), den_q))
+        hn, hd = _normalise(*poly.q_to_z(p.c, np.convolve(p.a, p.d)))
+        block = "f" if s.nf else "a"
+        poles_std = _pole_spread(np.convolve(p.a, p.f), f.covariance.get(block), block, p)
+    cost_phys = cost * sy * sy
+    y_sim = simulate(num, den, x_phys, rec.y, n_est)
+    fit = simulation_fit(rec.y[n_est:], y_sim[n_est:])
+    # one-step prediction errors e = H^-1 (y - G u) (H's inverse is stable:
+    # C is stable by construction, sippy's ARX has C = 1), tested on the
+    # estimation part with the fitted parameters' degrees of freedom taken
+    # off (residuals.py) and, as MATLAB's resid does, on the validation part
+    e = lfilter_tf(hd, hn, rec.y - y_sim) if len(hd) >= len(hn) else rec.y - y_sim
+    n_noise, n_plant = _parameter_split(method, orders)
+    skip = min(n_est // 10, 10 * len(den))  # the filters' start-up
+    res = residual_tests(
+        e[skip:n_est], rec.u[skip:n_est] - u_mean, noise_parameters=n_noise, plant_parameters=n_plant
+    )
+    res["data"] = "estimation part"
+    res["residual_kind"] = "one-step prediction error"
+    val = residual_tests(e[n_est:], rec.u[n_est:] - u_mean)
+    res["validation"] = {k: v for k, v in val.items() if not isinstance(v, np.ndarray)}
     poles = np.roots(den) if len(den) > 1 else np.zeros(0, complex)
     zeros = np.roots(num) if len(num) > 1 else np.zeros(0, complex)
     cont = discrete_to_continuous(num, den, dt)
@@ -253,4 +389,122 @@ def identify(rec: Record, method: str, orders: dict, split: float = 0.5) -> Iden
         poles=poles,
         zeros=zeros,
         wall_time_s=time.perf_counter() - t0,
+        cost=cost_phys,
+        converged=info["converged"],
+        iterations=info["iterations"],
+        message=info["message"],
+        criteria=information_criteria(cost, n_params, n_est),
+        n_parameters=n_params,
+        estimator=estimator,
+        input_nonlinearity=nonlinearity,
+        poles_std=None if poles_std is None else _align(poles_std, poles),
     )
+
+
+def _parameter_split(method: str, orders: dict) -> tuple[int, int]:
+    """(noise-model, plant) parameter counts for the residual tests' degrees of freedom."""
+    o = {k: orders.get(k, 0) for k in ("na", "nb", "nc", "nd", "nf")}
+    if method in ("arx", "armax"):  # A belongs to both
+        return o["na"] + o["nc"], o["na"] + o["nb"]
+    plant = o["nb"] + o["nf"] + (orders.get("segments", 0) if method == "hammerstein" else 0)
+    return o["nc"] + o["nd"], plant
+
+
+def _pole_spread(den_q, cov, block, p, samples: int = 400):
+    """(poles of ``den_q``, std of |Δp| each) by sampling the estimated
+    coefficients of F (or A) from their Gaussian covariance (seeded)."""
+    if cov is None or cov.size == 0:
+        return None
+    coeffs = getattr(p, block)
+    roots = np.roots(coeffs)
+    rng = np.random.default_rng(0)
+    try:
+        draws = rng.multivariate_normal(coeffs[1:], 0.5 * (cov + cov.T), size=samples, method="eigh")
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+    dev = np.zeros((samples, len(roots)))
+    for i, c in enumerate(draws):
+        r = np.roots(np.r_[1.0, c])
+        dev[i] = [np.min(np.abs(r - p0)) for p0 in roots]
+    return roots, np.sqrt(np.mean(dev**2, axis=0))
+
+
+def _align(spread, poles):
+    """Std per pole of ``poles`` (the z-form poles may add zeros at z = 0)."""
+    roots, std = spread
+    out = np.zeros(len(poles))
+    for i, p0 in enumerate(poles):
+        j = int(np.argmin(np.abs(roots - p0))) if len(roots) else -1
+        out[i] = std[j] if j >= 0 and abs(roots[j] - p0) < 1e-6 * max(1.0, abs(p0)) else 0.0
+    return out
+
+
+def simulate(num, den, x, y, n_est: int) -> np.ndarray:
+    """The model's simulated output on the whole record, as MATLAB's
+    ``compare`` with estimated initial conditions: the response to ``x``
+    from rest, plus the constant level and the free response (initial
+    state) that best explain the estimation part in least squares. A
+    record need not start at rest, nor at the level of ``u_mean``; the free
+    response decays, so the validation part is scored on the input's
+    response and one constant."""
+    y_lin = lfilter_tf(num, den, x)
+    den = _poly(den)
+    n = len(x)
+    delta = np.zeros(n)
+    delta[0] = 1.0
+    cols = [np.ones(n)]
+    for k in range(len(den) - 1):  # free responses of 1/den from each initial state
+        cols.append(signal.lfilter(np.r_[np.zeros(k), 1.0], den, delta))
+    basis = np.column_stack(cols)
+    coef = np.linalg.lstsq(basis[:n_est], y[:n_est] - y_lin[:n_est], rcond=None)[0]
+    return y_lin + basis @ coef
+
+
+def simulation_fit(y, y_sim) -> float:
+    """MATLAB's ``compare`` fit in percent (−inf when not finite)."""
+    denom = np.linalg.norm(y - np.mean(y))
+    fit = float(100 * (1 - np.linalg.norm(y - y_sim) / denom)) if denom > 0 else float("nan")
+    return fit if math.isfinite(fit) else float("-inf")
+
+
+def reference_fit(rec: Record, split: float, nk: int = 1) -> Identified:
+    """The simple model failures are judged against: the better of ARX and
+    OE with the default orders."""
+    arx = identify(rec, "arx", dict(DEFAULT_ORDERS["arx"], nk=nk), split)
+    oe = identify(rec, "oe", dict(DEFAULT_ORDERS["oe"], nk=nk), split)
+    return max((arx, oe), key=lambda r: r.fit_percent if math.isfinite(r.fit_percent) else -1e300)
+
+
+def assess(result: Identified, reference: Identified) -> Identified:
+    """Mark ``result`` failed (with the reason) when its plant is unstable or
+    degenerate or its fit is far below the reference's (module docstring)."""
+    reasons = []
+    if not math.isfinite(result.fit_percent):
+        reasons.append("the validation fit is not finite")
+    if result.poles.size and np.max(np.abs(result.poles)) >= 1.0:
+        reasons.append(f"unstable plant model (pole magnitude {np.max(np.abs(result.poles)):.4f})")
+    ref_pole = float(np.max(np.abs(reference.poles))) if reference.poles.size else 0.0
+    nf = result.orders.get("nf", result.orders.get("na", 0)) if isinstance(result.orders, dict) else 0
+    own_pole = float(np.max(np.abs(result.poles))) if result.poles.size else 0.0
+    if nf and own_pole < 0.05 and ref_pole > 0.5:
+        reasons.append(
+            f"degenerate F (F ≈ 1: largest pole {own_pole:.3f}) although the data have dynamics "
+            f"({reference.method.upper()} pole {ref_pole:.3f})"
+        )
+    if (
+        math.isfinite(result.fit_percent)
+        and result.fit_percent < reference.fit_percent - FAILED_BELOW_REFERENCE_PP
+    ):
+        reasons.append(
+            f"fit {result.fit_percent:.1f} % is far below the {reference.method.upper()} reference's "
+            f"{reference.fit_percent:.1f} %"
+        )
+    result.status = "failed" if reasons else "ok"
+    result.failure_reason = "; ".join(reasons) or None
+    return result
+
+
+def best_of(results, methods=METHODS) -> Identified | None:
+    """The highest validation fit among results that did not fail."""
+    ok = [r for r in results if r.status != "failed" and r.method in methods]
+    return max(ok, key=lambda r: r.fit_percent) if ok else None
