@@ -267,3 +267,38 @@ def test_the_papers_pid_cannot_hold_the_corner_near_the_axes(tmp_path, name):
     assert not s["reached_goal"] and not s["goal_held"]
     assert s["duration_s"] == pytest.approx(180.0, abs=0.1)
     assert s["final_error_m"] > 0.02
+
+
+def test_arm_file_replaces_the_arm_section(tmp_path):
+    """``arm_file: arm_fitted.yaml`` (what ``calibrate fit`` writes) is read
+    relative to the scenario file; its values become the scenario's arm."""
+    (tmp_path / "arm_fitted.yaml").write_text(
+        "arm:\n  elongation_preload_pa: 6000.0\n  full_length_m: 0.47\n"
+    )
+    scen = tmp_path / "fitted.yaml"
+    scen.write_text("name: fitted\narm_file: arm_fitted.yaml\ntask: {trials: 1}\n")
+    s = load_scenario(scen)
+    assert s.arm.elongation_preload_pa == 6000.0 and s.arm.full_length_m == 0.47
+    assert s.arm.rest_length_m == ArmParams().rest_length_m  # the rest stays default
+    assert s.arm_file.endswith("arm_fitted.yaml")
+
+
+@pytest.mark.parametrize(
+    "scenario, arm, message",
+    [
+        ("arm_file: arm.yaml\narm: {full_length_m: 0.5}\n", "arm: {}\n", "arm or arm_file, not both"),
+        ("arm_file: missing.yaml\n", None, "arm_file 'missing.yaml' not found"),
+        ("arm_file: arm.yaml\n", "arm: {}\nvalves: {}\n", "holds one mapping, arm:"),
+        ("arm_file: arm.yaml\n", "arm: {full_lenght_m: 0.5}\n", "full_length_m"),
+        ("arm_file: arm.yaml\n", "arm: {full_length_m: 0.2}\n", "full_length_m"),
+    ],
+)
+def test_bad_arm_files_are_refused(tmp_path, scenario, arm, message):
+    from softarm_drake.errors import InputError
+
+    if arm is not None:
+        (tmp_path / "arm.yaml").write_text(arm)
+    scen = tmp_path / "s.yaml"
+    scen.write_text(scenario)
+    with pytest.raises(InputError, match=message):
+        load_scenario(scen)

@@ -149,6 +149,13 @@ class Scenario:
     arm: ArmParams = dc.field(default_factory=ArmParams)
     """The reduced pneumatic arm plant (``docs/model.md``)."""
 
+    arm_file: str = ""
+    """A YAML file whose ``arm:`` section replaces this one (e.g. the
+    ``arm_fitted.yaml`` that ``python -m softarm_drake.calibrate fit``
+    writes), relative to this scenario file, then the working directory.
+    Give ``arm`` or ``arm_file``, not both. Once loaded, the scenario holds
+    the file's values in ``arm`` and ``arm_file`` names the file it read."""
+
     valves: ValveParams = dc.field(default_factory=ValveParams)
     """The proportional valves (``docs/model.md``)."""
 
@@ -218,11 +225,37 @@ MOVED_KEYS = {
 STATIONS = ("sim", "rig")
 
 
+def _include_arm(path: Path, raw: dict) -> tuple[dict, str | None]:
+    """``raw`` with its ``arm_file`` read into ``arm`` (and the YAML text to
+    load), or unchanged (None) without one."""
+    import yaml
+
+    name = raw.get("arm_file")
+    if not name:
+        return raw, None
+    if not isinstance(name, str):
+        raise InputError(f"{path}: arm_file must be a file name, got {name!r}")
+    if "arm" in raw:
+        raise InputError(f"{path}: give arm or arm_file, not both")
+    candidates = [path.parent / name, Path(name)]
+    found = next((c for c in candidates if c.is_file()), None)
+    if found is None:
+        raise InputError(
+            f"{path}: arm_file {name!r} not found (looked in {path.parent} and the working directory)"
+        )
+    included = read_yaml_mapping(found, "arm file")
+    if set(included) != {"arm"} or not isinstance(included["arm"], dict):
+        raise InputError(f"{found}: an arm file holds one mapping, arm:, got keys {sorted(included)}")
+    merged = dict(raw, arm=included["arm"], arm_file=str(found))
+    return merged, yaml.safe_dump(merged, sort_keys=False)
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Load and validate a scenario file; raises :class:`InputError`."""
     path = Path(path)
     raw = read_yaml_mapping(path, "scenario")
-    scenario = load_typed(path, Scenario, raw, moved=MOVED_KEYS)
+    raw, text = _include_arm(path, raw)
+    scenario = load_typed(path, Scenario, raw, moved=MOVED_KEYS, text=text)
     try:
         validate_scenario(scenario)
     except ValueError as exc:

@@ -1,0 +1,116 @@
+"""The designed excitation of the calibration experiment
+(``docs/calibration.md``): holds, steps, ramps and combined moves of the
+five channels, inside the pressure limits.
+
+The reachable workspace is the set of rest poses of admissible pressures,
+so commands inside the limits keep the arm inside it; the design also keeps
+antagonistic bellows (b1/b3, b2/b4) from being driven together, which would
+only stiffen the joint. Levels are fractions of each channel's limit, so one
+design serves any limit set.
+
+Sections (about 5 minutes in all at the defaults):
+
+1. settle at a mid ``pea`` level (excluded from the fit's residuals);
+2. statics of ``pea``: holds at seven levels from below the fold preload to
+   the limit, bellows empty;
+3. statics of the bellows: each at three levels, at two ``pea`` levels
+   (the gravity moment grows with length, the bending stiffness does not);
+4. dynamics: ``pea`` steps up and down, a slow ``pea`` ramp up and down
+   (hysteresis), bellows steps and a ramp;
+5. combined bending and extension: a seeded random sequence of holds of
+   ``pea`` with one or two adjacent bellows.
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+import numpy as np
+
+from softarm_drake.errors import InputError
+
+#: bellows pairs that bend the joint in opposite directions (b1/b3: y, b2/b4: x)
+ANTAGONIST = {1: 3, 3: 1, 2: 4, 4: 2}
+
+
+@dc.dataclass
+class Design:
+    t: np.ndarray  # (n,) s, uniform
+    commands: np.ndarray  # (n, 5) Pa: pea, b1..b4
+    sections: list  # [(name, t_start, t_end)]
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t[-1] + (self.t[1] - self.t[0]))
+
+
+def design(
+    limits_pa, *, dt: float = 0.05, hold_s: float = 6.0, seed: int = 0, combined_s: float = 90.0
+) -> Design:
+    """The excitation for channel limits ``limits_pa`` (5,) sampled at ``dt``."""
+    lim = np.asarray(limits_pa, dtype=float)
+    if lim.shape != (5,) or not np.all(np.isfinite(lim)) or np.any(lim <= 0):
+        raise InputError(f"pressure limits must be 5 positive pressures, got {limits_pa!r}")
+    if not (dt > 0 and hold_s > 4 * dt):
+        raise InputError("the excitation needs dt > 0 and holds of several samples")
+    rng = np.random.default_rng(seed)
+    segs: list[tuple[str, np.ndarray]] = []  # (section, commands at dt)
+
+    def hold(p, seconds):
+        return np.repeat(np.asarray(p, float)[None, :], int(round(seconds / dt)), axis=0)
+
+    def ramp(p0, p1, seconds):
+        s = np.linspace(0.0, 1.0, int(round(seconds / dt)))[:, None]
+        return (1 - s) * np.asarray(p0, float) + s * np.asarray(p1, float)
+
+    pea_mid = 0.5 * lim[0]
+    base = np.array([pea_mid, 0, 0, 0, 0])
+    segs.append(("settle", hold(base, 10.0)))
+    for f in (0.1, 0.2, 0.3, 0.45, 0.6, 0.8, 1.0):
+        segs.append(("statics: pea", hold([f * lim[0], 0, 0, 0, 0], hold_s)))
+    for pea in (0.25, 1.0):  # two extensions: bending stiffness and the gravity moment (∝ length) apart
+        segs.append(("statics: bellows", hold([pea * lim[0], 0, 0, 0, 0], hold_s)))
+        for ch in range(1, 5):
+            for f in (0.35, 0.65, 0.95):
+                p = np.zeros(5)
+                p[0] = pea * lim[0]
+                p[ch] = f * lim[ch]
+                segs.append(("statics: bellows", hold(p, 4.0)))
+    for f in (0.8, 0.3, 1.0, 0.5, 0.1, 0.6):  # steps up and down from the previous level
+        segs.append(("dynamics: pea steps", hold([f * lim[0], 0, 0, 0, 0], 4.0)))
+    segs.append(("dynamics: pea ramp", ramp([0.05 * lim[0], 0, 0, 0, 0], [lim[0], 0, 0, 0, 0], 10.0)))
+    segs.append(("dynamics: pea ramp", ramp([lim[0], 0, 0, 0, 0], [0.05 * lim[0], 0, 0, 0, 0], 10.0)))
+    for ch in range(1, 5):
+        for f in (0.9, 0.0):
+            p = base.copy()
+            p[ch] = f * lim[ch]
+            segs.append(("dynamics: bellows steps", hold(p, 3.0)))
+    up = base.copy()
+    up[2] = lim[2]
+    segs.append(("dynamics: bellows ramp", ramp(base, up, 5.0)))
+    segs.append(("dynamics: bellows ramp", ramp(up, base, 5.0)))
+    t_comb = 0.0
+    while t_comb < combined_s:
+        seconds = float(rng.uniform(1.5, 4.0))
+        p = np.zeros(5)
+        p[0] = rng.uniform(0.15, 1.0) * lim[0]
+        first = int(rng.integers(1, 5))
+        p[first] = rng.uniform(0.2, 1.0) * lim[first]
+        if rng.random() < 0.5:  # a neighbour, never the antagonist
+            second = first % 4 + 1
+            p[second] = rng.uniform(0.2, 1.0) * lim[second]
+        segs.append(("combined", hold(p, seconds)))
+        t_comb += seconds
+    commands = np.vstack([c for _, c in segs])
+    commands = np.clip(commands, 0.0, lim)
+    for ch, other in ANTAGONIST.items():
+        assert not np.any((commands[:, ch] > 0) & (commands[:, other] > 0))
+    t = np.arange(len(commands)) * dt
+    sections, at = [], 0
+    for name, c in segs:
+        if sections and sections[-1][0] == name:
+            sections[-1] = (name, sections[-1][1], (at + len(c)) * dt)
+        else:
+            sections.append((name, at * dt, (at + len(c)) * dt))
+        at += len(c)
+    return Design(t=t, commands=commands, sections=sections)

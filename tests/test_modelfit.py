@@ -1,0 +1,95 @@
+"""Fitting the arm model to an arm (``docs/calibration.md``): the excitation
+design, the open-loop simulation against the station's own step functions,
+and the parameter fit on an arm that differs from the default model."""
+
+import dataclasses as dc
+
+import numpy as np
+import pytest
+
+from softarm_drake.arm import dynamics
+from softarm_drake.arm.params import ArmParams, derive_model
+from softarm_drake.errors import InputError
+from softarm_drake.modelfit import excitation, openloop
+from softarm_drake.modelfit import fit as modelfit
+from softarm_drake.valves.proportional import ValveParams, target_pressure, valve_step
+
+LIMITS = [25e3] * 5
+
+
+def test_excitation_stays_inside_the_limits_and_never_drives_antagonists():
+    d = excitation.design(LIMITS, dt=0.05)
+    assert 180 <= d.duration_s <= 360  # a few minutes
+    assert np.all(d.commands >= 0) and np.all(d.commands <= np.asarray(LIMITS))
+    for a, b in ((1, 3), (2, 4)):
+        assert not np.any((d.commands[:, a] > 0) & (d.commands[:, b] > 0))
+    names = [s[0] for s in d.sections]
+    assert names[0] == "settle" and "combined" in names and any(n.startswith("statics") for n in names)
+    # every channel is held at several levels (statics) and moved (dynamics)
+    for ch in range(5):
+        assert len(np.unique(np.round(d.commands[:, ch]))) >= 4
+    np.testing.assert_allclose(np.diff(d.t), 0.05)
+    with pytest.raises(InputError, match="5 positive pressures"):
+        excitation.design([25e3] * 4)
+
+
+def test_open_loop_simulation_is_the_station_step_by_step():
+    """The compiled loop equals dynamics.step + valve_step called in the
+    station's order (exactly), for every model of a batch."""
+    valves = ValveParams()
+    d = excitation.design(LIMITS, dt=0.05)
+    rows = 400
+    cmd = d.commands[:rows]
+    n_sub = openloop.steps_per_row(0.05, 0.025)
+    assert n_sub == 2
+    delivered = openloop.valve_outputs(valves, cmd, 0.05, n_sub)
+    models = [derive_model(ArmParams()), derive_model(dc.replace(ArmParams(), pea_gas_time_constant_s=0.3))]
+    tip, pressure = openloop.simulate(models, delivered, 0.05, n_sub, rows)
+    for b, m in enumerate(models):
+        v = target_pressure(valves, cmd[0])
+        x = dynamics.equilibrium_state(m, v)
+        for r in range(rows):
+            np.testing.assert_allclose(tip[b, r], dynamics.tip_position(m, x), atol=1e-12)
+            np.testing.assert_allclose(pressure[b, r], x[dynamics.P], atol=1e-9)
+            for _ in range(n_sub):
+                x = dynamics.step(m, x, v, 0.025)
+                v = valve_step(valves, v, cmd[r], 0.025)
+
+
+def _record(real: ArmParams, seed=0, camera_every=4):
+    valves = ValveParams()
+    d = excitation.design(LIMITS, dt=0.05)
+    n_sub = openloop.steps_per_row(0.05, 0.025)
+    delivered = openloop.valve_outputs(valves, d.commands, 0.05, n_sub)
+    tip, p = openloop.simulate([derive_model(real)], delivered, 0.05, n_sub, len(d.t))
+    rng = np.random.default_rng(seed)
+    meas = tip[0] + rng.normal(0, 0.5e-3, tip[0].shape)
+    meas[np.arange(len(d.t)) % camera_every != 0] = np.nan  # a 5 Hz camera
+    return modelfit.Record(d.t, d.commands, meas, p[0] + rng.normal(0, 100, p[0].shape)), valves
+
+
+def test_fit_recovers_an_arm_that_differs_from_the_default():
+    """A "real arm" 5 % shorter at full extension, with a 6 kPa fold preload,
+    a faster elongation mode, a slower pea line and more bending damping:
+    the held-out tip error falls from centimetres to the camera's noise,
+    the determined parameters come back within 5 %, and the preload / gravity
+    load pair, which lab-gravity data see only as a difference, is flagged."""
+    real = dc.replace(
+        ArmParams(),
+        full_length_m=0.47,
+        elongation_preload_pa=6000.0,
+        elongation_natural_frequency_rad_s=10.0,
+        pea_gas_time_constant_s=0.25,
+        bending_damping_ratio=0.4,
+    )
+    rec, valves = _record(real)
+    r = modelfit.fit(rec, valves, ArmParams())
+    assert max(r.rmse_before_m) > 0.01
+    assert max(r.rmse_after_m) <= 1e-3, r.rmse_after_m
+    for name in r.names:
+        if name in r.undetermined:
+            continue
+        assert getattr(r.fitted, name) == pytest.approx(getattr(real, name), rel=0.05), name
+    assert "elongation_gravity_load_pa" in r.undetermined
+    assert "elongation_preload_pa" in r.undetermined
+    assert r.converged
