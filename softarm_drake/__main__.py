@@ -12,10 +12,17 @@ COMMANDS = (
         "knowledge",
         "the experiential knowledge database: build (resumable, process pool or Dask), info, lookup",
     ),
-    ("sysid", "ARX / ARMAX / OE / Box-Jenkins identification from a t,u,y CSV or the finger rig"),
+    (
+        "sysid",
+        "ARX / ARMAX / OE / Box-Jenkins / Hammerstein identification from a t,u,y CSV or the finger rig",
+    ),
     (
         "compare_controllers",
         "PID vs FOPID vs MPC step responses: the paper's G(s), the finger rig, an identified model, the arm",
+    ),
+    (
+        "calibrate",
+        "fit the arm model to a real arm: an excitation experiment through the station, then the fit",
     ),
     (
         "rig_emulator",

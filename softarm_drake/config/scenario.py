@@ -20,7 +20,7 @@ from pathlib import Path
 from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
 from softarm_drake.arm.params import ArmParams, validate_arm_params
-from softarm_drake.config.yaml_check import load_typed, read_yaml_mapping
+from softarm_drake.config.yaml_check import include_arm, load_typed, read_yaml_mapping
 from softarm_drake.controllers.settings import (
     KINDS,
     AxisControllersConfig,
@@ -225,36 +225,11 @@ MOVED_KEYS = {
 STATIONS = ("sim", "rig")
 
 
-def _include_arm(path: Path, raw: dict) -> tuple[dict, str | None]:
-    """``raw`` with its ``arm_file`` read into ``arm`` (and the YAML text to
-    load), or unchanged (None) without one."""
-    import yaml
-
-    name = raw.get("arm_file")
-    if not name:
-        return raw, None
-    if not isinstance(name, str):
-        raise InputError(f"{path}: arm_file must be a file name, got {name!r}")
-    if "arm" in raw:
-        raise InputError(f"{path}: give arm or arm_file, not both")
-    candidates = [path.parent / name, Path(name)]
-    found = next((c for c in candidates if c.is_file()), None)
-    if found is None:
-        raise InputError(
-            f"{path}: arm_file {name!r} not found (looked in {path.parent} and the working directory)"
-        )
-    included = read_yaml_mapping(found, "arm file")
-    if set(included) != {"arm"} or not isinstance(included["arm"], dict):
-        raise InputError(f"{found}: an arm file holds one mapping, arm:, got keys {sorted(included)}")
-    merged = dict(raw, arm=included["arm"], arm_file=str(found))
-    return merged, yaml.safe_dump(merged, sort_keys=False)
-
-
 def load_scenario(path: str | Path) -> Scenario:
     """Load and validate a scenario file; raises :class:`InputError`."""
     path = Path(path)
     raw = read_yaml_mapping(path, "scenario")
-    raw, text = _include_arm(path, raw)
+    raw, text = include_arm(path, raw, "scenario")
     scenario = load_typed(path, Scenario, raw, moved=MOVED_KEYS, text=text)
     try:
         validate_scenario(scenario)

@@ -78,3 +78,29 @@ def load_typed(path: Path, schema, raw: dict, what: str = "scenario", moved=None
         return yaml_load_typed(schema=schema, filename=str(path))
     except (RuntimeError, ValueError, TypeError, AssertionError) as exc:
         raise InputError(f"{path}: {exc}") from exc
+
+
+def include_arm(path: Path, raw: dict, what: str) -> tuple[dict, str | None]:
+    """``raw`` (a scenario or scene mapping) with its ``arm_file`` read into
+    ``arm`` (and the YAML text to load), or unchanged (None) without one.
+    The file is looked up beside ``path``, then in the working directory;
+    it holds one mapping, ``arm:`` (e.g. ``calibrate fit``'s arm_fitted.yaml)."""
+
+    name = raw.get("arm_file")
+    if not name:
+        return raw, None
+    if not isinstance(name, str):
+        raise InputError(f"{path}: arm_file must be a file name, got {name!r}")
+    if "arm" in raw:
+        raise InputError(f"{path}: give arm or arm_file, not both (in a {what})")
+    candidates = [path.parent / name, Path(name)]
+    found = next((c for c in candidates if c.is_file()), None)
+    if found is None:
+        raise InputError(
+            f"{path}: arm_file {name!r} not found (looked in {path.parent} and the working directory)"
+        )
+    included = read_yaml_mapping(found, "arm file")
+    if set(included) != {"arm"} or not isinstance(included["arm"], dict):
+        raise InputError(f"{found}: an arm file holds one mapping, arm:, got keys {sorted(included)}")
+    merged = dict(raw, arm=included["arm"], arm_file=str(found))
+    return merged, yaml.safe_dump(merged, sort_keys=False)

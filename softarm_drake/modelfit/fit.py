@@ -23,7 +23,8 @@ Standard errors come from the last Jacobian, s² (JᵀJ)⁻¹ with s² the
 residual variance; a parameter whose relative standard error exceeds
 ``UNDETERMINED`` (or that sits in a direction the data do not see) is
 reported as not determined by the data, and so is each of two parameters
-whose estimates are correlated beyond ``CORRELATED`` (with lab gravity
+whose estimates are correlated beyond ``CORRELATED`` unless its own relative
+standard error is below a third of that (with lab gravity
 only, the fold preload and the gravity load both shift the pressure at
 which the PEA unfolds; only their difference is seen). Geometry (lengths at rest, widths,
 areas, volumes) is never fitted.
@@ -67,6 +68,9 @@ CORRELATED = 0.98
 #: residuals (in σ) beyond which the soft-L1 loss grows linearly: Gaussian
 #: noise is fitted as by least squares, lost-frame outliers do not dominate
 ROBUST_SCALE = 3.0
+#: smallest noise level, as a fraction of the nominal σ (readings without
+#: noise would otherwise get unbounded weight)
+NOISE_FLOOR = 0.05
 #: a hold counts as settled this long after its command last changed
 SETTLE_S = 3.0
 
@@ -98,6 +102,7 @@ class FitResult:
     wall_time_s: float
     converged: bool
     split_index: int
+    split_time_s: float
     noise: dict  # the record's scatter about the fitted model: tip_m, pressure_pa
 
 
@@ -155,12 +160,13 @@ class Problem:
 
     def noise_levels(self, residuals) -> tuple[float, float]:
         """(tip σ, pressure σ) that make each group's normalised residuals
-        unit-variance (a robust scale: 1.4826 × median absolute residual)."""
+        unit-variance (a robust scale: 1.4826 × median absolute residual,
+        at least ``NOISE_FLOOR`` of the nominal σ)."""
         n_tip = int(self.tip_rows[: self.n_rows].sum()) * 3
         r_tip, r_p = residuals[:n_tip], residuals[n_tip:]
 
-        def scale(r, sigma):
-            return float(sigma * 1.4826 * np.median(np.abs(r))) if r.size else sigma
+        def scale(r, sigma):  # floored at 5 % of the nominal σ (noise-free readings)
+            return float(sigma * max(1.4826 * np.median(np.abs(r)), NOISE_FLOOR)) if r.size else sigma
 
         return scale(r_tip, self.tip_sigma), scale(r_p, self.p_sigma)
 
@@ -311,9 +317,10 @@ def fit(
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(se_theta, se_theta)
     for i, j in zip(*np.triu_indices(len(names), 1), strict=True):
-        if abs(corr[i, j]) > CORRELATED:  # the data see only a combination of the two
+        if abs(corr[i, j]) > CORRELATED:  # the data see mostly a combination of the two
             for a, b in ((i, j), (j, i)):
-                undetermined.setdefault(names[a], f"correlated with {names[b]} ({corr[i, j]:+.3f})")
+                if se_theta[a] > UNDETERMINED / 3:
+                    undetermined.setdefault(names[a], f"correlated with {names[b]} ({corr[i, j]:+.3f})")
     return FitResult(
         initial=initial,
         fitted=fitted,
@@ -326,6 +333,7 @@ def fit(
         wall_time_s=time.perf_counter() - t0,
         converged=bool(r3.status > 0),
         split_index=split,
+        split_time_s=float(rec.t[split]),
         noise={"tip_m": tip_sigma, "pressure_pa": p_sigma if rec.chamber is not None else None},
     )
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from softarm_drake.arm.params import ArmParams, validate_arm_params
-from softarm_drake.config.yaml_check import load_typed, read_yaml_mapping
+from softarm_drake.config.yaml_check import include_arm, load_typed, read_yaml_mapping
 from softarm_drake.errors import InputError
 
 
@@ -77,6 +77,11 @@ class Scene:
 
     arm: ArmParams = dc.field(default_factory=ArmParams)
     """Arm model (kinematics, width, reachable workspace)."""
+
+    arm_file: str = ""
+    """A YAML file whose ``arm:`` section replaces ``arm`` (e.g. the fitted
+    ``arm_fitted.yaml`` of ``python -m softarm_drake.calibrate fit``),
+    relative to this scene file, then the working directory."""
 
     def expanded_boxes(self) -> tuple[np.ndarray, np.ndarray]:
         """(mins (K, 3), maxs (K, 3)) of the alert regions."""
@@ -142,7 +147,8 @@ def load_scene(path: str | Path) -> Scene:
     """Load and validate a scene file (InputError on bad input; warns on a thin margin)."""
     path = Path(path)
     raw = read_yaml_mapping(path, "scene")
-    scene = load_typed(path, Scene, raw, what="scene")
+    raw, text = include_arm(path, raw, "scene")
+    scene = load_typed(path, Scene, raw, what="scene", text=text)
     if not scene.name:
         scene = dc.replace(scene, name=path.stem)
     for note in validate_scene(scene):

@@ -29,6 +29,8 @@ from softarm_drake.valves.proportional import pressure_resolution
 #: the top-level loggers: name -> (system, output port)
 LOGGERS = {
     "measured_tip_log": ("station", "tip_measurement"),
+    "tip_timestamp_log": ("station", "tip_timestamp"),
+    "tip_valid_log": ("station", "tip_valid"),
     "command_log": ("controller", "pressure_command"),
     "status_log": ("controller", "status"),
     "target_log": ("target", "target"),

@@ -1,0 +1,166 @@
+"""The calibration experiment through a station (``docs/calibration.md``):
+the designed commands (:mod:`.excitation`) played as the controller, on the
+simulated station or on the rig over LCM (same ports, same trial runner),
+recorded as an excitation record.
+
+The commands change at the controller's update times (``controller.period_s``
+and ``offset_s``: what the rig's command channel carries). The record is on
+the log grid (``simulation.log_period_s``): each row holds the command in
+effect from that time, the tip of the camera frame *captured* at that time
+(NaN on rows without a fresh frame, or for a lost one) and the station's
+chamber-pressure readings at their sample times (NaN where none arrived).
+"""
+
+from __future__ import annotations
+
+import dataclasses as dc
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from softarm_drake.controllers import output_stage as stage
+from softarm_drake.modelfit import excitation
+from softarm_drake.modelfit.fit import Record
+from softarm_drake.simulation.task import Task
+
+
+class ScheduleController(LeafSystem):
+    """A command schedule with the controllers' ports.
+
+    .. pydrake_system::
+
+        name: ScheduleController
+        input_ports:
+        - tip_measurement
+        - tip_valid
+        - tip_timestamp
+        - target
+        output_ports:
+        - pressure_command
+        - status
+
+    ``pressure_command`` is row 0 of ``commands`` from the trial's start and
+    row k + 1 from the controller's update k on (period ``period_s``, first
+    update at ``offset_s``), the last row once the schedule is done.
+    ``status`` is [0, 0]: a schedule never vents (the station's own
+    watchdogs still do). The inputs are there for the wiring only.
+    """
+
+    def __init__(self, *, commands, period_s: float, offset_s: float):
+        super().__init__()
+        commands = np.asarray(commands, dtype=float)
+        if commands.ndim != 2 or commands.shape[1] != 5 or not np.all(np.isfinite(commands)):
+            raise ValueError("commands must be finite pressures of shape (n, 5)")
+        self._commands = commands
+        self._period, self._offset = float(period_s), float(offset_s)
+        for name, size in (("tip_measurement", 3), ("tip_valid", 1), ("tip_timestamp", 1), ("target", 3)):
+            self.DeclareVectorInputPort(name, size)
+        self._cmd = self.DeclareDiscreteState(commands[0])
+        self.DeclarePeriodicDiscreteUpdateEvent(self._period, self._offset, self._update)
+        self.DeclareInitializationDiscreteUpdateEvent(self._start)
+        self.DeclareVectorOutputPort(
+            "pressure_command", 5, self._calc_command, {self.discrete_state_ticket(self._cmd)}
+        )
+        self.DeclareVectorOutputPort("status", 2, lambda context, output: output.SetFromVector([0.0, 0.0]))
+
+    def _start(self, context, state) -> None:
+        state.get_mutable_vector(int(self._cmd)).SetFromVector(self._commands[0])
+
+    def _update(self, context, state) -> None:
+        k = int(round((context.get_time() - self._offset) / self._period))
+        row = min(k + 1, len(self._commands) - 1)
+        state.get_mutable_vector(int(self._cmd)).SetFromVector(self._commands[row])
+
+    def _calc_command(self, context, output):
+        output.SetFromVector(context.get_discrete_state(self._cmd).get_value())
+
+    # --- what the trial runner reads of a controller -------------------------------------
+    def feedback_state(self, context) -> stage.FeedbackState:
+        return stage.FeedbackState.initial(1)
+
+    def memory(self, context) -> np.ndarray:
+        return np.zeros((0, 3))
+
+    def records(self, context) -> np.ndarray:
+        return np.zeros((0, 6))
+
+    @property
+    def steps_per_trial(self) -> int:
+        return 0
+
+    def set_memory(self, context, memory, learned: int = 1) -> None:
+        """Nothing to seed: the schedule is open loop."""
+
+    def design_for(self, target):
+        """No learning, so no contraction to report (NaN)."""
+        import types
+
+        return types.SimpleNamespace(contraction=np.array([np.nan]))
+
+
+def _log(logger, root):
+    log = logger.FindLog(root)
+    return log.sample_times().copy(), log.data().T.copy()
+
+
+class ExperimentTask(Task):
+    """One trial of the excitation (collects the camera's capture times and
+    validity)."""
+
+    name = "calibration experiment"
+
+    def collect(self, ad, root_context) -> dict:
+        out = {}
+        for key in ("tip_timestamp_log", "tip_valid_log"):
+            t, values = _log(ad.loggers[key], root_context)
+            out[key] = values
+            out["t"] = t
+        return out
+
+    def progress_note(self, ad, trial: int, root_context) -> str:
+        return "excitation"
+
+
+def experiment_scenario(scenario, design: excitation.Design):
+    """The scenario with one trial as long as the design."""
+    task = dc.replace(scenario.task, trials=1, trial_duration_s=design.duration_s)
+    return dc.replace(scenario, task=task)
+
+
+def make_design(scenario, *, seed: int = 0) -> excitation.Design:
+    """The excitation at the controller's update period, inside its pressure limits."""
+    c = scenario.controller
+    return excitation.design(c.pressure_limit_pa, dt=c.period_s, seed=seed)
+
+
+def record_from_run(result, design: excitation.Design, scenario) -> Record:
+    """The excitation record on the log grid (module docstring)."""
+    c = scenario.controller
+    dt = scenario.simulation.log_period_s
+    t = np.asarray(result.t, dtype=float)
+    n = len(t)
+    # the command in effect at each row: row 0 of the design before the first
+    # update, row k + 1 from update k on
+    k = np.floor((t - c.offset_s) / c.period_s + 1e-9).astype(int)
+    rows = np.clip(np.where(t + 1e-9 >= c.offset_s, k + 1, 0), 0, len(design.commands) - 1)
+    commands = design.commands[rows]
+    extra = result.extra
+    stamp = np.asarray(extra["tip_timestamp_log"], dtype=float)[:n, 0]
+    valid = np.asarray(extra["tip_valid_log"], dtype=float)[:n, 0] > 0.5
+    meas = np.asarray(result.measured_tip, dtype=float)[:n]
+    tip = np.full((n, 3), np.nan)
+    seen = set()
+    for i in range(n):  # the first row that shows a frame places it at its capture time
+        ts = stamp[i]
+        if not np.isfinite(ts) or ts in seen or not valid[i]:
+            continue
+        seen.add(ts)
+        row = int(round(ts / dt))
+        if 0 <= row < n and abs(row * dt - ts) < 1e-6:
+            tip[row] = meas[i]
+    # the station's pressure readings at their own sample times (the rig's
+    # telemetry carries them; the simulated station's are its chamber state)
+    chamber = np.asarray(result.chamber_pressure, dtype=float)[:n]
+    if not np.any(np.all(np.isfinite(chamber), axis=1)):
+        chamber = None
+    return Record(t=t, commands=commands, tip=tip, chamber=chamber)

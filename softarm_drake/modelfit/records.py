@@ -1,0 +1,118 @@
+"""Excitation records as CSV (``docs/calibration.md``): any rig that logs
+these columns can be fitted, whatever produced them.
+
+Columns (SI, frame A): ``t_s``; ``cmd_pea_pa, cmd_b1_pa … cmd_b4_pa`` (the
+command in effect from that row's time); ``tip_x_m, tip_y_m, tip_z_m`` (the
+tip of a camera frame captured at that time, empty or NaN for none or a lost
+frame); optionally ``chamber_pea_pa … chamber_b4_pa`` (pressure readings).
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from softarm_drake.arm.params import CHANNELS
+from softarm_drake.errors import InputError
+from softarm_drake.modelfit.fit import Record
+
+CMD = [f"cmd_{c}_pa" for c in CHANNELS]
+TIP = ["tip_x_m", "tip_y_m", "tip_z_m"]
+CHAMBER = [f"chamber_{c}_pa" for c in CHANNELS]
+#: shortest record a fit accepts
+MIN_DURATION_S = 60.0
+
+
+def write_csv(path: Path, rec: Record) -> None:
+    header = ["t_s", *CMD, *TIP] + (CHAMBER if rec.chamber is not None else [])
+    with Path(path).open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        for i in range(len(rec.t)):
+            row = [f"{rec.t[i]:.6f}", *(f"{v:.3f}" for v in rec.commands[i])]
+            row += ["" if not np.isfinite(v) else f"{v:.7f}" for v in rec.tip[i]]
+            if rec.chamber is not None:
+                row += [f"{v:.3f}" for v in rec.chamber[i]]
+            w.writerow(row)
+
+
+def read_csv(path: Path, limits_pa=None) -> Record:
+    """Read and check a record; :class:`InputError` names the problem."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"data file not found: {path}")
+    try:
+        with path.open(newline="") as f:
+            reader = csv.reader(f)
+            header = [h.strip() for h in next(reader, [])]
+            missing = [c for c in ("t_s", *CMD, *TIP) if c not in header]
+            if missing:
+                raise InputError(f"{path}: missing column(s) {', '.join(missing)} (have {header})")
+            has_chamber = [c in header for c in CHAMBER]
+            if any(has_chamber) and not all(has_chamber):
+                lacking = [c for c, h in zip(CHAMBER, has_chamber, strict=True) if not h]
+                raise InputError(
+                    f"{path}: chamber pressures need all five columns; missing {', '.join(lacking)}"
+                )
+            cols = ["t_s", *CMD, *TIP] + (CHAMBER if all(has_chamber) else [])
+            idx = [header.index(c) for c in cols]
+            rows = []
+            for line, row in enumerate(reader, start=2):
+                if not row or all(not c.strip() for c in row):
+                    continue
+                try:
+                    rows.append([float(row[i]) if row[i].strip() else np.nan for i in idx])
+                except (ValueError, IndexError):
+                    raise InputError(f"{path}: line {line} is not {len(cols)} numbers: {row}") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not a text CSV file ({exc})") from exc
+    data = np.array(rows, dtype=float).reshape(-1, len(cols))
+    return check(data, cols, str(path), limits_pa)
+
+
+def check(data, cols, source: str, limits_pa=None) -> Record:
+    t = data[:, 0]
+    if len(t) < 3:
+        raise InputError(f"{source}: too short ({len(t)} rows)")
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        raise InputError(f"{source}: t_s is not a number in data row {bad[0] + 1}")
+    dt = np.diff(t)
+    if np.any(dt <= 0):
+        i = int(np.flatnonzero(dt <= 0)[0])
+        raise InputError(f"{source}: t_s must increase strictly; it does not at data row {i + 2}")
+    step = float(np.median(dt))
+    if np.max(np.abs(dt - step)) > 0.01 * step:
+        raise InputError(f"{source}: rows must be uniformly spaced (median dt {step:g} s, within 1 %)")
+    if t[-1] - t[0] < MIN_DURATION_S:
+        raise InputError(
+            f"{source}: too short ({t[-1] - t[0]:.1f} s); a fit needs at least "
+            f"{MIN_DURATION_S:g} s of excitation"
+        )
+    commands = data[:, 1:6]
+    for j, name in enumerate(CMD):
+        bad = np.flatnonzero(~np.isfinite(commands[:, j]))
+        if bad.size:
+            raise InputError(f"{source}: {name} has a missing or NaN command in data row {bad[0] + 1}")
+        low = np.flatnonzero(commands[:, j] < 0)
+        if low.size:
+            raise InputError(
+                f"{source}: {name} is negative ({commands[low[0], j]:g} Pa) in data row {low[0] + 1}"
+            )
+        if limits_pa is not None:
+            high = np.flatnonzero(commands[:, j] > limits_pa[j] * (1 + 1e-9))
+            if high.size:
+                raise InputError(
+                    f"{source}: {name} exceeds the pressure limit {limits_pa[j]:g} Pa "
+                    f"({commands[high[0], j]:g} Pa in data row {high[0] + 1})"
+                )
+    tip = data[:, 6:9]
+    seen = np.all(np.isfinite(tip), axis=1)
+    if not seen.any():
+        raise InputError(
+            f"{source}: every tip sample is lost (tip_x_m, tip_y_m, tip_z_m are all empty or NaN)"
+        )
+    chamber = data[:, 9:14] if data.shape[1] >= 14 else None
+    return Record(t=t, commands=commands, tip=np.where(seen[:, None], tip, np.nan), chamber=chamber)

@@ -1,0 +1,279 @@
+"""``python -m softarm_drake.calibrate`` (``docs/calibration.md``): the
+experiment through the simulated station and over LCM against a rig emulator
+running another arm, the fit back to that arm, the fitted arm used
+downstream, and the bad-input contract."""
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from softarm_drake.arm.params import ArmParams
+from softarm_drake.config.scenario import load_scenario
+from softarm_drake.planning.scene import load_scene
+
+from .conftest import DIAGRAMS, run_module
+from .test_rig import _emulator, _free_url, _lenient, needs_multicast
+
+#: an arm the default model does not describe: 5 % less stroke at the rated
+#: pressure, a 6 kPa fold preload, a 1.4x faster elongation mode, a 1.7x
+#: slower pea line and more bending damping
+REAL_ARM = {
+    "full_length_m": 0.47,
+    "elongation_preload_pa": 6000.0,
+    "elongation_natural_frequency_rad_s": 10.0,
+    "pea_gas_time_constant_s": 0.25,
+    "bending_damping_ratio": 0.4,
+}
+
+
+def _check_fit(out, truth: dict):
+    s = json.loads((out / "calibration.json").read_text())
+    before, after = s["tip_rmse_holdout_m"]["before"], s["tip_rmse_holdout_m"]["after"]
+    assert max(before) > 0.01, before  # the default model is centimetres off
+    assert max(after) <= 1e-3, after  # the fitted one is at the camera's noise
+    real = ArmParams(**truth)
+    for name, p in s["parameters"].items():
+        if p["determined"]:
+            assert p["fitted"] == pytest.approx(getattr(real, name), rel=0.05), name
+        else:
+            assert p["warning"] and any(name in w for w in s["warnings"])
+    assert (out / "fit_tip.png").stat().st_size > 10_000
+    return s
+
+
+def test_experiment_and_fit_recover_another_arm(tmp_path):
+    real = tmp_path / "real_arm.yaml"
+    real.write_text(yaml.safe_dump({"name": "real_arm", "arm": REAL_ARM}))
+    exc = tmp_path / "exc"
+    p = run_module("softarm_drake.calibrate", "experiment", "--scenario", real, "--out", exc, "--quiet")
+    assert p.returncode == 0, p.stderr
+    e = json.loads((exc / "experiment.json").read_text())
+    assert 180 <= e["duration_s"] <= 360 and e["tip_frames"] > 1000 and e["chamber_pressures"]
+    fit = tmp_path / "fit"
+    p = run_module(
+        "softarm_drake.calibrate",
+        *("fit", "--data", exc / "excitation.csv", "--scenario", real, "--initial", "paper_control_test"),
+        *("--out", fit, "--quiet"),
+    )
+    assert p.returncode == 0, p.stderr
+    _check_fit(fit, REAL_ARM)
+    # the fitted arm downstream: a scenario and a scene include it by reference
+    (tmp_path / "fitted.yaml").write_text(f"name: fitted\narm_file: {fit / 'arm_fitted.yaml'}\n")
+    s = load_scenario(tmp_path / "fitted.yaml")
+    assert s.arm.full_length_m == pytest.approx(0.47, rel=0.01)
+    scene = yaml.safe_load((DIAGRAMS.parent / "planning" / "paper_scene.yaml").read_text())
+    scene.pop("arm", None)
+    scene["arm_file"] = str(fit / "arm_fitted.yaml")
+    (tmp_path / "scene.yaml").write_text(yaml.safe_dump(scene))
+    assert load_scene(tmp_path / "scene.yaml").arm.full_length_m == pytest.approx(0.47, rel=0.01)
+    p = run_module(
+        "softarm_drake.simulate",
+        *(
+            "--scenario",
+            tmp_path / "fitted.yaml",
+            "--trials",
+            "1",
+            "--duration",
+            "5",
+            "--out",
+            tmp_path / "sim",
+        ),
+        "--quiet",
+    )
+    assert p.returncode == 0, p.stderr
+
+
+@pytest.mark.slow
+@needs_multicast
+def test_experiment_over_lcm_against_an_emulated_real_arm(tmp_path):
+    """The rig emulator runs an arm the controller's scenario does not
+    know; the experiment over LCM records it and the fit finds it."""
+    url = _free_url()
+    emu_scn = yaml.safe_load(_lenient(tmp_path, "rig_emulator.yaml").read_text())
+    emu_scn["arm"] = REAL_ARM
+    (tmp_path / "emu.yaml").write_text(yaml.safe_dump(emu_scn))
+    emu = _emulator(url, "--trials", 1, "--out", tmp_path / "emu", scenario=tmp_path / "emu.yaml")
+    try:
+        rig = _lenient(tmp_path, "rig.yaml")
+        exc = tmp_path / "exc"
+        p = run_module(
+            "softarm_drake.calibrate",
+            *("experiment", "--scenario", rig, "--lcm-url", url, "--out", exc, "--quiet"),
+            timeout=900,
+        )
+        assert p.returncode == 0, p.stderr
+        assert emu.wait(timeout=60) == 0, open(emu.log_path).read()
+    finally:
+        emu.kill()
+    assert (exc / "run.lcmlog").stat().st_size > 0
+    fit = tmp_path / "fit"
+    p = run_module(
+        "softarm_drake.calibrate",
+        *("fit", "--data", exc / "excitation.csv", "--scenario", rig, "--out", fit, "--quiet"),
+    )
+    assert p.returncode == 0, p.stderr
+    _check_fit(fit, REAL_ARM)
+
+
+@pytest.fixture(scope="module")
+def good_csv(tmp_path_factory):
+    out = tmp_path_factory.mktemp("exc") / "exc"
+    p = run_module("softarm_drake.calibrate", "experiment", "--out", out, "--quiet")
+    assert p.returncode == 0, p.stderr
+    return (out / "excitation.csv").read_text().splitlines()
+
+
+def _edit(lines, column, fn):
+    header = lines[0].split(",")
+    j = header.index(column)
+    out = [lines[0]]
+    for i, line in enumerate(lines[1:]):
+        cells = line.split(",")
+        cells[j] = fn(i, cells[j])
+        out.append(",".join(cells))
+    return out
+
+
+@pytest.mark.parametrize(
+    "case, message",
+    [
+        ("no tip column", "missing column(s) tip_z_m"),
+        ("no command column", "missing column(s) cmd_b2_pa"),
+        ("non-uniform", "uniformly spaced"),
+        ("too short", "too short"),
+        ("all tip lost", "every tip sample is lost"),
+        ("NaN command", "cmd_b1_pa has a missing or NaN command in data row 11"),
+        ("over the limit", "cmd_pea_pa exceeds the pressure limit 25000 Pa"),
+        ("negative", "cmd_b4_pa is negative"),
+    ],
+)
+def test_bad_records_exit_2_and_write_nothing(tmp_path, good_csv, case, message):
+    lines = list(good_csv)
+    if case == "no tip column":
+        lines = [",".join(c for k, c in enumerate(line.split(",")) if k != 8) for line in lines]
+    elif case == "no command column":
+        lines = [",".join(c for k, c in enumerate(line.split(",")) if k != 3) for line in lines]
+    elif case == "non-uniform":
+        lines = _edit(lines, "t_s", lambda i, v: f"{float(v) + (0.02 if i > 500 else 0):.6f}")
+    elif case == "too short":
+        lines = lines[:400]
+    elif case == "all tip lost":
+        for col in ("tip_x_m", "tip_y_m", "tip_z_m"):
+            lines = _edit(lines, col, lambda i, v: "")
+    elif case == "NaN command":
+        lines = _edit(lines, "cmd_b1_pa", lambda i, v: "nan" if i == 10 else v)
+    elif case == "over the limit":
+        lines = _edit(lines, "cmd_pea_pa", lambda i, v: "30000" if i == 100 else v)
+    elif case == "negative":
+        lines = _edit(lines, "cmd_b4_pa", lambda i, v: "-5" if i == 7 else v)
+    data = tmp_path / "bad.csv"
+    data.write_text("\n".join(lines) + "\n")
+    out = tmp_path / "fit"
+    p = run_module("softarm_drake.calibrate", "fit", "--data", data, "--out", out, "--quiet")
+    assert p.returncode == 2, p.stderr
+    assert message in p.stderr, p.stderr
+    assert not out.exists()
+
+
+def test_a_fit_that_does_not_converge_exits_1_and_writes_nothing(tmp_path, good_csv):
+    data = tmp_path / "exc.csv"
+    data.write_text("\n".join(good_csv) + "\n")
+    out = tmp_path / "fit"
+    p = run_module(
+        "softarm_drake.calibrate", "fit", "--data", data, "--max-evaluations", "2", "--out", out, "--quiet"
+    )
+    assert p.returncode == 1, p.stderr
+    assert "did not converge" in p.stderr
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["fit", "--data", "/nonexistent.csv"], "data file not found"),
+        (["fit", "--data", "x.csv", "--holdout", "0.9"], "--holdout"),
+        (["experiment", "--lcm-url", "udpm://239.255.76.67:7667?ttl=0"], "--lcm-url applies to"),
+        (["experiment", "--scenario", "no_such_scenario"], "no_such_scenario"),
+    ],
+)
+def test_bad_arguments_exit_2(tmp_path, args, message):
+    p = run_module("softarm_drake.calibrate", *args, "--out", tmp_path / "out", "--quiet")
+    assert p.returncode == 2, p.stderr
+    assert message in p.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_tip_rows_sit_at_the_frames_capture_times(good_csv):
+    """Rows with a tip are the camera's capture times (every 0.2 s here)."""
+    header = good_csv[0].split(",")
+    t = np.array([float(line.split(",")[0]) for line in good_csv[1:]])
+    has_tip = np.array([line.split(",")[header.index("tip_x_m")] != "" for line in good_csv[1:]])
+    np.testing.assert_allclose(np.round(t[has_tip] / 0.2, 6) % 1, 0, atol=1e-6)
+
+
+def test_a_fitted_arm_file_reaches_every_model_user(tmp_path):
+    """knowledge build records the fitted arm's hash (a database of the
+    default model does not match it); the MPC and the lifted ILC model of
+    the control test design on the fitted arm."""
+    (tmp_path / "arm_fitted.yaml").write_text(yaml.safe_dump({"arm": REAL_ARM}))
+    fitted = tmp_path / "fitted.yaml"
+    fitted.write_text("name: fitted\narm_file: arm_fitted.yaml\n")
+    box = ["0.09", "0.10", "0.66", "0.11", "0.12", "0.68"]
+    kdb = {}
+    for label, scenario in (("fitted", fitted), ("default", "paper_control_test")):
+        kdb[label] = tmp_path / f"{label}.kdb"
+        p = run_module(
+            "softarm_drake.knowledge",
+            *(
+                "build",
+                "--scenario",
+                scenario,
+                "--bounds",
+                *box,
+                "--trials",
+                "3",
+                "--out",
+                kdb[label],
+                "--quiet",
+            ),
+        )
+        assert p.returncode == 0, p.stderr
+    hashes = {}
+    for label, path in kdb.items():
+        p = run_module("softarm_drake.knowledge", "info", path, "--json")
+        assert p.returncode == 0, p.stderr
+        hashes[label] = json.loads(p.stdout)["params_hash"]
+    assert hashes["fitted"] != hashes["default"]
+    out = tmp_path / "sim"
+    p = run_module(
+        "softarm_drake.simulate",
+        *("--scenario", fitted, "--trials", "1", "--duration", "4", "--knowledge", kdb["fitted"]),
+        *("--out", out, "--quiet"),
+    )
+    assert p.returncode == 0, p.stderr
+    assert json.loads((out / "summary.json").read_text())["knowledge"]["params_hash_match"] is True
+    p = run_module(
+        "softarm_drake.simulate",
+        *("--scenario", fitted, "--trials", "1", "--duration", "4", "--knowledge", kdb["default"]),
+        *("--out", tmp_path / "sim_default", "--quiet"),
+    )
+    assert p.returncode == 0, p.stderr
+    summary = json.loads((tmp_path / "sim_default" / "summary.json").read_text())
+    assert summary["knowledge"]["params_hash_match"] is False  # the default model's database says so
+    mpc = tmp_path / "fitted_mpc.yaml"
+    mpc.write_text("name: fitted_mpc\narm_file: arm_fitted.yaml\ncontroller_kind: mpc\n")
+    p = run_module(
+        "softarm_drake.simulate",
+        "--scenario",
+        mpc,
+        "--trials",
+        "1",
+        "--duration",
+        "4",
+        "--out",
+        tmp_path / "mpc",
+        "--quiet",
+    )
+    assert p.returncode == 0, p.stderr
