@@ -157,6 +157,7 @@ def cmd_fit(args) -> int:
         hysteresis=args.hysteresis,
         holdout=args.holdout,
         max_nfev=args.max_evaluations,
+        progress=None if args.quiet else (lambda text: print(f"  {text} ...", file=sys.stderr)),
     )
     if not result.converged:
         print(f"the fit did not converge: {result.stages[-1]['message']}; nothing written", file=sys.stderr)

@@ -363,7 +363,10 @@ def _bad_csvs(tmp_path):
         "NaN": (header + "\n" + "\n".join(nan_rows), "column y has a non-finite value"),
         "non-monotonic t": (header + "\n" + "\n".join(swapped), "t must increase strictly"),
         "too few samples": (header + "\n" + "\n".join(rows[:40]), "too few samples"),
-        "not numbers": (header + "\n" + "\n".join(rows[:200]) + "\n1.0,abc,2\n", "is not three numbers"),
+        "not numbers": (
+            header + "\n" + "\n".join(rows[:200]) + "\n1.0,abc,2\n",
+            "line 202 is not 3 numbers (t,u,y)",
+        ),
     }
 
 

@@ -89,6 +89,25 @@ def _derivatives_kernel(xs, us, k, out):
 
 
 @njit(cache=True)
+def rk4_step(x, u, k, dt, k1, k2, k3, k4, y):
+    """One classical RK4 step of one arm, in place on ``x`` (the work arrays
+    ``k1 … y`` have the state's length; compiled callers reuse them)."""
+    n = x.shape[0]
+    _derivative_one(x, u, k, k1)
+    for i in range(n):
+        y[i] = x[i] + 0.5 * dt * k1[i]
+    _derivative_one(y, u, k, k2)
+    for i in range(n):
+        y[i] = x[i] + 0.5 * dt * k2[i]
+    _derivative_one(y, u, k, k3)
+    for i in range(n):
+        y[i] = x[i] + dt * k3[i]
+    _derivative_one(y, u, k, k4)
+    for i in range(n):
+        x[i] = x[i] + (dt / 6.0) * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+
+
+@njit(cache=True)
 def _rk4_kernel(xs, us, k, h, substeps, out):
     n = xs.shape[1]
     k1 = np.empty(n)
@@ -101,18 +120,7 @@ def _rk4_kernel(xs, us, k, h, substeps, out):
         x = xs[a].copy()
         u = us[a]
         for _ in range(substeps):
-            _derivative_one(x, u, k, k1)
-            for i in range(n):
-                y[i] = x[i] + 0.5 * dt * k1[i]
-            _derivative_one(y, u, k, k2)
-            for i in range(n):
-                y[i] = x[i] + 0.5 * dt * k2[i]
-            _derivative_one(y, u, k, k3)
-            for i in range(n):
-                y[i] = x[i] + dt * k3[i]
-            _derivative_one(y, u, k, k4)
-            for i in range(n):
-                x[i] = x[i] + (dt / 6.0) * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+            rk4_step(x, u, k, dt, k1, k2, k3, k4, y)
         out[a] = x
 
 

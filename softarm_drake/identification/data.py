@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from softarm_drake.errors import InputError
+from softarm_drake.io.csvfile import read_columns
 
 COLUMNS = ("t", "u", "y")
 
@@ -56,31 +57,7 @@ def validate_record(t, u, y, source: str = "data") -> Record:
 
 
 def read_csv(path: Path) -> Record:
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"data file not found: {path}")
-    try:
-        with path.open(newline="") as f:
-            reader = csv.reader(f)
-            header = [h.strip() for h in next(reader, [])]
-            missing = [c for c in COLUMNS if c not in header]
-            if missing:
-                raise InputError(
-                    f"{path}: missing column(s) {', '.join(missing)}; the header must name t,u,y "
-                    f"(s, Pa, m), got {header}"
-                )
-            idx = [header.index(c) for c in COLUMNS]
-            rows = []
-            for line, row in enumerate(reader, start=2):
-                if not row or all(not c.strip() for c in row):
-                    continue
-                try:
-                    rows.append([float(row[i]) for i in idx])
-                except (ValueError, IndexError):
-                    raise InputError(f"{path}: line {line} is not three numbers t,u,y: {row}") from None
-    except UnicodeDecodeError as exc:
-        raise InputError(f"{path}: not a text CSV file ({exc})") from exc
-    data = np.array(rows, dtype=float).reshape(-1, 3)
+    data, _ = read_columns(path, COLUMNS, hint=" (the header must name t,u,y: s, Pa, m)")
     return validate_record(data[:, 0], data[:, 1], data[:, 2], str(path))
 
 

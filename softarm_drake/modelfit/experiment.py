@@ -18,13 +18,13 @@ import dataclasses as dc
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
-from softarm_drake.controllers import output_stage as stage
+from softarm_drake.controllers.open_loop import OpenLoopController
 from softarm_drake.modelfit import excitation
 from softarm_drake.modelfit.fit import Record
 from softarm_drake.simulation.task import Task
 
 
-class ScheduleController(LeafSystem):
+class ScheduleController(OpenLoopController, LeafSystem):
     """A command schedule with the controllers' ports.
 
     .. pydrake_system::
@@ -73,29 +73,6 @@ class ScheduleController(LeafSystem):
 
     def _calc_command(self, context, output):
         output.SetFromVector(context.get_discrete_state(self._cmd).get_value())
-
-    # --- what the trial runner reads of a controller -------------------------------------
-    def feedback_state(self, context) -> stage.FeedbackState:
-        return stage.FeedbackState.initial(1)
-
-    def memory(self, context) -> np.ndarray:
-        return np.zeros((0, 3))
-
-    def records(self, context) -> np.ndarray:
-        return np.zeros((0, 6))
-
-    @property
-    def steps_per_trial(self) -> int:
-        return 0
-
-    def set_memory(self, context, memory, learned: int = 1) -> None:
-        """Nothing to seed: the schedule is open loop."""
-
-    def design_for(self, target):
-        """No learning, so no contraction to report (NaN)."""
-        import types
-
-        return types.SimpleNamespace(contraction=np.array([np.nan]))
 
 
 def _log(logger, root):

@@ -266,13 +266,17 @@ def fit(
     tip_sigma_m: float = 0.5e-3,
     pressure_sigma_pa: float = 200.0,
     max_nfev: int = 200,
+    progress=None,
 ) -> FitResult:
-    """Fit ``initial`` to ``rec`` in the three stages of the module docstring."""
+    """Fit ``initial`` to ``rec`` in the three stages of the module docstring
+    (``progress(text)``, if given, hears of each stage as it starts)."""
     t0 = time.perf_counter()
+    say = progress or (lambda text: None)
     split = int(round(len(rec.t) * (1 - holdout)))
     est = slice(0, split)
     stages = []
     s_names = list(STATIC_PARAMETERS)
+    say("stage 1/3: statics from the settled holds")
     r1, n_holds = _fit_statics(rec, valves, initial, s_names, est, tip_sigma_m)
     stages.append(_stage("statics (settled holds)", s_names, r1, n_holds))
     statics_fitted = _with(initial, s_names, r1.x, initial)
@@ -289,10 +293,12 @@ def fit(
         pressure_sigma_pa=pressure_sigma_pa,
         rows=est,
     )
+    say("stage 2/3: dynamics on the estimation part")
     r2 = _fit_dynamic(problem, statics_fitted, d_names, np.zeros(len(d_names)), max_nfev)
     stages.append(_stage("dynamics (estimation part)", d_names, r2, int(problem.tip_rows.sum())))
     names = s_names + d_names
     theta_all = np.r_[r1.x, r2.x]
+    say("stage 3/3: all parameters, then again with the record's own noise levels")
     r3 = _fit_dynamic(problem, initial, names, theta_all, max_nfev)
     # the record's own noise levels (tip, pressures), then refit with them:
     # the two kinds of residual weigh by what they really scatter

@@ -24,7 +24,7 @@ from numba import njit, prange
 from scipy import signal
 
 from softarm_drake.arm import dynamics, kinematics
-from softarm_drake.arm.dynamics import _derivative_one
+from softarm_drake.arm.dynamics import rk4_step
 from softarm_drake.arm.params import ArmModel
 from softarm_drake.valves.proportional import ValveParams, target_pressure
 
@@ -57,24 +57,11 @@ def _integrate(x0s, delivered, ks, h, n_sub, rows, out):
         k4 = np.empty(n)
         y = np.empty(n)
         x = x0s[b].copy()
-        k = ks[b]
         out[b, 0] = x
         step = 0
         for r in range(rows):
             for _ in range(n_sub):
-                u = delivered[step]
-                _derivative_one(x, u, k, k1)
-                for i in range(n):
-                    y[i] = x[i] + 0.5 * h * k1[i]
-                _derivative_one(y, u, k, k2)
-                for i in range(n):
-                    y[i] = x[i] + 0.5 * h * k2[i]
-                _derivative_one(y, u, k, k3)
-                for i in range(n):
-                    y[i] = x[i] + h * k3[i]
-                _derivative_one(y, u, k, k4)
-                for i in range(n):
-                    x[i] = x[i] + (h / 6.0) * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+                rk4_step(x, delivered[step], ks[b], h, k1, k2, k3, k4, y)
                 step += 1
             if r + 1 < out.shape[1]:
                 out[b, r + 1] = x

@@ -16,6 +16,7 @@ import numpy as np
 
 from softarm_drake.arm.params import CHANNELS
 from softarm_drake.errors import InputError
+from softarm_drake.io.csvfile import read_columns
 from softarm_drake.modelfit.fit import Record
 
 CMD = [f"cmd_{c}_pa" for c in CHANNELS]
@@ -40,35 +41,7 @@ def write_csv(path: Path, rec: Record) -> None:
 
 def read_csv(path: Path, limits_pa=None) -> Record:
     """Read and check a record; :class:`InputError` names the problem."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"data file not found: {path}")
-    try:
-        with path.open(newline="") as f:
-            reader = csv.reader(f)
-            header = [h.strip() for h in next(reader, [])]
-            missing = [c for c in ("t_s", *CMD, *TIP) if c not in header]
-            if missing:
-                raise InputError(f"{path}: missing column(s) {', '.join(missing)} (have {header})")
-            has_chamber = [c in header for c in CHAMBER]
-            if any(has_chamber) and not all(has_chamber):
-                lacking = [c for c, h in zip(CHAMBER, has_chamber, strict=True) if not h]
-                raise InputError(
-                    f"{path}: chamber pressures need all five columns; missing {', '.join(lacking)}"
-                )
-            cols = ["t_s", *CMD, *TIP] + (CHAMBER if all(has_chamber) else [])
-            idx = [header.index(c) for c in cols]
-            rows = []
-            for line, row in enumerate(reader, start=2):
-                if not row or all(not c.strip() for c in row):
-                    continue
-                try:
-                    rows.append([float(row[i]) if row[i].strip() else np.nan for i in idx])
-                except (ValueError, IndexError):
-                    raise InputError(f"{path}: line {line} is not {len(cols)} numbers: {row}") from None
-    except UnicodeDecodeError as exc:
-        raise InputError(f"{path}: not a text CSV file ({exc})") from exc
-    data = np.array(rows, dtype=float).reshape(-1, len(cols))
+    data, cols = read_columns(path, ("t_s", *CMD, *TIP), optional=(CHAMBER,), empty_is_nan=True)
     return check(data, cols, str(path), limits_pa)
 
 

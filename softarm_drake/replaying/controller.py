@@ -9,6 +9,7 @@ import numpy as np
 from pydrake.systems.framework import LeafSystem
 
 from softarm_drake.controllers import output_stage as stage
+from softarm_drake.controllers.open_loop import OpenLoopController
 from softarm_drake.replaying.record import RunRecord
 from softarm_drake.replaying.station import Cursor
 from softarm_drake.rig import messages as m
@@ -17,7 +18,7 @@ from softarm_drake.rig import messages as m
 REASON_CODES = {text: code for code, text in stage.REASON_TEXT.items()}
 
 
-class LoggedCommands(LeafSystem):
+class LoggedCommands(OpenLoopController, LeafSystem):
     """The logged valve commands with the controllers' ports.
 
     .. pydrake_system::
@@ -94,19 +95,6 @@ class LoggedCommands(LeafSystem):
         vented, reason = self._outcome()
         fb.vented[0], fb.reason[0] = vented, reason
         return fb
-
-    def memory(self, context) -> np.ndarray:
-        return np.zeros((0, 3))
-
-    def records(self, context) -> np.ndarray:
-        return np.zeros((0, 6))
-
-    @property
-    def steps_per_trial(self) -> int:
-        return 0
-
-    def set_memory(self, context, memory, learned: int = 1) -> None:
-        """Nothing to seed: the logged commands already carry the seeded feedforward."""
 
     def design_for(self, target):
         """The controller's learning design (the summary reports its contraction)."""
