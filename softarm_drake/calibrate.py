@@ -2,7 +2,8 @@
 
 python -m softarm_drake.calibrate experiment [--scenario FILE|NAME] [--out DIR] [--seed N]
 python -m softarm_drake.calibrate fit --data excitation.csv [--scenario FILE|NAME] [--initial FILE|NAME]
-                                      [--hysteresis] [--holdout 0.3] [--max-evaluations 200] [--out DIR]
+                                      [--hysteresis] [--fit-also NAME,...] [--hold NAME,...]
+                                      [--holdout 0.3] [--max-evaluations 200] [--out DIR]
 """
 
 import dataclasses as dc
@@ -46,6 +47,18 @@ def build_parser():
     f.add_argument("--hysteresis", action="store_true", help="also fit the hysteresis loop's width")
     f.add_argument(
         "--holdout", type=float, default=0.3, help="last fraction kept for validation (default 0.3)"
+    )
+    f.add_argument(
+        "--fit-also",
+        default="",
+        metavar="NAME,...",
+        help="also fit these arm parameters (measured geometry stays fixed otherwise), e.g. rest_length_m",
+    )
+    f.add_argument(
+        "--hold",
+        default="",
+        metavar="NAME,...",
+        help="keep these parameters at the initial arm's values, e.g. a weighed elongation_gravity_load_pa",
     )
     f.add_argument(
         "--max-evaluations",
@@ -141,6 +154,9 @@ def cmd_fit(args) -> int:
         raise InputError(f"--holdout must be in [0.05, 0.5], got {args.holdout}")
     if args.max_evaluations < 1:
         raise InputError(f"--max-evaluations must be >= 1, got {args.max_evaluations}")
+    also = tuple(n.strip() for n in args.fit_also.split(",") if n.strip())
+    hold = tuple(n.strip() for n in args.hold.split(",") if n.strip())
+    mf.check_names(also, hold)
     scenario_file = cli.resolve_file("scenario", args.scenario)
     scenario = load_scenario(scenario_file)
     initial_file = cli.resolve_file("scenario", args.initial) if args.initial else scenario_file
@@ -157,6 +173,8 @@ def cmd_fit(args) -> int:
         hysteresis=args.hysteresis,
         holdout=args.holdout,
         max_nfev=args.max_evaluations,
+        also=also,
+        hold=hold,
         progress=None if args.quiet else (lambda text: print(f"  {text} ...", file=sys.stderr)),
     )
     if not result.converged:

@@ -194,6 +194,14 @@ def test_a_fit_that_does_not_converge_exits_1_and_writes_nothing(tmp_path, good_
     [
         (["fit", "--data", "/nonexistent.csv"], "data file not found"),
         (["fit", "--data", "x.csv", "--holdout", "0.9"], "--holdout"),
+        (
+            ["fit", "--data", "x.csv", "--fit-also", "colour"],
+            "--fit-also: 'colour' is not a scalar arm parameter",
+        ),
+        (
+            ["fit", "--data", "x.csv", "--hold", "rest_length_m"],
+            "--hold: 'rest_length_m' is not fitted anyway",
+        ),
         (["experiment", "--lcm-url", "udpm://239.255.76.67:7667?ttl=0"], "--lcm-url applies to"),
         (["experiment", "--scenario", "no_such_scenario"], "no_such_scenario"),
     ],

@@ -93,3 +93,25 @@ def test_fit_recovers_an_arm_that_differs_from_the_default():
     assert "elongation_gravity_load_pa" in r.undetermined
     assert "elongation_preload_pa" in r.undetermined
     assert r.converged
+
+
+def test_geometry_is_fitted_only_when_asked_and_held_parameters_stay():
+    """An arm 1 cm longer at rest: with the geometry fixed the fit compensates
+    (and says nothing of length); asked to fit rest_length_m it finds it, and
+    a held gravity load keeps its value while the preload becomes determined."""
+    real = dc.replace(ArmParams(), rest_length_m=0.297, full_length_m=0.50, elongation_preload_pa=5500.0)
+    rec, valves = _record(real, seed=3)
+    fixed = modelfit.fit(rec, valves, ArmParams())
+    assert "rest_length_m" not in fixed.names and fixed.fitted.rest_length_m == ArmParams().rest_length_m
+    free = modelfit.fit(
+        rec, valves, ArmParams(), also=("rest_length_m",), hold=("elongation_gravity_load_pa",)
+    )
+    assert free.fitted.rest_length_m == pytest.approx(0.297, rel=0.01)
+    assert free.fitted.elongation_gravity_load_pa == ArmParams().elongation_gravity_load_pa
+    assert "elongation_gravity_load_pa" not in free.names
+    assert free.fitted.elongation_preload_pa == pytest.approx(5500.0, rel=0.05)
+    assert max(free.rmse_after_m) <= 1e-3
+    with pytest.raises(InputError, match="not a scalar arm parameter"):
+        modelfit.check_names(("bellows_flow_scale",), ())
+    with pytest.raises(InputError, match="both name"):
+        modelfit.check_names(("full_length_m",), ("full_length_m",))

@@ -122,6 +122,8 @@ def _bounds(names, initial: ArmParams):
             b = min(b, np.log(0.9 * initial.full_length_m / v))
         if n == "full_length_m":  # must stay beyond the rest length
             a = max(a, np.log(1.05 * initial.rest_length_m / v))
+        if n == "rest_length_m":
+            b = min(b, np.log(0.95 * initial.full_length_m / v))
         lo.append(a)
         hi.append(b)
     return np.array(lo), np.array(hi)
@@ -267,6 +269,8 @@ def fit(
     pressure_sigma_pa: float = 200.0,
     max_nfev: int = 200,
     progress=None,
+    also: tuple = (),
+    hold: tuple = (),
 ) -> FitResult:
     """Fit ``initial`` to ``rec`` in the three stages of the module docstring
     (``progress(text)``, if given, hears of each stage as it starts)."""
@@ -275,12 +279,15 @@ def fit(
     split = int(round(len(rec.t) * (1 - holdout)))
     est = slice(0, split)
     stages = []
-    s_names = list(STATIC_PARAMETERS)
+    check_names(also, hold)
+    s_names = [n for n in (*STATIC_PARAMETERS, *also) if n not in hold and n not in DYNAMIC_PARAMETERS]
     say("stage 1/3: statics from the settled holds")
     r1, n_holds = _fit_statics(rec, valves, initial, s_names, est, tip_sigma_m)
     stages.append(_stage("statics (settled holds)", s_names, r1, n_holds))
     statics_fitted = _with(initial, s_names, r1.x, initial)
-    d_names = list(DYNAMIC_PARAMETERS) + (list(HYSTERESIS_PARAMETERS) if hysteresis else [])
+    d_names = [n for n in DYNAMIC_PARAMETERS if n not in hold]
+    d_names += [n for n in also if n in DYNAMIC_PARAMETERS and n not in d_names]
+    d_names += list(HYSTERESIS_PARAMETERS) if hysteresis else []
     if hysteresis and initial.hysteresis_pressure_pa <= 0:
         initial = dc.replace(initial, hysteresis_pressure_pa=200.0)
         statics_fitted = dc.replace(statics_fitted, hysteresis_pressure_pa=200.0)
@@ -342,6 +349,34 @@ def fit(
         split_time_s=float(rec.t[split]),
         noise={"tip_m": tip_sigma, "pressure_pa": p_sigma if rec.chamber is not None else None},
     )
+
+
+def check_names(also, hold) -> None:
+    """``also`` (e.g. measured geometry a lab wants fitted after all) and
+    ``hold`` (parameters to keep at their initial values) must name positive
+    scalar arm parameters; raises :class:`InputError`."""
+    from softarm_drake.errors import InputError
+
+    fields = {f.name: f for f in dc.fields(ArmParams)}
+    fittable = set(STATIC_PARAMETERS) | set(DYNAMIC_PARAMETERS)
+    for flag, names in (("--fit-also", also), ("--hold", hold)):
+        for n in names:
+            if n not in fields or fields[n].type not in (float, "float"):
+                raise InputError(f"{flag}: {n!r} is not a scalar arm parameter")
+            if flag == "--hold" and n not in fittable:
+                raise InputError(
+                    f"--hold: {n!r} is not fitted anyway (fitted: {', '.join(sorted(fittable))})"
+                )
+            if n in (
+                "gravity_m_s2",
+                "calibration_gravity_m_s2",
+                "rated_pressure_pa",
+                "atmospheric_pressure_pa",
+            ):
+                raise InputError(f"{flag}: {n!r} is a definition, not a property of the arm")
+    both = set(also) & set(hold)
+    if both:
+        raise InputError(f"--fit-also and --hold both name {', '.join(sorted(both))}")
 
 
 def _stage(name, names, r, samples) -> dict:
