@@ -9,7 +9,7 @@ where the record has them, chamber pressures (σ = ``pressure_sigma_pa``).
 Parameters are fitted as log-ratios to their initial values, so every
 one is scale-free and stays positive.
 
-Stages, as the issue of identifiability asks:
+Stages, so that each group of parameters is fitted to the data that determine it:
 
 1. **statics** from the holds: the rest pose of each hold's delivered
    pressures against the tip measured once it has settled (fold preload,
