@@ -73,16 +73,10 @@ def build_parser():
 def cmd_experiment(args) -> int:
     from softarm_drake.config.scenario import load_scenario, validate_scenario
     from softarm_drake.modelfit import experiment as ex
-    from softarm_drake.rig.config import with_lcm_url
 
     scenario_file = cli.resolve_file("scenario", args.scenario)
     scenario = load_scenario(scenario_file)
-    if args.lcm_url is not None:
-        if scenario.station != "rig":
-            raise InputError("--lcm-url applies to scenarios with station: rig")
-        scenario = dc.replace(scenario, rig=with_lcm_url(scenario.rig, args.lcm_url))
-    if (args.lcm_log is not None or args.no_lcm_log) and scenario.station != "rig":
-        raise InputError("--lcm-log / --no-lcm-log apply to scenarios with station: rig")
+    scenario = cli.apply_rig_options(scenario, args)
     design = ex.make_design(scenario, seed=args.seed)
     scenario = ex.experiment_scenario(scenario, design)
     try:
@@ -182,22 +176,13 @@ def cmd_fit(args) -> int:
         return EXIT_NO_SOLUTION
     from softarm_drake.modelfit.plots import plot_fit_pressure, plot_fit_tip
 
-    problem = mf.Problem(
-        rec,
-        scenario.valves,
-        initial,
-        max_step_s=max_step,
-        tip_sigma_m=1.0,
-        pressure_sigma_pa=1.0,
-        rows=slice(0, len(rec.t)),
-    )
-    sims = problem.simulate([result.initial, result.fitted])  # (tips, pressures) of both
     with atomic_output_dir(args.out) as out:
         write_arm_file(out / "arm_fitted.yaml", result.fitted, source=str(args.data))
-        plot_fit_tip(rec, sims[0][0], sims[0][1], result.split_index, out / "fit_tip.png")
+        tip, pressure = result.simulated_tip, result.simulated_pressure
+        plot_fit_tip(rec, tip[0], tip[1], result.split_index, out / "fit_tip.png")
         plots = ["fit_tip.png"]
         if rec.chamber is not None:
-            plot_fit_pressure(rec, sims[1][0], sims[1][1], result.split_index, out / "fit_pressure.png")
+            plot_fit_pressure(rec, pressure[0], pressure[1], result.split_index, out / "fit_pressure.png")
             plots.append("fit_pressure.png")
         summary = calibration_summary(result, args, scenario_file, initial_file, plots)
         write_json(out / "calibration.json", summary)

@@ -207,6 +207,25 @@ def add_lcm_log(p):
     g.add_argument("--no-lcm-log", action="store_true", help="do not record the run's LCM traffic")
 
 
+#: the rig options of add_lcm_url / add_lcm_log, by argparse name
+RIG_OPTIONS = {"lcm_url": "--lcm-url", "lcm_log": "--lcm-log", "no_lcm_log": "--no-lcm-log"}
+
+
+def apply_rig_options(scenario, args):
+    """``scenario`` with ``--lcm-url`` applied; each rig option given for a
+    scenario without ``station: rig`` is refused (InputError naming it)."""
+    import dataclasses as dc
+
+    from softarm_drake.rig.config import with_lcm_url
+
+    for name, flag in RIG_OPTIONS.items():
+        if getattr(args, name, None) not in (None, False) and scenario.station != "rig":
+            raise InputError(f"{flag} applies to scenarios with station: rig")
+    if getattr(args, "lcm_url", None) is not None:
+        scenario = dc.replace(scenario, rig=with_lcm_url(scenario.rig, args.lcm_url))
+    return scenario
+
+
 def open_lcm_log(args, bus, header: dict):
     """The run log ``--lcm-log`` / ``--no-lcm-log`` ask for (None: none). By
     default it is written beside ``--out`` while the run goes on (a crashed

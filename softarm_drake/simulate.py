@@ -22,7 +22,6 @@ from softarm_drake import cli, runs
 from softarm_drake.config.scenario import load_scenario, validate_scenario
 from softarm_drake.errors import EXIT_FAULT, EXIT_OK, InputError
 from softarm_drake.io.outputs import atomic_output_dir, write_json
-from softarm_drake.rig.config import with_lcm_url
 
 DEFAULT_SCENARIO = "paper_control_test"
 
@@ -101,11 +100,7 @@ def apply_overrides(scenario, args):
     if args.seed is not None:
         sim = dc.replace(sim, seed=args.seed)
     scenario = dc.replace(scenario, task=task, simulation=sim)
-    for name in ("lcm_url", "lcm_log", "no_lcm_log"):
-        if getattr(args, name) not in (None, False) and scenario.station != "rig":
-            raise InputError(f"{OPTION_FLAGS[name]} applies to scenarios with station: rig")
-    if args.lcm_url is not None:
-        scenario = dc.replace(scenario, rig=with_lcm_url(scenario.rig, args.lcm_url))
+    scenario = cli.apply_rig_options(scenario, args)
     if args.meshcat and scenario.station == "rig":
         raise InputError(
             "--meshcat shows the simulated station; with station: rig use --record after the run"

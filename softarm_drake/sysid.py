@@ -124,7 +124,7 @@ def main(args) -> int:
         else:
             results.append(identify(rec, m, orders[m], args.split))
     nk = next((r.orders["nk"] for r in results if r.method == "bj"), results[0].orders["nk"])
-    reference = reference_fit(rec, args.split, nk)
+    reference = reference_fit(rec, args.split, nk, known=results)
     for r in results:
         assess(r, reference)
     failed = [r for r in results if r.status == "failed"]

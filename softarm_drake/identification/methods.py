@@ -126,10 +126,7 @@ def parse_orders(specs, methods=METHODS) -> dict:
 
 def structure(method: str, orders: dict) -> pem.Structure:
     """The general model's orders for one method's orders."""
-    o = {k: orders[k] for k in ORDER_KEYS[method]}
-    if method == "hammerstein":
-        return pem.Structure(**o)
-    return pem.Structure.of(o)
+    return pem.Structure.of({k: orders[k] for k in ORDER_KEYS[method]})
 
 
 def _poly(p) -> np.ndarray:
@@ -289,10 +286,12 @@ def identify(
     *,
     max_iterations: int = 200,
     restarts: bool = True,
+    pole_spread: bool = True,
 ) -> Identified:
     """Identify one structure on the first ``split`` of ``rec``, validate on the rest
     (``max_iterations`` caps the prediction-error iterations per start;
-    ``restarts=False`` tries the first start only)."""
+    ``restarts=False`` tries the first start only; ``pole_spread=False``
+    skips the Monte-Carlo pole uncertainty, as the order search's candidates do)."""
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
     if not 0.1 <= split <= 0.9:
@@ -351,7 +350,8 @@ def identify(
             num, den = _normalise(*poly.q_to_z(p.b_full * (sy / su), den_q))
         hn, hd = _normalise(*poly.q_to_z(p.c, np.convolve(p.a, p.d)))
         block = "f" if s.nf else "a"
-        poles_std = _pole_spread(np.convolve(p.a, p.f), f.covariance.get(block), block, p)
+        if pole_spread:
+            poles_std = _pole_spread(f.covariance.get(block), block, p)
     cost_phys = cost * sy * sy
     y_sim = simulate(num, den, x_phys, rec.y, n_est)
     fit = simulation_fit(rec.y[n_est:], y_sim[n_est:])
@@ -410,9 +410,9 @@ def _parameter_split(method: str, orders: dict) -> tuple[int, int]:
     return o["nc"] + o["nd"], plant
 
 
-def _pole_spread(den_q, cov, block, p, samples: int = 400):
-    """(poles of ``den_q``, std of |Δp| each) by sampling the estimated
-    coefficients of F (or A) from their Gaussian covariance (seeded)."""
+def _pole_spread(cov, block, p, samples: int = 400):
+    """(poles of F (or A), std of |Δp| each) by sampling the estimated
+    coefficients from their Gaussian covariance (seeded)."""
     if cov is None or cov.size == 0:
         return None
     coeffs = getattr(p, block)
@@ -467,12 +467,19 @@ def simulation_fit(y, y_sim) -> float:
     return fit if math.isfinite(fit) else float("-inf")
 
 
-def reference_fit(rec: Record, split: float, nk: int = 1) -> Identified:
+def reference_fit(rec: Record, split: float, nk: int = 1, known=()) -> Identified:
     """The simple model failures are judged against: the better of ARX and
-    OE with the default orders."""
-    arx = identify(rec, "arx", dict(DEFAULT_ORDERS["arx"], nk=nk), split)
-    oe = identify(rec, "oe", dict(DEFAULT_ORDERS["oe"], nk=nk), split)
-    return max((arx, oe), key=lambda r: r.fit_percent if math.isfinite(r.fit_percent) else -1e300)
+    OE with the default orders. ``known`` are results already identified on
+    this record and split; one with the same method and orders is reused."""
+
+    def get(method):
+        orders = dict(DEFAULT_ORDERS[method], nk=nk)
+        same = (r for r in known if r.method == method and r.orders == orders)
+        return next(same, None) or identify(rec, method, orders, split)
+
+    return max(
+        (get("arx"), get("oe")), key=lambda r: r.fit_percent if math.isfinite(r.fit_percent) else -1e300
+    )
 
 
 def assess(result: Identified, reference: Identified) -> Identified:
@@ -484,7 +491,7 @@ def assess(result: Identified, reference: Identified) -> Identified:
     if result.poles.size and np.max(np.abs(result.poles)) >= 1.0:
         reasons.append(f"unstable plant model (pole magnitude {np.max(np.abs(result.poles)):.4f})")
     ref_pole = float(np.max(np.abs(reference.poles))) if reference.poles.size else 0.0
-    nf = result.orders.get("nf", result.orders.get("na", 0)) if isinstance(result.orders, dict) else 0
+    nf = result.orders.get("nf", result.orders.get("na", 0))
     own_pole = float(np.max(np.abs(result.poles))) if result.poles.size else 0.0
     if nf and own_pole < 0.05 and ref_pole > 0.5:
         reasons.append(

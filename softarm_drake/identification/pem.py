@@ -126,7 +126,7 @@ class Fit:
     message: str
     restart: str  # which start won
     cost_per_restart: dict
-    covariance: dict = dc.field(default_factory=dict)  # per block (a, b, c, d, f): λ (JᵀJ)⁻¹
+    covariance: dict = dc.field(default_factory=dict)  # the winner's, per block (a, b, c, d, f): λ (JᵀJ)⁻¹
 
 
 def hat_basis(u, knots) -> np.ndarray:
@@ -311,13 +311,19 @@ def _lstsq(phi, target):
     return linalg.lstsq(phi, target, lapack_driver="gelsy")[0]
 
 
+def arx_regressors(y, x, na: int, nb: int, nk: int) -> np.ndarray:
+    """Columns [-y(t-1) … -y(t-na), x(t-nk) … x(t-nk-nb+1)] (zero
+    prehistory) of the equation-error form A y = B x + e; every ARX, IV,
+    ARMAX-start and delay regression here is built from it."""
+    cols = [-poly.shifted(y, i + 1) for i in range(na)]
+    cols += [poly.shifted(x, nk + j) for j in range(nb)]
+    return np.column_stack(cols) if cols else np.zeros((len(y), 0))
+
+
 def arx_ls(y, x, na: int, nb: int, nk: int):
     """Least-squares ARX: A y = B x + e. Returns (A monic, B from q^-nk)."""
     start = max(na, nb + nk - 1, 1)
-    cols = [-poly.shifted(y, i + 1) for i in range(na)]
-    cols += [poly.shifted(x, nk + j) for j in range(nb)]
-    phi = np.column_stack(cols)[start:]
-    th = _lstsq(phi, y[start:])
+    th = _lstsq(arx_regressors(y, x, na, nb, nk)[start:], y[start:])
     return np.r_[1.0, th[:na]], th[na:]
 
 
@@ -332,9 +338,8 @@ def refined_iv(y, x, nf: int, nb: int, nk: int, iterations: int = 4):
         yf = signal.lfilter([1.0], f, y)
         xf = signal.lfilter([1.0], f, x)
         wf = signal.lfilter([1.0], f, signal.lfilter(np.r_[np.zeros(nk), b], f, x))
-        reg = [-poly.shifted(yf, i + 1) for i in range(nf)] + [poly.shifted(xf, nk + j) for j in range(nb)]
-        ins = [-poly.shifted(wf, i + 1) for i in range(nf)] + [poly.shifted(xf, nk + j) for j in range(nb)]
-        phi, zeta = np.column_stack(reg)[start:], np.column_stack(ins)[start:]
+        phi = arx_regressors(yf, xf, nf, nb, nk)[start:]
+        zeta = arx_regressors(wf, xf, nf, nb, nk)[start:]  # instruments: the simulated output for y
         try:
             th = np.linalg.solve(zeta.T @ phi, zeta.T @ yf[start:])
         except np.linalg.LinAlgError:
@@ -382,10 +387,8 @@ def armax_start(y, x, s: Structure):
     a_long, b_long = arx_ls(y, x, order, order, s.nk)
     e = signal.lfilter(a_long, [1.0], y) - signal.lfilter(np.r_[np.zeros(s.nk), b_long], [1.0], x)
     start = order + max(s.na, s.nb + s.nk, s.nc)
-    cols = [-poly.shifted(y, i + 1) for i in range(s.na)]
-    cols += [poly.shifted(x, s.nk + j) for j in range(s.nb)]
-    cols += [poly.shifted(e, j + 1) for j in range(s.nc)]
-    th = _lstsq(np.column_stack(cols)[start:], y[start:] - e[start:])
+    cols = [arx_regressors(y, x, s.na, s.nb, s.nk)] + [poly.shifted(e, j + 1)[:, None] for j in range(s.nc)]
+    th = _lstsq(np.hstack(cols)[start:], y[start:] - e[start:])
     a = np.r_[1.0, th[: s.na]]
     b = th[s.na : s.na + s.nb]
     c = poly.stabilise(np.r_[1.0, th[s.na + s.nb :]])
@@ -407,8 +410,11 @@ def _polys(s: Structure, *, a=None, b=None, c=None, d=None, f=None, knots=None, 
     )
 
 
-def _hammerstein_start(s: Structure, f, b, knots) -> Polys:
-    """Identity map scaled so that B/F has unit static gain."""
+def _plant_start(s: Structure, f, b, knots) -> Polys:
+    """A start with plant B/F; for Hammerstein the identity map scaled so
+    that B/F has unit static gain."""
+    if not s.segments:
+        return _polys(s, b=b, f=f)
     gain = float(np.sum(b) / np.sum(f))
     if not np.isfinite(gain) or abs(gain) < 1e-9:
         gain = 1.0
@@ -429,20 +435,18 @@ def starts(s: Structure, u, y, knots=None) -> dict:
     f, b = refined_iv(y, x, s.nf, s.nb, s.nk)
     w = signal.lfilter(np.r_[np.zeros(s.nk), b], f, x)
     c, d = hannan_rissanen(y - w, s.nc, s.nd)
-    base = _hammerstein_start(s, f, b, knots) if s.segments else _polys(s, b=b, f=f)
+    base = _plant_start(s, f, b, knots)
     out["IV + Hannan-Rissanen"] = dc.replace(base, c=c, d=d)
     if s.nf:  # the plant of a long ARX model, reduced to nf by IV on its own simulated output
         f3, b3 = long_arx_reduction(y, x, s)
         w3 = signal.lfilter(np.r_[np.zeros(s.nk), b3], f3, x)
         c3, d3 = hannan_rissanen(y - w3, s.nc, s.nd)
-        red = _hammerstein_start(s, f3, b3, knots) if s.segments else _polys(s, b=b3, f=f3)
-        out["long-ARX reduction"] = dc.replace(red, c=c3, d=d3)
+        out["long-ARX reduction"] = dc.replace(_plant_start(s, f3, b3, knots), c=c3, d=d3)
     if s.nc or s.nd:
         out["white-noise start"] = base
     elif s.nf:  # OE: a second plant start, least-squares ARX (stabilised)
         f2, b2 = arx_ls(y, x, s.nf, s.nb, s.nk)
-        f2 = poly.stabilise(f2)
-        out["ARX"] = _hammerstein_start(s, f2, b2, knots) if s.segments else _polys(s, b=b2, f=f2)
+        out["ARX"] = _plant_start(s, poly.stabilise(f2), b2, knots)
     return out
 
 
@@ -453,33 +457,34 @@ def fit(s: Structure, u, y, *, knots=None, max_iterations: int = 200, restarts: 
     candidates = starts(s, u, y, knots)
     if not restarts:
         candidates = dict(list(candidates.items())[:1])
-    results = {}
-    for name, p0 in candidates.items():
-        results[name] = _minimise(pred, pred.theta_of(p0), max_iterations)
+    results = {name: _minimise(pred, pred.theta_of(p0), max_iterations) for name, p0 in candidates.items()}
     if restarts and (s.nc or s.nd) and s.na == 0:
         # OE first, then the noise model of its residual, then the whole model
         oe_s = dc.replace(s, nc=0, nd=0)
-        oe = _best(_run_all(oe_s, u, y, knots, max_iterations))
-        w_pred = Predictor(oe_s, u, y, knots)
-        theta_oe = oe[1]
-        v = w_pred.errors(theta_oe)
-        c, d = hannan_rissanen(v, s.nc, s.nd)
-        p0 = dc.replace(oe[0].polys, c=c, d=d)
+        oe_pred = Predictor(oe_s, u, y, knots)
+        oe = [
+            _minimise(oe_pred, oe_pred.theta_of(p0), max_iterations)
+            for p0 in starts(oe_s, u, y, knots).values()
+        ]
+        oe_fit, theta_oe = min(oe, key=lambda r: r[0].cost)
+        c, d = hannan_rissanen(oe_pred.errors(theta_oe), s.nc, s.nd)
+        p0 = dc.replace(oe_fit.polys, c=c, d=d)
         results["OE, then noise model"] = _minimise(pred, pred.theta_of(p0), max_iterations)
     best_name = min(results, key=lambda k: results[k][0].cost)
-    best, _ = results[best_name]
+    best, theta = results[best_name]
     best.restart = best_name
     best.cost_per_restart = {k: float(r[0].cost) for k, r in results.items()}
+    best.covariance = _covariance(pred, theta, best.cost)
     return best
 
 
-def _run_all(s, u, y, knots, max_iterations):
-    pred = Predictor(s, u, y, knots)
-    return [_minimise(pred, pred.theta_of(p0), max_iterations) for p0 in starts(s, u, y, knots).values()]
-
-
-def _best(results):
-    return min(results, key=lambda r: r[0].cost)
+def _covariance(pred: Predictor, theta, cost: float) -> dict:
+    """λ (JᵀJ)⁻¹ of the raw coefficients at ``theta``, per block (a, b, c, d, f)."""
+    if not np.isfinite(cost):
+        return {}
+    jr = pred.jacobian_raw(theta)
+    full = cost * np.linalg.pinv(jr.T @ jr)
+    return {key: full[pred.raw_slices[key], pred.raw_slices[key]] for key in ("a", "b", "c", "d", "f")}
 
 
 def _minimise(pred: Predictor, theta0, max_iterations: int):
@@ -507,15 +512,7 @@ def _minimise(pred: Predictor, theta0, max_iterations: int):
     theta = r.x
     e = pred.errors(theta)
     cost = float(np.mean(e * e)) if np.all(np.isfinite(e)) else float("inf")
-    covariance = {}
-    if np.isfinite(cost):
-        jr = pred.jacobian_raw(theta)
-        full = cost * np.linalg.pinv(jr.T @ jr)
-        for key in ("a", "b", "c", "d", "f"):
-            sl = pred.raw_slices[key]
-            covariance[key] = full[sl, sl]
     f = Fit(
-        covariance=covariance,
         polys=pred.polys(theta),
         cost=cost,
         converged=bool(r.status > 0),

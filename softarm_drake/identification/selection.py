@@ -50,9 +50,7 @@ def estimate_delay(rec, split: float) -> int:
     y = (y - y.mean()) / (y.std() or 1.0)
     order = int(min(LONG_ARX, max(4, n_est // 100)))
     start = order + 1
-    cols = [-pem.poly.shifted(y, i + 1) for i in range(order)]
-    cols += [pem.poly.shifted(u, j) for j in range(order + 1)]
-    phi = np.column_stack(cols)[start:]
+    phi = pem.arx_regressors(y, u, order, order + 1, 0)[start:]
     th, *_ = np.linalg.lstsq(phi, y[start:], rcond=None)
     resid = y[start:] - phi @ th
     sigma2 = float(resid @ resid) / max(1, len(resid) - phi.shape[1])
@@ -82,7 +80,15 @@ def _search(rec, method, grid, split, criterion, stage, rows):
     best = None
     for orders in grid:
         try:
-            r = m.identify(rec, method, orders, split, max_iterations=SEARCH_ITERATIONS, restarts=False)
+            r = m.identify(
+                rec,
+                method,
+                orders,
+                split,
+                max_iterations=SEARCH_ITERATIONS,
+                restarts=False,
+                pole_spread=False,
+            )
         except InputError:
             continue  # too many parameters for this record
         rows.append({"stage": stage, "method": method, **_row(r)})

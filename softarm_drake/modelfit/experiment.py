@@ -22,6 +22,7 @@ from softarm_drake.controllers.open_loop import OpenLoopController
 from softarm_drake.modelfit import excitation
 from softarm_drake.modelfit.fit import Record
 from softarm_drake.simulation.task import Task
+from softarm_drake.simulation.trials import read_log
 
 
 class ScheduleController(OpenLoopController, LeafSystem):
@@ -75,11 +76,6 @@ class ScheduleController(OpenLoopController, LeafSystem):
         output.SetFromVector(context.get_discrete_state(self._cmd).get_value())
 
 
-def _log(logger, root):
-    log = logger.FindLog(root)
-    return log.sample_times().copy(), log.data().T.copy()
-
-
 class ExperimentTask(Task):
     """One trial of the excitation (collects the camera's capture times and
     validity)."""
@@ -89,7 +85,7 @@ class ExperimentTask(Task):
     def collect(self, ad, root_context) -> dict:
         out = {}
         for key in ("tip_timestamp_log", "tip_valid_log"):
-            t, values = _log(ad.loggers[key], root_context)
+            t, values = read_log(ad.loggers[key], root_context)
             out[key] = values
             out["t"] = t
         return out

@@ -104,6 +104,8 @@ class FitResult:
     split_index: int
     split_time_s: float
     noise: dict  # the record's scatter about the fitted model: tip_m, pressure_pa
+    simulated_tip: np.ndarray  # (2, n, 3): the initial and the fitted model over the whole record
+    simulated_pressure: np.ndarray  # (2, n, 5)
 
 
 def _with(params: ArmParams, names, theta, initial: ArmParams) -> ArmParams:
@@ -247,13 +249,11 @@ def _fit_dynamic(problem: Problem, base: ArmParams, names, theta0, max_nfev):
     )
 
 
-def holdout_rmse(rec: Record, valves, params: ArmParams, problem: Problem, split: int) -> list:
-    """Tip RMSE per axis of ``params`` on rows from ``split`` on (where seen)."""
-    n_sub = problem.n_sub
-    tip, _ = openloop.simulate([derive_model(params)], problem.delivered, rec.dt, n_sub, len(rec.t))
-    seen = np.all(np.isfinite(rec.tip), axis=1)
+def holdout_rmse(measured_tip, simulated_tip, split: int) -> list:
+    """Tip RMSE per axis on rows from ``split`` on (where a frame was seen)."""
+    seen = np.all(np.isfinite(measured_tip), axis=1)
     seen[:split] = False
-    err = tip[0][seen] - rec.tip[seen]
+    err = simulated_tip[seen] - measured_tip[seen]
     return [float(x) for x in np.sqrt(np.mean(err**2, axis=0))]
 
 
@@ -334,14 +334,20 @@ def fit(
             for a, b in ((i, j), (j, i)):
                 if se_theta[a] > UNDETERMINED / 3:
                     undetermined.setdefault(names[a], f"correlated with {names[b]} ({corr[i, j]:+.3f})")
+    # both models over the whole record, once: the held-out figures and the plots
+    tips, pressures = openloop.simulate(
+        [derive_model(initial), derive_model(fitted)], problem.delivered, rec.dt, problem.n_sub, len(rec.t)
+    )
     return FitResult(
+        simulated_tip=tips,
+        simulated_pressure=pressures,
         initial=initial,
         fitted=fitted,
         names=names,
         standard_error=se,
         undetermined=undetermined,
-        rmse_before_m=holdout_rmse(rec, valves, initial, problem, split),
-        rmse_after_m=holdout_rmse(rec, valves, fitted, problem, split),
+        rmse_before_m=holdout_rmse(rec.tip, tips[0], split),
+        rmse_after_m=holdout_rmse(rec.tip, tips[1], split),
         stages=stages,
         wall_time_s=time.perf_counter() - t0,
         converged=bool(r3.status > 0),

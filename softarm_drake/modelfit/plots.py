@@ -37,36 +37,36 @@ def plot_record(rec, path, sections=()) -> None:
     save_figure(fig, path, dpi=100)
 
 
-def plot_fit_tip(rec, before, after, split: int, path) -> None:
-    """Measured tip against the initial and the fitted model's, per axis;
-    the held-out part shaded."""
-    fig, axes = subplots(3, 1, figsize=(12, 8), sharex=True)
-    seen = np.all(np.isfinite(rec.tip), axis=1)
-    for j, (ax, a) in enumerate(zip(axes, AXES, strict=True)):
-        ax.plot(rec.t[seen], rec.tip[seen, j] * 1e3, ".", ms=1.5, color="0.4", label="measured")
-        ax.plot(rec.t, before[:, j] * 1e3, lw=0.8, color="C3", alpha=0.7, label="initial model")
-        ax.plot(rec.t, after[:, j] * 1e3, lw=0.9, color="C0", label="fitted model")
-        ax.axvspan(rec.t[split], rec.t[-1], color="C2", alpha=0.08, label="held out")
-        ax.set(ylabel=f"tip {a} (mm)")
+def _measured_vs_simulated(t, measured, before, after, split: int, labels, scale: float, title: str, path):
+    """One panel per channel: measured (dots where samples are sparse, as
+    camera frames are), the initial and the fitted model; held-out part shaded."""
+    n = measured.shape[1]
+    fig, axes = subplots(n, 1, figsize=(12, 2.0 * n + 2.0), sharex=True)
+    for j, (ax, label) in enumerate(zip(axes, labels, strict=True)):
+        seen = np.isfinite(measured[:, j])
+        style = {"ls": "", "marker": ".", "ms": 1.5} if seen.mean() < 0.5 else {"lw": 0.8}
+        ax.plot(t[seen], measured[seen, j] * scale, color="0.4", label="measured", **style)
+        ax.plot(t, before[:, j] * scale, lw=0.8, color="C3", alpha=0.7, label="initial model")
+        ax.plot(t, after[:, j] * scale, lw=0.9, color="C0", label="fitted model")
+        ax.axvspan(t[split], t[-1], color="C2", alpha=0.08, label="held out")
+        ax.set(ylabel=label)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8, ncol=4)
-    axes[0].set_title("tip: measured and simulated from the commands alone")
+    axes[0].set_title(title)
     axes[-1].set_xlabel("time (s)")
     fig.tight_layout()
     save_figure(fig, path, dpi=100)
+
+
+def plot_fit_tip(rec, before, after, split: int, path) -> None:
+    """Measured tip against the initial and the fitted model's, per axis."""
+    labels = [f"tip {a} (mm)" for a in AXES]
+    title = "tip: measured and simulated from the commands alone"
+    _measured_vs_simulated(rec.t, rec.tip, before, after, split, labels, 1e3, title, path)
 
 
 def plot_fit_pressure(rec, before, after, split: int, path) -> None:
-    fig, axes = subplots(5, 1, figsize=(12, 10), sharex=True)
-    for j, (ax, name) in enumerate(zip(axes, CHANNELS, strict=True)):
-        ax.plot(rec.t, rec.chamber[:, j] / 1e3, lw=0.8, color="0.4", label="measured")
-        ax.plot(rec.t, before[:, j] / 1e3, lw=0.8, color="C3", alpha=0.7, label="initial model")
-        ax.plot(rec.t, after[:, j] / 1e3, lw=0.9, color="C0", label="fitted model")
-        ax.axvspan(rec.t[split], rec.t[-1], color="C2", alpha=0.08)
-        ax.set(ylabel=f"{name} (kPa)")
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8, ncol=3)
-    axes[0].set_title("chamber pressures: measured and simulated")
-    axes[-1].set_xlabel("time (s)")
-    fig.tight_layout()
-    save_figure(fig, path, dpi=100)
+    """Measured chamber pressures against the initial and the fitted model's."""
+    labels = [f"{name} (kPa)" for name in CHANNELS]
+    title = "chamber pressures: measured and simulated"
+    _measured_vs_simulated(rec.t, rec.chamber, before, after, split, labels, 1e-3, title, path)

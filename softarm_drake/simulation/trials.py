@@ -73,7 +73,8 @@ def make_simulator(ad: ArmDiagram, scenario: Scenario) -> Simulator:
     return simulator
 
 
-def _log(logger, root):
+def read_log(logger, root):
+    """(sample times (n,), values (n, size)) of a ``VectorLogSink`` in the root context."""
     log = logger.FindLog(root)
     return log.sample_times().copy(), log.data().T.copy()
 
@@ -146,10 +147,10 @@ def run_trials(
             ad.station.after_initialize(context, trial)
             simulator.AdvanceTo(task.trial_duration_s)
             t_end = context.get_time()
-            log_t, command = _log(ad.loggers["command_log"], context)
+            log_t, command = read_log(ad.loggers["command_log"], context)
             truth = ad.station.end_trial(context, trial, t_end, log_t)
-            _, meas = _log(ad.loggers["measured_tip_log"], context)
-            _, target = _log(ad.loggers["target_log"], context)
+            _, meas = read_log(ad.loggers["measured_tip_log"], context)
+            _, target = read_log(ad.loggers["target_log"], context)
             t, tip, meas, command, target = _same_length(truth.t, truth["true_tip"], meas, command, target)
             n = len(t)
             goal = np.array([task.target_m])
