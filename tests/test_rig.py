@@ -368,7 +368,7 @@ def test_out_of_range_data_vents(tmp_path, bad, reason):
 @needs_multicast
 def test_the_emulator_rejects_out_of_range_commands_and_vents(tmp_path):
     """Rig side: a negative or over-limit set-point is counted, never applied."""
-    from pydrake.lcm import DrakeLcm
+    from softarm_drake.rig.transport import LcmBus
 
     url = _free_url()
     scenario = load_scenario(DIAGRAMS / "rig_emulator.yaml")
@@ -376,10 +376,12 @@ def test_the_emulator_rejects_out_of_range_commands_and_vents(tmp_path):
     emu = _emulator(
         url, "--trials", 1, "--out", tmp_path / "emu", scenario=_lenient(tmp_path, "rig_emulator.yaml")
     )
-    lcm = DrakeLcm(url)
+    # deep queues: a DrakeLcm subscription keeps one message, and a vented
+    # emulator that runs on can send frame k and k + 1 between two polls
+    lcm = LcmBus(url)
     frames, statuses = [], []
-    lcm.Subscribe(ch.tip_measurement, lambda d: frames.append(m.tip_measurement_t.decode(d)))
-    lcm.Subscribe(ch.rig_status, lambda d: statuses.append(m.status_t.decode(d)))
+    lcm.subscribe(ch.tip_measurement, lambda d: frames.append(m.tip_measurement_t.decode(d)))
+    lcm.subscribe(ch.rig_status, lambda d: statuses.append(m.status_t.decode(d)))
     c = scenario.controller
     home = [16000.0, 0.0, 0.0, 0.0, 0.0]
 
@@ -392,14 +394,14 @@ def test_the_emulator_rejects_out_of_range_commands_and_vents(tmp_path):
             pressures=pressures,
             trial_end_s=3.0,
         )
-        lcm.Publish(ch.valve_command, msg.encode())
+        lcm.publish(ch.valve_command, msg.encode())
 
     def wait_frame(k, resend=None):
         deadline = time.monotonic() + 120
         while not any(f.sequence == k for f in frames) and time.monotonic() < deadline:
             if resend is not None:
                 resend()  # until the emulator listens
-            lcm.HandleSubscriptions(200)
+            lcm.poll(200)
         assert any(f.sequence == k for f in frames), f"no frame {k}"
 
     end = m.make_command(t_s=3.0, trial=1, sequence=-1, measurement_sequence=-1, pressures=[0] * 5, mode=2)
@@ -414,11 +416,11 @@ def test_the_emulator_rejects_out_of_range_commands_and_vents(tmp_path):
             wait_frame(k, resend=lambda k=k, p=pressures: command(k, p))
         deadline = time.monotonic() + 120
         while not any(s.final for s in statuses) and time.monotonic() < deadline:
-            lcm.Publish(ch.valve_command, end.encode())
-            lcm.HandleSubscriptions(200)
+            lcm.publish(ch.valve_command, end.encode())
+            lcm.poll(200)
         assert any(s.final for s in statuses), "no final status"
     finally:
-        lcm.Publish(ch.valve_command, end.encode())
+        lcm.publish(ch.valve_command, end.encode())
         emu.wait(timeout=60)
         emu.kill()
     vented = [s for s in statuses if s.state == m.STATE_VENTED]
