@@ -25,6 +25,10 @@ COMMANDS = (
         "fit the arm model to a real arm: an excitation experiment through the station, then the fit",
     ),
     (
+        "camera",
+        "the tip camera: calibrate (OpenCV), locate the tip in images, serve measurements to the rig",
+    ),
+    (
         "rig_emulator",
         "the rig (valves, plant, camera) behind its LCM channels, for simulate --scenario diagrams/rig.yaml",
     ),

@@ -60,3 +60,23 @@ def resolve(kind: str, value, *, relative_to=()) -> Path:
     raise InputError(
         f"{kind} file not found: {value} (nor a built-in {kind}; built-in: {', '.join(builtin_names(kind))})"
     )
+
+
+#: the built-in camera set of ``camera.kind: rendered`` (``diagrams/cameras/``)
+DEFAULT_CAMERAS = "stereo_640x480"
+
+
+def builtin_camera_dir(name: str = DEFAULT_CAMERAS) -> Path:
+    """A built-in calibration directory (``diagrams/cameras/<name>``)."""
+    return _folder("scenario") / "cameras" / name
+
+
+def resolve_dir(what: str, value: str, *, relative_to=()) -> Path:
+    """The directory ``value`` names: absolute as given, else relative to
+    each of ``relative_to`` in turn; InputError naming it otherwise."""
+    name = Path(value)
+    candidates = [name] if name.is_absolute() else [Path(d) / name for d in relative_to]
+    for path in candidates:
+        if path.is_dir():
+            return path.resolve()
+    raise InputError(f"{what} not found: {value}")

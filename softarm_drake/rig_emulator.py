@@ -101,6 +101,10 @@ def main(args) -> int:
                     "commands_rejected": io.rejected,
                     "commands_missing": io.commands_missing(),
                     "frames_published": io.published_frames,
+                    "camera": {
+                        "kind": scenario.camera.kind,
+                        "tracker_frames": emulator.camera_frames or None,
+                    },
                     "max_command_lateness_s": io.max_command_lateness_s if not scenario.rig.lockstep else 0.0,
                     "wall_time_s": time.perf_counter() - t0,
                 },

@@ -56,12 +56,17 @@ def write_run(out, *, scenario, scenario_file, task, run, ad, record=None) -> di
         "ground_truth": run.trials[0].truth_source if run.trials else "none",
     }
     summary.update(task.write(out, run, ad))
+    from softarm_drake.simulation.camera_report import write_camera_report
+
+    summary["camera"], camera_plots = write_camera_report(out, run.trials, ad.station, scenario.camera.kind)
+    summary["plots"] = [*summary["plots"], *camera_plots]
     summary["diagram"] = graph
     summary["recording"] = None
     if record is not None:
         from softarm_drake.viz.meshcat_viz import record_html
 
         rec = task.recording(run)
+        cameras = getattr(ad.station.camera, "cameras", None) if ad.station.kind == "sim" else None
         size = record_html(
             scenario.arm,
             rec["segments"],
@@ -69,6 +74,7 @@ def write_run(out, *, scenario, scenario_file, task, run, ad, record=None) -> di
             target=rec.get("target"),
             scene=rec.get("scene"),
             planned=rec.get("planned"),
+            cameras=cameras,
         )
         summary["recording"] = {
             "file": str(record),

@@ -12,9 +12,12 @@ Diagram that ran. Exit codes: 0 ok, 1 no path (tracking), 2 bad input,
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses as dc
 import math
+import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -76,6 +79,11 @@ def build_parser():
     )
     cli.add_scenario(p, None, kind="scene", help="tracking: obstacle scene, a file or a built-in name")
     p.add_argument("--planner", help="tracking: planner (as python -m softarm_drake.plan --planner)")
+    p.add_argument(
+        "--camera-video",
+        action="store_true",
+        help="camera.kind rendered: also write every camera's frames, per trial, into --out/camera_video/",
+    )
     cli.add_lcm_url(p)
     cli.add_lcm_log(p)
     return p
@@ -101,6 +109,8 @@ def apply_overrides(scenario, args):
         sim = dc.replace(sim, seed=args.seed)
     scenario = dc.replace(scenario, task=task, simulation=sim)
     scenario = cli.apply_rig_options(scenario, args)
+    if args.camera_video and (scenario.camera.kind != "rendered" or scenario.station != "sim"):
+        raise InputError("--camera-video needs the simulated station with camera.kind: rendered")
     if args.meshcat and scenario.station == "rig":
         raise InputError(
             "--meshcat shows the simulated station; with station: rig use --record after the run"
@@ -141,6 +151,11 @@ def main(args) -> int:
     meshcat = cli.start_meshcat(args)
     if meshcat is not None:
         task.draw(meshcat)
+        if scenario.camera.kind == "rendered":
+            from softarm_drake.vision.setup import scenario_cameras
+            from softarm_drake.viz.meshcat_viz import draw_camera_frusta
+
+            draw_camera_frusta(meshcat, scenario_cameras(scenario.camera))
     t0 = time.perf_counter()
     ad = build_diagram(
         scenario, meshcat=meshcat, scene_setup=task.scene_setup(), target_source=task.target_source()
@@ -170,14 +185,31 @@ def main(args) -> int:
 
 def run_and_report(args, scenario, scenario_file, task, ad, meshcat, run_log, t0) -> int:
     """Run the trials and write the outputs (``main`` after the Diagram is built)."""
-    run = runs.run_task(scenario, task, ad, quiet=args.quiet, meshcat=meshcat)
-    with atomic_output_dir(args.out) as out:
-        summary = runs.write_run(
-            out, scenario=scenario, scenario_file=scenario_file, task=task, run=run, ad=ad, record=args.record
-        )
-        summary["lcm_log"] = cli.place_lcm_log(run_log, out)
-        summary["performance"] = runs.performance(run, t0)
-        write_json(out / "summary.json", summary)
+    with contextlib.ExitStack() as stack:
+        video = stack.enter_context(camera_video(args, scenario, ad))
+        run = runs.run_task(scenario, task, ad, quiet=args.quiet, meshcat=meshcat)
+        if video is not None:
+            video.close()
+        with atomic_output_dir(args.out) as out:
+            summary = runs.write_run(
+                out,
+                scenario=scenario,
+                scenario_file=scenario_file,
+                task=task,
+                run=run,
+                ad=ad,
+                record=args.record,
+            )
+            if video is not None:
+                shutil.move(str(video.folder), out / "camera_video")
+                summary["camera"]["videos"] = {
+                    "folder": "camera_video",
+                    "fps": video.fps,
+                    "files": video.files,
+                }
+            summary["lcm_log"] = cli.place_lcm_log(run_log, out)
+            summary["performance"] = runs.performance(run, t0)
+            write_json(out / "summary.json", summary)
     runs.print_report(args.out, summary, task)
     cli.keep_meshcat_open(meshcat)
     fault = task.fault(run)
@@ -185,6 +217,28 @@ def run_and_report(args, scenario, scenario_file, task, ad, meshcat, run_log, t0
         print(f"FAULT: {fault}", file=sys.stderr)
         return EXIT_FAULT
     return EXIT_OK
+
+
+@contextlib.contextmanager
+def camera_video(args, scenario, ad):
+    """``--camera-video``: a recorder on the tracker, writing beside ``--out``
+    until the run's outputs move it in (removed if the run fails)."""
+    if not args.camera_video:
+        yield None
+        return
+    from softarm_drake.vision.video import VideoRecorder
+
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    folder = Path(tempfile.mkdtemp(prefix=f".{args.out.name}.video-", dir=args.out.parent))
+    tracker = ad.station.camera
+    recorder = VideoRecorder(folder, [c.name for c in tracker.cameras], 1.0 / scenario.camera.period_s)
+    tracker.frame_sink = recorder
+    try:
+        yield recorder
+    finally:
+        recorder.close()
+        tracker.frame_sink = None
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 if __name__ == "__main__":

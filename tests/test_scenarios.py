@@ -47,6 +47,10 @@ BEHAVIOUR = {
     ),
     "rig.yaml": "test_rig.test_two_processes_reproduce_the_pure_simulation",
     "rig_emulator.yaml": "test_rig.test_two_processes_reproduce_the_pure_simulation",
+    "rig_emulator_rendered.yaml": "test_camera_serve.test_the_rig_loop_closes_through_the_vision",
+    "paper_control_test_rendered.yaml": (
+        "test_rendered_camera.test_rendered_control_test_meets_the_acceptance_of_the_kinematic_camera"
+    ),
     "finger_actuator.yaml": "test_compare_controllers.test_compare_finger_full_table_with_constraints_kept",
 }
 

@@ -18,7 +18,9 @@ from pydrake.geometry import (
     GeometryInstance,
     IllustrationProperties,
     MakePhongIllustrationProperties,
+    PerceptionProperties,
     ProximityProperties,
+    RenderLabel,
     Rgba,
     Sphere,
 )
@@ -85,7 +87,8 @@ class ArmGeometry(LeafSystem):
       ``scene_graph.get_source_pose_port(source_id)``.
 
     Geometry names: ``pea1_k``, ``pea2_k`` (cylinders), ``pba`` (sphere),
-    ``tip_ball`` (sphere); all with proximity and illustration roles.
+    ``tip_ball`` (sphere); all with proximity, illustration and
+    perception roles (a rendered camera sees the arm and its yellow ball).
     """
 
     def __init__(self, *, params: ArmParams, scene_graph, segments: int = 10, name="arm"):
@@ -107,6 +110,10 @@ class ArmGeometry(LeafSystem):
             scene_graph.AssignRole(self._source, gid, ProximityProperties())
             props: IllustrationProperties = MakePhongIllustrationProperties(color.rgba)
             scene_graph.AssignRole(self._source, gid, props)
+            seen = PerceptionProperties()  # what a rendering camera sees
+            seen.AddProperty("phong", "diffuse", color)
+            seen.AddProperty("label", "id", RenderLabel(len(self._frames) + 1))
+            scene_graph.AssignRole(self._source, gid, seen)
             self._frames.append(frame)
             self.geometry_ids[label] = gid
 

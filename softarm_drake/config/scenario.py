@@ -32,6 +32,7 @@ from softarm_drake.errors import InputError
 from softarm_drake.rig.config import RigConfig, validate_rig, validate_rig_timing
 from softarm_drake.sensors.camera_model import CameraParams, validate_camera_params
 from softarm_drake.valves.proportional import ValveParams, validate_valve_params
+from softarm_drake.vision.setup import resolve_calibration_dir
 
 
 @dc.dataclass
@@ -160,7 +161,8 @@ class Scenario:
     """The proportional valves (``docs/model.md``)."""
 
     camera: CameraParams = dc.field(default_factory=CameraParams)
-    """The kinematic camera (``docs/model.md``)."""
+    """The camera: kinematic (``docs/model.md``) or rendered and tracked
+    (``docs/camera.md``)."""
 
     controller: PidIlcParams = dc.field(default_factory=PidIlcParams)
     """The PID + ILC controller (``docs/control.md``). Its period, phase, pressure
@@ -235,7 +237,8 @@ def load_scenario(path: str | Path) -> Scenario:
         validate_scenario(scenario)
     except ValueError as exc:
         raise InputError(f"{path}: {exc}") from exc
-    return scenario
+    camera = resolve_calibration_dir(scenario.camera, relative_to=[path.parent])
+    return dc.replace(scenario, camera=camera)
 
 
 def scenario_from_text(text: str, origin: str) -> Scenario:
@@ -254,7 +257,7 @@ def scenario_from_text(text: str, origin: str) -> Scenario:
         validate_scenario(scenario)
     except ValueError as exc:
         raise InputError(f"{origin}: {exc}") from exc
-    return scenario
+    return dc.replace(scenario, camera=resolve_calibration_dir(scenario.camera))
 
 
 def _finite_vector(value, n: int, name: str) -> None:

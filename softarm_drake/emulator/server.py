@@ -365,6 +365,8 @@ class RigEmulator:
         self.diagram.set_name("rig_emulator")
         self.io = io
         self.trials_served = 0
+        #: the rendered camera's frames per outcome over the trials served (empty: kinematic)
+        self.camera_frames: dict = {}
         self._trial = None  # the trial being served (None between trials)
         self._new_simulator()
 
@@ -420,6 +422,10 @@ class RigEmulator:
                 + f"; commands received {io.received}, rejected {io.rejected}"
             )
             self.trials_served += 1
+            cam = self.station.camera_diagnostics(trial)
+            if cam is not None:
+                for k, v in cam["counts"].items():
+                    self.camera_frames[k] = self.camera_frames.get(k, 0) + v
             last = trial
             idle0 = time.monotonic()
             if max_trials is not None and self.trials_served >= max_trials:

@@ -1,4 +1,8 @@
-"""The lab camera tracking the yellow tip ball, as a Drake LeafSystem (``docs/model.md``)."""
+"""The lab camera tracking the yellow tip ball, as Drake LeafSystems
+(``docs/model.md``, ``docs/camera.md``): :class:`KinematicCamera` (the true
+tip plus noise) and, in :mod:`.tip_tracker`, the ``TipTracker`` that finds
+the ball in rendered or real images. Both show frames through
+:class:`FrameCamera`: the same ports, timing and latency."""
 
 from __future__ import annotations
 
@@ -14,29 +18,21 @@ _OLD = slice(6, 11)
 _SIZE = 11
 
 
-class KinematicCamera(LeafSystem):
-    """Samples the tip at 5 Hz with noise, quantisation, dropouts and latency
-    (model in :mod:`softarm_drake.sensors.camera_model`).
+class FrameCamera(LeafSystem):
+    """Frames captured every ``period_s`` (at ``offset_s``), each shown from
+    ``latency_s`` after its capture; until then the previous one is. A lost
+    frame shows ``valid = 0`` and NaN position, never a made-up one. The
+    frame counter (which seeds noise and dropouts) survives
+    re-initialisation, so repeated trials see fresh noise; the frames
+    themselves are cleared.
 
-    A frame captured at ``t_c`` is shown from ``t_c + latency`` on; until then
-    the previous one is. A lost frame shows ``valid = 0`` and NaN position.
-    The frame counter (which seeds the noise) survives re-initialisation, so
-    repeated trials see fresh noise; the frames themselves are cleared.
+    Output ports (every subclass):
 
-    .. pydrake_system::
-
-        name: KinematicCamera
-        input_ports:
-        - tip_position
-        output_ports:
-        - position
-        - valid
-        - timestamp
-
-    - ``tip_position`` (3, m): true tip (from the plant).
     - ``position`` (3, m): measured tip, NaN when not valid.
     - ``valid`` (1): 1 for a good frame, 0 for a lost one or before the first.
     - ``timestamp`` (1, s): capture time of the frame shown (-inf before any).
+
+    Subclasses declare their inputs and implement :meth:`measure`.
     """
 
     def __init__(self, *, params: CameraParams, seed: int = 0):
@@ -44,7 +40,6 @@ class KinematicCamera(LeafSystem):
         validate_camera_params(params)
         self._p = params
         self._seed = int(seed)
-        self._tip = self.DeclareVectorInputPort("tip_position", 3)
         init = np.zeros(_SIZE)
         init[_NEW] = [np.nan, np.nan, np.nan, 0.0, -np.inf]
         init[_OLD] = init[_NEW]
@@ -60,6 +55,17 @@ class KinematicCamera(LeafSystem):
     def params(self) -> CameraParams:
         return self._p
 
+    @property
+    def seed(self) -> int:
+        return self._seed
+
+    def measure(self, context, frame_index: int, t: float) -> tuple[np.ndarray, bool]:
+        """The frame captured now: (position (3,), valid)."""
+        raise NotImplementedError
+
+    def on_clear(self) -> None:  # noqa: B027 (optional hook)
+        """The frames were cleared (a trial begins)."""
+
     def _shown(self, context) -> np.ndarray:
         x = context.get_discrete_state(self._xd).get_value()
         new = x[_NEW]
@@ -74,7 +80,7 @@ class KinematicCamera(LeafSystem):
     def _capture(self, context, discrete_state):
         x = np.array(context.get_discrete_state(self._xd).get_value())
         t = context.get_time()
-        meas, valid = capture(self._p, self._tip.Eval(context), int(x[_COUNTER]), self._seed, t)
+        meas, valid = self.measure(context, int(x[_COUNTER]), t)
         x[_OLD] = x[_NEW]
         x[_NEW] = [meas[0], meas[1], meas[2], float(valid), t]
         x[_COUNTER] += 1
@@ -85,3 +91,32 @@ class KinematicCamera(LeafSystem):
         x[_NEW] = [np.nan, np.nan, np.nan, 0.0, -np.inf]
         x[_OLD] = x[_NEW]
         discrete_state.get_mutable_vector(self._xd).SetFromVector(x)
+        self.on_clear()
+
+
+class KinematicCamera(FrameCamera):
+    """Samples the tip at 5 Hz with noise, quantisation, dropouts and latency
+    (model in :mod:`softarm_drake.sensors.camera_model`; timing in
+    :class:`FrameCamera`).
+
+    .. pydrake_system::
+
+        name: KinematicCamera
+        input_ports:
+        - tip_position
+        output_ports:
+        - position
+        - valid
+        - timestamp
+
+    - ``tip_position`` (3, m): true tip (from the plant).
+    - outputs as :class:`FrameCamera`.
+    """
+
+    def __init__(self, *, params: CameraParams, seed: int = 0):
+        super().__init__(params=params, seed=seed)
+        self._tip = self.DeclareVectorInputPort("tip_position", 3)
+
+    def measure(self, context, frame_index: int, t: float):
+        meas, valid = capture(self._p, self._tip.Eval(context), frame_index, self._seed, t)
+        return meas, bool(valid)

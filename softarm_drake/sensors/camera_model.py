@@ -1,4 +1,5 @@
-"""Kinematic camera model (``docs/model.md``): what the lab's external camera reports
+"""The camera's settings and the kinematic camera model (``docs/model.md``,
+``docs/camera.md``): what the lab's external camera reports
 about the yellow tip ball, as pure functions shared by the Drake system and
 the batch simulator.
 
@@ -21,10 +22,26 @@ import math
 
 import numpy as np
 
+from softarm_drake.vision.settings import (
+    RenderedCameraParams,
+    TrackerParams,
+    validate_tracker_params,
+)
+
+KINDS = ("kinematic", "rendered")
+
 
 @dc.dataclass
 class CameraParams:
-    """Parameters of the kinematic camera."""
+    """The lab camera: when frames are captured and shown, and how the tip
+    is measured in them."""
+
+    kind: str = "kinematic"
+    """``kinematic``: the true tip plus noise (below). ``rendered``: Drake
+    renders colour images of the arm from calibrated cameras and the
+    ``TipTracker`` finds the yellow ball in them (``docs/camera.md``);
+    ``noise_std_m`` and ``resolution_m`` then do not apply (the error is
+    what the pixels give), the timing and the dropouts do."""
 
     period_s: float = 0.2
     """Frame period (5 Hz)."""
@@ -48,9 +65,22 @@ class CameraParams:
     """[[start, end], ...] in seconds of trial time: frames captured inside are
     lost (fault injection)."""
 
+    rendered: RenderedCameraParams = dc.field(default_factory=RenderedCameraParams)
+    """The rendered cameras (``kind: rendered``)."""
+
+    tracker: TrackerParams = dc.field(default_factory=TrackerParams)
+    """How the tip tracker finds and accepts the ball (``kind: rendered``,
+    and ``python -m softarm_drake.camera locate / serve``)."""
+
 
 def validate_camera_params(c: CameraParams) -> None:
     """Raise ``ValueError`` naming the first bad field."""
+    if c.kind not in KINDS:
+        raise ValueError(f"camera.kind must be one of {KINDS}, got {c.kind!r}")
+    noise = c.rendered.image_noise_std
+    if not (math.isfinite(noise) and 0 <= noise <= 100):
+        raise ValueError(f"camera.rendered.image_noise_std must be in [0, 100], got {noise!r}")
+    validate_tracker_params(c.tracker)
     for name in ("period_s", "offset_s", "latency_s", "noise_std_m", "resolution_m"):
         val = getattr(c, name)
         if not math.isfinite(val) or val < 0:

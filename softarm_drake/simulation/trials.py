@@ -54,6 +54,10 @@ class TrialResult:
     link_fault: str = ""  # the station's fault ('' = none), e.g. a lost rig link
     truth_source: str = "simulation"  # where the ground truth came from
     extra: dict = dc.field(default_factory=dict)  # what the run's ``collect`` returned
+    frames: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 5)))
+    """(m, 5) the camera frames the controller was shown, once each: capture
+    time, x, y, z (NaN when lost), valid."""
+    camera: dict | None = None  # the station's camera diagnostics of the trial (None: it has none)
 
 
 @dc.dataclass
@@ -77,6 +81,19 @@ def read_log(logger, root):
     """(sample times (n,), values (n, size)) of a ``VectorLogSink`` in the root context."""
     log = logger.FindLog(root)
     return log.sample_times().copy(), log.data().T.copy()
+
+
+def shown_frames(ad: ArmDiagram, root) -> np.ndarray:
+    """Every distinct frame the logs saw (see :attr:`TrialResult.frames`)."""
+    _, stamp = read_log(ad.loggers["tip_timestamp_log"], root)
+    _, meas = read_log(ad.loggers["measured_tip_log"], root)
+    _, valid = read_log(ad.loggers["tip_valid_log"], root)
+    n = min(len(stamp), len(meas), len(valid))
+    stamp, meas, valid = stamp[:n, 0], meas[:n], valid[:n, 0]
+    keep = np.isfinite(stamp)
+    _, first = np.unique(stamp[keep], return_index=True)
+    idx = np.flatnonzero(keep)[first]
+    return np.column_stack([stamp[idx], meas[idx], valid[idx]]) if len(idx) else np.zeros((0, 5))
 
 
 def _same_length(*arrays):
@@ -179,6 +196,8 @@ def run_trials(
                 link_fault=link_fault,
                 truth_source=truth.source,
                 extra={} if collect is None else collect(context),
+                frames=shown_frames(ad, context),
+                camera=ad.station.camera_diagnostics(trial),
             )
             results.append(res)
             ad.station.trial_outcome(context, trial, t_end, res.vented, vent_reason(res) or "")

@@ -7,6 +7,8 @@ Inside::
     arm           PneumaticArmPlant       valve_pressure -> tip_position, configuration,
                                                             chamber_pressure, state
     camera        KinematicCamera         tip_position -> position, valid, timestamp
+                  or TipTracker           color_image_<name> -> position, valid, timestamp
+    camera_<name> RgbdSensor              (camera.kind: rendered) SceneGraph -> color_image
     arm_geometry  ArmGeometry             configuration -> SceneGraph poses
     scene_graph   SceneGraph
     <signal>_log  VectorLogSink           ground truth (GROUND_TRUTH), not ports
@@ -26,6 +28,7 @@ from softarm_drake.arm.plant import PneumaticArmPlant
 from softarm_drake.config.scenario import Scenario
 from softarm_drake.controllers import quadrant
 from softarm_drake.sensors.camera import KinematicCamera
+from softarm_drake.sensors.tip_tracker import TipTracker
 from softarm_drake.signals import GROUND_TRUTH
 from softarm_drake.stations.interface import GroundTruth, Station
 from softarm_drake.valves.systems import ProportionalValveBank
@@ -52,6 +55,7 @@ class SimStation(Station):
         self.geometry = systems["arm_geometry"]
         self._start = np.asarray(start_m, dtype=float)
         self._bias = float(bias_pa)
+        self._kept: dict[int, list] = {}  # trial -> kept frame sets (the first and the latest trial)
 
     def rehome(self, root_context, start_m=None) -> None:
         """The arm at rest at ``start_m`` (default: the task's start), the
@@ -81,6 +85,42 @@ class SimStation(Station):
     def end_trial(self, root_context, trial: int, t_end: float, log_times) -> GroundTruth:
         return self.ground_truth(root_context)
 
+    def camera_diagnostics(self, trial: int) -> dict | None:
+        """The tracker's outcome counts and records of the trial (rendered
+        camera), and its kept frame sets for the first and the latest trial
+        (:attr:`kept_frames`); None for the kinematic camera."""
+        if not isinstance(self.camera, TipTracker):
+            return None
+        self._kept = {k: v for k, v in self._kept.items() if k == 1}
+        self._kept[trial] = list(self.camera.kept)
+        return {"counts": self.camera.cause_counts(), "records": list(self.camera.records)}
+
+    @property
+    def kept_frames(self) -> dict[int, list]:
+        """trial -> the kept frame sets (:class:`~softarm_drake.sensors.tip_tracker.KeptFrame`)."""
+        return self._kept
+
+
+def add_camera(builder, scenario: Scenario, scene_graph, arm):
+    """The station's camera, named ``camera``: kinematic (from the true
+    tip) or rendered (``RgbdSensor``s on ``scene_graph`` and a
+    ``TipTracker``; ``docs/camera.md``)."""
+    params, seed = scenario.camera, scenario.simulation.seed
+    if params.kind == "kinematic":
+        camera = builder.AddNamedSystem("camera", KinematicCamera(params=params, seed=seed))
+        builder.Connect(arm.GetOutputPort("tip_position"), camera.GetInputPort("tip_position"))
+        return camera
+    from softarm_drake.sensors.rendering import add_cameras
+    from softarm_drake.vision.setup import scenario_cameras
+
+    cals = scenario_cameras(params)
+    sensors = add_cameras(builder, scene_graph, cals)
+    tracker = TipTracker(params=params, cameras=cals, ball_radius_m=scenario.arm.tip_ball_radius_m, seed=seed)
+    camera = builder.AddNamedSystem("camera", tracker)
+    for cal, sensor in zip(cals, sensors, strict=True):
+        builder.Connect(sensor.color_image_output_port(), camera.image_input_port(cal.name))
+    return camera
+
 
 def MakeSimStation(
     scenario: Scenario, *, meshcat=None, scene_setup=None, export_truth: bool = False
@@ -104,13 +144,10 @@ def MakeSimStation(
     scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
     valves = builder.AddNamedSystem("valves", ProportionalValveBank(params=scenario.valves, time_step=h))
     arm = builder.AddNamedSystem("arm", PneumaticArmPlant(model=model, time_step=h))
-    camera = builder.AddNamedSystem(
-        "camera", KinematicCamera(params=scenario.camera, seed=scenario.simulation.seed)
-    )
     geometry = add_arm_geometry(builder, params=scenario.arm, scene_graph=scene_graph)
     builder.Connect(valves.GetOutputPort("pressure"), arm.GetInputPort("valve_pressure"))
     builder.Connect(arm.GetOutputPort("configuration"), geometry.GetInputPort("configuration"))
-    builder.Connect(arm.GetOutputPort("tip_position"), camera.GetInputPort("tip_position"))
+    camera = add_camera(builder, scenario, scene_graph, arm)
     if scene_setup is not None:
         scene_setup(builder, scene_graph, geometry)
 

@@ -92,13 +92,41 @@ def draw_trail(meshcat: Meshcat, points, name: str, color: Rgba, width: float = 
         meshcat.SetLine(f"/drake/trails/{name}", pts.T, width, color)
 
 
+def draw_camera_frusta(meshcat: Meshcat, cameras, depth_m: float = 0.3) -> None:
+    """Each camera (:class:`~softarm_drake.vision.camera_file.CameraCalibration`)
+    as its view frustum out to ``depth_m`` (the image's corners), a triad
+    (C's x red, y green, z blue) and its name's colour, under ``/drake/cameras``."""
+    for k, cal in enumerate(cameras):
+        corners_px = np.array(
+            [[0, 0], [cal.width - 1, 0], [cal.width - 1, cal.height - 1], [0, cal.height - 1]]
+        )
+        rays = cal.rays(corners_px)
+        far = cal.p_AC + depth_m * (rays / rays[:, 2:3]) @ cal.R_AC.T
+        starts = np.vstack([np.tile(cal.p_AC, (4, 1)), far])
+        ends = np.vstack([far, np.roll(far, -1, axis=0)])
+        color = TRAIL_COLORS[k % len(TRAIL_COLORS)]
+        path = f"/drake/cameras/{cal.name}"
+        meshcat.SetLineSegments(f"{path}/frustum", starts.T, ends.T, 2.0, color)
+        triad = (Rgba(1, 0, 0, 1), Rgba(0, 0.7, 0, 1), Rgba(0, 0, 1, 1))
+        for name, axis, rgba in zip("xyz", 0.05 * cal.R_AC.T, triad, strict=True):
+            meshcat.SetLine(f"{path}/axis_{name}", np.column_stack([cal.p_AC, cal.p_AC + axis]), 3.0, rgba)
+
+
 def record_html(
-    params: ArmParams, segments, path, *, target=None, publish_period=0.05, scene=None, planned=None
+    params: ArmParams,
+    segments,
+    path,
+    *,
+    target=None,
+    publish_period=0.05,
+    scene=None,
+    planned=None,
+    cameras=None,
 ) -> int:
     """Replay ``segments`` [(label, t (n,), configuration (n, 3), tip (n, 3))]
     back to back and write a self-contained Meshcat HTML to ``path``; a
     planning ``scene`` adds its obstacles and alert regions, ``planned`` the
-    planned path. Returns the file size in bytes."""
+    planned path, ``cameras`` the cameras' frusta. Returns the file size in bytes."""
     meshcat = make_meshcat("localhost", quiet=True)
     builder = DiagramBuilder()
     scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
@@ -128,6 +156,8 @@ def record_html(
         from softarm_drake.planning.viz import show_obstacles
 
         show_obstacles(meshcat, scene)
+    if cameras:
+        draw_camera_frusta(meshcat, cameras)
     if planned is not None:
         meshcat.SetLine("/drake/planned", np.asarray(planned, dtype=float).T, 3.0, Rgba(0, 0, 0, 1))
     look_at(
