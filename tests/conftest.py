@@ -27,3 +27,15 @@ def run_module(module: str, *args, timeout: float = 600, cwd=REPO):
 @pytest.fixture(scope="session")
 def repo() -> Path:
     return REPO
+
+
+def _rendering_problem() -> str:
+    from softarm_drake.sensors.rendering import rendering_problem
+
+    return rendering_problem()
+
+
+#: tests that render with Drake's VTK engine: skipped, with the reason, where it cannot run
+needs_rendering = pytest.mark.skipif(
+    bool(_rendering_problem()), reason=f"no headless rendering: {_rendering_problem()}"
+)

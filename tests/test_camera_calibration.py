@@ -15,6 +15,10 @@ from softarm_drake import camera
 from softarm_drake.resources import builtin_camera_dir
 from softarm_drake.vision.camera_file import read_camera_file
 
+from .conftest import needs_rendering
+
+pytestmark = needs_rendering  # every test here renders with Drake's VTK engine
+
 TRUTH = read_camera_file(builtin_camera_dir() / "cam_x.yaml")
 BOARD = ["--squares", "9x7", "--square-m", "0.03", "--marker-m", "0.022"]
 

@@ -18,8 +18,10 @@ from softarm_drake.rig import messages as m
 from softarm_drake.rig.transport import LcmBus
 from softarm_drake.vision.video import SUFFIX
 
-from .conftest import DIAGRAMS, run_module
+from .conftest import DIAGRAMS, needs_rendering, run_module
 from .test_rig import _emulator, _free_url, _lenient, _simulate_rig, _spawn, wait_for
+
+pytestmark = needs_rendering  # every test here renders with Drake's VTK engine
 
 RENDERED = DIAGRAMS / "paper_control_test_rendered.yaml"
 

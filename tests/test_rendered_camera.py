@@ -20,7 +20,9 @@ from softarm_drake.simulation.diagram import build_diagram
 from softarm_drake.simulation.trials import run_trials
 from softarm_drake.vision.video import SUFFIX
 
-from .conftest import DIAGRAMS
+from .conftest import DIAGRAMS, needs_rendering
+
+pytestmark = needs_rendering  # every test here renders with Drake's VTK engine
 
 RENDERED = DIAGRAMS / "paper_control_test_rendered.yaml"
 
@@ -189,3 +191,23 @@ def test_meshcat_shows_each_cameras_frustum():
     for name in ("cam_x", "cam_y"):
         for part in ("frustum", "axis_x", "axis_y", "axis_z"):
             assert meshcat.HasPath(f"/drake/cameras/{name}/{part}")
+
+
+@pytest.mark.slow
+def test_tracking_through_three_cameras_around_the_obstacle(tmp_path):
+    """The paper's scene through the trio: the obstacle hides the tip from
+    cam_x at the start and the tracker keeps it from the two cameras that
+    see it; the run reaches the goal without contact, every frame valid."""
+    from softarm_drake.planning.scene import load_scene
+    from softarm_drake.resources import builtin_path
+
+    code, s, out = run(tmp_path, "--scenario", DIAGRAMS / "paper_obstacle_tracking_rendered.yaml")
+    assert code == 0
+    assert s["reached_goal"] and s["final_error_m"] <= 0.002 and not s["contact"]
+    assert s["max_path_deviation_m"] < 0.005
+    margin = load_scene(builtin_path("scene", "paper_scene")).alert_margin
+    assert s["min_tip_obstacle_distance_m"] > margin - 0.5e-3
+    cam = s["camera"]
+    assert cam["frames_invalid"] == 0 and cam["tracker_frames"]["valid"] == cam["frames_shown"]
+    assert max(cam["tip_error_max_m"].values()) <= 2e-3 and max(cam["tip_error_rms_m"].values()) <= 0.5e-3
+    assert (out / "camera_trial01.png").is_file()

@@ -48,6 +48,9 @@ BEHAVIOUR = {
     "rig.yaml": "test_rig.test_two_processes_reproduce_the_pure_simulation",
     "rig_emulator.yaml": "test_rig.test_two_processes_reproduce_the_pure_simulation",
     "rig_emulator_rendered.yaml": "test_camera_serve.test_the_rig_loop_closes_through_the_vision",
+    "paper_obstacle_tracking_rendered.yaml": (
+        "test_rendered_camera.test_tracking_through_three_cameras_around_the_obstacle"
+    ),
     "paper_control_test_rendered.yaml": (
         "test_rendered_camera.test_rendered_control_test_meets_the_acceptance_of_the_kinematic_camera"
     ),
@@ -99,6 +102,11 @@ def test_every_scenario_file_runs(tmp_path, name):
         ad = build_diagram(dc.replace(scenario, station="rig"), lcm=DrakeLcm("memq://"))
         assert ad.station.kind == "rig"
         return
+    if scenario.camera.kind == "rendered":
+        from softarm_drake.sensors.rendering import rendering_problem
+
+        if rendering_problem():
+            pytest.skip(f"no headless rendering: {rendering_problem()}")
     extra += ["--duration", 2] if scenario.tracking is not None else ["--trials", 1, "--duration", 2]
     code, summary = run_simulate(tmp_path, "--scenario", path, *extra)
     assert code in (0, 3), code  # camera_dropout vents by design (later than 2 s)

@@ -23,6 +23,8 @@ from softarm_drake.vision.locate import locate_tip
 from softarm_drake.vision.settings import TrackerParams
 from softarm_drake.vision.synthetic import scene_image
 
+from .conftest import needs_rendering
+
 CAMS = load_calibration_dir(builtin_camera_dir())
 R = 0.01  # the tip ball's radius
 
@@ -199,6 +201,7 @@ def test_locate_command_prints_writes_json_and_draws(tmp_path):
     }
 
 
+@needs_rendering
 def test_drake_renders_balls_where_opencv_projects_them():
     """The half-pixel between Drake's CameraInfo and OpenCV's pixel centres,
     and the ring light: rendered balls are found within 0.1 px."""

@@ -56,6 +56,36 @@ def add_renderer(scene_graph, *, cameras: int = 1) -> str:
     return RENDERER
 
 
+_RENDER_CHECK: list[str] = []
+
+
+def rendering_problem() -> str:
+    """'' if Drake's VTK engine renders on this machine, else why not (one
+    tiny render, the first time it is asked; cached)."""
+    if not _RENDER_CHECK:
+        try:
+            from pydrake.geometry import SceneGraph
+            from pydrake.systems.framework import DiagramBuilder
+
+            from softarm_drake.vision.camera_file import look_at
+
+            b = DiagramBuilder()
+            sg = b.AddSystem(SceneGraph())
+            cal = look_at(
+                "probe", eye=[0, 0, -1], target=[0, 0, 0], width=8, height=6, fov_x_deg=40, up=[0, -1, 0]
+            )
+            (sensor,) = add_cameras(b, sg, [cal])
+            d = b.Build()
+            sensor.color_image_output_port().Eval(sensor.GetMyContextFromRoot(d.CreateDefaultContext()))
+            _RENDER_CHECK.append("")
+        except RuntimeError as exc:
+            _RENDER_CHECK.append(
+                f"Drake's VTK renderer does not work on this machine ({exc}); it renders headless through "
+                "EGL: on Debian/Ubuntu, apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0"
+            )
+    return _RENDER_CHECK[0]
+
+
 def perception_properties(rgba, label: int = 1) -> PerceptionProperties:
     props = PerceptionProperties()
     props.AddProperty("phong", "diffuse", Rgba(*rgba) if not isinstance(rgba, Rgba) else rgba)

@@ -10,8 +10,11 @@ from pydrake.geometry import (
     GeometrySet,
     IllustrationProperties,
     MakePhongIllustrationProperties,
+    PerceptionProperties,
     ProximityProperties,
     QueryObject,
+    RenderLabel,
+    Rgba,
 )
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
@@ -64,8 +67,9 @@ class BodyClearanceMonitor(LeafSystem):
 def add_obstacles(
     builder, scene_graph, geometry, scene, *, log_period_s: float, log_name: str = "body_clearance_log"
 ):
-    """Register the scene's obstacles (proximity + illustration) and alert
-    regions (illustration only, transparent) in ``scene_graph``, and add a
+    """Register the scene's obstacles (proximity, illustration and
+    perception: rendered cameras see them) and alert regions (illustration
+    only, transparent) in ``scene_graph``, and add a
     :class:`BodyClearanceMonitor` with a logger named ``log_name``."""
     source = scene_graph.RegisterSource("obstacles")
     obstacle_ids = []
@@ -78,6 +82,10 @@ def add_obstacles(
         )
         scene_graph.AssignRole(source, gid, ProximityProperties())
         scene_graph.AssignRole(source, gid, MakePhongIllustrationProperties(OBSTACLE_RGBA))
+        seen = PerceptionProperties()  # a rendered camera sees it (and it may hide the ball)
+        seen.AddProperty("phong", "diffuse", Rgba(*OBSTACLE_RGBA))
+        seen.AddProperty("label", "id", RenderLabel(100 + k))
+        scene_graph.AssignRole(source, gid, seen)
         obstacle_ids.append(gid)
         aid = scene_graph.RegisterAnchoredGeometry(
             source,

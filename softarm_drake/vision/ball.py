@@ -61,6 +61,12 @@ class Ball:
     def fitted(self) -> bool:
         return bool(np.all(np.isfinite(self.axis_C)))
 
+    @property
+    def whole(self) -> bool:
+        """Is (almost) all of its outline on the fitted ball? A partly hidden
+        ball's centre rests on part of its outline only, and is less sure."""
+        return self.fitted and self.inliers >= 0.9 * self.outline_points
+
 
 def ball_mask(rgb: np.ndarray, params: TrackerParams) -> np.ndarray:
     """The 0/255 mask of ball-coloured pixels of an RGB (or RGBA) uint8 image."""

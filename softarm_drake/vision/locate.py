@@ -7,7 +7,10 @@ point lies in front of every camera, projects within
 ``max_reprojection_error_px`` of each view's detection and lies inside the
 tracker's workspace box. The frame is valid when the accepted combinations
 agree on one ball (closer than ``duplicate_distance_m``); never is a
-position made up. Causes of an invalid frame, in the order they are
+position made up. Among accepted combinations the ones with the most
+views whose ball is whole (:attr:`Ball.whole`) win, then the fewest partly
+hidden ones: with three cameras, a ball half behind an obstacle in one
+view is left out when the other two see it whole. Causes of an invalid frame, in the order they are
 checked:
 
 - ``no_ball``: fewer views than required show any candidate;
@@ -156,8 +159,13 @@ def tip_from_balls(
     elif not accepted:
         cause = "outside_workspace" if sized else ("wrong_size" if consistent else "reprojection")
     else:
-        most = max(a[0] for a in accepted)
-        best = [a for a in accepted if a[0] == most]
+        # the most views whose ball is whole, then the fewest partly hidden ones, then the most views
+        def rank(a):
+            whole = sum(b.whole for b in a[3] if b is not None)
+            return (whole, -(a[0] - whole))
+
+        top = max(rank(a) for a in accepted)
+        best = [a for a in accepted if rank(a) == top]
         best.sort(key=lambda a: a[1])
         if any(np.linalg.norm(a[2] - best[0][2]) > params.duplicate_distance_m for a in best[1:]):
             cause = "several_candidates"
