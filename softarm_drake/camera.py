@@ -369,55 +369,81 @@ def cmd_serve(args) -> int:
         if not str(d).isdigit():
             raise InputError(f"--device must be a device index (0, 1, ...), got {d!r}")
     frames = FrameSources(sources, kind="device" if args.device is not None else "video")
+    period = 1.0 / frames.fps if frames.fps else 1.0 / (args.rate or 1.0 / scenario.camera.period_s)
     t_start = time.perf_counter()
-    stopped = "end of the video" if frames.kind == "video" else ""
+    run = {"stopped": "end of the video" if frames.kind == "video" else "", "node": None}
     try:
-        period = 1.0 / frames.fps if frames.fps else 1.0 / (args.rate or 1.0 / scenario.camera.period_s)
-        bus = LcmBus(rig.lcm)
-        node = CameraNode(
+        run["node"] = node = CameraNode(
             cameras=cams,
             tracker=scenario.camera.tracker,
             ball_radius_m=scenario.arm.tip_ball_radius_m,
             rig=rig,
-            bus=bus,
+            bus=LcmBus(rig.lcm),
             trial=args.trial,
         )
-        total = args.frames or frames.frames
-        paced = not args.as_fast_as_possible or frames.kind == "device"
         print(
             f"serving {len(cams)} camera(s) at {1 / period:g} fps on {rig.lcm.lcm_url} "
             f"({'trial ' + str(args.trial) if args.trial else 'following the controller'})",
             file=sys.stderr,
         )
-        with cli.progress(total=total, unit="frame", desc="camera", quiet=args.quiet) as bar:
-            t0 = time.monotonic()
-            i = 0
-            while args.frames is None or i < args.frames:
-                if paced:
-                    delay = t0 + i * period - time.monotonic()
-                    if delay > 0:
-                        time.sleep(delay)
-                images = frames.read()
-                if images is None:
-                    break
-                wall = time.monotonic()
-                node.process(
-                    images,
-                    capture_wall=wall,
-                    capture_time_s=i * period if frames.kind == "video" and args.trial else None,
-                )
-                i += 1
-                bar.update(1)
-                if node.shutdown:
-                    stopped = "SHUTDOWN from the controller"
-                    break
-            else:
-                stopped = f"--frames {args.frames}"
-    except KeyboardInterrupt:
-        stopped = "interrupted (Ctrl-C)"
+        _serve_frames(args, frames, node, period, run)
+    except (KeyboardInterrupt, cli.Terminated) as exc:
+        run["stopped"] = (
+            "interrupted (Ctrl-C)" if isinstance(exc, KeyboardInterrupt) else f"terminated ({exc})"
+        )
+        _write_served(
+            args, cams, sources, frames, period, rig, run, t_start
+        )  # what it did, then the exit code
         raise
     finally:
         frames.close()
+    _write_served(args, cams, sources, frames, period, rig, run, t_start)
+    node = run["node"]
+    print(
+        f"published {node.counters.frames_published} frames ({node.counters.frames_valid} valid); "
+        f"stopped: {run['stopped']}; wrote {args.out}/serve.json, serve.png"
+    )
+    return EXIT_OK
+
+
+def _serve_frames(args, frames, node, period: float, run: dict) -> None:
+    """Read, track and publish frame sets until the sources end, SHUTDOWN or ``--frames``."""
+    from softarm_drake.vision.locate import check_image_sizes
+
+    paced = not args.as_fast_as_possible or frames.kind == "device"
+    with cli.progress(
+        total=args.frames or frames.frames, unit="frame", desc="camera", quiet=args.quiet
+    ) as bar:
+        t0 = time.monotonic()
+        i = 0
+        while args.frames is None or i < args.frames:
+            if paced:
+                delay = t0 + i * period - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            images = frames.read()
+            if images is None:
+                return
+            wall = time.monotonic()
+            if i == 0:
+                check_image_sizes(images, node.cameras)  # before waiting for a trial
+            video_clock = frames.kind == "video" and args.trial is not None
+            node.process(images, capture_wall=wall, capture_time_s=i * period if video_clock else None)
+            i += 1
+            bar.update(1)
+            if node.shutdown:
+                run["stopped"] = "SHUTDOWN from the controller"
+                return
+        run["stopped"] = f"--frames {args.frames}"
+
+
+def _write_served(args, cams, sources, frames, period, rig, run, t_start) -> None:
+    """``serve.json`` and ``serve.png``: what the node did, however it stopped."""
+    from softarm_drake.vision.plots import plot_served
+
+    node = run["node"]
+    if node is None:
+        return
     summary = {
         "calibration": str(args.calibration),
         "cameras": [c.name for c in cams],
@@ -425,22 +451,15 @@ def cmd_serve(args) -> int:
         "kind": frames.kind,
         "fps": 1 / period,
         "lcm_url": rig.lcm.lcm_url,
-        "stopped": stopped,
+        "stopped": run["stopped"],
         "wall_time_s": time.perf_counter() - t_start,
         **node.summary(),
         "published": node.published,
+        "plots": ["serve.png"],
     }
-    from softarm_drake.vision.plots import plot_served
-
     with atomic_output_dir(args.out) as out:
         plot_served(out / "serve.png", node.published)
-        summary["plots"] = ["serve.png"]
         write_json(out / "serve.json", summary)
-    print(
-        f"published {node.counters.frames_published} frames ({node.counters.frames_valid} valid); "
-        f"stopped: {stopped}; wrote {args.out}/serve.json, serve.png"
-    )
-    return EXIT_OK
 
 
 def cmd_render_board(args) -> int:

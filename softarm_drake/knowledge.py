@@ -9,6 +9,7 @@ Background and measured figures: ``docs/knowledge.md``.
 """
 
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -82,6 +83,12 @@ def cmd_build(args) -> int:
     from softarm_drake.knowledgebase.build import PAPER_BOX, BuildSpec, build_database
 
     scenario = load_scenario(cli.resolve_file("scenario", args.scenario))
+    if scenario.camera.kind == "rendered" and not args.quiet:
+        print(
+            "note: the batch simulator measures the tip with the kinematic camera model (the same "
+            "timing; noise_std_m instead of pixels): it has no renderer (docs/camera.md)",
+            file=sys.stderr,
+        )
     lo, hi = (args.bounds[:3], args.bounds[3:]) if args.bounds else PAPER_BOX
     if args.workers < 1:
         raise InputError("--workers must be >= 1")

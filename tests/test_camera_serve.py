@@ -200,3 +200,24 @@ def test_the_rig_loop_closes_through_the_vision(tmp_path):
     emu_summary = json.loads((tmp_path / "emu" / "emulator.json").read_text())
     assert emu_summary["camera"]["kind"] == "rendered"
     assert emu_summary["camera"]["tracker_frames"]["valid"] == 3 * 150
+
+
+def test_an_interrupted_node_still_says_what_it_did(tmp_path, rendered_trial):
+    import signal
+
+    videos, _ = rendered_trial
+    log = tmp_path / "serve.log"
+    node = _spawn(
+        "softarm_drake.camera",
+        *("serve", "--calibration", builtin_camera_dir(), "--video", videos[0], "--video", videos[1]),
+        *("--lcm-url", _free_url(), "--out", tmp_path / "o", "--quiet"),
+        log=log,
+    )
+    try:
+        wait_for(lambda: "serving 2 camera(s)" in log.read_text(), 60, "the node to start")
+        node.send_signal(signal.SIGINT)
+        assert node.wait(timeout=60) == 130, log.read_text()
+    finally:
+        node.kill()
+    s = json.loads((tmp_path / "o" / "serve.json").read_text())
+    assert s["stopped"] == "interrupted (Ctrl-C)" and s["frames_published"] == 0  # no trial had started

@@ -36,21 +36,28 @@ def run(tmp_path, *args):
 
 @pytest.mark.slow
 def test_rendered_control_test_meets_the_acceptance_of_the_kinematic_camera():
-    """30 trials of 30 s through rendered 640x480 pairs: every frame tracked,
-    the tip error (measured minus true at the capture time) RMS <= 0.5 mm and
-    max <= 2 mm per axis; trial 30 reaches x and z within 5 s, y within 8 s."""
+    """30 trials through rendered 640x480 pairs: every frame tracked, the tip
+    error (measured minus true at the capture time) RMS <= 0.5 mm and max
+    <= 2 mm per axis; trial 30 reaches x and z within 5 s, y within 8 s.
+
+    The trials are 12 s here, not 30 s: the acceptance concerns the first 8 s,
+    and 12 s trials learn the same (trial 30 of the kinematic test reaches at
+    2.25 / 2.25 / 1.25 s either way), in 40 % of the time. The 30 s test is
+    measured by ``benchmarks/bench_camera.py`` (docs/camera.md)."""
     scenario = load_scenario(RENDERED)
     assert scenario.camera.kind == "rendered" and scenario.task.trials == 30
+    scenario = dc.replace(scenario, task=dc.replace(scenario.task, trial_duration_s=12.0))
     ad = build_diagram(scenario)
     result = run_trials(ad, scenario)
     errors = np.vstack([frame_errors(tr)[:, 1:] for tr in result.trials])
-    assert len(errors) == 30 * 150
+    assert len(errors) == 30 * 60
     assert np.all(np.sqrt(np.mean(errors**2, axis=0)) <= 0.5e-3)
     assert np.all(np.abs(errors).max(axis=0) <= 2e-3)
-    assert all(tr.camera["counts"]["valid"] == 150 for tr in result.trials)
+    assert all(tr.camera["counts"]["valid"] == 60 for tr in result.trials)
     last = result.trials[-1]
     reach = last.metrics["reach_time_s"]
     assert reach[0] <= 5.0 and reach[2] <= 5.0 and reach[1] <= 8.0
+    assert np.all(np.isfinite(last.metrics["settle_time_s"]))
     assert np.all(np.abs(last.metrics["final_error_m"]) <= 2e-3)
 
 
