@@ -411,23 +411,24 @@ def _serve_frames(args, frames, node, period: float, run: dict) -> None:
     from softarm_drake.vision.locate import check_image_sizes
 
     paced = not args.as_fast_as_possible or frames.kind == "device"
+    video_clock = frames.kind == "video" and args.trial is not None
     with cli.progress(
         total=args.frames or frames.frames, unit="frame", desc="camera", quiet=args.quiet
     ) as bar:
         t0 = time.monotonic()
         i = 0
         while args.frames is None or i < args.frames:
-            if paced:
-                delay = t0 + i * period - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
+            while paced:  # until the next capture tick, handling LCM (a trial start re-times the ticks)
+                delay = _next_tick(node, t0, i, period, video_clock) - time.monotonic()
+                if delay <= 0:
+                    break
+                node.bus.poll(max(1, int(min(delay, 0.05) * 1000)))
             images = frames.read()
             if images is None:
                 return
             wall = time.monotonic()
             if i == 0:
                 check_image_sizes(images, node.cameras)  # before waiting for a trial
-            video_clock = frames.kind == "video" and args.trial is not None
             node.process(images, capture_wall=wall, capture_time_s=i * period if video_clock else None)
             i += 1
             bar.update(1)
@@ -435,6 +436,15 @@ def _serve_frames(args, frames, node, period: float, run: dict) -> None:
                 run["stopped"] = "SHUTDOWN from the controller"
                 return
         run["stopped"] = f"--frames {args.frames}"
+
+
+def _next_tick(node, t0: float, i: int, period: float, video_clock: bool) -> float:
+    """When to capture next (monotonic clock). Following the controller, frame k
+    of a trial is taken k periods after the trial's start, as the simulated
+    camera takes it, so that it is there before the control update that awaits it."""
+    if node.t0 is not None and not video_clock:
+        return node.t0 + node.sequence * period
+    return t0 + i * period
 
 
 def _write_served(args, cams, sources, frames, period, rig, run, t_start) -> None:
