@@ -90,3 +90,31 @@ def test_reinitialising_clears_frames_but_keeps_the_noise_stream_moving():
 def test_latency_must_be_shorter_than_a_period():
     with pytest.raises(ValueError, match="camera.latency_s"):
         KinematicCamera(params=CameraParams(latency_s=0.3))
+
+
+@pytest.mark.parametrize(
+    "camera, says",
+    [
+        ({"kind": "render"}, "camera.kind must be one of"),
+        ({"tracker": {"hue_deg": [80.0, 30.0]}}, "camera.tracker.hue_deg"),
+        ({"tracker": {"min_views": 1}}, "camera.tracker.min_views"),
+        ({"tracker": {"workspace_min_m": [0.0, 0.0, 2.0]}}, "camera.tracker.workspace_min_m must be below"),
+        ({"tracker": {"size_tolerance": 0.0}}, "camera.tracker.size_tolerance"),
+        ({"rendered": {"image_noise_std": -1.0}}, "camera.rendered.image_noise_std"),
+        ({"tracker": {"hue": [1, 2]}}, "unknown scenario key 'camera.tracker.hue'"),
+        ({"kind": "rendered", "rendered": {"calibration_dir": "no_such_dir"}}, "calibration_dir not found"),
+    ],
+)
+def test_bad_camera_settings_are_refused_naming_the_field(tmp_path, camera, says):
+    import yaml
+
+    from softarm_drake import simulate
+    from softarm_drake.config.scenario import load_scenario
+    from softarm_drake.errors import InputError
+
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump({"camera": camera}))
+    with pytest.raises(InputError, match=says.replace("(", r"\(")):
+        load_scenario(path)
+    assert simulate.main(["--scenario", str(path), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    assert not (tmp_path / "o").exists()

@@ -93,6 +93,7 @@ def test_replay_reproduces_the_live_summary(recorded, tmp_path):
         "ground_truth",
         "station",
         "trajectory_trials",
+        "camera",  # measured minus true tip of every frame, from the logged frames and truth
     ):
         assert replayed[key] == live[key], key
     for key in (

@@ -11,7 +11,7 @@ class TrackerParams:
     """How the yellow tip ball is found in the images and accepted."""
 
     hue_deg: list[float] = dc.field(default_factory=lambda: [35.0, 75.0])
-    """Hue range of the ball (degrees, 0-360; yellow is about 50)."""
+    """Hue range of the ball (degrees, 0-360, low <= high; yellow is about 50)."""
 
     min_saturation: float = 0.45
     """Minimum HSV saturation (0-1) of a ball pixel."""
@@ -55,8 +55,14 @@ class TrackerParams:
 
 def validate_tracker_params(t: TrackerParams, prefix: str = "camera.tracker") -> None:
     """Raise ``ValueError`` naming the first bad field."""
-    if len(t.hue_deg) != 2 or not all(math.isfinite(v) and 0 <= v <= 360 for v in t.hue_deg):
-        raise ValueError(f"{prefix}.hue_deg must be [low, high] in 0..360, got {t.hue_deg!r}")
+    if (
+        len(t.hue_deg) != 2
+        or not all(math.isfinite(v) and 0 <= v <= 360 for v in t.hue_deg)
+        or t.hue_deg[0] > t.hue_deg[1]
+    ):
+        raise ValueError(
+            f"{prefix}.hue_deg must be [low, high] with 0 <= low <= high <= 360, got {t.hue_deg!r}"
+        )
     for name in ("min_saturation", "min_value"):
         v = getattr(t, name)
         if not (math.isfinite(v) and 0 <= v <= 1):
