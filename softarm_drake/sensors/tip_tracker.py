@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses as dc
 
+import cv2
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.sensors import ImageRgba8U
@@ -106,7 +107,7 @@ class TipTracker(FrameCamera):
         out = []
         noise = self._p.rendered.image_noise_std
         for j, (port, maps) in enumerate(zip(self._images, self._maps, strict=True)):
-            rgb = distort(np.array(port.Eval(context).data[..., :3]), maps)
+            rgb = distort(cv2.cvtColor(port.Eval(context).data, cv2.COLOR_RGBA2RGB), maps)  # a copy
             if noise > 0:
                 rng = np.random.default_rng([self._seed & 0xFFFFFFFF, frame_index, 1 + j])
                 rgb = np.clip(rgb + rng.normal(0.0, noise, rgb.shape), 0, 255).astype(np.uint8)
