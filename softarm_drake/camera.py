@@ -418,6 +418,11 @@ def _serve_frames(args, frames, node, period: float, run: dict) -> None:
         t0 = time.monotonic()
         i = 0
         while args.frames is None or i < args.frames:
+            while frames.kind == "video" and not video_clock and node.t0 is None and not node.shutdown:
+                node.bus.poll(50)  # a recorded video starts with the controller's trial, not before
+            if node.shutdown:
+                run["stopped"] = "SHUTDOWN from the controller"
+                return
             while paced:  # until the next capture tick, handling LCM (a trial start re-times the ticks)
                 delay = _next_tick(node, t0, i, period, video_clock) - time.monotonic()
                 if delay <= 0:

@@ -75,6 +75,21 @@ class Listener:
         self.thread.join(timeout=10)
 
 
+class BridgeStandIn(Listener):
+    """What the serial bridge adds on a real rig, as far as this test needs:
+    the final rig status of each trial, sent when END_TRIAL comes."""
+
+    def __init__(self, url):
+        super().__init__(url)
+        self.bus.subscribe("SOFTARM_VALVE_COMMAND", self._command)
+
+    def _command(self, data):
+        msg = m.valve_command_t.decode(data)
+        if msg.mode == m.MODE_END_TRIAL:
+            status = m.make_status(t_s=msg.utime * 1e-6, trial=msg.trial, sequence=10_000, final=True)
+            self.bus.publish("SOFTARM_RIG_STATUS", status.encode())
+
+
 def test_serving_video_files_of_a_rendered_trial(tmp_path, rendered_trial):
     videos, truth = rendered_trial
     url = _free_url()
@@ -221,3 +236,44 @@ def test_an_interrupted_node_still_says_what_it_did(tmp_path, rendered_trial):
         node.kill()
     s = json.loads((tmp_path / "o" / "serve.json").read_text())
     assert s["stopped"] == "interrupted (Ctrl-C)" and s["frames_published"] == 0  # no trial had started
+
+
+@pytest.mark.slow
+def test_the_controller_over_lcm_runs_on_the_nodes_frames(tmp_path, rendered_trial):
+    """The node following a real-time controller (``station: rig``,
+    ``lockstep: false``) with the rendered trial's videos: the controller's
+    link takes every frame, 30 in the 6 s trial, and reports no fault."""
+    import yaml
+
+    videos, _ = rendered_trial
+    url = _free_url()
+    scenario = tmp_path / "rig_rt.yaml"
+    scenario.write_text(
+        yaml.safe_dump(
+            {
+                "name": "rig_real_time",
+                "station": "rig",
+                "task": {"trials": 1, "trial_duration_s": 6.0},
+                "rig": {"lockstep": False, "link_timeout_s": 10.0, "startup_timeout_s": 60.0},
+            }
+        )
+    )
+    log = tmp_path / "serve.log"
+    node = _spawn(
+        "softarm_drake.camera",
+        *("serve", "--calibration", builtin_camera_dir(), "--video", videos[0], "--video", videos[1]),
+        *("--lcm-url", url, "--out", tmp_path / "o", "--quiet"),
+        log=log,
+    )
+    bridge = BridgeStandIn(url)  # the valve side of the rig answers the trial's end
+    try:
+        wait_for(lambda: "serving 2 camera(s)" in log.read_text(), 60, "the node to start")
+        rig = _simulate_rig(url, tmp_path / "rig", scenario=scenario)
+        assert rig.returncode == 0, rig.stderr + log.read_text()
+    finally:
+        node.kill()
+        bridge.close()
+    s = json.loads((tmp_path / "rig" / "summary.json").read_text())
+    assert s["rig"]["link_fault"] is None and s["rig"]["mode"] == "real time"
+    assert s["rig"]["tip_messages_received"] >= 30 and s["rig"]["tip_messages_missing"] == 0
+    assert s["camera"]["frames_shown"] >= 29 and s["camera"]["frames_invalid"] == 0
