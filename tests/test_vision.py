@@ -265,3 +265,30 @@ def test_the_balls_size_tells_a_mismatched_pair_from_the_tip():
     # a ball twice the tip's size where the tip should be: refused by its size
     big = locate_tip(_pair(tip), CAMS, TrackerParams(), ball_radius_m=2 * R)
     assert not big.valid and big.cause == "wrong_size"
+
+
+def test_with_three_cameras_a_second_ball_is_still_ambiguous():
+    """Three views, ``min_views: 2``: the tip partly hidden in one view, a
+    second yellow ball seen whole in all three. The whole ball must not win
+    just because it is whole: two balls in the workspace are ambiguous."""
+    from softarm_drake.vision.camera_file import look_at
+
+    third = look_at(
+        "cam_z", eye=[-0.62, -0.52, 0.85], target=[0.05, 0.05, 0.64], width=640, height=480, fov_x_deg=45
+    )
+    cams = [*CAMS, third]
+    tip, other = np.array([0.1, 0.11, 0.67]), np.array([-0.05, 0.02, 0.75])
+    images = [scene_image(c, [(tip, R), (other, R)], seed=j) for j, c in enumerate(cams)]
+    u, v = third.project(tip)[0]
+    r = third.fx * R / np.linalg.norm(third.to_camera(tip))
+    bar = [(u - 30, v + 0.2 * r), (u + 30, v + 0.2 * r), (u + 30, v + 40), (u - 30, v + 40)]
+    images[2] = scene_image(third, [(tip, R), (other, R)], seed=2, occluder=bar)
+    params = TrackerParams(min_views=2)
+    fix = locate_tip(images, cams, params, ball_radius_m=R)
+    assert not fix.valid and fix.cause == "several_candidates"
+    # the tip alone, partly hidden in one view: found from the views that see it whole
+    alone = [scene_image(c, [(tip, R)], seed=j) for j, c in enumerate(cams)]
+    alone[2] = scene_image(third, [(tip, R)], seed=2, occluder=bar)
+    fix = locate_tip(alone, cams, params, ball_radius_m=R)
+    assert fix.valid and np.linalg.norm(fix.tip_m - tip) < 1e-3
+    assert fix.views[2]["pixel"] is None  # the partly hidden view was left out

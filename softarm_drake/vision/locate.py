@@ -165,9 +165,9 @@ def tip_from_balls(
             return (whole, -(a[0] - whole))
 
         top = max(rank(a) for a in accepted)
-        best = [a for a in accepted if rank(a) == top]
-        best.sort(key=lambda a: a[1])
-        if any(np.linalg.norm(a[2] - best[0][2]) > params.duplicate_distance_m for a in best[1:]):
+        best = sorted((a for a in accepted if rank(a) == top), key=lambda a: a[1])
+        # every accepted combination must be this ball, seen by other views (within a few mm)
+        if any(np.linalg.norm(a[2] - best[0][2]) > params.duplicate_distance_m for a in accepted):
             cause = "several_candidates"
     if cause:
         views = [
