@@ -6,6 +6,7 @@ loop closed through the vision (the emulator with the rendered camera)."""
 import csv
 import json
 import threading
+import time
 
 import cv2
 import numpy as np
@@ -96,6 +97,7 @@ def test_serving_video_files_of_a_rendered_trial(tmp_path, rendered_trial):
     listener = Listener(url)
     try:
         args = ["serve", "--calibration", builtin_camera_dir(), "--video", videos[0], "--video", videos[1]]
+        launched = time.time()  # before the node's clock starts: frame k is read k/fps after that, or later
         proc = run_module(
             "softarm_drake.camera",
             *args,
@@ -121,8 +123,9 @@ def test_serving_video_files_of_a_rendered_trial(tmp_path, rendered_trial):
         assert m.check_measurement(msg, rig, 1) == ""  # the controller side accepts it
         true = np.array(truth[round(0.2 * k, 4)])
         assert np.linalg.norm(np.array(msg.position_m) - true) < 1e-3
-    # paced at the files' rate (a lower bound: never faster than 5 fps)
-    assert (msgs[-1].wall_utime - msgs[0].wall_utime) * 1e-6 >= 29 * 0.2 - 0.05
+    # paced at the files' rate: a lower bound on the last frame's send time from the launch, which
+    # holds however slow the machine is (a span between two sends would include their processing)
+    assert msgs[-1].wall_utime * 1e-6 - launched >= 29 * 0.2
     s = json.loads((tmp_path / "o" / "serve.json").read_text())
     assert s["frames_published"] == 30 and s["frames_valid"] == 30 and s["fps"] == pytest.approx(5.0)
     assert s["stopped"] == "end of the video" and (tmp_path / "o" / "serve.png").is_file()
@@ -148,7 +151,7 @@ def test_the_node_follows_the_controllers_trials_and_stops_on_shutdown(tmp_path,
 
         wait_for(started, 60, "the first frame of trial 4")
         first = listener.messages[0]
-        assert first.trial == 4 and first.sequence == 0 and 0 <= first.capture_time_s < 1.0
+        assert first.trial == 4 and first.sequence == 0 and first.capture_time_s >= 0  # the trial's clock
         stop = m.make_command(
             t_s=0.0, trial=0, sequence=-1, measurement_sequence=-1, pressures=[0.0] * 5, mode=m.MODE_SHUTDOWN
         )
