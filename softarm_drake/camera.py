@@ -142,16 +142,12 @@ def read_pose(path: Path, key: str = "X_AB"):
     import math
 
     import numpy as np
-    import yaml
     from pydrake.math import RigidTransform, RollPitchYaw
 
-    if not Path(path).is_file():
-        raise InputError(f"board pose file not found: {path}")
-    try:
-        raw = yaml.safe_load(Path(path).read_text())
-    except yaml.YAMLError as exc:
-        raise InputError(f"{path}: not valid YAML: {exc}") from exc
-    pose = raw.get(key) if isinstance(raw, dict) else None
+    from softarm_drake.io.yamlfile import read_yaml_mapping
+
+    raw = read_yaml_mapping(path, "board pose")
+    pose = raw.get(key)
     if not isinstance(pose, dict) or set(pose) != {"translation", "rpy_deg"}:
         raise InputError(f"{path}: needs {key}: {{translation: [x, y, z], rpy_deg: [roll, pitch, yaw]}}")
     for field in ("translation", "rpy_deg"):

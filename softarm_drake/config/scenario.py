@@ -20,7 +20,7 @@ from pathlib import Path
 from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
 from softarm_drake.arm.params import ArmParams, validate_arm_params
-from softarm_drake.config.yaml_check import include_arm, load_typed, read_yaml_mapping
+from softarm_drake.config.yaml_check import include_arm, load_typed
 from softarm_drake.controllers.settings import (
     KINDS,
     AxisControllersConfig,
@@ -29,6 +29,7 @@ from softarm_drake.controllers.settings import (
     validate_pid_ilc_params,
 )
 from softarm_drake.errors import InputError
+from softarm_drake.io.yamlfile import read_yaml_mapping
 from softarm_drake.rig.config import RigConfig, validate_rig, validate_rig_timing
 from softarm_drake.sensors.camera_model import CameraParams, validate_camera_params
 from softarm_drake.valves.proportional import ValveParams, validate_valve_params

@@ -14,6 +14,7 @@ import yaml
 from pydrake.common.yaml import yaml_load_typed
 
 from softarm_drake.errors import InputError
+from softarm_drake.io.yamlfile import read_yaml_mapping
 
 
 def _fields(schema) -> dict | None:
@@ -51,21 +52,6 @@ def check_keys(data, schema, path: str = "", what: str = "scenario", moved=None)
             hint = f"; did you mean '{close[0]}'?" if close else ""
             raise InputError(f"unknown {what} key '{where}'{hint} (known: {', '.join(names)})")
         check_keys(value, hints[key], where, what, moved)
-
-
-def read_yaml_mapping(path: Path, what: str) -> dict:
-    """The YAML mapping in ``path`` (InputError if missing or malformed)."""
-    if not path.is_file():
-        raise InputError(f"{what} file not found: {path}")
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise InputError(f"{path}: not valid YAML: {exc}") from exc
-    if raw is None:
-        raw = {}
-    if not isinstance(raw, dict):
-        raise InputError(f"{path}: the top level must be a mapping of {what} keys")
-    return raw
 
 
 def load_typed(path: Path, schema, raw: dict, what: str = "scenario", moved=None, text: str | None = None):

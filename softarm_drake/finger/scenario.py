@@ -151,7 +151,8 @@ def validate_finger_scenario(s: FingerScenario) -> None:
 
 def load_finger_scenario(path) -> FingerScenario:
     """Load and validate; raises :class:`~softarm_drake.errors.InputError`."""
-    from softarm_drake.config.yaml_check import load_typed, read_yaml_mapping
+    from softarm_drake.config.yaml_check import load_typed
+    from softarm_drake.io.yamlfile import read_yaml_mapping
 
     path = Path(path)
     s = load_typed(path, FingerScenario, read_yaml_mapping(path, "finger scenario"), "finger scenario")

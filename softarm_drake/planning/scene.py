@@ -22,8 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from softarm_drake.arm.params import ArmParams, validate_arm_params
-from softarm_drake.config.yaml_check import include_arm, load_typed, read_yaml_mapping
+from softarm_drake.config.yaml_check import include_arm, load_typed
 from softarm_drake.errors import InputError
+from softarm_drake.io.yamlfile import read_yaml_mapping
 
 
 @dc.dataclass

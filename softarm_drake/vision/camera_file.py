@@ -33,6 +33,7 @@ import numpy as np
 import yaml
 
 from softarm_drake.errors import InputError
+from softarm_drake.io.yamlfile import read_yaml_mapping
 
 REQUIRED = (
     "image_width",
@@ -245,14 +246,7 @@ def calibration_from_dict(raw, where: str) -> CameraCalibration:
 
 
 def read_camera_file(path: Path) -> CameraCalibration:
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"camera file not found: {path}")
-    try:
-        raw = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise InputError(f"{path}: not valid YAML: {exc}") from exc
-    return calibration_from_dict(raw, str(path))
+    return calibration_from_dict(read_yaml_mapping(path, "camera"), str(path))
 
 
 def write_camera_file(path: Path, cal: CameraCalibration) -> None:
