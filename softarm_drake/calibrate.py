@@ -83,6 +83,10 @@ def cmd_experiment(args) -> int:
         validate_scenario(scenario)
     except ValueError as exc:
         raise InputError(str(exc)) from exc
+    if scenario.station == "sim":
+        from softarm_drake.sensors.rendering import require_rendering
+
+        require_rendering(scenario.camera)
     from softarm_drake import runs
     from softarm_drake.modelfit.plots import plot_record
     from softarm_drake.modelfit.records import write_csv

@@ -50,11 +50,9 @@ def main(args) -> int:
         raise InputError(f"--trials must be >= 1, got {args.trials}")
     if args.idle_timeout is not None and not args.idle_timeout > 0:
         raise InputError(f"--idle-timeout must be > 0 s, got {args.idle_timeout}")
-    if scenario.camera.kind == "rendered":
-        from softarm_drake.sensors.rendering import rendering_problem
+    from softarm_drake.sensors.rendering import require_rendering
 
-        if rendering_problem():
-            raise InputError(f"camera.kind: rendered: {rendering_problem()}")
+    require_rendering(scenario.camera)
     try:
         validate_scenario(dc.replace(scenario, station="rig"))
     except ValueError as exc:

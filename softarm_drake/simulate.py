@@ -148,11 +148,10 @@ def main(args) -> int:
     # Heavy imports after the input checks: bad input fails fast.
     from softarm_drake.simulation.diagram import build_diagram
 
-    if scenario.camera.kind == "rendered" and scenario.station == "sim":
-        from softarm_drake.sensors.rendering import rendering_problem
+    if scenario.station == "sim":  # the rig renders nothing here
+        from softarm_drake.sensors.rendering import require_rendering
 
-        if rendering_problem():
-            raise InputError(f"camera.kind: rendered: {rendering_problem()}")
+        require_rendering(scenario.camera)
 
     meshcat = cli.start_meshcat(args)
     if meshcat is not None:

@@ -86,6 +86,15 @@ def rendering_problem() -> str:
     return _RENDER_CHECK[0]
 
 
+def require_rendering(camera_params) -> None:
+    """Refuse (InputError, exit 2) a rendered camera on a machine that cannot
+    render, before a command writes anything; nothing for a kinematic one."""
+    if camera_params.kind == "rendered" and rendering_problem():
+        from softarm_drake.errors import InputError
+
+        raise InputError(f"camera.kind: rendered: {rendering_problem()}")
+
+
 def perception_properties(rgba, label: int = 1) -> PerceptionProperties:
     props = PerceptionProperties()
     props.AddProperty("phong", "diffuse", Rgba(*rgba) if not isinstance(rgba, Rgba) else rgba)
