@@ -404,8 +404,6 @@ def cmd_serve(args) -> int:
 
 def _serve_frames(args, frames, node, period: float, run: dict) -> None:
     """Read, track and publish frame sets until the sources end, SHUTDOWN or ``--frames``."""
-    from softarm_drake.vision.locate import check_image_sizes
-
     paced = not args.as_fast_as_possible or frames.kind == "device"
     video_clock = frames.kind == "video" and args.trial is not None
     with cli.progress(
@@ -428,8 +426,6 @@ def _serve_frames(args, frames, node, period: float, run: dict) -> None:
             if images is None:
                 return
             wall = time.monotonic()
-            if i == 0:
-                check_image_sizes(images, node.cameras)  # before waiting for a trial
             node.process(images, capture_wall=wall, capture_time_s=i * period if video_clock else None)
             i += 1
             bar.update(1)

@@ -66,7 +66,6 @@ def write_run(out, *, scenario, scenario_file, task, run, ad, record=None) -> di
         from softarm_drake.viz.meshcat_viz import record_html
 
         rec = task.recording(run)
-        cameras = getattr(ad.station.camera, "cameras", None) if ad.station.kind == "sim" else None
         size = record_html(
             scenario.arm,
             rec["segments"],
@@ -74,7 +73,7 @@ def write_run(out, *, scenario, scenario_file, task, run, ad, record=None) -> di
             target=rec.get("target"),
             scene=rec.get("scene"),
             planned=rec.get("planned"),
-            cameras=cameras,
+            cameras=ad.station.cameras,
         )
         summary["recording"] = {
             "file": str(record),

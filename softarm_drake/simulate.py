@@ -156,15 +156,14 @@ def main(args) -> int:
     meshcat = cli.start_meshcat(args)
     if meshcat is not None:
         task.draw(meshcat)
-        if scenario.camera.kind == "rendered":
-            from softarm_drake.vision.setup import scenario_cameras
-            from softarm_drake.viz.meshcat_viz import draw_camera_frusta
-
-            draw_camera_frusta(meshcat, scenario_cameras(scenario.camera))
     t0 = time.perf_counter()
     ad = build_diagram(
         scenario, meshcat=meshcat, scene_setup=task.scene_setup(), target_source=task.target_source()
     )
+    if meshcat is not None and ad.station.cameras:
+        from softarm_drake.viz.meshcat_viz import draw_camera_frusta
+
+        draw_camera_frusta(meshcat, ad.station.cameras)
     if args.graphviz is not None:
         args.graphviz.parent.mkdir(parents=True, exist_ok=True)
         args.graphviz.write_text(ad.diagram.GetGraphvizString(max_depth=2))
@@ -236,7 +235,7 @@ def camera_video(args, scenario, ad):
     args.out.parent.mkdir(parents=True, exist_ok=True)
     folder = Path(tempfile.mkdtemp(prefix=f".{args.out.name}.video-", dir=args.out.parent))
     tracker = ad.station.camera
-    recorder = VideoRecorder(folder, [c.name for c in tracker.cameras], 1.0 / scenario.camera.period_s)
+    recorder = VideoRecorder(folder, [c.name for c in ad.station.cameras], 1.0 / scenario.camera.period_s)
     tracker.frame_sink = recorder
     try:
         yield recorder

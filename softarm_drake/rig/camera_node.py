@@ -133,6 +133,7 @@ class CameraNode:
         """Track one frame set and publish it; returns the message (None
         while no trial runs). ``capture_time_s``: the frame's trial time
         (default: from the wall clock)."""
+        check_image_sizes(images, self.cameras)  # every set, also while waiting for a trial
         self.bus.poll(0)
         self.counters.frames_read += 1
         if self._fixed_trial is not None and self.t0 is None:
@@ -140,7 +141,6 @@ class CameraNode:
         if self.t0 is None:
             self.counters.frames_waiting += 1
             return None
-        check_image_sizes(images, self.cameras)
         t_start = time.perf_counter()
         fix = locate_tip(
             images, self.cameras, self.tracker, ball_radius_m=self.ball_radius_m, seed=self.sequence

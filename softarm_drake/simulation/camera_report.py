@@ -29,9 +29,9 @@ def frame_errors(tr) -> np.ndarray:
     return np.column_stack([f[:, 0], f[:, 1:4] - true])
 
 
-def camera_summary(trials, kind: str) -> dict:
-    """The ``camera`` section of ``summary.json``."""
-    errs = [frame_errors(tr) for tr in trials]
+def camera_summary(trials, kind: str, errs: list) -> dict:
+    """The ``camera`` section of ``summary.json`` (``errs``: each trial's
+    :func:`frame_errors`)."""
     shown = sum(len(tr.frames) for tr in trials)
     valid = sum(int(np.sum(tr.frames[:, 4] > 0.5)) for tr in trials if len(tr.frames))
     out = {
@@ -61,10 +61,10 @@ def camera_summary(trials, kind: str) -> dict:
     return out
 
 
-def plot_camera_error(path: Path, first, last) -> None:
+def plot_camera_error(path: Path, trials_errors) -> None:
+    """``trials_errors``: [(trial, its :func:`frame_errors`)], drawn solid then dashed."""
     fig, axes = subplots(3, 1, figsize=(8, 6.5), sharex=True)
-    for tr, style in ((first, "-"), (last, "--")):
-        e = frame_errors(tr) if tr is not None else np.zeros((0, 4))
+    for (tr, e), style in zip(trials_errors, ("-", "--"), strict=False):
         if not len(e):
             continue
         for k, ax in enumerate(axes):
@@ -82,16 +82,18 @@ def plot_camera_error(path: Path, first, last) -> None:
 
 def write_camera_report(out: Path, trials, station, kind: str) -> tuple[dict, list[str]]:
     """The camera summary and the plots written (names in ``out``)."""
-    summary = camera_summary(trials, kind)
+    errs = [frame_errors(tr) for tr in trials]
+    summary = camera_summary(trials, kind, errs)
     plots = []
-    if trials and any(len(frame_errors(tr)) for tr in trials):
-        plot_camera_error(out / "camera_error.png", trials[0], trials[-1] if len(trials) > 1 else None)
+    if any(len(e) for e in errs):
+        shown = [0, len(trials) - 1] if len(trials) > 1 else [0]  # the first and the last trial
+        plot_camera_error(out / "camera_error.png", [(trials[i], errs[i]) for i in shown])
         plots.append("camera_error.png")
     kept = getattr(station, "kept_frames", {}) or {}
     if kept and trials:
         from softarm_drake.vision.drawing import frame_set_picture
 
-        cams = station.camera.cameras
+        cams = station.cameras
         for trial in sorted({trials[0].trial, trials[-1].trial}):
             frames = [f for f in kept.get(trial, []) if f.images]
             if frames:

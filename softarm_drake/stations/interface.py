@@ -92,6 +92,11 @@ class Station(abc.ABC):
         """The real-time rate the simulator must keep (a real rig: 1)."""
         return requested
 
+    @property
+    def cameras(self) -> list | None:
+        """The rendered cameras' calibrations (None: no rendered camera here)."""
+        return None
+
     def camera_diagnostics(self, trial: int) -> dict | None:
         """After ``end_trial``: what the station's camera did in the trial
         (a tracker's outcome counts, records and kept images), or None."""

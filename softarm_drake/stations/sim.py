@@ -96,6 +96,10 @@ class SimStation(Station):
         return {"counts": self.camera.cause_counts(), "records": list(self.camera.records)}
 
     @property
+    def cameras(self) -> list | None:
+        return self.camera.cameras if isinstance(self.camera, TipTracker) else None
+
+    @property
     def kept_frames(self) -> dict[int, list]:
         """trial -> the kept frame sets (:class:`~softarm_drake.sensors.tip_tracker.KeptFrame`)."""
         return self._kept

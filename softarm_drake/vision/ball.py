@@ -144,7 +144,7 @@ def fit_ball(outline_px: np.ndarray, cal: CameraCalibration, params: TrackerPara
     if n < 8:
         return None, np.zeros(n, bool), np.inf
     rays = cal.rays(outline_px)
-    f = 0.5 * (cal.fx + cal.fy)
+    f = cal.focal_px
     tol = params.outline_tolerance_px
     w = _cone_from(rays)  # no occlusion: every point on the cone, no RANSAC needed
     if w is not None:
@@ -203,7 +203,7 @@ def find_balls(
             axis = w / np.linalg.norm(w)
             alpha = float(np.arccos(min(1.0 / np.linalg.norm(w), 1.0)))
             centre = project_ray(cal, axis)
-            radius = 0.5 * (cal.fx + cal.fy) * np.tan(alpha)
+            radius = cal.focal_px * np.tan(alpha)
         balls.append(
             Ball(
                 area_px=int(round(areas[i])),

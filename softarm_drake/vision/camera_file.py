@@ -71,6 +71,11 @@ class CameraCalibration:
         return float(self.K[1, 1])
 
     @property
+    def focal_px(self) -> float:
+        """The mean focal length (fx + fy) / 2: pixels per radian near the axis."""
+        return 0.5 * (self.fx + self.fy)
+
+    @property
     def cx(self) -> float:
         return float(self.K[0, 2])
 

@@ -122,7 +122,7 @@ def _size_ok(p, cals, combo, used, radius: float | None, tolerance: float) -> bo
         return True
     for j in used:
         d = np.linalg.norm(p - cals[j].p_AC)
-        expected = 0.5 * (cals[j].fx + cals[j].fy) * radius / np.sqrt(max(d**2 - radius**2, 1e-12))
+        expected = cals[j].focal_px * radius / np.sqrt(max(d**2 - radius**2, 1e-12))
         if abs(combo[j].radius_px / expected - 1.0) > tolerance:
             return False
     return True
