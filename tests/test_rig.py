@@ -28,16 +28,42 @@ SUMMARY_KEYS = (
 )
 
 
-_PORTS = iter(range(0, 1000))
+_PORTS = iter(range(0, 64))
+_SLOT: list = []  # (slot, its lock file), held while this process lives
+
+
+def _port_slot() -> int:
+    """This process's own 64 ports: the first of 860 slots (ports 10240..65279)
+    that no other process on the host holds, claimed with an exclusive lock on
+    a file in the temp directory until the process ends. Concurrent test runs
+    (two clones' ``make test`` at once, each with its xdist workers) share the
+    host's multicast, so a per-run numbering alone would collide."""
+    if not _SLOT:
+        import fcntl
+        import tempfile
+
+        start = os.getpid() % 860
+        for k in range(860):
+            slot = (start + k) % 860
+            f = open(os.path.join(tempfile.gettempdir(), f"softarm-test-lcm-slot-{slot}.lock"), "w")
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                f.close()
+                continue
+            _SLOT.append((slot, f))
+            break
+        else:
+            raise RuntimeError("no free LCM test port slot on this host")
+    return _SLOT[0][0]
 
 
 def _free_url() -> str:
     """A multicast URL on a port no other test uses (ttl 0: this host only):
-    each pytest-xdist worker takes its own block of ports, each call the
-    next one, so two tests never share a channel."""
-    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
-    index = int(worker[2:]) if worker[2:].isdigit() else 0
-    port = 21000 + 1000 * index + next(_PORTS)
+    each test process holds its own slot of ports (:func:`_port_slot`), each
+    call takes the next one, so two tests never share a channel, not even
+    tests of another run on the same machine."""
+    port = 10240 + 64 * _port_slot() + next(_PORTS)
     return f"udpm://239.255.76.67:{port}?ttl=0"
 
 
