@@ -1,8 +1,10 @@
 # Obstacle-avoiding trajectory tracking [XU22 §4.2-4.3, Fig. 11-12]: plan on
 # the paper's scene (optimal A*, 10 mm grid, smoothed), resample the path to
-# 5 mm waypoints and feed them one by one to the controller; the next one is
-# taken when the measured tip is within 3 mm. A repulsive term pushes the
-# target out of any alert region the tip enters.
+# 5 mm waypoints and track it as a timed trajectory: the target moves along the
+# path at up to 12 mm/s, 1 s ahead of the clock (the arm's lag), and the
+# supervisor integrates the cross-track error (and, at the end, the goal
+# error) into the target. A repulsive term pushes the target out of any alert
+# region the tip enters.
 #
 # Controller: the paper's PID, no learning (a path is tracked once), plus the
 # inverse static map of the current waypoint as feedforward and an
@@ -24,8 +26,13 @@ tracking:
   repulsion: true
   repulsion_gain: 2.0
   max_duration_s: 180.0
+  timing: timed        # the target moves along the path (docs/tracking.md)
+  speed_m_s: 0.012
+  accel_m_s2: 0.0025
+  lead_s: 1.0
+  goal_trim_gain_per_s: 1.0
 controller:
-  kp: [800.0, 800.0, 300.0]
+  kp: [800.0, 800.0, 150.0]   # z: half the waypoint tuning's, else the tip overshoots steep final legs
   kd: [600.0, 600.0, 250.0]
   feedforward: static_map
   antagonistic_bias_pa: 4500.0

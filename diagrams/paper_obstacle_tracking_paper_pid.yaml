@@ -14,6 +14,8 @@ tracking:
   repulsion: true
   repulsion_gain: 2.0
   max_duration_s: 180.0
+  timing: waypoints    # as the paper: one waypoint at a time
+  goal_trim_gain_per_s: 0.0
 controller:
   kp: [4500.0, 4500.0, 1500.0]
   kd: [600.0, 600.0, 250.0]

@@ -24,6 +24,7 @@ from softarm_drake.io.outputs import atomic_output_dir, to_jsonable, write_json
 from softarm_drake.io.tables import fmt, markdown_table
 from softarm_drake.planning import kernel
 from softarm_drake.planning.api import ALL_PLANNERS, GRID_PLANNERS, check_planner, load_checked_scene
+from softarm_drake.planning.checkers import CHECKERS
 from softarm_drake.planning.ompl_planners import REQUIRED
 
 COMPARE_DEFAULT = GRID_PLANNERS + REQUIRED + ("aorrtc",)
@@ -35,6 +36,7 @@ EXAMPLES = """\
   python -m softarm_drake.plan --scene paper_scene --spacing 0.002
   python -m softarm_drake.plan --scene narrow_passage --planner bitstar --time-limit 2
   python -m softarm_drake.plan --scene my_lab/scene.yaml --meshcat
+  python -m softarm_drake.plan --scene shapes_mixed --checker drake     # Drake queries in the search
   python -m softarm_drake.plan compare --scene paper_scene --runs 5 [--resume]
 """
 
@@ -45,6 +47,13 @@ def _common(p):
     p.add_argument("--connectivity", type=int, default=26, choices=(6, 18, 26), help="A* grid connectivity")
     p.add_argument("--time-limit", type=float, default=1.0, help="OMPL planning time per run, seconds")
     p.add_argument("--no-smooth", action="store_true", help="report the raw A* grid path only")
+    p.add_argument(
+        "--checker",
+        default="auto",
+        choices=CHECKERS,
+        help="validity checker: analytic (compiled: boxes, spheres, capsules), drake (SceneGraph "
+        "queries: every shape) or auto (analytic when it covers the scene; default)",
+    )
 
 
 def build_parser():
@@ -95,7 +104,7 @@ def check_args(args) -> None:
 def load_scene_arg(args):
     """(scene, checker, scene file) of ``--scene`` (InputError if invalid)."""
     path = cli.resolve_file("scene", args.scene)
-    scene, checker = load_checked_scene(path)
+    scene, checker = load_checked_scene(path, args.checker)
     return scene, checker, path
 
 
@@ -116,19 +125,26 @@ def run_planner(scene, checker, name, args, seed):
 
 
 def finish_record(rec, scene, checker, clearance):
-    """Validity of the returned path by both checkers and its clearance."""
-    from softarm_drake.planning.checkers import DrakeChecker
-    from softarm_drake.planning.grid_astar import densify
+    """Validity of the returned path by the planning checker and by the
+    other one (the analytic one only where it covers the scene: else
+    ``valid_analytic`` is None), and its clearance."""
+    from softarm_drake.planning.checkers import AnalyticChecker, DrakeChecker
+    from softarm_drake.planning.obstacles import ANALYTIC_KINDS
 
     if not rec.get("success"):
-        rec.update(valid=None, valid_drake=None, min_clearance_m=None)
+        rec.update(valid=None, valid_drake=None, valid_analytic=None, min_clearance_m=None)
         return rec
     w = np.asarray(rec["waypoints"], dtype=float)
     code, seg = checker.path_status(w)
     rec["valid"] = code == kernel.VALID and np.allclose(w[0], scene.start) and np.allclose(w[-1], scene.goal)
-    drake = DrakeChecker(scene)
-    dense = densify(w, scene.motion_resolution_m)
-    rec["valid_drake"] = bool(np.all(drake.collision_status(dense) == 0))
+    other = {"analytic": None, "drake": None}
+    other[checker.kind] = rec["valid"]
+    if other["drake"] is None:
+        other["drake"] = DrakeChecker(scene).path_status(w)[0] == kernel.VALID
+    if other["analytic"] is None and all(p.kind in ANALYTIC_KINDS for p in scene.parts()):
+        other["analytic"] = AnalyticChecker(scene).path_status(w)[0] == kernel.VALID
+    rec["valid_drake"], rec["valid_analytic"] = other["drake"], other["analytic"]
+    rec["checker"] = checker.kind
     rec["min_clearance_m"] = clearance.path_clearance(w)
     rec["min_body_clearance_m"] = rec["min_clearance_m"] - scene.arm.outer_width_m / 2
     if not rec["valid"]:
@@ -159,7 +175,9 @@ def path_main(args) -> int:
         "planning_time_s": rec.get("planning_time_s"),
         "time_to_first_solution_s": rec.get("time_to_first_solution_s"),
         "validity_checks": rec.get("validity_checks"),
-        "valid_analytic": rec.get("valid"),
+        "valid": rec.get("valid"),
+        "checker": checker.kind,
+        "valid_analytic": rec.get("valid_analytic"),
         "valid_drake": rec.get("valid_drake"),
         "crashed": bool(rec.get("crashed")),
         "message": rec["message"],
@@ -210,6 +228,7 @@ def planning_settings(args) -> dict:
         "connectivity": args.connectivity,
         "time_limit_s": args.time_limit,
         "smooth": not args.no_smooth,
+        "checker": args.checker,
     }
 
 
@@ -244,6 +263,12 @@ def _summarise(name, records, runs):
         "simplified_length_best_m": min((r["length_m"] for r in ok), default=None),
         "min_clearance_m": min((r["min_clearance_m"] for r in ok), default=None),
         "validity_checks_median": med("validity_checks"),
+        "valid_drake": sum(bool(r.get("valid_drake")) for r in records),
+        "valid_analytic": (
+            None
+            if any(r.get("success") and r.get("valid_analytic") is None for r in records)
+            else sum(bool(r.get("valid_analytic")) for r in records)
+        ),
         "errors": sorted({r["error"] for r in records if r.get("error")}),
     }
 
@@ -257,6 +282,7 @@ COMPARE_COLUMNS = (
     "simplified length (median / best)",
     "min clearance",
     "validity checks",
+    "valid by Drake / analytic",
 )
 
 
@@ -278,6 +304,8 @@ def compare_markdown(scene_name, planners, time_limit, runs) -> str:
                 ),
                 fmt(p["min_clearance_m"], digits=1, scale=1e3, unit=" mm"),
                 fmt(p["validity_checks_median"], digits=0),
+                f"{p['valid_drake']}/{p['successes']} / "
+                + ("n/a" if p["valid_analytic"] is None else f"{p['valid_analytic']}/{p['successes']}"),
             ]
         )
     intro = (
@@ -380,6 +408,7 @@ def compare_main(args) -> int:
         "time_limit_s": args.time_limit,
         "spacing_m": args.spacing,
         "connectivity": args.connectivity,
+        "checker": checker.kind,
         "settings_key": key,
         "planners": planners,
         "total_time_s": total,

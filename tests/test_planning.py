@@ -15,8 +15,10 @@ from hypothesis import strategies as st
 from scipy.sparse.csgraph import dijkstra
 
 from softarm_drake.planning import kernel, ompl_planners
-from softarm_drake.planning.checkers import AnalyticChecker, DrakeChecker, random_points
+from softarm_drake.planning.checkers import AnalyticChecker, DrakeChecker, make_checker, random_points
 from softarm_drake.planning.grid_astar import densify, grid_graph, plan_astar
+from softarm_drake.planning.obstacle_distance import ObstacleDistance
+from softarm_drake.planning.obstacles import ANALYTIC_KINDS
 from softarm_drake.planning.scene import Obstacle, Scene, load_scene
 
 from .conftest import REPO, run_module
@@ -29,16 +31,87 @@ def scene_named(stem):
     return load_scene(REPO / "planning" / f"{stem}.yaml")
 
 
+def analytic_covers(scene) -> bool:
+    return all(p.kind in ANALYTIC_KINDS for p in scene.parts())
+
+
 @pytest.mark.parametrize("path", SCENES, ids=lambda p: p.stem)
 def test_analytic_and_drake_checkers_agree_on_10000_random_points(path):
+    """Every scene the kernel covers: the same code for every point. The
+    Drake checker models the axes only for PEA lengths a reachable tip can
+    have; where it does not, the point must be outside the workspace."""
     scene = load_scene(path)
     pts = random_points(scene, 10_000, seed=7)
-    analytic = AnalyticChecker(scene).collision_status(pts)
-    drake = DrakeChecker(scene).collision_status(pts)
-    applies = drake >= 0  # the capsule chains cover every reachable PEA length
-    assert applies.mean() > 0.99
-    assert np.array_equal(analytic[applies] != 0, drake[applies] == 1)
-    assert (analytic != 0).sum() > 100  # the scene actually has obstacles in play
+    drake = DrakeChecker(scene)
+    geo = drake.collision_status(pts)
+    applies = geo >= 0
+    assert applies.mean() > 0.7
+    assert np.all(drake.status(pts[~applies]) != kernel.VALID)
+    assert (geo > 0).sum() > 100  # the scene actually has obstacles in play
+    if analytic_covers(scene):
+        analytic = AnalyticChecker(scene)
+        assert np.array_equal(analytic.collision_status(pts)[applies], geo[applies])
+        assert np.array_equal(analytic.status(pts) == kernel.VALID, drake.status(pts) == kernel.VALID)
+    else:  # the tip's own code against Drake's point queries (an independent query)
+        _, alert, _ = ObstacleDistance(scene).distances(pts[applies])
+        assert np.array_equal(geo[applies] == kernel.IN_OBSTACLE, np.any(alert < 0, axis=1))
+
+
+def _mesh_box_scenes(tmp_path, X_AO):
+    """The same posed box as a box and as a mesh file (its hull), in mm."""
+    corners = [(x, y, z) for x in (-30, 30) for y in (-50, 50) for z in (-40, 40)]
+    faces = [(1, 3, 4, 2), (5, 6, 8, 7), (1, 2, 6, 5), (3, 7, 8, 4), (1, 5, 7, 3), (2, 4, 8, 6)]
+    obj = "".join(f"v {x} {y} {z}\n" for x, y, z in corners)
+    obj += "".join(f"f {a} {b} {c}\nf {a} {c} {d}\n" for a, b, c, d in faces)
+    (tmp_path / "crate.obj").write_text(obj)
+    head = "start: [0.0, 0.130, 0.710]\ngoal: [0.130, 0.0, 0.730]\nobstacles:\n"
+    (tmp_path / "box.yaml").write_text(
+        head + f"  - {{name: c, box: {{size: [0.06, 0.1, 0.08]}}, X_AO: {X_AO}}}\n"
+    )
+    (tmp_path / "mesh.yaml").write_text(
+        head + f"  - {{name: c, mesh: {{file: crate.obj, scale: 0.001}}, X_AO: {X_AO}}}\n"
+    )
+    return load_scene(tmp_path / "box.yaml"), load_scene(tmp_path / "mesh.yaml")
+
+
+def test_a_mesh_obstacle_is_checked_as_its_convex_hull(tmp_path):
+    """A box-shaped mesh file (mm, scaled, posed) through the Drake checker
+    gives the analytic kernel's answer for the same box on 10,000 points."""
+    box, mesh = _mesh_box_scenes(
+        tmp_path, "{translation: [0.07, 0.07, 0.72], rotation: !Rpy {deg: [15, 0, -45]}}"
+    )
+    assert [p.kind for p in mesh.parts()] == ["convex"]
+    assert make_checker(mesh).kind == "drake" and make_checker(box).kind == "analytic"
+    pts = random_points(box, 10_000, seed=11)
+    geo = DrakeChecker(mesh).collision_status(pts)
+    applies = geo >= 0
+    assert np.array_equal(AnalyticChecker(box).collision_status(pts)[applies], geo[applies])
+    assert (geo > 0).sum() > 100
+
+
+def test_an_ellipsoid_with_equal_radii_is_checked_as_the_sphere(tmp_path):
+    pose = "{translation: [0.07, 0.07, 0.72], rotation: !Rpy {deg: [10, 20, 30]}}"
+    head = "start: [0.0, 0.130, 0.710]\ngoal: [0.130, 0.0, 0.730]\nobstacles:\n"
+    (tmp_path / "e.yaml").write_text(
+        head + f"  - {{name: e, ellipsoid: {{radii: [0.04, 0.04, 0.04]}}, X_AO: {pose}}}\n"
+    )
+    (tmp_path / "s.yaml").write_text(head + f"  - {{name: s, sphere: {{radius: 0.04}}, X_AO: {pose}}}\n")
+    egg, ball = load_scene(tmp_path / "e.yaml"), load_scene(tmp_path / "s.yaml")
+    assert make_checker(egg).kind == "drake"
+    pts = random_points(ball, 10_000, seed=13)
+    geo = DrakeChecker(egg).collision_status(pts)
+    applies = geo >= 0
+    assert np.array_equal(AnalyticChecker(ball).collision_status(pts)[applies], geo[applies])
+    assert (geo > 0).sum() > 100
+
+
+def test_an_sdformat_model_contributes_its_collision_geometry():
+    scene = scene_named("shapes_mixed")
+    kinds = sorted(p.kind for p in scene.parts())
+    assert kinds == ["aabb", "box", "convex", "cylinder", "sphere"]
+    post = next(p for p in scene.parts() if p.kind == "cylinder")
+    np.testing.assert_allclose(post.X_AG.translation(), [0.040, 0.045, 0.800], atol=1e-12)
+    assert {p.obstacle for p in scene.parts()} == {"fixture", "shelf"}
 
 
 def test_segment_box_test_is_exact_at_corners():
@@ -66,6 +139,8 @@ def test_workspace_part_matches_the_statics_module():
 @pytest.mark.parametrize("path", SCENES, ids=lambda p: p.stem)
 def test_optimal_astar_cost_equals_dijkstra_on_the_same_graph(path):
     scene = load_scene(path)
+    if not analytic_covers(scene):  # the full graph through Drake: coarser motion steps keep it small
+        scene = dc.replace(scene, motion_resolution_m=0.004)
     spacing = 0.02
     result = plan_astar(scene, spacing=spacing, smooth=False)
     graph, idx, index_of = grid_graph(scene, spacing)
@@ -134,14 +209,20 @@ def test_astar_paths_are_valid_by_both_checkers(path, mode):
 
 
 def check_path(scene, waypoints):
+    """Valid by both checkers (the analytic one where it covers the scene),
+    and the axes keep at least the margin from every shape's surface."""
+    from softarm_drake.planning.clearance import ClearanceQuery
+
     w = np.asarray(waypoints)
     np.testing.assert_allclose(w[0], scene.start)
     np.testing.assert_allclose(w[-1], scene.goal)
-    analytic = AnalyticChecker(scene)
-    assert analytic.path_status(w) == (kernel.VALID, -1)
     dense = densify(w, scene.motion_resolution_m)
-    assert np.all(analytic.status(dense) == kernel.VALID)
-    assert np.all(DrakeChecker(scene).collision_status(dense) == 0)
+    checkers = [DrakeChecker(scene)] + ([AnalyticChecker(scene)] if analytic_covers(scene) else [])
+    for checker in checkers:
+        assert checker.path_status(w) == (kernel.VALID, -1), checker.kind
+        assert np.all(checker.status(dense) == kernel.VALID), checker.kind
+    if not scene.has_only_boxes():
+        assert ClearanceQuery(scene).path_clearance(w) >= scene.alert_margin - 1e-6
 
 
 def test_astar_scales_to_2_mm():
@@ -151,8 +232,9 @@ def test_astar_scales_to_2_mm():
 
 
 @pytest.mark.parametrize("planner", ["rrtconnect", "bitstar"])
-def test_ompl_paths_are_valid_by_both_checkers(planner):
-    scene = scene_named("paper_scene")
+@pytest.mark.parametrize("stem", ["paper_scene", "shapes_mixed"])
+def test_ompl_paths_are_valid_by_both_checkers(planner, stem):
+    scene = scene_named(stem)
     rec = ompl_planners.run_isolated(scene, planner, [0], 0.5)[0]
     assert rec["success"] and not rec["crashed"]
     check_path(scene, rec["waypoints"])
@@ -162,10 +244,10 @@ def test_ompl_paths_are_valid_by_both_checkers(planner):
 def test_a_crashing_planner_is_reported_and_the_rest_go_on(monkeypatch):
     real = ompl_planners.run_once
 
-    def crashy(scene, planner, seed, time_limit, phase):
+    def crashy(scene, planner, seed, time_limit, phase, checker="auto"):
         if seed == 1:
             os.kill(os.getpid(), signal.SIGSEGV)
-        return real(scene, planner, seed, time_limit, phase)
+        return real(scene, planner, seed, time_limit, phase, checker)
 
     monkeypatch.setattr(ompl_planners, "run_once", crashy)  # inherited by the forked children
     recs = ompl_planners.run_isolated(scene_named("paper_scene"), "rrtconnect", [0, 1, 2], 0.3)
@@ -194,8 +276,7 @@ def test_paths_never_pass_through_obstacles(scene):
     if not r.success:
         return
     dense = densify(r.waypoints, 0.001)
-    (mn,), (mx,) = scene.real_boxes()
-    assert not np.any(np.all((dense >= mn) & (dense <= mx), axis=1))
+    assert np.all(ObstacleDistance(scene).nearest(dense) > 0)
     assert np.all(checker.status(dense) == kernel.VALID)
     assert np.all(DrakeChecker(scene).collision_status(dense) == 0)
 
@@ -297,7 +378,8 @@ def test_arm_collision_reasons_are_named():
     assert reason(0.0, 0.0, 0.50) == kernel.NEEDS_VACUUM  # above the rest pose
     # an obstacle on the mount's axis: PEA1's axis (mount to (0, 0, l)) crosses it for any tip
     blocked = dc.replace(scene, obstacles=[Obstacle("post", [-0.005, -0.005, 0.10], [0.005, 0.005, 0.15])])
-    assert int(AnalyticChecker(blocked).status(np.array([0.12, 0.0, 0.80]))[0]) == kernel.PEA1_HIT
+    for checker in (AnalyticChecker(blocked), DrakeChecker(blocked)):
+        assert int(checker.status(np.array([0.12, 0.0, 0.80]))[0]) == kernel.PEA1_HIT, checker.kind
     assert kernel.REASONS[kernel.PEA1_HIT].startswith("arm body collides: PEA1")
     assert kernel.REASONS[kernel.PEA2_HIT].startswith("arm body collides: PEA2")
 
@@ -371,7 +453,9 @@ def _checkpoint(partial, scene_name="paper_scene", spacing=0.01):
 
     from softarm_drake.plan import comparison_key
 
-    args = argparse.Namespace(spacing=spacing, connectivity=26, time_limit=1.0, no_smooth=False)
+    args = argparse.Namespace(
+        spacing=spacing, connectivity=26, time_limit=1.0, no_smooth=False, checker="auto"
+    )
     key = comparison_key(scene_named(scene_name), args)
     marker = {
         "planner": "astar",
@@ -432,3 +516,126 @@ def test_compare_refuses_checkpoints_of_other_settings(tmp_path, change, flag):
     assert proc.returncode == 2, proc.stderr
     assert "other settings" in proc.stderr and "without --resume" in proc.stderr
     assert not out.exists() and partial.exists()
+
+
+# --- shapes -------------------------------------------------------------------
+
+SHAPE_HEAD = "start: [0.0, 0.130, 0.710]\ngoal: [0.130, 0.0, 0.730]\nobstacles:\n"
+BAD_SHAPES = {
+    "negative_radius": ("  - {name: ball, sphere: {radius: -0.01}}\n", "obstacles[0] (ball).sphere.radius"),
+    "two_shapes": (
+        "  - {name: both, sphere: {radius: 0.01}, min: [0, 0, 0.8], max: [0.1, 0.1, 0.9]}\n",
+        "obstacles[0] (both) needs exactly one of min/max, sphere",
+    ),
+    "posed_aabb": (
+        "  - {name: box, min: [0, 0, 0.8], max: [0.1, 0.1, 0.9], X_AO: {translation: [0.1, 0, 0]}}\n",
+        "obstacles[0] (box): a min/max box is axis-aligned",
+    ),
+    "missing_mesh": ("  - {name: part, mesh: {file: nowhere.obj}}\n", "obstacles[0] (part): mesh file"),
+    "bad_model": (
+        "  - {name: fixture, model: {file: broken.sdf}}\n",
+        "obstacles[0] (fixture): cannot load model",
+    ),
+    "bad_rotation": (
+        "  - {name: post, cylinder: {radius: 0.01, length: 0.1}, X_AO: {rotation: !Rpy {degs: [0, 0, 1]}}}\n",
+        "scene",
+    ),
+    "flat_box": ("  - {name: plate, box: {size: [0.1, 0.0, 0.1]}}\n", "obstacles[0] (plate).box.size"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_SHAPES))
+def test_bad_shapes_exit_2_naming_the_obstacle(tmp_path, case):
+    text, message = BAD_SHAPES[case]
+    (tmp_path / "broken.sdf").write_text("<sdf version='1.9'><model name='m'><link name='l'>")
+    path = tmp_path / "scene.yaml"
+    path.write_text(SHAPE_HEAD + text)
+    out = tmp_path / "o"
+    proc = run_module("softarm_drake.plan", "--scene", path, "--out", out)
+    assert proc.returncode == 2, proc.stderr
+    assert message in proc.stderr
+    assert not out.exists()
+
+
+def test_the_analytic_checker_refuses_shapes_it_does_not_cover(tmp_path):
+    out = tmp_path / "o"
+    proc = run_module("softarm_drake.plan", "--scene", "shapes_mesh", "--checker", "analytic", "--out", out)
+    assert proc.returncode == 2 and "use --checker drake (or auto) for bracket (convex)" in proc.stderr
+    assert not out.exists()
+
+
+def test_plan_on_an_sdformat_scene_with_drake_queries(tmp_path):
+    out = tmp_path / "p"
+    proc = run_module("softarm_drake.plan", "--scene", "shapes_mixed", "--out", out, "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads((out / "plan.json").read_text())
+    assert s["checker"] == "drake" and s["valid"] and s["valid_drake"] and s["valid_analytic"] is None
+    assert s["min_clearance_m"] >= 0.030 - 1e-6  # the axes keep the margin from every part
+    import base64
+    import re
+
+    html = (out / "plan.html").read_text()
+    commands = b"".join(
+        base64.b64decode(chunk)
+        for chunk in re.findall(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)", html)
+    )
+    for k in range(4):  # the fixture's four parts, each with its band; the shelf
+        assert f"/drake/obstacles/fixture/{k}".encode() in commands
+        assert f"/drake/alert/fixture/{k}".encode() in commands
+    assert b"/drake/obstacles/shelf/4" in commands
+
+
+def test_drake_and_analytic_astar_agree_on_a_shapes_scene():
+    """The batched Python A* with Drake queries finds a path as short as the
+    compiled A* with the analytic kernel (the same graph, up to ties)."""
+    scene = scene_named("sphere_post_tilted")
+    fast = plan_astar(scene, spacing=0.02, smooth=False, checker=AnalyticChecker(scene))
+    slow = plan_astar(scene, spacing=0.02, smooth=False, checker=DrakeChecker(scene))
+    assert fast.success and slow.success
+    assert slow.details["checker"] == "drake" and fast.details["checker"] == "analytic"
+    assert slow.details["grid_cost_m"] == pytest.approx(fast.details["grid_cost_m"], rel=1e-12)
+
+
+def test_optimal_astar_with_drake_queries_equals_dijkstra_on_the_drake_graph():
+    """Dijkstra on the graph the Drake checker builds (a cropped SDFormat
+    scene, coarse motion steps to keep the full graph small)."""
+    scene = dc.replace(
+        scene_named("shapes_mixed"),
+        bounds_min=[-0.04, -0.04, 0.62],
+        bounds_max=[0.16, 0.16, 0.82],
+        motion_resolution_m=0.005,
+    )
+    checker = DrakeChecker(scene)
+    result = plan_astar(scene, spacing=0.02, smooth=False, checker=checker)
+    graph, idx, index_of = grid_graph(scene, 0.02, checker=checker)
+    d = result.details
+    s, g = index_of[tuple(d["start_node"])], index_of[tuple(d["goal_node"])]
+    assert result.success
+    assert d["grid_cost_m"] == pytest.approx(dijkstra(graph, indices=s)[g], rel=1e-12)
+
+
+def test_segment_distance_matches_dense_sampling():
+    rng = np.random.default_rng(5)
+    for _ in range(100):
+        a, b, c, d = rng.normal(size=(4, 3))
+        if rng.random() < 0.2:
+            d = c.copy()  # a point
+        row = np.concatenate([c, d, [0.0]])
+        exact = kernel.segment_distance(*a, *b, row)
+        t = np.linspace(0, 1, 401)
+        p, q = a + t[:, None] * (b - a), c + t[:, None] * (d - c)
+        sampled = np.min(np.linalg.norm(p[:, None] - q[None], axis=2))
+        assert exact <= sampled + 1e-12 and sampled - exact < 1e-2
+
+
+def test_alert_bands_are_drawn_rounded():
+    """The displayed band of a posed box reaches margin beyond its faces and
+    less beyond its corners (rounded), never inside the shape."""
+    from softarm_drake.planning.obstacles import part_surface
+
+    (part,) = scene_named("shapes_tilted_box").parts()
+    v, tris = part_surface(part, alert=True)
+    v = v[np.unique(tris)]  # the hull's vertices
+    _, alert, _ = ObstacleDistance(scene_named("shapes_tilted_box")).distances(v)
+    assert np.all(alert[:, 0] <= 1e-9) and np.all(alert[:, 0] > -2e-3)  # on the band's surface
+    assert len(tris) > 100

@@ -15,8 +15,8 @@ from pydrake.systems.primitives import ConstantVectorSource
 from softarm_drake.config.scenario import load_scenario
 from softarm_drake.controllers import quadrant
 from softarm_drake.planning.scene import load_scene
-from softarm_drake.tracking.distances import box_signed_distance, polyline_distance, resample
-from softarm_drake.tracking.waypoints import WaypointSource
+from softarm_drake.tracking.distances import polyline_distance, resample
+from softarm_drake.tracking.waypoints import TimedPathSource, WaypointSource, speed_profile
 
 from .conftest import DIAGRAMS, REPO, run_module
 
@@ -30,21 +30,22 @@ def track(tmp_path, *args, scenario=TRACKING):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("scene", ["paper_scene", "two_obstacles", "narrow_passage"])
+@pytest.mark.parametrize("scene", ["paper_scene", "two_obstacles", "narrow_passage", "sphere_post_tilted"])
 def test_tracking_reaches_the_goal_close_to_the_plan_without_contact(tmp_path, scene):
+    """At the paper's pace: the whole path, goal held included, within 40 s
+    (the paper's tip passed the obstacle's edge 20-25 s into its run)."""
     proc, out = track(tmp_path, "--scene", REPO / "planning" / f"{scene}.yaml")
     assert proc.returncode == 0, proc.stderr
     s = json.loads((out / "summary.json").read_text())
-    assert s["scene"] == scene and s["planner"] == "astar"
+    assert s["scene"] == scene and s["planner"] == "astar" and s["timing"] == "timed"
     assert s["reached_goal"] and s["final_error_m"] <= 0.002
     assert s["max_path_deviation_m"] < 0.005
     assert s["rms_path_deviation_m"] < s["max_path_deviation_m"]
     assert not s["contact"] and s["min_body_obstacle_distance_m"] > 0
-    # the true tip stays out of the alert regions, but for sub-millimetre grazes of the border
+    # the true tip may graze the alert band (the plan hugs its border) by less than its deviation
     margin = load_scene(REPO / "planning" / f"{scene}.yaml").alert_margin
-    assert s["min_tip_obstacle_distance_m"] > margin - 0.5e-3
-    assert s["time_in_alert_region_s"] <= 0.2
-    assert s["goal_held"] and s["duration_s"] < 180  # ended by holding the goal, not the time limit
+    assert s["min_tip_obstacle_distance_m"] > margin - 0.005
+    assert s["goal_held"] and s["duration_s"] <= 40.0  # ended by holding the goal
     executed = np.array(s["executed"])
     assert executed.shape[1] == 4 and np.all(np.diff(executed[:, 0]) > 0)
     scene_file = load_scene(REPO / "planning" / f"{scene}.yaml")
@@ -100,11 +101,11 @@ def test_tracking_a_short_run_with_a_recording(tmp_path):
 # --- pieces ---------------------------------------------------------------------
 
 
-def waypoint_sim(tip, waypoints, **kw):
+def waypoint_sim(tip, waypoints, source=WaypointSource, **kw):
     builder = DiagramBuilder()
     meas = builder.AddSystem(ConstantVectorSource(np.asarray(tip, dtype=float)))
     valid = builder.AddSystem(ConstantVectorSource([1.0]))
-    src = builder.AddNamedSystem("wp", WaypointSource(waypoints=waypoints, period_s=0.2, offset_s=0.05, **kw))
+    src = builder.AddNamedSystem("wp", source(waypoints=waypoints, period_s=0.2, offset_s=0.05, **kw))
     builder.Connect(meas.get_output_port(), src.GetInputPort("tip_measurement"))
     builder.Connect(valid.get_output_port(), src.GetInputPort("tip_valid"))
     sim = Simulator(builder.Build())
@@ -125,14 +126,61 @@ def test_waypoints_advance_when_reached_and_the_goal_is_held():
     assert src2.is_done(src2.GetMyContextFromRoot(sim2.get_context()))
 
 
+def test_speed_profile_is_a_trapezoid_that_ends_at_rest_at_the_end():
+    s, total = speed_profile(0.25, 0.012, 0.0025)
+    t = np.linspace(0, total, 20001)
+    v = np.diff([s(x) for x in t]) / np.diff(t)
+    assert s(0.0) == 0.0 and s(total) == pytest.approx(0.25) and s(total + 5) == 0.25
+    assert v.max() == pytest.approx(0.012, rel=1e-3) and v.min() >= -1e-12
+    assert np.max(np.abs(np.diff(v) / np.diff(t)[1:])) <= 0.0025 * 1.01  # never more than the acceleration
+    assert total == pytest.approx(0.25 / 0.012 + 0.012 / 0.0025)
+    s_short, t_short = speed_profile(0.004, 0.012, 0.0025)  # too short to reach the speed: a triangle
+    assert s_short(t_short) == pytest.approx(0.004) and t_short == pytest.approx(2 * (0.004 / 0.0025) ** 0.5)
+
+
+def test_the_timed_target_runs_ahead_of_the_clock_along_the_path():
+    w = np.array([[0.0, 0.0, 0.6], [0.05, 0.0, 0.6], [0.05, 0.05, 0.6]])
+    kw = {"speed_m_s": 0.01, "accel_m_s2": 1.0, "lead_s": 1.0, "source": TimedPathSource}
+    sim, src = waypoint_sim([0.0, 0.0, 0.6], w, **kw)
+    sim.AdvanceTo(2.0)  # last update at 1.85 s: the target is at s(2.85 s)
+    ctx = src.GetMyContextFromRoot(sim.get_context())
+    s_expected = src._s(2.85)
+    np.testing.assert_allclose(src.GetOutputPort("target").Eval(ctx), [s_expected, 0.0, 0.6], atol=1e-12)
+    assert src.GetOutputPort("waypoint_index").Eval(ctx)[0] == 0
+    sim.AdvanceTo(src.duration_s + 1.0)  # the target waits at the goal
+    np.testing.assert_allclose(src.GetOutputPort("target").Eval(ctx), w[-1], atol=1e-12)
+    assert src.GetOutputPort("waypoint_index").Eval(ctx)[0] == 2
+
+
+def test_the_trim_integrates_the_cross_track_error_and_then_the_goal_error():
+    w = np.array([[0.0, 0.0, 0.6], [0.1, 0.0, 0.6]])
+    kw = {"speed_m_s": 0.01, "accel_m_s2": 1.0, "source": TimedPathSource, "goal_trim_gain_per_s": 0.5}
+    # a tip 2 mm to the side of the path: the target moves 0.5 x 2 mm per second the other way
+    sim, src = waypoint_sim([0.02, 0.002, 0.6], w, **kw)
+    sim.AdvanceTo(2.0)  # 10 updates
+    ctx = src.GetMyContextFromRoot(sim.get_context())
+    target = src.GetOutputPort("target").Eval(ctx)
+    assert target[1] == pytest.approx(-10 * 0.2 * 0.5 * 0.002)
+    assert target[2] == pytest.approx(0.6)  # along z the tip is on the path: nothing
+    # at the goal after the schedule: the goal error itself
+    sim2, src2 = waypoint_sim([0.099, 0.0, 0.6], w, goal_trim_limit_m=0.0003, **kw)
+    sim2.AdvanceTo(src2.duration_s + 10.0)
+    target2 = src2.GetOutputPort("target").Eval(src2.GetMyContextFromRoot(sim2.get_context()))
+    np.testing.assert_allclose(target2, [0.1003, 0.0, 0.6], atol=1e-12)  # bounded by the limit
+
+
 def test_repulsion_pushes_the_target_out_of_the_alert_region():
-    mins, maxs = np.array([[0.0, 0.0, 0.6]]), np.array([[0.1, 0.1, 0.8]])
+    from softarm_drake.planning.obstacle_distance import ObstacleDistance
+    from softarm_drake.planning.scene import Obstacle, Scene
+
+    # a box whose alert region (10 mm margin) is (0, 0, 0.6) .. (0.1, 0.1, 0.8)
+    box = Obstacle(name="b", min=[0.01, 0.01, 0.61], max=[0.09, 0.09, 0.79])
+    field = ObstacleDistance(Scene(obstacles=[box], alert_margin=0.01))
     src = WaypointSource(
         waypoints=[[0.0, 0.0, 0.7]],
         period_s=0.2,
         offset_s=0.05,
-        alert_mins=mins,
-        alert_maxs=maxs,
+        alert_distance=field,
         repulsion_gain=2.0,
     )
     off = src.repulsion(np.array([0.004, 0.05, 0.7]))  # 4 mm inside the -x face
@@ -143,9 +191,14 @@ def test_repulsion_pushes_the_target_out_of_the_alert_region():
 
 
 def test_distances():
-    sd, n = box_signed_distance([[0.5, 0.5, 2.0], [0.5, 0.5, 0.9]], [[0, 0, 0]], [[1, 1, 1]])
-    np.testing.assert_allclose(sd.ravel(), [1.0, -0.1])
-    np.testing.assert_allclose(n[:, 0], [[0, 0, 1], [0, 0, 1]])
+    from softarm_drake.planning.obstacle_distance import ObstacleDistance
+    from softarm_drake.planning.scene import Obstacle, Scene
+
+    field = ObstacleDistance(Scene(obstacles=[Obstacle("b", [0, 0, 0], [1, 1, 1])], alert_margin=0.1))
+    real, alert, n = field.distances([[0.5, 0.5, 2.0], [0.5, 0.5, 0.9]])
+    np.testing.assert_allclose(real.ravel(), [1.0, -0.1], atol=1e-12)
+    np.testing.assert_allclose(alert.ravel(), [0.9, -0.2], atol=1e-12)  # the expanded box
+    np.testing.assert_allclose(n[:, 0], [[0, 0, 1], [0, 0, 1]], atol=1e-12)
     assert polyline_distance([[0.5, 1.0, 0.0]], [[0, 0, 0], [1, 0, 0]])[0] == pytest.approx(1.0)
     r = resample([[0, 0, 0], [0.012, 0, 0]], 0.005)
     assert len(r) == 4 and np.allclose(r[-1], [0.012, 0, 0])

@@ -137,6 +137,28 @@ class TrackingConfig:
     max_duration_s: float = 180.0
     """Give up after this long."""
 
+    timing: str = "timed"
+    """How the path is fed to the controller: ``timed`` (the target moves
+    along the path with a speed profile, ``lead_s`` ahead of the clock) or
+    ``waypoints`` (the next waypoint once the tip is within
+    ``reach_tolerance_m`` of the current one)."""
+
+    speed_m_s: float = 0.012
+    """timed: cruise speed of the target along the path."""
+
+    accel_m_s2: float = 0.0025
+    """timed: acceleration and braking of the target."""
+
+    lead_s: float = 1.0
+    """timed: the target runs this far ahead of the clock (the arm's lag)."""
+
+    goal_trim_gain_per_s: float = 1.0
+    """At the goal, the remaining error is integrated into the target at this
+    rate (an outer integral loop; 0: off)."""
+
+    goal_trim_limit_m: float = 0.01
+    """Bound of the goal trim per axis."""
+
 
 @dc.dataclass
 class Scenario:
@@ -312,11 +334,16 @@ def validate_scenario(s: Scenario) -> None:
             "reach_tolerance_m",
             "goal_tolerance_m",
             "max_duration_s",
+            "speed_m_s",
+            "accel_m_s2",
+            "goal_trim_limit_m",
         ):
             v = getattr(tr, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"tracking.{name} must be > 0, got {v!r}")
-        for name in ("hold_time_s", "repulsion_gain", "repulsion_band_m"):
+        if tr.timing not in ("timed", "waypoints"):
+            raise ValueError(f"tracking.timing must be timed or waypoints, got {tr.timing!r}")
+        for name in ("hold_time_s", "repulsion_gain", "repulsion_band_m", "lead_s", "goal_trim_gain_per_s"):
             v = getattr(tr, name)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"tracking.{name} must be >= 0, got {v!r}")

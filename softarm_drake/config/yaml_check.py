@@ -10,11 +10,10 @@ import difflib
 import typing
 from pathlib import Path
 
-import yaml
 from pydrake.common.yaml import yaml_load_typed
 
 from softarm_drake.errors import InputError
-from softarm_drake.io.yamlfile import read_yaml_mapping
+from softarm_drake.io.yamlfile import Tagged, dump_yaml, read_yaml_mapping
 
 
 def _fields(schema) -> dict | None:
@@ -40,8 +39,8 @@ def check_keys(data, schema, path: str = "", what: str = "scenario", moved=None)
                 check_keys(item, args[0], f"{path}[{i}]", what, moved)
         return
     hints = _fields(schema)
-    if hints is None or not isinstance(data, dict):
-        return
+    if hints is None or not isinstance(data, dict) or isinstance(data, Tagged):
+        return  # a tagged variant (e.g. !Rpy) is checked by Drake's loader
     names = list(hints)
     for key, value in data.items():
         where = f"{path}.{key}" if path else str(key)
@@ -89,4 +88,4 @@ def include_arm(path: Path, raw: dict, what: str) -> tuple[dict, str | None]:
     if set(included) != {"arm"} or not isinstance(included["arm"], dict):
         raise InputError(f"{found}: an arm file holds one mapping, arm:, got keys {sorted(included)}")
     merged = dict(raw, arm=included["arm"], arm_file=str(found))
-    return merged, yaml.safe_dump(merged, sort_keys=False)
+    return merged, dump_yaml(merged)

@@ -19,7 +19,16 @@ import numpy as np
 
 
 def to_jsonable(value):
-    """numpy -> Python; NaN/inf -> None (JSON has neither)."""
+    """numpy -> Python; NaN/inf -> None (JSON has neither); a fixed pose
+    (Drake's schema ``Transform``) -> translation and roll-pitch-yaw degrees."""
+    if hasattr(value, "GetDeterministicValue"):  # pydrake.common.schema.Transform
+        from pydrake.math import RollPitchYaw
+
+        X = value.GetDeterministicValue()
+        return {
+            "translation": to_jsonable(X.translation()),
+            "rpy_deg": to_jsonable(np.degrees(RollPitchYaw(X.rotation()).vector())),
+        }
     if isinstance(value, dict):
         return {str(k): to_jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):

@@ -1,11 +1,63 @@
 """Reading a YAML file whose top level is a mapping: scenarios, scenes,
-camera files, board poses (one reader, one set of messages)."""
+camera files, board poses (one reader, one set of messages).
+
+Drake's YAML schema tags variants (``rotation: !Rpy {deg: [0, 0, 30]}``);
+the reader keeps such a node as a :class:`Tagged` mapping (its tag beside
+its content) so that key checks can skip what Drake validates, and
+:func:`dump_yaml` writes the tag back."""
 
 from pathlib import Path
 
 import yaml
 
 from softarm_drake.errors import InputError
+
+
+class Tagged(dict):
+    """A YAML mapping, sequence or scalar with a local tag (e.g. ``!Rpy``):
+    the content is in ``value`` for sequences and scalars."""
+
+    def __init__(self, tag: str, content):
+        super().__init__(content if isinstance(content, dict) else {})
+        self.tag = tag
+        self.value = content
+
+
+class _Loader(yaml.SafeLoader):
+    pass
+
+
+def _tagged(loader, suffix, node):
+    if isinstance(node, yaml.MappingNode):
+        content = loader.construct_mapping(node, deep=True)
+    elif isinstance(node, yaml.SequenceNode):
+        content = loader.construct_sequence(node, deep=True)
+    else:
+        content = loader.construct_scalar(node)
+    return Tagged("!" + suffix, content)
+
+
+_Loader.add_multi_constructor("!", _tagged)
+
+
+class _Dumper(yaml.SafeDumper):
+    pass
+
+
+def _represent_tagged(dumper, data):
+    if isinstance(data.value, dict):
+        return dumper.represent_mapping(data.tag, dict(data))
+    if isinstance(data.value, list):
+        return dumper.represent_sequence(data.tag, data.value)
+    return dumper.represent_scalar(data.tag, str(data.value))
+
+
+_Dumper.add_representer(Tagged, _represent_tagged)
+
+
+def dump_yaml(data) -> str:
+    """YAML text of ``data`` (tags of :class:`Tagged` nodes kept)."""
+    return yaml.dump(data, Dumper=_Dumper, sort_keys=False)
 
 
 def read_yaml_mapping(path: Path, what: str) -> dict:
@@ -15,7 +67,7 @@ def read_yaml_mapping(path: Path, what: str) -> dict:
     if not path.is_file():
         raise InputError(f"{what} file not found: {path}")
     try:
-        raw = yaml.safe_load(path.read_text())
+        raw = yaml.load(path.read_text(), Loader=_Loader)  # safe: SafeLoader + tags as data
     except yaml.YAMLError as exc:
         raise InputError(f"{path}: not valid YAML: {exc}") from exc
     if raw is None:

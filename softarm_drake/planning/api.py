@@ -8,7 +8,7 @@ import numpy as np
 
 from softarm_drake.errors import InputError
 from softarm_drake.planning import kernel
-from softarm_drake.planning.checkers import AnalyticChecker
+from softarm_drake.planning.checkers import make_checker
 from softarm_drake.planning.grid_astar import path_length, plan_astar
 from softarm_drake.planning.ompl_planners import PLANNERS
 from softarm_drake.planning.scene import load_scene
@@ -23,16 +23,16 @@ def check_planner(name: str) -> None:
         raise InputError(f"unknown planner {name!r}; choose from {', '.join(ALL_PLANNERS)}")
 
 
-def load_checked_scene(path):
-    """(scene, its AnalyticChecker) with valid start and goal, or InputError
-    saying which is invalid and why. A thin alert margin is warned about on
-    stderr."""
+def load_checked_scene(path, checker: str = "auto"):
+    """(scene, its checker: auto | analytic | drake) with valid start and
+    goal, or InputError saying which is invalid and why. A thin alert margin
+    is warned about on stderr."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         scene = load_scene(path)
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
-    checker = AnalyticChecker(scene)
+    checker = make_checker(scene, checker)
     for which, point in (("start", scene.start), ("goal", scene.goal)):
         code = int(checker.status(np.array(point))[0])
         if code != kernel.VALID:
@@ -43,8 +43,10 @@ def load_checked_scene(path):
 def plan_path(
     scene, planner: str, *, spacing=0.01, connectivity=26, smooth=True, time_limit=1.0, seed=0, checker=None
 ) -> dict:
-    """Run one planner once; returns a record with ``success``, ``waypoints``
-    (final), ``raw_waypoints``, lengths, times, validity checks, ``message``."""
+    """Run one planner once with ``checker`` (default: :func:`make_checker`'s
+    auto choice; OMPL planners build the same kind in their own process);
+    returns a record with ``success``, ``waypoints`` (final),
+    ``raw_waypoints``, lengths, times, validity checks, ``message``."""
     if planner not in ALL_PLANNERS:
         raise ValueError(f"unknown planner {planner!r}; choose from {', '.join(ALL_PLANNERS)}")
     if planner in GRID_PLANNERS:
@@ -73,7 +75,7 @@ def plan_path(
     else:
         from softarm_drake.planning.ompl_planners import run_isolated
 
-        rec = run_isolated(scene, planner, [seed], time_limit)[0]
+        rec = run_isolated(scene, planner, [seed], time_limit, checker.kind if checker else "auto")[0]
         if rec.get("crashed"):
             rec["message"] = f"crashed: {rec.get('error')}"
         elif rec.get("success"):

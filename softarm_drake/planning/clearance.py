@@ -5,14 +5,14 @@ at the scene's motion resolution, between the arm's central axes (PEA1 and
 PEA2, the tip included) and the *real* (unexpanded) obstacles; a valid path
 keeps it at least ``alert_margin``. The arm body's own clearance is that
 minus half its width. Queries: SceneGraph signed distances between capsules
-of negligible radius (the axes) and the obstacle boxes.
+of negligible radius (the axes) and the obstacles' shapes (every part of
+:mod:`softarm_drake.planning.obstacles`).
 """
 
 import numpy as np
 from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import (
-    Box,
     Capsule,
     CollisionFilterDeclaration,
     FramePoseVector,
@@ -34,13 +34,9 @@ class ClearanceQuery:
         self.scene = scene
         sg = SceneGraph()
         src = sg.RegisterSource("clearance")
-        mins, maxs = scene.real_boxes()
         self._obstacle_ids = []
-        for k, (mn, mx) in enumerate(zip(mins, maxs, strict=True)):
-            gid = sg.RegisterAnchoredGeometry(
-                src,
-                GeometryInstance(RigidTransform((mn + mx) / 2), Box(*(mx - mn)), f"obstacle_{k}"),
-            )
+        for k, part in enumerate(scene.parts()):
+            gid = sg.RegisterAnchoredGeometry(src, GeometryInstance(part.X_AG, part.shape, f"obstacle_{k}"))
             sg.AssignRole(src, gid, ProximityProperties())
             self._obstacle_ids.append(gid)
         self._frames, arm_ids = [], []

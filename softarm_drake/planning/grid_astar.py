@@ -11,20 +11,25 @@ modes (``mode``):
 * ``paper``: [XU22 eq. 7] exactly, P = f + g with f the Manhattan distance
   start -> node and g the Euclidean distance node -> goal.
 
-The search itself is compiled (:func:`softarm_drake.planning.kernel.astar`),
-with node and edge validity evaluated lazily. Optional smoothing (greedy
+With the analytic checker the search itself is compiled
+(:func:`softarm_drake.planning.kernel.astar`); with any other checker (the
+Drake checker) :func:`astar_batched` runs the same search in Python and asks
+the checker once per expansion for every new neighbour node and edge (one
+batch of queries). Node and edge validity are evaluated lazily in both. Optional smoothing (greedy
 shortcutting with checked straight motions) is reported separately from the
 raw grid path.
 """
 
 import dataclasses as dc
+import heapq
 import itertools
+import math
 import time
 
 import numpy as np
 
 from softarm_drake.planning import kernel
-from softarm_drake.planning.checkers import AnalyticChecker
+from softarm_drake.planning.checkers import AnalyticChecker, make_checker
 
 MODES = ("optimal", "paper")
 
@@ -67,7 +72,7 @@ def grid_limits(scene, spacing: float):
     return lo, hi - lo + 1
 
 
-def connect_to_grid(checker: AnalyticChecker, point, spacing: float, lo, shape, towards: bool):
+def connect_to_grid(checker, point, spacing: float, lo, shape, towards: bool):
     """Nearest grid node joined to ``point`` by a valid straight motion
     (``towards``: motion point -> node, else node -> point). None if none
     within two grid diagonals."""
@@ -88,7 +93,7 @@ def connect_to_grid(checker: AnalyticChecker, point, spacing: float, lo, shape, 
     return None
 
 
-def _greedy_shortcut(checker: AnalyticChecker, w: np.ndarray):
+def _greedy_shortcut(checker, w: np.ndarray):
     """Greedy pass; None if some piece of ``w`` itself fails the check (the
     axes are checked at sampled tip steps, so a sub-segment of a valid
     motion can catch what the original samples straddled)."""
@@ -115,7 +120,7 @@ def densify(waypoints, step: float) -> np.ndarray:
     return np.array(out)
 
 
-def shortcut(checker: AnalyticChecker, waypoints, rounds: int = 4, step: float = 0.005) -> np.ndarray:
+def shortcut(checker, waypoints, rounds: int = 4, step: float = 0.005) -> np.ndarray:
     """Smoothing: greedy shortcutting (from each kept point jump to the
     farthest later point reachable by a valid straight motion), alternated
     with densifying the path to ``step`` so later rounds can cut corners
@@ -141,14 +146,14 @@ def plan_astar(
     connectivity=26,
     mode="optimal",
     smooth=True,
-    checker: AnalyticChecker | None = None,
+    checker=None,
 ) -> PlanResult:
     """Plan from ``scene.start`` to ``scene.goal`` (both must be valid)."""
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}")
     if not (np.isfinite(spacing) and spacing > 0):
         raise ValueError(f"spacing must be > 0, got {spacing}")
-    checker = checker or AnalyticChecker(scene)
+    checker = checker or make_checker(scene)
     name = "astar" if mode == "optimal" else "astar-paper"
     t0 = time.perf_counter()
     checks0 = checker.checks
@@ -170,21 +175,29 @@ def plan_astar(
             checker.checks - checks0,
             msg,
         )
-    path, expansions, checks, cost, order, parent = kernel.astar(
-        start,
-        goal,
-        lo,
-        shape,
-        float(spacing),
-        neighbour_offsets(connectivity),
-        mode == "paper",
-        checker.bmin,
-        checker.bmax,
-        checker.reach,
-        checker.resolution,
-    )
-    checker.checks += int(checks)
+    offsets = neighbour_offsets(connectivity)
+    if isinstance(checker, AnalyticChecker):
+        path, expansions, checks, cost, order, parent = kernel.astar(
+            start,
+            goal,
+            lo,
+            shape,
+            float(spacing),
+            offsets,
+            mode == "paper",
+            checker.bmin,
+            checker.bmax,
+            checker.caps,
+            checker.reach,
+            checker.resolution,
+        )
+        checker.checks += int(checks)
+    else:
+        path, expansions, cost, order, parent = astar_batched(
+            checker, start, goal, lo, shape, float(spacing), offsets, mode == "paper"
+        )
     details = {
+        "checker": checker.kind,
         "expansions": int(expansions),
         "grid_shape": shape.tolist(),
         "spacing_m": spacing,
@@ -240,17 +253,95 @@ def plan_astar(
     return result
 
 
+def astar_batched(checker, start, goal, lo, shape, spacing, offsets, paper_mode):
+    """:func:`kernel.astar` for any checker (same search, same keys, same
+    results up to ties): each expansion asks the checker once for its
+    unknown neighbour nodes and once for the candidate edges, so a Drake
+    checker answers them in batches. Returns (path, expansions, cost,
+    expansion order, parent) like the kernel (checks are counted by the
+    checker)."""
+    nx, ny, nz = (int(v) for v in shape)
+    lo = np.asarray(lo, dtype=np.int64)
+    n_nodes = nx * ny * nz
+    g = np.full(n_nodes, np.inf)
+    parent = np.full(n_nodes, -1, dtype=np.int64)
+    state = np.zeros(n_nodes, dtype=np.uint8)  # 0 unknown, 1 valid, 2 invalid
+    closed = np.zeros(n_nodes, dtype=bool)
+    step_len = spacing * np.linalg.norm(offsets, axis=1)
+
+    def rel(v):
+        return int(((v[0] - lo[0]) * ny + (v[1] - lo[1])) * nz + (v[2] - lo[2]))
+
+    s_id, g_id = rel(start), rel(goal)
+    goal_p = np.asarray(goal, dtype=float) * spacing
+    start_p = np.asarray(start, dtype=float) * spacing
+    g[s_id] = 0.0
+    state[s_id] = 1
+    heap = [(float(np.linalg.norm(start_p - goal_p)), 0, s_id)]
+    counter = 1
+    order = []
+    found = False
+    while heap:
+        _, _, cur = heapq.heappop(heap)
+        if closed[cur]:
+            continue
+        closed[cur] = True
+        order.append(cur)
+        if cur == g_id:
+            found = True
+            break
+        c = np.array([cur // (ny * nz) + lo[0], (cur // nz) % ny + lo[1], cur % nz + lo[2]])
+        nb = c + offsets
+        inside = np.all((nb >= lo) & (nb < lo + [nx, ny, nz]), axis=1)
+        ids = np.where(inside, ((nb[:, 0] - lo[0]) * ny + (nb[:, 1] - lo[1])) * nz + (nb[:, 2] - lo[2]), 0)
+        keep = inside & ~closed[ids]
+        if paper_mode:
+            keep &= parent[ids] == -1
+        unknown = keep & (state[ids] == 0)
+        if unknown.any():
+            codes = checker.status(nb[unknown] * spacing)
+            state[ids[unknown]] = np.where(codes == kernel.VALID, 1, 2)
+        keep &= state[ids] == 1
+        ng = g[cur] + step_len
+        if not paper_mode:
+            keep &= ng < g[ids]
+        cand = np.flatnonzero(keep)
+        if len(cand) == 0:
+            continue
+        a = np.repeat((c * spacing)[None], len(cand), axis=0)
+        ok = checker.motions_status(a, nb[cand] * spacing) == kernel.VALID
+        for o in cand[ok]:
+            nid = int(ids[o])
+            g[nid] = ng[o]
+            parent[nid] = cur
+            p = nb[o] * spacing
+            h = math.sqrt(float(np.sum((p - goal_p) ** 2)))
+            key = float(np.sum(np.abs(p - start_p))) + h if paper_mode else ng[o] + h
+            heapq.heappush(heap, (key, counter, nid))
+            counter += 1
+    order = np.array(order, dtype=np.int64)
+    if not found:
+        return np.zeros((0, 3), dtype=np.int64), len(order), np.inf, order, parent
+    chain = []
+    node = g_id
+    while node != -1:
+        chain.append([node // (ny * nz) + lo[0], (node // nz) % ny + lo[1], node % nz + lo[2]])
+        node = parent[node]
+    return np.array(chain[::-1], dtype=np.int64), len(order), float(g[g_id]), order, parent
+
+
 def grid_graph(scene, spacing: float, connectivity: int = 26, checker=None):
-    """The valid grid graph as a scipy CSR matrix (for verification).
+    """The valid grid graph as a scipy CSR matrix (for verification), with
+    any checker (the analytic one through the compiled batch functions).
 
     Returns (graph, node_indices (N, 3), index_of: dict)."""
     from scipy.sparse import csr_matrix
 
-    checker = checker or AnalyticChecker(scene)
+    checker = checker or make_checker(scene)
     lo, shape = grid_limits(scene, spacing)
     idx = np.array(list(itertools.product(*(range(lo[i], lo[i] + shape[i]) for i in range(3)))))
     pts = idx * spacing
-    valid = kernel.points_status(np.ascontiguousarray(pts), checker.bmin, checker.bmax, checker.reach) == 0
+    valid = checker.status(pts) == kernel.VALID
     idx, pts = idx[valid], pts[valid]
     index_of = {tuple(v): i for i, v in enumerate(idx)}
     rows, cols, weights = [], [], []
@@ -258,18 +349,12 @@ def grid_graph(scene, spacing: float, connectivity: int = 26, checker=None):
         nb = idx + off
         j = np.array([index_of.get(tuple(v), -1) for v in nb])
         has = j >= 0
-        a, b = pts[has], pts[j[has]]
-        ok = (
-            kernel.motions_status(
-                np.ascontiguousarray(a),
-                np.ascontiguousarray(b),
-                checker.resolution,
-                checker.bmin,
-                checker.bmax,
-                checker.reach,
-            )
-            == 0
-        )
+        a, b = np.ascontiguousarray(pts[has]), np.ascontiguousarray(pts[j[has]])
+        if isinstance(checker, AnalyticChecker):
+            args = (checker.resolution, checker.bmin, checker.bmax, checker.caps, checker.reach)
+            ok = kernel.motions_status(a, b, *args) == kernel.VALID
+        else:
+            ok = checker.motions_status(a, b) == kernel.VALID
         src = np.nonzero(has)[0][ok]
         rows.append(src)
         cols.append(j[has][ok])

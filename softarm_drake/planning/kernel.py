@@ -2,7 +2,9 @@
 
 This is the *analytic* checker of ``docs/planning.md``. A tip point is invalid when:
 
-* it lies in an expanded obstacle (alert region), code ``IN_OBSTACLE``;
+* it lies in an alert region, code ``IN_OBSTACLE``: an expanded box
+  (``bmin``, ``bmax``) or the distance band of a sphere, capsule, posed box
+  or cylinder (``caps`` rows, :data:`SHAPE_COLUMNS`);
 * PEA1's central axis, mount -> (0, 0, l), crosses an alert region, ``PEA1_HIT``;
 * PEA2's central axis, (0, 0, l) -> tip, crosses one, ``PEA2_HIT``;
   (l from eq. 6; the axes have no radius: the expansion stands for the width)
@@ -52,6 +54,14 @@ REASONS = {
     PEA2_HIT: "arm body collides: PEA2's axis crosses an obstacle's alert region",
     OUT_OF_BOUNDS: "outside the planning box",
 }
+
+#: a rounded-shape row of the kernel (17 numbers): a capsule or sphere
+#: (kind 2: segment p0 = [0:3] -> p1 = [3:6]; a sphere has p0 = p1), a box
+#: (kind 0) or a cylinder (kind 1, axis z) (R_AO row-major [0:9], centre
+#: [9:12], half sizes [12:15]); [15] the kind, [16] the band's distance
+#: (alert margin, plus the radius for capsules)
+SHAPE_COLUMNS = 17
+SHAPE_CAPSULE, SHAPE_BOX, SHAPE_CYLINDER = 2.0, 0.0, 1.0
 
 #: reach parameter vector layout
 REACH_FIELDS = (
@@ -121,10 +131,118 @@ def segment_hits_box(ax, ay, az, bx, by, bz, mn, mx):
 
 
 @njit(cache=True)
-def collision_status(x, y, z, bmin, bmax):
+def segment_distance(ax, ay, az, bx, by, bz, c):
+    """Distance between the segments a-b and c[0:3]-c[3:6] (either may be a
+    point), by the closest-point construction of Ericson, *Real-Time
+    Collision Detection* §5.1.9: clamp the line-line parameters in turn."""
+    d1x, d1y, d1z = bx - ax, by - ay, bz - az
+    d2x, d2y, d2z = c[3] - c[0], c[4] - c[1], c[5] - c[2]
+    rx, ry, rz = ax - c[0], ay - c[1], az - c[2]
+    a = d1x * d1x + d1y * d1y + d1z * d1z
+    e = d2x * d2x + d2y * d2y + d2z * d2z
+    f = d2x * rx + d2y * ry + d2z * rz
+    eps = 1e-18
+    if a <= eps and e <= eps:
+        s = 0.0
+        t = 0.0
+    elif a <= eps:
+        s = 0.0
+        t = min(max(f / e, 0.0), 1.0)
+    else:
+        cc = d1x * rx + d1y * ry + d1z * rz
+        if e <= eps:
+            t = 0.0
+            s = min(max(-cc / a, 0.0), 1.0)
+        else:
+            b = d1x * d2x + d1y * d2y + d1z * d2z
+            denom = a * e - b * b
+            s = min(max((b * f - cc * e) / denom, 0.0), 1.0) if denom > eps * a * e else 0.0
+            t = (b * s + f) / e
+            if t < 0.0:
+                t = 0.0
+                s = min(max(-cc / a, 0.0), 1.0)
+            elif t > 1.0:
+                t = 1.0
+                s = min(max((b - cc) / a, 0.0), 1.0)
+    px = ax + d1x * s - (c[0] + d2x * t)
+    py = ay + d1y * s - (c[1] + d2y * t)
+    pz = az + d1z * s - (c[2] + d2z * t)
+    return math.sqrt(px * px + py * py + pz * pz)
+
+
+@njit(cache=True)
+def segment_hits_shape(ax, ay, az, bx, by, bz, row):
+    """Does the segment a-b enter the distance band of a shape row (see
+    :data:`SHAPE_COLUMNS`): nearer than row[16] (less the border tolerance)
+    to a capsule's segment (row[15] == 2), or to a box or cylinder?"""
+    if row[15] == 2.0:
+        return segment_distance(ax, ay, az, bx, by, bz, row) < row[16] - BORDER_TOLERANCE_M
+    return segment_hits_solid(ax, ay, az, bx, by, bz, row)
+
+
+@njit(cache=True)
+def solid_sdf(px, py, pz, o):
+    """Signed distance of a point to a posed box (o[15] == 0) or cylinder
+    (o[15] == 1; axis z, radius o[12], half-length o[14]): o[0:9] the
+    rotation R_AO row-major, o[9:12] the centre, o[12:15] the half sizes."""
+    dx, dy, dz = px - o[9], py - o[10], pz - o[11]
+    qx = o[0] * dx + o[3] * dy + o[6] * dz  # R^T (p - c)
+    qy = o[1] * dx + o[4] * dy + o[7] * dz
+    qz = o[2] * dx + o[5] * dy + o[8] * dz
+    if o[15] == 0.0:
+        ex, ey, ez = abs(qx) - o[12], abs(qy) - o[13], abs(qz) - o[14]
+        outside = math.sqrt(max(ex, 0.0) ** 2 + max(ey, 0.0) ** 2 + max(ez, 0.0) ** 2)
+        return outside + min(max(ex, max(ey, ez)), 0.0)
+    er = math.hypot(qx, qy) - o[12]
+    ez = abs(qz) - o[14]
+    return min(max(er, ez), 0.0) + math.hypot(max(er, 0.0), max(ez, 0.0))
+
+
+@njit(cache=True)
+def segment_hits_solid(ax, ay, az, bx, by, bz, o):
+    """Does the segment a-b come nearer than o[16] (less the border
+    tolerance) to the box or cylinder ``o`` (:func:`solid_sdf`)? The signed
+    distance of a convex solid is convex along a line, so a golden-section
+    search finds its least value on the segment (to 1e-13 of its length);
+    a bounding-sphere test skips far segments first."""
+    limit = o[16] - BORDER_TOLERANCE_M
+    reach = math.sqrt(o[12] ** 2 + o[13] ** 2 + o[14] ** 2) + o[16]
+    ux, uy, uz = bx - ax, by - ay, bz - az
+    uu = ux * ux + uy * uy + uz * uz
+    t = 0.0 if uu <= 1e-30 else ((o[9] - ax) * ux + (o[10] - ay) * uy + (o[11] - az) * uz) / uu
+    t = min(max(t, 0.0), 1.0)
+    if (
+        math.sqrt((ax + t * ux - o[9]) ** 2 + (ay + t * uy - o[10]) ** 2 + (az + t * uz - o[11]) ** 2)
+        >= reach
+    ):
+        return False
+    if solid_sdf(ax, ay, az, o) < limit or solid_sdf(bx, by, bz, o) < limit:
+        return True
+    lo, hi = 0.0, 1.0
+    g = 0.6180339887498949
+    t1, t2 = hi - g * (hi - lo), lo + g * (hi - lo)
+    f1 = solid_sdf(ax + t1 * ux, ay + t1 * uy, az + t1 * uz, o)
+    f2 = solid_sdf(ax + t2 * ux, ay + t2 * uy, az + t2 * uz, o)
+    for _ in range(64):
+        if f1 < limit or f2 < limit:
+            return True
+        if f1 < f2:
+            hi, t2, f2 = t2, t1, f1
+            t1 = hi - g * (hi - lo)
+            f1 = solid_sdf(ax + t1 * ux, ay + t1 * uy, az + t1 * uz, o)
+        else:
+            lo, t1, f1 = t1, t2, f2
+            t2 = lo + g * (hi - lo)
+            f2 = solid_sdf(ax + t2 * ux, ay + t2 * uy, az + t2 * uz, o)
+    return f1 < limit or f2 < limit
+
+
+@njit(cache=True)
+def collision_status(x, y, z, bmin, bmax, caps):
     """Geometric part only: 0, IN_OBSTACLE, PEA1_HIT or PEA2_HIT (z > 0 assumed)."""
     l = (x * x + y * y + z * z) / (2.0 * z)
     n = bmin.shape[0]
+    m = caps.shape[0]
     tol = BORDER_TOLERANCE_M
     for k in range(n):
         if (
@@ -133,11 +251,20 @@ def collision_status(x, y, z, bmin, bmax):
             and bmin[k, 2] + tol < z < bmax[k, 2] - tol
         ):
             return IN_OBSTACLE
+    for k in range(m):
+        if segment_hits_shape(x, y, z, x, y, z, caps[k]):
+            return IN_OBSTACLE
     for k in range(n):
         if segment_hits_box(0.0, 0.0, 0.0, 0.0, 0.0, l, bmin[k], bmax[k]):
             return PEA1_HIT
+    for k in range(m):
+        if segment_hits_shape(0.0, 0.0, 0.0, 0.0, 0.0, l, caps[k]):
+            return PEA1_HIT
     for k in range(n):
         if segment_hits_box(0.0, 0.0, l, x, y, z, bmin[k], bmax[k]):
+            return PEA2_HIT
+    for k in range(m):
+        if segment_hits_shape(0.0, 0.0, l, x, y, z, caps[k]):
             return PEA2_HIT
     return VALID
 
@@ -167,48 +294,53 @@ def reach_status(x, y, z, reach):
 
 
 @njit(cache=True)
-def point_status(x, y, z, bmin, bmax, reach):
+def point_status(x, y, z, bmin, bmax, caps, reach):
     """Validity code of one tip point (obstacle reasons take precedence)."""
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)) or z <= 0.0:
         return NO_SOLUTION
-    c = collision_status(x, y, z, bmin, bmax)
+    c = collision_status(x, y, z, bmin, bmax, caps)
     if c != VALID:
         return c
     return reach_status(x, y, z, reach)
 
 
 @njit(cache=True)
-def points_status(points, bmin, bmax, reach):
+def points_status(points, bmin, bmax, caps, reach):
     """Codes (N,) for tip points (N, 3)."""
     n = points.shape[0]
     out = np.empty(n, dtype=np.int8)
     for i in range(n):
-        out[i] = point_status(points[i, 0], points[i, 1], points[i, 2], bmin, bmax, reach)
+        out[i] = point_status(points[i, 0], points[i, 1], points[i, 2], bmin, bmax, caps, reach)
     return out
 
 
 @njit(cache=True)
-def collisions_status(points, bmin, bmax):
+def collisions_status(points, bmin, bmax, caps):
     """Geometric codes only (N,) (the part the Drake checker reproduces)."""
     n = points.shape[0]
     out = np.empty(n, dtype=np.int8)
     for i in range(n):
         z = points[i, 2]
-        out[i] = collision_status(points[i, 0], points[i, 1], z, bmin, bmax) if z > 0 else -1
+        out[i] = collision_status(points[i, 0], points[i, 1], z, bmin, bmax, caps) if z > 0 else -1
     return out
 
 
 @njit(cache=True)
-def motion_status(ax, ay, az, bx, by, bz, resolution, bmin, bmax, reach):
+def motion_status(ax, ay, az, bx, by, bz, resolution, bmin, bmax, caps, reach):
     """(code, point checks) of the straight tip motion a -> b."""
     for k in range(bmin.shape[0]):
         if segment_hits_box(ax, ay, az, bx, by, bz, bmin[k], bmax[k]):
+            return IN_OBSTACLE, 0
+    for k in range(caps.shape[0]):
+        if segment_hits_shape(ax, ay, az, bx, by, bz, caps[k]):
             return IN_OBSTACLE, 0
     length = math.sqrt((bx - ax) ** 2 + (by - ay) ** 2 + (bz - az) ** 2)
     steps = max(1, int(math.ceil(length / resolution - 1e-9)))
     for i in range(steps + 1):
         t = i / steps
-        code = point_status(ax + t * (bx - ax), ay + t * (by - ay), az + t * (bz - az), bmin, bmax, reach)
+        code = point_status(
+            ax + t * (bx - ax), ay + t * (by - ay), az + t * (bz - az), bmin, bmax, caps, reach
+        )
         if code != VALID:
             return code, i + 1
     return VALID, steps + 1
@@ -259,7 +391,7 @@ def _heap_pop(keys, vals, size):
 
 
 @njit(cache=True)
-def astar(start, goal, lo, shape, spacing, offsets, paper_mode, bmin, bmax, reach, resolution):
+def astar(start, goal, lo, shape, spacing, offsets, paper_mode, bmin, bmax, caps, reach, resolution):
     """A* from grid node ``start`` to ``goal`` (index triples, absolute:
     coordinate = index * spacing), on nodes lo .. lo + shape - 1.
 
@@ -333,13 +465,13 @@ def astar(start, goal, lo, shape, spacing, offsets, paper_mode, bmin, bmax, reac
             px, py, pz = ni * spacing, nj * spacing, nk * spacing
             if state[nid] == 0:
                 checks += 1
-                state[nid] = 1 if point_status(px, py, pz, bmin, bmax, reach) == VALID else 2
+                state[nid] = 1 if point_status(px, py, pz, bmin, bmax, caps, reach) == VALID else 2
             if state[nid] == 2:
                 continue
             ng = g[cur] + step_len[o]
             if not paper_mode and ng >= g[nid]:
                 continue
-            code, n_checks = motion_status(cx, cy, cz, px, py, pz, resolution, bmin, bmax, reach)
+            code, n_checks = motion_status(cx, cy, cz, px, py, pz, resolution, bmin, bmax, caps, reach)
             checks += n_checks
             if code != VALID:
                 continue
@@ -377,13 +509,82 @@ def astar(start, goal, lo, shape, spacing, offsets, paper_mode, bmin, bmax, reac
 
 
 @njit(cache=True)
-def motions_status(a, b, resolution, bmin, bmax, reach):
+def motions_status(a, b, resolution, bmin, bmax, caps, reach):
     """Codes (M,) of the motions a[i] -> b[i] (for building grid graphs)."""
     m = a.shape[0]
     out = np.empty(m, dtype=np.int8)
     for i in range(m):
         code, _ = motion_status(
-            a[i, 0], a[i, 1], a[i, 2], b[i, 0], b[i, 1], b[i, 2], resolution, bmin, bmax, reach
+            a[i, 0], a[i, 1], a[i, 2], b[i, 0], b[i, 1], b[i, 2], resolution, bmin, bmax, caps, reach
         )
         out[i] = code
     return out
+
+
+@njit(cache=True)
+def cull_points(points, spheres, l_lo, l_hi):
+    """For the Drake checker: per tip (N, 3), -1 where its axes are not
+    modelled (z <= 0, or PEA length outside [l_lo, l_hi]: such tips are
+    outside the workspace), 0 where both axes (tip included) stay farther
+    than every bounding sphere (rows centre, radius) of the alert regions,
+    1 where a geometry query is needed. Exact: culling only skips tips no
+    alert region can reach."""
+    n = points.shape[0]
+    out = np.empty(n, dtype=np.int8)
+    for i in range(n):
+        x, y, z = points[i, 0], points[i, 1], points[i, 2]
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)) or z <= 0.0:
+            out[i] = -1
+            continue
+        l = (x * x + y * y + z * z) / (2.0 * z)
+        if not (l_lo <= l <= l_hi):
+            out[i] = -1
+            continue
+        out[i] = 0
+        for k in range(spheres.shape[0]):
+            reach_k = spheres[k, 6] + 1e-9
+            if segment_distance(0.0, 0.0, 0.0, 0.0, 0.0, l, spheres[k]) < reach_k:
+                out[i] = 1
+                break
+            if segment_distance(0.0, 0.0, l, x, y, z, spheres[k]) < reach_k:
+                out[i] = 1
+                break
+    return out
+
+
+@njit(cache=True)
+def near_pairs(points, spheres, seg, n_caps):
+    """For the Drake checker: the (tip, arm piece, part) triples whose
+    pieces come within a part's bounding sphere (rows centre, radius) of its
+    alert region, in the kernel's precedence per tip: piece 0 is the tip,
+    1 .. n_caps-1 PEA1's moving capsules, n_caps .. 2 n_caps - 1 PEA2's
+    (each a segment of length ``seg``, laid out as the checker poses them).
+    Returns (M, 3) int64 rows (tip index, piece, part)."""
+    n = points.shape[0]
+    k_parts = spheres.shape[0]
+    out = np.empty((n * (2 * n_caps) * k_parts, 3), dtype=np.int64)
+    m = 0
+    half = seg / 2
+    for i in range(n):
+        x, y, z = points[i, 0], points[i, 1], points[i, 2]
+        l = (x * x + y * y + z * z) / (2.0 * z)
+        dx, dy, dz = x / l, y / l, (z - l) / l
+        step = (l - seg) / (n_caps - 1)
+        for piece in range(2 * n_caps):
+            if piece == 0:
+                ax, ay, az, bx, by, bz = x, y, z, x, y, z
+            elif piece < n_caps:
+                s = half + piece * step
+                ax, ay, az, bx, by, bz = 0.0, 0.0, s - half, 0.0, 0.0, s + half
+            else:
+                s = half + (piece - n_caps) * step
+                s0, s1 = s - half, s + half
+                ax, ay, az = s0 * dx, s0 * dy, l + s0 * dz
+                bx, by, bz = s1 * dx, s1 * dy, l + s1 * dz
+            for k in range(k_parts):
+                if segment_distance(ax, ay, az, bx, by, bz, spheres[k]) < spheres[k, 6] + 1e-9:
+                    out[m, 0] = i
+                    out[m, 1] = piece
+                    out[m, 2] = k
+                    m += 1
+    return out[:m]

@@ -1,10 +1,13 @@
 """OMPL planners on the same validity checker (``docs/planning.md``), ompl 2.x wheels.
 
 The state space is R^3 (the tip, metres, the scene's planning box). The
-validity checker and the motion validator are the compiled analytic kernel
-(:mod:`softarm_drake.planning.kernel`): motions are checked exactly for the
-tip and at 1 mm steps for the arm's axes, never at OMPL's default 1 %
-resolution (at which BIT* and PRM* paths clipped alert regions).
+validity checker and the motion validator are the planning checker
+(``checker``: auto | analytic | drake, :func:`checkers.make_checker`): with
+the analytic one, the compiled kernel is called directly; with the Drake
+one, a state is one query and a motion's samples are one batch. Motions are
+checked at tip steps of at most the scene's motion resolution (1 mm), never
+at OMPL's default 1 % resolution (at which BIT* and PRM* paths clipped alert
+regions).
 
 Each planner runs in its own forked process (:func:`run_isolated`): a
 planner that crashes (AORRTC segfaults on mm-scale coordinates and on
@@ -27,7 +30,7 @@ import traceback
 import numpy as np
 
 from softarm_drake.planning import kernel
-from softarm_drake.planning.checkers import AnalyticChecker
+from softarm_drake.planning.checkers import AnalyticChecker, make_checker
 
 #: CLI name -> OMPL class (the first seven are required by ``docs/planning.md``)
 PLANNERS = {
@@ -49,7 +52,7 @@ PLANNERS = {
 REQUIRED = ("rrtconnect", "rrtstar", "informedrrtstar", "bitstar", "prmstar", "fmt", "bfmt")
 
 
-def _setup(scene, checker: AnalyticChecker, ob, og):
+def _setup(scene, checker, ob, og):
     space = ob.RealVectorStateSpace(3)
     bounds = ob.RealVectorBounds(3)
     for i in range(3):
@@ -57,21 +60,37 @@ def _setup(scene, checker: AnalyticChecker, ob, og):
         bounds.setHigh(i, float(scene.bounds_max[i]))
     space.setBounds(bounds)
     ss = og.SimpleSetup(space)
-    bmin, bmax, reach, res = checker.bmin, checker.bmax, checker.reach, checker.resolution
     counter = {"checks": 0}
+    if isinstance(checker, AnalyticChecker):  # the compiled kernel, no Python in between
+        args = (checker.bmin, checker.bmax, checker.caps, checker.reach)
+        res = checker.resolution
 
-    def valid(state):
-        counter["checks"] += 1
-        return kernel.point_status(state[0], state[1], state[2], bmin, bmax, reach) == kernel.VALID
+        def valid(state):
+            counter["checks"] += 1
+            return kernel.point_status(state[0], state[1], state[2], *args) == kernel.VALID
+
+        def motion(s1, s2):
+            code, n = kernel.motion_status(s1[0], s1[1], s1[2], s2[0], s2[1], s2[2], res, *args)
+            counter["checks"] += n
+            return code == kernel.VALID
+    else:
+
+        def valid(state):
+            counter["checks"] += 1
+            return int(checker.status(np.array([state[0], state[1], state[2]]))[0]) == kernel.VALID
+
+        def motion(s1, s2):
+            before = checker.checks
+            code = checker.motion_status([s1[0], s1[1], s1[2]], [s2[0], s2[1], s2[2]])
+            counter["checks"] += checker.checks - before
+            return code == kernel.VALID
 
     ss.setStateValidityChecker(valid)
     si = ss.getSpaceInformation()
 
     class KernelMotionValidator(ob.MotionValidator):
         def checkMotion(self, s1, s2, *args):
-            code, n = kernel.motion_status(s1[0], s1[1], s1[2], s2[0], s2[1], s2[2], res, bmin, bmax, reach)
-            counter["checks"] += n
-            return code == kernel.VALID
+            return motion(s1, s2)
 
     validator = KernelMotionValidator(si)
     si.setMotionValidator(validator)
@@ -87,7 +106,7 @@ def _states(path) -> np.ndarray:
     return np.array([[path.getState(i)[j] for j in range(3)] for i in range(path.getStateCount())])
 
 
-def run_once(scene, planner: str, seed: int, time_limit: float, phase: str) -> dict:
+def run_once(scene, planner: str, seed: int, time_limit: float, phase: str, checker: str = "auto") -> dict:
     """One seeded run of one planner in this process. ``phase`` "first":
     stop at the first solution (any path meets the cost threshold), report
     its time; "full": plan for the whole time limit and simplify the path.
@@ -98,8 +117,7 @@ def run_once(scene, planner: str, seed: int, time_limit: float, phase: str) -> d
 
     ou.setLogLevel(ou.LogLevel.LOG_ERROR)
     ou.RNG.setSeed(int(seed) + 1)  # OMPL refuses seed 0 (it substitutes 1)
-    checker = AnalyticChecker(scene)
-    ss, si, counter, _mv = _setup(scene, checker, ob, og)
+    ss, si, counter, _mv = _setup(scene, make_checker(scene, checker, batch=32), ob, og)
     obj = ob.PathLengthOptimizationObjective(si)
     if phase == "first":
         obj.setCostThreshold(ob.Cost(math.inf))
@@ -130,10 +148,10 @@ def run_once(scene, planner: str, seed: int, time_limit: float, phase: str) -> d
     return out
 
 
-def _child(conn, scene, planner, seed, time_limit, phase):
+def _child(conn, scene, planner, seed, time_limit, phase, checker):
     faulthandler.disable()  # the parent reports crashes; no Python dump on the terminal
     try:
-        result = run_once(scene, planner, seed, time_limit, phase)
+        result = run_once(scene, planner, seed, time_limit, phase, checker)
     except Exception as exc:  # a Python-level failure is reported, not fatal
         result = {
             "planner": planner,
@@ -149,9 +167,11 @@ def _child(conn, scene, planner, seed, time_limit, phase):
     os._exit(0)  # skip interpreter teardown (nanobind's leak report)
 
 
-def _run_job(ctx, scene, planner, seed, time_limit, phase, timeout):
+def _run_job(ctx, scene, planner, seed, time_limit, phase, timeout, checker):
     parent, child = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_child, args=(child, scene, planner, seed, time_limit, phase), daemon=True)
+    proc = ctx.Process(
+        target=_child, args=(child, scene, planner, seed, time_limit, phase, checker), daemon=True
+    )
     proc.start()
     child.close()
     result = None
@@ -182,17 +202,18 @@ def _run_job(ctx, scene, planner, seed, time_limit, phase, timeout):
     }
 
 
-def run_isolated(scene, planner: str, seeds, time_limit: float) -> list[dict]:
+def run_isolated(scene, planner: str, seeds, time_limit: float, checker: str = "auto") -> list[dict]:
     """Every seed of ``planner``, each phase in its own forked process: a
     crash (signal, abort, hang) is recorded as ``crashed`` and the rest go on.
     Returns one merged record per seed."""
     ctx = mp.get_context("fork")
-    AnalyticChecker(scene).motion_status(scene.start, scene.start)  # compile before forking
+    warm = make_checker(scene, checker)  # compile the kernels before forking
+    warm.motion_status(scene.start, scene.start)
     timeout = 4 * time_limit + 30
     out = []
     for seed in seeds:
-        first = _run_job(ctx, scene, planner, seed, time_limit, "first", timeout)
-        full = _run_job(ctx, scene, planner, seed, time_limit, "full", timeout)
+        first = _run_job(ctx, scene, planner, seed, time_limit, "first", timeout, checker)
+        full = _run_job(ctx, scene, planner, seed, time_limit, "full", timeout, checker)
         rec = dict(full)
         rec["crashed"] = bool(first.get("crashed") or full.get("crashed"))
         rec["error"] = full.get("error") or first.get("error")

@@ -8,9 +8,18 @@ Schema (frame A, metres; every key documented on the dataclasses)::
     obstacles:
       - {name: box1, min: [0.035, 0.040, 0.650], max: [0.140, 0.140, 0.780]}
 
-Obstacles are axis-aligned cuboids (any complex obstacle is enveloped by
-cuboids [XU22 §4.3.1]); each is expanded by ``alert_margin`` in x, y and z
-into its alert region. A margin not larger than half the arm's width (25 mm)
+      - {name: ball, sphere: {radius: 0.04}, X_AO: {translation: [0.10, -0.10, 0.72]}}
+      - {name: post, cylinder: {radius: 0.02, length: 0.40},
+         X_AO: {translation: [-0.08, 0.05, 0.80], rotation: !Rpy {deg: [0, 0, 0]}}}
+      - {name: part, mesh: {file: part.obj, scale: 1.0}, X_AO: {...}}     # convex hull
+      - {name: fixture, model: {file: fixture.sdf}}                       # Drake's Parser
+
+A ``{min, max}`` obstacle is the paper's axis-aligned cuboid, expanded by
+``alert_margin`` in x, y and z into its alert region [XU22 §4.3.1]. Every
+other shape is posed in A by ``X_AO`` (Drake's transform schema) and its
+alert region is the distance band: signed distance below ``alert_margin``
+(:mod:`softarm_drake.planning.obstacles`). Mesh and model files are relative
+to the scene file. A margin not larger than half the arm's width (25 mm)
 does not cover the actuators' section and draws a warning.
 """
 
@@ -19,26 +28,80 @@ import math
 import warnings
 from pathlib import Path
 
-import numpy as np
+from pydrake.common.schema import Transform
 
 from softarm_drake.arm.params import ArmParams, validate_arm_params
 from softarm_drake.config.yaml_check import include_arm, load_typed
 from softarm_drake.errors import InputError
 from softarm_drake.io.yamlfile import read_yaml_mapping
+from softarm_drake.planning.obstacles import Part, obstacle_parts
+
+
+@dc.dataclass
+class SphereSpec:
+    radius: float = 0.0
+    """Radius, metres (centre at O)."""
+
+
+@dc.dataclass
+class CylinderSpec:
+    radius: float = 0.0
+    """Radius, metres."""
+    length: float = 0.0
+    """Length along O's z axis, centred on O, metres."""
+
+
+@dc.dataclass
+class BoxSpec:
+    size: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """Edge lengths along O's x, y, z, centred on O, metres."""
+
+
+@dc.dataclass
+class EllipsoidSpec:
+    radii: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
+    """Semi-axes along O's x, y, z, metres."""
+
+
+@dc.dataclass
+class MeshSpec:
+    file: str = ""
+    """A mesh file (.obj, .vtk, .gltf), relative to the scene file; its convex hull is the obstacle."""
+    scale: float = 1.0
+    """Uniform scale of the file's coordinates to metres."""
+
+
+@dc.dataclass
+class ModelSpec:
+    file: str = ""
+    """An SDFormat, URDF or MJCF file, relative to the scene file; its collision geometry is the obstacle."""
 
 
 @dc.dataclass
 class Obstacle:
-    """An axis-aligned cuboid obstacle."""
+    """One obstacle: ``min``/``max`` (the paper's axis-aligned cuboid) or
+    exactly one shape posed by ``X_AO`` (module docstring)."""
 
     name: str = "box"
     """Label (shown in Meshcat and reports)."""
 
-    min: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
-    """Minimum corner (x, y, z), metres."""
+    min: list[float] | None = None
+    """Axis-aligned cuboid: minimum corner (x, y, z), metres."""
 
-    max: list[float] = dc.field(default_factory=lambda: [0.0, 0.0, 0.0])
-    """Maximum corner (x, y, z), metres."""
+    max: list[float] | None = None
+    """Axis-aligned cuboid: maximum corner (x, y, z), metres."""
+
+    sphere: SphereSpec | None = None
+    cylinder: CylinderSpec | None = None
+    capsule: CylinderSpec | None = None
+    box: BoxSpec | None = None
+    ellipsoid: EllipsoidSpec | None = None
+    mesh: MeshSpec | None = None
+    model: ModelSpec | None = None
+
+    X_AO: Transform = dc.field(default_factory=Transform)
+    """Pose of the shape's frame O in A (Drake's transform schema: translation,
+    rotation ``!Rpy {deg: [...]}`` or ``!AngleAxis``); a model's world frame."""
 
 
 @dc.dataclass
@@ -61,7 +124,7 @@ class Scene:
     """Expansion of every obstacle in x, y and z (the alert region)."""
 
     obstacles: list[Obstacle] = dc.field(default_factory=list)
-    """The cuboids."""
+    """The obstacles."""
 
     bounds_min: list[float] = dc.field(default_factory=lambda: [-0.21, -0.21, 0.45])
     """Lower corner of the planning box (grid and OMPL state space)."""
@@ -84,22 +147,13 @@ class Scene:
     ``arm_fitted.yaml`` of ``python -m softarm_drake.calibrate fit``),
     relative to this scene file, then the working directory."""
 
-    def expanded_boxes(self) -> tuple[np.ndarray, np.ndarray]:
-        """(mins (K, 3), maxs (K, 3)) of the alert regions."""
-        if not self.obstacles:
-            return np.zeros((0, 3)), np.zeros((0, 3))
-        mins = np.array([o.min for o in self.obstacles], dtype=float) - self.alert_margin
-        maxs = np.array([o.max for o in self.obstacles], dtype=float) + self.alert_margin
-        return mins, maxs
+    def parts(self) -> list[Part]:
+        """Every obstacle as convex parts posed in A (InputError naming a bad one)."""
+        return obstacle_parts(self)
 
-    def real_boxes(self) -> tuple[np.ndarray, np.ndarray]:
-        """(mins (K, 3), maxs (K, 3)) of the obstacles themselves."""
-        if not self.obstacles:
-            return np.zeros((0, 3)), np.zeros((0, 3))
-        return (
-            np.array([o.min for o in self.obstacles], dtype=float),
-            np.array([o.max for o in self.obstacles], dtype=float),
-        )
+    def has_only_boxes(self) -> bool:
+        """Are all obstacles ``{min, max}`` cuboids?"""
+        return all(o.min is not None for o in self.obstacles)
 
 
 def _vector3(v, name: str) -> None:
@@ -123,13 +177,10 @@ def validate_scene(scene: Scene) -> list[str]:
         raise InputError("motion_resolution_m must be > 0")
     names = set()
     for i, o in enumerate(scene.obstacles):
-        _vector3(o.min, f"obstacles[{i}].min")
-        _vector3(o.max, f"obstacles[{i}].max")
-        if not all(a < b for a, b in zip(o.min, o.max, strict=True)):
-            raise InputError(f"obstacles[{i}] ({o.name}): min must be below max on every axis")
-        if o.name in names:
-            raise InputError(f"obstacles[{i}]: duplicate name {o.name!r}")
+        if not o.name or o.name in names:
+            raise InputError(f"obstacles[{i}]: {'duplicate' if o.name else 'empty'} name {o.name!r}")
         names.add(o.name)
+    obstacle_parts(scene)  # every shape, pose and file
     try:
         validate_arm_params(scene.arm)
     except ValueError as exc:
@@ -152,6 +203,10 @@ def load_scene(path: str | Path) -> Scene:
     scene = load_typed(path, Scene, raw, what="scene", text=text)
     if not scene.name:
         scene = dc.replace(scene, name=path.stem)
+    for o in scene.obstacles:  # files are relative to the scene file
+        for spec in (o.mesh, o.model):
+            if spec is not None and spec.file and not Path(spec.file).is_absolute():
+                spec.file = str((path.parent / spec.file).resolve())
     for note in validate_scene(scene):
         warnings.warn(note, stacklevel=2)
     return scene

@@ -3,7 +3,7 @@
 from pathlib import Path
 
 import numpy as np
-from matplotlib.patches import Rectangle
+from matplotlib.patches import Polygon
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
 from softarm_drake.arm import kinematics
@@ -24,23 +24,29 @@ COLORS = (
 )
 
 
-def _box_faces(mn, mx):
-    x0, y0, z0 = mn
-    x1, y1, z1 = mx
-    v = np.array(
-        [
-            [x0, y0, z0],
-            [x1, y0, z0],
-            [x1, y1, z0],
-            [x0, y1, z0],
-            [x0, y0, z1],
-            [x1, y0, z1],
-            [x1, y1, z1],
-            [x0, y1, z1],
-        ]
-    )
-    idx = [[0, 1, 2, 3], [4, 5, 6, 7], [0, 1, 5, 4], [2, 3, 7, 6], [1, 2, 6, 5], [0, 3, 7, 4]]
-    return [v[i] for i in idx]
+def _draw_parts(ax3, ax2, scene) -> None:
+    """Every part solid (brown) and its alert region (orange: the expanded
+    box, or the rounded distance band) in 3D and projected on x-y (mm)."""
+    from scipy.spatial import ConvexHull
+
+    from softarm_drake.planning.obstacles import part_surface
+
+    for part in scene.parts():
+        for alert in (False, True):
+            v, tris = part_surface(part, alert=alert)
+            v = v * 1e3
+            style = (
+                {"facecolor": "#ffa500", "alpha": 0.07, "edgecolor": "none"}
+                if alert
+                else {"facecolor": "#a0522d", "alpha": 0.6, "edgecolor": "none"}
+            )
+            ax3.add_collection3d(Poly3DCollection(v[tris], **style))
+            xy = v[:, :2]
+            outline = xy[ConvexHull(xy).vertices]
+            if alert:
+                ax2.add_patch(Polygon(outline, closed=True, fill=False, ls="--", color="#ff8c00"))
+            else:
+                ax2.add_patch(Polygon(outline, closed=True, color="#a0522d", alpha=0.7))
 
 
 def plot_plan(path: Path, scene, paths: dict, title: str = "") -> None:
@@ -48,22 +54,7 @@ def plot_plan(path: Path, scene, paths: dict, title: str = "") -> None:
     fig = figure(figsize=(12, 5.5))
     ax3 = fig.add_subplot(1, 2, 1, projection="3d")
     ax2 = fig.add_subplot(1, 2, 2)
-    (rmin, rmax), (amin, amax) = scene.real_boxes(), scene.expanded_boxes()
-    for mn, mx, amn, amx in zip(rmin * 1e3, rmax * 1e3, amin * 1e3, amax * 1e3, strict=True):
-        ax3.add_collection3d(
-            Poly3DCollection(_box_faces(mn, mx), facecolor="#a0522d", alpha=0.6, edgecolor="k")
-        )
-        ax3.add_collection3d(
-            Poly3DCollection(
-                _box_faces(amn, amx),
-                facecolor="#ffa500",
-                alpha=0.08,
-                edgecolor="#ffa500",
-                linestyle="--",
-            )
-        )
-        ax2.add_patch(Rectangle(mn[:2], *(mx - mn)[:2], color="#a0522d", alpha=0.7))
-        ax2.add_patch(Rectangle(amn[:2], *(amx - amn)[:2], fill=False, ls="--", color="#ff8c00"))
+    _draw_parts(ax3, ax2, scene)
     for i, (name, w) in enumerate(paths.items()):
         w = np.asarray(w, dtype=float) * 1e3
         if len(w) == 0:
@@ -92,24 +83,27 @@ def plot_plan(path: Path, scene, paths: dict, title: str = "") -> None:
     ax2.set_ylabel("y (mm)")
     ax2.set_title("top view (x-y)")
     ax2.grid(alpha=0.3)
-    ax2.legend(fontsize=7)
+    if ax2.get_legend_handles_labels()[0]:
+        ax2.legend(fontsize=7)
     fig.suptitle(title or f"scene {scene.name}: obstacles (brown) and alert regions (orange, dashed)")
     fig.tight_layout()
     save_figure(fig, path, dpi=120)
 
 
 def show_obstacles(meshcat, scene) -> None:
-    """Obstacles solid, alert regions transparent (frame A, under /drake)."""
-    from pydrake.geometry import Box, Rgba
-    from pydrake.math import RigidTransform
+    """Obstacles solid, alert regions transparent (frame A, under /drake):
+    every part of every shape, alert bands rounded."""
+    from pydrake.geometry import Rgba
 
-    (rmin, rmax), (amin, amax) = scene.real_boxes(), scene.expanded_boxes()
-    for k, (mn, mx, amn, amx) in enumerate(zip(rmin, rmax, amin, amax, strict=True)):
-        name = scene.obstacles[k].name
-        meshcat.SetObject(f"/drake/obstacles/{name}", Box(*(mx - mn)), Rgba(0.63, 0.32, 0.18, 1.0))
-        meshcat.SetTransform(f"/drake/obstacles/{name}", RigidTransform((mn + mx) / 2))
-        meshcat.SetObject(f"/drake/alert/{name}", Box(*(amx - amn)), Rgba(1.0, 0.65, 0.0, 0.18))
-        meshcat.SetTransform(f"/drake/alert/{name}", RigidTransform((amn + amx) / 2))
+    from softarm_drake.planning.obstacles import alert_display_shape
+
+    for k, part in enumerate(scene.parts()):
+        name = f"{part.obstacle}/{k}"
+        meshcat.SetObject(f"/drake/obstacles/{name}", part.shape, Rgba(0.63, 0.32, 0.18, 1.0))
+        meshcat.SetTransform(f"/drake/obstacles/{name}", part.X_AG)
+        shape, X_AG = alert_display_shape(part)
+        meshcat.SetObject(f"/drake/alert/{name}", shape, Rgba(1.0, 0.65, 0.0, 0.18))
+        meshcat.SetTransform(f"/drake/alert/{name}", X_AG)
 
 
 def show_in_meshcat(meshcat, scene, paths: dict) -> None:

@@ -1,41 +1,7 @@
-"""Point-to-box and point-to-polyline distances (vectorised numpy)."""
+"""Point-to-polyline distances and resampling (vectorised numpy); distances to
+obstacles of any shape are in :mod:`softarm_drake.planning.obstacle_distance`."""
 
 import numpy as np
-
-
-def box_signed_distance(points, mins, maxs):
-    """Signed distance (N, K) from points (N, 3) to boxes (K, 3): positive
-    outside, negative inside (depth to the nearest face), and the unit
-    outward direction (N, K, 3) that increases it fastest."""
-    p = np.atleast_2d(np.asarray(points, dtype=float))[:, None, :]
-    mn = np.asarray(mins, dtype=float)[None]
-    mx = np.asarray(maxs, dtype=float)[None]
-    q = np.maximum(mn - p, p - mx)  # per-axis distance outside (negative inside)
-    outside = np.linalg.norm(np.maximum(q, 0.0), axis=-1)
-    qmax = q.max(axis=-1)
-    sd = np.where(qmax > 0, outside, qmax)
-    closest = np.clip(p, mn, mx)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        n_out = (p - closest) / outside[..., None]
-    axis = np.argmax(q, axis=-1)
-    side = np.where(
-        np.take_along_axis(mn - p, axis[..., None], -1)[..., 0]
-        > np.take_along_axis(p - mx, axis[..., None], -1)[..., 0],
-        -1.0,
-        1.0,
-    )
-    n_in = np.zeros_like(q)
-    np.put_along_axis(n_in, axis[..., None], side[..., None], axis=-1)
-    normal = np.where((qmax > 0)[..., None], np.nan_to_num(n_out), n_in)
-    return sd, normal
-
-
-def nearest_box_distance(points, mins, maxs) -> np.ndarray:
-    """Distance (N,) from each point to the nearest box surface (negative inside)."""
-    if len(mins) == 0:
-        return np.full(len(np.atleast_2d(points)), np.inf)
-    sd, _ = box_signed_distance(points, mins, maxs)
-    return sd.min(axis=1)
 
 
 def polyline_distance(points, polyline) -> np.ndarray:

@@ -4,7 +4,6 @@ unexpanded obstacles, with Drake geometry queries."""
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import (
-    Box,
     CollisionFilterDeclaration,
     GeometryInstance,
     GeometrySet,
@@ -16,7 +15,6 @@ from pydrake.geometry import (
     RenderLabel,
     Rgba,
 )
-from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.primitives import LogVectorOutput
 
@@ -67,18 +65,18 @@ class BodyClearanceMonitor(LeafSystem):
 def add_obstacles(
     builder, scene_graph, geometry, scene, *, log_period_s: float, log_name: str = "body_clearance_log"
 ):
-    """Register the scene's obstacles (proximity, illustration and
-    perception: rendered cameras see them) and alert regions (illustration
-    only, transparent) in ``scene_graph``, and add a
-    :class:`BodyClearanceMonitor` with a logger named ``log_name``."""
+    """Register the scene's obstacles, every part of every shape
+    (proximity, illustration and perception: rendered cameras see them) and
+    alert regions (illustration only, transparent; rounded bands for shapes)
+    in ``scene_graph``, and add a :class:`BodyClearanceMonitor` with a logger
+    named ``log_name``."""
+    from softarm_drake.planning.obstacles import alert_display_shape
+
     source = scene_graph.RegisterSource("obstacles")
     obstacle_ids = []
-    (rmin, rmax), (amin, amax) = scene.real_boxes(), scene.expanded_boxes()
-    for k, obstacle in enumerate(scene.obstacles):
-        mn, mx = rmin[k], rmax[k]
+    for k, part in enumerate(scene.parts()):
         gid = scene_graph.RegisterAnchoredGeometry(
-            source,
-            GeometryInstance(RigidTransform((mn + mx) / 2), Box(*(mx - mn)), f"obstacle_{obstacle.name}"),
+            source, GeometryInstance(part.X_AG, part.shape, f"obstacle_{part.obstacle}_{k}")
         )
         scene_graph.AssignRole(source, gid, ProximityProperties())
         scene_graph.AssignRole(source, gid, MakePhongIllustrationProperties(OBSTACLE_RGBA))
@@ -87,11 +85,9 @@ def add_obstacles(
         seen.AddProperty("label", "id", RenderLabel(100 + k))
         scene_graph.AssignRole(source, gid, seen)
         obstacle_ids.append(gid)
+        shape, X_AG = alert_display_shape(part)
         aid = scene_graph.RegisterAnchoredGeometry(
-            source,
-            GeometryInstance(
-                RigidTransform((amin[k] + amax[k]) / 2), Box(*(amax[k] - amin[k])), f"alert_{obstacle.name}"
-            ),
+            source, GeometryInstance(X_AG, shape, f"alert_{part.obstacle}_{k}")
         )
         props: IllustrationProperties = MakePhongIllustrationProperties(ALERT_RGBA)
         scene_graph.AssignRole(source, aid, props)

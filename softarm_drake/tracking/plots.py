@@ -5,8 +5,8 @@ from pathlib import Path
 import numpy as np
 
 from softarm_drake.io.figures import save_figure, subplots
+from softarm_drake.planning.obstacle_distance import ObstacleDistance
 from softarm_drake.planning.viz import plot_plan
-from softarm_drake.tracking.distances import nearest_box_distance
 
 
 def plot_paths(path: Path, scene, planned, executed, title: str) -> None:
@@ -16,15 +16,13 @@ def plot_paths(path: Path, scene, planned, executed, title: str) -> None:
 
 def plot_obstacle_distance(path: Path, scene, t, tip, target) -> None:
     """Tip-to-obstacle-surface distance vs time, with the alert border (cf. XU22 Fig. 12)."""
-    rmin, rmax = scene.real_boxes()
+    field = ObstacleDistance(scene)
     fig, ax = subplots(figsize=(8, 4))
-    if len(rmin):
-        ax.plot(
-            t, nearest_box_distance(target, rmin, rmax) * 1e3, color="k", lw=1.2, label="planned (target)"
-        )
+    if len(field):
+        ax.plot(t, field.nearest(target) * 1e3, color="k", lw=1.2, label="planned (target)")
         ax.plot(
             t,
-            nearest_box_distance(tip, rmin, rmax) * 1e3,
+            field.nearest(tip) * 1e3,
             color="tab:red",
             lw=1.2,
             label="executed (true tip)",

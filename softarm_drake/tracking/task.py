@@ -18,21 +18,18 @@ import numpy as np
 
 from softarm_drake.errors import NoSolutionError
 from softarm_drake.planning.api import check_planner, load_checked_scene, plan_path
+from softarm_drake.planning.obstacle_distance import ObstacleDistance
 from softarm_drake.resources import resolve
 from softarm_drake.simulation.reports import pressure_summary, vent_reason, write_trajectory_csv
 from softarm_drake.simulation.task import Task
-from softarm_drake.tracking.distances import (
-    box_signed_distance,
-    nearest_box_distance,
-    polyline_distance,
-    resample,
-)
+from softarm_drake.tracking.distances import polyline_distance, resample
 
 BODY_LOG = "body_clearance_log"
 
 
-def plan_for_tracking(scene, cfg) -> dict:
-    """Plan with the configured planner; NoSolutionError if there is no path."""
+def plan_for_tracking(scene, cfg, checker=None) -> dict:
+    """Plan with the configured planner (and ``checker``, default auto);
+    NoSolutionError if there is no path."""
     rec = plan_path(
         scene,
         cfg.planner,
@@ -41,6 +38,7 @@ def plan_for_tracking(scene, cfg) -> dict:
         smooth=cfg.smooth,
         time_limit=cfg.planner_time_limit_s,
         seed=cfg.planner_seed,
+        checker=checker,
     )
     if not rec.get("success"):
         raise NoSolutionError(f"{cfg.planner} found no path on scene {scene.name!r}: {rec['message']}")
@@ -52,13 +50,10 @@ def tracking_metrics(scene, path, tip, t, body_clearance, goal_tolerance: float,
     and the obstacles; ``docs/tracking.md``)."""
     goal = np.asarray(scene.goal)
     deviation = polyline_distance(tip, path)
-    amin, amax = scene.expanded_boxes()
-    rmin, rmax = scene.real_boxes()
+    field = ObstacleDistance(scene)
+    real, alert, _ = field.distances(tip)
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
-    inside_alert = np.zeros(len(tip), bool)
-    if len(amin):
-        sd, _ = box_signed_distance(tip, amin, amax)
-        inside_alert = np.any(sd < 0, axis=1)
+    inside_alert = np.any(alert < 0, axis=1) if len(field) else np.zeros(len(tip), bool)
     final_error = float(np.linalg.norm(tip[-1] - goal))
     body_min = float(np.min(body_clearance)) if len(body_clearance) else float("inf")
     return {
@@ -69,9 +64,7 @@ def tracking_metrics(scene, path, tip, t, body_clearance, goal_tolerance: float,
         "min_body_obstacle_distance_m": body_min,
         "contact": bool(body_min <= 0),
         "time_in_alert_region_s": float(inside_alert.sum() * dt),
-        "min_tip_obstacle_distance_m": float(nearest_box_distance(tip, rmin, rmax).min())
-        if len(rmin)
-        else None,
+        "min_tip_obstacle_distance_m": float(real.min()) if len(field) else None,
         "duration_s": float(t[-1]) if len(t) else 0.0,
         "goal_held": bool(goal_held),
     }
@@ -97,9 +90,10 @@ class TrackingTask(Task):
             scene if scene is not None else cfg.scene,
             relative_to=() if scene else [scenario_file.parent],
         )
-        self.scene, _ = load_checked_scene(self.scene_file)
+        self.scene, checker = load_checked_scene(self.scene_file)
+        self.checker_kind = checker.kind
         self.cfg = cfg
-        self.plan = plan_for_tracking(self.scene, cfg)  # NoSolutionError -> exit 1, before simulating
+        self.plan = plan_for_tracking(self.scene, cfg, checker)  # NoSolutionError: exit 1, pre-simulation
         self.path = np.asarray(self.plan["waypoints"] if cfg.smooth else self.plan["raw_waypoints"])
         self.waypoints = resample(self.path, cfg.waypoint_spacing_m)
         # the one trial: from the scene's start to its goal, at most max_duration_s
@@ -113,21 +107,25 @@ class TrackingTask(Task):
         super().__init__(dc.replace(scenario, task=task, tracking=cfg), scenario_file)
 
     def target_source(self):
-        from softarm_drake.tracking.waypoints import WaypointSource
+        from softarm_drake.tracking.waypoints import TimedPathSource, WaypointSource
 
         c, cfg = self.scenario.controller, self.cfg
-        amin, amax = self.scene.expanded_boxes()
-        return WaypointSource(
+        timing = {}
+        if cfg.timing == "timed":
+            timing = {"speed_m_s": cfg.speed_m_s, "accel_m_s2": cfg.accel_m_s2, "lead_s": cfg.lead_s}
+        return (TimedPathSource if timing else WaypointSource)(
+            **timing,
             waypoints=self.waypoints,
             period_s=c.period_s,
             offset_s=c.offset_s,
             reach_tolerance_m=cfg.reach_tolerance_m,
             goal_tolerance_m=cfg.goal_tolerance_m,
             hold_time_s=cfg.hold_time_s,
-            alert_mins=amin,
-            alert_maxs=amax,
+            alert_distance=ObstacleDistance(self.scene),
             repulsion_gain=cfg.repulsion_gain if cfg.repulsion else 0.0,
             repulsion_band_m=cfg.repulsion_band_m,
+            goal_trim_gain_per_s=cfg.goal_trim_gain_per_s,
+            goal_trim_limit_m=cfg.goal_trim_limit_m,
         )
 
     def scene_setup(self):
@@ -203,6 +201,13 @@ class TrackingTask(Task):
             "scene": scene.name,
             "scene_file": str(self.scene_file),
             "planner": cfg.planner,
+            "checker": self.checker_kind,
+            "timing": cfg.timing,
+            **(
+                {"speed_m_s": cfg.speed_m_s, "accel_m_s2": cfg.accel_m_s2, "lead_s": cfg.lead_s}
+                if cfg.timing == "timed"
+                else {}
+            ),
             **metrics,
             "repulsion": cfg.repulsion,
             "antagonistic_bias_pa": self.scenario.controller.antagonistic_bias_pa,

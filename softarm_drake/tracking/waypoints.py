@@ -3,10 +3,8 @@
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
-from softarm_drake.tracking.distances import box_signed_distance
-
-# discrete state: index, hold time at the goal, target (3)
-_SIZE = 5
+# discrete state: index, hold time at the goal, target (3), goal trim (3)
+_SIZE = 8
 
 
 class WaypointSource(LeafSystem):
@@ -22,6 +20,17 @@ class WaypointSource(LeafSystem):
     repulsion that keeps the tip out of the alert region [XU22 §4.3.2]. With
     the default band of 0 it acts only once the tip has entered a region, so
     a path planned along the border is tracked unchanged.
+
+    ``alert_distance``: an :class:`~softarm_drake.planning.obstacle_distance.ObstacleDistance`
+    of the scene (alert regions of any shape).
+
+    Trim (``goal_trim_gain_per_s`` > 0): once the goal is the current
+    target, the remaining error is integrated into the target (an outer
+    integral loop, bounded by ``goal_trim_limit_m``; the timed source also
+    integrates the cross-track error while it moves). Through the static-map
+    feedforward it steps the valve commands across their DAC steps and the
+    arm's hysteresis band within seconds, where the inner PID, tuned soft for
+    a moving target, creeps for tens of seconds.
 
     Runs at the controller's period and phase (the controller therefore sees
     a new target one period later).
@@ -52,10 +61,11 @@ class WaypointSource(LeafSystem):
         reach_tolerance_m=0.003,
         goal_tolerance_m=0.002,
         hold_time_s=2.0,
-        alert_mins=None,
-        alert_maxs=None,
+        alert_distance=None,
         repulsion_gain=0.0,
         repulsion_band_m=0.0,
+        goal_trim_gain_per_s=0.0,
+        goal_trim_limit_m=0.01,
     ):
         super().__init__()
         self._w = np.asarray(waypoints, dtype=float)
@@ -65,8 +75,9 @@ class WaypointSource(LeafSystem):
         self._goal_tol = float(goal_tolerance_m)
         self._hold = float(hold_time_s)
         self._period = float(period_s)
-        self._mins = np.zeros((0, 3)) if alert_mins is None else np.asarray(alert_mins, dtype=float)
-        self._maxs = np.zeros((0, 3)) if alert_maxs is None else np.asarray(alert_maxs, dtype=float)
+        self._alert = alert_distance  # planning.obstacle_distance.ObstacleDistance (or None)
+        self._trim_gain = float(goal_trim_gain_per_s)
+        self._trim_limit = float(goal_trim_limit_m)
         self._gain = float(repulsion_gain)
         self._band = float(repulsion_band_m)
         self._meas = self.DeclareVectorInputPort("tip_measurement", 3)
@@ -94,9 +105,9 @@ class WaypointSource(LeafSystem):
 
     def repulsion(self, tip) -> np.ndarray:
         """Target offset (3,) for a measured tip (zero when off or far)."""
-        if self._gain <= 0 or len(self._mins) == 0:
+        if self._gain <= 0 or self._alert is None or len(self._alert) == 0:
             return np.zeros(3)
-        sd, normal = box_signed_distance(tip, self._mins, self._maxs)
+        _, sd, normal = self._alert.distances(tip)
         push = np.maximum(self._band - sd[0], 0.0)
         return self._gain * np.einsum("k,ki->i", push, normal[0])
 
@@ -108,16 +119,112 @@ class WaypointSource(LeafSystem):
     def _update(self, context, discrete_state):
         x = np.array(self._x(context))
         meas = self._meas.Eval(context)
-        index, held = int(x[0]), x[1]
-        if self._valid.Eval(context)[0] > 0.5 and np.all(np.isfinite(meas)):
+        index = int(x[0])
+        if self._measured(context, meas):
             last = len(self._w) - 1
             while index < last and np.linalg.norm(meas - self._w[index]) <= self._reach:
                 index += 1
-            at_goal = index == last and np.linalg.norm(meas - self._w[last]) <= self._goal_tol
+        self._step(context, x, index, self._w[index], meas)
+        discrete_state.get_mutable_vector(self._xd).SetFromVector(x)
+
+    def _measured(self, context, meas) -> bool:
+        return bool(self._valid.Eval(context)[0] > 0.5 and np.all(np.isfinite(meas)))
+
+    def trim_error(self, context, meas, index) -> np.ndarray:
+        """What the trim integrates: the error to the goal once it is the
+        target (the waypoint source trims only there)."""
+        last = len(self._w) - 1
+        return self._w[last] - meas if index == last else np.zeros(3)
+
+    def _step(self, context, x, index, point, meas) -> None:
+        """The shared end of an update: goal hold, trim and repulsion on the
+        new target ``point`` (waypoint ``index``), into ``x``."""
+        held, trim = x[1], x[5:8]
+        last = len(self._w) - 1
+        if self._measured(context, meas):
+            at_goal = index == last and np.linalg.norm(self._w[last] - meas) <= self._goal_tol
             held = held + self._period if at_goal else 0.0
-            offset = self.repulsion(meas)
+            if self._trim_gain > 0:
+                step = self._trim_gain * self._period * self.trim_error(context, meas, index)
+                trim = np.clip(trim + step, -self._trim_limit, self._trim_limit)
+            target = point + trim + self.repulsion(meas)
         else:
-            offset = x[2:5] - self._w[index]  # keep the last target
-        x[0], x[1] = index, held
-        x[2:5] = self._w[index] + offset
+            target = x[2:5]  # keep the last target
+        x[0], x[1], x[2:5], x[5:8] = index, held, target, trim
+
+
+def speed_profile(length_m: float, speed_m_s: float, accel_m_s2: float):
+    """(s(t), duration) of a trapezoidal speed profile over ``length_m``:
+    accelerate at ``accel_m_s2`` to ``speed_m_s``, cruise, brake to rest at
+    the end (a triangle when the path is too short to reach the speed)."""
+    v, a, L = float(speed_m_s), float(accel_m_s2), float(length_m)
+    if not (v > 0 and a > 0):
+        raise ValueError("speed_m_s and accel_m_s2 must be > 0")
+    t_ramp = v / a
+    if a * t_ramp**2 > L:  # triangle
+        t_ramp = (L / a) ** 0.5
+        v = a * t_ramp
+    cruise = (L - a * t_ramp**2) / v
+    total = 2 * t_ramp + cruise
+
+    def s(t: float) -> float:
+        if t <= 0:
+            return 0.0
+        if t < t_ramp:
+            return 0.5 * a * t * t
+        if t < t_ramp + cruise:
+            return 0.5 * a * t_ramp**2 + v * (t - t_ramp)
+        if t < total:
+            r = total - t
+            return L - 0.5 * a * r * r
+        return L
+
+    return s, total
+
+
+class TimedPathSource(WaypointSource):
+    """The planned path as a timed trajectory (``docs/tracking.md``): the
+    target moves along the path with a trapezoidal speed profile
+    (:func:`speed_profile`), ``lead_s`` ahead of the clock to make up for
+    the arm's lag (the pneumatic and mechanical time constants), and waits
+    at the goal; the repulsion and the goal hold are the waypoint source's.
+    Same ports as :class:`WaypointSource` (``waypoint_index``: the last
+    waypoint the target has passed)."""
+
+    def __init__(self, *, waypoints, speed_m_s, accel_m_s2, lead_s=0.0, **kwargs):
+        super().__init__(waypoints=waypoints, **kwargs)
+        if not (np.isfinite(lead_s) and lead_s >= 0):
+            raise ValueError(f"lead_s must be >= 0, got {lead_s}")
+        seg = np.linalg.norm(np.diff(self._w, axis=0), axis=1)
+        self._arc = np.concatenate([[0.0], np.cumsum(seg)])
+        self._s, self.duration_s = speed_profile(max(self._arc[-1], 1e-9), speed_m_s, accel_m_s2)
+        self._lead = float(lead_s)
+
+    def point_at(self, s: float) -> tuple[np.ndarray, int]:
+        """(point, index of the waypoint at or before it) at arc length ``s``."""
+        i = int(np.clip(np.searchsorted(self._arc, s, side="right") - 1, 0, len(self._w) - 1))
+        if i >= len(self._w) - 1:
+            return self._w[-1].copy(), len(self._w) - 1
+        f = (s - self._arc[i]) / max(self._arc[i + 1] - self._arc[i], 1e-12)
+        return self._w[i] + f * (self._w[i + 1] - self._w[i]), i
+
+    def trim_error(self, context, meas, index) -> np.ndarray:
+        """Cross-track error while moving (the path's nearest point minus the
+        tip: along-track lag is the lead's business); the goal error once
+        the schedule has ended (not while the lagging tip still approaches:
+        integrating that would wind up and overshoot the goal)."""
+        if context.get_time() >= self.duration_s:
+            return super().trim_error(context, meas, len(self._w) - 1)
+        a, b = self._w[:-1], self._w[1:]
+        ab = b - a
+        t = np.clip(
+            np.einsum("ki,ki->k", meas - a, ab) / np.maximum(np.einsum("ki,ki->k", ab, ab), 1e-18), 0, 1
+        )
+        closest = a + t[:, None] * ab
+        return closest[np.argmin(np.linalg.norm(closest - meas, axis=1))] - meas
+
+    def _update(self, context, discrete_state):
+        x = np.array(self._x(context))
+        point, index = self.point_at(self._s(context.get_time() + self._lead))
+        self._step(context, x, index, point, self._meas.Eval(context))
         discrete_state.get_mutable_vector(self._xd).SetFromVector(x)
