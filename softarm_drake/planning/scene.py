@@ -136,8 +136,8 @@ class Scene:
     """Pressure bound of the reachable workspace (the positive-pressure FEA setting)."""
 
     motion_resolution_m: float = 0.001
-    """Motions are checked with tip steps at most this long (the tip segment
-    itself exactly against the alert boxes)."""
+    """Motions are checked with tip steps at most this long (the analytic
+    checker also tests the tip segment itself exactly)."""
 
     arm: ArmParams = dc.field(default_factory=ArmParams)
     """Arm model (kinematics, width, reachable workspace)."""
