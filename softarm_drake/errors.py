@@ -18,3 +18,16 @@ class InputError(ValueError):
 
 class NoSolutionError(RuntimeError):
     """A well-formed request that has no answer (exit code 1)."""
+
+
+def require_positive(section, names, prefix: str, *, allow_zero: bool = False) -> None:
+    """Raise ``ValueError("<prefix>.<name> must be > 0, got <value>")`` (or
+    ``>= 0`` with ``allow_zero``) for the first of ``section``'s fields
+    ``names`` that is not a finite number in range: the config sections'
+    shared check."""
+    import math
+
+    for name in names:
+        v = getattr(section, name)
+        if not (math.isfinite(v) and (v >= 0 if allow_zero else v > 0)):
+            raise ValueError(f"{prefix}.{name} must be {'>=' if allow_zero else '>'} 0, got {v!r}")

@@ -28,7 +28,7 @@ from softarm_drake.controllers.settings import (
     validate_axis_controllers,
     validate_pid_ilc_params,
 )
-from softarm_drake.errors import InputError
+from softarm_drake.errors import InputError, require_positive
 from softarm_drake.io.yamlfile import read_yaml_mapping
 from softarm_drake.rig.config import RigConfig, validate_rig, validate_rig_timing
 from softarm_drake.sensors.camera_model import CameraParams, validate_camera_params
@@ -327,7 +327,7 @@ def validate_scenario(s: Scenario) -> None:
         raise ValueError("visualization.publish_period_s must be > 0")
     if s.tracking is not None:
         tr = s.tracking
-        for name in (
+        positive = (
             "spacing_m",
             "planner_time_limit_s",
             "waypoint_spacing_m",
@@ -337,16 +337,12 @@ def validate_scenario(s: Scenario) -> None:
             "speed_m_s",
             "accel_m_s2",
             "goal_trim_limit_m",
-        ):
-            v = getattr(tr, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"tracking.{name} must be > 0, got {v!r}")
+        )
+        require_positive(tr, positive, "tracking")
         if tr.timing not in ("timed", "waypoints"):
             raise ValueError(f"tracking.timing must be timed or waypoints, got {tr.timing!r}")
-        for name in ("hold_time_s", "repulsion_gain", "repulsion_band_m", "lead_s", "goal_trim_gain_per_s"):
-            v = getattr(tr, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"tracking.{name} must be >= 0, got {v!r}")
+        non_negative = ("hold_time_s", "repulsion_gain", "repulsion_band_m", "lead_s", "goal_trim_gain_per_s")
+        require_positive(tr, non_negative, "tracking", allow_zero=True)
         if tr.connectivity not in (6, 18, 26):
             raise ValueError("tracking.connectivity must be 6, 18 or 26")
     if s.station not in STATIONS:

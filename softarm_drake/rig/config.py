@@ -20,6 +20,8 @@ import math
 
 from pydrake.lcm import DrakeLcmParams
 
+from softarm_drake.errors import require_positive
+
 #: UDP multicast with ttl 0: this host only
 DEFAULT_LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
 
@@ -107,17 +109,18 @@ def with_lcm_url(r: RigConfig, url: str) -> RigConfig:
 def validate_rig(r: RigConfig) -> None:
     if not r.lcm.lcm_url or not isinstance(r.lcm.lcm_url, str):
         raise ValueError("rig.lcm.lcm_url must be a non-empty URL string")
-    for name in (
-        "link_timeout_s",
-        "gate_lead_s",
-        "publish_delay_s",
-        "startup_timeout_s",
-        "command_timeout_s",
-        "max_chamber_pressure_pa",
-    ):
-        v = getattr(r, name)
-        if not (math.isfinite(v) and v > 0):
-            raise ValueError(f"rig.{name} must be > 0, got {v!r}")
+    require_positive(
+        r,
+        (
+            "link_timeout_s",
+            "gate_lead_s",
+            "publish_delay_s",
+            "startup_timeout_s",
+            "command_timeout_s",
+            "max_chamber_pressure_pa",
+        ),
+        "rig",
+    )
     for name in ("workspace_min_m", "workspace_max_m"):
         v = getattr(r, name)
         if len(v) != 3 or not all(math.isfinite(x) for x in v):

@@ -5,6 +5,8 @@ scenario loads without OpenCV (``docs/camera.md``)."""
 import dataclasses as dc
 import math
 
+from softarm_drake.errors import require_positive
+
 
 @dc.dataclass
 class TrackerParams:
@@ -71,15 +73,11 @@ def validate_tracker_params(t: TrackerParams, prefix: str = "camera.tracker") ->
         raise ValueError(f"{prefix}.min_area_px must be >= 1, got {t.min_area_px}")
     if not 1 <= t.max_candidates <= 16:
         raise ValueError(f"{prefix}.max_candidates must be in 1..16, got {t.max_candidates}")
-    for name in (
-        "max_reprojection_error_px",
-        "outline_tolerance_px",
-        "duplicate_distance_m",
-        "size_tolerance",
-    ):
-        v = getattr(t, name)
-        if not (math.isfinite(v) and v > 0):
-            raise ValueError(f"{prefix}.{name} must be > 0, got {v!r}")
+    require_positive(
+        t,
+        ("max_reprojection_error_px", "outline_tolerance_px", "duplicate_distance_m", "size_tolerance"),
+        prefix,
+    )
     if t.min_views < 0 or t.min_views == 1:
         raise ValueError(f"{prefix}.min_views must be 0 (all views) or >= 2, got {t.min_views}")
     for name in ("workspace_min_m", "workspace_max_m"):
