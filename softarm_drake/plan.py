@@ -124,26 +124,37 @@ def run_planner(scene, checker, name, args, seed):
     )
 
 
-def finish_record(rec, scene, checker, clearance):
-    """Validity of the returned path by the planning checker and by the
-    other one (the analytic one only where it covers the scene: else
-    ``valid_analytic`` is None), and its clearance."""
+def path_verifiers(scene, checker) -> dict:
+    """{kind: checker} every returned path is validated with, built once per
+    command: the planning checker, the Drake one, and the analytic one where
+    it covers the scene."""
     from softarm_drake.planning.checkers import AnalyticChecker, DrakeChecker
-    from softarm_drake.planning.obstacles import ANALYTIC_KINDS
+    from softarm_drake.planning.obstacles import analytic_uncovered
 
+    out = {checker.kind: checker}
+    if "drake" not in out:
+        out["drake"] = DrakeChecker(scene)
+    if "analytic" not in out and not analytic_uncovered(scene.parts()):
+        out["analytic"] = AnalyticChecker(scene)
+    return out
+
+
+def finish_record(rec, scene, checker, clearance, verifiers):
+    """Validity of the returned path by the planning checker and by the
+    other one of ``verifiers`` (:func:`path_verifiers`; ``valid_analytic``
+    is None where the analytic one does not cover the scene), and its
+    clearance."""
     if not rec.get("success"):
         rec.update(valid=None, valid_drake=None, valid_analytic=None, min_clearance_m=None)
         return rec
     w = np.asarray(rec["waypoints"], dtype=float)
     code, seg = checker.path_status(w)
     rec["valid"] = code == kernel.VALID and np.allclose(w[0], scene.start) and np.allclose(w[-1], scene.goal)
-    other = {"analytic": None, "drake": None}
-    other[checker.kind] = rec["valid"]
-    if other["drake"] is None:
-        other["drake"] = DrakeChecker(scene).path_status(w)[0] == kernel.VALID
-    if other["analytic"] is None and all(p.kind in ANALYTIC_KINDS for p in scene.parts()):
-        other["analytic"] = AnalyticChecker(scene).path_status(w)[0] == kernel.VALID
-    rec["valid_drake"], rec["valid_analytic"] = other["drake"], other["analytic"]
+    valid = {
+        kind: rec["valid"] if other is checker else other.path_status(w)[0] == kernel.VALID
+        for kind, other in verifiers.items()
+    }
+    rec["valid_drake"], rec["valid_analytic"] = valid["drake"], valid.get("analytic")
     rec["checker"] = checker.kind
     rec["min_clearance_m"] = clearance.path_clearance(w)
     rec["min_body_clearance_m"] = rec["min_clearance_m"] - scene.arm.outer_width_m / 2
@@ -160,7 +171,7 @@ def path_main(args) -> int:
     from softarm_drake.planning.viz import plot_plan
 
     rec = run_planner(scene, checker, args.planner, args, args.seed)
-    rec = finish_record(rec, scene, checker, ClearanceQuery(scene))
+    rec = finish_record(rec, scene, checker, ClearanceQuery(scene), path_verifiers(scene, checker))
     summary = {
         "scene": scene.name,
         "scene_file": str(scene_file),
@@ -375,7 +386,7 @@ def compare_main(args) -> int:
     from softarm_drake.planning.clearance import ClearanceQuery
     from softarm_drake.planning.compare_plots import plot_compare
 
-    clearance = ClearanceQuery(scene)
+    clearance, verifiers = ClearanceQuery(scene), path_verifiers(scene, checker)
     key = comparison_key(scene, args)
     partial = args.out.with_name(f".{args.out.name}.partial.jsonl")
     done = {}
@@ -393,7 +404,9 @@ def compare_main(args) -> int:
             if (name, seed) in done:
                 continue
             bar.set_postfix_str(f"{name} seed {seed}")
-            rec = finish_record(run_planner(scene, checker, name, args, seed), scene, checker, clearance)
+            rec = finish_record(
+                run_planner(scene, checker, name, args, seed), scene, checker, clearance, verifiers
+            )
             done[(name, seed)] = rec
             with partial.open("a") as f:
                 f.write(json.dumps(to_jsonable(rec)) + "\n")

@@ -18,7 +18,7 @@ from softarm_drake.planning import kernel, ompl_planners
 from softarm_drake.planning.checkers import AnalyticChecker, DrakeChecker, make_checker, random_points
 from softarm_drake.planning.grid_astar import densify, grid_graph, plan_astar
 from softarm_drake.planning.obstacle_distance import ObstacleDistance
-from softarm_drake.planning.obstacles import ANALYTIC_KINDS
+from softarm_drake.planning.obstacles import analytic_uncovered
 from softarm_drake.planning.scene import Obstacle, Scene, load_scene
 
 from .conftest import REPO, run_module
@@ -32,7 +32,7 @@ def scene_named(stem):
 
 
 def analytic_covers(scene) -> bool:
-    return all(p.kind in ANALYTIC_KINDS for p in scene.parts())
+    return not analytic_uncovered(scene.parts())
 
 
 @pytest.mark.parametrize("path", SCENES, ids=lambda p: p.stem)

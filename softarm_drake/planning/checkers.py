@@ -51,7 +51,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from softarm_drake.arm.params import derive_model
 from softarm_drake.errors import InputError
 from softarm_drake.planning import kernel
-from softarm_drake.planning.obstacles import ANALYTIC_KINDS, analytic_arrays
+from softarm_drake.planning.obstacles import analytic_arrays, analytic_uncovered
 from softarm_drake.planning.scene import Scene
 
 CHECKERS = ("auto", "analytic", "drake")
@@ -348,8 +348,7 @@ def make_checker(scene: Scene, kind: str = "auto", *, batch: int = 128):
     a large one."""
     if kind not in CHECKERS:
         raise InputError(f"unknown checker {kind!r}; choose from {', '.join(CHECKERS)}")
-    parts = scene.parts()
-    uncovered = sorted({f"{p.obstacle} ({p.kind})" for p in parts if p.kind not in ANALYTIC_KINDS})
+    uncovered = analytic_uncovered(scene.parts())
     if kind == "analytic" and uncovered:
         raise InputError(
             "the analytic checker covers boxes, spheres, capsules and cylinders only; "

@@ -216,12 +216,11 @@ def _convex(shape, where: str):
     if isinstance(shape, Mesh):
         shape = Convex(shape.source(), shape.scale3())
     try:
-        if shape.GetConvexHull().num_vertices() < 4:
-            raise InputError(f"{where}: the mesh's convex hull is flat (fewer than 4 vertices)")
-    except InputError:
-        raise
+        vertices = shape.GetConvexHull().num_vertices()
     except Exception as exc:  # unreadable or degenerate mesh
         raise InputError(f"{where}: cannot take the convex hull of the mesh: {exc}") from exc
+    if vertices < 4:
+        raise InputError(f"{where}: the mesh's convex hull is flat (fewer than 4 vertices)")
     return shape
 
 
@@ -307,6 +306,12 @@ def obstacle_parts(scene) -> list[Part]:
             for shape, X_AG in _model_parts(path, X, where):
                 parts.append(_part_from_shape(o.name, shape, X_AG, m, where))
     return parts
+
+
+def analytic_uncovered(parts) -> list[str]:
+    """``"name (kind)"`` of every part the analytic kernel does not cover
+    (sorted, each once; empty when it covers them all)."""
+    return sorted({f"{p.obstacle} ({p.kind})" for p in parts if p.kind not in ANALYTIC_KINDS})
 
 
 def analytic_arrays(parts) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -207,7 +207,7 @@ def run_isolated(scene, planner: str, seeds, time_limit: float, checker: str = "
     crash (signal, abort, hang) is recorded as ``crashed`` and the rest go on.
     Returns one merged record per seed."""
     ctx = mp.get_context("fork")
-    warm = make_checker(scene, checker)  # compile the kernels before forking
+    warm = make_checker(scene, checker, batch=1)  # load the compiled kernels before forking
     warm.motion_status(scene.start, scene.start)
     timeout = 4 * time_limit + 30
     out = []
