@@ -4,12 +4,12 @@ obstacles of any shape are in :mod:`softarm_drake.planning.obstacle_distance`.""
 import numpy as np
 
 
-def polyline_distance(points, polyline) -> np.ndarray:
-    """Distance (N,) from each point to the polyline (M, 3)."""
+def polyline_closest(points, polyline) -> np.ndarray:
+    """The polyline's (M, 3) nearest point (N, 3) to each point (N, 3)."""
     p = np.atleast_2d(np.asarray(points, dtype=float))
     w = np.asarray(polyline, dtype=float)
     if len(w) == 1:
-        return np.linalg.norm(p - w[0], axis=1)
+        return np.repeat(w[:1], len(p), axis=0)
     a, b = w[:-1][None], w[1:][None]
     ab = b - a
     t = np.clip(
@@ -17,8 +17,15 @@ def polyline_distance(points, polyline) -> np.ndarray:
         0,
         1,
     )
-    closest = a + t[..., None] * ab
-    return np.linalg.norm(p[:, None] - closest, axis=-1).min(axis=1)
+    closest = a + t[..., None] * ab  # (N, segments, 3)
+    nearest = np.argmin(np.linalg.norm(p[:, None] - closest, axis=-1), axis=1)
+    return closest[np.arange(len(p)), nearest]
+
+
+def polyline_distance(points, polyline) -> np.ndarray:
+    """Distance (N,) from each point to the polyline (M, 3)."""
+    p = np.atleast_2d(np.asarray(points, dtype=float))
+    return np.linalg.norm(p - polyline_closest(p, polyline), axis=1)
 
 
 def resample(polyline, spacing: float) -> np.ndarray:

@@ -3,6 +3,8 @@
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
+from softarm_drake.tracking.distances import polyline_closest
+
 # discrete state: index, hold time at the goal, target (3), goal trim (3)
 _SIZE = 8
 
@@ -215,13 +217,7 @@ class TimedPathSource(WaypointSource):
         integrating that would wind up and overshoot the goal)."""
         if context.get_time() >= self.duration_s:
             return super().trim_error(context, meas, len(self._w) - 1)
-        a, b = self._w[:-1], self._w[1:]
-        ab = b - a
-        t = np.clip(
-            np.einsum("ki,ki->k", meas - a, ab) / np.maximum(np.einsum("ki,ki->k", ab, ab), 1e-18), 0, 1
-        )
-        closest = a + t[:, None] * ab
-        return closest[np.argmin(np.linalg.norm(closest - meas, axis=1))] - meas
+        return polyline_closest(meas, self._w)[0] - meas
 
     def _update(self, context, discrete_state):
         x = np.array(self._x(context))
