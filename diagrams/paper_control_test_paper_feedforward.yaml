@@ -8,5 +8,7 @@ task:
   trials: 30
 controller:
   ilc:
+    supervisor:
+      enabled: false   # the paper's law as written: nothing checks it
     law: paper_feedforward
     paper_set_pa: [25000.0, 25000.0, 25000.0]

@@ -9,5 +9,7 @@ task:
   trials: 30
 controller:
   ilc:
+    supervisor:
+      enabled: false   # the paper's law as written: nothing checks it
     law: paper
     paper_set_pa: [20.0, 20.0, 20.0]

@@ -57,6 +57,10 @@ def test_rmse_never_rises_and_is_flat_by_the_end(control_test):
     _, result = control_test
     rmse = np.array([t.metrics["rmse_m"] for t in result.trials])
     assert np.all(rmse[1:] <= rmse[:-1] * 1.01)
+    best = np.minimum.accumulate(rmse, axis=0)
+    assert np.all(rmse[1:] <= best[:-1] * 1.02)  # 1.3 % at most above the best so far (z, trial 11)
+    # on its own design model the learning never needs the supervisor
+    assert all(t.learning is not None and t.learning["event"] == "" for t in result.trials)
     spread = rmse[24:30].max(axis=0) - rmse[24:30].min(axis=0)
     assert np.all(spread < 0.05 * rmse[0])
     assert np.all(rmse[-1] < 0.5 * rmse[0])

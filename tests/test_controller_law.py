@@ -138,9 +138,10 @@ def test_norm_optimal_operator_contracts(design):
 
 
 def test_monotone_convergence_on_the_nominal_model(design):
-    """On the lifted linear model e = e0 + T ff the learning update contracts
-    ‖ff - ff*‖_H by at least the reported factor every trial
-    (H = TᵀT/σe² + I/σr²), and the error falls monotonically. e0 is an error
+    """On the lifted linear model e = e0 + T ff the Q-filtered learning update
+    is the affine map ff -> M ff + c with M = Q (I - γ K H): the distance to its
+    fixed point shrinks by at least the reported contraction ‖M‖₂ every
+    trial, and the error falls to a fraction of the first. e0 is an error
     some feedforward within [0, P_limit] cancels (so the clip stays inactive)."""
     t = design.lifted[0]
     n = t.shape[0]
@@ -148,24 +149,25 @@ def test_monotone_convergence_on_the_nominal_model(design):
     wanted = np.tile(design.u_ref[0], n // 3).reshape(-1, 3)
     wanted += 3e3 * np.exp(-k / 8.0)[:, None] * np.array([1.0, 0.8, 1.2])
     e0 = -t @ wanted.reshape(-1)
-    we, wr = 1 / P.ilc.error_scale_m**2, 1 / P.ilc.prior_scale_pa**2
-    hess = we * t.T @ t + wr * np.eye(n)
+    op = lifted_model.learning_operator(design, design.lifted)[0]
     prior = np.tile(design.u_ref[0], n // 3)
-    fixed = np.linalg.solve(hess, -we * t.T @ e0 + wr * prior)
+    offset = lifted_model.lifted_q(design.q, n // 3) @ (
+        design.gain * design.inverse[0] @ (-design.we * t.T @ e0 + design.wr * prior)
+    )
+    fixed = np.linalg.solve(np.eye(n) - op, offset)
     mem = prior.reshape(1, -1, 3).copy()
     records = np.zeros((1, n // 3, 6))
-    h_norms, e_norms = [], []
+    dists, e_norms = [], []
     for trial in range(20):
         e = e0 + t @ mem.reshape(-1)
         records[0, :, 0:3] = e.reshape(-1, 3)
-        dev = mem.reshape(-1) - fixed
-        h_norms.append(np.sqrt(dev @ hess @ dev))
+        dists.append(np.linalg.norm(mem.reshape(-1) - fixed))
         e_norms.append(np.linalg.norm(e[3:]))
         mem = law.learning_update(P, records, mem, design, TARGET[None], np.array([trial + 1]))
-    ratios = np.array(h_norms[1:]) / np.array(h_norms[:-1])
+    ratios = np.array(dists[1:]) / np.array(dists[:-1])
     assert np.all(ratios <= design.contraction[0] + 1e-9)
-    assert np.all(np.diff(e_norms) <= 1e-12)
-    assert e_norms[-1] < 0.1 * e_norms[0]
+    assert design.contraction[0] < 1
+    assert e_norms[-1] < 0.2 * e_norms[0]
 
 
 def test_spectral_radius_below_one_does_not_prove_monotone_convergence():

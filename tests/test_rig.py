@@ -330,9 +330,10 @@ class FakeRig(threading.Thread):
     """Answers the controller's commands with frames at a fixed tip, and
     sends ``bad`` as frame ``bad_at`` (out-of-range data)."""
 
-    def __init__(self, url, scenario, *, bad_at, bad):
+    def __init__(self, url, scenario, *, bad_at, bad, status_hook=None):
         super().__init__(daemon=True)
         self.url, self.s, self.bad_at, self.bad = url, scenario, bad_at, bad
+        self.status_hook = status_hook  # f(k, status_t): damage frame k's status
         self.stop = threading.Event()
 
     def run(self):
@@ -352,6 +353,8 @@ class FakeRig(threading.Thread):
                 k = cmd.sequence  # frame k follows command k
                 t = c.offset_s + k * c.period_s
                 st = m.make_status(t_s=t, trial=cmd.trial, sequence=k)
+                if self.status_hook is not None:
+                    self.status_hook(k, st)
                 lcm.Publish(ch.rig_status, st.encode())
                 tip = m.tip_measurement_t()
                 tip.utime, tip.trial, tip.sequence, tip.valid = m.to_utime(t), cmd.trial, k, True
@@ -389,6 +392,84 @@ def test_out_of_range_data_vents(tmp_path, bad, reason):
         rig.join()
     assert p.returncode == 3, p.stderr
     assert reason in p.stderr
+
+
+def _nan_reading(k, st):
+    st.n, st.t_s = 1, [0.0]
+    st.chamber_pressure_pa = [[5e3, float("nan"), 0.0, 0.0, 0.0] if k == 10 else [5e3, 0, 0, 0, 0]]
+    st.valve_pressure_pa = [[float("nan")] * 5]
+
+
+def _rig_vents(k, st):
+    if k >= 10:
+        st.state, st.reason = m.STATE_VENTED, "lost command link: no valve command 10 within 0.3 s"
+
+
+@needs_multicast
+@pytest.mark.parametrize(
+    "hook, reason",
+    [
+        (_nan_reading, "chamber pressure reading out of range: [5000, nan, 0, 0, 0] Pa"),
+        (_rig_vents, "rig vented: lost command link: no valve command 10 within 0.3 s"),
+    ],
+)
+def test_a_bad_rig_status_vents_and_the_summary_says_why(tmp_path, hook, reason):
+    """A NaN chamber reading, or a vent the rig reports on its own: a latched
+    fault, VENT on the wire, exit 3 and ``summary.json`` naming the reason."""
+    url = _free_url()
+    scenario = load_scenario(DIAGRAMS / "rig.yaml")
+    rig = FakeRig(url, scenario, bad_at=10**9, bad=None, status_hook=hook)
+    rig.start()
+    out = tmp_path / "o"
+    try:
+        p = _simulate_rig(
+            url, out, "--trials", 2, "--duration", 6, timeout=120, scenario=_lenient(tmp_path, "rig.yaml")
+        )
+    finally:
+        rig.stop.set()
+        rig.join()
+    assert p.returncode == 3, p.stderr
+    assert reason in p.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert reason in summary["rig"]["link_fault"]
+    assert summary["any_vented"] and summary["trials"][0]["vented"]
+    assert reason in summary["trials"][0]["vent_reason"]
+    assert len(summary["trials"]) == 1  # no further trial on a faulted link
+
+
+@needs_multicast
+@pytest.mark.slow
+def test_thirty_trials_against_a_short_rig_watchdog_never_vent(tmp_path):
+    """The emulator's command watchdog at 0.3 s (lockstep: the wait for each
+    command): the learning update between trials never delays a command past
+    it; every trial reports its worst command latency."""
+    import yaml
+
+    url = _free_url()
+    emu_scenario = yaml.safe_load((DIAGRAMS / "rig_emulator.yaml").read_text())
+    emu_scenario["rig"]["link_timeout_s"] = 0.3
+    emu_path = tmp_path / "emu.yaml"
+    emu_path.write_text(yaml.safe_dump(emu_scenario))
+    emu = _emulator(url, "--trials", 30, "--out", tmp_path / "emu", scenario=emu_path)
+    try:
+        rig = _simulate_rig(
+            url,
+            tmp_path / "rig",
+            "--trials",
+            30,
+            "--duration",
+            8,
+            timeout=900,
+            scenario=_lenient(tmp_path, "rig.yaml"),
+        )
+        assert rig.returncode == 0, rig.stderr + open(emu.log_path).read()
+        assert emu.wait(timeout=60) == 0, open(emu.log_path).read()
+    finally:
+        emu.kill()
+    summary = json.loads((tmp_path / "rig" / "summary.json").read_text())
+    assert len(summary["trials"]) == 30 and not summary["any_vented"]
+    assert "VENTED" not in open(emu.log_path).read()
+    assert all(t["link"]["max_command_latency_ms"] is not None for t in summary["trials"])
 
 
 @needs_multicast

@@ -54,6 +54,8 @@ BEHAVIOUR = {
     "paper_control_test_rendered.yaml": (
         "test_rendered_camera.test_rendered_control_test_meets_the_acceptance_of_the_kinematic_camera"
     ),
+    "cosserat_arm.yaml": "test_robust_learning.test_learning_is_safe_on_a_cosserat_rod_arm",
+    "rig_emulator_cosserat.yaml": "test_robust_learning.test_learning_is_safe_on_a_cosserat_rod_arm",
     "finger_actuator.yaml": "test_compare_controllers.test_compare_finger_full_table_with_constraints_kept",
 }
 

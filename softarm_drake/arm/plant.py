@@ -9,6 +9,16 @@ from softarm_drake.arm import dynamics
 from softarm_drake.arm.params import N_CHANNELS, ArmModel
 
 
+def declare_arm_outputs(system: LeafSystem, calc_tip, calc_config, calc_pressure) -> None:
+    """The outputs every arm plant has (``tip_position`` (3, m),
+    ``configuration`` (3), ``chamber_pressure`` (5, Pa)), each a function
+    of the state alone, so no plant has direct feedthrough."""
+    deps = {system.all_state_ticket()}
+    system.DeclareVectorOutputPort("tip_position", 3, calc_tip, deps)
+    system.DeclareVectorOutputPort("configuration", 3, calc_config, deps)
+    system.DeclareVectorOutputPort("chamber_pressure", N_CHANNELS, calc_pressure, deps)
+
+
 class PneumaticArmPlant(LeafSystem):
     """Reduced model of the soft arm: chamber pressures, elongation and
     bending (equations in :mod:`softarm_drake.arm.params`), integrated by
@@ -58,10 +68,7 @@ class PneumaticArmPlant(LeafSystem):
                 lambda c, o: o.SetFromVector(self._state(c)),
                 {self.all_state_ticket()},
             )
-        deps = {self.all_state_ticket()}
-        self.DeclareVectorOutputPort("tip_position", 3, self._calc_tip, deps)
-        self.DeclareVectorOutputPort("configuration", 3, self._calc_config, deps)
-        self.DeclareVectorOutputPort("chamber_pressure", N_CHANNELS, self._calc_pressure, deps)
+        declare_arm_outputs(self, self._calc_tip, self._calc_config, self._calc_pressure)
 
     @property
     def model(self) -> ArmModel:

@@ -19,6 +19,7 @@ from pathlib import Path
 
 from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
+from softarm_drake.arm.cosserat_params import CosseratArmParams, validate_cosserat
 from softarm_drake.arm.params import ArmParams, validate_arm_params
 from softarm_drake.config.yaml_check import include_arm, load_typed
 from softarm_drake.controllers.settings import (
@@ -160,6 +161,44 @@ class TrackingConfig:
     """Bound of the goal trim per axis."""
 
 
+PLANT_KINDS = ("model", "cosserat")
+
+
+@dc.dataclass
+class PlantConfig:
+    """The arm in front of the controller, when it is not the controller's
+    own model: what the simulated station (and so the rig emulator)
+    simulates, while the controller keeps designing on ``arm`` and
+    ``valves`` (``docs/control.md``, *Arms the controller was not designed
+    on*). Absent: the station simulates the controller's model."""
+
+    kind: str = "model"
+    """``model``: the reduced model with the ``arm`` and ``valves`` below (a
+    plant variant: other valve lags, an asymmetric exhaust, another dead
+    zone, other stiffness). ``cosserat``: a Cosserat rod simulated by
+    PyElastica with its own chambers (:mod:`softarm_drake.arm.cosserat`),
+    behind the ``valves`` below."""
+
+    arm: ArmParams | None = None
+    """The plant's arm parameters (kind ``model``; default: the scenario's ``arm``)."""
+
+    valves: ValveParams | None = None
+    """The plant's valves (default: the scenario's ``valves``)."""
+
+    cosserat: CosseratArmParams = dc.field(default_factory=CosseratArmParams)
+    """The rod (kind ``cosserat``)."""
+
+
+def plant_arm(s: "Scenario") -> ArmParams:
+    """The arm parameters the station simulates (kind ``model``)."""
+    return s.plant.arm if s.plant is not None and s.plant.arm is not None else s.arm
+
+
+def plant_valves(s: "Scenario") -> ValveParams:
+    """The valves the station simulates."""
+    return s.plant.valves if s.plant is not None and s.plant.valves is not None else s.valves
+
+
 @dc.dataclass
 class Scenario:
     """Everything that defines one run of the arm Diagram."""
@@ -236,6 +275,10 @@ class Scenario:
     rig: RigConfig = dc.field(default_factory=RigConfig)
     """LCM, channels, lockstep or real time, watchdog (``station: rig``
     and the rig emulator)."""
+
+    plant: PlantConfig | None = None
+    """The arm the simulated station (or the rig emulator) simulates, if it
+    is not the controller's model (``arm``, ``valves``)."""
 
 
 #: keys that moved, and where to (named in the error for an old file)
@@ -354,6 +397,19 @@ def validate_scenario(s: Scenario) -> None:
             raise ValueError("tracking runs on the simulated station only (station: sim)")
         if s.simulation.time_step_s == 0:
             raise ValueError("station 'rig' needs the discrete plant timeline (simulation.time_step_s > 0)")
+    if s.plant is not None:
+        if s.plant.kind not in PLANT_KINDS:
+            raise ValueError(f"plant.kind must be one of {PLANT_KINDS}, got {s.plant.kind!r}")
+        if s.plant.arm is not None:
+            validate_arm_params(s.plant.arm)
+        if s.plant.valves is not None:
+            validate_valve_params(s.plant.valves)
+        if s.plant.kind == "cosserat":
+            validate_cosserat(s.plant.cosserat)
+            if s.simulation.time_step_s <= 0:
+                raise ValueError(
+                    "plant kind 'cosserat' needs a discrete station (simulation.time_step_s > 0)"
+                )
     if s.controller.measurement_timeout_s < s.camera.period_s:
         raise ValueError(
             f"controller.measurement_timeout_s must be at least one camera period ({s.camera.period_s} s)"

@@ -203,12 +203,46 @@ def lifted_matrix(
     return big
 
 
+def q_gain(freq_hz, cutoff_hz: float, order: int):
+    """|Q(f)|: the Butterworth gain 1 / sqrt(1 + (f / f_c)^(2 order)), squared
+    (applied forwards and backwards: zero phase). 1 everywhere for f_c = 0."""
+    f = np.asarray(freq_hz, dtype=float)
+    if cutoff_hz <= 0:
+        return np.ones_like(f)
+    return 1.0 / (1.0 + (f / cutoff_hz) ** (2 * order))
+
+
+def q_filter(n_steps: int, period_s: float, cutoff_hz: float, order: int) -> np.ndarray | None:
+    """The robustness filter Q (N, N) on one axis of the learnt feedforward,
+    or None for ``cutoff_hz`` = 0.
+
+    Q = Cᵀ diag(|Q(f_k)|) C with C the orthonormal DCT-II of the trial
+    (scipy.fft): basis k is a cosine of f_k = k / (2 N Ts) Hz. So Q is
+    symmetric with eigenvalues |Q(f_k)| in (0, 1]: ‖Q‖₂ = 1, a constant passes
+    exactly (k = 0) and, the cosine basis being the even extension of the
+    trial, neither end is distorted (a causal or a padded ``filtfilt`` has
+    neither property). The low-pass itself is the textbook ILC Q-filter."""
+    if cutoff_hz <= 0:
+        return None
+    from scipy.fft import dct, idct
+
+    freqs = np.arange(n_steps) / (2.0 * n_steps * period_s)
+    basis = dct(np.eye(n_steps), type=2, norm="ortho", axis=0)  # C
+    return idct(q_gain(freqs, cutoff_hz, order)[:, None] * basis, type=2, norm="ortho", axis=0)
+
+
+def apply_q(q: np.ndarray | None, memory: np.ndarray) -> np.ndarray:
+    """Q on every axis of memories (B, N, 3)."""
+    return memory if q is None else np.einsum("ij,bja->bia", q, memory)
+
+
 @dc.dataclass
 class LearningDesign:
     """Norm-optimal learning of a batch of tasks (see the law).
 
     The step is Δ = -K (we Tᵀ e + wr (ff - u_ref)) with K = (H + wu I)⁻¹,
-    H = we TᵀT + wr I: the minimiser of the norm-optimal cost with prior."""
+    H = we TᵀT + wr I: the minimiser of the norm-optimal cost with prior.
+    The law then filters the new memory with ``q`` (robustness, Q filter)."""
 
     lifted: np.ndarray  # (B, 3N, 3N) T
     inverse: np.ndarray  # (B, 3N, 3N) K
@@ -216,6 +250,8 @@ class LearningDesign:
     wr: float
     u_ref: np.ndarray  # (B, 3) static axis outputs at the target (the prior)
     contraction: np.ndarray  # (B,) 2-norm of the trial-to-trial operator (or its bound)
+    q: np.ndarray | None = None  # (N, N) the Q filter per axis (None: none)
+    gain: float = 1.0  # γ
 
     def step(self, err, base) -> np.ndarray:
         """Δ (B, 3N) for errors (B, 3N) and feedforward ``base`` (B, 3N)."""
@@ -224,14 +260,66 @@ class LearningDesign:
         return -np.einsum("bij,bj->bi", self.inverse, rhs)
 
 
+def lifted_q(q: np.ndarray | None, n_steps: int) -> np.ndarray:
+    """Q on the time-major lifted vector (3N, 3N): the same filter on each axis."""
+    if q is None:
+        return np.eye(3 * n_steps)
+    return np.kron(q, np.eye(3))
+
+
+def learning_operator(d: LearningDesign, lifted_true: np.ndarray, gain: float | None = None) -> np.ndarray:
+    """M (B, 3N, 3N): the trial-to-trial map of ff - ff* when the arm's
+    lifted map is ``lifted_true`` while the law designs on ``d.lifted``:
+    M = Q (I - γ K (we Tᵀ T_true + wr I)). ‖M‖₂ < 1 is monotonic
+    convergence of the feedforward in the 2-norm on that arm."""
+    gain = d.gain if gain is None else gain
+    n = d.lifted.shape[-1]
+    h_true = d.we * (np.swapaxes(d.lifted, 1, 2) @ lifted_true) + d.wr * np.eye(n)[None]
+    return lifted_q(d.q, n // 3)[None] @ (np.eye(n)[None] - gain * d.inverse @ h_true)
+
+
+def axis_frequency_response(lifted: np.ndarray, axis: int, freqs_hz, period_s: float) -> np.ndarray:
+    """P(f) (B, F) of one axis's diagonal block of a lifted map: the DTFT of
+    its impulse response (the block's first column)."""
+    h = lifted[:, axis::3, axis]  # (B, N): response at step k to an impulse at step 0
+    k = np.arange(h.shape[1])
+    w = 2 * np.pi * np.asarray(freqs_hz, dtype=float) * period_s
+    return h @ np.exp(-1j * np.outer(k, w))
+
+
+def tolerated_uncertainty(d: LearningDesign, c: PidIlcParams, freqs_hz) -> np.ndarray:
+    """W(f) (B, 3, F): the multiplicative model error |Δ(f)| each axis's
+    learning tolerates, frequency by frequency (``docs/control.md``).
+
+    Per axis and frequency the update acts on the feedforward as
+    Q (1 - b - c Δ) with D = we|P|² + wr + wu, b = γ (we|P|² + wr) / D and
+    c = γ we|P|² / D, where P is the design model's response and
+    P (1 + Δ) the arm's. |Q| |1 - b - c Δ| < 1 holds for every phase of Δ when
+    |Δ| < W = (1/|Q| - (1 - b)) / c. Where the Q filter blocks (|Q| -> 0)
+    W grows without bound: no model error there can make learning diverge."""
+    wu = 1.0 / c.ilc.step_scale_pa**2
+    out = []
+    for axis in range(3):
+        p2 = np.abs(axis_frequency_response(d.lifted, axis, freqs_hz, c.period_s)) ** 2
+        den = d.we * p2 + d.wr + wu
+        b = d.gain * (d.we * p2 + d.wr) / den
+        cc = d.gain * d.we * p2 / den
+        qg = q_gain(freqs_hz, c.ilc.q_cutoff_hz, c.ilc.q_order)[None]
+        with np.errstate(divide="ignore"):
+            out.append(np.where(cc > 0, (1.0 / qg - (1.0 - b)) / np.maximum(cc, 1e-300), np.inf))
+    return np.stack(out, axis=1)
+
+
 def norm_optimal_design(c: PidIlcParams, lifted: np.ndarray, u_ref: np.ndarray, exact_norm: bool = True):
     """Factor the norm-optimal step with prior for every task (batched).
 
-    The trial-to-trial operator on ff - ff* is I - γ K H, a function of H: its
-    2-norm is 1 - γ h_min / (h_min + wu) with h_min the least eigenvalue of H
-    (>= wr). ``exact_norm=False`` reports that bound with h_min = wr (for
-    large batches); it is what the exact value is whenever T has a nearly
-    unobservable direction, as it does here (the last steps)."""
+    Without a Q filter the trial-to-trial operator on ff - ff* is I - γ K H, a
+    function of H: its 2-norm is 1 - γ h_min / (h_min + wu) with h_min the
+    least eigenvalue of H (>= wr). With the Q filter (‖Q‖₂ = 1) the operator
+    is Q (I - γ K H), whose 2-norm is at most that; ``exact_norm`` computes
+    it (an SVD per task), otherwise the bound with h_min = wr is reported
+    (for large batches); it is what the exact value is whenever T has a
+    nearly unobservable direction, as it does here (the last steps)."""
     we = 1.0 / c.ilc.error_scale_m**2
     wu = 1.0 / c.ilc.step_scale_pa**2
     wr = 1.0 / c.ilc.prior_scale_pa**2
@@ -239,12 +327,13 @@ def norm_optimal_design(c: PidIlcParams, lifted: np.ndarray, u_ref: np.ndarray, 
     eye = np.eye(n)[None]
     hess = we * (np.swapaxes(lifted, 1, 2) @ lifted) + wr * eye
     inverse = np.linalg.inv(hess + wu * eye)
+    q = q_filter(n // 3, c.period_s, c.ilc.q_cutoff_hz, int(c.ilc.q_order))
+    d = LearningDesign(lifted, inverse, we, wr, u_ref, np.zeros(lifted.shape[0]), q, c.ilc.learning_gain)
     if exact_norm:
-        h_min = np.linalg.eigvalsh(hess)[:, 0]
+        d.contraction = np.linalg.norm(learning_operator(d, lifted), ord=2, axis=(1, 2))
     else:
-        h_min = np.full(lifted.shape[0], wr)
-    contraction = 1.0 - c.ilc.learning_gain * h_min / (h_min + wu)
-    return LearningDesign(lifted, inverse, we, wr, u_ref, contraction)
+        d.contraction = np.full(lifted.shape[0], 1.0 - c.ilc.learning_gain * wr / (wr + wu))
+    return d
 
 
 def design(m, vp, c, h, start, target, n_steps, exact_norm: bool = True) -> LearningDesign:

@@ -12,6 +12,19 @@ from softarm_drake.controllers import pid_ilc_law as law
 from softarm_drake.controllers.settings import PidIlcParams, validate_pid_ilc_params
 from softarm_drake.valves.proportional import ValveParams
 
+#: the supervisor's state vector (``supervisor`` discrete state), by index
+_S_GAIN, _S_ROLLBACKS, _S_FROZEN, _S_TRIALS, _S_BEST_TRIAL, _S_BEST_SCORE = range(6)
+_S_BEST_AXIS = slice(6, 9)  # the least RMSE per axis so far (m)
+_S_KIND, _S_AXIS, _S_BEFORE, _S_AFTER, _S_EVENT_TRIAL = range(9, 14)
+_S_RMSE = slice(14, 17)  # the last trial's measured RMSE (m)
+_S_CHATTER = slice(17, 20)  # the memory's alternation after the last update (Pa)
+_S_SIZE = 20
+_KIND_WORDS = {
+    law.LEARN_ROLLBACK_RISE: "rolled back",
+    law.LEARN_ROLLBACK_CHATTER: "rolled back",
+    law.LEARN_FROZEN: "frozen",
+}
+
 _COMMAND = stage.FeedbackState.slice_of("command")
 _VENTED = stage.FeedbackState.slice_of("vented")
 _REASON = stage.FeedbackState.slice_of("reason")
@@ -27,7 +40,10 @@ class PidIlcController(LeafSystem):
     * ``feedback``: per-trial PID state, watchdog and the current command;
     * ``records``: this trial's measured errors and axis outputs per step;
     * ``memory``: the learning memory carried from trial to trial;
-    * ``learned``: how many trials the memory has learnt from.
+    * ``learned``: how many trials the memory has learnt from;
+    * ``supervisor`` and ``best_memory``: the learning supervisor's gain
+      scale, rollbacks, frozen flag, best RMSE per axis, the best trial's
+      memory and its last verdict (:meth:`learning_report`).
 
     Every ``period_s`` at ``offset_s`` the controller updates from the latest
     camera frame. At the last step of a trial (``trial_duration_s``) it updates
@@ -81,6 +97,10 @@ class PidIlcController(LeafSystem):
         self._rec = self.DeclareDiscreteState(np.full(self._n * 6, np.nan))
         self._mem = self.DeclareDiscreteState(np.zeros(self._n * 3))
         self._learned = self.DeclareDiscreteState(np.zeros(1))
+        sup0 = np.zeros(_S_SIZE)
+        sup0[_S_GAIN], sup0[_S_BEST_SCORE], sup0[_S_BEST_AXIS] = 1.0, np.inf, np.inf
+        self._sup = self.DeclareDiscreteState(sup0)
+        self._best = self.DeclareDiscreteState(np.zeros(self._n * 3))
         self.DeclarePeriodicDiscreteUpdateEvent(params.period_s, params.offset_s, self._update)
         self.DeclareInitializationDiscreteUpdateEvent(self._reset_trial)
         self.DeclareVectorOutputPort(
@@ -127,6 +147,37 @@ class PidIlcController(LeafSystem):
             raise ValueError(f"memory must be {self._n} x 3 finite pressures")
         context.get_mutable_discrete_state(self._mem).SetFromVector(memory.ravel())
         context.get_mutable_discrete_state(self._learned).SetFromVector([float(learned)])
+        context.get_mutable_discrete_state(self._best).SetFromVector(memory.ravel())
+
+    def learning_report(self, context) -> dict:
+        """The supervisor after the last trial: ``gain`` (the scale of the
+        learning gain), ``rollbacks``, ``frozen``, the trial's measured
+        RMSE and the memory's chatter, and ``event`` (one line, '' if the
+        last update was accepted)."""
+        x = np.array(context.get_discrete_state(self._sup).get_value())
+        kind = int(x[_S_KIND])
+        event = ""
+        if kind != law.LEARN_OK and int(x[_S_EVENT_TRIAL]) == int(x[_S_TRIALS]):
+            axis = "xyz"[int(x[_S_AXIS])]
+            if kind == law.LEARN_ROLLBACK_CHATTER or (kind == law.LEARN_FROZEN and x[_S_AFTER] > 1.0):
+                why = f"{axis} learnt input alternates {x[_S_AFTER] / 1e3:.2f} kPa RMS step to step"
+            else:
+                why = f"{axis} error rose {x[_S_BEFORE] * 1e3:.1f} -> {x[_S_AFTER] * 1e3:.1f} mm"
+            event = (
+                f"learning {_KIND_WORDS[kind]} at trial {int(x[_S_EVENT_TRIAL])}: {why}"
+                f" (memory of trial {int(x[_S_BEST_TRIAL])}"
+                + ("" if kind == law.LEARN_FROZEN else f", gain now x{x[_S_GAIN]:.2f}")
+                + ")"
+            )
+        return {
+            "gain_scale": float(x[_S_GAIN]),
+            "rollbacks": int(x[_S_ROLLBACKS]),
+            "frozen": bool(x[_S_FROZEN] > 0),
+            "best_trial": int(x[_S_BEST_TRIAL]),
+            "measured_rmse_m": [float(v) for v in x[_S_RMSE]],
+            "memory_chatter_pa": [float(v) for v in x[_S_CHATTER]],
+            "event": event,
+        }
 
     # --- events -------------------------------------------------------------
     def _reset_trial(self, context, discrete_state):
@@ -135,6 +186,8 @@ class PidIlcController(LeafSystem):
             s.command = stage.initial_command(self._p, self._target.Eval(context), self._arm)
         discrete_state.get_mutable_vector(self._fb).SetFromVector(s.pack()[0])
         discrete_state.get_mutable_vector(self._rec).SetFromVector(np.full(self._n * 6, np.nan))
+        if self._p.ilc.law == "norm_optimal" and self._target.HasValue(context):
+            self.design_for(self._target.Eval(context))  # now, not in the last control slot
 
     def _update(self, context, discrete_state):
         s = stage.FeedbackState.unpack(context.get_discrete_state(self._fb).get_value())
@@ -156,13 +209,69 @@ class PidIlcController(LeafSystem):
         discrete_state.get_mutable_vector(self._fb).SetFromVector(s.pack()[0])
         discrete_state.get_mutable_vector(self._rec).SetFromVector(records.ravel())
         if int(s.k[0]) == self._n and self._p.ilc.law != "none":
-            design = self.design_for(target) if self._p.ilc.law == "norm_optimal" else None
-            learned = self.learned_trials(context)
-            new = law.learning_update(
-                self._p, records, memory, design, np.atleast_2d(target), np.array([learned])
+            self._end_of_trial(context, discrete_state, records, memory, target)
+
+    def _end_of_trial(self, context, discrete_state, records, memory, target) -> None:
+        """The learning update, through the supervisor (class docstring)."""
+        design = self.design_for(target) if self._p.ilc.law == "norm_optimal" else None
+        learned = self.learned_trials(context)
+        sup = np.array(context.get_discrete_state(self._sup).get_value())
+        best = np.array(context.get_discrete_state(self._best).get_value()).reshape(1, self._n, 3)
+        cfg = self._p.ilc.supervisor
+        rmse = law.trial_rmse(records)[0]
+        sup[_S_TRIALS] += 1
+        trial = int(sup[_S_TRIALS])
+        sup[_S_RMSE] = rmse
+
+        def update():
+            return law.learning_update(
+                self._p, records, memory, design, np.atleast_2d(target), np.array([learned]), sup[_S_GAIN]
             )
-            discrete_state.get_mutable_vector(self._mem).SetFromVector(new.ravel())
-            discrete_state.get_mutable_vector(self._learned).SetFromVector([learned + 1.0])
+
+        verdict = law.LEARN_OK
+        if not cfg.enabled:
+            new = update()
+        elif sup[_S_FROZEN] > 0:
+            new = best
+        else:
+            best_axis = sup[_S_BEST_AXIS]
+            excess = rmse - best_axis * (1.0 + cfg.rise_fraction)
+            rise = (excess > 0) & (rmse - best_axis > cfg.rise_floor_m)
+            new = None
+            if np.any(rise):
+                ratio = np.where(rise, rmse / np.maximum(best_axis, 1e-12), 0.0)
+                axis = int(np.argmax(ratio))
+                verdict, before, after = law.LEARN_ROLLBACK_RISE, best_axis[axis], rmse[axis]
+            else:
+                score = float(np.linalg.norm(rmse))
+                calm = np.all(
+                    law.chatter(memory)[0] <= cfg.chatter_limit_pa
+                )  # a chattering memory is no best
+                if score < sup[_S_BEST_SCORE] and calm:
+                    sup[_S_BEST_SCORE], sup[_S_BEST_TRIAL] = score, trial
+                    best = memory.copy()
+                sup[_S_BEST_AXIS] = np.minimum(best_axis, rmse)
+                candidate = update()
+                alt = law.chatter(candidate)[0]
+                if np.any(alt > cfg.chatter_limit_pa):
+                    axis = int(np.argmax(alt))
+                    verdict, before, after = law.LEARN_ROLLBACK_CHATTER, cfg.chatter_limit_pa, alt[axis]
+                else:
+                    new = candidate
+            if new is None:  # roll back to the best trial's memory, learn slower (or not at all)
+                new = best
+                sup[_S_ROLLBACKS] += 1
+                sup[_S_GAIN] *= cfg.gain_factor
+                if sup[_S_ROLLBACKS] > cfg.max_rollbacks:
+                    sup[_S_FROZEN] = 1.0
+                    verdict = law.LEARN_FROZEN
+                sup[_S_KIND], sup[_S_AXIS], sup[_S_BEFORE], sup[_S_AFTER] = verdict, axis, before, after
+                sup[_S_EVENT_TRIAL] = trial
+        sup[_S_CHATTER] = law.chatter(new)[0]
+        discrete_state.get_mutable_vector(self._mem).SetFromVector(new.ravel())
+        discrete_state.get_mutable_vector(self._learned).SetFromVector([learned + 1.0])
+        discrete_state.get_mutable_vector(self._sup).SetFromVector(sup)
+        discrete_state.get_mutable_vector(self._best).SetFromVector(best.ravel())
 
     def _calc_command(self, context, output):
         x = context.get_discrete_state(self._fb).get_value()

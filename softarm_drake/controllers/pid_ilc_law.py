@@ -160,8 +160,11 @@ def control_update(
     return s, records
 
 
-def learning_update(c: PidIlcParams, records, memory, design=None, target=None, learned=None):
+def learning_update(c: PidIlcParams, records, memory, design=None, target=None, learned=None, gain=None):
     """End-of-trial update of the learning memory (B, N, 3); returns the new one.
+
+    ``gain`` (B,) scales the learning gain (the supervisor's reductions;
+    default 1). The norm-optimal memory is filtered by the design's Q filter.
 
     ``design`` is the :class:`~.lifted_model.LearningDesign` of the tasks
     (needed for ``norm_optimal``); ``target`` (B, 3) gives the axis limits;
@@ -189,5 +192,28 @@ def learning_update(c: PidIlcParams, records, memory, design=None, target=None, 
         base = np.where(empty[:, None], prior, base)
     step = design.step(err, base)
     _, lo_axis, hi_axis = quadrant.axis_layout(target, c.antagonistic_bias_pa, c.pressure_limit_pa)
-    new = base + c.ilc.learning_gain * step
-    return np.clip(new.reshape(batch, n_steps, 3), lo_axis[:, None, :], hi_axis[:, None, :])
+    scale = np.ones(batch) if gain is None else np.broadcast_to(np.asarray(gain, dtype=float), (batch,))
+    new = base + (c.ilc.learning_gain * scale)[:, None] * step
+    new = new.reshape(batch, n_steps, 3)
+    if design.q is not None:  # the robustness filter (lifted_model.q_filter), on every axis
+        new = np.einsum("ij,bja->bia", design.q, new)
+    return np.clip(new, lo_axis[:, None, :], hi_axis[:, None, :])
+
+
+#: the supervisor's verdicts (the ``learning`` output and the summary)
+LEARN_OK, LEARN_ROLLBACK_RISE, LEARN_ROLLBACK_CHATTER, LEARN_FROZEN = 0, 1, 2, 3
+
+
+def chatter(memory) -> np.ndarray:
+    """(B, 3): RMS over the trial of ff_k - (ff_{k-1} + ff_{k+1}) / 2, the
+    learnt input's step-to-step alternation per axis (Pa)."""
+    m = np.asarray(memory, dtype=float)
+    alt = m[:, 1:-1] - 0.5 * (m[:, :-2] + m[:, 2:])
+    return np.sqrt(np.mean(alt**2, axis=1))
+
+
+def trial_rmse(records) -> np.ndarray:
+    """(B, 3): RMS of the measured tip error over the trial's valid frames."""
+    e = np.asarray(records, dtype=float)[:, :, 0:3]
+    n = np.maximum(np.sum(np.isfinite(e), axis=1), 1)
+    return np.sqrt(np.nansum(e**2, axis=1) / n)

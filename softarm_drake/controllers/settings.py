@@ -15,6 +15,37 @@ FEEDFORWARDS = ("none", "static_map")
 
 
 @dc.dataclass
+class LearningSupervisorParams:
+    """The learning supervisor (``docs/control.md``, *The learning
+    supervisor*): between trials, a trial whose tip error rose, or a learnt
+    input that chatters, rolls the memory back to the best trial's, lowers
+    the learning gain and, after ``max_rollbacks``, freezes learning."""
+
+    enabled: bool = True
+    """False: every update is taken as the law computes it (the paper's
+    literal laws are run that way)."""
+
+    rise_fraction: float = 0.05
+    """A trial whose measured tip RMSE on any axis exceeds the best trial's
+    on that axis by more than this fraction (and by ``rise_floor_m``) rolls back."""
+
+    rise_floor_m: float = 0.0005
+    """A rise must also exceed this (the camera's noise floor), so that
+    noise on an axis already near zero error never counts as divergence."""
+
+    chatter_limit_pa: float = 1500.0
+    """Bound on the learnt input's step-to-step alternation, per axis: the
+    RMS of ff_k - (ff_{k-1} + ff_{k+1}) / 2 over the trial. An update above it
+    is refused (rolled back)."""
+
+    gain_factor: float = 0.5
+    """The learning gain is multiplied by this at every rollback."""
+
+    max_rollbacks: int = 2
+    """After this many rollbacks, learning is frozen at the best memory."""
+
+
+@dc.dataclass
 class IlcParams:
     """Iterative-learning part of the controller."""
 
@@ -35,6 +66,21 @@ class IlcParams:
     learning_gain: float = 0.6
     """γ in (0, 1]: fraction of the norm-optimal step taken per trial (margin
     for model mismatch and camera noise)."""
+
+    q_cutoff_hz: float = 0.5
+    """Cut-off of the robustness (Q) filter on the learnt feedforward: after
+    every update the memory is low-pass filtered, zero phase (a Butterworth
+    gain of order ``q_order`` applied in the trial's cosine basis, so a
+    constant passes unchanged and no edge is distorted). Above the cut-off
+    the learning stops trusting the model: it then tolerates any model error
+    there (``docs/control.md``, *Robustness*). 0 = no filter: convergence is
+    then guaranteed for the design model only."""
+
+    q_order: int = 2
+    """Order of the Q filter's Butterworth gain."""
+
+    supervisor: LearningSupervisorParams = dc.field(default_factory=LearningSupervisorParams)
+    """Checks each trial's outcome before the memory is updated."""
 
     prior_scale_pa: float = 3000.0
     """σr: weight of the model prior u_ref (the static inverse-map pressures at
@@ -135,6 +181,22 @@ def validate_pid_ilc_params(c: PidIlcParams) -> None:
             raise ValueError(f"controller.ilc.{name} must be > 0")
     if not 0 < c.ilc.learning_gain <= 1:
         raise ValueError("controller.ilc.learning_gain must be in (0, 1]")
+    nyquist = 0.5 / c.period_s
+    if not (math.isfinite(c.ilc.q_cutoff_hz) and 0 <= c.ilc.q_cutoff_hz):
+        raise ValueError("controller.ilc.q_cutoff_hz must be >= 0 (0 = no Q filter)")
+    if c.ilc.q_cutoff_hz > nyquist:
+        raise ValueError(f"controller.ilc.q_cutoff_hz must not exceed the control Nyquist {nyquist:g} Hz")
+    if int(c.ilc.q_order) != c.ilc.q_order or not 1 <= c.ilc.q_order <= 8:
+        raise ValueError("controller.ilc.q_order must be an integer in [1, 8]")
+    sup = c.ilc.supervisor
+    for name in ("rise_fraction", "rise_floor_m", "chatter_limit_pa"):
+        v = getattr(sup, name)
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"controller.ilc.supervisor.{name} must be > 0")
+    if not 0 < sup.gain_factor < 1:
+        raise ValueError("controller.ilc.supervisor.gain_factor must be in (0, 1)")
+    if int(sup.max_rollbacks) != sup.max_rollbacks or sup.max_rollbacks < 0:
+        raise ValueError("controller.ilc.supervisor.max_rollbacks must be an integer >= 0")
 
 
 @dc.dataclass

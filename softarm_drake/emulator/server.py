@@ -149,14 +149,22 @@ class RigEmulatorIo(LeafSystem):
 
     # --- raw LCM ---------------------------------------------------------------------
     def _on_command(self, data: bytes) -> None:
-        try:
-            msg = m.valve_command_t.decode(data)
-        except ValueError:
+        msg = m.decode(m.valve_command_t, data)
+        if msg is None:
             self.rejected += 1
             self._reject_reason = "undecodable valve command"
             return
         self.received += 1
         self._last_cmd_wall = time.monotonic()
+        if (why := m.check_command(msg, self._limits)) and (
+            msg.mode != m.MODE_PRESSURE or msg.sequence < 0 or msg.trial < 1 or "planned" in why
+        ):
+            # a damaged header or trial-control message: counted, never acted on (the
+            # gate then misses its command and vents); a PRESSURE command with a sane
+            # header but bad set-points goes on below, to be rejected at its slot
+            self.rejected += 1
+            self._reject_reason = f"rejected a valve command: {why}"
+            return
         if msg.mode == m.MODE_SHUTDOWN:
             self.shutdown = True
             return
@@ -169,7 +177,7 @@ class RigEmulatorIo(LeafSystem):
         if key in self.commands:
             self.duplicates.add(key)  # the controller is still waiting for our answer to it
             return
-        if why := m.check_command(msg, self._limits):
+        if why:
             self.rejected += 1
             self._reject_reason = f"rejected a valve command: {why}"
         if msg.sequence == 0:

@@ -118,6 +118,8 @@ def trial_summary(tr) -> dict:
         **pressure_summary(tr),
         "vented": tr.vented,
         "vent_reason": vent_reason(tr),
+        "learning": tr.learning,
+        "link": tr.link,
     }
 
 
@@ -200,6 +202,7 @@ class ReachingTask(Task):
             "trials": [trial_summary(t) for t in trials],
             "rmse_per_trial_m": [t.metrics["rmse_m"] for t in trials],
             "any_vented": any(t.vented for t in trials),
+            "learning_events": [t.learning["event"] for t in trials if t.learning and t.learning["event"]],
             "trajectory_file": "trajectory.csv",
             "trajectory_trials": sorted({first.trial, last.trial}),
             "plots": ["trials.png", "rmse.png", "pressures.png"],
@@ -219,7 +222,9 @@ class ReachingTask(Task):
         else:
             key, what = "rmse_m", "RMSE"
         a, b = mm(first[key]), mm(last[key])
-        return [f"{what} x / y / z (mm): trial {first['trial']} {a}, trial {last['trial']} {b}"]
+        return [f"{what} x / y / z (mm): trial {first['trial']} {a}, trial {last['trial']} {b}"] + list(
+            summary.get("learning_events", [])
+        )
 
     def fault(self, run) -> str:
         bad = [t for t in run.trials if t.vented]

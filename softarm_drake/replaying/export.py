@@ -70,9 +70,8 @@ def export_csv(contents, out_dir: Path) -> dict:
             if kind is None:
                 skipped[event.channel] = skipped.get(event.channel, 0) + 1
                 continue
-            try:
-                msg = kind.decode(event.data)
-            except ValueError:
+            msg = m.decode(kind, event.data)
+            if msg is None:
                 skipped[event.channel] = skipped.get(event.channel, 0) + 1
                 continue
             if event.channel not in writers:

@@ -185,9 +185,8 @@ def _split(contents: LogContents, scenario: Scenario, suffix: str) -> tuple[list
         kind = names.get(event.channel)
         if kind is None:
             continue
-        try:
-            msg = kinds[kind].decode(event.data)
-        except ValueError:
+        msg = m.decode(kinds[kind], event.data)
+        if msg is None or m.malformed(msg):
             undecodable.append(index)  # corrupt (or another type): the live side drops it too
             continue
         if kind == "command":

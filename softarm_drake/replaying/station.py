@@ -26,6 +26,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from softarm_drake.arm.params import derive_model
 from softarm_drake.config.scenario import Scenario
 from softarm_drake.replaying.record import RunRecord
+from softarm_drake.rig import messages as m
 from softarm_drake.rig import telemetry
 from softarm_drake.stations.interface import GroundTruth, Station
 from softarm_drake.timeline import make_timeline
@@ -119,7 +120,8 @@ class LogPlayer(LeafSystem):
 
     def _calc_pressure(self, context, output):
         status = context.get_abstract_state(int(self._state)).get_value().status
-        if status is not None and status.n > 0:
+        # as the live link shows it: a reading it would refuse is no reading
+        if status is not None and status.n > 0 and not m.check_status(status, self._rig, status.trial):
             output.SetFromVector(np.asarray(status.chamber_pressure_pa[-1], dtype=float))
         else:
             output.SetFromVector(np.full(5, np.nan))

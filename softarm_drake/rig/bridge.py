@@ -120,9 +120,8 @@ class SerialBridge:
 
     # --- from the controller ----------------------------------------------------
     def _on_command(self, data: bytes) -> None:
-        try:
-            msg = m.valve_command_t.decode(data)
-        except ValueError:
+        msg = m.decode(m.valve_command_t, data)
+        if msg is None:
             self.counters.commands_rejected += 1
             self._latch("an undecodable valve command")
             return

@@ -18,6 +18,7 @@ within ``rig.link_timeout_s``.
 from __future__ import annotations
 
 import dataclasses as dc
+import math
 import time
 
 import cv2
@@ -116,10 +117,9 @@ class CameraNode:
         bus.subscribe(rig.channels.valve_command, self._on_command)
 
     def _on_command(self, data: bytes) -> None:
-        try:
-            msg = m.valve_command_t.decode(data)
-        except ValueError:
-            return
+        msg = m.decode(m.valve_command_t, data)
+        if msg is None or m.check_command(msg, [math.inf] * 5):
+            return  # damaged: never starts or stops anything
         if msg.mode == m.MODE_SHUTDOWN:
             self.shutdown = True
         elif self._fixed_trial is None and msg.sequence == 0 and msg.trial != self.trial and msg.trial > 0:

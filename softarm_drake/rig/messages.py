@@ -56,7 +56,13 @@ __all__ = [
     "check_measurement",
     "check_status",
     "check_command",
+    "check_truth",
+    "decode",
+    "malformed",
 ]
+
+#: the longest trial a message may name (s): anything beyond is a damaged field, not a plan
+MAX_TRIAL_S = 86400.0
 
 
 def wall_utime() -> int:
@@ -128,21 +134,63 @@ def make_truth(*, t_s, trial, sequence, final=False, samples=None):
     return msg
 
 
+def decode(kind, data: bytes):
+    """``kind.decode(data)``, or None for bytes that are not such a message:
+    a wrong fingerprint, truncated or damaged bytes (``struct.error``,
+    ``ValueError``, ``UnicodeDecodeError``, a count larger than the bytes).
+    Every receiver decodes through this, so no bytes on the wire can raise."""
+    try:
+        return kind.decode(data)
+    except Exception:  # noqa: BLE001 - lcm-gen's decoders raise several types on damage
+        return None
+
+
 def _finite(values) -> bool:
-    return all(math.isfinite(v) for v in values)
+    try:
+        return all(math.isfinite(v) for v in values)
+    except TypeError:
+        return False
+
+
+def _fmt(values, scale: float = 1.0, digits: int = 0) -> str:
+    """Numbers for a reason text; NaN and inf print as such (never raise)."""
+    out = []
+    for v in values:
+        try:
+            x = float(v) * scale
+        except (TypeError, ValueError):
+            out.append(repr(v))
+            continue
+        out.append(f"{x:.{digits}f}" if math.isfinite(x) else str(x))
+    return "[" + ", ".join(out) + "]"
+
+
+def _counts_ok(msg) -> str:
+    """'' if the header's counters are sane."""
+    if msg.trial < 0:
+        return f"negative trial index {msg.trial}"
+    if msg.utime < 0 or msg.utime > MAX_TRIAL_S * 1e6:
+        return f"time stamp out of range ({msg.utime} us)"
+    return ""
 
 
 def check_measurement(msg, rig, trial: int) -> str:
-    """'' if usable, else why not (out of range, wrong trial)."""
+    """'' if usable, else why not (out of range, wrong trial, damaged fields)."""
     if msg.trial != trial:
         return f"tip measurement of trial {msg.trial} during trial {trial}"
+    if why := _counts_ok(msg):
+        return f"tip measurement: {why}"
+    if msg.sequence < 0:
+        return f"tip measurement with a negative sequence ({msg.sequence})"
     if not math.isfinite(msg.capture_time_s) or msg.capture_time_s < 0:
         return f"tip measurement capture time out of range ({msg.capture_time_s})"
     if msg.capture_time_s > msg.utime * 1e-6 + 1e-9:
         return "tip measurement captured after it was shown"
+    if len(msg.position_m) != 3:
+        return f"tip measurement with {len(msg.position_m)} coordinates"
     if msg.valid:
         if not _finite(msg.position_m):
-            return f"tip measurement not finite: {list(msg.position_m)}"
+            return f"tip measurement not finite: {_fmt(msg.position_m, digits=4)} m"
         for axis, (v, lo, hi) in enumerate(
             zip(msg.position_m, rig.workspace_min_m, rig.workspace_max_m, strict=True)
         ):
@@ -151,27 +199,89 @@ def check_measurement(msg, rig, trial: int) -> str:
     return ""
 
 
+def _rows_ok(rows, n: int, width: int) -> bool:
+    return len(rows) == n and all(len(r) == width for r in rows)
+
+
 def check_status(msg, rig, trial: int) -> str:
+    """Controller side: '' if a rig status of ``trial`` may be used (another
+    trial's late status is ignored, not a fault)."""
     if msg.trial != trial:
         return ""  # a previous trial's late status: ignored, not a fault
+    if why := _counts_ok(msg):
+        return f"rig status: {why}"
+    if msg.state not in (STATE_OK, STATE_VENTED, STATE_FAULT):
+        return f"rig status with an unknown state {msg.state}"
+    if msg.commands_received < 0 or msg.commands_rejected < 0:
+        return "rig status with negative command counts"
     if msg.n < 0 or len(msg.t_s) != msg.n:
         return "rig status telemetry malformed"
+    if not (_rows_ok(msg.chamber_pressure_pa, msg.n, 5) and _rows_ok(msg.valve_pressure_pa, msg.n, 5)):
+        return "rig status telemetry malformed (rows are not 5 channels)"
+    if not _finite(msg.t_s) or any(t < 0 or t > MAX_TRIAL_S for t in msg.t_s):
+        return f"rig status sample times out of range: {_fmt(msg.t_s, digits=3)} s"
     hi = rig.max_chamber_pressure_pa
     for row in msg.chamber_pressure_pa:
         if not _finite(row) or any(p > hi or p < -0.1 * hi for p in row):
-            return f"chamber pressure reading out of range: {[round(p) for p in row]} Pa (limit {hi:g} Pa)"
+            return f"chamber pressure reading out of range: {_fmt(row)} Pa (limit {hi:g} Pa)"
+    for row in msg.valve_pressure_pa:  # NaN: a rig without read-back
+        if any(not math.isnan(p) and (not math.isfinite(p) or p > hi or p < -0.1 * hi) for p in row):
+            return f"valve read-back out of range: {_fmt(row)} Pa (limit {hi:g} Pa)"
+    return ""
+
+
+def check_truth(msg) -> str:
+    """'' if an emulator truth message is well formed (NaN values are
+    allowed: a diverged simulation shows as NaN); a damaged one is dropped."""
+    if why := _counts_ok(msg):
+        return f"emulator truth: {why}"
+    if msg.n < 0 or len(msg.t_s) != msg.n:
+        return "emulator truth malformed"
+    if not (_rows_ok(msg.true_tip_m, msg.n, 3) and _rows_ok(msg.configuration, msg.n, 3)):
+        return "emulator truth malformed (rows are not 3 values)"
+    if not _finite(msg.t_s):
+        return "emulator truth sample times not finite"
+    return ""
+
+
+def malformed(msg) -> str:
+    """'' if a decoded message's arrays agree with its counts (status and
+    truth: ``n`` samples of every signal); else what does not. Values are not
+    judged here: a NaN reading is data (the live link faults on it), a row
+    of the wrong size is damage."""
+    if isinstance(msg, status_t):
+        ok = msg.n >= 0 and len(msg.t_s) == msg.n
+        ok = ok and _rows_ok(msg.chamber_pressure_pa, msg.n, 5) and _rows_ok(msg.valve_pressure_pa, msg.n, 5)
+        return "" if ok else "status telemetry sizes disagree with its count"
+    if isinstance(msg, emulator_truth_t):
+        ok = msg.n >= 0 and len(msg.t_s) == msg.n
+        ok = ok and _rows_ok(msg.true_tip_m, msg.n, 3) and _rows_ok(msg.configuration, msg.n, 3)
+        return "" if ok else "truth sample sizes disagree with its count"
     return ""
 
 
 def check_command(msg, limits_pa) -> str:
-    """Rig side: '' if a command may be applied."""
+    """Rig side: '' if a command may be applied (or acted on: END_TRIAL, SHUTDOWN)."""
     if msg.mode not in (MODE_PRESSURE, MODE_VENT, MODE_END_TRIAL, MODE_SHUTDOWN):
         return f"unknown command mode {msg.mode}"
+    if msg.mode == MODE_SHUTDOWN:
+        return ""
+    if why := _counts_ok(msg):
+        return f"command: {why}"
+    # a VENT is always obeyed, whatever its header (the runner's last VENT names no trial)
+    if msg.mode == MODE_PRESSURE and msg.sequence < 0:
+        return f"command with a negative sequence ({msg.sequence})"
+    if msg.mode == MODE_PRESSURE and msg.trial < 1:
+        return f"command of trial {msg.trial} (trials start at 1)"
+    if not (math.isfinite(msg.trial_end_s) and 0 <= msg.trial_end_s <= MAX_TRIAL_S):
+        return f"command with a planned trial length out of range ({msg.trial_end_s} s)"
+    if len(msg.pressure_pa) != 5:
+        return f"command with {len(msg.pressure_pa)} channels"
     if msg.mode == MODE_PRESSURE:
         p = list(msg.pressure_pa)
         if not _finite(p):
-            return f"command not finite: {p}"
+            return f"command not finite: {_fmt(p)} Pa"
         bad = [i for i, (v, lim) in enumerate(zip(p, limits_pa, strict=True)) if v < 0 or v > lim]
         if bad:
-            return f"command out of range on channel(s) {bad}: {p} Pa (limits {list(limits_pa)})"
+            return f"command out of range on channel(s) {bad}: {_fmt(p)} Pa (limits {list(limits_pa)})"
     return ""

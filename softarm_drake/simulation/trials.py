@@ -58,6 +58,8 @@ class TrialResult:
     """(m, 5) the camera frames the controller was shown, once each: capture
     time, x, y, z (NaN when lost), valid."""
     camera: dict | None = None  # the station's camera diagnostics of the trial (None: it has none)
+    learning: dict | None = None  # the learning supervisor after the trial (None: no learning)
+    link: dict | None = None  # the station's link figures of the trial (rig: command latency; None: sim)
 
 
 @dc.dataclass
@@ -94,6 +96,15 @@ def shown_frames(ad: ArmDiagram, root) -> np.ndarray:
     _, first = np.unique(stamp[keep], return_index=True)
     idx = np.flatnonzero(keep)[first]
     return np.column_stack([stamp[idx], meas[idx], valid[idx]]) if len(idx) else np.zeros((0, 5))
+
+
+def learning_report(controller, ctrl_ctx, scenario: Scenario) -> dict | None:
+    """The learning supervisor's report after a trial (PID + ILC with a
+    learning law), else None."""
+    if scenario.controller_kind != "pid_ilc" or scenario.controller.ilc.law == "none":
+        return None
+    report = getattr(controller, "learning_report", None)
+    return None if report is None else report(ctrl_ctx)
 
 
 def _same_length(*arrays):
@@ -198,9 +209,12 @@ def run_trials(
                 extra={} if collect is None else collect(context),
                 frames=shown_frames(ad, context),
                 camera=ad.station.camera_diagnostics(trial),
+                learning=learning_report(ad.controller, ctrl_ctx, scenario),
+                link=ad.station.trial_link(trial),
             )
             results.append(res)
-            ad.station.trial_outcome(context, trial, t_end, res.vented, vent_reason(res) or "")
+            note = (res.learning or {}).get("event", "")
+            ad.station.trial_outcome(context, trial, t_end, res.vented, vent_reason(res) or "", note)
             if on_trial is not None:
                 on_trial(res)
             if res.link_fault:

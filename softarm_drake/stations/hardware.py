@@ -149,45 +149,56 @@ class RigLink(LeafSystem):
         bus.subscribe(self._rig.channels.rig_status, self._on_status)
         bus.subscribe(self._rig.channels.emulator_truth, self._on_truth)
         self.tip_messages_received = 0
+        self.messages_undecodable = 0  # damaged or foreign messages dropped on the rig channels
         self.tip_messages_duplicate = 0  # repeated or older frames, never used
         self.tip_sequences: dict[int, set] = {}  # trial -> sequences received (loss = gaps)
         self.latencies_s: list[float] = []  # frame received -> the command that answers it published (wall)
+        self.trial_latencies_s: dict[int, list] = {}  # the same, by trial
         self._tip_received_wall: dict[tuple[int, int], float] = {}
 
     # --- message handlers (run inside the bus's polls) ------------------------------
     def _on_tip(self, data: bytes) -> None:
-        try:
-            msg = m.tip_measurement_t.decode(data)
-        except ValueError:
-            return  # not ours, or corrupt
+        msg = m.decode(m.tip_measurement_t, data)
+        if msg is None:
+            self.messages_undecodable += 1  # not ours, or corrupt
+            return
         self.tip_messages_received += 1
+        if msg.trial == self._trial and (why := m.check_measurement(msg, self._rig, self._trial)):
+            # a damaged frame of this trial is a fault, and never becomes the newest frame
+            self._pending_fault = self._pending_fault or why
+            return
         newest = self._frames.get(msg.trial)
         if newest is not None and msg.sequence <= newest.sequence:
             self.tip_messages_duplicate += 1
             return
-        if msg.trial == self._trial and (why := m.check_measurement(msg, self._rig, self._trial)):
-            self._pending_fault = self._pending_fault or why
+        if msg.sequence < 0:
+            return
         self._frames[msg.trial] = msg
         self.tip_sequences.setdefault(msg.trial, set()).add(msg.sequence)
         self._tip_received_wall[(msg.trial, msg.sequence)] = m.wall_utime()
 
     def _on_status(self, data: bytes) -> None:
-        try:
-            msg = m.status_t.decode(data)
-        except ValueError:
+        msg = m.decode(m.status_t, data)
+        if msg is None:
+            self.messages_undecodable += 1
             return
+        if why := m.check_status(msg, self._rig, msg.trial):
+            if msg.trial == self._trial:
+                self._pending_fault = self._pending_fault or why
+            return  # never kept: its telemetry cannot be trusted
         self._telemetry.setdefault(msg.trial, {})[msg.sequence] = msg
         if msg.final:
             self._final_status.add(msg.trial)
-        if msg.trial == self._trial and msg.state == m.STATE_FAULT and msg.reason:
-            self._pending_fault = self._pending_fault or f"rig reports: {msg.reason}"
-        elif why := m.check_status(msg, self._rig, self._trial):
-            self._pending_fault = self._pending_fault or why
+        if msg.trial == self._trial and msg.state in (m.STATE_FAULT, m.STATE_VENTED):
+            # the rig vented on its own (its watchdog, a rejected command, a
+            # stop): the commands no longer reach the valves, whatever the reason
+            what = "fault" if msg.state == m.STATE_FAULT else "vented"
+            self._pending_fault = self._pending_fault or f"rig {what}: {msg.reason or 'no reason given'}"
 
     def _on_truth(self, data: bytes) -> None:
-        try:
-            msg = m.emulator_truth_t.decode(data)
-        except ValueError:
+        msg = m.decode(m.emulator_truth_t, data)
+        if msg is None or m.check_truth(msg):
+            self.messages_undecodable += 1  # a damaged truth message is dropped: it is no measurement
             return
         self._truth.setdefault(msg.trial, {})[msg.sequence] = msg
         if msg.final:
@@ -213,6 +224,11 @@ class RigLink(LeafSystem):
 
     def fault(self, context) -> str:
         return context.get_abstract_state(int(self._state)).get_value().fault
+
+    def take_pending_fault(self) -> str:
+        """A fault a handler found since the last gate ('' = none), cleared."""
+        why, self._pending_fault = self._pending_fault, ""
+        return why
 
     def tip_messages_missing(self) -> int:
         """Frames never received: gaps in each trial's sequence numbers."""
@@ -291,6 +307,7 @@ class RigLink(LeafSystem):
         if got is not None:
             sent = self.GetOutputPort("valve_command_message").Eval(context).wall_utime
             self.latencies_s.append((sent - got) * 1e-6)
+            self.trial_latencies_s.setdefault(st.trial, []).append((sent - got) * 1e-6)
 
     # --- outputs (functions of the context) --------------------------------------------
     def _shown(self, context) -> tuple[np.ndarray, float, float]:
@@ -409,6 +426,9 @@ class HardwareStation(Station):
                     self.link.GetMyMutableContextFromRoot(root_context),
                     f"lost link: no final rig status of trial {trial} within {timeout:g} s",
                 )
+        # what the rig said after the last gate (e.g. its final status: VENTED by its watchdog)
+        if pending := self.link.take_pending_fault():
+            self.link.latch_external(self.link.GetMyMutableContextFromRoot(root_context), pending)
         # on the controller's log grid (the same period as the rig's
         # telemetry), NaN where telemetry never arrived (a lost link)
         signals, source = telemetry.ground_truth_on(log_times, *self.link.messages(trial), t_end)
@@ -417,15 +437,17 @@ class HardwareStation(Station):
     def fault(self, root_context) -> str:
         return self.link.fault(self.link.GetMyContextFromRoot(root_context))
 
-    def trial_outcome(self, root_context, trial: int, t_end: float, vented: bool, reason: str) -> None:
+    def trial_outcome(
+        self, root_context, trial: int, t_end: float, vented: bool, reason: str, note: str = ""
+    ) -> None:
         """The trial's outcome on the controller status channel (``final``):
         FAULT with the link's fault, VENTED with the controller's reason, or
-        OK. The operator sees it; a replay of the log reads it."""
+        OK; ``note`` (the learning supervisor's verdict) follows the reason
+        after a '; '. The operator sees it; a replay of the log reads it."""
         fault = self.fault(root_context)
         state = m.STATE_FAULT if fault else (m.STATE_VENTED if vented else m.STATE_OK)
-        msg = m.make_status(
-            t_s=t_end, trial=trial, sequence=-1, state=state, reason=fault or reason or "", final=True
-        )
+        text = "; ".join(x for x in (fault or reason or "", note) if x)
+        msg = m.make_status(t_s=t_end, trial=trial, sequence=-1, state=state, reason=text, final=True)
         self.bus.publish(self._rig.channels.controller_status, msg.encode())
 
     def finish(self, root_context) -> None:
@@ -443,6 +465,19 @@ class HardwareStation(Station):
 
     def realtime_rate(self, requested: float) -> float:
         return requested if self._rig.lockstep else 1.0  # a real rig runs on the wall clock
+
+    def trial_link(self, trial: int) -> dict | None:
+        """The trial's command latency (wall, ms): from a frame's arrival to
+        the command that answers it on the wire; the worst is what a rig's
+        command watchdog (``rig.command_timeout_s``) sees."""
+        lat = np.asarray(self.link.trial_latencies_s.get(trial, []), dtype=float) * 1e3
+        if lat.size == 0:
+            return {"commands": 0, "max_command_latency_ms": None, "median_command_latency_ms": None}
+        return {
+            "commands": int(lat.size),
+            "max_command_latency_ms": float(lat.max()),
+            "median_command_latency_ms": float(np.median(lat)),
+        }
 
     def summary(self, trials) -> dict:
         link = self.link

@@ -80,10 +80,16 @@ class Station(abc.ABC):
         return ""
 
     def trial_outcome(  # noqa: B027 (optional hook)
-        self, root_context, trial: int, t_end: float, vented: bool, reason: str
+        self, root_context, trial: int, t_end: float, vented: bool, reason: str, note: str = ""
     ) -> None:
         """After the trial's result is known: whether the controller vented
-        (or the station faulted) and why ('' = it did not)."""
+        (or the station faulted) and why ('' = it did not), and ``note``: a
+        line the operator should see (e.g. the learning supervisor's verdict)."""
+
+    def trial_link(self, trial: int) -> dict | None:
+        """After ``end_trial``: the link's figures of the trial (the rig:
+        the worst command latency), or None (the simulation has no link)."""
+        return None
 
     def finish(self, root_context) -> None:  # noqa: B027 (optional hook)
         """After the last trial (or a fault)."""

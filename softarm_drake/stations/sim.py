@@ -25,7 +25,7 @@ from softarm_drake.arm import dynamics
 from softarm_drake.arm.geometry import add_arm_geometry
 from softarm_drake.arm.params import derive_model
 from softarm_drake.arm.plant import PneumaticArmPlant
-from softarm_drake.config.scenario import Scenario
+from softarm_drake.config.scenario import Scenario, plant_arm, plant_valves
 from softarm_drake.controllers import quadrant
 from softarm_drake.sensors.camera import KinematicCamera
 from softarm_drake.sensors.tip_tracker import TipTracker
@@ -42,12 +42,16 @@ class SimStation(Station):
     """The simulated station (built by :func:`MakeSimStation`).
 
     Attributes beyond :class:`~.interface.Station`: ``arm``, ``valves``,
-    ``camera``, ``scene_graph``, ``geometry`` (the systems inside)."""
+    ``camera``, ``scene_graph``, ``geometry`` (the systems inside) and
+    ``plant_model``: the reduced model the station simulates, which is the
+    controller's ``model`` unless the scenario's ``plant`` section says
+    otherwise (a plant variant; the Cosserat rod has its own physics)."""
 
     kind = "sim"
 
-    def __init__(self, diagram, model, *, systems: dict, start_m, bias_pa: float):
+    def __init__(self, diagram, model, *, systems: dict, start_m, bias_pa: float, plant_model=None):
         super().__init__(diagram, model)
+        self.plant_model = model if plant_model is None else plant_model
         self.arm = systems["arm"]
         self.valves = systems["valves"]
         self.camera = systems["camera"]
@@ -63,9 +67,15 @@ class SimStation(Station):
         actuation mode (the antagonistic bias on both bellows, if any), as if
         an operator had homed the arm and let it settle."""
         start = self._start if start_m is None else np.asarray(start_m, dtype=float)
-        pressures = quadrant.holding_pressures(self.model, start, self._bias)[0]
-        x = dynamics.equilibrium_state(self.model, pressures)
-        self.arm.set_state(self.arm.GetMyMutableContextFromRoot(root_context), x)
+        arm_ctx = self.arm.GetMyMutableContextFromRoot(root_context)
+        if isinstance(self.arm, PneumaticArmPlant):
+            pressures = quadrant.holding_pressures(self.plant_model, start, self._bias)[0]
+            self.arm.set_state(arm_ctx, dynamics.equilibrium_state(self.plant_model, pressures))
+        else:  # an arm of other physics homes itself (e.g. the Cosserat rod)
+            pressures = self.arm.holding_pressures(
+                start, quadrant.holding_pressures(self.model, start, self._bias)[0]
+            )
+            self.arm.set_rest(arm_ctx, pressures)
         self.valves.set_pressure(self.valves.GetMyMutableContextFromRoot(root_context), pressures)
 
     def start_trial(self, root_context, trial: int) -> None:
@@ -143,11 +153,22 @@ def MakeSimStation(
             a controller's station never does, the rig has no such ports.
     """
     model = derive_model(scenario.arm)
+    plant_model = derive_model(plant_arm(scenario))
     h = scenario.simulation.time_step_s
     builder = DiagramBuilder()
     scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
-    valves = builder.AddNamedSystem("valves", ProportionalValveBank(params=scenario.valves, time_step=h))
-    arm = builder.AddNamedSystem("arm", PneumaticArmPlant(model=model, time_step=h))
+    valves = builder.AddNamedSystem(
+        "valves", ProportionalValveBank(params=plant_valves(scenario), time_step=h)
+    )
+    if scenario.plant is not None and scenario.plant.kind == "cosserat":
+        from softarm_drake.arm.cosserat import CosseratArmPlant
+
+        plant = CosseratArmPlant(
+            params=scenario.plant.cosserat, time_step=h, gravity_m_s2=scenario.arm.gravity_m_s2
+        )
+    else:
+        plant = PneumaticArmPlant(model=plant_model, time_step=h)
+    arm = builder.AddNamedSystem("arm", plant)
     geometry = add_arm_geometry(builder, params=scenario.arm, scene_graph=scene_graph)
     builder.Connect(valves.GetOutputPort("pressure"), arm.GetInputPort("valve_pressure"))
     builder.Connect(arm.GetOutputPort("configuration"), geometry.GetInputPort("configuration"))
@@ -187,4 +208,5 @@ def MakeSimStation(
         systems={**systems, "arm_geometry": geometry},
         start_m=scenario.task.start_m,
         bias_pa=scenario.controller.antagonistic_bias_pa,
+        plant_model=plant_model,
     )

@@ -46,7 +46,14 @@ class ValveParams:
     """Commands below this give no output [XU22 §4.3.2]."""
 
     time_constant_s: float = 0.1
-    """First-order response of the delivered pressure."""
+    """First-order response of the delivered pressure (filling: the
+    delivered pressure rising)."""
+
+    exhaust_time_constant_s: float = 0.0
+    """First-order response while the delivered pressure falls (exhausting).
+    0 = the same as ``time_constant_s`` (a symmetric valve, the default).
+    Real regulators often exhaust slower than they fill; the plant variants
+    the controller is tested against use it (``docs/control.md``)."""
 
     dac_bits: int = 12
     """Resolution of the DAC driving the valve; 0 disables quantisation."""
@@ -66,6 +73,8 @@ def validate_valve_params(v: ValveParams) -> None:
         raise ValueError("valves.dead_zone_pa must be in [0, pressure_max_pa)")
     if v.time_constant_s <= 0:
         raise ValueError("valves.time_constant_s must be > 0")
+    if v.exhaust_time_constant_s < 0:
+        raise ValueError("valves.exhaust_time_constant_s must be >= 0 (0 = time_constant_s)")
     if not 0 <= v.dac_bits <= 24 or int(v.dac_bits) != v.dac_bits:
         raise ValueError("valves.dac_bits must be an integer in [0, 24]")
 
@@ -110,14 +119,25 @@ def target_pressure(v: ValveParams, command_pa) -> np.ndarray:
     return voltage_to_pressure(v, pressure_to_voltage(v, command_pa))
 
 
+def exhaust_time_constant(v: ValveParams) -> float:
+    """The time constant of a falling delivered pressure."""
+    return v.exhaust_time_constant_s if v.exhaust_time_constant_s > 0 else v.time_constant_s
+
+
 def valve_step(v: ValveParams, delivered, command_pa, h: float) -> np.ndarray:
-    """Exact zero-order-hold update of the first-order response over ``h``."""
-    a = 1.0 - math.exp(-h / v.time_constant_s)
+    """Exact zero-order-hold update of the first-order response over ``h``
+    (the filling or the exhausting time constant, by the sign of the change)."""
     d = np.asarray(delivered, dtype=float)
-    return d + a * (target_pressure(v, command_pa) - d)
+    target = target_pressure(v, command_pa)
+    a_fill = 1.0 - math.exp(-h / v.time_constant_s)
+    if v.exhaust_time_constant_s <= 0:
+        return d + a_fill * (target - d)
+    a_exhaust = 1.0 - math.exp(-h / v.exhaust_time_constant_s)
+    return d + np.where(target >= d, a_fill, a_exhaust) * (target - d)
 
 
 def valve_derivative(v: ValveParams, delivered, command_pa) -> np.ndarray:
     """Continuous-time form of the response."""
     d = np.asarray(delivered, dtype=float)
-    return (target_pressure(v, command_pa) - d) / v.time_constant_s
+    target = target_pressure(v, command_pa)
+    return (target - d) / np.where(target >= d, v.time_constant_s, exhaust_time_constant(v))
