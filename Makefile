@@ -1,5 +1,6 @@
 # make demo  - set up .venv (if needed) and run the paper's control test
 # make test  - set up .venv (if needed), lint (ruff, import layers), and run the test suite
+# make test-fast - the same without the tests marked slow (the edit-test loop; CI runs make test)
 # Both are idempotent: the install step reruns only when pyproject.toml changes.
 PYTHON ?= python3
 VENV   ?= .venv
@@ -7,7 +8,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-$(shell sha1sum pyproject.toml | cut -c1-12)
 PYTEST_ARGS ?= -n 2
 
-.PHONY: setup demo test lint format clean
+.PHONY: setup demo test test-fast lint format clean
 
 setup: $(STAMP)
 
@@ -31,6 +32,9 @@ format: setup
 
 test: lint
 	$(PY) -m pytest $(PYTEST_ARGS)
+
+test-fast: lint
+	$(PY) -m pytest $(PYTEST_ARGS) -m "not slow"
 
 clean:
 	rm -rf out .pytest_cache .ruff_cache

@@ -75,7 +75,7 @@ def cmd_experiment(args) -> int:
     from softarm_drake.modelfit import experiment as ex
 
     scenario_file = cli.resolve_file("scenario", args.scenario)
-    scenario = load_scenario(scenario_file)
+    scenario = load_scenario(scenario_file, cli.scenario_text(args))
     scenario = cli.apply_rig_options(scenario, args)
     design = ex.make_design(scenario, seed=args.seed)
     scenario = ex.experiment_scenario(scenario, design)
@@ -156,7 +156,7 @@ def cmd_fit(args) -> int:
     hold = tuple(n.strip() for n in args.hold.split(",") if n.strip())
     mf.check_names(also, hold)
     scenario_file = cli.resolve_file("scenario", args.scenario)
-    scenario = load_scenario(scenario_file)
+    scenario = load_scenario(scenario_file, cli.scenario_text(args))
     initial_file = cli.resolve_file("scenario", args.initial) if args.initial else scenario_file
     initial = load_scenario(initial_file).arm
     rec = read_csv(args.data, scenario.controller.pressure_limit_pa)

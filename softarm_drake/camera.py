@@ -279,7 +279,7 @@ def cmd_calibrate(args) -> int:
 def _scenario(args):
     from softarm_drake.config.scenario import load_scenario
 
-    return load_scenario(cli.resolve_file("scenario", args.scenario))
+    return load_scenario(cli.resolve_file("scenario", args.scenario), cli.scenario_text(args))
 
 
 def _assign_images(values: list[str], cams) -> list[Path]:

@@ -157,6 +157,19 @@ def add_scenario(
     if default is not None:
         text += f" (default: {default})"
     p.add_argument(flag or f"--{kind}", default=default, metavar="FILE|NAME", help=text, required=required)
+    if kind == "scenario" and not flag:
+        p.add_argument(
+            "--scenario-text",
+            default="",
+            metavar="YAML",
+            help="YAML layered over the scenario before it is checked, as Drake's hardware_sim does "
+            '(e.g. "{task: {trials: 3}, valves: {dead_zone_pa: 3000}}")',
+        )
+
+
+def scenario_text(args) -> str:
+    """The ``--scenario-text`` a command was given ('' if none or no such option)."""
+    return getattr(args, "scenario_text", "") or ""
 
 
 def resolve_file(kind: str, value, *, relative_to=()) -> Path:

@@ -74,7 +74,7 @@ def main(args) -> int:
     if args.plant in ("finger", "identified"):
         from softarm_drake.finger.scenario import load_finger_scenario
 
-        scenario = load_finger_scenario(cli.resolve_file("scenario", args.scenario))
+        scenario = load_finger_scenario(cli.resolve_file("scenario", args.scenario), cli.scenario_text(args))
         rows, runs, info, loops_l = compare_on_model(args.plant, scenario, args, log)
     elif args.plant == "paper":
         rows, runs, info, loops_l = compare_paper(args, log)

@@ -73,7 +73,8 @@ def build_parser():
     i.add_argument("--plot", type=Path, metavar="PNG", help="also draw the database to this image")
     lk = sub.add_parser("lookup", help="the knowledge point used for a target")
     lk.add_argument("file", type=Path)
-    lk.add_argument("xyz", type=float, nargs=3, metavar=("X", "Y", "Z"))
+    # one metavar: argparse (Python < 3.12) cannot format a tuple metavar on a positional
+    lk.add_argument("xyz", type=float, nargs=3, metavar="XYZ", help="the target tip in frame A: X Y Z (m)")
     lk.add_argument("--json", action="store_true")
     return p
 
@@ -82,7 +83,7 @@ def cmd_build(args) -> int:
     from softarm_drake.config.scenario import load_scenario
     from softarm_drake.knowledgebase.build import PAPER_BOX, BuildSpec, build_database
 
-    scenario = load_scenario(cli.resolve_file("scenario", args.scenario))
+    scenario = load_scenario(cli.resolve_file("scenario", args.scenario), cli.scenario_text(args))
     if scenario.camera.kind == "rendered" and not args.quiet:
         print(
             "note: the batch simulator measures the tip with the kinematic camera model (the same "

@@ -137,7 +137,7 @@ def main(args) -> int:
     given = None
     if args.scenario is not None:
         given_file = cli.resolve_file("scenario", args.scenario)
-        given = load_scenario(given_file)
+        given = load_scenario(given_file, cli.scenario_text(args))
     record = load_record(args.log, scenario=given)
     for w in record.warnings:
         _warn(w)

@@ -43,7 +43,7 @@ def main(args) -> int:
     from softarm_drake.rig.config import with_lcm_url
 
     scenario_file = cli.resolve_file("scenario", args.scenario)
-    scenario = load_scenario(scenario_file)
+    scenario = load_scenario(scenario_file, cli.scenario_text(args))
     if args.lcm_url is not None:
         scenario = dc.replace(scenario, rig=with_lcm_url(scenario.rig, args.lcm_url))
     if args.trials is not None and args.trials < 1:

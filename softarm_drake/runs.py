@@ -44,12 +44,17 @@ def write_run(out, *, scenario, scenario_file, task, run, ad, record=None) -> di
     """Write the run's files into ``out`` (the task's, the Diagram's graph,
     an optional ``record`` HTML path) and return the summary (everything
     but ``lcm_log`` and ``performance``, which the command adds)."""
+    from pydrake.common.yaml import yaml_dump_typed
+
     from softarm_drake.viz.graphviz import write_diagram_graph
 
     graph = write_diagram_graph(ad.diagram, out)
+    # the scenario as run (the file with any --scenario-text and option layered over it)
+    (out / "scenario.yaml").write_text(yaml_dump_typed(scenario))
     summary = {
         "scenario": scenario.name,
         "scenario_file": str(scenario_file),
+        "scenario_yaml": "scenario.yaml",
         "station": scenario.station,
         "seed": scenario.simulation.seed,
         "time_step_s": scenario.simulation.time_step_s,

@@ -67,7 +67,7 @@ def main(args) -> int:
         raise InputError(f"--baud must be > 0, got {args.baud}")
     from softarm_drake.config.scenario import load_scenario
 
-    scenario = load_scenario(cli.resolve_file("scenario", args.scenario))
+    scenario = load_scenario(cli.resolve_file("scenario", args.scenario), cli.scenario_text(args))
     import serial
 
     from softarm_drake.rig.bridge import SerialBridge

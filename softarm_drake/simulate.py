@@ -141,7 +141,7 @@ def make_task(scenario, scenario_file, args):
 @cli.command(build_parser)
 def main(args) -> int:
     scenario_file = cli.resolve_file("scenario", args.scenario)
-    scenario = apply_overrides(load_scenario(scenario_file), args)
+    scenario = apply_overrides(load_scenario(scenario_file, cli.scenario_text(args)), args)
     task = make_task(scenario, scenario_file, args)
     scenario = task.scenario
 

@@ -102,7 +102,7 @@ def main(args) -> int:
         from softarm_drake.finger.station import generate_identification_data
 
         scenario_file = cli.resolve_file("scenario", args.scenario)
-        scenario = load_finger_scenario(scenario_file)
+        scenario = load_finger_scenario(scenario_file, cli.scenario_text(args))
         if not args.quiet:
             e = scenario.identification
             print(f"simulating the identification experiment ({e.duration_s:g} s) ...", file=sys.stderr)

@@ -203,10 +203,11 @@ def test_a_silent_controller_makes_the_bridge_vent_and_stop_its_heartbeat(rig):
         for seq in range(3):
             command(bus, 1, seq, TARGET)
             wait_for(lambda seq=seq: len(wire.commands()) == seq + 1, f"command {seq}", poll=bridge.poll)
-        last = time.monotonic()
         wait_for(lambda: wire.commands()[-1][1] == "vent", "the VENT", poll=bridge.poll)
         vented_at = wire.commands()[-1][0]
-        assert vented_at - last >= 0.5 * 0.9  # it waited the timeout, no less
+        # it waited the timeout, no less: both instants on the bridge's own clock
+        silent_vent = next(t for t, why in bridge.vent_log if why.startswith("controller silent"))
+        assert silent_vent - bridge.last_command_time >= 0.5
         wait_for(
             lambda: any("controller silent" in st.reason for st in statuses), "the reason", poll=bridge.poll
         )

@@ -21,6 +21,83 @@ def test_package_lists_its_commands():
         assert run_module(f"softarm_drake.{name}", "--help").returncode == 0, name
 
 
+def _subcommands(parser):
+    import argparse
+
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return dict(action.choices)
+    return {}
+
+
+def test_every_sub_command_answers_help_and_a_missing_argument(capsys):
+    """``--help`` of every command and sub-command exits 0; a sub-command
+    called without its required arguments exits 2 with argparse's one-line
+    error, never a traceback (argparse's own formatting included: a tuple
+    metavar on a positional crashed it on Python < 3.12)."""
+    import importlib
+
+    from softarm_drake.__main__ import COMMANDS
+
+    for name, _ in COMMANDS:
+        module = importlib.import_module(f"softarm_drake.{name}")
+        parser = module.build_parser()
+        for sub, sub_parser in [(None, parser), *_subcommands(parser).items()]:
+            argv = [] if sub is None else [sub]
+            with pytest.raises(SystemExit) as exit_info:
+                parser.parse_args([*argv, "--help"])
+            assert exit_info.value.code == 0, (name, sub)
+            assert "usage:" in capsys.readouterr().out
+            required = [
+                a for a in sub_parser._actions if a.required or (not a.option_strings and a.nargs not in "?*")
+            ]
+            if sub is None or not required:
+                continue
+            with pytest.raises(SystemExit) as exit_info:
+                parser.parse_args(argv)
+            assert exit_info.value.code == 2, (name, sub)
+            err = capsys.readouterr().err.strip().splitlines()
+            assert err[-1].startswith(f"{sub_parser.prog}: error: "), (name, sub, err)
+
+
+def test_every_command_that_takes_a_scenario_takes_scenario_text():
+    import importlib
+
+    from softarm_drake.__main__ import COMMANDS
+
+    for name, _ in COMMANDS:
+        parser = importlib.import_module(f"softarm_drake.{name}").build_parser()
+        for sub_parser in [parser, *_subcommands(parser).values()]:
+            flags = {f for a in sub_parser._actions for f in a.option_strings}
+            if "--scenario" in flags:
+                assert "--scenario-text" in flags, (name, sub_parser.prog)
+
+
+def test_scenario_text_is_layered_over_the_file_and_checked(tmp_path, capsys):
+    """hardware_sim's layering: the text's keys override the file's, nested
+    sections merge key by key; the run writes the scenario it ran, which
+    reproduces it; a bad key exits 2 naming it and writes nothing."""
+    from softarm_drake import simulate
+
+    text = "{task: {trials: 2, trial_duration_s: 3.0}, controller: {ilc: {q_cutoff_hz: 0.3}}}"
+    out = tmp_path / "a"
+    assert simulate.main(["--scenario-text", text, "--out", out, "--quiet"]) == 0
+    a = json.loads((out / "summary.json").read_text())
+    assert len(a["trials"]) == 2 and a["trial_duration_s"] == 3.0
+    assert a["target_m"] == [0.100, 0.110, 0.670]  # the file's, untouched
+    ran = (out / a["scenario_yaml"]).read_text()
+    assert "q_cutoff_hz: 0.3" in ran
+    again = tmp_path / "b"
+    assert simulate.main(["--scenario", out / "scenario.yaml", "--out", again, "--quiet"]) == 0
+    b = json.loads((again / "summary.json").read_text())
+    assert [t["rmse_m"] for t in b["trials"]] == [t["rmse_m"] for t in a["trials"]]
+    capsys.readouterr()
+    bad = tmp_path / "bad"
+    assert simulate.main(["--scenario-text", "{task: {trails: 3}}", "--out", bad, "--quiet"]) == 2
+    assert "unknown scenario key 'task.trails'; did you mean 'trials'?" in capsys.readouterr().err
+    assert not bad.exists()
+
+
 def test_simulate_help_has_examples():
     proc = run_module("softarm_drake.simulate", "--help")
     assert proc.returncode == 0
@@ -250,5 +327,5 @@ def test_graphviz_draws_the_diagram_that_ran_for_tracking_too(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     for text in (dot.read_text(), (tmp_path / "o" / "diagram.dot").read_text()):
-        assert "WaypointSource" in text or "target" in text
+        assert "TimedPathSource" in text  # the timed path source (timing: timed) drives the target
         assert "body_monitor" in text  # the obstacles' monitor is in the Diagram that ran

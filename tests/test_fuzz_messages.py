@@ -259,3 +259,72 @@ def test_replay_reads_a_log_with_damaged_messages_without_raising():
         events += [_Event(names[key], data) for _, data in mutations(make())]
     trials, runs, undecodable = record._split(_Contents(events), SCENARIO, "")
     assert undecodable  # counted, so replay can refuse the log (exit 2) with where
+
+
+class _FeedPort(_Port):
+    """A serial port that delivers ``data`` once."""
+
+    def __init__(self, data: bytes):
+        super().__init__()
+        self.data = data
+
+    @property
+    def in_waiting(self):
+        return len(self.data)
+
+    def read(self, n):
+        out, self.data = self.data[:n], self.data[n:]
+        return out
+
+
+def mcu_frames():
+    """(label, bytes) from the MCU side: valid frames with damaged values, and damaged bytes."""
+    from softarm_drake.rig.mcu import frames as fr
+
+    rng = random.Random(1)
+    yield "good", fr.encode(fr.PRESSURES, 1, [1000, 5e3, 0.0, 0.0, 0.0, 0.0])
+    for bad in BAD_FLOATS + [3.4e38]:
+        for ch in range(5):
+            values = [5e3] * 5
+            values[ch] = bad
+            try:
+                frame = fr.encode(fr.PRESSURES, 2, [2000, *values])
+            except OverflowError:
+                continue  # not a float32: an MCU cannot send it
+            yield f"pressure[{ch}]={bad}", frame
+    for t_us in (0, 2**32 - 1):
+        yield f"t_us={t_us}", fr.encode(fr.PRESSURES, 3, [t_us, 5e3, 0, 0, 0, 0])
+    for state, code in ((255, 65535), (7, 0)):
+        yield f"status {state}", fr.encode(fr.MCU_STATUS, 4, [state, code])
+    good = fr.encode(fr.PRESSURES, 5, [3000, 5e3, 0, 0, 0, 0])
+    for k in range(ROUNDS):
+        flipped = bytearray(good)
+        flipped[rng.randrange(len(good))] ^= 0xFF
+        yield f"flipped ({k})", bytes(flipped)
+        yield f"garbage ({k})", bytes(rng.randrange(256) for _ in range(rng.randrange(1, 200)))
+    yield "truncated", good[:-3]
+
+
+def test_the_serial_bridge_survives_every_damaged_mcu_frame():
+    """What the MCU sends: a frame that passes its CRC but carries NaN, inf or
+    huge readings, odd states, damaged bytes. The bridge never raises; what it
+    publishes is either no reading or one the controller's check refuses."""
+    for label, data in mcu_frames():
+        bus = _Bus()
+        bridge = SerialBridge(
+            _FeedPort(data),
+            bus,
+            channels=RigChannels(),
+            pressure_limits_pa=SCENARIO.controller.pressure_limit_pa,
+        )
+        bridge._on_command(good_command(seq=0).encode())
+        bridge.poll(0)  # must not raise
+        for channel, raw in bus.sent:
+            if channel != RigChannels().rig_status:
+                continue
+            status = m.decode(m.status_t, raw)
+            assert status is not None, label
+            why = m.check_status(status, SCENARIO.rig, status.trial)  # must not raise either
+            readings = np.asarray(status.chamber_pressure_pa, dtype=float)
+            if readings.size and (not np.all(np.isfinite(readings)) or readings.max() > 6e4):
+                assert why, f"{label}: an impossible reading would pass the controller's check"

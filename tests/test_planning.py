@@ -225,6 +225,11 @@ def check_path(scene, waypoints):
         assert ClearanceQuery(scene).path_clearance(w) >= scene.alert_margin - 1e-6
 
 
+#: OMPL runs in tests end after this many validity checks (a time limit would make a
+#: success depend on the machine's speed; the time limit only guards against a hang)
+CHECK_BUDGET = 20_000
+
+
 def test_astar_scales_to_2_mm():
     r = plan_astar(scene_named("paper_scene"), spacing=0.002)
     assert r.success and r.details["expansions"] > 10_000
@@ -235,7 +240,9 @@ def test_astar_scales_to_2_mm():
 @pytest.mark.parametrize("stem", ["paper_scene", "shapes_mixed"])
 def test_ompl_paths_are_valid_by_both_checkers(planner, stem):
     scene = scene_named(stem)
-    rec = ompl_planners.run_isolated(scene, planner, [0], 0.5)[0]
+    # a budget of validity checks, not of seconds: the same work on any machine
+    rec = ompl_planners.run_isolated(scene, planner, [0], 120.0, max_checks=CHECK_BUDGET)[0]
+    assert rec["termination"] == f"{CHECK_BUDGET} validity checks"
     assert rec["success"] and not rec["crashed"]
     check_path(scene, rec["waypoints"])
     check_path(scene, rec["raw_waypoints"])
@@ -244,13 +251,15 @@ def test_ompl_paths_are_valid_by_both_checkers(planner, stem):
 def test_a_crashing_planner_is_reported_and_the_rest_go_on(monkeypatch):
     real = ompl_planners.run_once
 
-    def crashy(scene, planner, seed, time_limit, phase, checker="auto"):
+    def crashy(scene, planner, seed, time_limit, phase, checker="auto", max_checks=None):
         if seed == 1:
             os.kill(os.getpid(), signal.SIGSEGV)
-        return real(scene, planner, seed, time_limit, phase, checker)
+        return real(scene, planner, seed, time_limit, phase, checker, max_checks)
 
     monkeypatch.setattr(ompl_planners, "run_once", crashy)  # inherited by the forked children
-    recs = ompl_planners.run_isolated(scene_named("paper_scene"), "rrtconnect", [0, 1, 2], 0.3)
+    recs = ompl_planners.run_isolated(
+        scene_named("paper_scene"), "rrtconnect", [0, 1, 2], 120.0, max_checks=CHECK_BUDGET
+    )
     assert [r["crashed"] for r in recs] == [False, True, False]
     assert "signal 11" in recs[1]["error"]
     assert recs[0]["success"] and recs[2]["success"]

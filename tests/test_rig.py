@@ -246,8 +246,13 @@ def test_real_time_mode_tracks_the_pure_simulation(tmp_path):
     # pure simulation to within 2 mm RMSE (measured 0.1 mm); a machine that
     # stalled a process for longer changes the command timing itself, and the
     # comparison would measure the stall, not the link.
-    if e["max_command_lateness_s"] <= 0.03:
-        assert np.allclose(a["rmse_m"], b["rmse_m"], atol=0.002)
+    late = e["max_command_lateness_s"]
+    if late > 0.03:
+        pytest.skip(
+            f"the accuracy comparison: a command took effect {late * 1e3:.0f} ms after its slot (> 30 ms): "
+            "the machine stalled a process, and the comparison would measure the stall"
+        )
+    assert np.allclose(a["rmse_m"], b["rmse_m"], atol=0.002)
 
 
 def wait_for(condition, timeout_s: float, what: str = "") -> None:

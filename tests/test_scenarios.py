@@ -111,7 +111,7 @@ def test_every_scenario_file_runs(tmp_path, name):
             pytest.skip(f"no headless rendering: {rendering_problem()}")
     extra += ["--duration", 2] if scenario.tracking is not None else ["--trials", 1, "--duration", 2]
     code, summary = run_simulate(tmp_path, "--scenario", path, *extra)
-    assert code in (0, 3), code  # camera_dropout vents by design (later than 2 s)
+    assert code == 0, code  # camera_dropout vents at 9 s, after these 2 s
     assert summary["scenario"] == scenario.name
     assert summary["task"] == ("tracking" if scenario.tracking is not None else "control_test")
     assert summary["performance"]["simulated_time_s"] == pytest.approx(2.0, abs=0.05)

@@ -21,7 +21,7 @@ from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
 from softarm_drake.arm.cosserat_params import CosseratArmParams, validate_cosserat
 from softarm_drake.arm.params import ArmParams, validate_arm_params
-from softarm_drake.config.yaml_check import include_arm, load_typed
+from softarm_drake.config.yaml_check import include_arm, load_typed, override_mapping
 from softarm_drake.controllers.settings import (
     KINDS,
     AxisControllersConfig,
@@ -293,18 +293,35 @@ MOVED_KEYS = {
 STATIONS = ("sim", "rig")
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Load and validate a scenario file; raises :class:`InputError`."""
+def load_scenario(path: str | Path, text: str = "") -> Scenario:
+    """Load and validate a scenario file; raises :class:`InputError`.
+
+    ``text`` (the commands' ``--scenario-text``): YAML layered over the
+    file before validation, as hardware_sim layers its overrides: e.g.
+    ``"{task: {trials: 3}, controller: {ilc: {q_cutoff_hz: 0.3}}}"``. Its
+    keys are checked like the file's; a relative ``arm_file`` in it is taken
+    from the working directory."""
     path = Path(path)
     raw = read_yaml_mapping(path, "scenario")
-    raw, text = include_arm(path, raw, "scenario")
-    scenario = load_typed(path, Scenario, raw, moved=MOVED_KEYS, text=text)
+    raw, file_text = include_arm(path, raw, "scenario")
+    scenario = load_typed(path, Scenario, raw, moved=MOVED_KEYS, text=file_text)
+    if text:
+        scenario = _layer(scenario, text, "--scenario-text")
     try:
         validate_scenario(scenario)
     except ValueError as exc:
-        raise InputError(f"{path}: {exc}") from exc
+        raise InputError(f"{path}{' with --scenario-text' if text else ''}: {exc}") from exc
     camera = resolve_calibration_dir(scenario.camera, relative_to=[path.parent])
     return dc.replace(scenario, camera=camera)
+
+
+def _layer(base: Scenario, text: str, origin: str) -> Scenario:
+    """``text`` (YAML) layered over ``base``, keys checked."""
+    raw = override_mapping(text, origin)
+    if raw is None:
+        return base
+    raw, arm_text = include_arm(Path.cwd() / "scenario-text.yaml", raw, "scenario")
+    return load_typed(Path(origin), Scenario, raw, moved=MOVED_KEYS, text=arm_text or text, defaults=base)
 
 
 def scenario_from_text(text: str, origin: str) -> Scenario:

@@ -53,14 +53,20 @@ def check_keys(data, schema, path: str = "", what: str = "scenario", moved=None)
         check_keys(value, hints[key], where, what, moved)
 
 
-def load_typed(path: Path, schema, raw: dict, what: str = "scenario", moved=None, text: str | None = None):
+def load_typed(
+    path: Path, schema, raw: dict, what: str = "scenario", moved=None, text: str | None = None, defaults=None
+):
     """Check keys of ``raw`` then load ``path`` (or ``text``, named
-    ``path`` in messages) as ``schema``."""
+    ``path`` in messages) as ``schema``; with ``defaults`` (an instance of
+    ``schema``) the YAML is layered over it, as Drake's hardware_sim layers
+    its override text (``yaml_load_typed(..., defaults=...)``: nested
+    sections merge key by key, lists and variants are replaced)."""
     check_keys(raw, schema, "", what, moved)
+    layered = {} if defaults is None else {"defaults": defaults}
     try:
         if text is not None:
-            return yaml_load_typed(schema=schema, data=text)
-        return yaml_load_typed(schema=schema, filename=str(path))
+            return yaml_load_typed(schema=schema, data=text, **layered)
+        return yaml_load_typed(schema=schema, filename=str(path), **layered)
     except (RuntimeError, ValueError, TypeError, AssertionError) as exc:
         raise InputError(f"{path}: {exc}") from exc
 
@@ -89,3 +95,19 @@ def include_arm(path: Path, raw: dict, what: str) -> tuple[dict, str | None]:
         raise InputError(f"{found}: an arm file holds one mapping, arm:, got keys {sorted(included)}")
     merged = dict(raw, arm=included["arm"], arm_file=str(found))
     return merged, dump_yaml(merged)
+
+
+def override_mapping(text: str, origin: str, what: str = "scenario") -> dict | None:
+    """The mapping an override text (``--scenario-text``) holds, None when
+    empty; InputError for YAML that is not a mapping."""
+    import yaml
+
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise InputError(f"{origin}: not valid YAML: {exc}") from exc
+    if raw is None:
+        return None
+    if not isinstance(raw, dict):
+        raise InputError(f"{origin}: must be a YAML mapping of {what} keys, got {text!r}")
+    return raw

@@ -1,7 +1,7 @@
 """A settable target for the controller (the control test's fixed target)."""
 
 import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector, LeafSystem, NumericParameterIndex
 
 
 class TargetSource(LeafSystem):
@@ -23,7 +23,10 @@ class TargetSource(LeafSystem):
             raise ValueError(f"target must be 3 numbers, got {target_m!r}")
         self._param = self.DeclareNumericParameter(BasicVector(target))
         self.DeclareVectorOutputPort(
-            "target", 3, lambda c, o: o.SetFromVector(c.get_numeric_parameter(0).get_value())
+            "target",
+            3,
+            lambda c, o: o.SetFromVector(c.get_numeric_parameter(0).get_value()),
+            {self.numeric_parameter_ticket(NumericParameterIndex(0))},
         )
 
     def set_target(self, context, target_m) -> None:

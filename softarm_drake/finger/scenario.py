@@ -149,13 +149,17 @@ def validate_finger_scenario(s: FingerScenario) -> None:
     validate_mpc(c.mpc)
 
 
-def load_finger_scenario(path) -> FingerScenario:
-    """Load and validate; raises :class:`~softarm_drake.errors.InputError`."""
-    from softarm_drake.config.yaml_check import load_typed
+def load_finger_scenario(path, text: str = "") -> FingerScenario:
+    """Load and validate; raises :class:`~softarm_drake.errors.InputError`.
+    ``text``: YAML layered over the file (``--scenario-text``)."""
+    from softarm_drake.config.yaml_check import load_typed, override_mapping
     from softarm_drake.io.yamlfile import read_yaml_mapping
 
     path = Path(path)
     s = load_typed(path, FingerScenario, read_yaml_mapping(path, "finger scenario"), "finger scenario")
+    raw = override_mapping(text, "--scenario-text", "finger scenario") if text else None
+    if raw is not None:
+        s = load_typed(Path("--scenario-text"), FingerScenario, raw, "finger scenario", text=text, defaults=s)
     try:
         validate_finger_scenario(s)
     except ValueError as exc:

@@ -106,11 +106,25 @@ def _states(path) -> np.ndarray:
     return np.array([[path.getState(i)[j] for j in range(3)] for i in range(path.getStateCount())])
 
 
-def run_once(scene, planner: str, seed: int, time_limit: float, phase: str, checker: str = "auto") -> dict:
+def run_once(
+    scene,
+    planner: str,
+    seed: int,
+    time_limit: float,
+    phase: str,
+    checker: str = "auto",
+    max_checks: int | None = None,
+) -> dict:
     """One seeded run of one planner in this process. ``phase`` "first":
     stop at the first solution (any path meets the cost threshold), report
     its time; "full": plan for the whole time limit and simplify the path.
-    OMPL seeds once per process, so each phase runs in its own process."""
+    OMPL seeds once per process, so each phase runs in its own process.
+
+    ``max_checks``: end planning after this many validity checks instead of
+    after ``time_limit`` (which then only guards against a hang). A seeded
+    run with a check budget does the same work on any machine, however
+    fast or loaded: the tests use it; benchmarks and ``plan`` keep the time
+    limit, which is what a user sets."""
     from ompl import base as ob
     from ompl import geometric as og
     from ompl import util as ou
@@ -124,7 +138,13 @@ def run_once(scene, planner: str, seed: int, time_limit: float, phase: str, chec
     ss.setOptimizationObjective(obj)
     ss.setPlanner(getattr(og, PLANNERS[planner])(si))
     t0 = time.perf_counter()
-    status = ss.solve(float(time_limit))
+    if max_checks:
+        budget = int(max_checks)
+        by_checks = ob.PlannerTerminationCondition(lambda: counter["checks"] >= budget)
+        guard = ob.timedPlannerTerminationCondition(float(time_limit))
+        status = ss.solve(ob.plannerOrTerminationCondition(by_checks, guard))
+    else:
+        status = ss.solve(float(time_limit))
     elapsed = time.perf_counter() - t0
     out = {
         "planner": planner,
@@ -136,6 +156,7 @@ def run_once(scene, planner: str, seed: int, time_limit: float, phase: str, chec
         "success": bool(ss.haveExactSolutionPath()),
         "planning_time_s": elapsed,
         "validity_checks": counter["checks"],
+        "termination": f"{int(max_checks)} validity checks" if max_checks else f"{time_limit:g} s",
     }
     if out["success"] and phase == "full":
         path = ss.getSolutionPath()
@@ -148,10 +169,10 @@ def run_once(scene, planner: str, seed: int, time_limit: float, phase: str, chec
     return out
 
 
-def _child(conn, scene, planner, seed, time_limit, phase, checker):
+def _child(conn, scene, planner, seed, time_limit, phase, checker, max_checks):
     faulthandler.disable()  # the parent reports crashes; no Python dump on the terminal
     try:
-        result = run_once(scene, planner, seed, time_limit, phase, checker)
+        result = run_once(scene, planner, seed, time_limit, phase, checker, max_checks)
     except Exception as exc:  # a Python-level failure is reported, not fatal
         result = {
             "planner": planner,
@@ -167,10 +188,10 @@ def _child(conn, scene, planner, seed, time_limit, phase, checker):
     os._exit(0)  # skip interpreter teardown (nanobind's leak report)
 
 
-def _run_job(ctx, scene, planner, seed, time_limit, phase, timeout, checker):
+def _run_job(ctx, scene, planner, seed, time_limit, phase, timeout, checker, max_checks=None):
     parent, child = ctx.Pipe(duplex=False)
     proc = ctx.Process(
-        target=_child, args=(child, scene, planner, seed, time_limit, phase, checker), daemon=True
+        target=_child, args=(child, scene, planner, seed, time_limit, phase, checker, max_checks), daemon=True
     )
     proc.start()
     child.close()
@@ -202,18 +223,20 @@ def _run_job(ctx, scene, planner, seed, time_limit, phase, timeout, checker):
     }
 
 
-def run_isolated(scene, planner: str, seeds, time_limit: float, checker: str = "auto") -> list[dict]:
+def run_isolated(
+    scene, planner: str, seeds, time_limit: float, checker: str = "auto", max_checks: int | None = None
+) -> list[dict]:
     """Every seed of ``planner``, each phase in its own forked process: a
     crash (signal, abort, hang) is recorded as ``crashed`` and the rest go on.
-    Returns one merged record per seed."""
+    Returns one merged record per seed. ``max_checks``: see :func:`run_once`."""
     ctx = mp.get_context("fork")
     warm = make_checker(scene, checker, batch=1)  # load the compiled kernels before forking
     warm.motion_status(scene.start, scene.start)
     timeout = 4 * time_limit + 30
     out = []
     for seed in seeds:
-        first = _run_job(ctx, scene, planner, seed, time_limit, "first", timeout, checker)
-        full = _run_job(ctx, scene, planner, seed, time_limit, "full", timeout, checker)
+        first = _run_job(ctx, scene, planner, seed, time_limit, "first", timeout, checker, max_checks)
+        full = _run_job(ctx, scene, planner, seed, time_limit, "full", timeout, checker, max_checks)
         rec = dict(full)
         rec["crashed"] = bool(first.get("crashed") or full.get("crashed"))
         rec["error"] = full.get("error") or first.get("error")

@@ -63,7 +63,10 @@ class LoggedCommands(OpenLoopController, LeafSystem):
         self.DeclareVectorOutputPort(
             "pressure_command", 5, self._calc_command, {self.discrete_state_ticket(self._cmd)}
         )
-        self.DeclareVectorOutputPort("status", 2, self._calc_status)
+        # the recorded outcome of the trial being replayed: no input enters it
+        self.DeclareVectorOutputPort(
+            "status", 2, self._calc_status, {self.all_sources_except_input_ports_ticket()}
+        )
 
     def _command(self, sequence: int, previous) -> np.ndarray:
         cmd = self._record.trial(self._cursor.trial).commands.get(sequence)

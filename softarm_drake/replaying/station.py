@@ -80,7 +80,7 @@ class LogPlayer(LeafSystem):
         self._cmd_in = self.DeclareVectorInputPort("pressure_command", 5)
         self._state = self.DeclareAbstractState(AbstractValue.Make(PlayerState()))
         telemetry.declare_camera_outputs(self, self._shown)
-        self.DeclareVectorOutputPort("chamber_pressure", 5, self._calc_pressure)
+        self.DeclareVectorOutputPort("chamber_pressure", 5, self._calc_pressure, {self.all_state_ticket()})
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             c.period_s, c.offset_s - self._rig.gate_lead_s, self._gate
         )

@@ -35,10 +35,17 @@ def declare_camera_outputs(system, shown_of) -> None:
     """Declare ``tip_measurement`` (3), ``tip_valid`` (1) and
     ``tip_timestamp`` (1) on the LeafSystem ``system``, computed from
     ``shown_of(context)`` -> (position, valid, capture time) as
-    :func:`shown` gives it."""
-    system.DeclareVectorOutputPort("tip_measurement", 3, lambda c, out: out.SetFromVector(shown_of(c)[0]))
-    system.DeclareVectorOutputPort("tip_valid", 1, lambda c, out: out.SetFromVector([shown_of(c)[1]]))
-    system.DeclareVectorOutputPort("tip_timestamp", 1, lambda c, out: out.SetFromVector([shown_of(c)[2]]))
+    :func:`shown` gives it. They depend on the system's state (the frame
+    taken at the last gate), never on its input: like the simulated camera,
+    the station has no direct feedthrough from ``pressure_command``."""
+    deps = {system.all_state_ticket()}
+    system.DeclareVectorOutputPort(
+        "tip_measurement", 3, lambda c, out: out.SetFromVector(shown_of(c)[0]), deps
+    )
+    system.DeclareVectorOutputPort("tip_valid", 1, lambda c, out: out.SetFromVector([shown_of(c)[1]]), deps)
+    system.DeclareVectorOutputPort(
+        "tip_timestamp", 1, lambda c, out: out.SetFromVector([shown_of(c)[2]]), deps
+    )
 
 
 def frames_missing(sequences_per_trial) -> int:

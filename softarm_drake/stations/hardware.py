@@ -121,14 +121,15 @@ class RigLink(LeafSystem):
         self._cmd_in = self.DeclareVectorInputPort("pressure_command", 5)
         self._state = self.DeclareAbstractState(AbstractValue.Make(LinkState()))
         telemetry.declare_camera_outputs(self, self._shown)
-        self.DeclareVectorOutputPort("chamber_pressure", 5, self._calc_pressure)
+        state = {self.all_state_ticket()}  # the outputs the station exports: no feedthrough
+        self.DeclareVectorOutputPort("chamber_pressure", 5, self._calc_pressure, state)
         self.DeclareAbstractOutputPort(
             "valve_command_message", lambda: AbstractValue.Make(m.valve_command_t()), self._calc_command
         )
         self.DeclareAbstractOutputPort(
             "controller_status_message", lambda: AbstractValue.Make(m.status_t()), self._calc_status
         )
-        self.DeclareVectorOutputPort("link_state", BasicVector(2), self._calc_link)
+        self.DeclareVectorOutputPort("link_state", BasicVector(2), self._calc_link, state)
         # the gate, in both modes: a control update acts on the frame it is
         # due (as a rig's controller triggered by frame arrival), never on a
         # stale one; in real time the wait is the frame's transport delay
