@@ -298,6 +298,21 @@ def test_an_option_that_does_not_apply_is_refused_never_ignored(tmp_path, scenar
     assert not out.exists()
 
 
+@pytest.mark.parametrize("module", ["simulate", "rig_emulator", "knowledge build"])
+def test_a_finger_scenario_is_refused_by_name_by_the_arm_commands(tmp_path, module, capsys):
+    from softarm_drake import knowledge, rig_emulator, simulate
+
+    main = {"simulate": simulate.main, "rig_emulator": rig_emulator.main, "knowledge build": knowledge.main}[
+        module
+    ]
+    argv = ["build"] if module == "knowledge build" else []
+    out = tmp_path / "o"
+    code = main([*argv, "--scenario", "finger_actuator", "--out", out, "--quiet"])
+    assert code == 2
+    assert "this is a finger-actuator scenario" in capsys.readouterr().err
+    assert not out.exists()
+
+
 def test_scenario_keys_that_moved_say_where_they_went(tmp_path):
     path = bad_scenario(tmp_path, "simulation:\n  integrator: runge_kutta2\n")
     proc = run_module("softarm_drake.simulate", "--scenario", path, "--out", tmp_path / "o")

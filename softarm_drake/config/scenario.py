@@ -303,6 +303,12 @@ def load_scenario(path: str | Path, text: str = "") -> Scenario:
     from the working directory."""
     path = Path(path)
     raw = read_yaml_mapping(path, "scenario")
+    if {"pwm", "identification"} & set(raw):  # the finger rig's sections: another kind of file
+        raise InputError(
+            f"{path}: this is a finger-actuator scenario (it has pwm / identification sections), for "
+            "python -m softarm_drake.sysid --generate and compare_controllers; the arm commands take an "
+            "arm scenario (e.g. paper_control_test)"
+        )
     raw, file_text = include_arm(path, raw, "scenario")
     scenario = load_typed(path, Scenario, raw, moved=MOVED_KEYS, text=file_text)
     if text:

@@ -196,7 +196,9 @@ def learning_update(c: PidIlcParams, records, memory, design=None, target=None, 
     new = base + (c.ilc.learning_gain * scale)[:, None] * step
     new = new.reshape(batch, n_steps, 3)
     if design.q is not None:  # the robustness filter (lifted_model.q_filter), on every axis
-        new = np.einsum("ij,bja->bia", design.q, new)
+        # one GEMM over the whole batch (an einsum here cost a knowledge build 15 %)
+        flat = np.ascontiguousarray(new.transpose(1, 0, 2)).reshape(n_steps, batch * 3)
+        new = (design.q @ flat).reshape(n_steps, batch, 3).transpose(1, 0, 2)
     return np.clip(new, lo_axis[:, None, :], hi_axis[:, None, :])
 
 
