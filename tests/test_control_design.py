@@ -244,3 +244,33 @@ def test_tuning_improves_the_criterion_within_the_actuator_range(criterion):
     )
     assert res.cost < start.cost
     assert res.metrics["settling_time_s"] is not None
+
+
+def test_an_mpc_run_repeated_in_one_process_gives_identical_commands():
+    """The solver's warm start lives in the controller's Context: the same
+    MpcController run again on a fresh context, after a run of its own,
+    commands exactly the same (without it, the OSQP workspace carries the
+    first run's last iterate into the second, and the commands differ in
+    their last digits)."""
+    from softarm_drake.controllers.mpc import MpcController
+
+    a = np.array([[0.9, 0.1], [0.0, 0.8]])
+    b = np.array([[0.0], [0.5]])
+    c = np.array([[1.0, 0.0]])
+    ctrl = MpcController(a=a, b=b, c=c, dt=0.01, params=MpcParams())
+
+    def run():
+        ctx = ctrl.CreateDefaultContext()
+        x, out = np.zeros(2), []
+        for k in range(60):
+            ctrl.GetInputPort("reference").FixValue(ctx, [1.0 if (k // 15) % 2 == 0 else -0.5])
+            ctrl.GetInputPort("measurement").FixValue(ctx, c @ x)
+            ctx.SetDiscreteState(ctrl.EvalUniquePeriodicDiscreteUpdate(ctx))
+            u = ctrl.GetOutputPort("command").Eval(ctx).copy()
+            x = a @ x + b @ u
+            out.append(u)
+        return np.array(out)
+
+    first, again = run(), run()
+    assert np.ptp(first) > 0.5  # it moved
+    assert np.array_equal(first, again)

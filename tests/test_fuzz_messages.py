@@ -328,3 +328,15 @@ def test_the_serial_bridge_survives_every_damaged_mcu_frame():
             readings = np.asarray(status.chamber_pressure_pa, dtype=float)
             if readings.size and (not np.all(np.isfinite(readings)) or readings.max() > 6e4):
                 assert why, f"{label}: an impossible reading would pass the controller's check"
+
+
+def test_a_final_status_carries_its_reason_and_note_apart():
+    text = m.outcome_reason(
+        "lost link: no tip measurement 12 of trial 3 within 1 s", "learning frozen at trial 3"
+    )
+    assert m.split_outcome(text) == (
+        "lost link: no tip measurement 12 of trial 3 within 1 s",
+        "learning frozen at trial 3",
+    )
+    assert m.split_outcome(m.outcome_reason("", "")) == ("", "")
+    assert m.split_outcome("camera lost; then more") == ("camera lost; then more", "")

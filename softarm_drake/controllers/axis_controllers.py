@@ -144,7 +144,9 @@ class ArmAxisController(LeafSystem):
         self._designs: dict = {}
         if kind == "mpc":
             self._laws = []
-            n_law = lifted_model.NZ + 3  # model state: station deviation, previous input
+            # model state (station deviation, previous input), then the solver's warm start
+            self._warm_at = lifted_model.NZ + 3
+            n_law = self._warm_at + 3 * config.mpc.control_horizon * 3
         else:
             self._laws = axis_laws(kind, config, params.period_s)
             n_law = sum(lw.n for lw in self._laws)
@@ -268,7 +270,10 @@ class ArmAxisController(LeafSystem):
             xi = v[: nk + 3]
             dist = (meas - d.tip_eq) - d.mpc.c @ xi
             t0 = time.perf_counter()
-            du = d.mpc.solve(xi, u_prev, target - d.tip_eq, dist)
+            warm = v[self._warm_at : self._warm_at + d.mpc.n_warm]
+            du, v[self._warm_at : self._warm_at + d.mpc.n_warm] = d.mpc.solve_warm(
+                xi, u_prev, target - d.tip_eq, dist, warm
+            )
             self.solve_times_s.append(time.perf_counter() - t0)
             u_new = np.clip(u_prev + du[:3], lo - d.axis_eq, hi - d.axis_eq)
         else:

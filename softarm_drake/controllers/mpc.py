@@ -142,15 +142,36 @@ class CondensedMpc:
             self._ext.update_data_vec(q=q, l=lo, u=hi)
             self._ext.solve()
             self.last_status = self._ext.info.status
-            sol = self._ext.solution.x
+            self._solution = self._ext.solution
+            sol = self._solution.x
         else:
             self._solver.update(q=q, l=lo, u=hi)
             res = self._solver.solve(raise_error=False)
             self.last_status = res.info.status
+            self._solution = res
             sol = res.x
         if sol is None or not np.all(np.isfinite(sol)):
             return np.zeros(k)
         return sol * self._scale
+
+    @property
+    def n_warm(self) -> int:
+        """Size of a warm start: the primal (m nu) and dual (2 m nu) iterates."""
+        return 3 * self.m * self.nu
+
+    def solve_warm(self, x, u_prev, r, d, warm) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`solve` warm-started from ``warm`` (the primal and dual
+        iterates of the previous solve, kept by the caller in its Context),
+        returning (ΔU, the new warm start). The result is then a function of
+        the arguments alone, never of this object's history: two runs of one
+        Diagram, or two contexts, give identical commands (tested)."""
+        k = self.m * self.nu
+        warm = np.asarray(warm, dtype=float)
+        target = self._ext if self._ext is not None else self._solver
+        target.warm_start(x=warm[:k], y=warm[k:])
+        du = self.solve(x, u_prev, r, d)
+        new = np.r_[np.asarray(self._solution.x, dtype=float), np.asarray(self._solution.y, dtype=float)]
+        return du, np.where(np.isfinite(new), new, 0.0)
 
 
 class MpcController(LeafSystem):
@@ -168,9 +189,9 @@ class MpcController(LeafSystem):
     - ``reference`` (ny), ``measurement`` (ny): r and the measured y.
     - ``command`` (nu): u, held between updates (every ``dt`` s from t = 0).
 
-    State: [model state x̂ (n), last command (nu)]. The OSQP workspace (warm
-    start) lives outside the Drake state: it changes how fast a solve is,
-    not its result (to the solver tolerance).
+    State: [model state x̂ (n), last command (nu), the solver's warm start
+    (primal and dual iterates)]: every solve starts from the Context, so a
+    run repeats exactly, whatever ran before it.
     """
 
     def __init__(self, *, a, b, c, dt: float, params: MpcParams, x0=None, u_initial=None):
@@ -180,7 +201,7 @@ class MpcController(LeafSystem):
         self._n, self._nu = n, nu
         self._r = self.DeclareVectorInputPort("reference", ny)
         self._y = self.DeclareVectorInputPort("measurement", ny)
-        init = np.zeros(n + nu)
+        init = np.zeros(n + nu + self._mpc.n_warm)
         if x0 is not None:
             init[:n] = x0
         if u_initial is not None:
@@ -200,7 +221,8 @@ class MpcController(LeafSystem):
         import time
 
         v = context.get_discrete_state(self._state).get_value()
-        x, u_prev = v[: self._n], v[self._n :]
+        x, u_prev = v[: self._n], v[self._n : self._n + self._nu]
+        warm = v[self._n + self._nu :].copy()
         y = self._y.Eval(context)
         r = self._r.Eval(context)
         mpc = self._mpc
@@ -209,14 +231,16 @@ class MpcController(LeafSystem):
         else:
             d = y - mpc.c @ x
             t0 = time.perf_counter()
-            du = mpc.solve(x, u_prev, r, d)
+            du, warm = mpc.solve_warm(x, u_prev, r, d, warm)
             self.solve_times_s.append(time.perf_counter() - t0)
             u = np.clip(u_prev + du[: self._nu], mpc.u_lo, mpc.u_hi)
         x_next = mpc.a @ x + mpc.b @ u
-        discrete_state.get_mutable_vector(self._state).SetFromVector(np.r_[x_next, u])
+        discrete_state.get_mutable_vector(self._state).SetFromVector(np.r_[x_next, u, warm])
 
     def _calc(self, context, output):
-        output.SetFromVector(context.get_discrete_state(self._state).get_value()[self._n :])
+        output.SetFromVector(
+            context.get_discrete_state(self._state).get_value()[self._n : self._n + self._nu]
+        )
 
 
 def reference_first_move(a, b, c, params: MpcParams, x, u_prev, r, d) -> np.ndarray:

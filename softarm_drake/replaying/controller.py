@@ -87,7 +87,7 @@ class LoggedCommands(OpenLoopController, LeafSystem):
         tr = self._record.trial(self._cursor.trial) if self._cursor.trial else None
         if tr is None or tr.outcome is None or tr.outcome.state == m.STATE_OK:
             return 0.0, stage.REASON_NONE
-        return 1.0, REASON_CODES.get(tr.outcome.reason, stage.REASON_NONE)
+        return 1.0, REASON_CODES.get(m.split_outcome(tr.outcome.reason)[0], stage.REASON_NONE)
 
     def _calc_status(self, context, output):
         output.SetFromVector(list(self._outcome()))
@@ -98,6 +98,14 @@ class LoggedCommands(OpenLoopController, LeafSystem):
         vented, reason = self._outcome()
         fb.vented[0], fb.reason[0] = vented, reason
         return fb
+
+    def learning_report(self, context) -> dict:
+        """What the log says of the learning supervisor in this trial: its
+        verdict, carried by the trial's final controller status (the rest of
+        the live report lives in the controller's state, which no log holds)."""
+        tr = self._record.trial(self._cursor.trial) if self._cursor.trial else None
+        note = m.split_outcome(tr.outcome.reason)[1] if tr is not None and tr.outcome is not None else ""
+        return {"event": note, "from_log": True}
 
     def design_for(self, target):
         """The controller's learning design (the summary reports its contraction)."""

@@ -54,7 +54,7 @@ class TrialLog:
     def link_fault(self) -> str:
         """The link fault the controller side latched in this trial ('' = none)."""
         if self.outcome is not None and self.outcome.state == m.STATE_FAULT:
-            return self.outcome.reason
+            return m.split_outcome(self.outcome.reason)[0]
         return next((s.reason for s in self.controller_statuses if s.state == m.STATE_FAULT and s.reason), "")
 
     def sorted_statuses(self) -> list:

@@ -59,6 +59,8 @@ __all__ = [
     "check_truth",
     "decode",
     "malformed",
+    "outcome_reason",
+    "split_outcome",
 ]
 
 #: the longest trial a message may name (s): anything beyond is a damaged field, not a plan
@@ -132,6 +134,22 @@ def make_truth(*, t_s, trial, sequence, final=False, samples=None):
     _samples(msg, TRUTH_FIELDS, samples)
     msg.wall_utime = wall_utime()
     return msg
+
+
+#: a trial's final controller status: its reason, then this, then the operator's note
+#: (e.g. the learning supervisor's verdict)
+NOTE_MARK = " | note: "
+
+
+def outcome_reason(reason: str, note: str = "") -> str:
+    """The reason text of a trial's final controller status."""
+    return reason + (NOTE_MARK + note if note else "")
+
+
+def split_outcome(text: str) -> tuple[str, str]:
+    """(reason, note) of a final controller status's reason text."""
+    reason, _, note = text.partition(NOTE_MARK)
+    return reason, note
 
 
 def decode(kind, data: bytes):

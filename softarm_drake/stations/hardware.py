@@ -444,10 +444,11 @@ class HardwareStation(Station):
         """The trial's outcome on the controller status channel (``final``):
         FAULT with the link's fault, VENTED with the controller's reason, or
         OK; ``note`` (the learning supervisor's verdict) follows the reason
-        after a '; '. The operator sees it; a replay of the log reads it."""
+        (:func:`~softarm_drake.rig.messages.outcome_reason`). The operator
+        sees it; a replay of the log reads it."""
         fault = self.fault(root_context)
         state = m.STATE_FAULT if fault else (m.STATE_VENTED if vented else m.STATE_OK)
-        text = "; ".join(x for x in (fault or reason or "", note) if x)
+        text = m.outcome_reason(fault or reason or "", note)
         msg = m.make_status(t_s=t_end, trial=trial, sequence=-1, state=state, reason=text, final=True)
         self.bus.publish(self._rig.channels.controller_status, msg.encode())
 
