@@ -14,7 +14,7 @@ from softarm_drake.config.scenario import load_scenario
 from softarm_drake.planning.scene import load_scene
 
 from .conftest import DIAGRAMS, run_module
-from .test_rig import _emulator, _free_url, _lenient, needs_multicast
+from .test_rig import LENIENT, _emulator, _free_url, needs_multicast
 
 #: an arm the default model does not describe: 5 % less stroke at the rated
 #: pressure, a 6 kPa fold preload, a 1.4x faster elongation mode, a 1.7x
@@ -91,16 +91,15 @@ def test_experiment_over_lcm_against_an_emulated_real_arm(tmp_path):
     """The rig emulator runs an arm the controller's scenario does not
     know; the experiment over LCM records it and the fit finds it."""
     url = _free_url()
-    emu_scn = yaml.safe_load(_lenient(tmp_path, "rig_emulator.yaml").read_text())
-    emu_scn["arm"] = REAL_ARM
-    (tmp_path / "emu.yaml").write_text(yaml.safe_dump(emu_scn))
-    emu = _emulator(url, "--trials", 1, "--out", tmp_path / "emu", scenario=tmp_path / "emu.yaml")
+    # JSON is YAML: the emulated real arm layered over the emulator's scenario
+    real = json.dumps({"rig": {"link_timeout_s": 10.0}, "arm": REAL_ARM})
+    emu = _emulator(url, "--trials", 1, "--out", tmp_path / "emu", text=real)
     try:
-        rig = _lenient(tmp_path, "rig.yaml")
         exc = tmp_path / "exc"
         p = run_module(
             "softarm_drake.calibrate",
-            *("experiment", "--scenario", rig, "--lcm-url", url, "--out", exc, "--quiet"),
+            *("experiment", "--scenario", DIAGRAMS / "rig.yaml", "--scenario-text", LENIENT),
+            *("--lcm-url", url, "--out", exc, "--quiet"),
             timeout=900,
         )
         assert p.returncode == 0, p.stderr
@@ -111,7 +110,16 @@ def test_experiment_over_lcm_against_an_emulated_real_arm(tmp_path):
     fit = tmp_path / "fit"
     p = run_module(
         "softarm_drake.calibrate",
-        *("fit", "--data", exc / "excitation.csv", "--scenario", rig, "--out", fit, "--quiet"),
+        *(
+            "fit",
+            "--data",
+            exc / "excitation.csv",
+            "--scenario",
+            DIAGRAMS / "rig.yaml",
+            "--out",
+            fit,
+            "--quiet",
+        ),
     )
     assert p.returncode == 0, p.stderr
     _check_fit(fit, REAL_ARM)

@@ -20,7 +20,7 @@ from softarm_drake.rig.transport import LcmBus
 from softarm_drake.vision.video import SUFFIX
 
 from .conftest import DIAGRAMS, needs_rendering, run_module
-from .test_rig import _emulator, _free_url, _lenient, _simulate_rig, _spawn, wait_for
+from .test_rig import LENIENT, _emulator, _free_url, _simulate_rig, _spawn, wait_for
 
 pytestmark = needs_rendering  # every test here renders with Drake's VTK engine
 
@@ -201,10 +201,11 @@ def test_the_rig_loop_closes_through_the_vision(tmp_path):
         3,
         "--out",
         tmp_path / "emu",
-        scenario=_lenient(tmp_path, "rig_emulator_rendered.yaml"),
+        scenario=DIAGRAMS / "rig_emulator_rendered.yaml",
+        text=LENIENT,
     )
     try:
-        rig = _simulate_rig(url, tmp_path / "rig", "--trials", 3, scenario=_lenient(tmp_path, "rig.yaml"))
+        rig = _simulate_rig(url, tmp_path / "rig", "--trials", 3, text=LENIENT)
         assert rig.returncode == 0, rig.stderr
         assert emu.wait(timeout=120) == 0, open(emu.log_path).read()
     finally:

@@ -100,23 +100,19 @@ def test_compare_paper_prints_both_tables_and_says_why_they_differ(tmp_path):
         assert (out / png).stat().st_size > 10_000
 
 
-def _short_finger(tmp_path):
-    text = (DIAGRAMS / "finger_actuator.yaml").read_text()
-    path = tmp_path / "finger.yaml"
-    path.write_text(text.replace("duration_s: 120.0", "duration_s: 60.0"))
-    return path
+#: a shorter identification experiment (time), layered over the finger scenario
+SHORT_FINGER = "{identification: {duration_s: 60.0}}"
 
 
 @pytest.mark.slow
 def test_compare_finger_full_table_with_constraints_kept(tmp_path):
     out = tmp_path / "finger"
-    scen = _short_finger(tmp_path)
     p = run_module(
         "softarm_drake.compare_controllers",
         "--plant",
         "finger",
-        "--scenario",
-        scen,
+        "--scenario-text",
+        SHORT_FINGER,
         "--out",
         out,
         timeout=600,
@@ -124,7 +120,7 @@ def test_compare_finger_full_table_with_constraints_kept(tmp_path):
     assert p.returncode == 0, p.stderr
     s, rows = _table(out)
     assert set(rows) == {"pid", "fopid", "mpc"}
-    scenario = load_finger_scenario(scen)
+    scenario = load_finger_scenario(DIAGRAMS / "finger_actuator.yaml", SHORT_FINGER)
     for name, r in rows.items():
         assert all(r[k] is not None for k in METRICS), (name, r)  # each one settles
         assert r["settling_time_s"] < scenario.control.duration_s
@@ -233,22 +229,19 @@ def test_arm_controller_runs_the_control_test(tmp_path, kind):
 def test_arm_controller_vents_on_camera_dropout(tmp_path, kind):
     """``docs/architecture.md`` holds whatever the controller: the dropout scenario's fault
     with the FOPID or MPC law."""
-    base = (DIAGRAMS / f"arm_{kind}.yaml").read_text()
-    fault = (DIAGRAMS / "camera_dropout.yaml").read_text()
-    # merge: the controller scenario plus the dropout's camera/controller/task keys
-    import yaml
-
-    merged = yaml.safe_load(base)
-    for key, value in yaml.safe_load(fault).items():
-        if isinstance(value, dict):
-            merged.setdefault(key, {}).update(value)
-        else:
-            merged[key] = value
-    merged["name"] = f"{kind}_dropout"
-    path = tmp_path / "s.yaml"
-    path.write_text(yaml.safe_dump(merged))
+    # the controller scenario with the dropout scenario layered over it (its camera, controller, task)
+    dropout = (DIAGRAMS / "camera_dropout.yaml").read_text()
     out = tmp_path / "fault"
-    p = run_module("softarm_drake.simulate", "--scenario", path, "--out", out, "--quiet")
+    p = run_module(
+        "softarm_drake.simulate",
+        "--scenario",
+        f"arm_{kind}",
+        "--scenario-text",
+        dropout,
+        "--out",
+        out,
+        "--quiet",
+    )
     assert p.returncode == 3, p.stderr
     s = json.loads((out / "summary.json").read_text())
     trial = s["trials"][0]

@@ -93,23 +93,16 @@ needs_multicast = pytest.mark.skipif(
 )
 
 
-def _lenient(tmp_path, name: str, link_timeout_s: float = 10.0):
-    """A copy of ``diagrams/<name>`` with a long watchdog timeout, for tests
-    about something else than the watchdog (a loaded CI machine can stall a
-    process for a second)."""
-    import yaml
-
-    data = yaml.safe_load((DIAGRAMS / name).read_text())
-    data.setdefault("rig", {})["link_timeout_s"] = link_timeout_s
-    path = tmp_path / f"lenient_{name}"
-    path.write_text(yaml.safe_dump(data))
-    return path
+#: layered over a rig scenario (``--scenario-text``) for tests about something else than
+#: the watchdog: a loaded CI machine can stall a process for a second
+LENIENT = "{rig: {link_timeout_s: 10.0}}"
 
 
-def _simulate_rig(url, out, *extra, timeout=300, scenario=DIAGRAMS / "rig.yaml"):
+def _simulate_rig(url, out, *extra, timeout=300, scenario=DIAGRAMS / "rig.yaml", text=""):
+    layered = ("--scenario-text", text) if text else ()
     return run_module(
         "softarm_drake.simulate",
-        *("--scenario", scenario, "--lcm-url", url, "--out", out, "--quiet", *extra),
+        *("--scenario", scenario, *layered, "--lcm-url", url, "--out", out, "--quiet", *extra),
         timeout=timeout,
     )
 
@@ -127,11 +120,14 @@ def _spawn(module: str, *args, log=None) -> subprocess.Popen:
     return subprocess.Popen(cmd, cwd=REPO, env=env, stdout=f, stderr=subprocess.STDOUT, text=True)
 
 
-def _emulator(url, *extra, scenario=DIAGRAMS / "rig_emulator.yaml"):
+def _emulator(url, *extra, scenario=DIAGRAMS / "rig_emulator.yaml", text=""):
     import tempfile
 
     log = tempfile.NamedTemporaryFile(prefix="rig_emulator_", suffix=".log", delete=False).name
-    proc = _spawn("softarm_drake.rig_emulator", "--scenario", scenario, "--lcm-url", url, *extra, log=log)
+    layered = ("--scenario-text", text) if text else ()
+    proc = _spawn(
+        "softarm_drake.rig_emulator", "--scenario", scenario, *layered, "--lcm-url", url, *extra, log=log
+    )
     proc.log_path = log
     return proc
 
@@ -141,13 +137,9 @@ def run_lockstep_pair(tmp, *, trials: int, rig_url=None, controller_url=None) ->
     ``trials`` trials of the control test; both must succeed. The controller
     may listen on another URL than the emulator (a relay between them)."""
     rig_url = rig_url or _free_url()
-    emu = _emulator(
-        rig_url, "--trials", trials, "--out", tmp / "emu", scenario=_lenient(tmp, "rig_emulator.yaml")
-    )
+    emu = _emulator(rig_url, "--trials", trials, "--out", tmp / "emu", text=LENIENT)
     try:
-        rig = _simulate_rig(
-            controller_url or rig_url, tmp / "rig", "--trials", trials, scenario=_lenient(tmp, "rig.yaml")
-        )
+        rig = _simulate_rig(controller_url or rig_url, tmp / "rig", "--trials", trials, text=LENIENT)
         assert rig.returncode == 0, rig.stderr
         assert emu.wait(timeout=60) == 0, open(emu.log_path).read()
     finally:
@@ -213,17 +205,11 @@ def test_real_time_mode_tracks_the_pure_simulation(tmp_path):
     """``rig.lockstep: false``: both processes on the wall clock (a real
     rig). Not exact (the emulator applies a command at its 10 ms poll), but
     within 2 mm RMSE of the simulation on a 4 s trial."""
-    import yaml
-
     url = _free_url()
-    emu_scn, rig_scn = (_lenient(tmp_path, n) for n in ("rig_emulator.yaml", "rig.yaml"))
-    for path in (emu_scn, rig_scn):
-        data = yaml.safe_load(path.read_text())
-        data["rig"]["lockstep"] = False
-        path.write_text(yaml.safe_dump(data))
-    emu = _emulator(url, "--trials", 1, "--out", tmp_path / "emu", scenario=emu_scn)
+    real_time = "{rig: {link_timeout_s: 10.0, lockstep: false}}"
+    emu = _emulator(url, "--trials", 1, "--out", tmp_path / "emu", text=real_time)
     try:
-        rig = _simulate_rig(url, tmp_path / "rig", "--trials", 1, "--duration", 4, scenario=rig_scn)
+        rig = _simulate_rig(url, tmp_path / "rig", "--trials", 1, "--duration", 4, text=real_time)
         assert rig.returncode == 0, rig.stderr
         assert emu.wait(timeout=60) == 0, open(emu.log_path).read()
     finally:
@@ -390,7 +376,7 @@ def test_out_of_range_data_vents(tmp_path, bad, reason):
             "--duration",
             6,
             timeout=120,
-            scenario=_lenient(tmp_path, "rig.yaml"),
+            text=LENIENT,
         )
     finally:
         rig.stop.set()
@@ -427,9 +413,7 @@ def test_a_bad_rig_status_vents_and_the_summary_says_why(tmp_path, hook, reason)
     rig.start()
     out = tmp_path / "o"
     try:
-        p = _simulate_rig(
-            url, out, "--trials", 2, "--duration", 6, timeout=120, scenario=_lenient(tmp_path, "rig.yaml")
-        )
+        p = _simulate_rig(url, out, "--trials", 2, "--duration", 6, timeout=120, text=LENIENT)
     finally:
         rig.stop.set()
         rig.join()
@@ -448,14 +432,8 @@ def test_thirty_trials_against_a_short_rig_watchdog_never_vent(tmp_path):
     """The emulator's command watchdog at 0.3 s (lockstep: the wait for each
     command): the learning update between trials never delays a command past
     it; every trial reports its worst command latency."""
-    import yaml
-
     url = _free_url()
-    emu_scenario = yaml.safe_load((DIAGRAMS / "rig_emulator.yaml").read_text())
-    emu_scenario["rig"]["link_timeout_s"] = 0.3
-    emu_path = tmp_path / "emu.yaml"
-    emu_path.write_text(yaml.safe_dump(emu_scenario))
-    emu = _emulator(url, "--trials", 30, "--out", tmp_path / "emu", scenario=emu_path)
+    emu = _emulator(url, "--trials", 30, "--out", tmp_path / "emu", text="{rig: {link_timeout_s: 0.3}}")
     try:
         rig = _simulate_rig(
             url,
@@ -465,7 +443,7 @@ def test_thirty_trials_against_a_short_rig_watchdog_never_vent(tmp_path):
             "--duration",
             8,
             timeout=900,
-            scenario=_lenient(tmp_path, "rig.yaml"),
+            text=LENIENT,
         )
         assert rig.returncode == 0, rig.stderr + open(emu.log_path).read()
         assert emu.wait(timeout=60) == 0, open(emu.log_path).read()
@@ -485,9 +463,7 @@ def test_the_emulator_rejects_out_of_range_commands_and_vents(tmp_path):
     url = _free_url()
     scenario = load_scenario(DIAGRAMS / "rig_emulator.yaml")
     ch = scenario.rig.channels
-    emu = _emulator(
-        url, "--trials", 1, "--out", tmp_path / "emu", scenario=_lenient(tmp_path, "rig_emulator.yaml")
-    )
+    emu = _emulator(url, "--trials", 1, "--out", tmp_path / "emu", text=LENIENT)
     # deep queues: a DrakeLcm subscription keeps one message, and a vented
     # emulator that runs on can send frame k and k + 1 between two polls
     lcm = LcmBus(url)
@@ -596,11 +572,11 @@ def test_a_signal_vents_the_emulator_and_says_why(tmp_path, sig, code, said):
     emu = _emulator(
         url,
         *("--out", tmp_path / "emu", "--lcm-log", tmp_path / "elsewhere.lcmlog"),
-        scenario=_lenient(tmp_path, "rig_emulator.yaml"),
+        text=LENIENT,
     )
     ctrl = _spawn(
         "softarm_drake.simulate",
-        *("--scenario", _lenient(tmp_path, "rig.yaml"), "--lcm-url", url, "--trials", 3),
+        *("--scenario", DIAGRAMS / "rig.yaml", "--scenario-text", LENIENT, "--lcm-url", url, "--trials", 3),
         *("--out", tmp_path / "rig", "--quiet", "--no-lcm-log"),
         log=tmp_path / "ctrl.log",
     )

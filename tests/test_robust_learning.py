@@ -214,10 +214,15 @@ def _run(tmp_path, name, text, trials):
 
     from softarm_drake import simulate
 
-    path = tmp_path / f"{name.replace(' ', '_')}.yaml"
-    path.write_text(f"name: variant\ntask:\n  trials: {trials}\n{text}")
     out = tmp_path / name.replace(" ", "_")
-    assert simulate.main(["--scenario", str(path), "--out", str(out), "--quiet"]) == 0
+    argv = [
+        "--scenario-text",
+        f"name: variant\ntask:\n  trials: {trials}\n{text}",
+        "--out",
+        str(out),
+        "--quiet",
+    ]
+    assert simulate.main(argv) == 0
     return json.loads((out / "summary.json").read_text())
 
 

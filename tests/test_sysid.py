@@ -27,7 +27,7 @@ from softarm_drake.identification.residuals import residual_tests
 from softarm_drake.identification.selection import select_orders
 
 from . import sysid_family as family
-from .conftest import DIAGRAMS, run_module
+from .conftest import run_module
 from .sysid_family import BJ_ORDERS, DT, bj_record, prbs
 
 
@@ -427,11 +427,9 @@ def test_sysid_cli_on_a_csv_writes_the_contract(tmp_path):
 def test_sysid_generate_identifies_the_finger(tmp_path):
     """The finger rig's identification experiment, simulated through the
     Drake diagram, then all four structures (short experiment for time)."""
-    scen = tmp_path / "finger.yaml"
-    text = (DIAGRAMS / "finger_actuator.yaml").read_text()
-    scen.write_text(text.replace("duration_s: 120.0", "duration_s: 40.0"))
     out = tmp_path / "out"
-    p = run_module("softarm_drake.sysid", "--generate", "--scenario", scen, "--out", out, timeout=600)
+    short = "{identification: {duration_s: 40.0}}"
+    p = run_module("softarm_drake.sysid", "--generate", "--scenario-text", short, "--out", out, timeout=600)
     assert p.returncode == 0, p.stderr
     s = json.loads((out / "sysid.json").read_text())
     assert s["source"]["kind"] == "generated"
