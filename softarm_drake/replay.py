@@ -126,19 +126,24 @@ def _knowledge(record, *, needed: bool):
 
 @cli.command(build_parser)
 def main(args) -> int:
-    from softarm_drake.config.scenario import load_scenario
+    from softarm_drake.config.scenario import layer_scenario, load_scenario
     from softarm_drake.replaying.record import load_record
 
-    if args.scenario is not None and not args.rerun:
-        raise InputError("--scenario applies with --rerun (a plain replay uses the logged scenario)")
+    text = cli.scenario_text(args)
+    if (args.scenario is not None or text) and not args.rerun:
+        raise InputError(
+            "--scenario and --scenario-text apply with --rerun (a plain replay uses the logged scenario)"
+        )
     if not args.tolerance >= 0:
         raise InputError(f"--tolerance must be >= 0 Pa, got {args.tolerance}")
     t0 = time.perf_counter()
     given = None
     if args.scenario is not None:
         given_file = cli.resolve_file("scenario", args.scenario)
-        given = load_scenario(given_file, cli.scenario_text(args))
+        given = load_scenario(given_file, text)
     record = load_record(args.log, scenario=given)
+    if given is None and text:  # the text layered over the logged scenario
+        given = layer_scenario(record.scenario, text)
     for w in record.warnings:
         _warn(w)
     if record.header.get("process") != "simulate":
@@ -149,7 +154,7 @@ def main(args) -> int:
     recorded = record.scenario
     scenario = recorded
     if given is not None:
-        check_timeline(recorded, given, f"--scenario {args.scenario}")
+        check_timeline(recorded, given, f"--scenario {args.scenario}" if args.scenario else "--scenario-text")
         changed = scenario_differences(recorded, given)
         if changed:
             shown = ", ".join(changed[:8]) + (f" and {len(changed) - 8} more" if len(changed) > 8 else "")
@@ -169,9 +174,8 @@ def main(args) -> int:
     from softarm_drake.replaying.station import MakeLogStation
     from softarm_drake.simulation.diagram import build_diagram, make_controller
 
-    scenario_file = (
-        given_file if given is not None else Path(record.header.get("scenario_file") or str(record.path))
-    )
+    logged_file = Path(record.header.get("scenario_file") or str(record.path))
+    scenario_file = cli.resolve_file("scenario", args.scenario) if args.scenario is not None else logged_file
     task = ReachingTask(scenario, scenario_file, knowledge=knowledge)
     station = MakeLogStation(scenario, record)
     controller = None

@@ -125,19 +125,13 @@ def test_rerun_of_the_same_controller_is_identical(recorded, tmp_path):
 
 
 def test_rerun_with_a_changed_gain_reports_the_difference(recorded, tmp_path):
-    import yaml
-
-    data = yaml.safe_load((DIAGRAMS / "rig.yaml").read_text())
-    data.setdefault("controller", {})["kp"] = [5000.0, 4500.0, 1500.0]  # x gain up 11 %
-    changed = tmp_path / "changed_gain.yaml"
-    changed.write_text(yaml.safe_dump(data))
     p = run_module(
         "softarm_drake.replay",
         *(
             recorded / "rig" / "run.lcmlog",
             "--rerun",
-            "--scenario",
-            changed,
+            "--scenario-text",  # over the logged scenario: x gain up 11 %
+            "{controller: {kp: [5000.0, 4500.0, 1500.0]}}",
             "--out",
             tmp_path / "r",
             "--quiet",
@@ -157,15 +151,10 @@ def test_rerun_with_a_changed_gain_reports_the_difference(recorded, tmp_path):
 
 
 def test_rerun_refuses_a_scenario_with_another_timeline(recorded, tmp_path):
-    import yaml
-
-    data = yaml.safe_load((DIAGRAMS / "rig.yaml").read_text())
-    data.setdefault("controller", {})["period_s"] = 0.1
-    other = tmp_path / "other.yaml"
-    other.write_text(yaml.safe_dump(data))
     p = run_module(
         "softarm_drake.replay",
-        *(recorded / "rig" / "run.lcmlog", "--rerun", "--scenario", other, "--out", tmp_path / "r"),
+        *(recorded / "rig" / "run.lcmlog", "--rerun", "--scenario", DIAGRAMS / "rig.yaml"),
+        *("--scenario-text", "{controller: {period_s: 0.1}}", "--out", tmp_path / "r"),
     )
     assert p.returncode == 2 and "controller.period_s" in p.stderr
     assert not (tmp_path / "r").exists()
@@ -266,7 +255,7 @@ def test_replay_options_are_checked(recorded, tmp_path):
     p = run_module(
         "softarm_drake.replay", recorded / "rig" / "run.lcmlog", "--scenario", "rig", "--out", tmp_path / "r"
     )
-    assert p.returncode == 2 and "--scenario applies with --rerun" in p.stderr
+    assert p.returncode == 2 and "--scenario and --scenario-text apply with --rerun" in p.stderr
     p = run_module(
         "softarm_drake.replay",
         recorded / "rig" / "run.lcmlog",

@@ -321,6 +321,17 @@ def load_scenario(path: str | Path, text: str = "") -> Scenario:
     return dc.replace(scenario, camera=camera)
 
 
+def layer_scenario(base: Scenario, text: str, origin: str = "--scenario-text") -> Scenario:
+    """``text`` (YAML) layered over a loaded scenario and validated (e.g.
+    over the scenario a run log recorded); raises :class:`InputError`."""
+    scenario = _layer(base, text, origin)
+    try:
+        validate_scenario(scenario)
+    except ValueError as exc:
+        raise InputError(f"{origin}: {exc}") from exc
+    return scenario
+
+
 def _layer(base: Scenario, text: str, origin: str) -> Scenario:
     """``text`` (YAML) layered over ``base``, keys checked."""
     raw = override_mapping(text, origin)
