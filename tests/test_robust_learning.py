@@ -248,13 +248,14 @@ def test_learning_is_safe_on_plant_variants(tmp_path, name):
 def test_learning_is_safe_on_a_cosserat_rod_arm(tmp_path):
     """The PyElastica Cosserat-rod arm (``diagrams/cosserat_arm.yaml``: extra
     modes, pressure stiffening, chambers that fill faster than they exhaust,
-    a 3 kPa dead zone, 20 ms valves), 8 trials of the control test. The 30
-    trials over LCM are in the docs with their command."""
+    a 3 kPa dead zone, 20 ms valves), 5 trials of the control test (the
+    unfiltered law had already diverged by trial 5). The 30 trials over LCM
+    are in the docs with their command."""
     import yaml
 
     from .conftest import DIAGRAMS
 
     plant = yaml.safe_load((DIAGRAMS / "cosserat_arm.yaml").read_text())["plant"]
-    summary = _run(tmp_path, "cosserat", yaml.safe_dump({"plant": plant}), 8)
+    summary = _run(tmp_path, "cosserat", yaml.safe_dump({"plant": plant}), 5)
     assert summary["trials"][0]["max_pressure_pa"][0] > 4e3  # the rod held its home by pressure
     assert_learning_is_safe(summary)
