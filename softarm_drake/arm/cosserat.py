@@ -220,8 +220,9 @@ class CosseratArmPlant(LeafSystem):
         return self._p
 
     def rest_state(self, chambers) -> np.ndarray:
-        """The rod at rest under constant chamber pressures (settled with
-        damping raised 5x for ``settle_s``; cached: a pure function)."""
+        """The rod at rest under constant chamber pressures: settled for
+        ``settle_s``, its velocities halved every 0.05 s so that it comes to
+        rest instead of ringing (cached: a pure function)."""
         key = tuple(np.round(np.asarray(chambers, dtype=float), 6))
         if key not in self._rest:
             rod = self._rod

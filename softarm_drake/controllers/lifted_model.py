@@ -231,11 +231,6 @@ def q_filter(n_steps: int, period_s: float, cutoff_hz: float, order: int) -> np.
     return idct(q_gain(freqs, cutoff_hz, order)[:, None] * basis, type=2, norm="ortho", axis=0)
 
 
-def apply_q(q: np.ndarray | None, memory: np.ndarray) -> np.ndarray:
-    """Q on every axis of memories (B, N, 3)."""
-    return memory if q is None else np.einsum("ij,bja->bia", q, memory)
-
-
 @dc.dataclass
 class LearningDesign:
     """Norm-optimal learning of a batch of tasks (see the law).
@@ -253,6 +248,15 @@ class LearningDesign:
     q: np.ndarray | None = None  # (N, N) the Q filter per axis (None: none)
     gain: float = 1.0  # γ
 
+    def filter(self, memory) -> np.ndarray:
+        """Q on every axis of memories (B, N, 3) (unchanged without a Q filter):
+        one GEMM over the whole batch (an einsum cost a knowledge build 15 %)."""
+        if self.q is None:
+            return memory
+        batch, n_steps, _ = memory.shape
+        flat = np.ascontiguousarray(memory.transpose(1, 0, 2)).reshape(n_steps, batch * 3)
+        return (self.q @ flat).reshape(n_steps, batch, 3).transpose(1, 0, 2)
+
     def step(self, err, base) -> np.ndarray:
         """Δ (B, 3N) for errors (B, 3N) and feedforward ``base`` (B, 3N)."""
         prior = np.tile(self.u_ref, (1, err.shape[1] // 3))
@@ -267,15 +271,14 @@ def lifted_q(q: np.ndarray | None, n_steps: int) -> np.ndarray:
     return np.kron(q, np.eye(3))
 
 
-def learning_operator(d: LearningDesign, lifted_true: np.ndarray, gain: float | None = None) -> np.ndarray:
+def learning_operator(d: LearningDesign, lifted_true: np.ndarray) -> np.ndarray:
     """M (B, 3N, 3N): the trial-to-trial map of ff - ff* when the arm's
     lifted map is ``lifted_true`` while the law designs on ``d.lifted``:
     M = Q (I - γ K (we Tᵀ T_true + wr I)). ‖M‖₂ < 1 is monotonic
     convergence of the feedforward in the 2-norm on that arm."""
-    gain = d.gain if gain is None else gain
     n = d.lifted.shape[-1]
     h_true = d.we * (np.swapaxes(d.lifted, 1, 2) @ lifted_true) + d.wr * np.eye(n)[None]
-    return lifted_q(d.q, n // 3)[None] @ (np.eye(n)[None] - gain * d.inverse @ h_true)
+    return lifted_q(d.q, n // 3)[None] @ (np.eye(n)[None] - d.gain * d.inverse @ h_true)
 
 
 def axis_frequency_response(lifted: np.ndarray, axis: int, freqs_hz, period_s: float) -> np.ndarray:
@@ -298,13 +301,13 @@ def tolerated_uncertainty(d: LearningDesign, c: PidIlcParams, freqs_hz) -> np.nd
     |Δ| < W = (1/|Q| - (1 - b)) / c. Where the Q filter blocks (|Q| -> 0)
     W grows without bound: no model error there can make learning diverge."""
     wu = 1.0 / c.ilc.step_scale_pa**2
+    qg = q_gain(freqs_hz, c.ilc.q_cutoff_hz, c.ilc.q_order)[None]
     out = []
     for axis in range(3):
         p2 = np.abs(axis_frequency_response(d.lifted, axis, freqs_hz, c.period_s)) ** 2
         den = d.we * p2 + d.wr + wu
         b = d.gain * (d.we * p2 + d.wr) / den
         cc = d.gain * d.we * p2 / den
-        qg = q_gain(freqs_hz, c.ilc.q_cutoff_hz, c.ilc.q_order)[None]
         with np.errstate(divide="ignore"):
             out.append(np.where(cc > 0, (1.0 / qg - (1.0 - b)) / np.maximum(cc, 1e-300), np.inf))
     return np.stack(out, axis=1)

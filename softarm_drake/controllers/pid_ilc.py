@@ -19,11 +19,6 @@ _S_KIND, _S_AXIS, _S_BEFORE, _S_AFTER, _S_EVENT_TRIAL = range(9, 14)
 _S_RMSE = slice(14, 17)  # the last trial's measured RMSE (m)
 _S_CHATTER = slice(17, 20)  # the memory's alternation after the last update (Pa)
 _S_SIZE = 20
-_KIND_WORDS = {
-    law.LEARN_ROLLBACK_RISE: "rolled back",
-    law.LEARN_ROLLBACK_CHATTER: "rolled back",
-    law.LEARN_FROZEN: "frozen",
-}
 
 _COMMAND = stage.FeedbackState.slice_of("command")
 _VENTED = stage.FeedbackState.slice_of("vented")
@@ -155,24 +150,25 @@ class PidIlcController(LeafSystem):
         RMSE and the memory's chatter, and ``event`` (one line, '' if the
         last update was accepted)."""
         x = np.array(context.get_discrete_state(self._sup).get_value())
-        kind = int(x[_S_KIND])
+        kind = int(x[_S_KIND])  # the cause of the last refused update
+        frozen = x[_S_FROZEN] > 0  # a frozen supervisor refuses nothing more: its last event froze it
         event = ""
         if kind != law.LEARN_OK and int(x[_S_EVENT_TRIAL]) == int(x[_S_TRIALS]):
             axis = "xyz"[int(x[_S_AXIS])]
-            if kind == law.LEARN_ROLLBACK_CHATTER or (kind == law.LEARN_FROZEN and x[_S_AFTER] > 1.0):
+            if kind == law.LEARN_ROLLBACK_CHATTER:
                 why = f"{axis} learnt input alternates {x[_S_AFTER] / 1e3:.2f} kPa RMS step to step"
             else:
                 why = f"{axis} error rose {x[_S_BEFORE] * 1e3:.1f} -> {x[_S_AFTER] * 1e3:.1f} mm"
             event = (
-                f"learning {_KIND_WORDS[kind]} at trial {int(x[_S_EVENT_TRIAL])}: {why}"
+                f"learning {'frozen' if frozen else 'rolled back'} at trial {int(x[_S_EVENT_TRIAL])}: {why}"
                 f" (memory of trial {int(x[_S_BEST_TRIAL])}"
-                + ("" if kind == law.LEARN_FROZEN else f", gain now x{x[_S_GAIN]:.2f}")
+                + ("" if frozen else f", gain now x{x[_S_GAIN]:.2f}")
                 + ")"
             )
         return {
             "gain_scale": float(x[_S_GAIN]),
             "rollbacks": int(x[_S_ROLLBACKS]),
-            "frozen": bool(x[_S_FROZEN] > 0),
+            "frozen": bool(frozen),
             "best_trial": int(x[_S_BEST_TRIAL]),
             "measured_rmse_m": [float(v) for v in x[_S_RMSE]],
             "memory_chatter_pa": [float(v) for v in x[_S_CHATTER]],
@@ -228,7 +224,6 @@ class PidIlcController(LeafSystem):
                 self._p, records, memory, design, np.atleast_2d(target), np.array([learned]), sup[_S_GAIN]
             )
 
-        verdict = law.LEARN_OK
         if not cfg.enabled:
             new = update()
         elif sup[_S_FROZEN] > 0:
@@ -264,7 +259,6 @@ class PidIlcController(LeafSystem):
                 sup[_S_GAIN] *= cfg.gain_factor
                 if sup[_S_ROLLBACKS] > cfg.max_rollbacks:
                     sup[_S_FROZEN] = 1.0
-                    verdict = law.LEARN_FROZEN
                 sup[_S_KIND], sup[_S_AXIS], sup[_S_BEFORE], sup[_S_AFTER] = verdict, axis, before, after
                 sup[_S_EVENT_TRIAL] = trial
         sup[_S_CHATTER] = law.chatter(new)[0]

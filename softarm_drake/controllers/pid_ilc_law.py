@@ -194,16 +194,12 @@ def learning_update(c: PidIlcParams, records, memory, design=None, target=None, 
     _, lo_axis, hi_axis = quadrant.axis_layout(target, c.antagonistic_bias_pa, c.pressure_limit_pa)
     scale = np.ones(batch) if gain is None else np.broadcast_to(np.asarray(gain, dtype=float), (batch,))
     new = base + (c.ilc.learning_gain * scale)[:, None] * step
-    new = new.reshape(batch, n_steps, 3)
-    if design.q is not None:  # the robustness filter (lifted_model.q_filter), on every axis
-        # one GEMM over the whole batch (an einsum here cost a knowledge build 15 %)
-        flat = np.ascontiguousarray(new.transpose(1, 0, 2)).reshape(n_steps, batch * 3)
-        new = (design.q @ flat).reshape(n_steps, batch, 3).transpose(1, 0, 2)
+    new = design.filter(new.reshape(batch, n_steps, 3))  # the robustness (Q) filter
     return np.clip(new, lo_axis[:, None, :], hi_axis[:, None, :])
 
 
-#: the supervisor's verdicts (the ``learning`` output and the summary)
-LEARN_OK, LEARN_ROLLBACK_RISE, LEARN_ROLLBACK_CHATTER, LEARN_FROZEN = 0, 1, 2, 3
+#: why the supervisor refused an update (the summary's ``learning`` says it)
+LEARN_OK, LEARN_ROLLBACK_RISE, LEARN_ROLLBACK_CHATTER = 0, 1, 2
 
 
 def chatter(memory) -> np.ndarray:

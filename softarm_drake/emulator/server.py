@@ -157,7 +157,7 @@ class RigEmulatorIo(LeafSystem):
         self.received += 1
         self._last_cmd_wall = time.monotonic()
         if (why := m.check_command(msg, self._limits)) and (
-            msg.mode != m.MODE_PRESSURE or msg.sequence < 0 or msg.trial < 1 or "planned" in why
+            msg.mode != m.MODE_PRESSURE or msg.sequence < 0 or msg.trial < 1 or not m.planned_length_ok(msg)
         ):
             # a damaged header or trial-control message: counted, never acted on (the
             # gate then misses its command and vents); a PRESSURE command with a sane

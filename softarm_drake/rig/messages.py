@@ -59,6 +59,7 @@ __all__ = [
     "check_truth",
     "decode",
     "malformed",
+    "planned_length_ok",
     "outcome_reason",
     "split_outcome",
 ]
@@ -232,10 +233,8 @@ def check_status(msg, rig, trial: int) -> str:
         return f"rig status with an unknown state {msg.state}"
     if msg.commands_received < 0 or msg.commands_rejected < 0:
         return "rig status with negative command counts"
-    if msg.n < 0 or len(msg.t_s) != msg.n:
-        return "rig status telemetry malformed"
-    if not (_rows_ok(msg.chamber_pressure_pa, msg.n, 5) and _rows_ok(msg.valve_pressure_pa, msg.n, 5)):
-        return "rig status telemetry malformed (rows are not 5 channels)"
+    if why := malformed(msg):
+        return f"rig status telemetry malformed ({why})"
     if not _finite(msg.t_s) or any(t < 0 or t > MAX_TRIAL_S for t in msg.t_s):
         return f"rig status sample times out of range: {_fmt(msg.t_s, digits=3)} s"
     hi = rig.max_chamber_pressure_pa
@@ -253,10 +252,8 @@ def check_truth(msg) -> str:
     allowed: a diverged simulation shows as NaN); a damaged one is dropped."""
     if why := _counts_ok(msg):
         return f"emulator truth: {why}"
-    if msg.n < 0 or len(msg.t_s) != msg.n:
-        return "emulator truth malformed"
-    if not (_rows_ok(msg.true_tip_m, msg.n, 3) and _rows_ok(msg.configuration, msg.n, 3)):
-        return "emulator truth malformed (rows are not 3 values)"
+    if why := malformed(msg):
+        return f"emulator truth malformed ({why})"
     if not _finite(msg.t_s):
         return "emulator truth sample times not finite"
     return ""
@@ -278,6 +275,11 @@ def malformed(msg) -> str:
     return ""
 
 
+def planned_length_ok(msg) -> bool:
+    """A command's planned trial length (``trial_end_s``) is in [0, one day]."""
+    return math.isfinite(msg.trial_end_s) and 0 <= msg.trial_end_s <= MAX_TRIAL_S
+
+
 def check_command(msg, limits_pa) -> str:
     """Rig side: '' if a command may be applied (or acted on: END_TRIAL, SHUTDOWN)."""
     if msg.mode not in (MODE_PRESSURE, MODE_VENT, MODE_END_TRIAL, MODE_SHUTDOWN):
@@ -291,7 +293,7 @@ def check_command(msg, limits_pa) -> str:
         return f"command with a negative sequence ({msg.sequence})"
     if msg.mode == MODE_PRESSURE and msg.trial < 1:
         return f"command of trial {msg.trial} (trials start at 1)"
-    if not (math.isfinite(msg.trial_end_s) and 0 <= msg.trial_end_s <= MAX_TRIAL_S):
+    if not planned_length_ok(msg):
         return f"command with a planned trial length out of range ({msg.trial_end_s} s)"
     if len(msg.pressure_pa) != 5:
         return f"command with {len(msg.pressure_pa)} channels"

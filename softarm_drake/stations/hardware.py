@@ -153,8 +153,8 @@ class RigLink(LeafSystem):
         self.messages_undecodable = 0  # damaged or foreign messages dropped on the rig channels
         self.tip_messages_duplicate = 0  # repeated or older frames, never used
         self.tip_sequences: dict[int, set] = {}  # trial -> sequences received (loss = gaps)
-        self.latencies_s: list[float] = []  # frame received -> the command that answers it published (wall)
-        self.trial_latencies_s: dict[int, list] = {}  # the same, by trial
+        #: by trial: frame received -> the command that answers it published (wall)
+        self.trial_latencies_s: dict[int, list] = {}
         self._tip_received_wall: dict[tuple[int, int], float] = {}
 
     # --- message handlers (run inside the bus's polls) ------------------------------
@@ -307,7 +307,6 @@ class RigLink(LeafSystem):
         got = self._tip_received_wall.pop((st.trial, seq - 1), None)
         if got is not None:
             sent = self.GetOutputPort("valve_command_message").Eval(context).wall_utime
-            self.latencies_s.append((sent - got) * 1e-6)
             self.trial_latencies_s.setdefault(st.trial, []).append((sent - got) * 1e-6)
 
     # --- outputs (functions of the context) --------------------------------------------
@@ -483,7 +482,7 @@ class HardwareStation(Station):
 
     def summary(self, trials) -> dict:
         link = self.link
-        lat = np.asarray(link.latencies_s) * 1e3
+        lat = np.asarray([v for per_trial in link.trial_latencies_s.values() for v in per_trial]) * 1e3
         return {
             "lcm_url": self._rig.lcm.lcm_url,
             "channel_suffix": self._rig.lcm.channel_suffix,
