@@ -183,7 +183,6 @@ def main(args) -> int:
         c = scenario.controller
         controller = LoggedCommands(
             record=record,
-            cursor=station.cursor,
             timeline=station.player.timeline,
             period_s=c.period_s,
             offset_s=c.offset_s,
@@ -207,18 +206,20 @@ def main(args) -> int:
             "damage": record.damage or None,
             "warnings": record.warnings,
             "trials_replayed": len(run.trials),
+            # control updates whose command the log lacks: their frames were shown as none
+            "commands_missing_in_log": len(station.missing_commands),
         }
         if args.rerun:
             from softarm_drake.replaying.compare import compare_commands, plot_commands
 
             played = record.trials[: len(run.trials)]
-            report = compare_commands(played, station.player.computed, args.tolerance)
+            report = compare_commands(played, station.computed, args.tolerance)
             if report["commands_compared"]:
                 worst = report["worst"]["trial"] if not report["identical"] else played[-1].trial
                 plot_commands(
                     out / "rerun_commands.png",
                     record.trial(worst),
-                    station.player.computed,
+                    station.computed,
                     station.player.timeline,
                 )
                 summary["plots"].append("rerun_commands.png")

@@ -187,8 +187,7 @@ def _run_with(tamper_frames, mode):
     builder.Connect(target.get_output_port(), ctrl.GetInputPort("target"))
     builder.Connect(ctrl.GetOutputPort("pressure_command"), st.GetInputPort("pressure_command"))
     sim = Simulator(builder.Build())
-    station.start_trial(sim.get_mutable_context(), 1)
-    sim.Initialize()
+    sim.Initialize()  # the station homes the arm in its initialization events
     sim.AdvanceTo(8.0)
     return ctrl.records(ctrl.GetMyContextFromRoot(sim.get_context()))
 

@@ -12,7 +12,7 @@ from pydrake.lcm import DrakeLcm
 
 from softarm_drake.config.scenario import load_scenario
 from softarm_drake.replaying.record import RunRecord
-from softarm_drake.replaying.station import Cursor, MakeLogStation
+from softarm_drake.replaying.station import MakeLogStation
 from softarm_drake.signals import STATION_INPUTS, STATION_OUTPUTS
 from softarm_drake.stations.hardware import MakeHardwareStation
 from softarm_drake.stations.sim import MakeSimStation
@@ -72,8 +72,6 @@ def test_the_replayed_controller_and_the_target_have_no_feedthrough(scenario):
     c = scenario.controller
     tl = make_timeline(scenario.simulation.time_step_s, scenario.camera, c.period_s, c.offset_s, 0.05)
     record = RunRecord(DIAGRAMS / "rig.yaml", {}, scenario, [], "", [], 0, None)
-    replayed = LoggedCommands(
-        record=record, cursor=Cursor(), timeline=tl, period_s=c.period_s, offset_s=c.offset_s
-    )
+    replayed = LoggedCommands(record=record, timeline=tl, period_s=c.period_s, offset_s=c.offset_s)
     assert not any(feedthrough(replayed).values())
     assert feedthrough(TargetSource(target_m=[0.1, 0.1, 0.7])) == {}  # no inputs at all

@@ -217,7 +217,8 @@ def test_body_monitor_measures_the_arm_body_against_real_obstacles():
     )
     ad = build_diagram(sc, scene_setup=lambda b, sg, g: add_obstacles(b, sg, g, scene, log_period_s=0.05))
     ctx = ad.diagram.CreateDefaultContext()
-    ad.station.rehome(ctx, [0.0, 0.0, 0.574])
+    ad.station.set_home(ctx, [0.0, 0.0, 0.574])
+    ad.diagram.ExecuteInitializationEvents(ctx)  # the arm homes there
     monitor = ad.station.diagram.GetSubsystemByName("body_monitor")
     mctx = monitor.GetMyContextFromRoot(ctx)
     assert monitor.GetOutputPort("body_clearance").Eval(mctx)[0] == pytest.approx(0.1 - 0.025, abs=1e-6)

@@ -41,7 +41,7 @@ from pydrake.systems.framework import LeafSystem
 from softarm_drake.arm import kinematics
 from softarm_drake.arm.cosserat_params import CosseratArmParams, validate_cosserat
 from softarm_drake.arm.params import N_CHANNELS
-from softarm_drake.arm.plant import declare_arm_outputs
+from softarm_drake.arm.plant import Homing, declare_arm_outputs
 
 
 def _import_elastica():
@@ -195,9 +195,13 @@ class CosseratArmPlant(LeafSystem):
     State: the rod (PyElastica's collections, flattened) and the chamber
     pressures, as discrete state advanced every ``time_step`` at
     ``(n + 1/2) time_step`` like the design plant.
+
+    With ``home = (start tip (3, m), guess (5, Pa))`` the rod homes at every
+    initialization: at rest under :meth:`holding_pressures` of that start
+    (:class:`~softarm_drake.arm.plant.Homing`).
     """
 
-    def __init__(self, *, params: CosseratArmParams, time_step: float, gravity_m_s2: float):
+    def __init__(self, *, params: CosseratArmParams, time_step: float, gravity_m_s2: float, home=None):
         super().__init__()
         validate_cosserat(params)
         if not (math.isfinite(time_step) and time_step > 0):
@@ -214,6 +218,9 @@ class CosseratArmPlant(LeafSystem):
         self._xd = self.DeclareDiscreteState(x0)
         self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.5 * self._h, self._update)
         declare_arm_outputs(self, self._calc_tip, self._calc_config, self._calc_pressure)
+        self.homing = None
+        if home is not None:  # (start tip (3, m), the design model's holding pressures (5, Pa))
+            self.homing = Homing(self, self.holding_pressures(*home), self._home_state, self._xd)
 
     @property
     def params(self) -> CosseratArmParams:
@@ -242,11 +249,14 @@ class CosseratArmPlant(LeafSystem):
             self._rest[key] = rod.pack()
         return self._rest[key].copy()
 
-    def set_rest(self, context, chambers) -> None:
-        """Re-home: the rod at rest under ``chambers`` (5, Pa), the chambers at them."""
+    def _home_state(self, chambers) -> np.ndarray:
+        """The rod at rest under ``chambers`` (5, Pa), the chambers at them."""
         chambers = np.asarray(chambers, dtype=float)
-        x = np.concatenate([self.rest_state(chambers), chambers])
-        context.get_mutable_discrete_state(self._xd).SetFromVector(x)
+        return np.concatenate([self.rest_state(chambers), chambers])
+
+    def set_rest(self, context, chambers) -> None:
+        """Put the rod at rest under ``chambers`` (5, Pa) in ``context`` now."""
+        context.get_mutable_discrete_state(self._xd).SetFromVector(self._home_state(chambers))
 
     def holding_pressures(self, start_m, guess) -> np.ndarray:
         """Chamber pressures (5, Pa) that home the rod's tip to the height of

@@ -19,6 +19,49 @@ def declare_arm_outputs(system: LeafSystem, calc_tip, calc_config, calc_pressure
     system.DeclareVectorOutputPort("chamber_pressure", N_CHANNELS, calc_pressure, deps)
 
 
+class Homing:
+    """A plant's (or valve bank's) home: the pressures (5, Pa) it rests
+    under at the start of every run, a numeric parameter of its Context, and
+    an initialization event that puts the state there. So a plain
+    ``Simulator.Initialize()`` starts a trial from home, as an operator who
+    homed the arm and let it settle, with nothing done outside the Context.
+
+    ``at_home(pressures) -> state vector`` gives the state; the event writes
+    it into the system's discrete state ``xd`` (an index) or, with
+    ``xd=None``, its continuous state. Initialization unrestricted updates
+    run before the discrete ones, so every other system's initialization
+    (the camera clearing its frames, the controller its trial) sees the
+    homed state."""
+
+    def __init__(self, system: LeafSystem, home_pressure, at_home, xd):
+        home = np.asarray(home_pressure, dtype=float)
+        if home.shape != (N_CHANNELS,) or not np.all(np.isfinite(home)):
+            raise ValueError(f"home_pressure must be {N_CHANNELS} finite pressures (Pa), got {home_pressure}")
+        self.default = home.copy()  # the home a new Context has
+        self._index = system.DeclareNumericParameter(BasicVector(home))
+        self._at_home = at_home
+        self._xd = xd
+        system.DeclareInitializationUnrestrictedUpdateEvent(self._go_home)
+
+    def get(self, context) -> np.ndarray:
+        """The home pressures (5, Pa) in ``context``."""
+        return np.array(context.get_numeric_parameter(self._index).get_value())
+
+    def set(self, context, pressures) -> None:
+        """Change the home in ``context`` (it applies at the next ``Initialize``)."""
+        p = np.asarray(pressures, dtype=float)
+        if p.shape != (N_CHANNELS,) or not np.all(np.isfinite(p)):
+            raise ValueError(f"home pressures must be {N_CHANNELS} finite numbers (Pa), got {pressures!r}")
+        context.get_mutable_numeric_parameter(self._index).SetFromVector(p)
+
+    def _go_home(self, context, state) -> None:
+        x = self._at_home(self.get(context))
+        if self._xd is None:
+            state.get_mutable_continuous_state().SetFromVector(x)
+        else:
+            state.get_mutable_discrete_state(self._xd).SetFromVector(x)
+
+
 class PneumaticArmPlant(LeafSystem):
     """Reduced model of the soft arm: chamber pressures, elongation and
     bending (equations in :mod:`softarm_drake.arm.params`), integrated by
@@ -46,9 +89,14 @@ class PneumaticArmPlant(LeafSystem):
     - ``configuration`` (3): PEA length l (m), bending beta_x, beta_y (rad).
     - ``chamber_pressure`` (5, Pa): gauge pressure in each chamber.
     - ``state`` (14): the full state (layout in :mod:`.dynamics`).
+
+    With ``home_pressure`` (5, Pa) the plant homes at every initialization:
+    the static equilibrium under those pressures (:class:`Homing`,
+    ``homing.set(context, p)`` moves the home); without it the state stays
+    as set.
     """
 
-    def __init__(self, *, model: ArmModel, time_step: float):
+    def __init__(self, *, model: ArmModel, time_step: float, home_pressure=None):
         super().__init__()
         if not np.isfinite(time_step) or time_step < 0:
             raise ValueError(f"time_step must be >= 0, got {time_step!r}")
@@ -69,6 +117,14 @@ class PneumaticArmPlant(LeafSystem):
                 {self.all_state_ticket()},
             )
         declare_arm_outputs(self, self._calc_tip, self._calc_config, self._calc_pressure)
+        self.homing = None
+        if home_pressure is not None:
+            self.homing = Homing(
+                self,
+                home_pressure,
+                lambda p: dynamics.equilibrium_state(model, p),
+                self._xd if self._h > 0 else None,
+            )
 
     @property
     def model(self) -> ArmModel:

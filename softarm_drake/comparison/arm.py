@@ -113,8 +113,14 @@ def run_arm_comparison(entries, log, duration=None, tune_criterion=None):
                 sc = dc.replace(sc, task=dc.replace(sc.task, trial_duration_s=duration))
             log(f"arm: {file} ({sc.task.trials} trials) ...")
             ad = build_diagram(sc)
-            res = run_trials(ad, sc)
-            solve = list(getattr(ad.controller, "solve_times_s", []))
+            ctrl = ad.controller
+
+            def solve_times(root, ctrl=ctrl):
+                get = getattr(ctrl, "solve_times", None)
+                return {"solve_times_s": [] if get is None else list(get(ctrl.GetMyContextFromRoot(root)))}
+
+            res = run_trials(ad, sc, collect=solve_times)
+            solve = [v for tr in res.trials for v in tr.extra["solve_times_s"]]
             cache[file] = (sc, res, solve)
         sc, res, solve = cache[file]
         tr = res.trials[(which or len(res.trials)) - 1]

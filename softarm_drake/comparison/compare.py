@@ -151,7 +151,7 @@ def compare_on_model(plant_kind, scenario, options, log):
             margins["closed_loop_stable"] = bool(np.all(np.abs(ct.poles(ct.feedback(loop, 1))) < 1))
             loops_l[name] = loop
         gains = tuned[name].params if name in tuned else dc.asdict(c.mpc)
-        solve = getattr(ctrl, "solve_times_s", [])
+        solve = run.solve_times_s
         rows.append(
             _row(
                 name,

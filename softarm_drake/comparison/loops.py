@@ -13,7 +13,7 @@ from pydrake.systems.primitives import ConstantVectorSource, LinearSystem, Vecto
 
 from softarm_drake.controllers import fractional as fr
 from softarm_drake.controllers.lti import LtiController, discretize
-from softarm_drake.controllers.mpc import MpcController, strictly_proper
+from softarm_drake.controllers.mpc import MpcController, log_solve_times, logged_solve_times, strictly_proper
 from softarm_drake.controllers.settings import FopidGains, MpcParams, OustaloupParams
 
 
@@ -50,6 +50,7 @@ def run_linear_plant(
         sink = builder.AddNamedSystem(f"log_{name}", VectorLogSink(1, log_period_s))
         builder.Connect(port, sink.get_input_port())
         logs[name] = sink
+    solve_log = log_solve_times(builder, ctrl)
     diagram = builder.Build()
     sim = Simulator(diagram)
     if period == 0.0:
@@ -64,7 +65,7 @@ def run_linear_plant(
         log = sink.GetLog(sink.GetMyContextFromRoot(ctx))
         out[name] = log.data()[0].copy()
         t = log.sample_times().copy()
-    return LoopRun(t=t, wall_time_s=wall, solve_times_s=list(getattr(controller, "solve_times_s", [])), **out)
+    return LoopRun(t=t, wall_time_s=wall, solve_times_s=logged_solve_times(solve_log, ctx), **out)
 
 
 def pid_system(gains: dict, n_filter: float, dt: float, u_min: float, u_max: float) -> LtiController:

@@ -157,13 +157,14 @@ class ArmAxisController(LeafSystem):
         self._fb = self.DeclareDiscreteState(stage.FeedbackState.initial(1).pack()[0])
         self._law_state = self.DeclareDiscreteState(np.zeros(max(n_law, 1)))
         self._rec = self.DeclareDiscreteState(np.full(self._n * 6, np.nan))
+        # the wall time of each update's QP solve (MPC; NaN: none), a measurement no command uses
+        self._solve = self.DeclareDiscreteState(np.full(max(self._n, 1), np.nan))
         self.DeclarePeriodicDiscreteUpdateEvent(params.period_s, params.offset_s, self._update)
         self.DeclareInitializationDiscreteUpdateEvent(self._reset_trial)
         self.DeclareVectorOutputPort(
             "pressure_command", 5, self._calc_command, {self.discrete_state_ticket(self._fb)}
         )
         self.DeclareVectorOutputPort("status", 2, self._calc_status, {self.discrete_state_ticket(self._fb)})
-        self.solve_times_s: list[float] = []
 
     # --- the interface trials and summaries use --------------------------------
     @property
@@ -184,9 +185,21 @@ class ArmAxisController(LeafSystem):
     def records(self, context) -> np.ndarray:
         return np.array(context.get_discrete_state(self._rec).get_value()).reshape(self._n, 6)
 
+    def solve_times(self, context) -> np.ndarray:
+        """The trial's QP solve times (s), one per solve (MPC; empty otherwise)."""
+        v = np.array(context.get_discrete_state(self._solve).get_value())
+        return v[np.isfinite(v)]
+
     def memory(self, context) -> np.ndarray:
         """No learning: an all-zero memory (the trial interface's shape)."""
         return np.zeros((self._n, 3))
+
+    def set_memory(self, context, memory, learned: int = 1) -> None:
+        raise ValueError(f"the {self._kind} controller has no learning memory to seed")
+
+    def learning_report(self, context) -> None:
+        """No learning, no supervisor."""
+        return None
 
     def design_for(self, target) -> ArmMpcDesign:
         key = tuple(np.round(np.asarray(target, dtype=float), 9))
@@ -204,6 +217,7 @@ class ArmAxisController(LeafSystem):
             s.command = stage.initial_command(self._p, target, self._arm)
         discrete_state.get_mutable_vector(self._fb).SetFromVector(s.pack()[0])
         discrete_state.get_mutable_vector(self._rec).SetFromVector(np.full(self._n * 6, np.nan))
+        discrete_state.get_mutable_vector(self._solve).SetFromVector(np.full(max(self._n, 1), np.nan))
         v = np.zeros(discrete_state.get_vector(self._law_state).size())
         if self._kind == "mpc" and target is not None and np.all(np.isfinite(target)):
             d = self.design_for(target)
@@ -235,8 +249,11 @@ class ArmAxisController(LeafSystem):
         records = self.records(context)
         k = int(s.k[0])
         err = meas - target
+        solve = np.array(context.get_discrete_state(self._solve).get_value())
         if self._kind == "mpc":
-            axis_out = self._mpc_update(v, meas[0], safe_target[0], bool(active[0]), lo[0], hi[0])
+            axis_out, solve_time = self._mpc_update(v, meas[0], safe_target[0], bool(active[0]), lo[0], hi[0])
+            if 0 <= k < self._n:
+                solve[k] = solve_time
         else:
             eps = (-direction * err)[0]
             ff = np.zeros(3)
@@ -260,9 +277,11 @@ class ArmAxisController(LeafSystem):
         discrete_state.get_mutable_vector(self._fb).SetFromVector(s.pack()[0])
         discrete_state.get_mutable_vector(self._law_state).SetFromVector(v)
         discrete_state.get_mutable_vector(self._rec).SetFromVector(records.ravel())
+        discrete_state.get_mutable_vector(self._solve).SetFromVector(solve)
 
     def _mpc_update(self, v, meas, target, active, lo, hi):
-        """v = [station deviation z; previous input] (in place); returns the axis outputs."""
+        """v = [station deviation z; previous input] (in place); returns the
+        axis outputs and the solve's wall time (s; NaN: no solve)."""
         d = self.design_for(target)
         nk = len(d.kept)
         u_prev = v[nk : nk + 3].copy()
@@ -274,12 +293,12 @@ class ArmAxisController(LeafSystem):
             du, v[self._warm_at : self._warm_at + d.mpc.n_warm] = d.mpc.solve_warm(
                 xi, u_prev, target - d.tip_eq, dist, warm
             )
-            self.solve_times_s.append(time.perf_counter() - t0)
+            solve_time = time.perf_counter() - t0
             u_new = np.clip(u_prev + du[:3], lo - d.axis_eq, hi - d.axis_eq)
         else:
-            u_new = u_prev  # no new frame: hold
+            u_new, solve_time = u_prev, np.nan  # no new frame: hold
         v[: nk + 3] = d.mpc.a @ v[: nk + 3] + d.mpc.b @ u_new
-        return d.axis_eq + u_new
+        return d.axis_eq + u_new, solve_time
 
     def _calc_command(self, context, output):
         output.SetFromVector(

@@ -189,9 +189,14 @@ class MpcController(LeafSystem):
     - ``reference`` (ny), ``measurement`` (ny): r and the measured y.
     - ``command`` (nu): u, held between updates (every ``dt`` s from t = 0).
 
+    - ``solve_time`` (1, s): the wall time of the last QP solve (NaN
+      before the first and when no solve ran); :func:`log_solve_times`
+      logs it at every update.
+
     State: [model state x̂ (n), last command (nu), the solver's warm start
-    (primal and dual iterates)]: every solve starts from the Context, so a
-    run repeats exactly, whatever ran before it.
+    (primal and dual iterates), the last solve time]: every solve starts
+    from the Context, so a run repeats exactly, whatever ran before it (the
+    solve time is a measurement that no command depends on).
     """
 
     def __init__(self, *, a, b, c, dt: float, params: MpcParams, x0=None, u_initial=None):
@@ -201,17 +206,23 @@ class MpcController(LeafSystem):
         self._n, self._nu = n, nu
         self._r = self.DeclareVectorInputPort("reference", ny)
         self._y = self.DeclareVectorInputPort("measurement", ny)
-        init = np.zeros(n + nu + self._mpc.n_warm)
+        init = np.zeros(n + nu + self._mpc.n_warm + 1)
         if x0 is not None:
             init[:n] = x0
         if u_initial is not None:
-            init[n:] = u_initial
+            init[n : n + nu] = u_initial
+        init[-1] = np.nan
         self._state = self.DeclareDiscreteState(init)
+        self.period_s = float(dt)
         self.DeclarePeriodicDiscreteUpdateEvent(dt, 0.0, self._update)
+        deps = {self.discrete_state_ticket(self._state)}
+        self.DeclareVectorOutputPort("command", BasicVector(nu), self._calc, deps)
         self.DeclareVectorOutputPort(
-            "command", BasicVector(nu), self._calc, {self.discrete_state_ticket(self._state)}
+            "solve_time",
+            1,
+            lambda c, o: o.SetAtIndex(0, c.get_discrete_state(self._state).get_value()[-1]),
+            deps,
         )
-        self.solve_times_s: list[float] = []
 
     @property
     def mpc(self) -> CondensedMpc:
@@ -222,25 +233,49 @@ class MpcController(LeafSystem):
 
         v = context.get_discrete_state(self._state).get_value()
         x, u_prev = v[: self._n], v[self._n : self._n + self._nu]
-        warm = v[self._n + self._nu :].copy()
+        warm = v[self._n + self._nu : -1].copy()
         y = self._y.Eval(context)
         r = self._r.Eval(context)
         mpc = self._mpc
+        solve_time = np.nan
         if not (np.all(np.isfinite(y)) and np.all(np.isfinite(r))):
             u = np.clip(np.zeros(self._nu), mpc.u_lo, mpc.u_hi)  # safe: vent
         else:
             d = y - mpc.c @ x
             t0 = time.perf_counter()
             du, warm = mpc.solve_warm(x, u_prev, r, d, warm)
-            self.solve_times_s.append(time.perf_counter() - t0)
+            solve_time = time.perf_counter() - t0
             u = np.clip(u_prev + du[: self._nu], mpc.u_lo, mpc.u_hi)
         x_next = mpc.a @ x + mpc.b @ u
-        discrete_state.get_mutable_vector(self._state).SetFromVector(np.r_[x_next, u, warm])
+        discrete_state.get_mutable_vector(self._state).SetFromVector(np.r_[x_next, u, warm, solve_time])
+
+    def _calc_solve_time(self, context, output):
+        output.SetAtIndex(0, context.get_discrete_state(self._state).get_value()[-1])
 
     def _calc(self, context, output):
         output.SetFromVector(
             context.get_discrete_state(self._state).get_value()[self._n : self._n + self._nu]
         )
+
+
+def log_solve_times(builder, controller):
+    """A ``VectorLogSink`` of ``controller``'s ``solve_time`` output at
+    every update (its ``period_s``), or None for a controller without one."""
+    if not controller.HasOutputPort("solve_time"):
+        return None
+    from pydrake.systems.primitives import VectorLogSink
+
+    sink = builder.AddNamedSystem("log_solve_time", VectorLogSink(1, controller.period_s))
+    builder.Connect(controller.GetOutputPort("solve_time"), sink.get_input_port())
+    return sink
+
+
+def logged_solve_times(sink, root_context) -> list[float]:
+    """The solve times (s) a :func:`log_solve_times` sink holds (every solve once)."""
+    if sink is None:
+        return []
+    log = sink.GetLog(sink.GetMyContextFromRoot(root_context)).data()[0]
+    return [float(v) for v in log[np.isfinite(log)]]
 
 
 def reference_first_move(a, b, c, params: MpcParams, x, u_prev, r, d) -> np.ndarray:

@@ -31,6 +31,10 @@ class OpenLoopController:
     def set_memory(self, context, memory, learned: int = 1) -> None:
         """Nothing to seed: the commands are given."""
 
+    def learning_report(self, context) -> dict | None:
+        """No learning, no supervisor."""
+        return None
+
     def design_for(self, target):
         """No learning, so no contraction to report (NaN)."""
         return types.SimpleNamespace(contraction=np.array([np.nan]))

@@ -414,8 +414,7 @@ class RigEmulator:
             if trial == 1 and self.trials_served:
                 self._new_simulator()  # a new run: fresh camera noise stream, as a fresh simulate
             context = self.simulator.get_mutable_context()
-            context.SetTime(0.0)
-            self.station.rehome(context)
+            context.SetTime(0.0)  # Initialize re-homes the arm (its initialization events)
             io.begin(io.GetMyMutableContextFromRoot(context), trial, start)
             self.simulator.Initialize()
             self.log(f"trial {trial}: started")
@@ -430,7 +429,7 @@ class RigEmulator:
                 + f"; commands received {io.received}, rejected {io.rejected}"
             )
             self.trials_served += 1
-            cam = self.station.camera_diagnostics(trial)
+            cam = self.station.camera_diagnostics(context, trial)
             if cam is not None:
                 for k, v in cam["counts"].items():
                     self.camera_frames[k] = self.camera_frames.get(k, 0) + v

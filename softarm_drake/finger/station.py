@@ -16,6 +16,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource, VectorLogSink
 
+from softarm_drake.controllers.mpc import log_solve_times, logged_solve_times
 from softarm_drake.finger.scenario import FingerScenario
 from softarm_drake.finger.systems import FingerActuatorPlant, NoisySensor, SolenoidValvePair
 
@@ -122,6 +123,7 @@ class ClosedLoopRun:
     u: np.ndarray  # controller command: pressure set-point (Pa)
     pressure: np.ndarray  # chamber pressure (Pa)
     wall_time_s: float
+    solve_times_s: list = dc.field(default_factory=list)  # an MPC's QP solves (s), logged
 
 
 def run_closed_loop(
@@ -151,6 +153,7 @@ def run_closed_loop(
         sink = builder.AddNamedSystem(f"log_{name}", VectorLogSink(1, period))
         builder.Connect(port, sink.get_input_port())
         logs[name] = sink
+    solve_log = log_solve_times(builder, ctrl)
     diagram = builder.Build()
     sim = Simulator(diagram)
     t0 = time.perf_counter()
@@ -163,4 +166,10 @@ def run_closed_loop(
         log = sink.GetLog(sink.GetMyContextFromRoot(ctx))
         out[name] = log.data()[0].copy()
         t = log.sample_times().copy()
-    return ClosedLoopRun(t=t, reference=np.full_like(t, reference_m), wall_time_s=wall, **out)
+    return ClosedLoopRun(
+        t=t,
+        reference=np.full_like(t, reference_m),
+        wall_time_s=wall,
+        solve_times_s=logged_solve_times(solve_log, ctx),
+        **out,
+    )

@@ -11,8 +11,8 @@ from pydrake.systems.framework import LeafSystem
 from softarm_drake.controllers import output_stage as stage
 from softarm_drake.controllers.open_loop import OpenLoopController
 from softarm_drake.replaying.record import RunRecord
-from softarm_drake.replaying.station import Cursor
 from softarm_drake.rig import messages as m
+from softarm_drake.stations.interface import TrialIndex
 
 #: the controller's reason codes by their text (the outcome message carries the text)
 REASON_CODES = {text: code for code, text in stage.REASON_TEXT.items()}
@@ -37,14 +37,14 @@ class LoggedCommands(OpenLoopController, LeafSystem):
     command 0 of the trial from its start and command k + 1 from control
     update k on (the controllers' periodic update, same period and offset),
     as the live controller's output was. ``status`` is [vented, reason code]
-    of the trial's recorded outcome.
+    of the trial's recorded outcome. The trial played is the Context's
+    (:class:`~softarm_drake.stations.interface.TrialIndex`, ``trial_index``).
     """
 
     def __init__(
         self,
         *,
         record: RunRecord,
-        cursor: Cursor,
         timeline,
         period_s: float,
         offset_s: float,
@@ -52,7 +52,7 @@ class LoggedCommands(OpenLoopController, LeafSystem):
     ):
         super().__init__()
         self._record = record
-        self._cursor = cursor
+        self.trial_index = TrialIndex(self)
         self._design_for = design_for
         self._tl = timeline  # the log's (:func:`softarm_drake.timeline.make_timeline`)
         for name, size in (("tip_measurement", 3), ("tip_valid", 1), ("tip_timestamp", 1), ("target", 3)):
@@ -68,34 +68,40 @@ class LoggedCommands(OpenLoopController, LeafSystem):
             "status", 2, self._calc_status, {self.all_sources_except_input_ports_ticket()}
         )
 
-    def _command(self, sequence: int, previous) -> np.ndarray:
-        cmd = self._record.trial(self._cursor.trial).commands.get(sequence)
+    def _trial(self, context):
+        """The trial log being replayed (None: the log lacks it)."""
+        k = self.trial_index.get(context)
+        return self._record.trial(k) if k <= len(self._record.trials) else None
+
+    def _command(self, context, sequence: int, previous) -> np.ndarray:
+        tr = self._trial(context)
+        cmd = None if tr is None else tr.commands.get(sequence)
         return previous if cmd is None else np.asarray(cmd.pressure_pa, dtype=float)
 
     def _start(self, context, state) -> None:
-        state.get_mutable_vector(int(self._cmd)).SetFromVector(self._command(0, np.zeros(5)))
+        state.get_mutable_vector(int(self._cmd)).SetFromVector(self._command(context, 0, np.zeros(5)))
 
     def _update(self, context, state) -> None:
         k = self._tl.nearest_control_update(context.get_time())
         previous = np.array(context.get_discrete_state(self._cmd).get_value())
-        state.get_mutable_vector(int(self._cmd)).SetFromVector(self._command(k + 1, previous))
+        state.get_mutable_vector(int(self._cmd)).SetFromVector(self._command(context, k + 1, previous))
 
     def _calc_command(self, context, output):
         output.SetFromVector(context.get_discrete_state(self._cmd).get_value())
 
-    def _outcome(self) -> tuple[float, int]:
-        tr = self._record.trial(self._cursor.trial) if self._cursor.trial else None
+    def _outcome(self, context) -> tuple[float, int]:
+        tr = self._trial(context)
         if tr is None or tr.outcome is None or tr.outcome.state == m.STATE_OK:
             return 0.0, stage.REASON_NONE
         return 1.0, REASON_CODES.get(m.split_outcome(tr.outcome.reason)[0], stage.REASON_NONE)
 
     def _calc_status(self, context, output):
-        output.SetFromVector(list(self._outcome()))
+        output.SetFromVector(list(self._outcome(context)))
 
     # --- what the trial runner reads of a controller -------------------------------------
     def feedback_state(self, context) -> stage.FeedbackState:
         fb = stage.FeedbackState.initial(1)
-        vented, reason = self._outcome()
+        vented, reason = self._outcome(context)
         fb.vented[0], fb.reason[0] = vented, reason
         return fb
 
@@ -103,7 +109,7 @@ class LoggedCommands(OpenLoopController, LeafSystem):
         """What the log says of the learning supervisor in this trial: its
         verdict, carried by the trial's final controller status (the rest of
         the live report lives in the controller's state, which no log holds)."""
-        tr = self._record.trial(self._cursor.trial) if self._cursor.trial else None
+        tr = self._trial(context)
         note = m.split_outcome(tr.outcome.reason)[1] if tr is not None and tr.outcome is not None else ""
         return {"event": note, "from_log": True}
 

@@ -28,21 +28,20 @@ from softarm_drake.config.scenario import Scenario
 from softarm_drake.replaying.record import RunRecord
 from softarm_drake.rig import messages as m
 from softarm_drake.rig import telemetry
-from softarm_drake.stations.interface import GroundTruth, Station
+from softarm_drake.stations.interface import GroundTruth, Station, TrialIndex
 from softarm_drake.timeline import make_timeline
 
 
-@dc.dataclass
-class Cursor:
-    """The trial being played (shared by the log's systems; set by the station)."""
-
-    trial: int = 0
-
-
-@dc.dataclass
+@dc.dataclass(frozen=True)
 class PlayerState:
+    """LogPlayer's abstract state (one trial's; cleared when a trial starts)."""
+
     frame: object = None  # the tip_measurement_t shown (None: no frame)
     status: object = None  # the newest rig status at the gate
+    #: sequence -> the 5 pressures the Diagram commanded, as the live link sent them
+    computed: tuple = ()
+    #: sequences of commands the log lacks (their frames are shown as none)
+    missing: tuple = ()
 
 
 class LogPlayer(LeafSystem):
@@ -61,13 +60,16 @@ class LogPlayer(LeafSystem):
 
     Events: at each gate (``rig.gate_lead_s`` before a control update) the
     frame and status shown change; at each publish slot the command on
-    ``pressure_command`` is kept (:attr:`computed`).
+    ``pressure_command`` is kept (the trial's first, the one in force from
+    its start, at its first gate), all in the Context's :class:`PlayerState`
+    (:meth:`played`). The trial played is the Context's
+    (:class:`~softarm_drake.stations.interface.TrialIndex`, ``trial_index``).
     """
 
-    def __init__(self, *, scenario: Scenario, record: RunRecord, cursor: Cursor):
+    def __init__(self, *, scenario: Scenario, record: RunRecord):
         super().__init__()
         self._record = record
-        self._cursor = cursor
+        self.trial_index = TrialIndex(self)
         self._rig = scenario.rig
         c = scenario.controller
         self._tl = self.timeline = make_timeline(
@@ -79,44 +81,60 @@ class LogPlayer(LeafSystem):
         )
         self._cmd_in = self.DeclareVectorInputPort("pressure_command", 5)
         self._state = self.DeclareAbstractState(AbstractValue.Make(PlayerState()))
-        telemetry.declare_camera_outputs(self, self._shown)
-        self.DeclareVectorOutputPort("chamber_pressure", 5, self._calc_pressure, {self.all_state_ticket()})
+        telemetry.declare_camera_outputs(self, self._shown, self.trial_index.ticket)
+        self.DeclareVectorOutputPort(
+            "chamber_pressure", 5, self._calc_pressure, {self.all_state_ticket(), self.trial_index.ticket}
+        )
         self.DeclarePeriodicUnrestrictedUpdateEvent(
             c.period_s, c.offset_s - self._rig.gate_lead_s, self._gate
         )
-        self.DeclarePeriodicPublishEvent(c.period_s, c.offset_s + self._rig.publish_delay_s, self._on_publish)
+        # the publish slot, as an update (a publish may not change the state):
+        # no control update falls on it, so the input is what the live link sent
+        self.DeclarePeriodicUnrestrictedUpdateEvent(
+            c.period_s, c.offset_s + self._rig.publish_delay_s, self._on_publish
+        )
         self.DeclareInitializationUnrestrictedUpdateEvent(self._reset)
-        #: (trial, sequence) -> the 5 pressures the Diagram commanded
-        self.computed: dict[tuple[int, int], np.ndarray] = {}
-        #: (trial, sequence) of commands the log lacks (their frames are shown as none)
-        self.missing_commands: list[tuple[int, int]] = []
+
+    def played(self, context) -> PlayerState:
+        """What the player did in the trial so far (frames shown, commands kept)."""
+        return context.get_abstract_state(int(self._state)).get_value()
 
     def _reset(self, context, state) -> None:
         state.get_mutable_abstract_state(int(self._state)).set_value(PlayerState())
 
+    def _keep(self, context, sequence: int) -> tuple:
+        """The computed commands with the one on the input now as ``sequence``."""
+        cmd = np.array(self._cmd_in.Eval(context), dtype=float)
+        return (*self.played(context).computed, (sequence, cmd))
+
     def _gate(self, context, state) -> None:
-        tr = self._record.trial(self._cursor.trial)
+        tr = self._record.trial(self.trial_index.get(context))
         k = self._tl.nearest_control_update(context.get_time())
         cmd = tr.commands.get(k + 1)
-        new = PlayerState()
+        old = self.played(context)
+        computed = self._keep(context, 0) if k == 0 else old.computed  # the command in force from t = 0
         if cmd is None:
+            missing = old.missing
             if tr.end_s is None or self._tl.control_update_time(k) + self._rig.publish_delay_s < tr.end_s:
-                self.missing_commands.append((tr.trial, k + 1))
+                missing = (*missing, k + 1)
+            new = PlayerState(computed=computed, missing=missing)
         else:
-            new.frame = tr.frames.get(cmd.measurement_sequence) if cmd.measurement_sequence >= 0 else None
-            new.status = tr.status_before_command(k + 1)
+            new = PlayerState(
+                frame=tr.frames.get(cmd.measurement_sequence) if cmd.measurement_sequence >= 0 else None,
+                status=tr.status_before_command(k + 1),
+                computed=computed,
+                missing=old.missing,
+            )
         state.get_mutable_abstract_state(int(self._state)).set_value(new)
 
-    def record_command(self, context, sequence: int) -> None:
-        """Keep the command on the input as command ``sequence`` of the trial."""
-        self.computed[(self._cursor.trial, sequence)] = np.array(self._cmd_in.Eval(context), dtype=float)
-
-    def _on_publish(self, context) -> None:
-        self.record_command(context, self._tl.control_updates_by(context.get_time()))
+    def _on_publish(self, context, state) -> None:
+        seq = self._tl.control_updates_by(context.get_time())
+        new = dc.replace(self.played(context), computed=self._keep(context, seq))
+        state.get_mutable_abstract_state(int(self._state)).set_value(new)
 
     def _shown(self, context):
         st = context.get_abstract_state(int(self._state)).get_value()
-        return telemetry.shown(st.frame, self._rig, self._cursor.trial, "")
+        return telemetry.shown(st.frame, self._rig, self.trial_index.get(context), "")
 
     def _calc_pressure(self, context, output):
         status = context.get_abstract_state(int(self._state)).get_value().status
@@ -129,26 +147,31 @@ class LogPlayer(LeafSystem):
 
 class LogStation(Station):
     """A run log as a station (built by :func:`MakeLogStation`); ``player``
-    is its :class:`LogPlayer`, ``record`` the :class:`RunRecord`."""
+    is its :class:`LogPlayer`, ``record`` the :class:`RunRecord`.
+
+    After each trial the player's kept commands and the commands the log
+    lacks are collected (outside the Diagram, from the Context) into
+    :attr:`computed` ((trial, sequence) -> 5 pressures) and
+    :attr:`missing_commands` ([(trial, sequence)])."""
 
     kind = "log"
 
-    def __init__(self, diagram, model, *, record: RunRecord, player: LogPlayer, cursor: Cursor, scenario):
+    def __init__(self, diagram, model, *, record: RunRecord, player: LogPlayer, scenario):
         super().__init__(diagram, model)
         self.record = record
         self.player = player
-        self.cursor = cursor
         self._scenario = scenario
+        self.computed: dict[tuple[int, int], np.ndarray] = {}
+        self.missing_commands: list[tuple[int, int]] = []
 
-    def start_trial(self, root_context, trial: int) -> None:
+    def set_trial(self, root_context, trial: int) -> None:
         if trial > len(self.record.trials):
             raise RuntimeError(f"the log holds {len(self.record.trials)} trial(s), not {trial}")
-        self.cursor.trial = trial
-
-    def after_initialize(self, root_context, trial: int) -> None:
-        self.player.record_command(self.player.GetMyContextFromRoot(root_context), 0)
 
     def end_trial(self, root_context, trial: int, t_end: float, log_times) -> GroundTruth:
+        played = self.player.played(self.player.GetMyContextFromRoot(root_context))
+        self.computed.update({(trial, seq): cmd for seq, cmd in played.computed})
+        self.missing_commands.extend((trial, seq) for seq in played.missing)
         tr = self.record.trial(trial)
         signals, source = telemetry.ground_truth_on(
             log_times, tr.sorted_statuses(), tr.sorted_truths(), t_end
@@ -156,7 +179,8 @@ class LogStation(Station):
         return GroundTruth(np.array(log_times, dtype=float), signals, source)
 
     def fault(self, root_context) -> str:
-        return self.record.trial(self.cursor.trial).link_fault() if self.cursor.trial else ""
+        k = self.player.trial_index.get(self.player.GetMyContextFromRoot(root_context))
+        return self.record.trial(k).link_fault() if k <= len(self.record.trials) else ""
 
     def realtime_rate(self, requested: float) -> float:
         return 0.0  # a log plays as fast as it can
@@ -185,14 +209,11 @@ class LogStation(Station):
 
 def MakeLogStation(scenario: Scenario, record: RunRecord) -> LogStation:
     """The station that plays ``record`` (one trial of it per trial run)."""
-    cursor = Cursor()
     builder = DiagramBuilder()
-    player = builder.AddNamedSystem("log_player", LogPlayer(scenario=scenario, record=record, cursor=cursor))
+    player = builder.AddNamedSystem("log_player", LogPlayer(scenario=scenario, record=record))
     builder.ExportInput(player.GetInputPort("pressure_command"), "pressure_command")
     for name in ("tip_measurement", "tip_valid", "tip_timestamp", "chamber_pressure"):
         builder.ExportOutput(player.GetOutputPort(name), name)
     diagram = builder.Build()
     diagram.set_name("station")
-    return LogStation(
-        diagram, derive_model(scenario.arm), record=record, player=player, cursor=cursor, scenario=scenario
-    )
+    return LogStation(diagram, derive_model(scenario.arm), record=record, player=player, scenario=scenario)

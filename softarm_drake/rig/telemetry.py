@@ -31,14 +31,15 @@ def shown(frame, rig, trial: int, fault: str) -> tuple[np.ndarray, float, float]
     return np.asarray(frame.position_m, dtype=float), 1.0 if frame.valid else 0.0, float(frame.capture_time_s)
 
 
-def declare_camera_outputs(system, shown_of) -> None:
+def declare_camera_outputs(system, shown_of, *tickets) -> None:
     """Declare ``tip_measurement`` (3), ``tip_valid`` (1) and
     ``tip_timestamp`` (1) on the LeafSystem ``system``, computed from
     ``shown_of(context)`` -> (position, valid, capture time) as
     :func:`shown` gives it. They depend on the system's state (the frame
     taken at the last gate), never on its input: like the simulated camera,
-    the station has no direct feedthrough from ``pressure_command``."""
-    deps = {system.all_state_ticket()}
+    the station has no direct feedthrough from ``pressure_command``.
+    ``tickets``: what else they depend on (e.g. the trial index parameter)."""
+    deps = {system.all_state_ticket(), *tickets}
     system.DeclareVectorOutputPort(
         "tip_measurement", 3, lambda c, out: out.SetFromVector(shown_of(c)[0]), deps
     )

@@ -44,7 +44,7 @@ class FrameCamera(LeafSystem):
         init[_NEW] = [np.nan, np.nan, np.nan, 0.0, -np.inf]
         init[_OLD] = init[_NEW]
         self._xd = self.DeclareDiscreteState(init)
-        self.DeclarePeriodicDiscreteUpdateEvent(params.period_s, params.offset_s, self._capture)
+        self._declare_capture(params)
         self.DeclareInitializationDiscreteUpdateEvent(self._clear)
         deps = {self.time_ticket(), self.xd_ticket()}
         self.DeclareVectorOutputPort("position", 3, lambda c, o: o.SetFromVector(self._shown(c)[:3]), deps)
@@ -63,8 +63,10 @@ class FrameCamera(LeafSystem):
         """The frame captured now: (position (3,), valid)."""
         raise NotImplementedError
 
-    def on_clear(self) -> None:  # noqa: B027 (optional hook)
-        """The frames were cleared (a trial begins)."""
+    def _declare_capture(self, params: CameraParams) -> None:
+        """The periodic capture: a discrete update (a subclass that keeps
+        more than the frame in its state declares its own)."""
+        self.DeclarePeriodicDiscreteUpdateEvent(params.period_s, params.offset_s, self._capture)
 
     def _shown(self, context) -> np.ndarray:
         x = context.get_discrete_state(self._xd).get_value()
@@ -77,21 +79,23 @@ class FrameCamera(LeafSystem):
         """Frames captured so far (the noise stream index)."""
         return int(context.get_discrete_state(self._xd).get_value()[_COUNTER])
 
-    def _capture(self, context, discrete_state):
+    def _advanced(self, context, meas, valid) -> np.ndarray:
+        """The frame state after a capture of ``(meas, valid)`` now."""
         x = np.array(context.get_discrete_state(self._xd).get_value())
-        t = context.get_time()
-        meas, valid = self.measure(context, int(x[_COUNTER]), t)
         x[_OLD] = x[_NEW]
-        x[_NEW] = [meas[0], meas[1], meas[2], float(valid), t]
+        x[_NEW] = [meas[0], meas[1], meas[2], float(valid), context.get_time()]
         x[_COUNTER] += 1
-        discrete_state.get_mutable_vector(self._xd).SetFromVector(x)
+        return x
+
+    def _capture(self, context, discrete_state):
+        meas, valid = self.measure(context, self.frame_count(context), context.get_time())
+        discrete_state.get_mutable_vector(self._xd).SetFromVector(self._advanced(context, meas, valid))
 
     def _clear(self, context, discrete_state):
         x = np.array(context.get_discrete_state(self._xd).get_value())
         x[_NEW] = [np.nan, np.nan, np.nan, 0.0, -np.inf]
         x[_OLD] = x[_NEW]
         discrete_state.get_mutable_vector(self._xd).SetFromVector(x)
-        self.on_clear()
 
 
 class KinematicCamera(FrameCamera):

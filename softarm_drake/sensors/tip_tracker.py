@@ -21,7 +21,7 @@ from softarm_drake.vision.locate import CAUSES, TipFix, locate_tip
 FRAME_CAUSES = ("dropped", *CAUSES)
 
 
-@dc.dataclass
+@dc.dataclass(frozen=True)
 class FrameRecord:
     """What the tracker did with one frame set."""
 
@@ -32,13 +32,30 @@ class FrameRecord:
     views: list[dict]
 
 
-@dc.dataclass
+@dc.dataclass(frozen=True)
 class KeptFrame:
     """One frame set kept for the pictures: the images and what was found."""
 
     t: float
     images: list[np.ndarray]  # RGB uint8, one per camera
     fix: TipFix | None  # None for a dropped frame
+
+
+@dc.dataclass(frozen=True)
+class TrackerLog:
+    """The tracker's abstract state: what it did in the current trial."""
+
+    records: tuple = ()  # a FrameRecord per frame set
+    kept: tuple = ()  # the first and the latest KeptFrame (``camera.rendered.keep_images``)
+    #: the frame set captured last, for a frame sink (None: dropped, or no sink attached)
+    images: tuple | None = None
+
+    def counts(self) -> dict:
+        """Frames per outcome (``valid`` and each cause)."""
+        counts = {"valid": 0, **{c: 0 for c in FRAME_CAUSES}}
+        for r in self.records:
+            counts["valid" if r.valid else r.cause] += 1
+        return counts
 
 
 class TipTracker(FrameCamera):
@@ -63,10 +80,20 @@ class TipTracker(FrameCamera):
       dropped (``camera.dropout_*``, fault injection).
 
     Images get the lens's distortion (if the camera file has any) and
-    ``camera.rendered.image_noise_std`` before detection. Diagnostics are
-    kept on the system (not in the Context; one simulator per tracker):
-    :attr:`records` (every frame of the current trial) and
-    :attr:`kept` (its first and last frame sets, with images).
+    ``camera.rendered.image_noise_std`` before detection. What the tracker
+    did is Context state (:class:`TrackerLog`, :meth:`tracker_log`): a
+    record of every frame set of the current trial, and its first and latest
+    frame sets with their images; it is cleared when a trial starts. The
+    capture is therefore an unrestricted update; it changes the frame state
+    exactly as the kinematic camera's discrete capture does, and with the
+    camera's latency (> 0; 50 ms by default) no other event of the same
+    instant sees the new frame.
+
+    ``frame_sink``: an optional output device for every frame set
+    (``new_trial()``, ``write(images)``; e.g.
+    :class:`softarm_drake.vision.video.VideoRecorder`), written by publish
+    events (at each capture, after the update; at initialization, a new
+    trial), never by an update.
     """
 
     def __init__(
@@ -84,11 +111,22 @@ class TipTracker(FrameCamera):
             self.DeclareAbstractInputPort(f"color_image_{c.name}", AbstractValue.Make(ImageRgba8U()))
             for c in cameras
         ]
-        self.records: list[FrameRecord] = []
-        self.kept: list[KeptFrame] = []
-        #: optional recorder of every frame set (``new_trial()``, ``write(images)``),
-        #: e.g. :class:`softarm_drake.vision.video.VideoRecorder`
         self.frame_sink = None
+
+    def _declare_capture(self, params: CameraParams) -> None:
+        if not params.latency_s > 0:
+            raise ValueError(
+                f"a rendered camera needs camera.latency_s > 0 (detection takes time), got {params.latency_s}"
+            )
+        self._log = self.DeclareAbstractState(AbstractValue.Make(TrackerLog()))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(params.period_s, params.offset_s, self._capture_set)
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._clear_log)
+        self.DeclarePeriodicPublishEvent(params.period_s, params.offset_s, self._write_frames)
+        self.DeclareInitializationPublishEvent(self._new_trial)
+
+    def tracker_log(self, context) -> TrackerLog:
+        """What the tracker did in the current trial (in ``context``)."""
+        return context.get_abstract_state(int(self._log)).get_value()
 
     @property
     def cameras(self) -> list[CameraCalibration]:
@@ -97,10 +135,17 @@ class TipTracker(FrameCamera):
     def image_input_port(self, name: str):
         return self.GetInputPort(f"color_image_{name}")
 
-    def on_clear(self) -> None:
-        self.records, self.kept = [], []
+    def _clear_log(self, context, state) -> None:
+        state.get_mutable_abstract_state(int(self._log)).set_value(TrackerLog())
+
+    def _new_trial(self, context) -> None:
         if self.frame_sink is not None:
             self.frame_sink.new_trial()
+
+    def _write_frames(self, context) -> None:
+        images = self.tracker_log(context).images
+        if self.frame_sink is not None and images is not None:
+            self.frame_sink.write(list(images))
 
     def images(self, context, frame_index: int) -> list[np.ndarray]:
         """The frame set as the tracker sees it (RGB uint8, one per camera)."""
@@ -115,31 +160,32 @@ class TipTracker(FrameCamera):
         return out
 
     def measure(self, context, frame_index: int, t: float):
+        """The frame set captured now (see :meth:`detect`): (position, valid)."""
+        record, _, _ = self.detect(context, frame_index, t)
+        return record.tip_m, record.valid
+
+    def detect(self, context, frame_index: int, t: float):
+        """One frame set: (its FrameRecord, its images (None: dropped), the
+        tracker's fix (None: dropped)). A pure function of the Context."""
         _, delivered = capture(self._p, np.zeros(3), frame_index, self._seed, t)
-        keep = self._p.rendered.keep_images
-        if not bool(delivered):  # lost on the way: nothing rendered, recorded or detected
-            self.records.append(FrameRecord(t, False, "dropped", np.full(3, np.nan), []))
-            if keep:
-                self._keep(KeptFrame(t, [], None))
-            return np.full(3, np.nan), False
+        if not bool(delivered):  # lost on the way: nothing rendered or detected
+            return FrameRecord(t, False, "dropped", np.full(3, np.nan), []), None, None
         images = self.images(context, frame_index)
-        if self.frame_sink is not None:
-            self.frame_sink.write(images)
         fix = locate_tip(images, self._cams, self._p.tracker, ball_radius_m=self._radius, seed=frame_index)
-        self.records.append(FrameRecord(t, fix.valid, fix.cause, fix.tip_m.copy(), fix.views))
-        if keep:
-            self._keep(KeptFrame(t, images, fix))
-        return fix.tip_m, fix.valid
+        return FrameRecord(t, fix.valid, fix.cause, fix.tip_m.copy(), fix.views), images, fix
 
-    def _keep(self, frame: KeptFrame) -> None:
-        if len(self.kept) < 2:
-            self.kept.append(frame)
-        else:
-            self.kept[1] = frame
-
-    def cause_counts(self) -> dict:
-        """Frames of the current trial per outcome (``valid`` and each cause)."""
-        counts = {"valid": 0, **{c: 0 for c in FRAME_CAUSES}}
-        for r in self.records:
-            counts["valid" if r.valid else r.cause] += 1
-        return counts
+    def _capture_set(self, context, state) -> None:
+        t = context.get_time()
+        record, images, fix = self.detect(context, self.frame_count(context), t)
+        frame = self._advanced(context, record.tip_m, record.valid)
+        state.get_mutable_discrete_state(self._xd).SetFromVector(frame)
+        log = self.tracker_log(context)
+        kept = log.kept
+        if self._p.rendered.keep_images:
+            frame = KeptFrame(t, [] if images is None else images, fix)
+            kept = (*kept, frame) if len(kept) < 2 else (kept[0], frame)
+        keep_images = images is not None and self.frame_sink is not None
+        new = TrackerLog(
+            records=(*log.records, record), kept=kept, images=tuple(images) if keep_images else None
+        )
+        state.get_mutable_abstract_state(int(self._log)).set_value(new)

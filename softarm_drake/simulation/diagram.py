@@ -18,12 +18,13 @@ from __future__ import annotations
 import dataclasses as dc
 
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput
+from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
 from softarm_drake.config.scenario import Scenario
+from softarm_drake.controllers.protocol import Controller
 from softarm_drake.controllers.target import TargetSource
 from softarm_drake.signals import MEASUREMENT_PORTS
-from softarm_drake.stations.interface import Station
+from softarm_drake.stations.interface import Station, trial_indexed
 from softarm_drake.valves.proportional import pressure_resolution
 
 #: the top-level loggers: name -> (system, output port)
@@ -39,11 +40,16 @@ LOGGERS = {
 
 @dc.dataclass
 class ArmDiagram:
-    """Handles into the built Diagram."""
+    """Handles into the built Diagram.
+
+    A trial is a Simulator run: ``Initialize(); AdvanceTo(T)`` on a new
+    Context runs trial 1 (the arm homes in its initialization events, the
+    controller clears its trial and keeps its learning memory, all in the
+    Context). :meth:`set_trial` makes the next ``Initialize`` start another."""
 
     diagram: object
     station: Station
-    controller: object
+    controller: Controller
     target: object
     loggers: dict
 
@@ -51,6 +57,31 @@ class ArmDiagram:
     def station_system(self):
         """The station Diagram as a subsystem of :attr:`diagram`."""
         return self.station.diagram
+
+    def set_trial(self, root_context, trial: int) -> None:
+        """Before ``Initialize()``: trial ``trial`` (1, 2, ...) is next. The
+        station checks that it can run (a rig with its link down and a log
+        without that trial raise), every
+        :class:`~softarm_drake.stations.interface.TrialIndex` in the Diagram
+        is set to it (the rig link, a log's player and logged commands), and
+        every ``VectorLogSink`` is cleared, all in ``root_context``."""
+        self.station.set_trial(root_context, trial)
+        for system in trial_indexed(self.diagram):
+            system.trial_index.set(system.GetMyMutableContextFromRoot(root_context), trial)
+        for logger in log_sinks(self.diagram):
+            logger.FindMutableLog(root_context).Clear()
+
+
+def log_sinks(system) -> list:
+    """Every ``VectorLogSink`` inside ``system``."""
+    found, stack = [], [system]
+    while stack:
+        s = stack.pop()
+        if isinstance(s, VectorLogSink):
+            found.append(s)
+        elif hasattr(s, "GetSystems"):
+            stack.extend(s.GetSystems())
+    return found
 
 
 def make_controller(scenario: Scenario, station: Station):

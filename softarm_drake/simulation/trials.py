@@ -2,13 +2,17 @@
 test's repeated trials, a tracking run (one trial that ends when the goal is
 held), a run against the rig.
 
-Each trial: time back to 0, the station's ``start_trial`` (the simulated one
-re-homes: the arm at the static equilibrium of the start pose, the valves
-holding it; the rig is told to home), the loggers cleared, then
-``Simulator.Initialize()``, whose initialisation events clear the camera's
-frames and the controller's per-trial state but not its learning memory
-(Drake state, carried in the same Context), then ``AdvanceTo(duration)``.
-A target source with a ``termination(context) -> str`` method (the tracking
+A trial is a Simulator run. Each one: time back to 0,
+:meth:`~softarm_drake.simulation.diagram.ArmDiagram.set_trial` (the trial
+index into the Context, the loggers cleared), then ``Simulator.Initialize()``,
+whose initialization events do the rest: the simulated arm and valves home
+(the static equilibrium of the start pose, the valves holding it), the rig
+link sends the trial's first command (the rig homes), the camera clears its
+frames and the controller its per-trial state but not its learning memory
+(Drake state, carried in the same Context); then ``AdvanceTo(duration)``.
+So the runner is a thin loop, and a plain ``Initialize(); AdvanceTo(T)`` on
+a new Context runs trial 1 exactly as the runner does (tested). A target
+source with a ``termination(context) -> str`` method (the tracking
 ``WaypointSource``) ends the trial early through the simulator's monitor.
 
 The simulator is configured from the scenario's ``simulator_config`` (Drake's
@@ -103,8 +107,7 @@ def learning_report(controller, ctrl_ctx, scenario: Scenario) -> dict | None:
     learning law), else None."""
     if scenario.controller_kind != "pid_ilc" or scenario.controller.ilc.law == "none":
         return None
-    report = getattr(controller, "learning_report", None)
-    return None if report is None else report(ctrl_ctx)
+    return controller.learning_report(ctrl_ctx)
 
 
 def _same_length(*arrays):
@@ -130,7 +133,8 @@ def run_trials(
         scenario: the scenario it was built from.
         simulator: an existing Simulator of ``ad.diagram`` (default: a new one).
         on_trial: ``f(TrialResult)`` after each trial.
-        before_trial: ``f(trial, root_context)`` before each ``Initialize``.
+        before_trial: ``f(trial, root_context)`` before each ``Initialize``
+            (e.g. seed the learning memory in the Context).
         collect: ``f(root_context) -> dict`` after each trial, kept in
             ``TrialResult.extra`` (task-specific logs).
         progress: ``f(trial, t, root_context)`` at most every
@@ -166,13 +170,10 @@ def run_trials(
         for trial in range(1, task.trials + 1):
             state.update(trial=trial, next_progress=0.0, terminated="")
             context.SetTime(0.0)
-            ad.station.start_trial(context, trial)
-            for logger in ad.loggers.values():
-                logger.FindMutableLog(context).Clear()
+            ad.set_trial(context, trial)
             if before_trial is not None:
                 before_trial(trial, context)
             simulator.Initialize()
-            ad.station.after_initialize(context, trial)
             simulator.AdvanceTo(task.trial_duration_s)
             t_end = context.get_time()
             log_t, command = read_log(ad.loggers["command_log"], context)
@@ -208,7 +209,7 @@ def run_trials(
                 truth_source=truth.source,
                 extra={} if collect is None else collect(context),
                 frames=shown_frames(ad, context),
-                camera=ad.station.camera_diagnostics(trial),
+                camera=ad.station.camera_diagnostics(context, trial),
                 learning=learning_report(ad.controller, ctrl_ctx, scenario),
                 link=ad.station.trial_link(trial),
             )

@@ -41,7 +41,7 @@ from softarm_drake.config.scenario import Scenario
 from softarm_drake.rig import messages as m
 from softarm_drake.rig import telemetry
 from softarm_drake.rig.transport import LcmBus
-from softarm_drake.stations.interface import GroundTruth, Station
+from softarm_drake.stations.interface import GroundTruth, Station, TrialIndex
 from softarm_drake.timeline import make_timeline
 
 #: link states (the ``link_state`` output and the controller status message)
@@ -50,10 +50,9 @@ LINK_OK, LINK_FAULT = 0, 1
 
 @dc.dataclass
 class LinkState:
-    """RigLink's abstract state: the trial, the latched fault, and the rig
-    messages the outputs show (taken at each gate)."""
+    """RigLink's abstract state: the latched fault (it outlives the trial),
+    and the rig messages the outputs show (taken at each gate)."""
 
-    trial: int = 0
     fault: str = ""
     fault_time_s: float = math.nan
     frame: object = None  # the newest usable tip_measurement_t of the trial
@@ -120,8 +119,10 @@ class RigLink(LeafSystem):
         self._trial_end = float(scenario.task.trial_duration_s)
         self._cmd_in = self.DeclareVectorInputPort("pressure_command", 5)
         self._state = self.DeclareAbstractState(AbstractValue.Make(LinkState()))
-        telemetry.declare_camera_outputs(self, self._shown)
-        state = {self.all_state_ticket()}  # the outputs the station exports: no feedthrough
+        self.trial_index = TrialIndex(self)
+        telemetry.declare_camera_outputs(self, self._shown, self.trial_index.ticket)
+        # the outputs the station exports: no feedthrough
+        state = {self.all_state_ticket(), self.trial_index.ticket}
         self.DeclareVectorOutputPort("chamber_pressure", 5, self._calc_pressure, state)
         self.DeclareAbstractOutputPort(
             "valve_command_message", lambda: AbstractValue.Make(m.valve_command_t()), self._calc_command
@@ -138,14 +139,18 @@ class RigLink(LeafSystem):
         )
         # the moment the command computed at t_k goes out (the publisher's slot)
         self.DeclarePeriodicPublishEvent(c.period_s, c.offset_s + self._rig.publish_delay_s, self._on_publish)
+        # a trial starts: its frames and statuses cleared (a fault stays), and
+        # the command in force from t = 0 (the controller's initial output) goes
+        # out: the rig homes and starts the trial when it arrives
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._begin)
+        self.DeclareInitializationPublishEvent(self._announce)
         # what has arrived, by trial: checked once, when it arrives
         self._frames: dict[int, m.tip_measurement_t] = {}  # trial -> newest frame
         self._telemetry: dict[int, dict] = {}  # trial -> {status sequence: status_t}
         self._truth: dict[int, dict] = {}  # trial -> {truth sequence: emulator_truth_t}
         self._final_status: set[int] = set()
         self._final_truth: set[int] = set()
-        self._trial = 0  # the trial the handlers check messages against
-        self._pending_fault = ""  # found by a handler, latched by the next gate
+        self._pending: dict[int, str] = {}  # trial -> a fault a handler found, latched by the next gate
         bus.subscribe(self._rig.channels.tip_measurement, self._on_tip)
         bus.subscribe(self._rig.channels.rig_status, self._on_status)
         bus.subscribe(self._rig.channels.emulator_truth, self._on_truth)
@@ -164,9 +169,9 @@ class RigLink(LeafSystem):
             self.messages_undecodable += 1  # not ours, or corrupt
             return
         self.tip_messages_received += 1
-        if msg.trial == self._trial and (why := m.check_measurement(msg, self._rig, self._trial)):
-            # a damaged frame of this trial is a fault, and never becomes the newest frame
-            self._pending_fault = self._pending_fault or why
+        if why := m.check_measurement(msg, self._rig, msg.trial):
+            # a damaged frame is a fault of its trial, and never becomes the newest frame
+            self._pending.setdefault(msg.trial, why)
             return
         newest = self._frames.get(msg.trial)
         if newest is not None and msg.sequence <= newest.sequence:
@@ -184,17 +189,16 @@ class RigLink(LeafSystem):
             self.messages_undecodable += 1
             return
         if why := m.check_status(msg, self._rig, msg.trial):
-            if msg.trial == self._trial:
-                self._pending_fault = self._pending_fault or why
+            self._pending.setdefault(msg.trial, why)
             return  # never kept: its telemetry cannot be trusted
         self._telemetry.setdefault(msg.trial, {})[msg.sequence] = msg
         if msg.final:
             self._final_status.add(msg.trial)
-        if msg.trial == self._trial and msg.state in (m.STATE_FAULT, m.STATE_VENTED):
+        if msg.state in (m.STATE_FAULT, m.STATE_VENTED):
             # the rig vented on its own (its watchdog, a rejected command, a
             # stop): the commands no longer reach the valves, whatever the reason
             what = "fault" if msg.state == m.STATE_FAULT else "vented"
-            self._pending_fault = self._pending_fault or f"rig {what}: {msg.reason or 'no reason given'}"
+            self._pending.setdefault(msg.trial, f"rig {what}: {msg.reason or 'no reason given'}")
 
     def _on_truth(self, data: bytes) -> None:
         msg = m.decode(m.emulator_truth_t, data)
@@ -206,16 +210,18 @@ class RigLink(LeafSystem):
             self._final_truth.add(msg.trial)
 
     # --- trial control (called by the station) --------------------------------------
-    def start_trial(self, context, trial: int) -> None:
-        st = context.get_mutable_abstract_state(int(self._state)).get_mutable_value()
-        if st.fault:
-            raise RuntimeError(f"the rig link is down ({st.fault}); no further trials")
-        st.trial = self._trial = int(trial)
-        st.frame = st.status = None
-        for store in (self._frames, self._telemetry, self._truth):
+    def open_trial(self, context, trial: int) -> None:
+        """Before trial ``trial`` starts: refuse it when the link is down,
+        forget anything received under its number (a rerun), and make it
+        the trial in ``context``."""
+        fault = self.fault(context)
+        if fault:
+            raise RuntimeError(f"the rig link is down ({fault}); no further trials")
+        for store in (self._frames, self._telemetry, self._truth, self._pending):
             store.pop(trial, None)
         self._final_status.discard(trial)
         self._final_truth.discard(trial)
+        self.trial_index.set(context, trial)
 
     def latch_external(self, context, reason: str) -> None:
         """Latch a fault found outside the Diagram (the station's end-of-trial wait)."""
@@ -226,10 +232,9 @@ class RigLink(LeafSystem):
     def fault(self, context) -> str:
         return context.get_abstract_state(int(self._state)).get_value().fault
 
-    def take_pending_fault(self) -> str:
-        """A fault a handler found since the last gate ('' = none), cleared."""
-        why, self._pending_fault = self._pending_fault, ""
-        return why
+    def take_pending_fault(self, trial: int) -> str:
+        """A fault a handler found in ``trial`` since the last gate ('' = none), cleared."""
+        return self._pending.pop(trial, "")
 
     def tip_messages_missing(self) -> int:
         """Frames never received: gaps in each trial's sequence numbers."""
@@ -258,22 +263,33 @@ class RigLink(LeafSystem):
         if not st.fault:
             st.fault, st.fault_time_s = reason, t
 
+    def _begin(self, context, state) -> None:
+        st = context.get_abstract_state(int(self._state)).get_value()
+        state.get_mutable_abstract_state(int(self._state)).set_value(
+            LinkState(fault=st.fault, fault_time_s=st.fault_time_s)
+        )
+
+    def _announce(self, context) -> None:
+        msg = self.GetOutputPort("valve_command_message").Eval(context)
+        self._bus.publish(self._rig.channels.valve_command, msg.encode())
+
     def _gate(self, context, state) -> None:
         st = context.get_abstract_state(int(self._state)).get_value()
         if st.fault:
             return
+        trial = self.trial_index.get(context)
         want = self._tl.nearest_control_update(context.get_time())
         timeout = self._rig.startup_timeout_s if want == 0 else self._rig.link_timeout_s
         deadline = time.monotonic() + timeout
         resend = time.monotonic() + 0.2
 
         def arrived():
-            frame = self._frames.get(st.trial)
+            frame = self._frames.get(trial)
             return frame is not None and frame.sequence >= want
 
         while not arrived() and time.monotonic() < deadline:
             self._bus.poll(5)
-            if self._pending_fault:
+            if trial in self._pending:
                 break
             if time.monotonic() > resend:
                 # UDP keeps no promise (and the trial's first command may go out
@@ -286,28 +302,28 @@ class RigLink(LeafSystem):
                 resend = time.monotonic() + 0.2
         self._bus.poll(0)  # what else has come (the status sent with the frame)
         new = state.get_mutable_abstract_state(int(self._state)).get_mutable_value()
-        new.frame = self._frames.get(st.trial)
-        statuses = self._telemetry.get(st.trial, {})
+        new.frame = self._frames.get(trial)
+        statuses = self._telemetry.get(trial, {})
         new.status = statuses[max(statuses)] if statuses else None
-        if self._pending_fault:
-            self._latch(state, context.get_time(), self._pending_fault)
+        if pending := self.take_pending_fault(trial):
+            self._latch(state, context.get_time(), pending)
         elif not arrived():
             self._latch(
                 state,
                 context.get_time(),
-                f"lost link: no tip measurement {want} of trial {st.trial} within {timeout:g} s",
+                f"lost link: no tip measurement {want} of trial {trial} within {timeout:g} s",
             )
 
     def _on_publish(self, context) -> None:
         """The command answering frame k goes out now: its latency, from the
         frame's arrival (wall clock) to the command's send stamp, as a
         replay of the run log measures it."""
-        st = context.get_abstract_state(int(self._state)).get_value()
+        trial = self.trial_index.get(context)
         seq = self.command_sequence(context.get_time())
-        got = self._tip_received_wall.pop((st.trial, seq - 1), None)
+        got = self._tip_received_wall.pop((trial, seq - 1), None)
         if got is not None:
             sent = self.GetOutputPort("valve_command_message").Eval(context).wall_utime
-            self.trial_latencies_s.setdefault(st.trial, []).append((sent - got) * 1e-6)
+            self.trial_latencies_s.setdefault(trial, []).append((sent - got) * 1e-6)
 
     # --- outputs (functions of the context) --------------------------------------------
     def _shown(self, context) -> tuple[np.ndarray, float, float]:
@@ -315,12 +331,13 @@ class RigLink(LeafSystem):
         them: the newest frame of this trial verbatim (a dropout frame too),
         NaN / 0 / -inf before the first frame and from a fault on."""
         st = context.get_abstract_state(int(self._state)).get_value()
-        return telemetry.shown(st.frame, self._rig, st.trial, st.fault)
+        return telemetry.shown(st.frame, self._rig, self.trial_index.get(context), st.fault)
 
     def _calc_pressure(self, context, output):
         st = context.get_abstract_state(int(self._state)).get_value()
         status = st.status
-        if status is not None and status.n > 0 and not m.check_status(status, self._rig, st.trial):
+        trial = self.trial_index.get(context)
+        if status is not None and status.n > 0 and not m.check_status(status, self._rig, trial):
             output.SetFromVector(np.asarray(status.chamber_pressure_pa[-1], dtype=float))
         else:
             output.SetFromVector(np.full(5, np.nan))
@@ -334,11 +351,12 @@ class RigLink(LeafSystem):
         seq = self.command_sequence(context.get_time())
         cmd = self._cmd_in.Eval(context)
         bad = not np.all(np.isfinite(cmd)) or np.any(cmd < 0) or np.any(cmd > np.asarray(self._limits))
-        shown = st.frame.sequence if telemetry.usable_frame(st.frame, self._rig, st.trial, st.fault) else -1
+        trial = self.trial_index.get(context)
+        shown = st.frame.sequence if telemetry.usable_frame(st.frame, self._rig, trial, st.fault) else -1
         output.set_value(
             m.make_command(
                 t_s=0.0 if seq == 0 else self._tl.control_update_time(seq - 1),
-                trial=st.trial,
+                trial=trial,
                 sequence=seq,
                 measurement_sequence=shown,
                 pressures=cmd,
@@ -352,7 +370,7 @@ class RigLink(LeafSystem):
         output.set_value(
             m.make_status(
                 t_s=context.get_time(),
-                trial=st.trial,
+                trial=self.trial_index.get(context),
                 sequence=self.command_sequence(context.get_time()),
                 state=m.STATE_FAULT if st.fault else m.STATE_OK,
                 reason=st.fault,
@@ -393,14 +411,8 @@ class HardwareStation(Station):
     def _publish(self, msg) -> None:
         self.bus.publish(self._rig.channels.valve_command, msg.encode())
 
-    def start_trial(self, root_context, trial: int) -> None:
-        self.link.start_trial(self.link.GetMyMutableContextFromRoot(root_context), trial)
-
-    def after_initialize(self, root_context, trial: int) -> None:
-        # the command in force from t = 0 (the controller's initial output):
-        # the rig homes and starts the trial when it arrives
-        pub = self.command_publisher
-        pub.ForcedPublish(pub.GetMyContextFromRoot(root_context))
+    def set_trial(self, root_context, trial: int) -> None:
+        self.link.open_trial(self.link.GetMyMutableContextFromRoot(root_context), trial)
 
     def end_trial(self, root_context, trial: int, t_end: float, log_times) -> GroundTruth:
         msg = m.make_command(
@@ -427,7 +439,7 @@ class HardwareStation(Station):
                     f"lost link: no final rig status of trial {trial} within {timeout:g} s",
                 )
         # what the rig said after the last gate (e.g. its final status: VENTED by its watchdog)
-        if pending := self.link.take_pending_fault():
+        if pending := self.link.take_pending_fault(trial):
             self.link.latch_external(self.link.GetMyMutableContextFromRoot(root_context), pending)
         # on the controller's log grid (the same period as the rig's
         # telemetry), NaN where telemetry never arrived (a lost link)

@@ -15,6 +15,15 @@ Ground truth (what only a simulation knows: the true tip, the arm's
 configuration, chamber and valve pressures) is never a port. Each station
 returns it per trial from :meth:`Station.end_trial` as a :class:`GroundTruth`,
 the simulated one from loggers inside it, the rig from its telemetry.
+
+**A trial is a Simulator run.** Everything a trial starts from is in the
+Context: the simulated arm and valves home in their initialization events
+(:class:`~softarm_drake.arm.plant.Homing`), and the systems that play or
+talk to a numbered trial (the rig link, the log player, the logged
+commands) read its index from a :class:`TrialIndex` parameter, 1 in a new
+Context. So ``Simulator(diagram).Initialize(); AdvanceTo(T)`` runs trial 1
+on any station; :meth:`Station.set_trial` (through
+:meth:`softarm_drake.simulation.diagram.ArmDiagram.set_trial`) picks another.
 """
 
 from __future__ import annotations
@@ -23,8 +32,41 @@ import abc
 import dataclasses as dc
 
 import numpy as np
+from pydrake.systems.framework import BasicVector, NumericParameterIndex
 
 from softarm_drake.signals import GROUND_TRUTH
+
+
+class TrialIndex:
+    """The trial (1, 2, ...) a system plays: a numeric parameter of its
+    Context, 1 by default. Outputs that show it depend on :attr:`ticket`."""
+
+    def __init__(self, system):
+        self._index = system.DeclareNumericParameter(BasicVector([1.0]))
+        self.ticket = system.numeric_parameter_ticket(NumericParameterIndex(self._index))
+
+    def get(self, context) -> int:
+        return int(context.get_numeric_parameter(self._index).GetAtIndex(0))
+
+    def set(self, context, trial: int) -> None:
+        if int(trial) < 1:
+            raise ValueError(f"trials are numbered from 1, got {trial}")
+        context.get_mutable_numeric_parameter(self._index).SetAtIndex(0, float(int(trial)))
+
+
+def trial_indexed(system) -> list:
+    """Every LeafSystem inside ``system`` (itself included) that has a
+    :class:`TrialIndex` (as its ``trial_index`` attribute)."""
+    found = []
+    stack = [system]
+    while stack:
+        s = stack.pop()
+        if isinstance(getattr(s, "trial_index", None), TrialIndex):
+            found.append(s)
+        get = getattr(s, "GetSystems", None)
+        if get is not None:
+            stack.extend(get())
+    return found
 
 
 @dc.dataclass
@@ -64,12 +106,11 @@ class Station(abc.ABC):
         self.diagram = diagram
         self.model = model
 
-    @abc.abstractmethod
-    def start_trial(self, root_context, trial: int) -> None:
-        """Before ``Simulator.Initialize()``: the arm at rest at the start pose."""
-
-    def after_initialize(self, root_context, trial: int) -> None:  # noqa: B027 (optional hook)
-        """After ``Initialize()``, before the trial runs."""
+    def set_trial(self, root_context, trial: int) -> None:  # noqa: B027 (optional hook)
+        """Before ``Simulator.Initialize()``: check that ``trial`` can run
+        (a rig whose link is down, a log without that trial raise). The
+        trial index itself is a parameter (:class:`TrialIndex`), set by
+        :meth:`~softarm_drake.simulation.diagram.ArmDiagram.set_trial`."""
 
     @abc.abstractmethod
     def end_trial(self, root_context, trial: int, t_end: float, log_times) -> GroundTruth:
@@ -103,7 +144,7 @@ class Station(abc.ABC):
         """The rendered cameras' calibrations (None: no rendered camera here)."""
         return None
 
-    def camera_diagnostics(self, trial: int) -> dict | None:
+    def camera_diagnostics(self, root_context, trial: int) -> dict | None:
         """After ``end_trial``: what the station's camera did in the trial
         (a tracker's outcome counts, records and kept images), or None."""
         return None

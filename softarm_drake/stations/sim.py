@@ -21,7 +21,6 @@ from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role, S
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
-from softarm_drake.arm import dynamics
 from softarm_drake.arm.geometry import add_arm_geometry
 from softarm_drake.arm.params import derive_model
 from softarm_drake.arm.plant import PneumaticArmPlant
@@ -49,7 +48,7 @@ class SimStation(Station):
 
     kind = "sim"
 
-    def __init__(self, diagram, model, *, systems: dict, start_m, bias_pa: float, plant_model=None):
+    def __init__(self, diagram, model, *, systems: dict, bias_pa: float, plant_model=None):
         super().__init__(diagram, model)
         self.plant_model = model if plant_model is None else plant_model
         self.arm = systems["arm"]
@@ -57,31 +56,28 @@ class SimStation(Station):
         self.camera = systems["camera"]
         self.scene_graph = systems["scene_graph"]
         self.geometry = systems["arm_geometry"]
-        self._start = np.asarray(start_m, dtype=float)
         self._bias = float(bias_pa)
         self._kept: dict[int, list] = {}  # trial -> kept frame sets (the first and the latest trial)
 
-    def rehome(self, root_context, start_m=None) -> None:
-        """The arm at rest at ``start_m`` (default: the task's start), the
-        valves delivering the pressures that hold it in the controller's
-        actuation mode (the antagonistic bias on both bellows, if any), as if
-        an operator had homed the arm and let it settle."""
-        start = self._start if start_m is None else np.asarray(start_m, dtype=float)
-        arm_ctx = self.arm.GetMyMutableContextFromRoot(root_context)
+    def home_pressures(self, start_m) -> np.ndarray:
+        """The pressures (5, Pa) that hold the station's arm at rest at
+        ``start_m``, in the controller's actuation mode (the antagonistic
+        bias on both bellows, if any): from the plant's own model, or for an
+        arm of other physics (the Cosserat rod) found on the arm itself."""
+        start = np.asarray(start_m, dtype=float)
         if isinstance(self.arm, PneumaticArmPlant):
-            pressures = quadrant.holding_pressures(self.plant_model, start, self._bias)[0]
-            self.arm.set_state(arm_ctx, dynamics.equilibrium_state(self.plant_model, pressures))
-        else:  # an arm of other physics homes itself (e.g. the Cosserat rod)
-            pressures = self.arm.holding_pressures(
-                start, quadrant.holding_pressures(self.model, start, self._bias)[0]
-            )
-            self.arm.set_rest(arm_ctx, pressures)
-        self.valves.set_pressure(self.valves.GetMyMutableContextFromRoot(root_context), pressures)
+            return quadrant.holding_pressures(self.plant_model, start, self._bias)[0]
+        return self.arm.holding_pressures(start, quadrant.holding_pressures(self.model, start, self._bias)[0])
 
-    def start_trial(self, root_context, trial: int) -> None:
-        self.rehome(root_context)
-        for s in GROUND_TRUTH:
-            self.diagram.GetSubsystemByName(truth_logger_name(s.name)).FindMutableLog(root_context).Clear()
+    def set_home(self, root_context, start_m) -> None:
+        """Home the arm at ``start_m`` from the next ``Initialize`` on, in
+        ``root_context`` only: the plant's and the valves' home parameters
+        (:class:`~softarm_drake.arm.plant.Homing`). The station is built
+        homed at the task's start; every initialization re-homes, as if an
+        operator had homed the arm and let it settle."""
+        p = self.home_pressures(start_m)
+        self.arm.homing.set(self.arm.GetMyMutableContextFromRoot(root_context), p)
+        self.valves.homing.set(self.valves.GetMyMutableContextFromRoot(root_context), p)
 
     def ground_truth(self, root_context) -> GroundTruth:
         """What the truth loggers hold now."""
@@ -95,15 +91,17 @@ class SimStation(Station):
     def end_trial(self, root_context, trial: int, t_end: float, log_times) -> GroundTruth:
         return self.ground_truth(root_context)
 
-    def camera_diagnostics(self, trial: int) -> dict | None:
+    def camera_diagnostics(self, root_context, trial: int) -> dict | None:
         """The tracker's outcome counts and records of the trial (rendered
-        camera), and its kept frame sets for the first and the latest trial
-        (:attr:`kept_frames`); None for the kinematic camera."""
+        camera), read from ``root_context``, and its kept frame sets for the
+        first and the latest trial (:attr:`kept_frames`); None for the
+        kinematic camera."""
         if not isinstance(self.camera, TipTracker):
             return None
+        log = self.camera.tracker_log(self.camera.GetMyContextFromRoot(root_context))
         self._kept = {k: v for k, v in self._kept.items() if k == 1}
-        self._kept[trial] = list(self.camera.kept)
-        return {"counts": self.camera.cause_counts(), "records": list(self.camera.records)}
+        self._kept[trial] = list(log.kept)
+        return {"counts": log.counts(), "records": list(log.records)}
 
     @property
     def cameras(self) -> list | None:
@@ -157,18 +155,25 @@ def MakeSimStation(
     h = scenario.simulation.time_step_s
     builder = DiagramBuilder()
     scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
-    valves = builder.AddNamedSystem(
-        "valves", ProportionalValveBank(params=plant_valves(scenario), time_step=h)
-    )
+    # homed at the task's start (SimStation.home_pressures says how)
+    start, bias = np.asarray(scenario.task.start_m, dtype=float), scenario.controller.antagonistic_bias_pa
     if scenario.plant is not None and scenario.plant.kind == "cosserat":
         from softarm_drake.arm.cosserat import CosseratArmPlant
 
         plant = CosseratArmPlant(
-            params=scenario.plant.cosserat, time_step=h, gravity_m_s2=scenario.arm.gravity_m_s2
+            params=scenario.plant.cosserat,
+            time_step=h,
+            gravity_m_s2=scenario.arm.gravity_m_s2,
+            home=(start, quadrant.holding_pressures(model, start, bias)[0]),
         )
     else:
-        plant = PneumaticArmPlant(model=plant_model, time_step=h)
+        home = quadrant.holding_pressures(plant_model, start, bias)[0]
+        plant = PneumaticArmPlant(model=plant_model, time_step=h, home_pressure=home)
     arm = builder.AddNamedSystem("arm", plant)
+    valves = builder.AddNamedSystem(
+        "valves",
+        ProportionalValveBank(params=plant_valves(scenario), time_step=h, home_pressure=plant.homing.default),
+    )
     geometry = add_arm_geometry(builder, params=scenario.arm, scene_graph=scene_graph)
     builder.Connect(valves.GetOutputPort("pressure"), arm.GetInputPort("valve_pressure"))
     builder.Connect(arm.GetOutputPort("configuration"), geometry.GetInputPort("configuration"))
@@ -206,7 +211,6 @@ def MakeSimStation(
         diagram,
         model,
         systems={**systems, "arm_geometry": geometry},
-        start_m=scenario.task.start_m,
         bias_pa=scenario.controller.antagonistic_bias_pa,
         plant_model=plant_model,
     )

@@ -6,6 +6,7 @@ import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from softarm_drake.arm.params import N_CHANNELS
+from softarm_drake.arm.plant import Homing
 from softarm_drake.valves import proportional as pv
 
 
@@ -30,9 +31,12 @@ class ProportionalValveBank(LeafSystem):
       vent the channel.
     - ``pressure`` (5, Pa): delivered pressure, never NaN or negative.
     - ``voltage`` (5, V): the quantised DAC voltage eq. 2 asks for.
+
+    With ``home_pressure`` (5, Pa) the bank delivers those pressures at
+    every initialization (:class:`~softarm_drake.arm.plant.Homing`).
     """
 
-    def __init__(self, *, params: pv.ValveParams, time_step: float):
+    def __init__(self, *, params: pv.ValveParams, time_step: float, home_pressure=None):
         super().__init__()
         pv.validate_valve_params(params)
         self._p = params
@@ -55,6 +59,12 @@ class ProportionalValveBank(LeafSystem):
             N_CHANNELS,
             lambda c, o: o.SetFromVector(pv.pressure_to_voltage(self._p, self._cmd.Eval(c))),
         )
+        self.homing = None
+        if home_pressure is not None:
+            self.homing = Homing(self, home_pressure, self._deliverable, self._xd if self._h > 0 else None)
+
+    def _deliverable(self, pressure) -> np.ndarray:
+        return np.clip(np.nan_to_num(np.asarray(pressure, dtype=float)), 0, self._p.pressure_max_pa)
 
     @property
     def params(self) -> pv.ValveParams:
@@ -67,7 +77,7 @@ class ProportionalValveBank(LeafSystem):
 
     def set_pressure(self, context, pressure) -> None:
         """Set the delivered pressures (e.g. when re-homing)."""
-        p = np.clip(np.nan_to_num(np.asarray(pressure, dtype=float)), 0, self._p.pressure_max_pa)
+        p = self._deliverable(pressure)
         if self._h > 0:
             context.get_mutable_discrete_state(self._xd).SetFromVector(p)
         else:
