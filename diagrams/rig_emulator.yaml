@@ -3,7 +3,7 @@
 # channels. Valves, camera, controller timing and limits, task start and log
 # period must match the controller's scenario (diagrams/rig.yaml): both take
 # the defaults here. The arm may differ: it stands for the real arm, which the
-# controller's model only approximates (docs/calibration.md fits one to the
+# controller's model only approximates (docs/model_fit.md fits one to the
 # other). See softarm_drake/rig/config.py for the rig section.
 name: rig_emulator
 description: emulated rig for diagrams/rig.yaml

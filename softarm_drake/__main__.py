@@ -21,7 +21,7 @@ COMMANDS = (
         "PID vs FOPID vs MPC step responses: the paper's G(s), the finger rig, an identified model, the arm",
     ),
     (
-        "calibrate",
+        "fit_arm",
         "fit the arm model to a real arm: an excitation experiment through the station, then the fit",
     ),
     (

@@ -1,253 +1,27 @@
-"""Fit the arm model to a real arm (``docs/calibration.md``).
+"""The old name of the arm-model fit: ``python -m softarm_drake.fit_arm``.
 
-python -m softarm_drake.calibrate experiment [--scenario FILE|NAME] [--out DIR] [--seed N]
-python -m softarm_drake.calibrate fit --data excitation.csv [--scenario FILE|NAME] [--initial FILE|NAME]
-                                      [--hysteresis] [--fit-also NAME,...] [--hold NAME,...]
-                                      [--holdout 0.3] [--max-evaluations 200] [--out DIR]
+The arm-model fit and the camera calibration used to share the verb
+"calibrate" (``calibrate fit`` vs ``camera calibrate``). The arm model is now
+*fitted* (``fit_arm experiment`` / ``fit_arm fit``, ``docs/model_fit.md``);
+only cameras are *calibrated* (``camera calibrate``). This module only says so,
+with exit code 2, so that an old script fails with the new command named.
 """
 
-import dataclasses as dc
 import sys
-import time
-from pathlib import Path
 
-from softarm_drake import cli
-from softarm_drake.errors import EXIT_FAULT, EXIT_NO_SOLUTION, EXIT_OK, InputError
-from softarm_drake.io.outputs import atomic_output_dir, write_json
-
-EXAMPLES = """\
-  python -m softarm_drake.calibrate experiment --out out/excitation            # on the simulated station
-  python -m softarm_drake.rig_emulator --scenario my_arm.yaml &                  # (or a real rig)
-  python -m softarm_drake.calibrate experiment --scenario rig --out out/excitation
-  python -m softarm_drake.calibrate fit --data out/excitation/excitation.csv --out out/fit
-  python -m softarm_drake.simulate --scenario my_fitted.yaml  # it says arm_file: out/fit/arm_fitted.yaml
-"""
+from softarm_drake.errors import EXIT_INPUT
 
 
-def build_parser():
-    p = cli.parser("calibrate", __doc__.split("\n")[0], EXAMPLES)
-    sub = p.add_subparsers(dest="command", required=True)
-    e = sub.add_parser(
-        "experiment",
-        help="run the excitation through the scenario's station and record it",
-        epilog=p.epilog,
-        formatter_class=p.formatter_class,
-    )
-    cli.add_scenario(e, "paper_control_test", help="the station to excite (station: sim or rig)")
-    e.add_argument("--seed", type=int, default=0, help="seed of the combined-move section")
-    cli.add_lcm_url(e)
-    cli.add_lcm_log(e)
-    cli.add_outputs(e, "out/excitation")
-    f = sub.add_parser("fit", help="fit the arm parameters to an excitation record")
-    f.add_argument("--data", type=Path, required=True, help="excitation CSV (t_s, cmd_*, tip_*[, chamber_*])")
-    cli.add_scenario(f, "paper_control_test", help="valves, limits and time step of the rig that recorded it")
-    cli.add_scenario(
-        f, None, flag="--initial", help="scenario whose arm starts the fit (default: --scenario's)"
-    )
-    f.add_argument("--hysteresis", action="store_true", help="also fit the hysteresis loop's width")
-    f.add_argument(
-        "--holdout", type=float, default=0.3, help="last fraction kept for validation (default 0.3)"
-    )
-    f.add_argument(
-        "--fit-also",
-        default="",
-        metavar="NAME,...",
-        help="also fit these arm parameters (measured geometry stays fixed otherwise), e.g. rest_length_m",
-    )
-    f.add_argument(
-        "--hold",
-        default="",
-        metavar="NAME,...",
-        help="keep these parameters at the initial arm's values, e.g. a weighed elongation_gravity_load_pa",
-    )
-    f.add_argument(
-        "--max-evaluations",
-        type=int,
-        default=200,
-        help="simulation budget per fit stage (default 200); a fit that needs more did not converge",
-    )
-    cli.add_outputs(f, "out/fit")
-    return p
-
-
-def cmd_experiment(args) -> int:
-    from softarm_drake.config.scenario import load_scenario, validate_scenario
-    from softarm_drake.modelfit import experiment as ex
-
-    scenario_file = cli.resolve_file("scenario", args.scenario)
-    scenario = load_scenario(scenario_file, cli.scenario_text(args))
-    scenario = cli.apply_rig_options(scenario, args)
-    design = ex.make_design(scenario, seed=args.seed)
-    scenario = ex.experiment_scenario(scenario, design)
-    try:
-        validate_scenario(scenario)
-    except ValueError as exc:
-        raise InputError(str(exc)) from exc
-    if scenario.station == "sim":
-        from softarm_drake.sensors.rendering import require_rendering
-
-        require_rendering(scenario.camera)
-    from softarm_drake import runs
-    from softarm_drake.modelfit.plots import plot_record
-    from softarm_drake.modelfit.records import write_csv
-    from softarm_drake.simulation.diagram import build_diagram
-
-    task = ex.ExperimentTask(scenario, scenario_file)
-    c = scenario.controller
-    controller = ex.ScheduleController(commands=design.commands, period_s=c.period_s, offset_s=c.offset_s)
-    ad = build_diagram(scenario, controller=controller)
-    run_log = None
-    if ad.station.kind == "rig":
-        from softarm_drake.rig.runlog import scenario_header
-
-        header = scenario_header(scenario, "calibrate experiment", scenario_file=str(scenario_file))
-        run_log = cli.open_lcm_log(args, ad.station.bus, header)
-    t0 = time.perf_counter()
-    run = runs.run_task(scenario, task, ad, quiet=args.quiet)
-    result = run.trials[0]
-    if result.link_fault:
-        if run_log is not None:
-            run_log.close()
-        print(f"FAULT: {result.link_fault}; nothing written", file=sys.stderr)
-        return EXIT_FAULT
-    rec = ex.record_from_run(result, design, scenario)
-    with atomic_output_dir(args.out) as out:
-        write_csv(out / "excitation.csv", rec)
-        plot_record(rec, out / "excitation.png", design.sections)
-        seen = int((rec.tip[:, 0] == rec.tip[:, 0]).sum())
-        summary = {
-            "scenario": scenario.name,
-            "scenario_file": str(scenario_file),
-            "station": scenario.station,
-            "data_file": "excitation.csv",
-            "rows": len(rec.t),
-            "row_period_s": rec.dt,
-            "duration_s": design.duration_s,
-            "tip_frames": seen,
-            "chamber_pressures": rec.chamber is not None,
-            "command_period_s": c.period_s,
-            "sections": [{"name": n, "start_s": a, "end_s": b} for n, a, b in design.sections],
-            "seed": args.seed,
-            "ground_truth": result.truth_source,
-            "plots": ["excitation.png"],
-            "wall_time_s": time.perf_counter() - t0,
-        }
-        summary["lcm_log"] = cli.place_lcm_log(run_log, out)
-        write_json(out / "experiment.json", summary)
+def main(argv=None) -> int:
+    args = sys.argv[1:] if argv is None else list(argv)
     print(
-        f"wrote {args.out}/excitation.csv: {len(rec.t)} rows at {rec.dt:g} s, {seen} tip frames, "
-        f"{design.duration_s:.0f} s of excitation; plot excitation.png"
+        "error: the arm-model fit is now  python -m softarm_drake.fit_arm "
+        + (" ".join(args) if args else "experiment|fit")
+        + "  (docs/model_fit.md); camera intrinsics:  python -m softarm_drake.camera calibrate",
+        file=sys.stderr,
     )
-    return EXIT_OK
-
-
-def cmd_fit(args) -> int:
-    import numpy as np
-
-    from softarm_drake.config.scenario import load_scenario
-    from softarm_drake.modelfit import fit as mf
-    from softarm_drake.modelfit.records import read_csv
-
-    if not 0.05 <= args.holdout <= 0.5:
-        raise InputError(f"--holdout must be in [0.05, 0.5], got {args.holdout}")
-    if args.max_evaluations < 1:
-        raise InputError(f"--max-evaluations must be >= 1, got {args.max_evaluations}")
-    also = tuple(n.strip() for n in args.fit_also.split(",") if n.strip())
-    hold = tuple(n.strip() for n in args.hold.split(",") if n.strip())
-    mf.check_names(also, hold)
-    scenario_file = cli.resolve_file("scenario", args.scenario)
-    scenario = load_scenario(scenario_file, cli.scenario_text(args))
-    initial_file = cli.resolve_file("scenario", args.initial) if args.initial else scenario_file
-    initial = load_scenario(initial_file).arm
-    rec = read_csv(args.data, scenario.controller.pressure_limit_pa)
-    if not args.quiet:
-        print(f"fitting {len(rec.t)} rows ({rec.t[-1] - rec.t[0]:.0f} s) ...", file=sys.stderr)
-    max_step = scenario.simulation.time_step_s or 0.025
-    result = mf.fit(
-        rec,
-        scenario.valves,
-        initial,
-        max_step_s=max_step,
-        hysteresis=args.hysteresis,
-        holdout=args.holdout,
-        max_nfev=args.max_evaluations,
-        also=also,
-        hold=hold,
-        progress=None if args.quiet else (lambda text: print(f"  {text} ...", file=sys.stderr)),
-    )
-    if not result.converged:
-        print(f"the fit did not converge: {result.stages[-1]['message']}; nothing written", file=sys.stderr)
-        return EXIT_NO_SOLUTION
-    from softarm_drake.modelfit.plots import plot_fit_pressure, plot_fit_tip
-
-    with atomic_output_dir(args.out) as out:
-        write_arm_file(out / "arm_fitted.yaml", result.fitted, source=str(args.data))
-        tip, pressure = result.simulated_tip, result.simulated_pressure
-        plot_fit_tip(rec, tip[0], tip[1], result.split_index, out / "fit_tip.png")
-        plots = ["fit_tip.png"]
-        if rec.chamber is not None:
-            plot_fit_pressure(rec, pressure[0], pressure[1], result.split_index, out / "fit_pressure.png")
-            plots.append("fit_pressure.png")
-        summary = calibration_summary(result, args, scenario_file, initial_file, plots)
-        write_json(out / "calibration.json", summary)
-    before = np.array(result.rmse_before_m) * 1e3
-    after = np.array(result.rmse_after_m) * 1e3
-    print(
-        f"held-out tip RMSE x/y/z: {before[0]:.2f}/{before[1]:.2f}/{before[2]:.2f} mm (initial) -> "
-        f"{after[0]:.2f}/{after[1]:.2f}/{after[2]:.2f} mm (fitted); {result.wall_time_s:.1f} s"
-    )
-    for name, why in result.undetermined.items():
-        print(f"warning: {name} is not determined by the data ({why})", file=sys.stderr)
-    print(f"wrote {args.out}/arm_fitted.yaml and calibration.json (use it with arm_file: in a scenario)")
-    return EXIT_OK
-
-
-def write_arm_file(path: Path, params, *, source: str) -> None:
-    import yaml
-
-    body = yaml.safe_dump({"arm": dc.asdict(params)}, sort_keys=False)
-    path.write_text(
-        f"# The arm fitted by python -m softarm_drake.calibrate fit to {source}.\n"
-        "# Use it from a scenario with  arm_file: <this file>  (docs/calibration.md).\n" + body
-    )
-
-
-def calibration_summary(result, args, scenario_file, initial_file, plots) -> dict:
-    params = {}
-    for name in result.names:
-        params[name] = {
-            "initial": getattr(result.initial, name),
-            "fitted": getattr(result.fitted, name),
-            "standard_error": result.standard_error[name],
-            "determined": name not in result.undetermined,
-            "warning": result.undetermined.get(name),
-        }
-    return {
-        "data_file": str(args.data),
-        "scenario_file": str(scenario_file),
-        "initial_from": str(initial_file),
-        "parameters": params,
-        "warnings": [f"{n} is not determined by the data ({w})" for n, w in result.undetermined.items()],
-        "holdout_fraction": args.holdout,
-        "holdout_start_s": result.split_time_s,
-        "tip_rmse_holdout_m": {
-            "before": result.rmse_before_m,
-            "after": result.rmse_after_m,
-            "axes": ["x", "y", "z"],
-        },
-        "noise": result.noise,
-        "stages": result.stages,
-        "converged": result.converged,
-        "wall_time_s": result.wall_time_s,
-        "arm_file": "arm_fitted.yaml",
-        "plots": plots,
-    }
-
-
-@cli.command(build_parser)
-def main(args) -> int:
-    return {"experiment": cmd_experiment, "fit": cmd_fit}[args.command](args)
+    return EXIT_INPUT
 
 
 if __name__ == "__main__":
-    cli.run(main)
+    sys.exit(main())

@@ -162,10 +162,8 @@ def read_pose(path: Path, key: str = "X_AB"):
 
 
 def cmd_calibrate(args) -> int:
-    import numpy as np
-
-    from softarm_drake.vision import calibration as vc
-    from softarm_drake.vision.camera_file import read_camera_file, write_camera_file
+    from softarm_drake.vision.camera_file import write_camera_file
+    from softarm_drake.vision.camera_fit import calibrate_camera
 
     board = _board(args)
     if not args.images and not args.extrinsics:
@@ -182,12 +180,7 @@ def cmd_calibrate(args) -> int:
         )
     poses = [read_pose(p) for p in args.board_pose]  # every input checked before any work
     ext_images = [read_image(p) for p in args.extrinsics]
-    existing_path = args.out / f"{args.name}.yaml"
-    existing = read_camera_file(existing_path) if existing_path.is_file() else None
-    report = {
-        "camera": args.name,
-        "board": {"kind": board.kind, "squares": list(board.squares), "square_m": board.square_m},
-    }
+    images = None
     if args.images:
         if not args.images.is_dir():
             raise InputError(f"--images folder not found: {args.images}")
@@ -195,59 +188,17 @@ def cmd_calibrate(args) -> int:
         if not files:
             raise InputError(f"--images {args.images} holds no images ({', '.join(IMAGE_SUFFIXES)})")
         images = {p.name: read_image(p) for p in files}
-        intr = vc.calibrate_intrinsics(images, board, fit_k3=args.fit_k3)
-        K, dist, width, height = intr.K, intr.dist, intr.width, intr.height
-        report["intrinsics"] = {
-            "images": len(files),
-            "used": intr.used,
-            "skipped": intr.skipped,
-            "reprojection_rms_px": intr.rms_px,
-            "per_image_rms_px": dict(zip(intr.used, intr.per_image_rms_px, strict=True)),
-            "fx": float(K[0, 0]),
-            "fy": float(K[1, 1]),
-            "cx": float(K[0, 2]),
-            "cy": float(K[1, 2]),
-            "distortion": dist.tolist(),
-        }
-        residuals = intr.residuals_px
-    elif existing is not None:
-        K, dist, width, height = existing.K, existing.dist, existing.width, existing.height
-        report["intrinsics"] = {"from": str(existing_path)}
-        old = args.out / f"{args.name}.calibration.json"
-        if old.is_file():  # keep the intrinsics' figures of the earlier run
-            try:
-                report["intrinsics"] = {**json.loads(old.read_text()).get("intrinsics", {}), "kept": True}
-            except (ValueError, AttributeError):
-                pass
-        residuals = None
-    else:
-        raise InputError(f"no intrinsics: give --images, or calibrate them first into {existing_path}")
-    if args.extrinsics:
-        for p, img in zip(args.extrinsics, ext_images, strict=True):
-            if img.shape[1] != width or img.shape[0] != height:
-                raise InputError(
-                    f"{p} is {img.shape[1]}x{img.shape[0]} but the camera's images are {width}x{height}"
-                )
-        ext = vc.calibrate_extrinsics_multi(ext_images, board, K, dist, poses)
-        R_AC, p_AC = ext.R_AC, ext.p_AC
-        report["extrinsics"] = {
-            "images": [str(p) for p in args.extrinsics],
-            "corners": ext.corners,
-            "reprojection_rms_px": ext.rms_px,
-        }
-    elif existing is not None and existing.width == width and existing.height == height:
-        R_AC, p_AC = existing.R_AC, existing.p_AC
-        report["extrinsics"] = {"from": str(existing_path)}
-    else:
-        R_AC, p_AC = np.eye(3), np.zeros(3)
-        report["extrinsics"] = None
+    fit = calibrate_camera(
+        args.name, args.out, board, images, ext_images, args.extrinsics, poses, args.fit_k3
+    )
+    cal, report, residuals = fit.calibration, fit.report, fit.residuals_px
+    existing_path = args.out / f"{args.name}.yaml"
+    if not fit.pose_calibrated:
         print(
             f"warning: {args.name}'s pose in frame A is not calibrated (X_AC is the identity); "
             "run calibrate again with --extrinsics and --board-pose",
             file=sys.stderr,
         )
-    cal = vc.make_calibration(args.name, K, dist, width, height, R_AC, p_AC)
-    report["X_AC"] = cal.to_dict()["X_AC"]
     args.out.mkdir(parents=True, exist_ok=True)
     # the camera file is written last: a failure before leaves the directory as it was
     from softarm_drake.vision.plots import plot_calibration_report
@@ -255,9 +206,7 @@ def cmd_calibrate(args) -> int:
     png = args.out / f"{args.name}_calibration.png"
     plot_calibration_report(png, report, residuals)
     report["plot"] = png.name
-    atomic_write_file(
-        args.out / f"{args.name}.calibration.json", json.dumps(to_jsonable(report), indent=2) + "\n"
-    )
+    atomic_write_file(args.out / f"{args.name}.fit.json", json.dumps(to_jsonable(report), indent=2) + "\n")
     tmp = args.out / f".{args.name}.yaml.tmp"
     write_camera_file(tmp, cal)
     tmp.replace(existing_path)
@@ -272,7 +221,7 @@ def cmd_calibrate(args) -> int:
         if report["extrinsics"] and "reprojection_rms_px" in report["extrinsics"]
         else "pose " + ("kept" if report["extrinsics"] else "not calibrated")
     )
-    print(f"wrote {existing_path}: {intr_txt}; {ext_txt}; report {args.name}.calibration.json, {png.name}")
+    print(f"wrote {existing_path}: {intr_txt}; {ext_txt}; report {args.name}.fit.json, {png.name}")
     return EXIT_OK
 
 
@@ -340,7 +289,7 @@ def cmd_locate(args) -> int:
 
 
 def cmd_serve(args) -> int:
-    from softarm_drake.rig.camera_node import CameraNode, FrameSources
+    from softarm_drake.rig.camera_node import CameraNode, FrameSources, serve_frames
     from softarm_drake.rig.config import with_lcm_url
     from softarm_drake.rig.transport import LcmBus
     from softarm_drake.vision.camera_file import load_calibration_dir
@@ -382,7 +331,19 @@ def cmd_serve(args) -> int:
             f"({'trial ' + str(args.trial) if args.trial else 'following the controller'})",
             file=sys.stderr,
         )
-        _serve_frames(args, frames, node, period, run)
+        with cli.progress(
+            total=args.frames or frames.frames, unit="frame", desc="camera", quiet=args.quiet
+        ) as bar:
+            why = serve_frames(
+                node,
+                frames,
+                period,
+                max_frames=args.frames,
+                video_clock=frames.kind == "video" and args.trial is not None,
+                paced=not args.as_fast_as_possible or frames.kind == "device",
+                on_frame=lambda: bar.update(1),
+            )
+            run["stopped"] = why or run["stopped"]
     except (KeyboardInterrupt, cli.Terminated) as exc:
         run["stopped"] = (
             "interrupted (Ctrl-C)" if isinstance(exc, KeyboardInterrupt) else f"terminated ({exc})"
@@ -400,48 +361,6 @@ def cmd_serve(args) -> int:
         f"stopped: {run['stopped']}; wrote {args.out}/serve.json, serve.png"
     )
     return EXIT_OK
-
-
-def _serve_frames(args, frames, node, period: float, run: dict) -> None:
-    """Read, track and publish frame sets until the sources end, SHUTDOWN or ``--frames``."""
-    paced = not args.as_fast_as_possible or frames.kind == "device"
-    video_clock = frames.kind == "video" and args.trial is not None
-    with cli.progress(
-        total=args.frames or frames.frames, unit="frame", desc="camera", quiet=args.quiet
-    ) as bar:
-        t0 = time.monotonic()
-        i = 0
-        while args.frames is None or i < args.frames:
-            while frames.kind == "video" and not video_clock and node.t0 is None and not node.shutdown:
-                node.bus.poll(50)  # a recorded video starts with the controller's trial, not before
-            if node.shutdown:
-                run["stopped"] = "SHUTDOWN from the controller"
-                return
-            while paced:  # until the next capture tick, handling LCM (a trial start re-times the ticks)
-                delay = _next_tick(node, t0, i, period, video_clock) - time.monotonic()
-                if delay <= 0:
-                    break
-                node.bus.poll(max(1, int(min(delay, 0.05) * 1000)))
-            images = frames.read()
-            if images is None:
-                return
-            wall = time.monotonic()
-            node.process(images, capture_wall=wall, capture_time_s=i * period if video_clock else None)
-            i += 1
-            bar.update(1)
-            if node.shutdown:
-                run["stopped"] = "SHUTDOWN from the controller"
-                return
-        run["stopped"] = f"--frames {args.frames}"
-
-
-def _next_tick(node, t0: float, i: int, period: float, video_clock: bool) -> float:
-    """When to capture next (monotonic clock). Following the controller, frame k
-    of a trial is taken k periods after the trial's start, as the simulated
-    camera takes it, so that it is there before the control update that awaits it."""
-    if node.t0 is not None and not video_clock:
-        return node.t0 + node.sequence * period
-    return t0 + i * period
 
 
 def _write_served(args, cams, sources, frames, period, rig, run, t_start) -> None:

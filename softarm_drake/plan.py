@@ -9,23 +9,28 @@ Exit codes: 0 path found, 1 no path (the JSON says why), 2 bad input (start
 or goal invalid, unknown key, NaN ...), 3 the planner process crashed.
 """
 
-import hashlib
+import dataclasses as dc
 import json
 import math
-import statistics
 import time
-from pathlib import Path
-
-import numpy as np
 
 from softarm_drake import cli
 from softarm_drake.errors import EXIT_FAULT, EXIT_NO_SOLUTION, EXIT_OK, InputError
 from softarm_drake.io.outputs import atomic_output_dir, to_jsonable, write_json
-from softarm_drake.io.tables import fmt, markdown_table
-from softarm_drake.planning import kernel
+from softarm_drake.io.tables import fmt
 from softarm_drake.planning.api import ALL_PLANNERS, GRID_PLANNERS, check_planner, load_checked_scene
 from softarm_drake.planning.checkers import CHECKERS
 from softarm_drake.planning.ompl_planners import REQUIRED
+from softarm_drake.planning.study import (
+    PlanningSettings,
+    compare_markdown,
+    comparison_key,
+    finish_record,
+    path_verifiers,
+    read_checkpoints,
+    run_planner,
+    summarise,
+)
 
 COMPARE_DEFAULT = GRID_PLANNERS + REQUIRED + ("aorrtc",)
 SUBCOMMANDS = ("path", "compare")
@@ -108,61 +113,6 @@ def load_scene_arg(args):
     return scene, checker, path
 
 
-def run_planner(scene, checker, name, args, seed):
-    """One run -> record dict (lengths, clearance, validity, ...)."""
-    from softarm_drake.planning.api import plan_path
-
-    return plan_path(
-        scene,
-        name,
-        spacing=args.spacing,
-        connectivity=args.connectivity,
-        smooth=not args.no_smooth,
-        time_limit=args.time_limit,
-        seed=seed,
-        checker=checker,
-    )
-
-
-def path_verifiers(scene, checker) -> dict:
-    """{kind: checker} every returned path is validated with, built once per
-    command: the planning checker, the Drake one, and the analytic one where
-    it covers the scene."""
-    from softarm_drake.planning.checkers import AnalyticChecker, DrakeChecker
-    from softarm_drake.planning.obstacles import analytic_uncovered
-
-    out = {checker.kind: checker}
-    if "drake" not in out:
-        out["drake"] = DrakeChecker(scene)
-    if "analytic" not in out and not analytic_uncovered(scene.parts()):
-        out["analytic"] = AnalyticChecker(scene)
-    return out
-
-
-def finish_record(rec, scene, checker, clearance, verifiers):
-    """Validity of the returned path by the planning checker and by the
-    other one of ``verifiers`` (:func:`path_verifiers`; ``valid_analytic``
-    is None where the analytic one does not cover the scene), and its
-    clearance."""
-    if not rec.get("success"):
-        rec.update(valid=None, valid_drake=None, valid_analytic=None, min_clearance_m=None)
-        return rec
-    w = np.asarray(rec["waypoints"], dtype=float)
-    code, seg = checker.path_status(w)
-    rec["valid"] = code == kernel.VALID and np.allclose(w[0], scene.start) and np.allclose(w[-1], scene.goal)
-    valid = {
-        kind: rec["valid"] if other is checker else other.path_status(w)[0] == kernel.VALID
-        for kind, other in verifiers.items()
-    }
-    rec["valid_drake"], rec["valid_analytic"] = valid["drake"], valid.get("analytic")
-    rec["checker"] = checker.kind
-    rec["min_clearance_m"] = clearance.path_clearance(w)
-    rec["min_body_clearance_m"] = rec["min_clearance_m"] - scene.arm.outer_width_m / 2
-    if not rec["valid"]:
-        rec["message"] += f"; INVALID path: segment {seg}: {kernel.REASONS[code]}"
-    return rec
-
-
 def path_main(args) -> int:
     check_args(args)
     check_planner(args.planner)
@@ -170,7 +120,7 @@ def path_main(args) -> int:
     from softarm_drake.planning.clearance import ClearanceQuery
     from softarm_drake.planning.viz import plot_plan
 
-    rec = run_planner(scene, checker, args.planner, args, args.seed)
+    rec = run_planner(scene, checker, args.planner, planning_settings(args), args.seed)
     rec = finish_record(rec, scene, checker, ClearanceQuery(scene), path_verifiers(scene, checker))
     summary = {
         "scene": scene.name,
@@ -193,7 +143,7 @@ def path_main(args) -> int:
         "crashed": bool(rec.get("crashed")),
         "message": rec["message"],
         "settings": {
-            **planning_settings(args),
+            **dc.asdict(planning_settings(args)),
             "seed": args.seed,
             "alert_margin_m": scene.alert_margin,
             "motion_resolution_m": scene.motion_resolution_m,
@@ -233,144 +183,14 @@ def write_meshcat_page(path, scene, paths, meshcat=None):
     atomic_write_file(path, meshcat.StaticHtml())
 
 
-def planning_settings(args) -> dict:
-    return {
-        "spacing_m": args.spacing,
-        "connectivity": args.connectivity,
-        "time_limit_s": args.time_limit,
-        "smooth": not args.no_smooth,
-        "checker": args.checker,
-    }
-
-
-def _summarise(name, records, runs):
-    ok = [r for r in records if r.get("success") and r.get("valid")]
-
-    def med(key):
-        vals = [r[key] for r in ok if r.get(key) is not None]
-        return statistics.median(vals) if vals else None
-
-    def spread(key):
-        vals = sorted(r[key] for r in ok if r.get(key) is not None)
-        if len(vals) < 2:
-            return None
-        q = np.percentile(vals, [25, 75])
-        return float(q[1] - q[0])
-
-    return {
-        "name": name,
-        "runs": runs,
-        "successes": sum(bool(r.get("success")) for r in records),
-        "valid_paths": len(ok),
-        "success_rate": len(ok) / runs if runs else 0.0,
-        "crashed": sum(bool(r.get("crashed")) for r in records),
-        "invalid_paths": sum(bool(r.get("success")) and not r.get("valid") for r in records),
-        "time_to_first_solution_median_s": med("time_to_first_solution_s"),
-        "time_to_first_solution_iqr_s": spread("time_to_first_solution_s"),
-        "planning_time_median_s": med("planning_time_s"),
-        "raw_length_median_m": med("raw_length_m"),
-        "simplified_length_median_m": med("length_m"),
-        "simplified_length_iqr_m": spread("length_m"),
-        "simplified_length_best_m": min((r["length_m"] for r in ok), default=None),
-        "min_clearance_m": min((r["min_clearance_m"] for r in ok), default=None),
-        "validity_checks_median": med("validity_checks"),
-        "valid_drake": sum(bool(r.get("valid_drake")) for r in records),
-        "valid_analytic": (
-            None
-            if any(r.get("success") and r.get("valid_analytic") is None for r in records)
-            else sum(bool(r.get("valid_analytic")) for r in records)
-        ),
-        "errors": sorted({r["error"] for r in records if r.get("error")}),
-    }
-
-
-COMPARE_COLUMNS = (
-    "planner",
-    "success",
-    "crashed",
-    "first solution (median, IQR)",
-    "raw length",
-    "simplified length (median / best)",
-    "min clearance",
-    "validity checks",
-    "valid by Drake / analytic",
-)
-
-
-def compare_markdown(scene_name, planners, time_limit, runs) -> str:
-    rows = []
-    for p in planners:
-        first = fmt(p["time_to_first_solution_median_s"], unit=" s")
-        if p["time_to_first_solution_iqr_s"] is not None:
-            first += f" ± {p['time_to_first_solution_iqr_s']:.3f}"
-        rows.append(
-            [
-                p["name"],
-                f"{p['success_rate']:.0%}",
-                p["crashed"],
-                first,
-                fmt(p["raw_length_median_m"], digits=4),
-                " / ".join(
-                    fmt(p[k], digits=4) for k in ("simplified_length_median_m", "simplified_length_best_m")
-                ),
-                fmt(p["min_clearance_m"], digits=1, scale=1e3, unit=" mm"),
-                fmt(p["validity_checks_median"], digits=0),
-                f"{p['valid_drake']}/{p['successes']} / "
-                + ("n/a" if p["valid_analytic"] is None else f"{p['valid_analytic']}/{p['successes']}"),
-            ]
-        )
-    intro = (
-        f"Scene `{scene_name}`, {runs} runs per planner, OMPL time limit {time_limit} s; lengths in m.\n\n"
+def planning_settings(args) -> PlanningSettings:
+    return PlanningSettings(
+        spacing_m=args.spacing,
+        connectivity=args.connectivity,
+        time_limit_s=args.time_limit,
+        smooth=not args.no_smooth,
+        checker=args.checker,
     )
-    return intro + markdown_table(COMPARE_COLUMNS, rows)
-
-
-def comparison_key(scene, args) -> str:
-    """A hash of everything that changes a comparison's runs: the scene's
-    content (start, goal, obstacles, margin, bounds, arm), the grid, the time
-    limit, smoothing, the OMPL planner table and the package version.
-    Checkpoints of other settings are never mixed in."""
-    import dataclasses as dc
-
-    from softarm_drake import __version__
-    from softarm_drake.planning.ompl_planners import PLANNERS
-
-    blob = json.dumps(
-        to_jsonable(
-            {
-                "scene": {k: v for k, v in dc.asdict(scene).items() if k not in ("name", "description")},
-                **planning_settings(args),
-                "ompl_planners": PLANNERS,
-                "version": __version__,
-            }
-        ),
-        sort_keys=True,
-    )
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
-
-
-def read_checkpoints(partial: Path, key: str) -> dict:
-    """The finished runs of an interrupted comparison with the same settings
-    (its first line holds their key); InputError for another comparison's."""
-    lines = partial.read_text().splitlines()
-    try:
-        header = json.loads(lines[0]) if lines else {}
-    except json.JSONDecodeError:
-        header = {}
-    if header.get("settings_key") != key:
-        raise InputError(
-            f"--resume: {partial} holds runs of a comparison with other settings (scene content, spacing, "
-            f"connectivity, time limit, smoothing or version differ: {header.get('settings') or 'unknown'}); "
-            "rerun without --resume to start afresh"
-        )
-    done = {}
-    for line in lines[1:]:
-        try:
-            rec = json.loads(line)
-        except json.JSONDecodeError:
-            continue  # a line cut by the interruption
-        done[(rec["planner"], rec["seed"])] = rec
-    return done
 
 
 def compare_main(args) -> int:
@@ -387,14 +207,15 @@ def compare_main(args) -> int:
     from softarm_drake.planning.compare_plots import plot_compare
 
     clearance, verifiers = ClearanceQuery(scene), path_verifiers(scene, checker)
-    key = comparison_key(scene, args)
+    settings = planning_settings(args)
+    key = comparison_key(scene, settings)
     partial = args.out.with_name(f".{args.out.name}.partial.jsonl")
     done = {}
     if args.resume and partial.exists():
         done = read_checkpoints(partial, key)
     else:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        header = {"settings_key": key, "settings": {"scene": scene.name, **planning_settings(args)}}
+        header = {"settings_key": key, "settings": {"scene": scene.name, **dc.asdict(settings)}}
         partial.write_text(json.dumps(header) + "\n")
     jobs = [(n, s) for n in names for s in range(args.runs)]
     t0 = time.perf_counter()
@@ -405,7 +226,7 @@ def compare_main(args) -> int:
                 continue
             bar.set_postfix_str(f"{name} seed {seed}")
             rec = finish_record(
-                run_planner(scene, checker, name, args, seed), scene, checker, clearance, verifiers
+                run_planner(scene, checker, name, settings, seed), scene, checker, clearance, verifiers
             )
             done[(name, seed)] = rec
             with partial.open("a") as f:
@@ -413,7 +234,7 @@ def compare_main(args) -> int:
             bar.update(1)
     total = time.perf_counter() - t0
     records = {n: [done[(n, s)] for s in range(args.runs)] for n in names}
-    planners = [_summarise(n, records[n], args.runs) for n in names]
+    planners = [summarise(n, records[n], args.runs) for n in names]
     summary = {
         "scene": scene.name,
         "scene_file": str(scene_file),

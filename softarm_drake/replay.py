@@ -47,7 +47,7 @@ TIMELINE_FIELDS = (
 
 
 #: scenario keys a rerun does not depend on (not reported as differences)
-IRRELEVANT_TO_A_RERUN = ("name", "description", "rig.lcm.", "task.trials", "visualization.")
+IRRELEVANT_TO_A_RERUN = ("name", "description", "rig.lcm.", "task.trials", "meshcat.")
 
 
 def build_parser():
@@ -127,7 +127,7 @@ def _knowledge(record, *, needed: bool):
 @cli.command(build_parser)
 def main(args) -> int:
     from softarm_drake.config.scenario import layer_scenario, load_scenario
-    from softarm_drake.replaying.record import load_record
+    from softarm_drake.stations.log_record import load_record
 
     text = cli.scenario_text(args)
     if (args.scenario is not None or text) and not args.rerun:
@@ -171,8 +171,8 @@ def main(args) -> int:
 
     from softarm_drake.reaching.task import ReachingTask
     from softarm_drake.replaying.controller import LoggedCommands
-    from softarm_drake.replaying.station import MakeLogStation
     from softarm_drake.simulation.diagram import build_diagram, make_controller
+    from softarm_drake.stations.log import MakeLogStation
 
     logged_file = Path(record.header.get("scenario_file") or str(record.path))
     scenario_file = cli.resolve_file("scenario", args.scenario) if args.scenario is not None else logged_file
@@ -210,7 +210,7 @@ def main(args) -> int:
             "commands_missing_in_log": len(station.missing_commands),
         }
         if args.rerun:
-            from softarm_drake.replaying.compare import compare_commands, plot_commands
+            from softarm_drake.replaying.rerun import compare_commands, plot_commands
 
             played = record.trials[: len(run.trials)]
             report = compare_commands(played, station.computed, args.tolerance)
@@ -233,7 +233,7 @@ def main(args) -> int:
         write_json(out / "summary.json", summary)
     runs.print_report(args.out, summary, task)
     if report is not None:
-        from softarm_drake.replaying.compare import report_lines
+        from softarm_drake.replaying.rerun import report_lines
 
         for line in report_lines(report):
             print(line)

@@ -61,7 +61,7 @@ def test_calibration_recovers_the_rendered_camera(tmp_path):
     check_intrinsics(cal)  # kept from the first run
     assert np.linalg.norm(cal.p_AC - TRUTH.p_AC) <= 2e-3
     assert rotation_error_deg(cal.R_AC, TRUTH.R_AC) <= 0.2
-    report = json.loads((cal_dir / "cam_x.calibration.json").read_text())
+    report = json.loads((cal_dir / "cam_x.fit.json").read_text())
     assert report["intrinsics"]["reprojection_rms_px"] < 0.3 and len(report["intrinsics"]["used"]) == 20
     assert report["extrinsics"]["reprojection_rms_px"] < 0.5 and (cal_dir / "cam_x_calibration.png").is_file()
     # a simulated camera set-up from the calibrated directory

@@ -318,6 +318,11 @@ def test_scenario_keys_that_moved_say_where_they_went(tmp_path):
     proc = run_module("softarm_drake.simulate", "--scenario", path, "--out", tmp_path / "o")
     assert proc.returncode == 2
     assert "'simulation.integrator' has moved: it is now 'simulator_config.integration_scheme'" in proc.stderr
+    from softarm_drake.config.scenario import load_scenario
+    from softarm_drake.errors import InputError
+
+    with pytest.raises(InputError, match="'visualization' has moved: it is now 'meshcat'"):
+        load_scenario(bad_scenario(tmp_path, "visualization:\n  trail: false\n"))
     path = bad_scenario(tmp_path, "simulator_config:\n  integration_scheme: runge_kutta9\n")
     proc = run_module("softarm_drake.simulate", "--scenario", path, "--out", tmp_path / "o")
     assert proc.returncode == 2 and "simulator_config.integration_scheme 'runge_kutta9'" in proc.stderr

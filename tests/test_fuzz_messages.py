@@ -19,7 +19,7 @@ from softarm_drake.rig import messages as m
 from softarm_drake.rig.bridge import SerialBridge
 from softarm_drake.rig.camera_node import CameraNode
 from softarm_drake.rig.config import RigChannels
-from softarm_drake.stations.hardware import RigLink
+from softarm_drake.stations.rig import RigLink
 
 SCENARIO = Scenario(station="rig")
 BAD_FLOATS = [float("nan"), float("inf"), float("-inf"), 1e300, -1e300, -1.0, -1e-3]
@@ -151,9 +151,7 @@ CHECKS = {
 
 
 def _link():
-    link = RigLink(scenario=SCENARIO, bus=_Bus())
-    link._trial = 1
-    return link
+    return RigLink(scenario=SCENARIO, bus=_Bus())
 
 
 @pytest.mark.parametrize(
@@ -169,7 +167,7 @@ def test_the_controller_link_survives_every_damaged_message(kind, make, handler)
         link = _link()
         getattr(link, handler)(data)  # must not raise
         msg = m.decode(type(make()), data)
-        fault = link.take_pending_fault()
+        fault = link.take_pending_fault(1)
         if msg is None or msg.trial != 1:
             continue
         bad = CHECKS[kind](msg)
@@ -188,7 +186,7 @@ def test_a_nan_chamber_reading_is_a_fault_naming_it():
     msg.chamber_pressure_pa[1][2] = float("nan")
     link = _link()
     link._on_status(msg.encode())
-    assert link.take_pending_fault() == (
+    assert link.take_pending_fault(1) == (
         "chamber pressure reading out of range: [5000, 5000, nan, 5000, 5000] Pa (limit 60000 Pa)"
     )
 
@@ -235,7 +233,7 @@ def test_the_camera_node_survives_every_damaged_command():
 
 
 def test_replay_reads_a_log_with_damaged_messages_without_raising():
-    from softarm_drake.replaying import record
+    from softarm_drake.stations import log_record as record
 
     names = dc.asdict(SCENARIO.rig.channels)
 

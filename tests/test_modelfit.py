@@ -1,4 +1,4 @@
-"""Fitting the arm model to an arm (``docs/calibration.md``): the excitation
+"""Fitting the arm model to an arm (``docs/model_fit.md``): the excitation
 design, the open-loop simulation against the station's own step functions,
 and the parameter fit on an arm that differs from the default model."""
 

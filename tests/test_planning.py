@@ -10,6 +10,7 @@ import sqlite3
 
 import numpy as np
 import pytest
+import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.sparse.csgraph import dijkstra
@@ -458,14 +459,12 @@ def _compare(out, *extra, planners="astar,astar-paper", spacing="0.01"):
 def _checkpoint(partial, scene_name="paper_scene", spacing=0.01):
     """A checkpoint file as an interrupted comparison leaves it: the header
     with the settings key, one finished run (marked), a line cut short."""
-    import argparse
+    from softarm_drake.planning.study import PlanningSettings, comparison_key
 
-    from softarm_drake.plan import comparison_key
-
-    args = argparse.Namespace(
-        spacing=spacing, connectivity=26, time_limit=1.0, no_smooth=False, checker="auto"
+    settings = PlanningSettings(
+        spacing_m=spacing, connectivity=26, time_limit_s=1.0, smooth=True, checker="auto"
     )
-    key = comparison_key(scene_named(scene_name), args)
+    key = comparison_key(scene_named(scene_name), settings)
     marker = {
         "planner": "astar",
         "seed": 0,
@@ -503,7 +502,9 @@ def test_compare_refuses_checkpoints_of_other_settings(tmp_path, change, flag):
     if change == "scene content":
         # same file name, other content: the key follows the content, not the name
         scene = tmp_path / "paper_scene.yaml"
-        scene.write_text((REPO / "planning/paper_scene.yaml").read_text().replace("0.030", "0.032"))
+        data = yaml.safe_load((REPO / "planning/paper_scene.yaml").read_text())
+        data["alert_margin"] += 0.002  # one number of the problem changed
+        scene.write_text(yaml.safe_dump(data))
         _checkpoint(partial)
         proc = run_module(
             "softarm_drake.plan",

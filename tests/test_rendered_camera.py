@@ -90,13 +90,11 @@ def test_rendered_run_reports_the_camera_and_draws_it(tmp_path):
 
 
 def test_dropped_frames_are_counted_and_never_filled_in(tmp_path):
-    data = yaml.safe_load(RENDERED.read_text())
-    data["camera"]["dropout_windows_s"] = [[1.0, 1.9]]
-    data["task"].update(trials=1, trial_duration_s=4.0)
-    data["controller"]["measurement_timeout_s"] = 1.5  # rides through the 1 s gap
-    path = tmp_path / "dropout.yaml"
-    path.write_text(yaml.safe_dump(data))
-    code, s, _ = run(tmp_path, "--scenario", path)
+    dropout = (
+        "{camera: {dropout_windows_s: [[1.0, 1.9]]}, task: {trials: 1, trial_duration_s: 4.0},"
+        " controller: {measurement_timeout_s: 1.5}}"  # the controller rides through the 1 s gap
+    )
+    code, s, _ = run(tmp_path, "--scenario", RENDERED, "--scenario-text", dropout)
     assert code == 0
     counts = s["camera"]["tracker_frames"]
     assert counts["dropped"] == 5 and counts["valid"] == 15  # frames at 1.0, 1.2, ..., 1.8 s
@@ -111,10 +109,8 @@ def test_a_scenario_names_its_camera_directory(tmp_path):
     raw = yaml.safe_load((cams / "cam_y.yaml").read_text())
     raw["X_AC"]["translation"] = [0.05, 0.95, 0.80]  # moved back and up a little
     (cams / "cam_y.yaml").write_text(yaml.safe_dump(raw))
-    data = yaml.safe_load(RENDERED.read_text())
-    data["camera"]["rendered"] = {"calibration_dir": "cams"}
-    path = tmp_path / "lab" / "scenario.yaml"
-    path.write_text(yaml.safe_dump(data))
+    path = tmp_path / "lab" / "scenario.yaml"  # a lab's own scenario beside its cameras
+    path.write_text("name: lab\ncamera:\n  kind: rendered\n  rendered: {calibration_dir: cams}\n")
     scenario = load_scenario(path)
     assert scenario.camera.rendered.calibration_dir == str(cams.resolve())
     code, s, _ = run(tmp_path, "--scenario", path, "--trials", 1, "--duration", 2)

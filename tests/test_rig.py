@@ -153,12 +153,12 @@ def test_hardware_station_has_the_simulated_stations_ports():
     from pydrake.lcm import DrakeLcm
 
     from softarm_drake.signals import STATION_INPUTS, STATION_OUTPUTS
-    from softarm_drake.stations.hardware import MakeHardwareStation
+    from softarm_drake.stations.rig import MakeRigStation
     from softarm_drake.stations.sim import MakeSimStation
 
     scenario = load_scenario(DIAGRAMS / "rig.yaml")
     sim = MakeSimStation(scenario).diagram
-    hw = MakeHardwareStation(scenario, lcm=DrakeLcm("memq://")).diagram
+    hw = MakeRigStation(scenario, lcm=DrakeLcm("memq://")).diagram
 
     def ports(d):
         ins = {d.get_input_port(i).get_name(): d.get_input_port(i).size() for i in range(d.num_input_ports())}

@@ -284,7 +284,7 @@ def test_the_papers_pid_cannot_hold_the_corner_near_the_axes(tmp_path, name):
 
 
 def test_arm_file_replaces_the_arm_section(tmp_path):
-    """``arm_file: arm_fitted.yaml`` (what ``calibrate fit`` writes) is read
+    """``arm_file: arm_fitted.yaml`` (what ``fit_arm fit`` writes) is read
     relative to the scenario file; its values become the scenario's arm."""
     (tmp_path / "arm_fitted.yaml").write_text(
         "arm:\n  elongation_preload_pa: 6000.0\n  full_length_m: 0.47\n"

@@ -11,10 +11,11 @@ import pytest
 from pydrake.lcm import DrakeLcm
 
 from softarm_drake.config.scenario import load_scenario
-from softarm_drake.replaying.record import RunRecord
-from softarm_drake.replaying.station import MakeLogStation
+from softarm_drake.controllers.protocol import Controller
 from softarm_drake.signals import STATION_INPUTS, STATION_OUTPUTS
-from softarm_drake.stations.hardware import MakeHardwareStation
+from softarm_drake.stations.log import MakeLogStation
+from softarm_drake.stations.log_record import RunRecord
+from softarm_drake.stations.rig import MakeRigStation
 from softarm_drake.stations.sim import MakeSimStation
 
 from .conftest import DIAGRAMS
@@ -42,7 +43,7 @@ def stations(scenario):
     record = RunRecord(DIAGRAMS / "rig.yaml", {}, scenario, [], "", [], 0, None)
     return {
         "sim": MakeSimStation(dc.replace(scenario, station="sim")),
-        "rig": MakeHardwareStation(scenario, lcm=DrakeLcm("memq://")),
+        "rig": MakeRigStation(scenario, lcm=DrakeLcm("memq://")),
         "log": MakeLogStation(scenario, record),
     }
 
@@ -62,6 +63,8 @@ def test_no_controller_feeds_an_input_through(scenario, stations, kind):
 
     controller = make_controller(dc.replace(scenario, controller_kind=kind), stations["sim"])
     assert not any(feedthrough(controller).values()), kind
+    # and it offers what the trial runner reads of a controller, declared once
+    assert isinstance(controller, Controller), kind
 
 
 def test_the_replayed_controller_and_the_target_have_no_feedthrough(scenario):
@@ -74,4 +77,5 @@ def test_the_replayed_controller_and_the_target_have_no_feedthrough(scenario):
     record = RunRecord(DIAGRAMS / "rig.yaml", {}, scenario, [], "", [], 0, None)
     replayed = LoggedCommands(record=record, timeline=tl, period_s=c.period_s, offset_s=c.offset_s)
     assert not any(feedthrough(replayed).values())
+    assert isinstance(replayed, Controller)
     assert feedthrough(TargetSource(target_m=[0.1, 0.1, 0.7])) == {}  # no inputs at all

@@ -77,10 +77,9 @@ def test_invalid_tracking_inputs_exit_2(tmp_path):
     assert proc.returncode == 2 and "unknown planner 'dijkstra'" in proc.stderr
     proc, _ = track(tmp_path, "--scene", tmp_path / "missing.yaml")
     assert proc.returncode == 2 and "scene file not found" in proc.stderr
-    bad = tmp_path / "bad.yaml"
-    bad.write_text(TRACKING.read_text().replace("reach_tolerance_m", "reach_tolerence_m"))
-    proc, _ = track(tmp_path, scenario=bad)
+    proc, _ = track(tmp_path, "--scenario-text", "{tracking: {reach_tolerence_m: 0.003}}")
     assert proc.returncode == 2 and "unknown scenario key 'tracking.reach_tolerence_m'" in proc.stderr
+    assert "did you mean 'reach_tolerance_m'" in proc.stderr
 
 
 def test_tracking_a_short_run_with_a_recording(tmp_path):

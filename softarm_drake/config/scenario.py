@@ -214,7 +214,7 @@ class Scenario:
 
     arm_file: str = ""
     """A YAML file whose ``arm:`` section replaces this one (e.g. the
-    ``arm_fitted.yaml`` that ``python -m softarm_drake.calibrate fit``
+    ``arm_fitted.yaml`` that ``python -m softarm_drake.fit_arm fit``
     writes), relative to this scenario file, then the working directory.
     Give ``arm`` or ``arm_file``, not both. Once loaded, the scenario holds
     the file's values in ``arm`` and ``arm_file`` names the file it read."""
@@ -253,8 +253,9 @@ class Scenario:
     ``simulation.time_step_s: 0``; the discrete plant steps itself),
     ``target_realtime_rate`` (0 = as fast as possible, 1 to watch live)."""
 
-    visualization: MeshcatOptions = dc.field(default_factory=MeshcatOptions)
-    """Meshcat."""
+    meshcat: MeshcatOptions = dc.field(default_factory=MeshcatOptions)
+    """Meshcat (with ``--meshcat`` / ``--record``). Named for what it sets:
+    this is not Drake's ``VisualizationConfig``."""
 
     knowledge_file: str = ""
     """Experiential knowledge database (``python -m softarm_drake.knowledge
@@ -287,6 +288,7 @@ MOVED_KEYS = {
     "simulation.accuracy": "simulator_config.accuracy",
     "simulation.realtime_rate": "simulator_config.target_realtime_rate",
     "rig.lcm_url": "rig.lcm.lcm_url",
+    "visualization": "meshcat",  # it set Meshcat only; Drake's VisualizationConfig is another thing
 }
 
 
@@ -400,8 +402,8 @@ def validate_scenario(s: Scenario) -> None:
             f"simulator_config.integration_scheme {sc.integration_scheme!r} is not one of Drake's: "
             + ", ".join(GetIntegrationSchemes())
         )
-    if not (math.isfinite(s.visualization.publish_period_s) and s.visualization.publish_period_s > 0):
-        raise ValueError("visualization.publish_period_s must be > 0")
+    if not (math.isfinite(s.meshcat.publish_period_s) and s.meshcat.publish_period_s > 0):
+        raise ValueError("meshcat.publish_period_s must be > 0")
     if s.tracking is not None:
         tr = s.tracking
         positive = (

@@ -75,7 +75,7 @@ def include_arm(path: Path, raw: dict, what: str) -> tuple[dict, str | None]:
     """``raw`` (a scenario or scene mapping) with its ``arm_file`` read into
     ``arm`` (and the YAML text to load), or unchanged (None) without one.
     The file is looked up beside ``path``, then in the working directory;
-    it holds one mapping, ``arm:`` (e.g. ``calibrate fit``'s arm_fitted.yaml)."""
+    it holds one mapping, ``arm:`` (e.g. ``fit_arm fit``'s arm_fitted.yaml)."""
 
     name = raw.get("arm_file")
     if not name:

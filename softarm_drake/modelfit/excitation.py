@@ -1,5 +1,5 @@
-"""The designed excitation of the calibration experiment
-(``docs/calibration.md``): holds, steps, ramps and combined moves of the
+"""The designed excitation of the excitation experiment
+(``docs/model_fit.md``): holds, steps, ramps and combined moves of the
 five channels, inside the pressure limits.
 
 The reachable workspace is the set of rest poses of admissible pressures,

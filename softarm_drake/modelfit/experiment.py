@@ -1,4 +1,4 @@
-"""The calibration experiment through a station (``docs/calibration.md``):
+"""The excitation experiment through a station (``docs/model_fit.md``):
 the designed commands (:mod:`.excitation`) played as the controller, on the
 simulated station or on the rig over LCM (same ports, same trial runner),
 recorded as an excitation record.
@@ -80,7 +80,7 @@ class ExperimentTask(Task):
     """One trial of the excitation (collects the camera's capture times and
     validity)."""
 
-    name = "calibration experiment"
+    name = "excitation experiment"
 
     def collect(self, ad, root_context) -> dict:
         out = {}

@@ -1,5 +1,5 @@
 """The arm's parameters from an excitation record, by nonlinear least
-squares (``docs/calibration.md``).
+squares (``docs/model_fit.md``).
 
 ``scipy.optimize.least_squares`` (trust-region reflective, soft-L1 robust
 loss, bounds) on the normalised residuals between the record and the

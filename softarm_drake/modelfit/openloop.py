@@ -1,5 +1,5 @@
 """The arm's response to a recorded command sequence, for many parameter
-sets at once (``docs/calibration.md``).
+sets at once (``docs/model_fit.md``).
 
 The same valve law (:func:`softarm_drake.valves.proportional.valve_step`,
 written as the equivalent first-order filter)

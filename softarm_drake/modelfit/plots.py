@@ -1,4 +1,4 @@
-"""Figures of the calibration experiment and fit (``docs/calibration.md``)."""
+"""Figures of the excitation experiment and fit (``docs/model_fit.md``)."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ def plot_record(rec, path, sections=()) -> None:
     fig, axes = subplots(n, 1, figsize=(12, 2.6 * n + 0.8), sharex=True)
     for j, name in enumerate(CHANNELS):
         axes[0].plot(rec.t, rec.commands[:, j] / 1e3, lw=0.9, label=name)
-    axes[0].set(ylabel="command (kPa)", title="calibration experiment")
+    axes[0].set(ylabel="command (kPa)", title="excitation experiment")
     axes[0].legend(fontsize=8, ncol=5)
     seen = np.all(np.isfinite(rec.tip), axis=1)
     for j, a in enumerate(AXES):

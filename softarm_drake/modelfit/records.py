@@ -1,4 +1,4 @@
-"""Excitation records as CSV (``docs/calibration.md``): any rig that logs
+"""Excitation records as CSV (``docs/model_fit.md``): any rig that logs
 these columns can be fitted, whatever produced them.
 
 Columns (SI, frame A): ``t_s``; ``cmd_pea_pa, cmd_b1_pa … cmd_b4_pa`` (the

@@ -144,7 +144,7 @@ class Scene:
 
     arm_file: str = ""
     """A YAML file whose ``arm:`` section replaces ``arm`` (e.g. the fitted
-    ``arm_fitted.yaml`` of ``python -m softarm_drake.calibrate fit``),
+    ``arm_fitted.yaml`` of ``python -m softarm_drake.fit_arm fit``),
     relative to this scene file, then the working directory."""
 
     def parts(self) -> list[Part]:

@@ -155,7 +155,7 @@ class ReachingTask(Task):
     def on_trial(self, result, meshcat) -> None:
         r = result.metrics["rmse_m"] * 1e3
         self._rmse_mm.append(r)
-        if meshcat is not None and self.scenario.visualization.trail:
+        if meshcat is not None and self.scenario.meshcat.trail:
             from softarm_drake.viz.meshcat_viz import TRAIL_COLORS, draw_trail
 
             draw_trail(
@@ -171,7 +171,7 @@ class ReachingTask(Task):
 
     def recording(self, run) -> dict:
         trials = run.trials
-        keep = resolve_trials(self.scenario.visualization.record_trials, len(trials))
+        keep = resolve_trials(self.scenario.meshcat.record_trials, len(trials))
         segments = [
             (f"trial_{k}", trials[k - 1].t, trials[k - 1].configuration, trials[k - 1].true_tip) for k in keep
         ]

@@ -10,9 +10,9 @@ from pydrake.systems.framework import LeafSystem
 
 from softarm_drake.controllers import output_stage as stage
 from softarm_drake.controllers.open_loop import OpenLoopController
-from softarm_drake.replaying.record import RunRecord
 from softarm_drake.rig import messages as m
 from softarm_drake.stations.interface import TrialIndex
+from softarm_drake.stations.log_record import RunRecord
 
 #: the controller's reason codes by their text (the outcome message carries the text)
 REASON_CODES = {text: code for code, text in stage.REASON_TEXT.items()}

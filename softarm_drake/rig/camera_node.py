@@ -189,3 +189,46 @@ class CameraNode:
                 "max": float(proc.max()) if len(proc) else None,
             },
         }
+
+
+def serve_frames(
+    node: CameraNode, frames, period: float, *, max_frames=None, video_clock=False, paced=True, on_frame=None
+) -> str:
+    """Read, track and publish frame sets until the sources end, SHUTDOWN
+    comes or ``max_frames`` were served; returns why it stopped ('' when
+    the sources ended).
+
+    ``frames``: the frame source (``read()`` -> images or None at the end,
+    ``kind`` ``device`` or ``video``). ``paced``: capture on the tick (else
+    as fast as the source reads). ``video_clock``: a recorded video's own
+    clock (frame k at k periods), for a given trial; otherwise a recorded
+    video waits for the controller's trial to start and, following the
+    controller, frame k of a trial is taken k periods after its start, as
+    the simulated camera takes it, so that it is there before the control
+    update that awaits it."""
+    t0 = time.monotonic()
+    i = 0
+    while max_frames is None or i < max_frames:
+        while frames.kind == "video" and not video_clock and node.t0 is None and not node.shutdown:
+            node.bus.poll(50)  # a recorded video starts with the controller's trial, not before
+        if node.shutdown:
+            return "SHUTDOWN from the controller"
+        while paced:  # until the next capture tick, handling LCM (a trial start re-times the ticks)
+            following = node.t0 is not None and not video_clock
+            tick = node.t0 + node.sequence * period if following else t0 + i * period
+            delay = tick - time.monotonic()
+            if delay <= 0:
+                break
+            node.bus.poll(max(1, int(min(delay, 0.05) * 1000)))
+        images = frames.read()
+        if images is None:
+            return ""
+        node.process(
+            images, capture_wall=time.monotonic(), capture_time_s=i * period if video_clock else None
+        )
+        i += 1
+        if on_frame is not None:
+            on_frame()
+        if node.shutdown:
+            return "SHUTDOWN from the controller"
+    return f"--frames {max_frames}"

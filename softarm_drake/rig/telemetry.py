@@ -1,5 +1,5 @@
 """What the controller side makes of the rig's messages, written once for
-the live link (:class:`~softarm_drake.stations.hardware.RigLink`) and for
+the live link (:class:`~softarm_drake.stations.rig.RigLink`) and for
 replaying its log (:mod:`softarm_drake.replaying`): which frame the
 controller is shown, and a trial's telemetry on the controller's log grid.
 """

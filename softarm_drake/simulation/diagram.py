@@ -119,11 +119,11 @@ def make_station(scenario: Scenario, *, meshcat=None, scene_setup=None, lcm=None
     """``scenario.station``: the simulated station or the hardware interface
     (same ports, :mod:`softarm_drake.stations`)."""
     if scenario.station == "rig":
-        from softarm_drake.stations.hardware import MakeHardwareStation
+        from softarm_drake.stations.rig import MakeRigStation
 
         if meshcat is not None or scene_setup is not None:
             raise ValueError("Meshcat and scene geometry need the simulated station (station: sim)")
-        return MakeHardwareStation(scenario, lcm=lcm)
+        return MakeRigStation(scenario, lcm=lcm)
     from softarm_drake.stations.sim import MakeSimStation
 
     return MakeSimStation(scenario, meshcat=meshcat, scene_setup=scene_setup)

@@ -1,9 +1,10 @@
 """The station interface: the arm as the controller and the trial runner see
-it, the same for the simulated station (:mod:`.sim`) and the rig behind LCM
-(:mod:`.hardware`).
+it, the same for the simulated station (:mod:`.sim`, ``MakeSimStation``), the
+rig behind LCM (:mod:`.rig`, ``MakeRigStation``) and a run log played back
+(:mod:`.log`, ``MakeLogStation``); each factory is named for what it builds.
 
-As in the ``manipulation`` repository's ``MakeHardwareStation(...,
-hardware=bool)``, a station is a Diagram with a fixed set of exported ports
+As with the ``manipulation`` repository's ``MakeHardwareStation(...,
+hardware=bool)`` (whose one name builds either), a station is a Diagram with a fixed set of exported ports
 (:data:`STATION_INPUTS`, :data:`STATION_OUTPUTS`), so the controller Diagram
 connects to it by name and never changes:
 

@@ -201,7 +201,7 @@ def MakeSimStation(
             meshcat,
             MeshcatVisualizerParams(
                 role=Role.kIllustration,
-                publish_period=scenario.visualization.publish_period_s,
+                publish_period=scenario.meshcat.publish_period_s,
                 prefix="station",
             ),
         )

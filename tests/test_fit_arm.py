@@ -1,4 +1,4 @@
-"""``python -m softarm_drake.calibrate`` (``docs/calibration.md``): the
+"""``python -m softarm_drake.fit_arm`` (``docs/model_fit.md``): the
 experiment through the simulated station and over LCM against a rig emulator
 running another arm, the fit back to that arm, the fitted arm used
 downstream, and the bad-input contract."""
@@ -29,7 +29,7 @@ REAL_ARM = {
 
 
 def _check_fit(out, truth: dict):
-    s = json.loads((out / "calibration.json").read_text())
+    s = json.loads((out / "fit.json").read_text())
     before, after = s["tip_rmse_holdout_m"]["before"], s["tip_rmse_holdout_m"]["after"]
     assert max(before) > 0.01, before  # the default model is centimetres off
     assert max(after) <= 1e-3, after  # the fitted one is at the camera's noise
@@ -47,13 +47,13 @@ def test_experiment_and_fit_recover_another_arm(tmp_path):
     real = tmp_path / "real_arm.yaml"
     real.write_text(yaml.safe_dump({"name": "real_arm", "arm": REAL_ARM}))
     exc = tmp_path / "exc"
-    p = run_module("softarm_drake.calibrate", "experiment", "--scenario", real, "--out", exc, "--quiet")
+    p = run_module("softarm_drake.fit_arm", "experiment", "--scenario", real, "--out", exc, "--quiet")
     assert p.returncode == 0, p.stderr
     e = json.loads((exc / "experiment.json").read_text())
     assert 180 <= e["duration_s"] <= 360 and e["tip_frames"] > 1000 and e["chamber_pressures"]
     fit = tmp_path / "fit"
     p = run_module(
-        "softarm_drake.calibrate",
+        "softarm_drake.fit_arm",
         *("fit", "--data", exc / "excitation.csv", "--scenario", real, "--initial", "paper_control_test"),
         *("--out", fit, "--quiet"),
     )
@@ -97,7 +97,7 @@ def test_experiment_over_lcm_against_an_emulated_real_arm(tmp_path):
     try:
         exc = tmp_path / "exc"
         p = run_module(
-            "softarm_drake.calibrate",
+            "softarm_drake.fit_arm",
             *("experiment", "--scenario", DIAGRAMS / "rig.yaml", "--scenario-text", LENIENT),
             *("--lcm-url", url, "--out", exc, "--quiet"),
             timeout=900,
@@ -109,7 +109,7 @@ def test_experiment_over_lcm_against_an_emulated_real_arm(tmp_path):
     assert (exc / "run.lcmlog").stat().st_size > 0
     fit = tmp_path / "fit"
     p = run_module(
-        "softarm_drake.calibrate",
+        "softarm_drake.fit_arm",
         *(
             "fit",
             "--data",
@@ -128,7 +128,7 @@ def test_experiment_over_lcm_against_an_emulated_real_arm(tmp_path):
 @pytest.fixture(scope="module")
 def good_csv(tmp_path_factory):
     out = tmp_path_factory.mktemp("exc") / "exc"
-    p = run_module("softarm_drake.calibrate", "experiment", "--out", out, "--quiet")
+    p = run_module("softarm_drake.fit_arm", "experiment", "--out", out, "--quiet")
     assert p.returncode == 0, p.stderr
     return (out / "excitation.csv").read_text().splitlines()
 
@@ -179,7 +179,7 @@ def test_bad_records_exit_2_and_write_nothing(tmp_path, good_csv, case, message)
     data = tmp_path / "bad.csv"
     data.write_text("\n".join(lines) + "\n")
     out = tmp_path / "fit"
-    p = run_module("softarm_drake.calibrate", "fit", "--data", data, "--out", out, "--quiet")
+    p = run_module("softarm_drake.fit_arm", "fit", "--data", data, "--out", out, "--quiet")
     assert p.returncode == 2, p.stderr
     assert message in p.stderr, p.stderr
     assert not out.exists()
@@ -190,7 +190,7 @@ def test_a_fit_that_does_not_converge_exits_1_and_writes_nothing(tmp_path, good_
     data.write_text("\n".join(good_csv) + "\n")
     out = tmp_path / "fit"
     p = run_module(
-        "softarm_drake.calibrate", "fit", "--data", data, "--max-evaluations", "2", "--out", out, "--quiet"
+        "softarm_drake.fit_arm", "fit", "--data", data, "--max-evaluations", "2", "--out", out, "--quiet"
     )
     assert p.returncode == 1, p.stderr
     assert "did not converge" in p.stderr
@@ -215,7 +215,7 @@ def test_a_fit_that_does_not_converge_exits_1_and_writes_nothing(tmp_path, good_
     ],
 )
 def test_bad_arguments_exit_2(tmp_path, args, message):
-    p = run_module("softarm_drake.calibrate", *args, "--out", tmp_path / "out", "--quiet")
+    p = run_module("softarm_drake.fit_arm", *args, "--out", tmp_path / "out", "--quiet")
     assert p.returncode == 2, p.stderr
     assert message in p.stderr
     assert not (tmp_path / "out").exists()
@@ -293,3 +293,12 @@ def test_a_fitted_arm_file_reaches_every_model_user(tmp_path):
         "--quiet",
     )
     assert p.returncode == 0, p.stderr
+
+
+def test_the_old_verb_names_the_new_command():
+    """The arm model is fitted (fit_arm), cameras are calibrated (camera
+    calibrate): the old ``calibrate`` exits 2 and names both."""
+    p = run_module("softarm_drake.calibrate", "fit", "--data", "x.csv")
+    assert p.returncode == 2
+    assert "python -m softarm_drake.fit_arm fit --data x.csv" in p.stderr
+    assert "softarm_drake.camera calibrate" in p.stderr

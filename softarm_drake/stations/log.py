@@ -12,7 +12,7 @@ signals come from the logged rig statuses and emulator truth
 (:func:`softarm_drake.rig.telemetry.ground_truth_on`), the link's fault from
 the controller's own statuses. The commands the Diagram computes are kept by
 (trial, sequence), at the moment the live link would have sent them, for
-:mod:`softarm_drake.replaying.compare`.
+:mod:`softarm_drake.replaying.rerun`.
 """
 
 from __future__ import annotations
@@ -25,10 +25,10 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 from softarm_drake.arm.params import derive_model
 from softarm_drake.config.scenario import Scenario
-from softarm_drake.replaying.record import RunRecord
 from softarm_drake.rig import messages as m
 from softarm_drake.rig import telemetry
 from softarm_drake.stations.interface import GroundTruth, Station, TrialIndex
+from softarm_drake.stations.log_record import RunRecord
 from softarm_drake.timeline import make_timeline
 
 

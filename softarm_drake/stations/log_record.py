@@ -1,7 +1,7 @@
 """A run log read back as the controller side saw the run: the scenario it
 recorded, and per trial the commands, frames, rig statuses, emulator truth
 and controller statuses, deduplicated by the same rules as the live link
-(:class:`~softarm_drake.stations.hardware.RigLink`).
+(:class:`~softarm_drake.stations.rig.RigLink`).
 
 Any process's log will do (``simulate`` with ``station: rig``,
 ``rig_emulator``, ``serial_bridge``): on the bus each hears the others. What

@@ -19,7 +19,7 @@ messages (the module docstring there says more).
 What the rig measures (chamber pressure readings, valve read-back) arrives
 on the rig status channel; an emulator's ground truth, if one runs, on its
 own channel. Both are returned per trial from
-:meth:`HardwareStation.end_trial`, as the simulated station's loggers are:
+:meth:`RigStation.end_trial`, as the simulated station's loggers are:
 not ports. Without an emulator the ground truth is ``none``, and every
 figure that needs it is omitted, never made up.
 """
@@ -382,8 +382,8 @@ class RigLink(LeafSystem):
         output.SetFromVector([LINK_FAULT if st.fault else LINK_OK, st.fault_time_s])
 
 
-class HardwareStation(Station):
-    """The rig behind LCM (built by :func:`MakeHardwareStation`).
+class RigStation(Station):
+    """The rig behind LCM (built by :func:`MakeRigStation`).
 
     Trials: re-homing is the rig's job. The first command of a trial
     (sequence 0, a new trial index) tells it to home and restart its trial
@@ -510,7 +510,7 @@ class HardwareStation(Station):
         }
 
 
-def MakeHardwareStation(scenario: Scenario, *, lcm: DrakeLcm | None = None, bus: LcmBus | None = None):
+def MakeRigStation(scenario: Scenario, *, lcm: DrakeLcm | None = None, bus: LcmBus | None = None):
     """Build the hardware-interface station.
 
     Args:
@@ -545,7 +545,7 @@ def MakeHardwareStation(scenario: Scenario, *, lcm: DrakeLcm | None = None, bus:
         builder.ExportOutput(link.GetOutputPort(name), name)
     diagram = builder.Build()
     diagram.set_name("station")
-    return HardwareStation(
+    return RigStation(
         diagram,
         derive_model(scenario.arm),
         scenario=scenario,

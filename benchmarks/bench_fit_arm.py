@@ -1,11 +1,11 @@
 """Fitting emulated "real arms" over LCM, and what the fitted model buys
-downstream (``docs/calibration.md``).
+downstream (``docs/model_fit.md``).
 
-    .venv/bin/python benchmarks/bench_calibrate.py [--out out/bench_calibrate] [--arms stiff,...]
+    .venv/bin/python benchmarks/bench_fit_arm.py [--out out/bench_fit_arm] [--arms stiff,...]
 
 For each arm below, the rig emulator runs that arm (its own scenario) and
-``calibrate experiment`` runs the controller-side scenario (the default arm
-model) against it over LCM, lockstep; ``calibrate fit`` then fits the
+``fit_arm experiment`` runs the controller-side scenario (the default arm
+model) against it over LCM, lockstep; ``fit_arm fit`` then fits the
 default model to the record. Reported: held-out tip RMSE per axis before
 and after, each parameter's relative error against the emulated truth
 (determined ones and the ones the fit flags), fit time.
@@ -124,7 +124,7 @@ def bench_arm(name: str, arm: dict, out: Path, port: int) -> dict:
         out,
         name,
         port,
-        "softarm_drake.calibrate",
+        "softarm_drake.fit_arm",
         "experiment",
         "--scenario",
         rig,
@@ -136,7 +136,7 @@ def bench_arm(name: str, arm: dict, out: Path, port: int) -> dict:
     fit = out / f"fit_{name}"
     extra = ["--hysteresis"] if "hysteresis_pressure_pa" in arm else []
     _run(
-        "softarm_drake.calibrate",
+        "softarm_drake.fit_arm",
         "fit",
         "--data",
         exc / "excitation.csv",
@@ -147,7 +147,7 @@ def bench_arm(name: str, arm: dict, out: Path, port: int) -> dict:
         "--quiet",
         *extra,
     )
-    s = json.loads((fit / "calibration.json").read_text())
+    s = json.loads((fit / "fit.json").read_text())
     real = ArmParams(**arm)
     params = {}
     for n, p in s["parameters"].items():
@@ -231,7 +231,7 @@ def bench_knowledge(arm_name: str, arm: dict, fit_dir: Path, out: Path, port: in
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--out", type=Path, default=REPO / "out" / "bench_calibrate")
+    p.add_argument("--out", type=Path, default=REPO / "out" / "bench_fit_arm")
     p.add_argument("--arms", default=",".join(ARMS))
     args = p.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -259,8 +259,8 @@ def main() -> None:
                 f"trial 1 with the {label}'s database: reach {row['reach_time_s']} s, settle "
                 f"{row['settle_time_s']} s, RMSE {[round(v, 1) for v in row['rmse_mm']]} mm"
             )
-    (args.out / "bench_calibrate.json").write_text(json.dumps(result, indent=2))
-    print(f"wrote {args.out / 'bench_calibrate.json'}")
+    (args.out / "bench_fit_arm.json").write_text(json.dumps(result, indent=2))
+    print(f"wrote {args.out / 'bench_fit_arm.json'}")
 
 
 if __name__ == "__main__":
