@@ -4,13 +4,12 @@
 #   python -m softarm_drake.compare_controllers --plant arm
 name: arm_fopid
 description: control test, fopid controller
-controller_kind: fopid
 task:
   trials: 2
-axis_controllers:
-  # tuned by ITAE on the station's linearised per-axis model
-  # (python -m softarm_drake.compare_controllers --plant arm --tune prints them)
-  fopid:
+# tuned by ITAE on the station's linearised per-axis model
+# (python -m softarm_drake.compare_controllers --plant arm --tune prints them)
+control_law: !Fopid
+  axes:
     - {kp: 134586.0, ki: 173547.0, kd: 40080.0, lam: 0.9876, mu: 0.5261}
     - {kp: 180278.0, ki: 183783.0, kd: 59.0, lam: 1.0, mu: 0.5017}
     - {kp: 70494.0, ki: 47866.0, kd: 6128.0, lam: 0.9976, mu: 0.5160}

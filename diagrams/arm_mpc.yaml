@@ -4,6 +4,6 @@
 #   python -m softarm_drake.compare_controllers --plant arm
 name: arm_mpc
 description: control test, mpc controller
-controller_kind: mpc
 task:
   trials: 2
+control_law: !Mpc {}

@@ -4,14 +4,12 @@
 #   python -m softarm_drake.compare_controllers --plant arm
 name: arm_pid
 description: control test, pid controller
-controller_kind: pid
 task:
   trials: 2
-axis_controllers:
-  # tuned by ITAE on the station's linearised per-axis model
-  # (python -m softarm_drake.compare_controllers --plant arm --tune prints them)
-  pid:
-    kp: [197728.0, 179628.0, 62351.0]
-    ki: [194833.0, 182133.0, 41141.0]
-    kd: [4604.2, 1359.0, 1998.1]
-    n_filter: 5.0
+# tuned by ITAE on the station's linearised per-axis model
+# (python -m softarm_drake.compare_controllers --plant arm --tune prints them)
+control_law: !Pid
+  kp: [197728.0, 179628.0, 62351.0]
+  ki: [194833.0, 182133.0, 41141.0]
+  kd: [4604.2, 1359.0, 1998.1]
+  n_filter: 5.0

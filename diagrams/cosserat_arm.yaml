@@ -9,8 +9,7 @@ name: cosserat_arm
 description: control test on a PyElastica Cosserat-rod arm (not the design model)
 task:
   trials: 30
-plant:
-  kind: cosserat
+plant: !CosseratPlant
   valves:
     dead_zone_pa: 3000.0
     time_constant_s: 0.02

@@ -10,8 +10,7 @@ description: emulated rig with a PyElastica Cosserat-rod arm
 rig:
   lockstep: true
   link_timeout_s: 1.0
-plant:
-  kind: cosserat
+plant: !CosseratPlant
   valves:
     dead_zone_pa: 3000.0
     time_constant_s: 0.02

@@ -23,6 +23,7 @@ from pathlib import Path
 from softarm_drake import cli, runs
 from softarm_drake.errors import EXIT_OK, InputError
 from softarm_drake.io.outputs import atomic_output_dir, write_json
+from softarm_drake.io.yamlfile import Tagged, load_yaml_text
 
 EXIT_DIFFERENT = 1
 
@@ -76,6 +77,8 @@ def build_parser():
 
 def _flat(d, prefix=""):
     out = {}
+    if isinstance(d, Tagged):  # a typed variant: which one it is, then its keys
+        out[f"{prefix}!"] = d.tag
     if isinstance(d, dict):
         for k, v in d.items():
             out.update(_flat(v, f"{prefix}{k}."))
@@ -86,10 +89,9 @@ def _flat(d, prefix=""):
 
 def scenario_differences(a, b) -> list[str]:
     """The keys where two scenarios differ (flattened YAML)."""
-    import yaml
     from pydrake.common.yaml import yaml_dump_typed
 
-    fa, fb = (_flat(yaml.safe_load(yaml_dump_typed(s))) for s in (a, b))
+    fa, fb = (_flat(load_yaml_text(yaml_dump_typed(s))) for s in (a, b))
     return sorted(
         k for k in set(fa) | set(fb) if fa.get(k) != fb.get(k) and not k.startswith(IRRELEVANT_TO_A_RERUN)
     )

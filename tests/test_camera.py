@@ -123,14 +123,14 @@ def test_bad_camera_settings_are_refused_naming_the_field(tmp_path, camera, says
 def test_a_machine_that_cannot_render_is_told_what_to_install(tmp_path, monkeypatch, capsys):
     """Every command that would render refuses, before writing anything,
     with the reason (here a stand-in for a missing EGL)."""
-    from softarm_drake import calibrate, rig_emulator, simulate
+    from softarm_drake import fit_arm, rig_emulator, simulate
     from softarm_drake.sensors import rendering
 
     monkeypatch.setattr(rendering, "_RENDER_CHECK", ["no EGL here (apt-get install libegl1 ...)"])
     out = tmp_path / "o"
     for main, args in (
         (simulate.main, ["--scenario", "paper_control_test_rendered", "--out", out]),
-        (calibrate.main, ["experiment", "--scenario", "paper_control_test_rendered", "--out", out]),
+        (fit_arm.main, ["experiment", "--scenario", "paper_control_test_rendered", "--out", out]),
         (rig_emulator.main, ["--scenario", "rig_emulator_rendered", "--out", out, "--no-lcm-log"]),
     ):
         assert main([*map(str, args), "--quiet"]) == 2

@@ -91,6 +91,7 @@ class BridgeStandIn(Listener):
             self.bus.publish("SOFTARM_RIG_STATUS", status.encode())
 
 
+@pytest.mark.slow
 def test_serving_video_files_of_a_rendered_trial(tmp_path, rendered_trial):
     videos, truth = rendered_trial
     url = _free_url()

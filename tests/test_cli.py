@@ -197,6 +197,7 @@ def test_bad_scenario_files_exit_2_naming_the_key(tmp_path, text, message):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_camera_dropout_vents_and_the_summary_says_so(tmp_path):
     out = tmp_path / "fault"
     proc = run_module(
@@ -223,6 +224,7 @@ def test_camera_dropout_vents_and_the_summary_says_so(tmp_path):
 @pytest.mark.skipif(
     shutil.which("chromium") is None, reason="Chromium not installed (apt-get install chromium)"
 )
+@pytest.mark.slow
 def test_meshcat_recording_renders_in_headless_chromium(tmp_path):
     from PIL import Image
 
@@ -331,6 +333,7 @@ def test_scenario_keys_that_moved_say_where_they_went(tmp_path):
     assert proc.returncode == 2 and "'simulator_config.accuracyy'; did you mean 'accuracy'?" in proc.stderr
 
 
+@pytest.mark.slow
 def test_graphviz_draws_the_diagram_that_ran_for_tracking_too(tmp_path):
     dot = tmp_path / "d.dot"
     proc = run_module(

@@ -76,6 +76,7 @@ def _table(out):
     return s, {r["name"]: r for r in s["controllers"]}
 
 
+@pytest.mark.slow
 def test_compare_paper_prints_both_tables_and_says_why_they_differ(tmp_path):
     out = tmp_path / "paper"
     p = run_module("softarm_drake.compare_controllers", "--plant", "paper", "--out", out, timeout=300)
@@ -133,6 +134,7 @@ def test_compare_finger_full_table_with_constraints_kept(tmp_path):
     assert rows["mpc"]["mpc_solve_time_median_s"] > 0
 
 
+@pytest.mark.slow
 def test_compare_identified_model(tmp_path):
     """A hand-written sysid.json (first order, 10 ms) is the plant."""
     a, b, dt = 0.95, 0.05 * 1e-5, 0.01  # DC gain 1e-5 m/Pa
@@ -175,6 +177,7 @@ def test_compare_identified_model(tmp_path):
         (["--plant", "paper", "--duration", "-1"], "--duration must be > 0"),
     ],
 )
+@pytest.mark.slow
 def test_compare_bad_input_exits_2(tmp_path, args, message):
     out = tmp_path / "out"
     p = run_module("softarm_drake.compare_controllers", *args, "--out", out, timeout=300)
@@ -202,6 +205,7 @@ def test_unstable_identified_model_is_refused(tmp_path):
 
 
 @pytest.mark.parametrize("kind", ["fopid", "mpc"])
+@pytest.mark.slow
 def test_arm_controller_runs_the_control_test(tmp_path, kind):
     out = tmp_path / kind
     p = run_module(

@@ -229,6 +229,7 @@ def test_mpc_rejects_bad_settings():
 
 
 @pytest.mark.parametrize("criterion", ["ISE", "IAE", "ITAE"])
+@pytest.mark.slow
 def test_tuning_improves_the_criterion_within_the_actuator_range(criterion):
     plant = ct.tf([2.0], [1.0, 3.0, 2.0])
     res = tune("pid", plant, dt=0.01, reference=1.0, duration_s=6.0, criterion=criterion, u_limit=5.0)

@@ -24,6 +24,7 @@ def control_test():
     return scenario, run_trials(build_diagram(scenario), scenario)
 
 
+@pytest.mark.slow
 def test_trial_1_pid_alone_needs_at_least_15_s(control_test):
     _, result = control_test
     first = result.trials[0]

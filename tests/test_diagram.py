@@ -95,6 +95,7 @@ def test_learning_memory_is_drake_state_and_survives_trials():
     )  # trial 2 learnt
 
 
+@pytest.mark.slow
 def test_continuous_plant_agrees_with_the_discrete_one():
     """Open loop (a command profile into the station): the fixed-step RK4
     plant equals the error-controlled continuous one delayed by half a tick

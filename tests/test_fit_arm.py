@@ -43,6 +43,7 @@ def _check_fit(out, truth: dict):
     return s
 
 
+@pytest.mark.slow
 def test_experiment_and_fit_recover_another_arm(tmp_path):
     real = tmp_path / "real_arm.yaml"
     real.write_text(yaml.safe_dump({"name": "real_arm", "arm": REAL_ARM}))
@@ -157,6 +158,7 @@ def _edit(lines, column, fn):
         ("negative", "cmd_b4_pa is negative"),
     ],
 )
+@pytest.mark.slow
 def test_bad_records_exit_2_and_write_nothing(tmp_path, good_csv, case, message):
     lines = list(good_csv)
     if case == "no tip column":
@@ -185,6 +187,7 @@ def test_bad_records_exit_2_and_write_nothing(tmp_path, good_csv, case, message)
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_a_fit_that_does_not_converge_exits_1_and_writes_nothing(tmp_path, good_csv):
     data = tmp_path / "exc.csv"
     data.write_text("\n".join(good_csv) + "\n")
@@ -214,6 +217,7 @@ def test_a_fit_that_does_not_converge_exits_1_and_writes_nothing(tmp_path, good_
         (["experiment", "--scenario", "no_such_scenario"], "no_such_scenario"),
     ],
 )
+@pytest.mark.slow
 def test_bad_arguments_exit_2(tmp_path, args, message):
     p = run_module("softarm_drake.fit_arm", *args, "--out", tmp_path / "out", "--quiet")
     assert p.returncode == 2, p.stderr
@@ -229,6 +233,7 @@ def test_tip_rows_sit_at_the_frames_capture_times(good_csv):
     np.testing.assert_allclose(np.round(t[has_tip] / 0.2, 6) % 1, 0, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_a_fitted_arm_file_reaches_every_model_user(tmp_path):
     """knowledge build records the fitted arm's hash (a database of the
     default model does not match it); the MPC and the lifted ILC model of
@@ -279,7 +284,7 @@ def test_a_fitted_arm_file_reaches_every_model_user(tmp_path):
     summary = json.loads((tmp_path / "sim_default" / "summary.json").read_text())
     assert summary["knowledge"]["params_hash_match"] is False  # the default model's database says so
     mpc = tmp_path / "fitted_mpc.yaml"
-    mpc.write_text("name: fitted_mpc\narm_file: arm_fitted.yaml\ncontroller_kind: mpc\n")
+    mpc.write_text("name: fitted_mpc\narm_file: arm_fitted.yaml\ncontrol_law: !Mpc {}\n")
     p = run_module(
         "softarm_drake.simulate",
         "--scenario",

@@ -68,6 +68,7 @@ def _record(real: ArmParams, seed=0, camera_every=4):
     return modelfit.Record(d.t, d.commands, meas, p[0] + rng.normal(0, 100, p[0].shape)), valves
 
 
+@pytest.mark.slow
 def test_fit_recovers_an_arm_that_differs_from_the_default():
     """A "real arm" 5 % shorter at full extension, with a 6 kPa fold preload,
     a faster elongation mode, a slower pea line and more bending damping:
@@ -95,6 +96,7 @@ def test_fit_recovers_an_arm_that_differs_from_the_default():
     assert r.converged
 
 
+@pytest.mark.slow
 def test_geometry_is_fitted_only_when_asked_and_held_parameters_stay():
     """An arm 1 cm longer at rest: with the geometry fixed the fit compensates
     (and says nothing of length); asked to fit rest_length_m it finds it, and

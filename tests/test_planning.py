@@ -37,6 +37,7 @@ def analytic_covers(scene) -> bool:
 
 
 @pytest.mark.parametrize("path", SCENES, ids=lambda p: p.stem)
+@pytest.mark.slow
 def test_analytic_and_drake_checkers_agree_on_10000_random_points(path):
     """Every scene the kernel covers: the same code for every point. The
     Drake checker models the axes only for PEA lengths a reachable tip can
@@ -138,6 +139,7 @@ def test_workspace_part_matches_the_statics_module():
 
 
 @pytest.mark.parametrize("path", SCENES, ids=lambda p: p.stem)
+@pytest.mark.slow
 def test_optimal_astar_cost_equals_dijkstra_on_the_same_graph(path):
     scene = load_scene(path)
     if not analytic_covers(scene):  # the full graph through Drake: coarser motion steps keep it small
@@ -200,6 +202,7 @@ def test_paper_mode_expands_by_eq7():
 
 @pytest.mark.parametrize("path", FEASIBLE, ids=lambda p: p.stem)
 @pytest.mark.parametrize("mode", ["optimal", "paper"])
+@pytest.mark.slow
 def test_astar_paths_are_valid_by_both_checkers(path, mode):
     scene = load_scene(path)
     r = plan_astar(scene, spacing=0.01, mode=mode)
@@ -239,6 +242,7 @@ def test_astar_scales_to_2_mm():
 
 @pytest.mark.parametrize("planner", ["rrtconnect", "bitstar"])
 @pytest.mark.parametrize("stem", ["paper_scene", "shapes_mixed"])
+@pytest.mark.slow
 def test_ompl_paths_are_valid_by_both_checkers(planner, stem):
     scene = scene_named(stem)
     # a budget of validity checks, not of seconds: the same work on any machine
@@ -278,6 +282,7 @@ def random_box_scene(draw):
 
 @given(random_box_scene())
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@pytest.mark.slow
 def test_paths_never_pass_through_obstacles(scene):
     checker = AnalyticChecker(scene)
     if checker.status(np.array([scene.start, scene.goal])).any():
@@ -320,6 +325,7 @@ def test_plan_writes_its_outputs(tmp_path):
 
 
 @pytest.mark.parametrize("planner", ["astar", "astar-paper"] + list(ompl_planners.REQUIRED))
+@pytest.mark.slow
 def test_infeasible_scene_exits_1_for_every_planner(tmp_path, planner):
     out = tmp_path / "p"
     proc = run_module(
@@ -359,6 +365,7 @@ BAD = {
 
 
 @pytest.mark.parametrize("case", sorted(BAD))
+@pytest.mark.slow
 def test_bad_scenes_exit_2_saying_why(tmp_path, case):
     text, message = BAD[case]
     base = (REPO / "planning/paper_scene.yaml").read_text()
@@ -407,6 +414,7 @@ def test_unknown_planner_exits_2(tmp_path):
     assert proc.returncode == 2 and "unknown planner 'dstar'" in proc.stderr
 
 
+@pytest.mark.slow
 def test_compare_runs_every_planner_and_writes_a_planner_arena_db(tmp_path):
     out = tmp_path / "c"
     proc = run_module(
@@ -494,6 +502,7 @@ def test_compare_resumes_finished_runs_of_the_same_settings(tmp_path):
     "change, flag",
     [("spacing", ["--spacing", "0.005"]), ("scene content", []), ("time limit", ["--time-limit", "0.5"])],
 )
+@pytest.mark.slow
 def test_compare_refuses_checkpoints_of_other_settings(tmp_path, change, flag):
     """Resuming with another scene, spacing or time limit would mix runs of
     different problems: exit 2, nothing written, the checkpoints kept."""
@@ -574,6 +583,7 @@ def test_the_analytic_checker_refuses_shapes_it_does_not_cover(tmp_path):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_plan_on_an_sdformat_scene_with_drake_queries(tmp_path):
     out = tmp_path / "p"
     proc = run_module("softarm_drake.plan", "--scene", "shapes_mixed", "--out", out, "--quiet")

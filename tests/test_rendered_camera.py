@@ -61,6 +61,7 @@ def test_rendered_control_test_meets_the_acceptance_of_the_kinematic_camera():
     assert np.all(np.abs(last.metrics["final_error_m"]) <= 2e-3)
 
 
+@pytest.mark.slow
 def test_rendered_run_reports_the_camera_and_draws_it(tmp_path):
     code, s, out = run(tmp_path, "--scenario", RENDERED, "--trials", 2, "--duration", 4, "--camera-video")
     assert code == 0

@@ -51,6 +51,7 @@ def _assert_same_trials(a, b):
         assert ta["vented"] == tb["vented"] and ta["vent_reason"] == tb["vent_reason"]
 
 
+@pytest.mark.slow
 def test_both_processes_log_every_channel_in_the_standard_format(recorded):
     """``lcm.EventLog`` reads both logs; the first event is the header (the
     scenario and the version), and each log holds every channel of the run."""
@@ -79,6 +80,7 @@ def test_both_processes_log_every_channel_in_the_standard_format(recorded):
     assert _summary(recorded / "emu" / "emulator.json")["lcm_log"]["file"] == "run.lcmlog"
 
 
+@pytest.mark.slow
 def test_replay_reproduces_the_live_summary(recorded, tmp_path):
     p = run_module(
         "softarm_drake.replay", recorded / "rig" / "run.lcmlog", "--out", tmp_path / "r", "--quiet"

@@ -176,6 +176,7 @@ def test_hardware_station_has_the_simulated_stations_ports():
 
 
 @needs_multicast
+@pytest.mark.slow
 def test_two_processes_reproduce_the_pure_simulation(tmp_path):
     """Acceptance 1: emulator + controller, lockstep, 3 trials of the paper's
     control test (30 s each): the controller's summary equals the pure
@@ -201,6 +202,7 @@ def test_two_processes_reproduce_the_pure_simulation(tmp_path):
 
 
 @needs_multicast
+@pytest.mark.slow
 def test_real_time_mode_tracks_the_pure_simulation(tmp_path):
     """``rig.lockstep: false``: both processes on the wall clock (a real
     rig). Not exact (the emulator applies a command at its 10 ms poll), but
@@ -260,6 +262,7 @@ def _listen(url, channel, kind, stop, out):
 
 
 @needs_multicast
+@pytest.mark.slow
 def test_killing_the_emulator_vents_within_the_watchdog_timeout(tmp_path):
     """Acceptance 2: kill -9 mid-run: the controller vents (0 Pa on the wire
     and from the controller), says why on the status channel, exits 3."""
@@ -362,6 +365,7 @@ class FakeRig(threading.Thread):
         ([float("nan"), 0.0, 0.6], "tip measurement not finite"),
     ],
 )
+@pytest.mark.slow
 def test_out_of_range_data_vents(tmp_path, bad, reason):
     url = _free_url()
     scenario = load_scenario(DIAGRAMS / "rig.yaml")
@@ -556,6 +560,7 @@ def test_lcm_types_are_the_generated_ones(tmp_path):
 @pytest.mark.parametrize(
     "sig, code, said", [(signal.SIGINT, 130, "SIGINT"), (signal.SIGTERM, 143, "SIGTERM")]
 )
+@pytest.mark.slow
 def test_a_signal_vents_the_emulator_and_says_why(tmp_path, sig, code, said):
     """The emulator's rule is the bridge's: stopped by Ctrl-C or SIGTERM mid
     trial, its valves go to 0 Pa and its last status (in its own run log)
@@ -648,6 +653,7 @@ class DuplicatingRelay(threading.Thread):
 
 
 @needs_multicast
+@pytest.mark.slow
 def test_a_duplicated_tip_message_changes_nothing(tmp_path):
     """Every tip measurement arrives twice, and the previous one once more
     after it: the lockstep run's summary is the pure simulation's all the

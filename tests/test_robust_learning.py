@@ -209,13 +209,15 @@ VARIANTS = {
 CHATTER_BOUND_PA = 800.0
 
 
-def _run(tmp_path, name, text, trials):
+def _run(tmp_path, name, text, trials, scenario="paper_control_test"):
     import json
 
     from softarm_drake import simulate
 
     out = tmp_path / name.replace(" ", "_")
     argv = [
+        "--scenario",
+        scenario,
         "--scenario-text",
         f"name: variant\ntask:\n  trials: {trials}\n{text}",
         "--out",
@@ -253,11 +255,6 @@ def test_learning_is_safe_on_a_cosserat_rod_arm(tmp_path):
     a 3 kPa dead zone, 20 ms valves), 5 trials of the control test (the
     unfiltered law had already diverged by trial 5). The 30 trials over LCM
     are in the docs with their command."""
-    import yaml
-
-    from .conftest import DIAGRAMS
-
-    plant = yaml.safe_load((DIAGRAMS / "cosserat_arm.yaml").read_text())["plant"]
-    summary = _run(tmp_path, "cosserat", yaml.safe_dump({"plant": plant}), 5)
+    summary = _run(tmp_path, "cosserat", "", 5, scenario="cosserat_arm")
     assert summary["trials"][0]["max_pressure_pa"][0] > 4e3  # the rod held its home by pressure
     assert_learning_is_safe(summary, improvement=0.6)  # trial 5: 15.0 / 15.7 / 18.9 mm of 28.8 / 31.4 / 52.9

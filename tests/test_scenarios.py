@@ -14,6 +14,7 @@ from softarm_drake import simulate
 from softarm_drake.arm import dynamics
 from softarm_drake.arm.params import ArmParams, derive_model
 from softarm_drake.config.scenario import load_scenario
+from softarm_drake.errors import InputError
 
 from .conftest import DIAGRAMS
 
@@ -75,6 +76,7 @@ def run_simulate(tmp_path, *args) -> tuple[int, dict]:
 
 
 @pytest.mark.parametrize("name", FILES)
+@pytest.mark.slow
 def test_every_scenario_file_runs(tmp_path, name):
     """Loads, validates and builds; the simulated ones run a short trial
     through the command (the rig ones need a peer: their Diagram is built
@@ -316,3 +318,58 @@ def test_bad_arm_files_are_refused(tmp_path, scenario, arm, message):
     scen.write_text(scenario)
     with pytest.raises(InputError, match=message):
         load_scenario(scen)
+
+
+@pytest.mark.parametrize(
+    "text,kind",
+    [
+        ("control_law: !PidIlc {}", "pid_ilc"),
+        ("control_law: !Pid {kp: [1.0, 1.0, 1.0]}", "pid"),
+        ("control_law: !Fopid {}", "fopid"),
+        ("control_law: !Mpc {prediction_horizon: 12}", "mpc"),
+        ("control_law: {}", "pid_ilc"),  # untagged: the first kind
+    ],
+)
+def test_the_yaml_tag_chooses_the_control_law(tmp_path, text, kind):
+    from pydrake.common.yaml import yaml_dump_typed
+
+    from softarm_drake.config.scenario import scenario_from_text
+
+    path = tmp_path / "s.yaml"
+    path.write_text(text + "\n")
+    scenario = load_scenario(path)
+    assert scenario.controller_kind == kind
+    # the scenario a run writes (scenario.yaml) loads back to the same law
+    assert scenario_from_text(yaml_dump_typed(scenario), "scenario.yaml").control_law == scenario.control_law
+    # and --scenario-text switches the law of a file
+    other = load_scenario(DIAGRAMS / "arm_mpc.yaml", text)
+    assert other.control_law == scenario.control_law
+
+
+@pytest.mark.parametrize(
+    "text,message",
+    [
+        ("control_law: !Mpcc {}", "unknown variant !Mpcc (one of !PidIlc, !Pid, !Fopid, !Mpc)"),
+        ("control_law: !Pid {kpp: [1, 2, 3]}", "unknown scenario key 'control_law.kpp'; did you mean 'kp'?"),
+        ("control_law: !Mpc {control_horizon: 20}", "control_horizon must be an integer in [1, prediction"),
+        ("controller_kind: mpc", "'controller_kind' has moved: it is now 'control_law, a tagged variant"),
+        ("axis_controllers: {pid: {}}", "'axis_controllers' has moved: it is now 'control_law"),
+        ("plant: {kind: cosserat}", "'plant.kind' has moved: it is now 'plant, a tagged variant"),
+        ("plant: !CosseratPlant {rod: {n_elementz: 3}}", "unknown scenario key 'plant.rod.n_elementz'"),
+    ],
+)
+def test_a_wrong_or_old_variant_is_refused_naming_the_new_form(tmp_path, text, message):
+    path = tmp_path / "s.yaml"
+    path.write_text(text + "\n")
+    with pytest.raises(InputError) as info:
+        load_scenario(path)
+    assert message in str(info.value)
+
+
+def test_an_untagged_plant_is_the_model_family_and_the_rod_needs_its_tag():
+    from softarm_drake.config.scenario import CosseratPlant, ModelPlant
+
+    model = load_scenario(DIAGRAMS / "paper_control_test.yaml", "plant: {valves: {dead_zone_pa: 3000.0}}")
+    assert isinstance(model.plant, ModelPlant) and model.plant.valves.dead_zone_pa == 3000.0
+    rod = load_scenario(DIAGRAMS / "cosserat_arm.yaml")
+    assert isinstance(rod.plant, CosseratPlant) and rod.plant.valves.dead_zone_pa == 3000.0

@@ -12,6 +12,7 @@ from pydrake.lcm import DrakeLcm
 
 from softarm_drake.config.scenario import load_scenario
 from softarm_drake.controllers.protocol import Controller
+from softarm_drake.controllers.settings import law_of_kind
 from softarm_drake.signals import STATION_INPUTS, STATION_OUTPUTS
 from softarm_drake.stations.log import MakeLogStation
 from softarm_drake.stations.log_record import RunRecord
@@ -61,7 +62,7 @@ def test_the_three_stations_agree_on_feedthrough_pair_by_pair(stations):
 def test_no_controller_feeds_an_input_through(scenario, stations, kind):
     from softarm_drake.simulation.diagram import make_controller
 
-    controller = make_controller(dc.replace(scenario, controller_kind=kind), stations["sim"])
+    controller = make_controller(dc.replace(scenario, control_law=law_of_kind(kind)), stations["sim"])
     assert not any(feedthrough(controller).values()), kind
     # and it offers what the trial runner reads of a controller, declared once
     assert isinstance(controller, Controller), kind

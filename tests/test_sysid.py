@@ -235,6 +235,7 @@ def test_bj_does_not_collapse_with_over_specified_default_orders():
     np.testing.assert_allclose(t.noise_den, [1.0, -0.9], atol=0.05)
 
 
+@pytest.mark.slow
 def test_known_family_true_orders():
     """Random plants of order 1-4, delays 0-3, white / ARMA / no noise at
     10-40 dB, inputs and outputs on scales 1e-3 ... 1e5: BJ with the true
@@ -269,6 +270,7 @@ def test_known_family_auto_orders():
     assert sum(ok) >= 7, ok
 
 
+@pytest.mark.slow
 def test_whiteness_passes_at_about_the_nominal_rate():
     """True-structure BJ fits on BJ data: the 99 % Ljung-Box test must pass
     about 99 % of the time (a test that fails true models is wrong)."""
@@ -373,6 +375,7 @@ def _bad_csvs(tmp_path):
 @pytest.mark.parametrize(
     "case", ["missing column", "NaN", "non-monotonic t", "too few samples", "not numbers"]
 )
+@pytest.mark.slow
 def test_bad_csv_exits_2_and_writes_nothing(tmp_path, case):
     text, message = _bad_csvs(tmp_path)[case]
     data = _write(tmp_path / "bad.csv", text)
@@ -393,6 +396,7 @@ def test_bad_csv_exits_2_and_writes_nothing(tmp_path, case):
         (["--data", "/nonexistent.csv"], "data file not found"),
     ],
 )
+@pytest.mark.slow
 def test_bad_arguments_exit_2(tmp_path, args, message):
     if "--data" not in args:
         args = ["--data", _good_csv(tmp_path), *args]
@@ -442,6 +446,7 @@ def test_sysid_generate_identifies_the_finger(tmp_path):
         assert all(np.hypot(*p) < 1 for p in m["poles"]), m["method"]
 
 
+@pytest.mark.slow
 def test_sysid_cli_order_search_reports_its_table(tmp_path):
     data = _good_csv(tmp_path, n=1200)
     out = tmp_path / "out"
@@ -467,6 +472,7 @@ def test_sysid_cli_order_search_reports_its_table(tmp_path):
 
 
 @pytest.mark.parametrize("seed", [0, 18, 20, 22])
+@pytest.mark.slow
 def test_the_estimate_is_the_global_minimum(seed):
     """Where the poles miss 2 % (fourth-order plants at low SNR) the data
     are the limit, not the optimiser: started from the true parameters, the

@@ -27,7 +27,7 @@ The rod's state (positions, velocities, directors, angular velocities) and
 the chamber pressures are Drake discrete state; each tick loads them into
 PyElastica's rod, takes ``substeps`` PositionVerlet steps and writes them
 back, so the Context holds everything and two contexts never share a rod.
-PyElastica is imported when the plant is built (``plant: {kind: cosserat}``),
+PyElastica is imported when the plant is built (``plant: !CosseratPlant {}``),
 with a clear message if it is missing.
 """
 
@@ -49,7 +49,7 @@ def _import_elastica():
         import elastica
     except ImportError as exc:  # pragma: no cover - the package pins it
         raise RuntimeError(
-            "plant kind 'cosserat' needs PyElastica (pip install pyelastica); "
+            "plant !CosseratPlant needs PyElastica (pip install pyelastica); "
             "it is a dependency of softarm_drake"
         ) from exc
     return elastica
@@ -205,7 +205,7 @@ class CosseratArmPlant(LeafSystem):
         super().__init__()
         validate_cosserat(params)
         if not (math.isfinite(time_step) and time_step > 0):
-            raise ValueError("plant kind 'cosserat' needs a discrete station (simulation.time_step_s > 0)")
+            raise ValueError("plant !CosseratPlant needs a discrete station (simulation.time_step_s > 0)")
         self._p = params
         self._h = float(time_step)
         self._rod = _Rod(params, gravity_m_s2)

@@ -83,11 +83,11 @@ def validate_cosserat(p: CosseratArmParams) -> None:
         v = getattr(p, f.name)
         vals = v if isinstance(v, list) else [v]
         if not all(isinstance(x, (int, float)) and math.isfinite(x) for x in vals):
-            raise ValueError(f"plant.cosserat.{f.name} must be finite, got {v!r}")
+            raise ValueError(f"plant.rod.{f.name} must be finite, got {v!r}")
     if int(p.n_elements) != p.n_elements or int(p.pea_elements) != p.pea_elements:
-        raise ValueError("plant.cosserat.n_elements and pea_elements must be integers")
+        raise ValueError("plant.rod.n_elements and pea_elements must be integers")
     if p.pea_elements < 1 or p.n_elements - 2 * p.pea_elements < 1:
-        raise ValueError("plant.cosserat: need pea_elements >= 1 and at least one PBA element")
+        raise ValueError("plant.rod: need pea_elements >= 1 and at least one PBA element")
     positive = (
         "rest_length_m",
         "radius_m",
@@ -101,13 +101,11 @@ def validate_cosserat(p: CosseratArmParams) -> None:
         "stretch_exponent",
         "time_step_s",
     )
-    require_positive(p, positive, "plant.cosserat")
+    require_positive(p, positive, "plant.rod")
     for name in ("fill_time_constant_s", "exhaust_time_constant_s"):
         v = getattr(p, name)
         if len(v) != N_CHANNELS or min(v) <= 0:
-            raise ValueError(f"plant.cosserat.{name} must be {N_CHANNELS} time constants > 0")
+            raise ValueError(f"plant.rod.{name} must be {N_CHANNELS} time constants > 0")
     if p.preload_pa < 0 or p.preload_pa >= p.rated_pressure_pa:
-        raise ValueError("plant.cosserat.preload_pa must be in [0, rated_pressure_pa)")
-    require_positive(
-        p, ("damping_per_s", "stiffening_per_rated", "settle_s"), "plant.cosserat", allow_zero=True
-    )
+        raise ValueError("plant.rod.preload_pa must be in [0, rated_pressure_pa)")
+    require_positive(p, ("damping_per_s", "stiffening_per_rated", "settle_s"), "plant.rod", allow_zero=True)

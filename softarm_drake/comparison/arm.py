@@ -17,6 +17,7 @@ import numpy as np
 from softarm_drake.analysis.metrics import step_metrics
 from softarm_drake.arm.params import derive_model
 from softarm_drake.controllers import lifted_model, tuning
+from softarm_drake.controllers.settings import axis_config
 from softarm_drake.io.tables import fmt, markdown_table
 
 
@@ -62,28 +63,25 @@ def tune_arm_axes(scenario, kind: str, criterion: str = "ITAE", duration_s: floa
             duration_s=duration_s,
             criterion=criterion,
             u_limit=c.pressure_limit_pa[0],
-            band=scenario.axis_controllers.oustaloup,
-            n_filter=scenario.axis_controllers.pid.n_filter,
+            band=axis_config(scenario.control_law).oustaloup,
+            n_filter=axis_config(scenario.control_law).pid.n_filter,
             max_evaluations=600,
         )
         out["xyz"[i]] = res.params
     return out
 
 
-def with_gains(cfg, kind: str, gains: dict):
-    """``cfg`` (AxisControllersConfig) with per-axis ``gains`` for ``kind``."""
-    from softarm_drake.controllers.settings import AxisPidGains, FopidAxis
+def with_gains(law, gains: dict):
+    """``law`` (a :class:`~softarm_drake.controllers.settings.Pid` or
+    ``Fopid``) with the per-axis ``gains``."""
+    from softarm_drake.controllers.settings import FopidAxis, Pid
 
     axes = [gains[a] for a in "xyz"]
-    if kind == "pid":
-        pid = AxisPidGains(
-            kp=[g["kp"] for g in axes],
-            ki=[g["ki"] for g in axes],
-            kd=[g["kd"] for g in axes],
-            n_filter=cfg.pid.n_filter,
+    if isinstance(law, Pid):
+        return dc.replace(
+            law, kp=[g["kp"] for g in axes], ki=[g["ki"] for g in axes], kd=[g["kd"] for g in axes]
         )
-        return dc.replace(cfg, pid=pid)
-    return dc.replace(cfg, fopid=[FopidAxis(**g) for g in axes])
+    return dc.replace(law, axes=[FopidAxis(**g) for g in axes])
 
 
 def run_arm_comparison(entries, log, duration=None, tune_criterion=None):
@@ -106,9 +104,7 @@ def run_arm_comparison(entries, log, duration=None, tune_criterion=None):
                 log(f"arm: tuning {sc.controller_kind.upper()} by {tune_criterion} ...")
                 gains = tune_arm_axes(sc, sc.controller_kind, tune_criterion)
                 tuned[sc.controller_kind] = gains
-                sc = dc.replace(
-                    sc, axis_controllers=with_gains(sc.axis_controllers, sc.controller_kind, gains)
-                )
+                sc = dc.replace(sc, control_law=with_gains(sc.control_law, gains))
             if duration is not None:
                 sc = dc.replace(sc, task=dc.replace(sc.task, trial_duration_s=duration))
             log(f"arm: {file} ({sc.task.trials} trials) ...")

@@ -23,14 +23,15 @@ from softarm_drake.arm.cosserat_params import CosseratArmParams, validate_cosser
 from softarm_drake.arm.params import ArmParams, validate_arm_params
 from softarm_drake.config.yaml_check import include_arm, load_typed, override_mapping
 from softarm_drake.controllers.settings import (
-    KINDS,
-    AxisControllersConfig,
+    ControlLaw,
+    PidIlc,
     PidIlcParams,
-    validate_axis_controllers,
+    law_kind,
+    validate_control_law,
     validate_pid_ilc_params,
 )
 from softarm_drake.errors import InputError, require_positive
-from softarm_drake.io.yamlfile import read_yaml_mapping
+from softarm_drake.io.yamlfile import load_yaml_text, read_yaml_mapping
 from softarm_drake.rig.config import RigConfig, validate_rig, validate_rig_timing
 from softarm_drake.sensors.camera_model import CameraParams, validate_camera_params
 from softarm_drake.valves.proportional import ValveParams, validate_valve_params
@@ -161,37 +162,35 @@ class TrackingConfig:
     """Bound of the goal trim per axis."""
 
 
-PLANT_KINDS = ("model", "cosserat")
-
-
 @dc.dataclass
-class PlantConfig:
-    """The arm in front of the controller, when it is not the controller's
-    own model: what the simulated station (and so the rig emulator)
-    simulates, while the controller keeps designing on ``arm`` and
-    ``valves`` (``docs/control.md``, *Arms the controller was not designed
-    on*). Absent: the station simulates the controller's model."""
-
-    kind: str = "model"
-    """``model``: the reduced model with the ``arm`` and ``valves`` below (a
-    plant variant: other valve lags, an asymmetric exhaust, another dead
-    zone, other stiffness). ``cosserat``: a Cosserat rod simulated by
-    PyElastica with its own chambers (:mod:`softarm_drake.arm.cosserat`),
-    behind the ``valves`` below."""
+class ModelPlant:
+    """The design model's family with other parameters (a plant variant:
+    other valve lags, an asymmetric exhaust, another dead zone, other
+    stiffness). The first kind of ``plant``: an untagged ``plant:`` is this."""
 
     arm: ArmParams | None = None
-    """The plant's arm parameters (kind ``model``; default: the scenario's ``arm``)."""
+    """The plant's arm parameters (default: the scenario's ``arm``)."""
 
     valves: ValveParams | None = None
     """The plant's valves (default: the scenario's ``valves``)."""
 
-    cosserat: CosseratArmParams = dc.field(default_factory=CosseratArmParams)
-    """The rod (kind ``cosserat``)."""
+
+@dc.dataclass
+class CosseratPlant:
+    """A Cosserat rod simulated by PyElastica with its own chambers
+    (:mod:`softarm_drake.arm.cosserat`), behind the ``valves`` below: an
+    arm whose physics was written elsewhere."""
+
+    rod: CosseratArmParams = dc.field(default_factory=CosseratArmParams)
+    """The rod and its chambers."""
+
+    valves: ValveParams | None = None
+    """The plant's valves (default: the scenario's ``valves``)."""
 
 
 def plant_arm(s: "Scenario") -> ArmParams:
-    """The arm parameters the station simulates (kind ``model``)."""
-    return s.plant.arm if s.plant is not None and s.plant.arm is not None else s.arm
+    """The arm parameters the station simulates (a :class:`ModelPlant`, or none)."""
+    return s.plant.arm if isinstance(s.plant, ModelPlant) and s.plant.arm is not None else s.arm
 
 
 def plant_valves(s: "Scenario") -> ValveParams:
@@ -227,17 +226,18 @@ class Scenario:
     (``docs/camera.md``)."""
 
     controller: PidIlcParams = dc.field(default_factory=PidIlcParams)
-    """The PID + ILC controller (``docs/control.md``). Its period, phase, pressure
+    """The controller (``docs/control.md``): its period, phase, pressure
     limits, measurement timeout, DAC resolution, feedforward and antagonistic
-    bias apply to every ``controller_kind``."""
+    bias apply to every ``control_law``; its gains and learning law are the
+    PID + ILC's."""
 
-    controller_kind: str = "pid_ilc"
-    """``pid_ilc`` (the paper's, default), ``pid`` (filtered-derivative PID
-    per axis), ``fopid`` (fractional PID per axis) or ``mpc`` (MIMO MPC on
-    the linearised station), see :mod:`softarm_drake.controllers.axis_controllers`."""
-
-    axis_controllers: AxisControllersConfig = dc.field(default_factory=AxisControllersConfig)
-    """Gains and settings of the ``pid``, ``fopid`` and ``mpc`` kinds."""
+    control_law: ControlLaw = dc.field(default_factory=PidIlc)
+    """The feedback law, a typed variant chosen by its YAML tag: ``!PidIlc {}``
+    (the paper's PID + ILC, default), ``!Pid {kp, ki, kd, n_filter}``
+    (filtered-derivative PID per axis), ``!Fopid {axes, oustaloup}``
+    (fractional PID per axis) or ``!Mpc {prediction_horizon, ...}`` (MIMO
+    MPC on the linearised station), see
+    :mod:`softarm_drake.controllers.axis_controllers`."""
 
     task: TaskConfig = dc.field(default_factory=TaskConfig)
     """Start, target and repetitions."""
@@ -277,9 +277,19 @@ class Scenario:
     """LCM, channels, lockstep or real time, watchdog (``station: rig``
     and the rig emulator)."""
 
-    plant: PlantConfig | None = None
-    """The arm the simulated station (or the rig emulator) simulates, if it
-    is not the controller's model (``arm``, ``valves``)."""
+    plant: ModelPlant | CosseratPlant | None = None
+    """The arm in front of the controller, when it is not the controller's
+    own model: what the simulated station (and so the rig emulator)
+    simulates, while the controller keeps designing on ``arm`` and
+    ``valves`` (``docs/control.md``, *Arms the controller was not designed
+    on*). A typed variant: ``plant: {arm: ..., valves: ...}`` (untagged, a
+    :class:`ModelPlant`) or ``plant: !CosseratPlant {rod: ..., valves: ...}``.
+    Absent: the station simulates the controller's model."""
+
+    @property
+    def controller_kind(self) -> str:
+        """The control law's short name: ``pid_ilc``, ``pid``, ``fopid`` or ``mpc``."""
+        return law_kind(self.control_law)
 
 
 #: keys that moved, and where to (named in the error for an old file)
@@ -289,6 +299,10 @@ MOVED_KEYS = {
     "simulation.realtime_rate": "simulator_config.target_realtime_rate",
     "rig.lcm_url": "rig.lcm.lcm_url",
     "visualization": "meshcat",  # it set Meshcat only; Drake's VisualizationConfig is another thing
+    "plant.kind": "plant, a tagged variant (plant: !CosseratPlant {...}; untagged: the model's family)",
+    "plant.cosserat": "plant: !CosseratPlant {rod: {...}}",
+    "controller_kind": "control_law, a tagged variant (e.g. control_law: !Mpc {})",
+    "axis_controllers": "control_law, a tagged variant (e.g. control_law: !Pid {kp: [...]})",
 }
 
 
@@ -349,7 +363,7 @@ def scenario_from_text(text: str, origin: str) -> Scenario:
     import yaml
 
     try:
-        raw = yaml.safe_load(text)
+        raw = load_yaml_text(text)  # typed variants (e.g. control_law: !Mpc) keep their tags
     except yaml.YAMLError as exc:
         raise InputError(f"{origin}: not valid YAML: {exc}") from exc
     if not isinstance(raw, dict):
@@ -373,9 +387,7 @@ def validate_scenario(s: Scenario) -> None:
     validate_valve_params(s.valves)
     validate_camera_params(s.camera)
     validate_pid_ilc_params(s.controller)
-    if s.controller_kind not in KINDS:
-        raise ValueError(f"controller_kind must be one of {KINDS}, got {s.controller_kind!r}")
-    validate_axis_controllers(s.axis_controllers)
+    validate_control_law(s.control_law)
     t = s.task
     _finite_vector(t.start_m, 3, "task.start_m")
     _finite_vector(t.target_m, 3, "task.target_m")
@@ -434,18 +446,14 @@ def validate_scenario(s: Scenario) -> None:
         if s.simulation.time_step_s == 0:
             raise ValueError("station 'rig' needs the discrete plant timeline (simulation.time_step_s > 0)")
     if s.plant is not None:
-        if s.plant.kind not in PLANT_KINDS:
-            raise ValueError(f"plant.kind must be one of {PLANT_KINDS}, got {s.plant.kind!r}")
-        if s.plant.arm is not None:
+        if isinstance(s.plant, ModelPlant) and s.plant.arm is not None:
             validate_arm_params(s.plant.arm)
         if s.plant.valves is not None:
             validate_valve_params(s.plant.valves)
-        if s.plant.kind == "cosserat":
-            validate_cosserat(s.plant.cosserat)
+        if isinstance(s.plant, CosseratPlant):
+            validate_cosserat(s.plant.rod)
             if s.simulation.time_step_s <= 0:
-                raise ValueError(
-                    "plant kind 'cosserat' needs a discrete station (simulation.time_step_s > 0)"
-                )
+                raise ValueError("plant !CosseratPlant needs a discrete station (simulation.time_step_s > 0)")
     if s.controller.measurement_timeout_s < s.camera.period_s:
         raise ValueError(
             f"controller.measurement_timeout_s must be at least one camera period ({s.camera.period_s} s)"

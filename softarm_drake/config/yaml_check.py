@@ -13,7 +13,7 @@ from pathlib import Path
 from pydrake.common.yaml import yaml_load_typed
 
 from softarm_drake.errors import InputError
-from softarm_drake.io.yamlfile import Tagged, dump_yaml, read_yaml_mapping
+from softarm_drake.io.yamlfile import Tagged, dump_yaml, load_yaml_text, read_yaml_mapping
 
 
 def _fields(schema) -> dict | None:
@@ -26,12 +26,29 @@ def _fields(schema) -> dict | None:
     return None
 
 
+def _variants(schema) -> list:
+    """The dataclasses of a Union of dataclasses (``A | B``), else []."""
+    args = [a for a in typing.get_args(schema) if a is not type(None)]
+    if len(args) > 1 and all(dc.is_dataclass(a) for a in args):
+        return args
+    return []
+
+
 def check_keys(data, schema, path: str = "", what: str = "scenario", moved=None) -> None:
     """Raise InputError naming the first key of ``data`` unknown to ``schema``
     (with the closest known key, or where a key in ``moved`` went)."""
     args = typing.get_args(schema)
     if type(None) in args and len(args) == 2:  # Optional[X]
         schema = args[0] if args[1] is type(None) else args[1]
+    variants = _variants(schema)
+    if variants:  # a typed variant: the YAML tag names the dataclass (untagged: the first)
+        tag = data.tag[1:] if isinstance(data, Tagged) else variants[0].__name__
+        chosen = next((v for v in variants if v.__name__ == tag), None)
+        if chosen is None:
+            known = ", ".join(f"!{v.__name__}" for v in variants)
+            raise InputError(f"{what} key '{path}': unknown variant !{tag} (one of {known})")
+        check_keys(dict(data) if isinstance(data, dict) else data, chosen, path, what, moved)
+        return
     if isinstance(data, list):
         args = typing.get_args(schema)
         if args:
@@ -103,7 +120,7 @@ def override_mapping(text: str, origin: str, what: str = "scenario") -> dict | N
     import yaml
 
     try:
-        raw = yaml.safe_load(text)
+        raw = load_yaml_text(text)  # tags (typed variants, e.g. !Mpc) kept
     except yaml.YAMLError as exc:
         raise InputError(f"{origin}: not valid YAML: {exc}") from exc
     if raw is None:

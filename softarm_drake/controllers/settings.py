@@ -290,9 +290,6 @@ def validate_mpc(p: MpcParams) -> None:
         raise ValueError(f"MPC du_max must be > 0, got {p.du_max}")
 
 
-KINDS = ("pid_ilc", "pid", "fopid", "mpc")
-
-
 @dc.dataclass
 class AxisPidGains:
     """K_p + K_i / s + K_d N s / (s + N) per axis (x, y, z), on ε in metres."""
@@ -347,20 +344,109 @@ class AxisControllersConfig:
     ignored)."""
 
 
-def validate_axis_controllers(cfg: AxisControllersConfig) -> None:
+def validate_axis_controllers(cfg: AxisControllersConfig, where: str = "axis_controllers") -> None:
     g = cfg.pid
     for name in ("kp", "ki", "kd"):
         v = getattr(g, name)
         if len(v) != 3 or not all(math.isfinite(x) and x >= 0 for x in v):
-            raise ValueError(f"axis_controllers.pid.{name} must be 3 finite gains >= 0")
+            raise ValueError(f"{where}.pid.{name} must be 3 finite gains >= 0")
     if not (math.isfinite(g.n_filter) and g.n_filter > 0):
-        raise ValueError("axis_controllers.pid.n_filter must be > 0")
+        raise ValueError(f"{where}.pid.n_filter must be > 0")
     if len(cfg.fopid) != 3:
-        raise ValueError("axis_controllers.fopid must list 3 axes (x, y, z)")
+        raise ValueError(f"{where}.fopid must list 3 axes (x, y, z)")
     for i, f in enumerate(cfg.fopid):
         try:
             validate_fopid(FopidGains(f.kp, f.ki, f.kd, f.lam, f.mu))
         except ValueError as exc:
-            raise ValueError(f"axis_controllers.fopid[{i}]: {exc}") from None
+            raise ValueError(f"{where}.fopid[{i}]: {exc}") from None
     validate_oustaloup(cfg.oustaloup)
     validate_mpc(dc.replace(cfg.mpc, u_min=-math.inf, u_max=math.inf))
+
+
+# --- the control law of a scenario: a typed variant chosen by its YAML tag -------------
+#
+#   control_law: !PidIlc {}                      the paper's PID + ILC (default)
+#   control_law: !Pid {kp: [...], ki: [...]}     per-axis PID, no learning
+#   control_law: !Fopid {axes: [...]}            per-axis fractional PID
+#   control_law: !Mpc {prediction_horizon: 10}   MIMO MPC on the linearised station
+#
+# Every law shares the output stage of the scenario's ``controller`` section
+# (period, phase, pressure limits, timeout, DAC resolution, feedforward, bias).
+
+
+@dc.dataclass
+class PidIlc:
+    """The paper's PID + iterative learning controller [XU22] (the default).
+    Its gains and learning law are the ``controller`` section's ``kp``,
+    ``ki``, ``kd`` and ``ilc``."""
+
+
+@dc.dataclass
+class Pid(AxisPidGains):
+    """A filtered-derivative PID per axis (x, y, z) on the measured tip
+    error, no learning [MEE25]."""
+
+
+@dc.dataclass
+class Fopid:
+    """A fractional-order PID per axis [MEE25], no learning."""
+
+    axes: list[FopidAxis] = dc.field(default_factory=_default_fopid)
+    """Gains, one entry per axis (x, y, z)."""
+
+    oustaloup: OustaloupParams = dc.field(default_factory=lambda: OustaloupParams(1e-3, 10.0, 5))
+    """Band and order of the Oustaloup filters (the band ends below the 5 Hz
+    loop's Nyquist frequency, 15.7 rad/s)."""
+
+
+@dc.dataclass
+class Mpc(MpcParams):
+    """MIMO MPC on the station linearised at the target [MEE25], no
+    learning. Defaults for the arm: y in m, u in Pa, so 1 mm of error weighs
+    as much as a 0.3 kPa move; at most 5 kPa of move per period; the input
+    limits are the axis ranges of the actuation mode (``u_min`` / ``u_max``
+    are ignored)."""
+
+    move_weight: float = 1e-11
+    """R: weight of Δu² (Pa²)."""
+
+    du_max: float = 5000.0
+    """Largest |Δu| per update (Pa)."""
+
+
+ControlLaw = PidIlc | Pid | Fopid | Mpc
+
+#: each law's short name (summaries, logs, --help)
+LAW_KINDS = {PidIlc: "pid_ilc", Pid: "pid", Fopid: "fopid", Mpc: "mpc"}
+
+
+def law_kind(law) -> str:
+    """``pid_ilc``, ``pid``, ``fopid`` or ``mpc``."""
+    return LAW_KINDS[type(law)]
+
+
+def law_of_kind(kind: str):
+    """The default law of a short name (e.g. ``mpc`` -> ``Mpc()``)."""
+    for cls, name in LAW_KINDS.items():
+        if name == kind:
+            return cls()
+    raise ValueError(f"unknown control law {kind!r}; one of {', '.join(LAW_KINDS.values())}")
+
+
+def axis_config(law) -> AxisControllersConfig:
+    """The per-axis controllers' settings of ``law`` (defaults elsewhere)."""
+    cfg = AxisControllersConfig()
+    if isinstance(law, Pid):
+        return dc.replace(cfg, pid=AxisPidGains(**dc.asdict(law)))
+    if isinstance(law, Fopid):
+        return dc.replace(cfg, fopid=list(law.axes), oustaloup=law.oustaloup)
+    if isinstance(law, Mpc):
+        return dc.replace(cfg, mpc=MpcParams(**dc.asdict(law)))
+    return cfg
+
+
+def validate_control_law(law) -> None:
+    if type(law) not in LAW_KINDS:
+        raise ValueError(f"control_law must be one of !{', !'.join(c.__name__ for c in LAW_KINDS)}")
+    tag = f"control_law (!{type(law).__name__})"
+    validate_axis_controllers(axis_config(law), tag)

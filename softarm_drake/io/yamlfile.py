@@ -60,6 +60,11 @@ def dump_yaml(data) -> str:
     return yaml.dump(data, Dumper=_Dumper, sort_keys=False)
 
 
+def load_yaml_text(text: str):
+    """YAML text as data, local tags kept as :class:`Tagged` (raises yaml.YAMLError)."""
+    return yaml.load(text, Loader=_Loader)  # safe: SafeLoader + tags as data
+
+
 def read_yaml_mapping(path: Path, what: str) -> dict:
     """The YAML mapping in ``path`` (InputError if missing or malformed;
     ``what`` names the kind of file in the messages)."""
@@ -67,7 +72,7 @@ def read_yaml_mapping(path: Path, what: str) -> dict:
     if not path.is_file():
         raise InputError(f"{what} file not found: {path}")
     try:
-        raw = yaml.load(path.read_text(), Loader=_Loader)  # safe: SafeLoader + tags as data
+        raw = load_yaml_text(path.read_text())
     except yaml.YAMLError as exc:
         raise InputError(f"{path}: not valid YAML: {exc}") from exc
     if raw is None:

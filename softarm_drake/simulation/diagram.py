@@ -22,6 +22,7 @@ from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
 from softarm_drake.config.scenario import Scenario
 from softarm_drake.controllers.protocol import Controller
+from softarm_drake.controllers.settings import axis_config
 from softarm_drake.controllers.target import TargetSource
 from softarm_drake.signals import MEASUREMENT_PORTS
 from softarm_drake.stations.interface import Station, trial_indexed
@@ -85,7 +86,7 @@ def log_sinks(system) -> list:
 
 
 def make_controller(scenario: Scenario, station: Station):
-    """The controller ``scenario.controller_kind`` names (PID + ILC by
+    """The controller ``scenario.control_law`` names (PID + ILC by
     default), output resolution from the valves. Every kind has the same
     ports (``docs/control.md``)."""
     params = scenario.controller
@@ -102,7 +103,9 @@ def make_controller(scenario: Scenario, station: Station):
     if scenario.controller_kind != "pid_ilc":
         from softarm_drake.controllers.axis_controllers import ArmAxisController
 
-        return ArmAxisController(kind=scenario.controller_kind, config=scenario.axis_controllers, **common)
+        return ArmAxisController(
+            kind=scenario.controller_kind, config=axis_config(scenario.control_law), **common
+        )
     from softarm_drake.controllers.pid_ilc import PidIlcController
 
     return PidIlcController(**common)
@@ -153,7 +156,7 @@ def build_diagram(
         station: a built station instead of the one ``scenario.station``
             names (e.g. a run log played back, :mod:`softarm_drake.replaying`).
         controller: a controller system instead of the one
-            ``scenario.controller_kind`` names (it needs the same ports).
+            ``scenario.control_law`` names (it needs the same ports).
     """
     builder = DiagramBuilder()
     if station is None:

@@ -24,7 +24,7 @@ from pydrake.systems.primitives import LogVectorOutput
 from softarm_drake.arm.geometry import add_arm_geometry
 from softarm_drake.arm.params import derive_model
 from softarm_drake.arm.plant import PneumaticArmPlant
-from softarm_drake.config.scenario import Scenario, plant_arm, plant_valves
+from softarm_drake.config.scenario import CosseratPlant, Scenario, plant_arm, plant_valves
 from softarm_drake.controllers import quadrant
 from softarm_drake.sensors.camera import KinematicCamera
 from softarm_drake.sensors.tip_tracker import TipTracker
@@ -157,11 +157,11 @@ def MakeSimStation(
     scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
     # homed at the task's start (SimStation.home_pressures says how)
     start, bias = np.asarray(scenario.task.start_m, dtype=float), scenario.controller.antagonistic_bias_pa
-    if scenario.plant is not None and scenario.plant.kind == "cosserat":
+    if isinstance(scenario.plant, CosseratPlant):
         from softarm_drake.arm.cosserat import CosseratArmPlant
 
         plant = CosseratArmPlant(
-            params=scenario.plant.cosserat,
+            params=scenario.plant.rod,
             time_step=h,
             gravity_m_s2=scenario.arm.gravity_m_s2,
             home=(start, quadrant.holding_pressures(model, start, bias)[0]),
