@@ -83,6 +83,7 @@ class SerialBridge:
         self.command_timeout_s = command_timeout_s
         self.clock = clock
         self.parser = fr.FrameParser()
+        self.mcu_clock = fr.McuClock()  # the MCU's clock wraps at 2**30 us: unwrapped here
         self.counters = BridgeCounters()
         self._seq = 0
         self._status_seq = 0
@@ -165,7 +166,7 @@ class SerialBridge:
             self.counters.mcu_frames += 1
             if frame.type == fr.PRESSURES:
                 t_us, *pressures = frame.values
-                self._publish(t_us * 1e-6, pressures)
+                self._publish(self.mcu_clock.seconds(t_us), pressures)
             elif frame.type == fr.MCU_STATUS:
                 self.mcu_state = frame.values[0]
         silent = self._last_command is not None and now - self._last_command > self.command_timeout_s

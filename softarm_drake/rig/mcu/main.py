@@ -13,10 +13,12 @@ What it does, forever:
 * vents before it stops, whatever stops it (Ctrl-C, SIGTERM under CPython,
   an error).
 
-It runs unchanged on MicroPython (the protocol on ``machine.UART``) and
-under CPython with pyserial, which is how the tests run it::
+It runs unchanged on a MicroPython board (the protocol on ``machine.UART``),
+on MicroPython's unix port and under CPython (the protocol on a pty or a
+serial device), which is how the tests run it, under both interpreters::
 
     python softarm_drake/rig/mcu/main.py --port /dev/ttyUSB0 [--baud 115200]
+    micropython softarm_drake/rig/mcu/main.py --port /dev/pts/7
 
 Flashing a MicroPython board (docs/rig.md, "Valve MCU")::
 
@@ -35,29 +37,18 @@ WATCHDOG_MS = 500
 PRESSURES_PERIOD_MS = 10
 STATUS_PERIOD_MS = 100
 MAX_PRESSURE_PA = 100e3  # the MCU's own ceiling, above any controller limit
-UART_ID = 0
-BAUD = 115200
 
-
-def ticks_ms():
-    t = getattr(time, "ticks_ms", None)  # MicroPython
-    return t() if t is not None else int(time.monotonic() * 1000)
-
-
-def ticks_us():
-    t = getattr(time, "ticks_us", None)
-    return t() if t is not None else int(time.monotonic() * 1e6)
-
-
-def elapsed_ms(now, then):
-    diff = getattr(time, "ticks_diff", None)  # MicroPython's ticks wrap around
-    return diff(now, then) if diff is not None else now - then
+ticks_ms = valve_board.ticks_ms
+ticks_us = valve_board.ticks_us
+elapsed_ms = valve_board.ticks_diff
 
 
 def log(text):
-    """A line for the operator (stderr under CPython; nothing on the board,
-    where the serial line may be the protocol's)."""
-    if sys.implementation.name != "micropython":
+    """A line for the operator: the board's console (its REPL, not the
+    protocol's UART) on MicroPython, stderr under CPython."""
+    if sys.implementation.name == "micropython":
+        print("mcu: " + text)
+    else:
         print("mcu: " + text, file=sys.stderr)
 
 
@@ -67,6 +58,8 @@ class Mcu:
     def __init__(self, port):
         self.port = port
         self.parser = frames.FrameParser()
+        # one buffer per frame type sent: no allocation per frame
+        self.out = {t: bytearray(frames.frame_size(t)) for t in (frames.PRESSURES, frames.MCU_STATUS)}
         self.sequence = 0
         self.state = frames.MCU_VENTED  # vented until told otherwise
         self.setpoints = [0.0] * 5
@@ -77,7 +70,9 @@ class Mcu:
         valve_board.write_valves(self.setpoints)
 
     def send(self, frame_type, values=()):
-        self.port.write(frames.encode(frame_type, self.sequence, values))
+        buf = self.out[frame_type]
+        frames.encode_into(buf, frame_type, self.sequence, values)
+        self.port.write(buf)
         self.sequence = (self.sequence + 1) & 0xFFFF
 
     def vent(self, why):
@@ -107,61 +102,21 @@ class Mcu:
             self.handle(frame, now)
         quiet = elapsed_ms(now, self.last_valid)
         if quiet > WATCHDOG_MS and self.state != frames.MCU_VENTED:
-            self.vent(f"watchdog: no valid frame for {quiet} ms")
+            self.vent("watchdog: no valid frame for " + str(quiet) + " ms")
         if elapsed_ms(now, self.last_pressures) >= PRESSURES_PERIOD_MS:
-            self.send(frames.PRESSURES, [ticks_us() & 0xFFFFFFFF] + valve_board.read_pressures())
+            # the MCU's clock as it is: it wraps at 2**30 us (frames.py), the host unwraps it
+            self.send(frames.PRESSURES, [ticks_us()] + valve_board.read_pressures())
             self.last_pressures = now
         if elapsed_ms(now, self.last_status) >= STATUS_PERIOD_MS:
             self.send(frames.MCU_STATUS, [self.state, min(self.parser.stats.dropped, 0xFFFF)])
             self.last_status = now
 
 
-class UartPort:
-    """MicroPython: the protocol on a hardware UART."""
-
-    def __init__(self, uart_id, baud):
-        from machine import UART
-
-        self.uart = UART(uart_id, baudrate=baud)
-
-    def read_available(self):
-        n = self.uart.any()
-        return self.uart.read(n) if n else b""
-
-    def write(self, data):
-        self.uart.write(data)
-
-
-class PyserialPort:
-    """CPython: the protocol on a serial device through pyserial."""
-
-    def __init__(self, device, baud):
-        import serial
-
-        self.serial = serial.Serial(device, baud, timeout=0)
-
-    def read_available(self):
-        return self.serial.read(self.serial.in_waiting or 1)
-
-    def write(self, data):
-        self.serial.write(data)
-
-
-def open_port(argv):
-    if sys.implementation.name == "micropython":
-        return UartPort(UART_ID, BAUD)
-    import argparse
-
-    p = argparse.ArgumentParser(description="The reference valve-MCU program (the MCU side of the protocol).")
-    p.add_argument("--port", required=True, help="serial device, e.g. /dev/ttyUSB0")
-    p.add_argument("--baud", type=int, default=BAUD)
-    args = p.parse_args(argv)
-    return PyserialPort(args.port, args.baud)
-
-
 def _stop_on_sigterm():
     """CPython: SIGTERM stops the loop like Ctrl-C (so the ``finally`` vents).
-    A board has no signals."""
+    A board has no signals, nor has MicroPython's unix port (SIGTERM ends it
+    without the ``finally``; the bridge's and the valves' own safe states
+    cover that, docs/rig.md)."""
     try:
         import signal
     except ImportError:
@@ -175,10 +130,10 @@ def _stop_on_sigterm():
 
 
 def main(argv=None):
-    port = open_port(sys.argv[1:] if argv is None else argv)
+    port = valve_board.open_port(sys.argv[1:] if argv is None else argv)
     _stop_on_sigterm()
     mcu = Mcu(port)
-    log(f"running: watchdog {WATCHDOG_MS} ms, PRESSURES every {PRESSURES_PERIOD_MS} ms")
+    log("running: watchdog " + str(WATCHDOG_MS) + " ms, PRESSURES every " + str(PRESSURES_PERIOD_MS) + " ms")
     why = "stopped"
     try:
         while True:
@@ -187,7 +142,7 @@ def main(argv=None):
     except KeyboardInterrupt as exc:
         why = "stopped (" + (str(exc) or "interrupted") + ")"
     except Exception as exc:  # noqa: BLE001 - whatever it is, vent first
-        why = f"stopped by an error: {exc!r}"
+        why = "stopped by an error: " + repr(exc)
         raise
     finally:
         mcu.vent(why)
