@@ -25,7 +25,7 @@ from softarm_drake.controllers.protocol import Controller
 from softarm_drake.controllers.settings import axis_config
 from softarm_drake.controllers.target import TargetSource
 from softarm_drake.signals import MEASUREMENT_PORTS
-from softarm_drake.stations.interface import Station, trial_indexed
+from softarm_drake.stations.interface import Station, subsystems, trial_indexed
 from softarm_drake.valves.proportional import pressure_resolution
 
 #: the top-level loggers: name -> (system, output port)
@@ -75,14 +75,7 @@ class ArmDiagram:
 
 def log_sinks(system) -> list:
     """Every ``VectorLogSink`` inside ``system``."""
-    found, stack = [], [system]
-    while stack:
-        s = stack.pop()
-        if isinstance(s, VectorLogSink):
-            found.append(s)
-        elif hasattr(s, "GetSystems"):
-            stack.extend(s.GetSystems())
-    return found
+    return [s for s in subsystems(system) if isinstance(s, VectorLogSink)]
 
 
 def make_controller(scenario: Scenario, station: Station):

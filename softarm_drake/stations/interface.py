@@ -55,19 +55,21 @@ class TrialIndex:
         context.get_mutable_numeric_parameter(self._index).SetAtIndex(0, float(int(trial)))
 
 
+def subsystems(system) -> list:
+    """``system`` and every system inside it, Diagrams opened recursively."""
+    found, stack = [], [system]
+    while stack:
+        s = stack.pop()
+        found.append(s)
+        if hasattr(s, "GetSystems"):
+            stack.extend(s.GetSystems())
+    return found
+
+
 def trial_indexed(system) -> list:
     """Every LeafSystem inside ``system`` (itself included) that has a
     :class:`TrialIndex` (as its ``trial_index`` attribute)."""
-    found = []
-    stack = [system]
-    while stack:
-        s = stack.pop()
-        if isinstance(getattr(s, "trial_index", None), TrialIndex):
-            found.append(s)
-        get = getattr(s, "GetSystems", None)
-        if get is not None:
-            stack.extend(get())
-    return found
+    return [s for s in subsystems(system) if isinstance(getattr(s, "trial_index", None), TrialIndex)]
 
 
 @dc.dataclass
