@@ -21,8 +21,7 @@ controller:
   pressure_limit_pa: [25000.0, 25000.0, 25000.0, 25000.0, 25000.0]
   ilc:
     law: norm_optimal
-camera:
-  kind: rendered
+camera: !Rendered {}   # the built-in pair (diagrams/cameras/stereo_640x480)
 simulation:
   time_step_s: 0.025
   seed: 0

@@ -14,7 +14,7 @@ tracking:
   repulsion: false
   repulsion_gain: 2.0
   max_duration_s: 180.0
-  timing: waypoints    # as the paper: one waypoint at a time
+  timing: !Waypoints {}   # as the paper: one waypoint at a time
   goal_trim_gain_per_s: 0.0
 controller:
   kp: [4500.0, 4500.0, 1500.0]

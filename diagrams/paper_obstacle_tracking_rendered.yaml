@@ -4,10 +4,8 @@
 # whenever two cameras see it; the tracker prefers views where the ball is whole.
 # Otherwise as paper_obstacle_tracking.yaml.
 name: paper_obstacle_tracking_rendered
-camera:
-  kind: rendered
-  rendered:
-    calibration_dir: cameras/trio_640x480
+camera: !Rendered
+  calibration_dir: cameras/trio_640x480
   tracker:
     min_views: 2
     max_reprojection_error_px: 1.0
@@ -22,10 +20,10 @@ tracking:
   repulsion: true
   repulsion_gain: 2.0
   max_duration_s: 180.0
-  timing: timed        # the target moves along the path (docs/tracking.md)
-  speed_m_s: 0.012
-  accel_m_s2: 0.0025
-  lead_s: 1.0
+  timing: !Timed       # the target moves along the path (docs/tracking.md)
+    speed_m_s: 0.012
+    accel_m_s2: 0.0025
+    lead_s: 1.0
   goal_trim_gain_per_s: 1.0
 controller:
   kp: [800.0, 800.0, 150.0]   # z: half the waypoint tuning's, else the tip overshoots steep final legs

@@ -5,8 +5,7 @@
 # and the controller side as for rig_emulator.yaml (simulate --scenario diagrams/rig.yaml).
 name: rig_emulator_rendered
 description: emulated rig for diagrams/rig.yaml, with the rendered camera
-camera:
-  kind: rendered
+camera: !Rendered {}   # the built-in pair (diagrams/cameras/stereo_640x480)
 rig:
   lockstep: true
   link_timeout_s: 1.0

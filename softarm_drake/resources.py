@@ -62,7 +62,7 @@ def resolve(kind: str, value, *, relative_to=()) -> Path:
     )
 
 
-#: the built-in camera set of ``camera.kind: rendered`` (``diagrams/cameras/``)
+#: the built-in camera set of ``camera: !Rendered`` (``diagrams/cameras/``)
 DEFAULT_CAMERAS = "stereo_640x480"
 
 

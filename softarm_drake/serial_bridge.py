@@ -2,11 +2,15 @@
 the rules: :mod:`softarm_drake.rig.bridge`).
 
 python -m softarm_drake.serial_bridge --port DEV [--baud N] [--lcm-url URL] [--scenario FILE|NAME]
-                                      [--command-timeout S] [--mcu-timeout S] [--duration S] [--out DIR]
+                                      [--command-timeout S] [--mcu-timeout S] [--hello-timeout S]
+                                      [--duration S] [--out DIR]
 
-Whatever ends it (SHUTDOWN from the controller, --duration, Ctrl-C, SIGTERM,
-an error), the last frame it writes to the MCU is VENT. Exit codes: 0
-SHUTDOWN or --duration, 2 bad input, 3 the MCU link failed, 130 Ctrl-C,
+It first asks the MCU for its protocol version and payload sizes (MCU_HELLO)
+and sends no set-point to an MCU that differs from it or does not answer
+within --hello-timeout: a fault, exit 3. Whatever ends it (SHUTDOWN from the
+controller, --duration, Ctrl-C, SIGTERM, an error), the last frame it writes
+to the MCU is VENT. Exit codes: 0
+SHUTDOWN or --duration, 2 bad input, 3 the MCU link failed or the MCU was refused, 130 Ctrl-C,
 143 SIGTERM.
 """
 
@@ -52,6 +56,12 @@ def build_parser():
         "rig.command_timeout_s, 0.5)",
     )
     p.add_argument("--mcu-timeout", type=float, default=0.5, help="vent when the MCU is silent this long (s)")
+    p.add_argument(
+        "--hello-timeout",
+        type=float,
+        default=2.0,
+        help="refuse the MCU when it has not answered HELLO with its protocol version within this (s)",
+    )
     cli.add_lcm_log(p)
     cli.add_outputs(p, "out/serial_bridge")
     return p
@@ -59,7 +69,7 @@ def build_parser():
 
 @cli.command(build_parser)
 def main(args) -> int:
-    for name in ("duration", "mcu_timeout", "command_timeout"):
+    for name in ("duration", "mcu_timeout", "command_timeout", "hello_timeout"):
         v = getattr(args, name)
         if v is not None and not (math.isfinite(v) and v > 0):
             raise InputError(f"--{name.replace('_', '-')} must be > 0 s, got {v}")
@@ -94,12 +104,20 @@ def main(args) -> int:
         pressure_limits_pa=scenario.controller.pressure_limit_pa,
         mcu_timeout_s=args.mcu_timeout,
         command_timeout_s=args.command_timeout or scenario.rig.command_timeout_s,
+        hello_timeout_s=args.hello_timeout,
     )
     if not args.quiet:
         print(f"serial_bridge: {args.port} @ {args.baud} <-> {params.lcm_url}", file=sys.stderr, flush=True)
     t0 = time.monotonic()
     reason = "an error"
     try:
+        if bridge.connect() and not args.quiet:
+            version, watchdog_ms = bridge.mcu_hello[:2]
+            print(
+                f"serial_bridge: MCU accepted (protocol {version}, watchdog {watchdog_ms} ms)",
+                file=sys.stderr,
+                flush=True,
+            )
         while not bridge.stop_reason and (args.duration is None or time.monotonic() - t0 < args.duration):
             bridge.poll(5)
         reason = bridge.stop_reason or f"--duration {args.duration:g} s elapsed"

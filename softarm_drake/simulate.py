@@ -82,7 +82,7 @@ def build_parser():
     p.add_argument(
         "--camera-video",
         action="store_true",
-        help="camera.kind rendered: also write every camera's frames, per trial, into --out/camera_video/",
+        help="camera: !Rendered: also write every camera's frames, per trial, into --out/camera_video/",
     )
     cli.add_lcm_url(p)
     cli.add_lcm_log(p)
@@ -110,7 +110,7 @@ def apply_overrides(scenario, args):
     scenario = dc.replace(scenario, task=task, simulation=sim)
     scenario = cli.apply_rig_options(scenario, args)
     if args.camera_video and (scenario.camera.kind != "rendered" or scenario.station != "sim"):
-        raise InputError("--camera-video needs the simulated station with camera.kind: rendered")
+        raise InputError("--camera-video needs the simulated station with camera: !Rendered")
     if args.meshcat and scenario.station == "rig":
         raise InputError(
             "--meshcat shows the simulated station; with station: rig use --record after the run"

@@ -1,5 +1,7 @@
 """The kinematic camera: 5 Hz, latency, noise, quantisation, dropouts."""
 
+import re
+
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
@@ -7,7 +9,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
 from softarm_drake.sensors.camera import KinematicCamera
-from softarm_drake.sensors.camera_model import CameraParams, capture
+from softarm_drake.sensors.camera_model import Kinematic, capture
 
 TIP = np.array([0.1, 0.05, 0.7])
 
@@ -33,7 +35,7 @@ def read(sim, cam):
 
 
 def test_frames_at_5_hz_shown_after_the_latency():
-    sim, cam = camera_sim(CameraParams(noise_std_m=0.0))
+    sim, cam = camera_sim(Kinematic(noise_std_m=0.0))
     _, valid, _ = read(sim, cam)
     assert valid == 0  # nothing before the first frame has arrived
     sim.AdvanceTo(0.04)
@@ -50,7 +52,7 @@ def test_frames_at_5_hz_shown_after_the_latency():
 
 
 def test_noise_has_the_configured_sigma_and_is_reproducible():
-    params = CameraParams(noise_std_m=0.0005, resolution_m=0.0)
+    params = Kinematic(noise_std_m=0.0005, resolution_m=0.0)
     frames = np.array([capture(params, TIP, k, 7, 0.0)[0] for k in range(4000)])
     assert np.std(frames - TIP, axis=0) == pytest.approx([0.0005] * 3, rel=0.06)
     again = capture(params, TIP, 123, 7, 0.0)[0]
@@ -59,25 +61,25 @@ def test_noise_has_the_configured_sigma_and_is_reproducible():
 
 
 def test_quantisation():
-    meas, _ = capture(CameraParams(noise_std_m=0.0, resolution_m=0.001), TIP + 0.00026, 0, 0, 0.0)
+    meas, _ = capture(Kinematic(noise_std_m=0.0, resolution_m=0.001), TIP + 0.00026, 0, 0, 0.0)
     np.testing.assert_allclose(meas, np.round((TIP + 0.00026) * 1000) / 1000)
 
 
 def test_lost_frames_are_flagged_never_faked():
-    params = CameraParams(dropout_windows_s=[[0.3, 0.5]])
+    params = Kinematic(dropout_windows_s=[[0.3, 0.5]])
     sim, cam = camera_sim(params)
     sim.AdvanceTo(0.46)  # frame of 0.4 is in the window
     pos, valid, stamp = read(sim, cam)
     assert valid == 0 and np.all(np.isnan(pos)) and stamp == pytest.approx(0.4)
     sim.AdvanceTo(0.66)
     assert read(sim, cam)[1] == 1
-    lossy = CameraParams(dropout_probability=0.3)
+    lossy = Kinematic(dropout_probability=0.3)
     valid = np.array([capture(lossy, TIP, k, 1, 0.0)[1] for k in range(3000)])
     assert np.mean(~valid) == pytest.approx(0.3, abs=0.03)
 
 
 def test_reinitialising_clears_frames_but_keeps_the_noise_stream_moving():
-    sim, cam = camera_sim(CameraParams())
+    sim, cam = camera_sim(Kinematic())
     sim.AdvanceTo(1.0)
     ctx = cam.GetMyContextFromRoot(sim.get_context())
     count = cam.frame_count(ctx)
@@ -89,32 +91,36 @@ def test_reinitialising_clears_frames_but_keeps_the_noise_stream_moving():
 
 def test_latency_must_be_shorter_than_a_period():
     with pytest.raises(ValueError, match="camera.latency_s"):
-        KinematicCamera(params=CameraParams(latency_s=0.3))
+        KinematicCamera(params=Kinematic(latency_s=0.3))
 
 
 @pytest.mark.parametrize(
     "camera, says",
     [
-        ({"kind": "render"}, "camera.kind must be one of"),
-        ({"tracker": {"hue_deg": [80.0, 30.0]}}, "camera.tracker.hue_deg"),
-        ({"tracker": {"min_views": 1}}, "camera.tracker.min_views"),
-        ({"tracker": {"workspace_min_m": [0.0, 0.0, 2.0]}}, "camera.tracker.workspace_min_m must be below"),
-        ({"tracker": {"size_tolerance": 0.0}}, "camera.tracker.size_tolerance"),
-        ({"rendered": {"image_noise_std": -1.0}}, "camera.rendered.image_noise_std"),
-        ({"tracker": {"hue": [1, 2]}}, "unknown scenario key 'camera.tracker.hue'"),
-        ({"kind": "rendered", "rendered": {"calibration_dir": "no_such_dir"}}, "calibration_dir not found"),
+        ("{kind: rendered}", "scenario key 'camera.kind' has moved: it is now 'camera, a tagged variant"),
+        ("{rendered: {keep_images: false}}", "scenario key 'camera.rendered' has moved"),
+        ("!Render {}", "unknown variant !Render (one of !Kinematic, !Rendered)"),
+        ("rendered", "scenario key 'camera' is a tagged variant, one of !Kinematic, !Rendered"),
+        ("!Rendered {noise_std_m: 0.001}", "unknown scenario key 'camera.noise_std_m'"),
+        ("{calibration_dir: cams}", "unknown scenario key 'camera.calibration_dir'"),  # untagged: kinematic
+        ("{tracker: {hue_deg: [80.0, 30.0]}}", "camera.tracker.hue_deg"),
+        ("{tracker: {min_views: 1}}", "camera.tracker.min_views"),
+        ("{tracker: {workspace_min_m: [0.0, 0.0, 2.0]}}", "camera.tracker.workspace_min_m must be below"),
+        ("{tracker: {size_tolerance: 0.0}}", "camera.tracker.size_tolerance"),
+        ("!Rendered {image_noise_std: -1.0}", "camera.image_noise_std"),
+        ("{noise_std_m: -1.0}", "camera.noise_std_m must be finite and >= 0"),
+        ("{tracker: {hue: [1, 2]}}", "unknown scenario key 'camera.tracker.hue'"),
+        ("!Rendered {calibration_dir: no_such_dir}", "calibration_dir not found"),
     ],
 )
 def test_bad_camera_settings_are_refused_naming_the_field(tmp_path, camera, says):
-    import yaml
-
     from softarm_drake import simulate
     from softarm_drake.config.scenario import load_scenario
     from softarm_drake.errors import InputError
 
     path = tmp_path / "s.yaml"
-    path.write_text(yaml.safe_dump({"camera": camera}))
-    with pytest.raises(InputError, match=says.replace("(", r"\(")):
+    path.write_text(f"camera: {camera}\n")
+    with pytest.raises(InputError, match=re.escape(says)):
         load_scenario(path)
     assert simulate.main(["--scenario", str(path), "--out", str(tmp_path / "o"), "--quiet"]) == 2
     assert not (tmp_path / "o").exists()
@@ -134,5 +140,5 @@ def test_a_machine_that_cannot_render_is_told_what_to_install(tmp_path, monkeypa
         (rig_emulator.main, ["--scenario", "rig_emulator_rendered", "--out", out, "--no-lcm-log"]),
     ):
         assert main([*map(str, args), "--quiet"]) == 2
-        assert "camera.kind: rendered: no EGL here" in capsys.readouterr().err
+        assert "camera: !Rendered: no EGL here" in capsys.readouterr().err
         assert not out.exists()

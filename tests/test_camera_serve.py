@@ -192,7 +192,7 @@ def test_bad_sources_exit_2_naming_them(tmp_path, rendered_trial, capsys):
 
 @pytest.mark.slow
 def test_the_rig_loop_closes_through_the_vision(tmp_path):
-    """The emulator with camera.kind: rendered (its tip measurements come from
+    """The emulator with camera: !Rendered (its tip measurements come from
     rendered pairs and the TipTracker) and the controller over LCM, lockstep:
     3 trials of the control test reach the paper target."""
     url = _free_url()

@@ -16,6 +16,7 @@ import pytest
 from softarm_drake.config.scenario import Scenario
 from softarm_drake.emulator.server import RigEmulatorIo
 from softarm_drake.rig import messages as m
+from softarm_drake.rig import serial_frames as fr
 from softarm_drake.rig.bridge import SerialBridge
 from softarm_drake.rig.camera_node import CameraNode
 from softarm_drake.rig.config import RigChannels
@@ -277,8 +278,6 @@ class _FeedPort(_Port):
 
 def mcu_frames():
     """(label, bytes) from the MCU side: valid frames with damaged values, and damaged bytes."""
-    from softarm_drake.rig.mcu import frames as fr
-
     rng = random.Random(1)
     yield "good", fr.encode(fr.PRESSURES, 1, [1000, 5e3, 0.0, 0.0, 0.0, 0.0])
     for bad in BAD_FLOATS + [3.4e38]:
@@ -301,6 +300,16 @@ def mcu_frames():
         yield f"flipped ({k})", bytes(flipped)
         yield f"garbage ({k})", bytes(rng.randrange(256) for _ in range(rng.randrange(1, 200)))
     yield "truncated", good[:-3]
+    for version in (0, 1, 3, 65535):
+        yield f"hello version {version}", fr.encode(fr.MCU_HELLO, 6, fr.hello_values(500, version=version))
+    for watchdog_ms in (0, 100, 65535):
+        yield f"hello watchdog {watchdog_ms}", fr.encode(fr.MCU_HELLO, 7, fr.hello_values(watchdog_ms))
+    hello = fr.encode(fr.MCU_HELLO, 8, fr.hello_values(500))
+    for k in range(len(hello) - 4):  # every byte of the payload and header damaged (the CRC repaired)
+        damaged = bytearray(hello)
+        damaged[2 + k] ^= 0x5A
+        damaged[-2:] = fr.crc16_ccitt(damaged, 0xFFFF, 2, len(damaged) - 2).to_bytes(2, "little")
+        yield f"hello byte {2 + k}", bytes(damaged)
 
 
 def test_the_serial_bridge_survives_every_damaged_mcu_frame():
@@ -309,14 +318,18 @@ def test_the_serial_bridge_survives_every_damaged_mcu_frame():
     publishes is either no reading or one the controller's check refuses."""
     for label, data in mcu_frames():
         bus = _Bus()
+        hello = fr.encode(fr.MCU_HELLO, 0, fr.hello_values(500))  # an MCU of this protocol first
         bridge = SerialBridge(
-            _FeedPort(data),
+            _FeedPort(hello + data),
             bus,
             channels=RigChannels(),
             pressure_limits_pa=SCENARIO.controller.pressure_limit_pa,
         )
         bridge._on_command(good_command(seq=0).encode())
         bridge.poll(0)  # must not raise
+        assert bridge.mcu_hello is not None or label.startswith("hello"), label
+        if label.startswith("hello") and bridge.mcu_hello is None:  # a damaged MCU_HELLO: refused, said why
+            assert bridge.fault.startswith("refused the MCU") and bridge.stop_reason, label
         for channel, raw in bus.sent:
             if channel != RigChannels().rig_status:
                 continue

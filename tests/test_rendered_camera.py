@@ -40,20 +40,20 @@ def test_rendered_control_test_meets_the_acceptance_of_the_kinematic_camera():
     error (measured minus true at the capture time) RMS <= 0.5 mm and max
     <= 2 mm per axis; trial 30 reaches x and z within 5 s, y within 8 s.
 
-    The trials are 12 s here, not 30 s: the acceptance concerns the first 8 s,
-    and 12 s trials learn the same (trial 30 of the kinematic test reaches at
-    2.25 / 2.25 / 1.25 s either way), in 40 % of the time. The 30 s test is
-    measured by ``benchmarks/bench_camera.py`` (docs/camera.md)."""
+    The trials are 9 s here, not 30 s: the acceptance concerns the first 8 s,
+    and trial 30 of 9 s trials reaches at 0.9 / 1.0 / 0.7 s and has settled
+    by 6.7 s (measured), in 30 % of the time. The 30 s test is measured by
+    ``benchmarks/bench_camera.py`` (docs/camera.md)."""
     scenario = load_scenario(RENDERED)
     assert scenario.camera.kind == "rendered" and scenario.task.trials == 30
-    scenario = dc.replace(scenario, task=dc.replace(scenario.task, trial_duration_s=12.0))
+    scenario = dc.replace(scenario, task=dc.replace(scenario.task, trial_duration_s=9.0))
     ad = build_diagram(scenario)
     result = run_trials(ad, scenario)
     errors = np.vstack([frame_errors(tr)[:, 1:] for tr in result.trials])
-    assert len(errors) == 30 * 60
+    assert len(errors) == 30 * 45
     assert np.all(np.sqrt(np.mean(errors**2, axis=0)) <= 0.5e-3)
     assert np.all(np.abs(errors).max(axis=0) <= 2e-3)
-    assert all(tr.camera["counts"]["valid"] == 60 for tr in result.trials)
+    assert all(tr.camera["counts"]["valid"] == 45 for tr in result.trials)
     last = result.trials[-1]
     reach = last.metrics["reach_time_s"]
     assert reach[0] <= 5.0 and reach[2] <= 5.0 and reach[1] <= 8.0
@@ -103,7 +103,7 @@ def test_dropped_frames_are_counted_and_never_filled_in(tmp_path):
 
 
 def test_a_scenario_names_its_camera_directory(tmp_path):
-    """``camera.rendered.calibration_dir`` relative to the scenario file: a lab's
+    """``camera: !Rendered {calibration_dir}`` relative to the scenario file: a lab's
     own cameras. Bad directories exit 2 naming the problem."""
     cams = tmp_path / "lab" / "cams"
     shutil.copytree(builtin_camera_dir(), cams)
@@ -111,9 +111,9 @@ def test_a_scenario_names_its_camera_directory(tmp_path):
     raw["X_AC"]["translation"] = [0.05, 0.95, 0.80]  # moved back and up a little
     (cams / "cam_y.yaml").write_text(yaml.safe_dump(raw))
     path = tmp_path / "lab" / "scenario.yaml"  # a lab's own scenario beside its cameras
-    path.write_text("name: lab\ncamera:\n  kind: rendered\n  rendered: {calibration_dir: cams}\n")
+    path.write_text("name: lab\ncamera: !Rendered {calibration_dir: cams}\n")
     scenario = load_scenario(path)
-    assert scenario.camera.rendered.calibration_dir == str(cams.resolve())
+    assert scenario.camera.calibration_dir == str(cams.resolve())
     code, s, _ = run(tmp_path, "--scenario", path, "--trials", 1, "--duration", 2)
     assert code == 0 and s["camera"]["tracker_frames"]["valid"] == 10
     assert max(s["camera"]["tip_error_max_m"].values()) <= 2e-3
@@ -174,9 +174,7 @@ def test_arm_hides_the_ball_from_a_camera_above_it(tmp_path):
     )
     shutil.copy(builtin_camera_dir() / "cam_x.yaml", cams / "b.yaml")
     scenario = load_scenario(RENDERED)
-    cam = dc.replace(
-        scenario.camera, rendered=dc.replace(scenario.camera.rendered, calibration_dir=str(cams))
-    )
+    cam = dc.replace(scenario.camera, calibration_dir=str(cams))
     scenario = dc.replace(
         scenario, camera=cam, task=dc.replace(scenario.task, trials=1, trial_duration_s=1.0)
     )

@@ -13,7 +13,7 @@ from scipy.optimize import brentq
 from softarm_drake import simulate
 from softarm_drake.arm import dynamics
 from softarm_drake.arm.params import ArmParams, derive_model
-from softarm_drake.config.scenario import load_scenario
+from softarm_drake.config.scenario import Timed, Waypoints, load_scenario
 from softarm_drake.errors import InputError
 
 from .conftest import DIAGRAMS
@@ -341,9 +341,28 @@ def test_the_yaml_tag_chooses_the_control_law(tmp_path, text, kind):
     assert scenario.controller_kind == kind
     # the scenario a run writes (scenario.yaml) loads back to the same law
     assert scenario_from_text(yaml_dump_typed(scenario), "scenario.yaml").control_law == scenario.control_law
-    # and --scenario-text switches the law of a file
+    # and --scenario-text switches the law of a file with a tag; untagged, it keeps the file's law
     other = load_scenario(DIAGRAMS / "arm_mpc.yaml", text)
-    assert other.control_law == scenario.control_law
+    if "!" in text:
+        assert other.control_law == scenario.control_law
+    else:
+        assert other.control_law == load_scenario(DIAGRAMS / "arm_mpc.yaml").control_law
+
+
+def test_an_untagged_override_changes_the_variant_it_lays_over():
+    """Layered text names no tag: the file's kind stays and only the keys
+    given change (Drake's loader alone would read it as the first kind)."""
+    base = load_scenario(DIAGRAMS / "arm_mpc.yaml")
+    other = load_scenario(DIAGRAMS / "arm_mpc.yaml", "{control_law: {prediction_horizon: 12}}")
+    assert other.control_law == dc.replace(base.control_law, prediction_horizon=12)
+    rendered = load_scenario(DIAGRAMS / "paper_control_test_rendered.yaml", "{camera: {period_s: 0.25}}")
+    assert rendered.camera.kind == "rendered" and rendered.camera.period_s == 0.25
+    waypoints = "paper_obstacle_tracking_paper_pid.yaml"
+    assert load_scenario(DIAGRAMS / waypoints, "{tracking: {timing: {}}}").tracking.timing == Waypoints()
+    with pytest.raises(InputError, match="unknown scenario key 'tracking.timing.lead_s'"):
+        load_scenario(DIAGRAMS / waypoints, "{tracking: {timing: {lead_s: 0.5}}}")  # !Waypoints has none
+    timed = load_scenario(DIAGRAMS / waypoints, "{tracking: {timing: !Timed {lead_s: 0.5}}}")
+    assert timed.tracking.timing == Timed(lead_s=0.5)  # a tag switches the kind
 
 
 @pytest.mark.parametrize(

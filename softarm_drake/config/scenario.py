@@ -33,7 +33,7 @@ from softarm_drake.controllers.settings import (
 from softarm_drake.errors import InputError, require_positive
 from softarm_drake.io.yamlfile import load_yaml_text, read_yaml_mapping
 from softarm_drake.rig.config import RigConfig, validate_rig, validate_rig_timing
-from softarm_drake.sensors.camera_model import CameraParams, validate_camera_params
+from softarm_drake.sensors.camera_model import Kinematic, Rendered, validate_camera_params
 from softarm_drake.valves.proportional import ValveParams, validate_valve_params
 from softarm_drake.vision.setup import resolve_calibration_dir
 
@@ -89,6 +89,34 @@ class MeshcatOptions:
 
 
 @dc.dataclass
+class Timed:
+    """``tracking.timing: !Timed {...}``: the target moves along the path
+    with a speed profile (accelerate, cruise, brake), ``lead_s`` ahead of
+    the clock (docs/tracking.md)."""
+
+    speed_m_s: float = 0.012
+    """Cruise speed of the target along the path."""
+
+    accel_m_s2: float = 0.0025
+    """Acceleration and braking of the target."""
+
+    lead_s: float = 1.0
+    """The target runs this far ahead of the clock (the arm's lag)."""
+
+
+@dc.dataclass
+class Waypoints:
+    """``tracking.timing: !Waypoints {}``: one waypoint at a time, the next
+    once the measured tip is within ``tracking.reach_tolerance_m`` of the
+    current one (the paper's way; docs/tracking.md)."""
+
+
+def timing_name(t: Timed | Waypoints) -> str:
+    """``timed`` or ``waypoints``: how summaries name the timing."""
+    return "timed" if isinstance(t, Timed) else "waypoints"
+
+
+@dc.dataclass
 class TrackingConfig:
     """Obstacle-avoiding trajectory tracking (``docs/tracking.md``): plan, then
     drive the planned path through the arm Diagram one waypoint at a time."""
@@ -139,20 +167,11 @@ class TrackingConfig:
     max_duration_s: float = 180.0
     """Give up after this long."""
 
-    timing: str = "timed"
-    """How the path is fed to the controller: ``timed`` (the target moves
-    along the path with a speed profile, ``lead_s`` ahead of the clock) or
-    ``waypoints`` (the next waypoint once the tip is within
-    ``reach_tolerance_m`` of the current one)."""
-
-    speed_m_s: float = 0.012
-    """timed: cruise speed of the target along the path."""
-
-    accel_m_s2: float = 0.0025
-    """timed: acceleration and braking of the target."""
-
-    lead_s: float = 1.0
-    """timed: the target runs this far ahead of the clock (the arm's lag)."""
+    timing: Timed | Waypoints = dc.field(default_factory=Timed)
+    """How the path is fed to the controller, a tagged variant: ``!Timed
+    {...}`` (the default: the target moves along the path with a speed
+    profile) or ``!Waypoints {}`` (the paper's way: the next waypoint once
+    the tip is within ``reach_tolerance_m`` of the current one)."""
 
     goal_trim_gain_per_s: float = 1.0
     """At the goal, the remaining error is integrated into the target at this
@@ -221,9 +240,10 @@ class Scenario:
     valves: ValveParams = dc.field(default_factory=ValveParams)
     """The proportional valves (``docs/model.md``)."""
 
-    camera: CameraParams = dc.field(default_factory=CameraParams)
-    """The camera: kinematic (``docs/model.md``) or rendered and tracked
-    (``docs/camera.md``)."""
+    camera: Kinematic | Rendered = dc.field(default_factory=Kinematic)
+    """The camera, a tagged variant: ``!Kinematic {...}`` (the default; an
+    untagged ``camera:`` is this: the true tip plus noise, ``docs/model.md``)
+    or ``!Rendered {...}`` (rendered and tracked, ``docs/camera.md``)."""
 
     controller: PidIlcParams = dc.field(default_factory=PidIlcParams)
     """The controller (``docs/control.md``): its period, phase, pressure
@@ -303,6 +323,11 @@ MOVED_KEYS = {
     "plant.cosserat": "plant: !CosseratPlant {rod: {...}}",
     "controller_kind": "control_law, a tagged variant (e.g. control_law: !Mpc {})",
     "axis_controllers": "control_law, a tagged variant (e.g. control_law: !Pid {kp: [...]})",
+    "camera.kind": "camera, a tagged variant (camera: !Rendered {...}; untagged: kinematic)",
+    "camera.rendered": "camera: !Rendered {calibration_dir: ..., image_noise_std: ..., keep_images: ...}",
+    "tracking.speed_m_s": "tracking.timing: !Timed {speed_m_s: ...}",
+    "tracking.accel_m_s2": "tracking.timing: !Timed {accel_m_s2: ...}",
+    "tracking.lead_s": "tracking.timing: !Timed {lead_s: ...}",
 }
 
 
@@ -425,14 +450,13 @@ def validate_scenario(s: Scenario) -> None:
             "reach_tolerance_m",
             "goal_tolerance_m",
             "max_duration_s",
-            "speed_m_s",
-            "accel_m_s2",
             "goal_trim_limit_m",
         )
         require_positive(tr, positive, "tracking")
-        if tr.timing not in ("timed", "waypoints"):
-            raise ValueError(f"tracking.timing must be timed or waypoints, got {tr.timing!r}")
-        non_negative = ("hold_time_s", "repulsion_gain", "repulsion_band_m", "lead_s", "goal_trim_gain_per_s")
+        if isinstance(tr.timing, Timed):
+            require_positive(tr.timing, ("speed_m_s", "accel_m_s2"), "tracking.timing")
+            require_positive(tr.timing, ("lead_s",), "tracking.timing", allow_zero=True)
+        non_negative = ("hold_time_s", "repulsion_gain", "repulsion_band_m", "goal_trim_gain_per_s")
         require_positive(tr, non_negative, "tracking", allow_zero=True)
         if tr.connectivity not in (6, 18, 26):
             raise ValueError("tracking.connectivity must be 6, 18 or 26")

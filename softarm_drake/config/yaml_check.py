@@ -42,10 +42,17 @@ def check_keys(data, schema, path: str = "", what: str = "scenario", moved=None)
         schema = args[0] if args[1] is type(None) else args[1]
     variants = _variants(schema)
     if variants:  # a typed variant: the YAML tag names the dataclass (untagged: the first)
+        known = ", ".join(f"!{v.__name__}" for v in variants)
+        if data is None and type(None) in typing.get_args(schema):
+            return
+        if not isinstance(data, dict):
+            raise InputError(
+                f"{what} key '{path}' is a tagged variant, one of {known} (e.g. "
+                f"{path.rsplit('.', 1)[-1]}: !{variants[0].__name__} {{}}), not {data!r}"
+            )
         tag = data.tag[1:] if isinstance(data, Tagged) else variants[0].__name__
         chosen = next((v for v in variants if v.__name__ == tag), None)
         if chosen is None:
-            known = ", ".join(f"!{v.__name__}" for v in variants)
             raise InputError(f"{what} key '{path}': unknown variant !{tag} (one of {known})")
         check_keys(dict(data) if isinstance(data, dict) else data, chosen, path, what, moved)
         return
@@ -66,8 +73,43 @@ def check_keys(data, schema, path: str = "", what: str = "scenario", moved=None)
                 raise InputError(f"{what} key '{where}' has moved: it is now '{moved[where]}'")
             close = difflib.get_close_matches(str(key), names, n=1)
             hint = f"; did you mean '{close[0]}'?" if close else ""
-            raise InputError(f"unknown {what} key '{where}'{hint} (known: {', '.join(names)})")
+            known = f"known: {', '.join(names)}" if names else f"!{schema.__name__} takes no keys"
+            raise InputError(f"unknown {what} key '{where}'{hint} ({known})")
         check_keys(value, hints[key], where, what, moved)
+
+
+def _optional(schema):
+    """X of ``X | None``; ``schema`` otherwise."""
+    args = typing.get_args(schema)
+    if type(None) in args and len(args) == 2:
+        return args[0] if args[1] is type(None) else args[1]
+    return schema
+
+
+def tag_like(data, schema, base):
+    """``data`` (an override mapping layered over ``base``, an instance of
+    ``schema``) with every untagged mapping of a typed variant tagged as the
+    variant it lays over. Drake's loader reads an untagged variant as the
+    first kind and so would replace, say, a rendered camera by a kinematic
+    one when an override only changes its period; here an untagged override
+    keeps the kind of what it changes, and a tag still switches the kind."""
+    hints = _fields(_optional(schema))
+    if hints is None or base is None or not isinstance(data, dict):
+        return data
+    out = Tagged(data.tag, dict(data)) if isinstance(data, Tagged) else dict(data)
+    for key, value in data.items():
+        if key not in hints or not isinstance(value, dict):
+            continue
+        field, sub = _optional(hints[key]), getattr(base, key, None)
+        variants = _variants(field)
+        if variants and sub is not None and type(sub) in variants:
+            if not isinstance(value, Tagged):
+                value = Tagged("!" + type(sub).__name__, value)
+            field = next((v for v in variants if v.__name__ == value.tag[1:]), None)
+            if field is not type(sub):
+                continue  # another kind: it replaces the base's, nothing to merge into
+        out[key] = tag_like(value, field, sub)
+    return out
 
 
 def load_typed(
@@ -77,7 +119,13 @@ def load_typed(
     ``path`` in messages) as ``schema``; with ``defaults`` (an instance of
     ``schema``) the YAML is layered over it, as Drake's hardware_sim layers
     its override text (``yaml_load_typed(..., defaults=...)``: nested
-    sections merge key by key, lists and variants are replaced)."""
+    sections merge key by key, lists are replaced, a variant merges when the
+    override names the same kind, untagged included (:func:`tag_like`), and
+    is replaced by another kind)."""
+    if defaults is not None:
+        tagged = tag_like(raw, schema, defaults)
+        if tagged != raw or _tags(tagged) != _tags(raw):
+            raw, text = tagged, dump_yaml(tagged)
     check_keys(raw, schema, "", what, moved)
     layered = {} if defaults is None else {"defaults": defaults}
     try:
@@ -86,6 +134,14 @@ def load_typed(
         return yaml_load_typed(schema=schema, filename=str(path), **layered)
     except (RuntimeError, ValueError, TypeError, AssertionError) as exc:
         raise InputError(f"{path}: {exc}") from exc
+
+
+def _tags(data) -> list:
+    """Every tag in ``data``, in order (two mappings equal as dicts may differ in tags)."""
+    if not isinstance(data, dict):
+        return []
+    own = [data.tag] if isinstance(data, Tagged) else []
+    return own + [t for v in data.values() for t in _tags(v)]
 
 
 def include_arm(path: Path, raw: dict, what: str) -> tuple[dict, str | None]:

@@ -1,6 +1,15 @@
 """LCM <-> the valve MCU over serial (``docs/rig.md``, "Serial bridge"):
 the one program here that drives real valves, so every rule below fails safe.
-Frames: :mod:`softarm_drake.rig.mcu.frames`.
+Frames: :mod:`softarm_drake.rig.serial_frames`.
+
+The MCU first: the bridge asks the MCU for its MCU_HELLO (HELLO every
+``hello_period_s``) and forwards no set-point until the MCU's protocol
+version and payload sizes equal its own. A different MCU, or one that sends
+frames but no MCU_HELLO within ``hello_timeout_s`` (a program of protocol
+version 1, which has no HELLO), is refused: a fault naming the difference,
+VENT, and :attr:`SerialBridge.stop_reason` set. :meth:`SerialBridge.connect`
+waits for that verdict before the command pumps LCM; a later MCU_HELLO (the
+MCU rebooted) is checked again.
 
 Forwarding:
 
@@ -41,7 +50,7 @@ import time
 import numpy as np
 
 from softarm_drake.rig import messages as m
-from softarm_drake.rig.mcu import frames as fr
+from softarm_drake.rig import serial_frames as fr
 
 
 @dc.dataclass
@@ -55,6 +64,8 @@ class BridgeCounters:
     heartbeats_sent: int = 0
     mcu_frames: int = 0
     statuses_published: int = 0
+    hellos_sent: int = 0
+    commands_before_hello: int = 0  # valid, but the MCU was not yet accepted: not forwarded
 
 
 class SerialBridge:
@@ -72,6 +83,8 @@ class SerialBridge:
         heartbeat_s: float = 0.1,
         mcu_timeout_s: float = 0.5,
         command_timeout_s: float = 0.5,
+        hello_period_s: float = 0.1,
+        hello_timeout_s: float = 2.0,
         clock=time.monotonic,
     ):
         self.port = serial_port
@@ -81,6 +94,8 @@ class SerialBridge:
         self.heartbeat_s = heartbeat_s
         self.mcu_timeout_s = mcu_timeout_s
         self.command_timeout_s = command_timeout_s
+        self.hello_period_s = hello_period_s
+        self.hello_timeout_s = hello_timeout_s
         self.clock = clock
         self.parser = fr.FrameParser()
         self.mcu_clock = fr.McuClock()  # the MCU's clock wraps at 2**30 us: unwrapped here
@@ -93,8 +108,11 @@ class SerialBridge:
         self.fault = ""  # the MCU link's fault
         self.stop_reason = ""  # set by SHUTDOWN: the command should stop
         self.mcu_state = fr.MCU_VENTED
+        self.mcu_hello: tuple | None = None  # the accepted MCU's MCU_HELLO values
         self._last_command = None  # clock time of the last valid command of the trial
         now = clock()
+        self._started = now
+        self._last_hello = None
         self._last_heartbeat = now
         self._last_mcu = now
         self.readings: list[tuple] = []  # (mcu time s, 5 pressures) accepted
@@ -152,23 +170,71 @@ class SerialBridge:
             self._latch(f"rejected a valve command: {why}")
         elif msg.mode == m.MODE_VENT or self.fault:
             self.vent("VENT from the controller" if msg.mode == m.MODE_VENT else self.fault)
+        elif self.mcu_hello is None:
+            self.counters.commands_before_hello += 1
         else:
             self._send(fr.SET_PRESSURES, [float(p) for p in msg.pressure_pa])
+
+    # --- the MCU's MCU_HELLO ---------------------------------------------------------
+    def _refuse(self, why: str) -> None:
+        self.fault = f"refused the MCU: {why}"
+        self.vent(self.fault)
+        self.stop_reason = self.fault
+        self._publish(float("nan"), [float("nan")] * 5)
+
+    def _on_hello(self, values) -> None:
+        why = fr.check_hello(values)
+        if not why and self.heartbeat_s >= values[1] / 1000.0:
+            why = (
+                f"its watchdog ({values[1]} ms) is not longer than the bridge's heartbeat "
+                f"period ({self.heartbeat_s:g} s): it would vent between heartbeats"
+            )
+        if why:
+            self.mcu_hello = None
+            self._refuse(why)
+        else:
+            self.mcu_hello = tuple(values)
+
+    def _ask_hello(self, now: float) -> None:
+        """HELLO until the MCU answers; refused when it does not in time."""
+        if self.mcu_hello is not None or self.fault:
+            return
+        if now - self._started > self.hello_timeout_s:
+            heard = self.counters.mcu_frames > 0
+            self._refuse(
+                f"no MCU_HELLO within {self.hello_timeout_s:g} s"
+                + (
+                    f" although it sends frames: it runs an older protocol than version "
+                    f"{fr.PROTOCOL_VERSION} (flash the MCU program of this release)"
+                    if heard
+                    else ": the MCU is not running or not on this port"
+                )
+            )
+            return
+        if self._last_hello is None or now - self._last_hello >= self.hello_period_s:
+            self._send(fr.HELLO)
+            self.counters.hellos_sent += 1
+            self._last_hello = now
+
+    def connect(self, poll=None) -> bool:
+        """Wait for the MCU's verdict (serial only, LCM is not pumped, so the
+        controller's first commands wait in the socket): true once it is
+        accepted, false when it is refused (:attr:`fault` says why).
+        ``poll`` (default: sleep 2 ms) runs between reads."""
+        while self.mcu_hello is None and not self.fault:
+            self._serial(self.clock())
+            if poll is None:
+                time.sleep(0.002)
+            else:
+                poll()
+        return self.mcu_hello is not None
 
     # --- the loop ------------------------------------------------------------------
     def poll(self, timeout_ms: int = 5) -> None:
         """Pump LCM, read the serial port, publish, keep the watchdogs."""
         self.bus.poll(timeout_ms)
-        data = self.port.read(self.port.in_waiting or 1)
         now = self.clock()
-        for frame in self.parser.feed(data):
-            self._last_mcu = now
-            self.counters.mcu_frames += 1
-            if frame.type == fr.PRESSURES:
-                t_us, *pressures = frame.values
-                self._publish(self.mcu_clock.seconds(t_us), pressures)
-            elif frame.type == fr.MCU_STATUS:
-                self.mcu_state = frame.values[0]
+        self._serial(now)
         silent = self._last_command is not None and now - self._last_command > self.command_timeout_s
         if not self.latched and silent:
             self._latch(f"controller silent for more than {self.command_timeout_s:g} s: vented")
@@ -182,6 +248,24 @@ class SerialBridge:
             self.fault = f"lost MCU link: no valid frame for {self.mcu_timeout_s:g} s"
             self.vent(self.fault)
             self._publish(float("nan"), [float("nan")] * 5)
+
+    def _serial(self, now: float) -> None:
+        """Read the MCU's frames; ask for its MCU_HELLO until it is accepted.
+        Telemetry is published from an accepted MCU only."""
+        data = self.port.read(self.port.in_waiting or 1)
+        for frame in self.parser.feed(data):
+            self._last_mcu = now
+            self.counters.mcu_frames += 1
+            if frame.type == fr.MCU_HELLO:
+                self._on_hello(frame.values)
+            elif self.mcu_hello is None:
+                continue
+            elif frame.type == fr.PRESSURES:
+                t_us, *pressures = frame.values
+                self._publish(self.mcu_clock.seconds(t_us), pressures)
+            elif frame.type == fr.MCU_STATUS:
+                self.mcu_state = frame.values[0]
+        self._ask_hello(now)
 
     def state(self) -> tuple[int, str]:
         """(status_t state, reason) as the rig reports them."""
@@ -237,5 +321,15 @@ class SerialBridge:
             "unknown_type": st.unknown_type,
             "garbage_bytes": st.garbage_bytes,
             "fault": self.fault or None,
+            "mcu_hello": None
+            if self.mcu_hello is None
+            else {
+                "protocol_version": self.mcu_hello[0],
+                "watchdog_ms": self.mcu_hello[1],
+                "payload_sizes": {
+                    fr.NAMES[t]: size
+                    for t, size in zip(self.mcu_hello[2::2], self.mcu_hello[3::2], strict=True)
+                },
+            },
             "vents": [{"reason": why} for _, why in self.vent_log],
         }

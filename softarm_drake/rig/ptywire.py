@@ -18,7 +18,7 @@ import tty
 
 import numpy as np
 
-from softarm_drake.rig.mcu import frames as fr
+from softarm_drake.rig import serial_frames as fr
 
 
 def _write_all(fd: int, data: bytes) -> None:
@@ -84,11 +84,11 @@ class PtyWire(threading.Thread):
         return out
 
     def commands(self):
-        """What the host sent, heartbeats left out: [(time, 'vent' | pressures)]."""
+        """What the host commanded, heartbeats and HELLOs left out: [(time, 'vent' | pressures)]."""
         return [
             (t, "vent" if f.type == fr.VENT else tuple(f.values))
             for t, f in self.to_mcu
-            if f.type != fr.HEARTBEAT
+            if f.type in (fr.VENT, fr.SET_PRESSURES)
         ]
 
     def last_mcu_state(self):

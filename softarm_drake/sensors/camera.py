@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
-from softarm_drake.sensors.camera_model import CameraParams, capture, validate_camera_params
+from softarm_drake.sensors.camera_model import CameraParams, Kinematic, capture, validate_camera_params
 
 # discrete state layout
 _COUNTER = 0
@@ -117,7 +117,7 @@ class KinematicCamera(FrameCamera):
     - outputs as :class:`FrameCamera`.
     """
 
-    def __init__(self, *, params: CameraParams, seed: int = 0):
+    def __init__(self, *, params: Kinematic, seed: int = 0):
         super().__init__(params=params, seed=seed)
         self._tip = self.DeclareVectorInputPort("tip_position", 3)
 

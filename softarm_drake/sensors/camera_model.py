@@ -22,26 +22,17 @@ import math
 
 import numpy as np
 
-from softarm_drake.vision.settings import (
-    RenderedCameraParams,
-    TrackerParams,
-    validate_tracker_params,
-)
+from softarm_drake.vision.settings import TrackerParams, validate_tracker_params
 
 KINDS = ("kinematic", "rendered")
 
 
 @dc.dataclass
 class CameraParams:
-    """The lab camera: when frames are captured and shown, and how the tip
-    is measured in them."""
-
-    kind: str = "kinematic"
-    """``kinematic``: the true tip plus noise (below). ``rendered``: Drake
-    renders colour images of the arm from calibrated cameras and the
-    ``TipTracker`` finds the yellow ball in them (``docs/camera.md``);
-    ``noise_std_m`` and ``resolution_m`` then do not apply (the error is
-    what the pixels give), the timing and the dropouts do."""
+    """The lab camera: when frames are captured and shown, which are lost,
+    and how the tracker finds the ball. What both kinds share; the scenario's
+    ``camera:`` is one of the two kinds, a tagged variant: ``!Kinematic``
+    (the default, so an untagged ``camera:`` is kinematic) or ``!Rendered``."""
 
     period_s: float = 0.2
     """Frame period (5 Hz)."""
@@ -52,12 +43,6 @@ class CameraParams:
     latency_s: float = 0.05
     """Time from capture until the measurement is available (< one period)."""
 
-    noise_std_m: float = 0.0005
-    """Gaussian noise per axis (0.5 mm)."""
-
-    resolution_m: float = 0.0001
-    """Quantisation of the reported coordinates (0 = none)."""
-
     dropout_probability: float = 0.0
     """Probability that a frame is lost."""
 
@@ -65,23 +50,70 @@ class CameraParams:
     """[[start, end], ...] in seconds of trial time: frames captured inside are
     lost (fault injection)."""
 
-    rendered: RenderedCameraParams = dc.field(default_factory=RenderedCameraParams)
-    """The rendered cameras (``kind: rendered``)."""
-
     tracker: TrackerParams = dc.field(default_factory=TrackerParams)
-    """How the tip tracker finds and accepts the ball (``kind: rendered``,
+    """How the tip tracker finds and accepts the ball (the rendered camera,
     and ``python -m softarm_drake.camera locate / serve``)."""
+
+    @property
+    def kind(self) -> str:
+        """``kinematic`` or ``rendered``: how summaries and logs name the kind."""
+        return "rendered" if isinstance(self, Rendered) else "kinematic"
+
+
+@dc.dataclass
+class Kinematic(CameraParams):
+    """``camera: !Kinematic {...}`` (or untagged): the true tip plus
+    Gaussian noise, rounded (``docs/model.md``)."""
+
+    noise_std_m: float = 0.0005
+    """Gaussian noise per axis (0.5 mm)."""
+
+    resolution_m: float = 0.0001
+    """Quantisation of the reported coordinates (0 = none)."""
+
+
+@dc.dataclass
+class Rendered(CameraParams):
+    """``camera: !Rendered {...}``: Drake renders colour images of the arm
+    from calibrated cameras and the ``TipTracker`` finds the yellow ball in
+    them (``docs/camera.md``); the error is what the pixels give."""
+
+    calibration_dir: str = ""
+    """A directory of camera files (``python -m softarm_drake.camera
+    calibrate`` writes them): one YAML per camera, in file-name order. A
+    relative path is taken from the scenario file's directory, then the
+    working directory. Empty: the built-in 640x480 pair
+    (``diagrams/cameras/stereo_640x480``)."""
+
+    image_noise_std: float = 0.0
+    """Gaussian noise added to every rendered colour channel (0-255 scale)."""
+
+    keep_images: bool = True
+    """Keep the first and last frame sets of each trial (the run's
+    ``camera_trialNN.png`` pictures)."""
+
+
+def as_kinematic(c: CameraParams) -> Kinematic:
+    """``c`` as a kinematic camera with its timing and dropouts (a rendered
+    camera's stand-in where nothing renders, e.g. the batch simulator; the
+    noise then is the kinematic default)."""
+    if isinstance(c, Kinematic):
+        return c
+    shared = {f.name: getattr(c, f.name) for f in dc.fields(CameraParams)}
+    return Kinematic(**shared)
 
 
 def validate_camera_params(c: CameraParams) -> None:
     """Raise ``ValueError`` naming the first bad field."""
-    if c.kind not in KINDS:
-        raise ValueError(f"camera.kind must be one of {KINDS}, got {c.kind!r}")
-    noise = c.rendered.image_noise_std
-    if not (math.isfinite(noise) and 0 <= noise <= 100):
-        raise ValueError(f"camera.rendered.image_noise_std must be in [0, 100], got {noise!r}")
+    if isinstance(c, Rendered):
+        noise = c.image_noise_std
+        if not (math.isfinite(noise) and 0 <= noise <= 100):
+            raise ValueError(f"camera.image_noise_std must be in [0, 100], got {noise!r}")
     validate_tracker_params(c.tracker)
-    for name in ("period_s", "offset_s", "latency_s", "noise_std_m", "resolution_m"):
+    names = ("period_s", "offset_s", "latency_s") + (
+        ("noise_std_m", "resolution_m") if isinstance(c, Kinematic) else ()
+    )
+    for name in names:
         val = getattr(c, name)
         if not math.isfinite(val) or val < 0:
             raise ValueError(f"camera.{name} must be finite and >= 0, got {val!r}")
@@ -98,7 +130,7 @@ def validate_camera_params(c: CameraParams) -> None:
             raise ValueError(f"camera.dropout_windows_s entries must be [start, end], got {w!r}")
 
 
-def capture(c: CameraParams, tip, frame_index: int, seed: int, t: float):
+def capture(c: Kinematic, tip, frame_index: int, seed: int, t: float):
     """One frame of ``tip`` (..., 3) captured at trial time ``t``.
 
     Returns (position (..., 3), valid (...,) bool). The leading dimensions

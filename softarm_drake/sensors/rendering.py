@@ -92,7 +92,7 @@ def require_rendering(camera_params) -> None:
     if camera_params.kind == "rendered" and rendering_problem():
         from softarm_drake.errors import InputError
 
-        raise InputError(f"camera.kind: rendered: {rendering_problem()}")
+        raise InputError(f"camera: !Rendered: {rendering_problem()}")
 
 
 def perception_properties(rgba, label: int = 1) -> PerceptionProperties:

@@ -12,7 +12,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.sensors import ImageRgba8U
 
 from softarm_drake.sensors.camera import FrameCamera
-from softarm_drake.sensors.camera_model import CameraParams, capture
+from softarm_drake.sensors.camera_model import CameraParams, as_kinematic, capture
 from softarm_drake.sensors.rendering import distort, distortion_maps
 from softarm_drake.vision.camera_file import CameraCalibration
 from softarm_drake.vision.locate import CAUSES, TipFix, locate_tip
@@ -46,7 +46,7 @@ class TrackerLog:
     """The tracker's abstract state: what it did in the current trial."""
 
     records: tuple = ()  # a FrameRecord per frame set
-    kept: tuple = ()  # the first and the latest KeptFrame (``camera.rendered.keep_images``)
+    kept: tuple = ()  # the first and the latest KeptFrame (``camera: !Rendered {keep_images}``)
     #: the frame set captured last, for a frame sink (None: dropped, or no sink attached)
     images: tuple | None = None
 
@@ -80,7 +80,7 @@ class TipTracker(FrameCamera):
       dropped (``camera.dropout_*``, fault injection).
 
     Images get the lens's distortion (if the camera file has any) and
-    ``camera.rendered.image_noise_std`` before detection. What the tracker
+    ``camera: !Rendered {image_noise_std}`` before detection. What the tracker
     did is Context state (:class:`TrackerLog`, :meth:`tracker_log`): a
     record of every frame set of the current trial, and its first and latest
     frame sets with their images; it is cleared when a trial starts. The
@@ -100,6 +100,7 @@ class TipTracker(FrameCamera):
         self, *, params: CameraParams, cameras: list[CameraCalibration], ball_radius_m: float, seed: int = 0
     ):
         super().__init__(params=params, seed=seed)
+        self._delivery = as_kinematic(params)  # which frames arrive: the shared dropout stream
         if not ball_radius_m > 0:
             raise ValueError(f"TipTracker: ball_radius_m must be > 0, got {ball_radius_m}")
         self._radius = float(ball_radius_m)
@@ -150,7 +151,7 @@ class TipTracker(FrameCamera):
     def images(self, context, frame_index: int) -> list[np.ndarray]:
         """The frame set as the tracker sees it (RGB uint8, one per camera)."""
         out = []
-        noise = self._p.rendered.image_noise_std
+        noise = self._p.image_noise_std
         for j, (port, maps) in enumerate(zip(self._images, self._maps, strict=True)):
             rgb = distort(cv2.cvtColor(port.Eval(context).data, cv2.COLOR_RGBA2RGB), maps)  # a copy
             if noise > 0:
@@ -167,7 +168,7 @@ class TipTracker(FrameCamera):
     def detect(self, context, frame_index: int, t: float):
         """One frame set: (its FrameRecord, its images (None: dropped), the
         tracker's fix (None: dropped)). A pure function of the Context."""
-        _, delivered = capture(self._p, np.zeros(3), frame_index, self._seed, t)
+        _, delivered = capture(self._delivery, np.zeros(3), frame_index, self._seed, t)
         if not bool(delivered):  # lost on the way: nothing rendered or detected
             return FrameRecord(t, False, "dropped", np.full(3, np.nan), []), None, None
         images = self.images(context, frame_index)
@@ -181,7 +182,7 @@ class TipTracker(FrameCamera):
         state.get_mutable_discrete_state(self._xd).SetFromVector(frame)
         log = self.tracker_log(context)
         kept = log.kept
-        if self._p.rendered.keep_images:
+        if self._p.keep_images:
             frame = KeptFrame(t, [] if images is None else images, fix)
             kept = (*kept, frame) if len(kept) < 2 else (kept[0], frame)
         keep_images = images is not None and self.frame_sink is not None

@@ -20,7 +20,7 @@ from softarm_drake.controllers import lifted_model
 from softarm_drake.controllers import output_stage as stage
 from softarm_drake.controllers import pid_ilc_law as law
 from softarm_drake.controllers.settings import PidIlcParams
-from softarm_drake.sensors.camera_model import CameraParams, capture
+from softarm_drake.sensors.camera_model import Kinematic, as_kinematic, capture
 from softarm_drake.timeline import Timeline
 from softarm_drake.valves.proportional import ValveParams, valve_step
 
@@ -31,11 +31,15 @@ class StationModel:
 
     arm: ArmModel
     valves: ValveParams
-    camera: CameraParams
+    camera: Kinematic
+    """The camera's timing, dropouts and noise (a rendered camera's stand-in: :func:`as_kinematic`)."""
     controller: PidIlcParams
     timeline: Timeline
     seed: int = 0
     tolerance_m: float = 0.002
+
+    def __post_init__(self):
+        self.camera = as_kinematic(self.camera)  # the batch simulator renders nothing
 
 
 @dc.dataclass

@@ -8,7 +8,7 @@ Inside::
                                                             chamber_pressure, state
     camera        KinematicCamera         tip_position -> position, valid, timestamp
                   or TipTracker           color_image_<name> -> position, valid, timestamp
-    camera_<name> RgbdSensor              (camera.kind: rendered) SceneGraph -> color_image
+    camera_<name> RgbdSensor              (camera: !Rendered)     SceneGraph -> color_image
     arm_geometry  ArmGeometry             configuration -> SceneGraph poses
     scene_graph   SceneGraph
     <signal>_log  VectorLogSink           ground truth (GROUND_TRUTH), not ports

@@ -16,6 +16,7 @@ import dataclasses as dc
 
 import numpy as np
 
+from softarm_drake.config.scenario import timing_name
 from softarm_drake.errors import NoSolutionError
 from softarm_drake.planning.api import check_planner, load_checked_scene, plan_path
 from softarm_drake.planning.obstacle_distance import ObstacleDistance
@@ -110,9 +111,7 @@ class TrackingTask(Task):
         from softarm_drake.tracking.waypoints import TimedPathSource, WaypointSource
 
         c, cfg = self.scenario.controller, self.cfg
-        timing = {}
-        if cfg.timing == "timed":
-            timing = {"speed_m_s": cfg.speed_m_s, "accel_m_s2": cfg.accel_m_s2, "lead_s": cfg.lead_s}
+        timing = dc.asdict(cfg.timing)  # !Timed: its speed profile; !Waypoints: nothing
         return (TimedPathSource if timing else WaypointSource)(
             **timing,
             waypoints=self.waypoints,
@@ -202,12 +201,8 @@ class TrackingTask(Task):
             "scene_file": str(self.scene_file),
             "planner": cfg.planner,
             "checker": self.checker_kind,
-            "timing": cfg.timing,
-            **(
-                {"speed_m_s": cfg.speed_m_s, "accel_m_s2": cfg.accel_m_s2, "lead_s": cfg.lead_s}
-                if cfg.timing == "timed"
-                else {}
-            ),
+            "timing": timing_name(cfg.timing),
+            **dc.asdict(cfg.timing),
             **metrics,
             "repulsion": cfg.repulsion,
             "antagonistic_bias_pa": self.scenario.controller.antagonistic_bias_pa,

@@ -1,6 +1,5 @@
-"""Settings of the rendered camera and the tip tracker (scenario section
-``camera.rendered`` and ``camera.tracker``), as plain dataclasses so that a
-scenario loads without OpenCV (``docs/camera.md``)."""
+"""Settings of the tip tracker (scenario section ``camera.tracker``), as a
+plain dataclass so that a scenario loads without OpenCV (``docs/camera.md``)."""
 
 import dataclasses as dc
 import math
@@ -86,22 +85,3 @@ def validate_tracker_params(t: TrackerParams, prefix: str = "camera.tracker") ->
             raise ValueError(f"{prefix}.{name} must be 3 finite numbers, got {v!r}")
     if any(lo >= hi for lo, hi in zip(t.workspace_min_m, t.workspace_max_m, strict=True)):
         raise ValueError(f"{prefix}.workspace_min_m must be below workspace_max_m on every axis")
-
-
-@dc.dataclass
-class RenderedCameraParams:
-    """The rendered cameras (``camera.kind: rendered``)."""
-
-    calibration_dir: str = ""
-    """A directory of camera files (``python -m softarm_drake.camera
-    calibrate`` writes them): one YAML per camera, in file-name order. A
-    relative path is taken from the scenario file's directory, then the
-    working directory. Empty: the built-in 640x480 pair
-    (``diagrams/cameras/stereo_640x480``)."""
-
-    image_noise_std: float = 0.0
-    """Gaussian noise added to every rendered colour channel (0-255 scale)."""
-
-    keep_images: bool = True
-    """Keep the first and last frame sets of each trial (the run's
-    ``camera_trialNN.png`` pictures)."""

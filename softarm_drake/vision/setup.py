@@ -1,5 +1,5 @@
-"""The cameras a scenario names (``camera.rendered.calibration_dir``, or
-the built-in pair)."""
+"""The cameras a scenario names (``camera: !Rendered {calibration_dir:
+...}``, or the built-in pair)."""
 
 from __future__ import annotations
 
@@ -10,23 +10,25 @@ from softarm_drake.vision.camera_file import CameraCalibration, load_calibration
 
 
 def calibration_dir(camera_params) -> Path:
-    value = camera_params.rendered.calibration_dir
+    """The rendered camera's calibration directory (the built-in pair when empty)."""
+    value = camera_params.calibration_dir
     return Path(value) if value else builtin_camera_dir()
 
 
 def resolve_calibration_dir(camera_params, *, relative_to=()):
-    """``camera_params`` with ``rendered.calibration_dir`` made absolute
-    (relative to each of ``relative_to``, then the working directory),
-    after checking every camera file in it (InputError naming file and field)."""
+    """A rendered camera's ``camera_params`` with ``calibration_dir`` made
+    absolute (relative to each of ``relative_to``, then the working
+    directory), after checking every camera file in it (InputError naming
+    file and field); any other camera as it is."""
     import dataclasses as dc
 
-    value = camera_params.rendered.calibration_dir
+    if camera_params.kind != "rendered":
+        return camera_params
+    value = camera_params.calibration_dir
     if value:
-        path = resolve_dir("camera.rendered.calibration_dir", value, relative_to=[*relative_to, "."])
-        rendered = dc.replace(camera_params.rendered, calibration_dir=str(path))
-        camera_params = dc.replace(camera_params, rendered=rendered)
-    if camera_params.kind == "rendered":
-        scenario_cameras(camera_params)
+        path = resolve_dir("camera.calibration_dir", value, relative_to=[*relative_to, "."])
+        camera_params = dc.replace(camera_params, calibration_dir=str(path))
+    scenario_cameras(camera_params)
     return camera_params
 
 
