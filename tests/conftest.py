@@ -39,3 +39,27 @@ def _rendering_problem() -> str:
 needs_rendering = pytest.mark.skipif(
     bool(_rendering_problem()), reason=f"no headless rendering: {_rendering_problem()}"
 )
+
+
+def pytest_collection_modifyitems(config, items):
+    """Long tests first, so that two workers (``make test``: ``-n 2``) do not
+    end with one of them alone on a long test: the modules that hold a
+    ``slow`` test run first and, within each, the slow tests first. A
+    module's tests stay together (its module-scoped fixtures are set up
+    once per worker). Deterministic, as pytest-xdist requires."""
+
+    def slow(item):
+        return item.get_closest_marker("slow") is not None
+
+    modules = {}
+    for i, item in enumerate(items):
+        modules.setdefault(item.module.__name__ if item.module else "", []).append((i, item))
+    has_slow = {name: any(slow(it) for _, it in group) for name, group in modules.items()}
+    first_index = {name: group[0][0] for name, group in modules.items()}
+
+    def key(pair):
+        i, item = pair
+        name = item.module.__name__ if item.module else ""
+        return (not has_slow[name], first_index[name], not slow(item), i)
+
+    items[:] = [item for _, item in sorted(enumerate(items), key=key)]

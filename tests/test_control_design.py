@@ -110,6 +110,40 @@ def test_oustaloup_magnitude_within_half_a_db_of_the_ideal_operator():
     np.testing.assert_allclose(np.squeeze(g(1j * w)), fr.oustaloup_tf(0.5)(1j * w), rtol=1e-6)
 
 
+def test_the_array_realisation_is_python_controls_block_algebra():
+    """The FOPID is built on arrays for speed (the tuner builds ~1,700); the
+    reference is the same cascade and sum built with python-control's own
+    ``series`` / ``parallel``: the same matrices, state for state."""
+    import control as ct
+
+    def reference(g, band):
+        def oust(alpha):
+            if alpha == 0:
+                return ct.ss([], [], [], [[1.0]])
+            zeros, poles, gain = fr.oustaloup_zpk(alpha, band)
+            sys = ct.ss([], [], [], [[gain]])
+            for z, p in zip(zeros, poles, strict=True):
+                sys = ct.series(sys, ct.ss([[p]], [[1.0]], [[p - z]], [[1.0]]))
+            return sys
+
+        sys = ct.ss([], [], [], [[g.kp]])
+        if g.ki:
+            sys = ct.parallel(sys, g.ki * ct.series(oust(1.0 - g.lam), ct.ss([[0.0]], [[1.0]], [[1.0]], [[0.0]])))
+        if g.kd:
+            sys = ct.parallel(sys, g.kd * oust(g.mu))
+        return sys
+
+    for g, band in (
+        (FopidGains(kp=50, ki=100, kd=0.5, lam=0.8, mu=0.5), OustaloupParams()),
+        (FopidGains(kp=2.0, ki=0.0, kd=1.5, lam=1.0, mu=0.3), OustaloupParams(1e-2, 1e2, 3)),
+        (FopidGains(kp=1.0, ki=3.0, kd=0.0, lam=1.0, mu=0.0), OustaloupParams()),
+        (FopidGains(kp=0.7, ki=0.2, kd=0.1, lam=1.6, mu=0.9), OustaloupParams(1e-3, 1e3, 5)),
+    ):
+        ours, ref = fr.fopid_ss(g, band), reference(g, band)
+        for name in ("A", "B", "C", "D"):
+            np.testing.assert_array_equal(getattr(ours, name), getattr(ref, name), err_msg=f"{name} of {g}")
+
+
 def test_fopid_follows_the_fractional_operator_in_band():
     g = FopidGains(kp=50, ki=100, kd=0.5, lam=0.8, mu=0.5)
     c = fr.fopid_ss(g)

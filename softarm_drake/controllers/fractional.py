@@ -48,17 +48,56 @@ def oustaloup_zpk(alpha: float, band: OustaloupParams = DEFAULT_BAND):
     return zeros, poles, wh**alpha
 
 
+# --- SISO state-space blocks as (A, B, C, D) arrays ------------------------------------
+# The tuner builds a FOPID for each of ~1,700 evaluations; python-control's StateSpace
+# objects cost ~0.1 ms each to construct and a realisation takes 15 of them, most of the
+# tuning's time. These helpers do the same block algebra as python-control's ``series`` /
+# ``parallel`` / scalar product, with the same state order and the same operations, on
+# plain arrays (tests/test_control_design.py checks them equal to python-control's).
+
+
+def _static(gain: float):
+    return np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[float(gain)]])
+
+
+def _series(first, second):
+    """``second`` after ``first`` (python-control ``series(first, second)``)."""
+    a1, b1, c1, d1 = first
+    a2, b2, c2, d2 = second
+    a = np.block([[a1, np.zeros((a1.shape[0], a2.shape[1]))], [b2 @ c1, a2]])
+    return a, np.concatenate((b1, b2 @ d1)), np.concatenate((d2 @ c1, c2), axis=1), d2 @ d1
+
+
+def _parallel(one, other):
+    """The sum of two systems (python-control ``parallel``)."""
+    a1, b1, c1, d1 = one
+    a2, b2, c2, d2 = other
+    a = np.block([[a1, np.zeros((a1.shape[0], a2.shape[1]))], [np.zeros((a2.shape[0], a1.shape[1])), a2]])
+    return a, np.concatenate((b1, b2)), np.concatenate((c1, c2), axis=1), d1 + d2
+
+
+def _scaled(k: float, sys):
+    """``k * sys`` (python-control scales the input side: B and D)."""
+    a, b, c, d = sys
+    return a, k * b, c, k * d
+
+
+def oustaloup_abcd(alpha: float, band: OustaloupParams = DEFAULT_BAND):
+    """:func:`oustaloup_ss` as (A, B, C, D) arrays."""
+    if alpha == 0:
+        return _static(1.0)
+    zeros, poles, gain = oustaloup_zpk(alpha, band)
+    sys = _static(gain)
+    for z, p in zip(zeros, poles, strict=True):
+        sys = _series(sys, (np.array([[p]]), np.array([[1.0]]), np.array([[p - z]]), np.array([[1.0]])))
+    return sys
+
+
 def oustaloup_ss(alpha: float, band: OustaloupParams = DEFAULT_BAND) -> ct.StateSpace:
     """The approximation as a state-space cascade of first-order sections
     K Π (1 + (p_k - z_k) / (s - p_k)): no polynomial of degree 2N + 1 is ever
     formed (its coefficients span 20 decades at FOMCON's default band)."""
-    if alpha == 0:
-        return ct.ss([], [], [], [[1.0]])
-    zeros, poles, gain = oustaloup_zpk(alpha, band)
-    sys = ct.ss([], [], [], [[gain]])
-    for z, p in zip(zeros, poles, strict=True):
-        sys = ct.series(sys, ct.ss([[p]], [[1.0]], [[p - z]], [[1.0]]))
-    return sys
+    return ct.ss(*oustaloup_abcd(alpha, band))
 
 
 def oustaloup_tf(alpha: float, band: OustaloupParams = DEFAULT_BAND) -> ct.TransferFunction:
@@ -70,22 +109,23 @@ def oustaloup_tf(alpha: float, band: OustaloupParams = DEFAULT_BAND) -> ct.Trans
     return ct.tf(gain * np.real(np.poly(zeros)), np.real(np.poly(poles)))
 
 
+def fopid_abcd(g: FopidGains, band: OustaloupParams = DEFAULT_BAND):
+    """:func:`fopid_ss` as (A, B, C, D) arrays."""
+    validate_fopid(g)
+    sys = _static(g.kp)
+    if g.ki:
+        integrator = (np.array([[0.0]]), np.array([[1.0]]), np.array([[1.0]]), np.array([[0.0]]))
+        # 1 / s^λ = s^(1-λ) / s, with 1 - λ in (-1, 1) for λ in (0, 2)
+        sys = _parallel(sys, _scaled(g.ki, _series(oustaloup_abcd(1.0 - g.lam, band), integrator)))
+    if g.kd:
+        sys = _parallel(sys, _scaled(g.kd, oustaloup_abcd(g.mu, band)))
+    return sys
+
+
 def fopid_ss(g: FopidGains, band: OustaloupParams = DEFAULT_BAND) -> ct.StateSpace:
     """State-space realisation of the FOPID (see the module docstring):
     K_p + K_i s^(1-λ)/s + K_d s^μ, 2 (2N + 1) + 1 states at most."""
-    validate_fopid(g)
-    parts = [ct.ss([], [], [], [[g.kp]])]
-    if g.ki:
-        integrator = ct.ss([[0.0]], [[1.0]], [[1.0]], [[0.0]])
-        # 1 / s^λ = s^(1-λ) / s, with 1 - λ in (-1, 1) for λ in (0, 2)
-        integral = ct.series(oustaloup_ss(1.0 - g.lam, band), integrator)
-        parts.append(g.ki * integral)
-    if g.kd:
-        parts.append(g.kd * oustaloup_ss(g.mu, band))
-    sys = parts[0]
-    for p in parts[1:]:
-        sys = ct.parallel(sys, p)
-    return sys
+    return ct.ss(*fopid_abcd(g, band))
 
 
 def pid_tf(kp: float, ki: float, kd: float, n: float) -> ct.TransferFunction:
