@@ -1,5 +1,8 @@
 """Shared fixtures and helpers."""
 
+import contextlib
+import importlib
+import io
 import os
 import subprocess
 import sys
@@ -11,16 +14,51 @@ REPO = Path(__file__).resolve().parents[1]
 DIAGRAMS = REPO / "diagrams"
 
 
-def run_module(module: str, *args, timeout: float = 600, cwd=REPO):
-    """Run ``python -m module args`` and return the CompletedProcess."""
+def run_module(module: str, *args, timeout: float = 600, cwd=REPO, isolated: bool = False):
+    """``python -m module args``: a CompletedProcess with its exit code,
+    stdout and stderr.
+
+    By default the command runs in this process, through its own
+    ``main(argv)`` (what ``python -m`` calls: the same parsing, error path
+    and exit codes), with stdout and stderr captured and the working
+    directory ``cwd`` meanwhile; a new interpreter per call would cost 2-4 s
+    of imports, a tenth of the suite. ``isolated=True`` starts a real
+    subprocess, for what needs one: signals, a kill, another interpreter's
+    imports, output that C++ writes straight to the file descriptors, a
+    ``timeout``."""
+    argv = [str(a) for a in args]
+    if not isolated:
+        main = getattr(importlib.import_module(module), "main", None)
+        if callable(main):
+            return _run_in_process(main, module, argv, cwd)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     return subprocess.run(
-        [sys.executable, "-m", module, *map(str, args)],
+        [sys.executable, "-m", module, *argv],
         capture_output=True,
         text=True,
         timeout=timeout,
         cwd=cwd,
         env=env,
+    )
+
+
+def _run_in_process(main, module: str, argv: list[str], cwd) -> subprocess.CompletedProcess:
+    out, err = io.StringIO(), io.StringIO()
+    here = os.getcwd()
+    try:
+        os.chdir(cwd)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(argv)
+            except SystemExit as exc:  # argparse: --help (0) and malformed options (2)
+                code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    finally:
+        os.chdir(here)
+        import matplotlib.pyplot as plt
+
+        plt.close("all")  # a command's figures do not pile up in the test process
+    return subprocess.CompletedProcess(
+        [sys.executable, "-m", module, *argv], int(code or 0), out.getvalue(), err.getvalue()
     )
 
 

@@ -128,7 +128,9 @@ def test_the_array_realisation_is_python_controls_block_algebra():
 
         sys = ct.ss([], [], [], [[g.kp]])
         if g.ki:
-            sys = ct.parallel(sys, g.ki * ct.series(oust(1.0 - g.lam), ct.ss([[0.0]], [[1.0]], [[1.0]], [[0.0]])))
+            sys = ct.parallel(
+                sys, g.ki * ct.series(oust(1.0 - g.lam), ct.ss([[0.0]], [[1.0]], [[1.0]], [[0.0]]))
+            )
         if g.kd:
             sys = ct.parallel(sys, g.kd * oust(g.mu))
         return sys
