@@ -350,5 +350,5 @@ def test_graphviz_draws_the_diagram_that_ran_for_tracking_too(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     for text in (dot.read_text(), (tmp_path / "o" / "diagram.dot").read_text()):
-        assert "TimedPathSource" in text  # the timed path source (timing: timed) drives the target
+        assert "TimedPathSource" in text  # the timed path source (timing: !Timed) drives the target
         assert "body_monitor" in text  # the obstacles' monitor is in the Diagram that ran

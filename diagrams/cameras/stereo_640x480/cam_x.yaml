@@ -1,4 +1,4 @@
-# The built-in camera pair of camera.kind: rendered (docs/camera.md):
+# The built-in camera pair of camera: !Rendered (docs/camera.md):
 # 640x480, 46 deg horizontal field of view, 0.83 m from the workspace centre,
 # 90 deg apart, looking slightly up at the tip so that the arm never hides the ball.
 image_width: 640
