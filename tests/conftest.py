@@ -25,8 +25,11 @@ def run_module(module: str, *args, timeout: float = 600, cwd=REPO, isolated: boo
     of imports, a tenth of the suite. ``isolated=True`` starts a real
     subprocess, for what needs one: signals, a kill, another interpreter's
     imports, output that C++ writes straight to the file descriptors, a
-    ``timeout``."""
+    ``timeout``. A command given ``--lcm-url`` always gets one: it talks to
+    another process under wall-clock watchdogs, which the test process's own
+    state (its heap, the threads earlier commands left) must not stall."""
     argv = [str(a) for a in args]
+    isolated = isolated or "--lcm-url" in argv
     if not isolated:
         main = getattr(importlib.import_module(module), "main", None)
         if callable(main):
