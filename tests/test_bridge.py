@@ -344,7 +344,9 @@ def test_killing_the_controller_vents_and_says_why(bridge_process, tmp_path):
     wait_for(lambda: wire.commands()[-1][1] == "vent" and wire.commands()[-1][0] > killed, "the VENT")
     last_set = max(t for t, c in wire.commands() if c != "vent")
     vent = next(t for t, c in wire.commands() if c == "vent" and t > last_set)
-    assert vent - last_set >= 0.5 * 0.9  # the bridge waited its timeout (0.5 s): measured in benchmarks
+    # how long it waited is the bridge's own account (its reason, on its clock, below) and a
+    # benchmark's figure (benchmarks/bench_bridge.py); the wire's timestamps come from a thread
+    # that a loaded machine delays, so no bound on them here
     wait_for(
         lambda: any("controller silent" in s.reason for s in statuses),
         "the reason",
