@@ -34,12 +34,18 @@ def _variants(schema) -> list:
     return []
 
 
+def _optional(schema):
+    """X of ``X | None``; ``schema`` otherwise."""
+    args = typing.get_args(schema)
+    if type(None) in args and len(args) == 2:
+        return args[0] if args[1] is type(None) else args[1]
+    return schema
+
+
 def check_keys(data, schema, path: str = "", what: str = "scenario", moved=None) -> None:
     """Raise InputError naming the first key of ``data`` unknown to ``schema``
     (with the closest known key, or where a key in ``moved`` went)."""
-    args = typing.get_args(schema)
-    if type(None) in args and len(args) == 2:  # Optional[X]
-        schema = args[0] if args[1] is type(None) else args[1]
+    schema = _optional(schema)
     variants = _variants(schema)
     if variants:  # a typed variant: the YAML tag names the dataclass (untagged: the first)
         known = ", ".join(f"!{v.__name__}" for v in variants)
@@ -76,14 +82,6 @@ def check_keys(data, schema, path: str = "", what: str = "scenario", moved=None)
             known = f"known: {', '.join(names)}" if names else f"!{schema.__name__} takes no keys"
             raise InputError(f"unknown {what} key '{where}'{hint} ({known})")
         check_keys(value, hints[key], where, what, moved)
-
-
-def _optional(schema):
-    """X of ``X | None``; ``schema`` otherwise."""
-    args = typing.get_args(schema)
-    if type(None) in args and len(args) == 2:
-        return args[0] if args[1] is type(None) else args[1]
-    return schema
 
 
 def tag_like(data, schema, base):

@@ -24,8 +24,6 @@ import numpy as np
 
 from softarm_drake.vision.settings import TrackerParams, validate_tracker_params
 
-KINDS = ("kinematic", "rendered")
-
 
 @dc.dataclass
 class CameraParams:
