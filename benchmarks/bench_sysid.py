@@ -1,7 +1,8 @@
 """Identification accuracy and speed on systems this project did not tune on
 (``docs/identification.md``).
 
-    .venv/bin/python benchmarks/bench_sysid.py [--seeds 100] [--auto-seeds 30] [--out out/bench_sysid.json]
+    .venv/bin/python benchmarks/bench_sysid.py [--seeds 100] [--auto-seeds 30] [--only tanks,finger,...]
+                                               [--out out/bench_sysid.json]
 
 * **Known family** (``tests/sysid_family.py``): random low-pass plants of
   order 1–4, delays 0–3, white / ARMA(1,1) / no noise at 10–40 dB, input
@@ -18,6 +19,11 @@
 * **Finger** (the Drake finger rig): each method's fit and time on the
   5–15 kPa experiment (12,000 samples) and on the full 0–30 kPa one, and the
   order search's time.
+* **Cascaded tanks** (real laboratory data, ``tests/data/cascaded_tanks``):
+  each method estimated on the estimation experiment and simulated on the
+  validation experiment from its input and first 5 outputs: validation RMSE
+  (V) against the published figures, time per method; and the order search
+  (BIC) of OE and BJ.
 
 Not a test: times depend on the machine.
 """
@@ -133,32 +139,90 @@ def bench_finger() -> dict:
     return out
 
 
+TANKS = REPO / "tests" / "data" / "cascaded_tanks"
+#: the published validation RMSEs (V) of the cascaded-tanks benchmark
+TANKS_PUBLISHED = {"best linear approximation": 0.7574, "PNLSS": 0.4498, "NLSS2": 0.3433}
+
+
+def bench_tanks() -> dict:
+    from softarm_drake.identification.data import read_csv
+
+    units = {"u": "V", "y": "V"}
+    est = read_csv(TANKS / "cascaded_tanks_est.csv", units)
+    val = read_csv(TANKS / "cascaded_tanks_val.csv", units)
+    rows = {}
+    t0 = time.perf_counter()
+    for m in METHODS:
+        r = identify(est, m, DEFAULT_ORDERS[m], validation=val)
+        rows[m] = {
+            "orders": r.orders,
+            "validation_rmse_V": r.rmse["validation"],
+            "estimation_rmse_V": r.rmse["estimation"],
+            "fit_percent": r.fit_percent,
+            "time_s": r.wall_time_s,
+        }
+    total = time.perf_counter() - t0
+    cache = {}
+    auto = {}
+    for m in ("oe", "bj"):
+        t = time.perf_counter()
+        r = select_orders(est, m, cache=cache, validation=val)
+        auto[m] = {
+            "orders": r.orders,
+            "validation_rmse_V": r.rmse["validation"],
+            "time_s": time.perf_counter() - t,
+        }
+    return {"methods": rows, "all_methods_time_s": total, "auto": auto, "published_rmse_V": TANKS_PUBLISHED}
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seeds", type=int, default=100)
     p.add_argument("--auto-seeds", type=int, default=30)
+    p.add_argument("--only", default="tanks,finger,whiteness,family", help="comma-separated parts to run")
     p.add_argument("--out", type=Path, default=REPO / "out" / "bench_sysid.json")
     args = p.parse_args()
-    result = {
-        "finger": bench_finger(),
-        "whiteness": bench_whiteness(),
-        "family": bench_family(args.seeds, args.auto_seeds),
+    parts = {
+        "tanks": bench_tanks,
+        "finger": bench_finger,
+        "whiteness": bench_whiteness,
+        "family": lambda: bench_family(args.seeds, args.auto_seeds),
     }
+    only = [x.strip() for x in args.only.split(",") if x.strip()]
+    unknown = [x for x in only if x not in parts]
+    if unknown:
+        p.error(f"--only: unknown {unknown}; choose from {', '.join(parts)}")
+    result = {name: parts[name]() for name in only}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))
-    fam = result["family"]
-    print(f"known family ({fam['seeds']} seeds): passed / of")
-    for g, r in fam["groups"].items():
-        print(f"  {g:11s} " + "  ".join(f"{k} {v['passed']}/{v['of']}" for k, v in r.items()))
-    for o, r in fam["bj_true_by_plant_order"].items():
-        print(f"  BJ true, order {o}: " + "  ".join(f"{k} {v['passed']}/{v['of']}" for k, v in r.items()))
-    print(f"  median time per fit: {fam['median_time_s']}")
-    w = result["whiteness"]
-    print(
-        f"whiteness pass rate {w['whiteness_pass_rate']:.3f}, "
-        f"independence {w['independence_pass_rate']:.3f} (nominal 0.99)"
-    )
-    for name, row in result["finger"].items():
+    if "tanks" in result:
+        t = result["tanks"]
+        print("cascaded tanks (validation record, initial state from its first 5 outputs):")
+        for m, r in t["methods"].items():
+            print(f"  {m:11s} RMSE {r['validation_rmse_V']:.3f} V  ({r['time_s']:.1f} s)")
+        print(f"  every method: {t['all_methods_time_s']:.1f} s; published: {t['published_rmse_V']}")
+        for m, r in t["auto"].items():
+            print(f"  {m} auto {r['orders']}: RMSE {r['validation_rmse_V']:.3f} V ({r['time_s']:.1f} s)")
+    fam = result.get("family")
+    if fam is not None:
+        print(f"known family ({fam['seeds']} seeds): passed / of")
+        for g, r in fam["groups"].items():
+            print(f"  {g:11s} " + "  ".join(f"{k} {v['passed']}/{v['of']}" for k, v in r.items()))
+        for o, r in fam["bj_true_by_plant_order"].items():
+            print(f"  BJ true, order {o}: " + "  ".join(f"{k} {v['passed']}/{v['of']}" for k, v in r.items()))
+        print(f"  median time per fit: {fam['median_time_s']}")
+    w = result.get("whiteness")
+    if w is not None:
+        print(
+            f"whiteness pass rate {w['whiteness_pass_rate']:.3f}, "
+            f"independence {w['independence_pass_rate']:.3f} (nominal 0.99)"
+        )
+    _print_finger(result.get("finger", {}))
+    print(f"wrote {args.out}")
+
+
+def _print_finger(finger: dict) -> None:
+    for name, row in finger.items():
         print(f"finger {name}:")
         for m in METHODS:
             print(f"  {m:11s} fit {row[m]['fit_percent']:6.2f} %  {row[m]['time_s']:.2f} s")
@@ -170,7 +234,6 @@ def main() -> None:
             f"  Hammerstein from the chamber pressure {row['hammerstein_from_chamber_pressure']:.2f} %; "
             f"set-point -> pressure OE {row['oe_setpoint_to_pressure']:.2f} %"
         )
-    print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":

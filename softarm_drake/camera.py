@@ -74,7 +74,11 @@ def build_parser():
         metavar="FILE",
         help="YAML with X_AB: {translation, rpy_deg}, the board's pose in frame A (one per --extrinsics)",
     )
-    c.add_argument("--fit-k3", action="store_true", help="also fit k3 (wide-angle lenses)")
+    k3 = c.add_mutually_exclusive_group()
+    k3.add_argument(
+        "--fit-k3", action="store_true", help="always fit k3 (default: kept when it lowers the RMS by > 5 %%)"
+    )
+    k3.add_argument("--fix-k3", action="store_true", help="never fit k3")
     _add_board(c)
     c.add_argument("--out", type=Path, required=True, help="calibration directory (created or updated)")
     c.add_argument("--quiet", action="store_true")
@@ -189,7 +193,14 @@ def cmd_calibrate(args) -> int:
             raise InputError(f"--images {args.images} holds no images ({', '.join(IMAGE_SUFFIXES)})")
         images = {p.name: read_image(p) for p in files}
     fit = calibrate_camera(
-        args.name, args.out, board, images, ext_images, args.extrinsics, poses, args.fit_k3
+        args.name,
+        args.out,
+        board,
+        images,
+        ext_images,
+        args.extrinsics,
+        poses,
+        True if args.fit_k3 else False if args.fix_k3 else "auto",
     )
     cal, report, residuals = fit.calibration, fit.report, fit.residuals_px
     existing_path = args.out / f"{args.name}.yaml"
@@ -221,6 +232,18 @@ def cmd_calibrate(args) -> int:
         if report["extrinsics"] and "reprojection_rms_px" in report["extrinsics"]
         else "pose " + ("kept" if report["extrinsics"] else "not calibrated")
     )
+    if not args.quiet:
+        for image, row in report["intrinsics"].get("per_image", {}).items():
+            if "skipped" in row:
+                print(f"  {image}: skipped: {row['skipped']}", file=sys.stderr)
+            else:
+                print(
+                    f"  {image}: {row['detector']}, {row['corners']} corners, {row['rms_px']:.3f} px",
+                    file=sys.stderr,
+                )
+        if "k3" in report["intrinsics"]:
+            k3 = report["intrinsics"]["k3"]
+            print(f"  k3 {'fitted' if k3['fitted'] else 'fixed at 0'}: {k3['why']}", file=sys.stderr)
     print(f"wrote {existing_path}: {intr_txt}; {ext_txt}; report {args.name}.fit.json, {png.name}")
     return EXIT_OK
 

@@ -367,7 +367,7 @@ def _bad_csvs(tmp_path):
         "too few samples": (header + "\n" + "\n".join(rows[:40]), "too few samples"),
         "not numbers": (
             header + "\n" + "\n".join(rows[:200]) + "\n1.0,abc,2\n",
-            "line 202 is not 3 numbers (t,u,y)",
+            "line 202 is not 3 numbers",
         ),
     }
 
@@ -468,7 +468,12 @@ def test_sysid_cli_order_search_reports_its_table(tmp_path):
     assert sel["criterion"] == "bic" and sel["chosen"] == oe["orders"]
     assert len(sel["candidates"]) > 5
     assert all("validation_fit_percent" in c and "bic" in c for c in sel["candidates"])
-    assert oe["orders"]["nf"] == 2  # the true plant's order (noise: 0.02 against ±1 input)
+    # searched in OE's own structure (B/F, no noise model) ...
+    assert all(c["method"] == "oe" and set(c["orders"]) == {"nb", "nf", "nk"} for c in sel["candidates"])
+    # ... where BIC on coloured noise may add plant poles (docs/identification.md), which buy
+    # nothing in simulation: the chosen model simulates as well as the true orders (nb 2, nf 2)
+    true = next(c for c in sel["candidates"] if c["orders"] == {"nb": 2, "nf": 2, "nk": 1})
+    assert oe["fit_percent"] >= true["validation_fit_percent"] - 0.1
 
 
 @pytest.mark.parametrize("seed", [0, 18, 20, 22])

@@ -80,7 +80,12 @@ def load_sysid(path: Path, method: str | None = None) -> DesignModel:
         name = method or data.get("best_linear", data["best"])
         if name is None:
             raise InputError(f"{path}: every identified model failed; nothing to design on")
-        j = next(m for m in data["methods"] if m["method"] == name)
+        chosen = None if method else data.get("best_linear_model")  # a reference or candidate may be it
+        j = next(
+            m
+            for m in data["methods"]
+            if m["method"] == name and (chosen is None or m["orders"] == chosen["orders"])
+        )
         if "input_nonlinearity" in j:
             raise InputError(
                 f"{path}: the {name} model has an input nonlinearity; controllers here are designed on "

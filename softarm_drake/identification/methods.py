@@ -40,17 +40,18 @@ import io
 import math
 import time
 
+import control as ct
 import numpy as np
 from scipy import signal
 
 from softarm_drake.errors import InputError
-from softarm_drake.identification import pem
+from softarm_drake.identification import nlss, pem
 from softarm_drake.identification import polynomials as poly
 from softarm_drake.identification.convert import discrete_to_continuous
-from softarm_drake.identification.data import Record
+from softarm_drake.identification.data import INIT_SAMPLES, Record
 from softarm_drake.identification.residuals import residual_tests
 
-METHODS = ("arx", "armax", "oe", "bj", "hammerstein")
+METHODS = ("arx", "armax", "oe", "bj", "hammerstein", "nlss")
 LINEAR_METHODS = ("arx", "armax", "oe", "bj")
 
 #: which orders each structure takes
@@ -60,6 +61,7 @@ ORDER_KEYS = {
     "oe": ("nb", "nf", "nk"),
     "bj": ("nb", "nc", "nd", "nf", "nk"),
     "hammerstein": ("nb", "nc", "nd", "nf", "nk", "segments"),
+    "nlss": ("nx", "nh"),
 }
 
 #: defaults. BJ: the paper's nb 3, nc 3, nd 1 (its "na 3" has no place in
@@ -76,7 +78,11 @@ DEFAULT_ORDERS = {
     "oe": {"nb": 3, "nf": 3, "nk": 1},
     "bj": {"nb": 3, "nc": 3, "nd": 1, "nf": 3, "nk": 1},
     "hammerstein": {"nb": 2, "nc": 0, "nd": 0, "nf": 2, "nk": 1, "segments": 6},
+    "nlss": {"nx": 2, "nh": 3},
 }
+
+#: weight of the least-transient term of the initial-state fit (:func:`simulate_from_start`)
+INIT_RIDGE = 1e-2
 
 #: an order spec that asks for the search (selection.py)
 AUTO = "auto"
@@ -167,8 +173,9 @@ class Identified:
     noise_den: np.ndarray
     u_mean: float
     y_mean: float
-    fit_percent: float
-    y_sim: np.ndarray  # simulated output over the whole record
+    fit_percent: float  # simulation fit on the validation data
+    y_est: np.ndarray  # simulated output on the estimation data
+    y_val: np.ndarray  # simulated output on the validation data
     residuals: dict
     continuous: dict
     poles: np.ndarray
@@ -186,6 +193,11 @@ class Identified:
     failure_reason: str | None = None
     selection: dict | None = None  # the order search, when orders were "auto"
     poles_std: np.ndarray | None = None  # standard deviation of each pole (|Δp|), from the covariance
+    estimation_fit_percent: float = float("nan")
+    rmse: dict = dc.field(default_factory=dict)  # estimation, validation (y units)
+    units: dict = dc.field(default_factory=dict)  # t, u, y (None: not declared)
+    role: str = "result"  # result | reference | candidate (the order search's)
+    candidates: list = dc.field(default_factory=list, repr=False)  # the order search's other fits
 
     def to_json(self) -> dict:
         out = {
@@ -193,7 +205,11 @@ class Identified:
             "orders": self.orders,
             "status": self.status,
             "failure_reason": self.failure_reason,
+            "role": self.role,
             "fit_percent": self.fit_percent,
+            "estimation_fit_percent": self.estimation_fit_percent,
+            "rmse": self.rmse,
+            "rmse_units": self.units.get("y"),
             "converged": self.converged,
             "cost": self.cost,
             "iterations": self.iterations,
@@ -203,7 +219,12 @@ class Identified:
             "criteria": self.criteria,
             "discrete": {"num": self.num.tolist(), "den": self.den.tolist(), "dt": self.dt},
             "noise_model": {"num": self.noise_num.tolist(), "den": self.noise_den.tolist()},
-            "continuous": self.continuous,
+            "continuous": {
+                **self.continuous,
+                "input_units": self.units.get("u"),
+                "output_units": self.units.get("y"),
+                "time_units": "s",
+            },
             "poles": [[float(p.real), float(p.imag)] for p in self.poles],
             "zeros": [[float(z.real), float(z.imag)] for z in self.zeros],
             "poles_std": None if self.poles_std is None else [float(x) for x in self.poles_std],
@@ -278,42 +299,82 @@ def information_criteria(cost: float, n_params: int, n: int) -> dict:
     }
 
 
+@dc.dataclass
+class Experiment:
+    """Where a model is estimated and where it is validated: the two parts of
+    one record (``--split``; the validation part is simulated straight on
+    from the estimation part) or two records (``--validation``; the
+    validation record's initial state is fitted to its first
+    ``init_samples`` outputs, as MATLAB's ``compare`` and the benchmark
+    protocols do)."""
+
+    est: Record
+    val: Record
+    joined: bool
+    init_samples: int = INIT_SAMPLES
+    whole: Record | None = None  # the one record, when joined
+
+    @classmethod
+    def of(cls, rec: Record, split: float = 0.5, validation: Record | None = None, init_samples=INIT_SAMPLES):
+        if validation is not None:
+            if abs(validation.dt - rec.dt) > 0.01 * rec.dt:
+                raise InputError(
+                    f"the validation record's sample time ({validation.dt:g} s) differs from the "
+                    f"estimation record's ({rec.dt:g} s)"
+                )
+            return cls(rec, validation, False, init_samples)
+        if not 0.1 <= split <= 0.9:
+            raise InputError(f"the estimation split must be in [0.1, 0.9], got {split}")
+        n_est = int(len(rec.t) * split)
+        part = lambda sl: Record(rec.t[sl], rec.u[sl], rec.y[sl], rec.units)  # noqa: E731
+        return cls(part(slice(0, n_est)), part(slice(n_est, None)), True, init_samples, rec)
+
+
 def identify(
     rec: Record,
     method: str,
     orders: dict,
     split: float = 0.5,
     *,
+    validation: Record | None = None,
+    init_samples: int = INIT_SAMPLES,
     max_iterations: int = 200,
     restarts: bool = True,
     pole_spread: bool = True,
 ) -> Identified:
-    """Identify one structure on the first ``split`` of ``rec``, validate on the rest
-    (``max_iterations`` caps the prediction-error iterations per start;
-    ``restarts=False`` tries the first start only; ``pole_spread=False``
-    skips the Monte-Carlo pole uncertainty, as the order search's candidates do)."""
+    """Identify one structure on the first ``split`` of ``rec`` and validate on
+    the rest, or, with ``validation``, on all of ``rec`` and validate on that
+    record (:class:`Experiment`). ``max_iterations`` caps the
+    prediction-error iterations per start; ``restarts=False`` tries the first
+    start only; ``pole_spread=False`` skips the Monte-Carlo pole uncertainty,
+    as the order search's candidates do."""
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
-    if not 0.1 <= split <= 0.9:
-        raise InputError(f"the estimation split must be in [0.1, 0.9], got {split}")
     if not isinstance(orders, dict):
         raise InputError(
             f"{method}: orders must be a mapping of order names to integers, got {orders!r} "
             "(the order search is selection.select_orders)"
         )
+    exp = Experiment.of(rec, split, validation, init_samples)
     t0 = time.perf_counter()
-    n = len(rec.t)
-    n_est = int(n * split)
+    est, val = exp.est, exp.val
+    n_est = len(est.t)
     need = 4 * (sum(orders.values()) + 1)
-    if n_est < need or n - n_est < need:
-        raise InputError(f"{method}: too few samples ({n}) for orders {orders}; need {2 * need} at least")
-    u_mean, y_mean = float(rec.u[:n_est].mean()), float(rec.y[:n_est].mean())
-    su = float(rec.u[:n_est].std()) or 1.0
-    sy = float(rec.y[:n_est].std()) or 1.0
-    uc, yc = (rec.u - u_mean) / su, (rec.y - y_mean) / sy
+    if n_est < need or len(val.t) < need:
+        raise InputError(
+            f"{method}: too few samples ({n_est} estimation, {len(val.t)} validation) for orders "
+            f"{orders}; need {need} in each"
+        )
+    u_mean, y_mean = float(est.u.mean()), float(est.y.mean())
+    su = float(est.u.std()) or 1.0
+    sy = float(est.y.std()) or 1.0
+    uc, yc = (est.u - u_mean) / su, (est.y - y_mean) / sy
     dt = rec.dt
+    if method == "nlss":
+        starts = nlss.STARTS if restarts else nlss.SEARCH_STARTS
+        return _identify_nlss(exp, orders, u_mean, y_mean, su, sy, uc, yc, t0, starts)
     nonlinearity = None
-    x_phys = rec.u - u_mean  # the linear block's input, physical units
+    input_map = lambda u: u - u_mean  # noqa: E731  (the linear block's input, physical units)
     poles_std = None
     if method == "arx":
         num, den, hn, hd, cost, info = _arx(orders, uc, yc, n_est, dt)
@@ -322,8 +383,8 @@ def identify(
         num = num * (sy / su)
     else:
         s = structure(method, orders)
-        knots = _knots(uc[:n_est], s.segments) if s.segments else None
-        f = pem.fit(s, uc[:n_est], yc[:n_est], knots=knots, max_iterations=max_iterations, restarts=restarts)
+        knots = _knots(uc, s.segments) if s.segments else None
+        f = pem.fit(s, uc, yc, knots=knots, max_iterations=max_iterations, restarts=restarts)
         p = f.polys
         cost = f.cost
         info = {
@@ -345,47 +406,103 @@ def identify(
                 "meaning": "static map: output change (y units, about y_mean) at constant input; "
                 "the linear block B/F has unit static gain",
             }
-            x_phys = pem.hat_basis(rec.u, knots_u) @ values_y  # linear extrapolation outside the knots
+            input_map = lambda u: pem.hat_basis(u, knots_u) @ values_y  # noqa: E731  (linear outside the knots)
         else:
             num, den = _normalise(*poly.q_to_z(p.b_full * (sy / su), den_q))
         hn, hd = _normalise(*poly.q_to_z(p.c, np.convolve(p.a, p.d)))
         block = "f" if s.nf else "a"
         if pole_spread:
             poles_std = _pole_spread(f.covariance.get(block), block, p)
-    cost_phys = cost * sy * sy
-    y_sim = simulate(num, den, x_phys, rec.y, n_est)
-    fit = simulation_fit(rec.y[n_est:], y_sim[n_est:])
+    if exp.joined:
+        y_all = simulate(num, den, input_map(exp.whole.u), exp.whole.y, n_est)
+        y_est, y_val = y_all[:n_est], y_all[n_est:]
+    else:
+        y_est, level = simulate(num, den, input_map(est.u), est.y, n_est, with_level=True)
+        y_val = simulate_from_start(num, den, input_map(val.u), val.y, level, exp.init_samples)
     # one-step prediction errors e = H^-1 (y - G u) (H's inverse is stable:
     # C is stable by construction, sippy's ARX has C = 1), tested on the
     # estimation part with the fitted parameters' degrees of freedom taken
     # off (residuals.py) and, as MATLAB's resid does, on the validation part
-    e = lfilter_tf(hd, hn, rec.y - y_sim) if len(hd) >= len(hn) else rec.y - y_sim
-    n_noise, n_plant = _parameter_split(method, orders)
-    skip = min(n_est // 10, 10 * len(den))  # the filters' start-up
-    res = residual_tests(
-        e[skip:n_est], rec.u[skip:n_est] - u_mean, noise_parameters=n_noise, plant_parameters=n_plant
+    whiten = (lambda v: lfilter_tf(hd, hn, v)) if len(hd) >= len(hn) else (lambda v: v)
+    if exp.joined:
+        e = whiten(exp.whole.y - y_all)
+        e_est, e_val = e[:n_est], e[n_est:]
+    else:
+        e_est, e_val = whiten(est.y - y_est), whiten(val.y - y_val)
+    model = {"num": num, "den": den, "hn": hn, "hd": hd, "u_mean": u_mean, "y_mean": y_mean}
+    return _result(
+        exp=exp,
+        method=method,
+        orders=orders,
+        **model,
+        y_est=y_est,
+        y_val=y_val,
+        resid=(e_est, e_val, _parameter_split(method, orders), 10 * len(den)),
+        cost_phys=cost * sy * sy,
+        info=info,
+        criteria=information_criteria(cost, n_params, n_est),
+        n_params=n_params,
+        estimator=estimator,
+        nonlinearity=nonlinearity,
+        poles_std=None
+        if poles_std is None
+        else _align(poles_std, np.roots(den) if len(den) > 1 else np.zeros(0)),
+        t0=t0,
     )
-    res["data"] = "estimation part"
-    res["residual_kind"] = "one-step prediction error"
-    val = residual_tests(e[n_est:], rec.u[n_est:] - u_mean)
-    res["validation"] = {k: v for k, v in val.items() if not isinstance(v, np.ndarray)}
+
+
+def _result(
+    *,
+    exp,
+    method,
+    orders,
+    num,
+    den,
+    hn,
+    hd,
+    u_mean,
+    y_mean,
+    y_est,
+    y_val,
+    resid,
+    cost_phys,
+    info,
+    criteria,
+    n_params,
+    estimator,
+    nonlinearity,
+    poles_std,
+    t0,
+    kind="one-step prediction error",
+):
+    """The :class:`Identified` of a fitted model, its fits and residual tests."""
+    est, val = exp.est, exp.val
+    e_est, e_val, (n_noise, n_plant), startup = resid
+    skip = min(len(est.t) // 10, startup)  # the filters' start-up
+    res = residual_tests(
+        e_est[skip:], est.u[skip:] - u_mean, noise_parameters=n_noise, plant_parameters=n_plant
+    )
+    res["data"] = "estimation part" if exp.joined else "estimation record"
+    res["residual_kind"] = kind
+    v = residual_tests(e_val, val.u - u_mean)
+    res["validation"] = {k: x for k, x in v.items() if not isinstance(x, np.ndarray)}
     poles = np.roots(den) if len(den) > 1 else np.zeros(0, complex)
     zeros = np.roots(num) if len(num) > 1 else np.zeros(0, complex)
-    cont = discrete_to_continuous(num, den, dt)
     return Identified(
         method=method,
         orders=dict(orders),
-        dt=dt,
+        dt=exp.est.dt,
         num=num,
         den=den,
         noise_num=hn,
         noise_den=hd,
         u_mean=u_mean,
         y_mean=y_mean,
-        fit_percent=fit,
-        y_sim=y_sim,
+        fit_percent=simulation_fit(val.y, y_val),
+        y_est=y_est,
+        y_val=y_val,
         residuals=res,
-        continuous=cont,
+        continuous=discrete_to_continuous(num, den, exp.est.dt),
         poles=poles,
         zeros=zeros,
         wall_time_s=time.perf_counter() - t0,
@@ -393,11 +510,87 @@ def identify(
         converged=info["converged"],
         iterations=info["iterations"],
         message=info["message"],
-        criteria=information_criteria(cost, n_params, n_est),
+        criteria=criteria,
         n_parameters=n_params,
         estimator=estimator,
         input_nonlinearity=nonlinearity,
-        poles_std=None if poles_std is None else _align(poles_std, poles),
+        poles_std=poles_std,
+        estimation_fit_percent=simulation_fit(est.y, y_est),
+        rmse={"estimation": _rms(est.y - y_est), "validation": _rms(val.y - y_val)},
+        units=dict(exp.est.units),
+    )
+
+
+def _rms(e) -> float:
+    return float(np.sqrt(np.mean(np.square(e))))
+
+
+def _identify_nlss(exp, orders, u_mean, y_mean, su, sy, uc, yc, t0, starts) -> Identified:
+    """The nonlinear state-space model (:mod:`.nlss`), started from the
+    output-error model of order nx."""
+    nx, nh = orders["nx"], orders["nh"]
+    s = pem.Structure(nb=nx, nf=nx, nk=1)
+    start = pem.fit(s, uc, yc, max_iterations=100, restarts=False).polys
+    sysd = ct.ss(ct.tf(*poly.q_to_z(start.b_full, start.f), 1.0))
+    layout = nlss.Layout(sysd.nstates, nh)  # fewer than nx when the start cancels a pole
+    theta0 = nlss.linear_start(layout, sysd.A, sysd.B, sysd.C, sysd.D)
+    tr = nlss.train(layout, uc, yc, theta0, starts=starts)
+    to_phys = lambda yh: y_mean + sy * yh  # noqa: E731
+    est, val = exp.est, exp.val
+    if exp.joined:
+        y_all = to_phys(nlss.simulate(tr.theta, layout, (exp.whole.u - u_mean) / su))
+        n_est = len(est.t)
+        y_est, y_val = y_all[:n_est], y_all[n_est:]
+    else:
+        y_est = to_phys(nlss.simulate(tr.theta, layout, uc))
+        uv, yv = (val.u - u_mean) / su, (val.y - y_mean) / sy
+        x0 = nlss.initial_state(tr.theta, layout, uv, yv, exp.init_samples)
+        y_val = to_phys(nlss.simulate(tr.theta, layout, uv, x0))
+    a, b, c, d = nlss.linearisation(tr.theta, layout)
+    lin = ct.tf(ct.ss(a, b, c, d, 1.0))
+    num, den = _normalise(_poly(lin.num[0][0]) * (sy / su), lin.den[0][0])
+    n_params = layout.n
+    one = np.ones(1)
+    info = {
+        "converged": tr.converged,
+        "iterations": tr.iterations,
+        "message": f"{tr.message} (start: {tr.start}; estimation cost per start "
+        + ", ".join(f"{k} {v:.4g}" for k, v in tr.cost_per_start.items())
+        + ")",
+    }
+    network = {
+        "kind": "nonlinear_state_space",
+        "states": layout.nx,
+        "hidden_units": nh,
+        "parameters": tr.theta.tolist(),
+        "layout": list(layout.sizes),
+        "scaling": {"u_mean": u_mean, "u_std": su, "y_mean": y_mean, "y_std": sy},
+        "meaning": "x+ = A x + B u + W h, y = C x + D u + w h + c, h = tanh(V [x; u] + b), on "
+        "scaled signals (u - u_mean)/u_std, (y - y_mean)/y_std; the transfer function given "
+        "is its linearisation at the mean input",
+    }
+    return _result(
+        exp=exp,
+        method="nlss",
+        orders=orders,
+        num=num,
+        den=den,
+        hn=one,
+        hd=one,
+        u_mean=u_mean,
+        y_mean=y_mean,
+        y_est=y_est,
+        y_val=y_val,
+        resid=(est.y - y_est, val.y - y_val, (0, n_params), 10),
+        cost_phys=tr.cost * sy * sy,
+        info=info,
+        criteria=information_criteria(tr.cost, n_params, len(est.t)),
+        n_params=n_params,
+        estimator="simulation error (Levenberg-Marquardt from the output-error model; seeded starts)",
+        nonlinearity=network,
+        poles_std=None,
+        t0=t0,
+        kind="simulation error (output-error model)",
     )
 
 
@@ -439,25 +632,53 @@ def _align(spread, poles):
     return out
 
 
-def simulate(num, den, x, y, n_est: int) -> np.ndarray:
+def _free_responses(den, n: int) -> np.ndarray:
+    """Free responses of 1/den from each initial state (n × order)."""
+    den = _poly(den)
+    delta = np.zeros(n)
+    delta[0] = 1.0
+    cols = [signal.lfilter(np.r_[np.zeros(k), 1.0], den, delta) for k in range(len(den) - 1)]
+    return np.column_stack(cols) if cols else np.zeros((n, 0))
+
+
+def simulate(num, den, x, y, n_est: int, *, with_level: bool = False):
     """The model's simulated output on the whole record, as MATLAB's
     ``compare`` with estimated initial conditions: the response to ``x``
     from rest, plus the constant level and the free response (initial
     state) that best explain the estimation part in least squares. A
     record need not start at rest, nor at the level of ``u_mean``; the free
     response decays, so the validation part is scored on the input's
-    response and one constant."""
+    response and one constant. ``with_level``: also return that level."""
     y_lin = lfilter_tf(num, den, x)
-    den = _poly(den)
     n = len(x)
-    delta = np.zeros(n)
-    delta[0] = 1.0
-    cols = [np.ones(n)]
-    for k in range(len(den) - 1):  # free responses of 1/den from each initial state
-        cols.append(signal.lfilter(np.r_[np.zeros(k), 1.0], den, delta))
-    basis = np.column_stack(cols)
+    basis = np.column_stack([np.ones(n), _free_responses(den, n)])
     coef = np.linalg.lstsq(basis[:n_est], y[:n_est] - y_lin[:n_est], rcond=None)[0]
-    return y_lin + basis @ coef
+    out = y_lin + basis @ coef
+    return (out, float(coef[0])) if with_level else out
+
+
+def simulate_from_start(num, den, x, y, level: float, init_samples: int) -> np.ndarray:
+    """The simulated output on a record of its own: the response to ``x``,
+    the estimation's constant ``level``, and the free response (initial
+    state) fitted to the first ``init_samples`` outputs only.
+
+    A few samples do not pin a higher-order model's initial state down:
+    slow modes with huge coefficients can cancel over those samples and then
+    swamp the record (RMSE 73 V for a 4-pole OE model on the cascaded
+    tanks). So the fit is regularised towards the least transient: it
+    minimises ‖y − ŷ‖² over the first samples plus :data:`INIT_RIDGE` times
+    their count times the transient's mean square over the whole record.
+    Where the state is well determined that term changes nothing (< 1 mV on
+    the tanks)."""
+    y_lin = lfilter_tf(num, den, x) + level
+    free = _free_responses(den, len(x))
+    if free.shape[1] == 0 or init_samples <= 0:
+        return y_lin
+    k = min(init_samples, len(x))
+    a = np.vstack([free[:k], math.sqrt(INIT_RIDGE * k / len(x)) * free])
+    b = np.r_[y[:k] - y_lin[:k], np.zeros(len(x))]
+    coef = np.linalg.lstsq(a, b, rcond=None)[0]
+    return y_lin + free @ coef
 
 
 def simulation_fit(y, y_sim) -> float:
@@ -467,19 +688,33 @@ def simulation_fit(y, y_sim) -> float:
     return fit if math.isfinite(fit) else float("-inf")
 
 
-def reference_fit(rec: Record, split: float, nk: int = 1, known=()) -> Identified:
-    """The simple model failures are judged against: the better of ARX and
-    OE with the default orders. ``known`` are results already identified on
-    this record and split; one with the same method and orders is reused."""
+def references(rec: Record, split: float, nk: int = 1, known=(), **experiment) -> list:
+    """The simple models failures are judged against: ARX and OE with the
+    default orders and delay ``nk`` (role ``reference``). ``known`` are
+    results already identified on this experiment; one with the same method
+    and orders is reused. ``experiment``: :func:`identify`'s ``validation``
+    and ``init_samples``."""
 
     def get(method):
         orders = dict(DEFAULT_ORDERS[method], nk=nk)
         same = (r for r in known if r.method == method and r.orders == orders)
-        return next(same, None) or identify(rec, method, orders, split)
+        found = next(same, None)
+        if found is not None:
+            return found
+        r = identify(rec, method, orders, split, **experiment)
+        r.role = "reference"
+        return r
 
-    return max(
-        (get("arx"), get("oe")), key=lambda r: r.fit_percent if math.isfinite(r.fit_percent) else -1e300
-    )
+    return [get("arx"), get("oe")]
+
+
+def reference_fit(rec: Record, split: float, nk: int = 1, known=(), **experiment) -> Identified:
+    """The better of the two :func:`references`."""
+    return max(references(rec, split, nk, known, **experiment), key=_fit_key)
+
+
+def _fit_key(r) -> float:
+    return r.fit_percent if math.isfinite(r.fit_percent) else -1e300
 
 
 def assess(result: Identified, reference: Identified) -> Identified:
@@ -514,4 +749,15 @@ def assess(result: Identified, reference: Identified) -> Identified:
 def best_of(results, methods=METHODS) -> Identified | None:
     """The highest validation fit among results that did not fail."""
     ok = [r for r in results if r.status != "failed" and r.method in methods]
-    return max(ok, key=lambda r: r.fit_percent) if ok else None
+    return max(ok, key=_fit_key) if ok else None
+
+
+def every_model(results, refs=()) -> list:
+    """Each distinct model of a run once: the results, the references and
+    the order search's candidates (what ``best`` is taken over)."""
+    out, seen = [], set()
+    for r in [*results, *refs, *(c for res in results for c in res.candidates)]:
+        if id(r) not in seen:
+            seen.add(id(r))
+            out.append(r)
+    return out

@@ -5,19 +5,40 @@ import numpy as np
 
 from softarm_drake.io.figures import save_figure, subplots
 
+#: units shown in a friendlier scale (the data keep theirs)
+DISPLAY = {"m": (1e3, "mm"), "Pa": (1e-3, "kPa")}
 
-def plot_fit(rec, results, n_est: int, path, y_label="deformation (mm)", y_scale=1e3) -> None:
-    """Measured vs simulated output on the validation half."""
+
+def display(units: dict, column: str) -> tuple[float, str]:
+    """(scale, axis label) of a column in its declared units."""
+    unit = units.get(column)
+    if unit in DISPLAY:
+        scale, shown = DISPLAY[unit]
+        return scale, f"{column} [{shown}]"
+    return 1.0, f"{column} [{unit}]" if unit else f"{column} (units not declared)"
+
+
+def plot_fit(exp, results, path) -> None:
+    """Measured vs simulated output on the validation data."""
+    val = exp.val
+    ys, ylabel = display(val.units, "y")
+    us, ulabel = display(val.units, "u")
     fig, (ax, au) = subplots(2, 1, figsize=(11, 6.5), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
-    t = rec.t[n_est:]
-    ax.plot(t, rec.y[n_est:] * y_scale, color="0.6", lw=1.0, label="measured")
+    ax.plot(val.t, val.y * ys, color="0.6", lw=1.0, label="measured")
     for r in results:
-        ax.plot(t, r.y_sim[n_est:] * y_scale, lw=1.1, label=f"{r.method.upper()} (fit {r.fit_percent:.1f} %)")
-    ax.set(ylabel=y_label, title="validation half: simulated from the input alone")
+        name = r.method.upper() if r.role == "result" else f"{r.method.upper()} ({r.role})"
+        ax.plot(val.t, r.y_val * ys, lw=1.1, label=f"{name} (fit {r.fit_percent:.1f} %)")
+    where = (
+        "validation part: simulated on from the estimation part"
+        if exp.joined
+        else "validation record: simulated from its input, initial state from its first "
+        f"{exp.init_samples} outputs"
+    )
+    ax.set(ylabel=ylabel, title=where)
     ax.legend(fontsize=8, ncol=3)
     ax.grid(alpha=0.3)
-    au.plot(t, rec.u[n_est:] / 1e3, color="C7", lw=0.9)
-    au.set(xlabel="time (s)", ylabel="input (kPa)")
+    au.plot(val.t, val.u * us, color="C7", lw=0.9)
+    au.set(xlabel="time (s)", ylabel=ulabel)
     au.grid(alpha=0.3)
     fig.tight_layout()
     save_figure(fig, path, dpi=110)
@@ -48,34 +69,36 @@ def plot_residuals(results, path) -> None:
     save_figure(fig, path, dpi=110)
 
 
-def plot_static_map(rec, results, path, y_label="deformation (mm)", y_scale=1e3) -> None:
+def plot_static_map(rec, results, path) -> None:
     """Hammerstein input maps (the output's change at constant input) with
     the record's samples behind them, and each linear model's static line."""
+    ys, ylabel = display(rec.units, "y")
+    us, ulabel = display(rec.units, "u")
     fig, ax = subplots(1, 1, figsize=(8, 5.5))
-    ax.plot(rec.u / 1e3, rec.y * y_scale, ".", color="0.75", ms=2, label="samples (u, y)")
+    ax.plot(rec.u * us, rec.y * ys, ".", color="0.75", ms=2, label="samples (u, y)")
     u = np.linspace(float(np.min(rec.u)), float(np.max(rec.u)), 200)
     for r in results:
         nl = r.input_nonlinearity
-        if nl is not None:
+        if nl is not None and nl.get("kind") == "piecewise_linear":
             knots, values = np.asarray(nl["knots_u"]), np.asarray(nl["values_y"])
             level = r.y_mean - float(np.interp(r.u_mean, knots, values))
             ax.plot(
-                knots / 1e3,
-                (values + level) * y_scale,
+                knots * us,
+                (values + level) * ys,
                 "o-",
                 lw=1.6,
                 label=f"{r.method} map (fit {r.fit_percent:.1f} %)",
             )
-        elif r.status != "failed" and np.sum(r.den) != 0:
+        elif nl is None and r.status != "failed" and np.sum(r.den) != 0:
             g = float(np.sum(r.num) / np.sum(r.den))
             ax.plot(
-                u / 1e3,
-                (r.y_mean + g * (u - r.u_mean)) * y_scale,
+                u * us,
+                (r.y_mean + g * (u - r.u_mean)) * ys,
                 lw=0.9,
                 ls="--",
                 label=f"{r.method.upper()} static gain",
             )
-    ax.set(xlabel="input (kPa)", ylabel=y_label, title="static maps: Hammerstein input map and linear gains")
+    ax.set(xlabel=ulabel, ylabel=ylabel, title="static maps: Hammerstein input map and linear gains")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()

@@ -19,6 +19,12 @@ from softarm_drake.errors import InputError
 from softarm_drake.vision.boards import BoardSpec
 from softarm_drake.vision.camera_file import CameraCalibration  # noqa: F401 (re-exported type)
 
+#: k3 is kept when fitting it lowers the reprojection RMS by more than this
+#: fraction (``k3="auto"``): a fifth coefficient that buys less is fitting the
+#: corners' noise, and k3 is what makes a plumb_bob model misbehave outside
+#: the views (docs/camera.md)
+K3_GAIN = 0.05
+
 
 @dc.dataclass
 class IntrinsicsResult:
@@ -31,11 +37,15 @@ class IntrinsicsResult:
     residuals_px: np.ndarray  # (n, 2) every corner's reprojection residual
     width: int
     height: int
+    images: dict = dc.field(default_factory=dict)  # name -> {detector, corners, rms_px} or {skipped: why}
+    k3: dict = dc.field(default_factory=dict)  # fitted?, why, the RMS with and without
 
 
-def calibrate_intrinsics(images: dict, board: BoardSpec, *, fit_k3: bool = False) -> IntrinsicsResult:
-    """``images``: name -> image (all the same size). InputError when fewer
-    than 4 images show the board, or sizes differ."""
+def calibrate_intrinsics(images: dict, board: BoardSpec, *, fit_k3: bool | str = "auto") -> IntrinsicsResult:
+    """``images``: name -> image (all the same size). ``fit_k3``: True,
+    False, or ``"auto"`` (kept when it lowers the RMS by more than
+    :data:`K3_GAIN`). InputError when fewer than 4 images show the board,
+    or sizes differ."""
     sizes = {name: img.shape[:2] for name, img in images.items()}
     if len(set(sizes.values())) > 1:
         first = next(iter(sizes))
@@ -43,29 +53,31 @@ def calibrate_intrinsics(images: dict, board: BoardSpec, *, fit_k3: bool = False
         h0, w0 = sizes[first]
         h1, w1 = sizes[other]
         raise InputError(f"images differ in size: {first} is {w0}x{h0}, {other} is {w1}x{h1}")
-    obj, img, used, skipped = [], [], [], []
+    obj, img, used, skipped, per = [], [], [], [], {}
     for name, image in images.items():
-        found = board.detect(image)
-        if found is None or len(found[0]) < 6:
+        found = board.find(image)
+        if found.obj is None or len(found.obj) < 6:
             skipped.append(name)
+            per[name] = {"skipped": found.reason or f"only {len(found.obj)} corners (6 needed)"}
             continue
-        obj.append(found[0])
-        img.append(found[1])
+        obj.append(found.obj)
+        img.append(found.img)
         used.append(name)
+        per[name] = {"detector": found.detector, "corners": len(found.obj)}
     if len(used) < 4:
         raise InputError(
             f"the board ({board.kind} {board.squares[0]}x{board.squares[1]} squares) was found in "
             f"{len(used)} of {len(images)} images; calibration needs at least 4 views"
         )
     h, w = next(iter(sizes.values()))
-    flags = 0 if fit_k3 else cv2.CALIB_FIX_K3
-    rms, K, dist, rvecs, tvecs = cv2.calibrateCamera(obj, img, (w, h), None, None, flags=flags)
+    (rms, K, dist, rvecs, tvecs), k3 = fit_intrinsics(obj, img, (w, h), fit_k3)
     per_image, residuals = [], []
-    for o, i, r, t in zip(obj, img, rvecs, tvecs, strict=True):
+    for name, o, i, r, t in zip(used, obj, img, rvecs, tvecs, strict=True):
         proj, _ = cv2.projectPoints(o, r, t, K, dist)
         res = proj.reshape(-1, 2) - i
         residuals.append(res)
         per_image.append(float(np.sqrt(np.mean(np.sum(res**2, axis=1)))))
+        per[name]["rms_px"] = per_image[-1]
     return IntrinsicsResult(
         K=K,
         dist=np.pad(dist.ravel()[:5], (0, max(0, 5 - dist.size))),
@@ -76,7 +88,35 @@ def calibrate_intrinsics(images: dict, board: BoardSpec, *, fit_k3: bool = False
         residuals_px=np.vstack(residuals),
         width=w,
         height=h,
+        images=per,
+        k3=k3,
     )
+
+
+def fit_intrinsics(obj: list, img: list, size: tuple, fit_k3: bool | str = "auto"):
+    """``cv2.calibrateCamera`` on corner correspondences, with k3 fixed at 0,
+    fitted, or (``"auto"``) fitted when that lowers the RMS by more than
+    :data:`K3_GAIN`: ((rms, K, dist, rvecs, tvecs), the k3 report)."""
+    fixed = cv2.calibrateCamera(obj, img, size, None, None, flags=cv2.CALIB_FIX_K3)
+    free = cv2.calibrateCamera(obj, img, size, None, None, flags=0) if fit_k3 is not False else None
+    if fit_k3 is True:
+        keep, why = True, "asked for (--fit-k3)"
+    elif fit_k3 is False:
+        keep, why = False, "fixed at 0 (--fix-k3)"
+    else:
+        gain = 1.0 - free[0] / fixed[0] if fixed[0] > 0 else 0.0
+        keep = gain > K3_GAIN
+        why = (
+            f"fitting k3 lowers the RMS by {100 * gain:.1f} % "
+            f"({'more' if keep else 'not more'} than {100 * K3_GAIN:g} %)"
+        )
+    report = {
+        "fitted": bool(keep),
+        "why": why,
+        "rms_px_k3_fixed": float(fixed[0]),
+        "rms_px_k3_fitted": None if free is None else float(free[0]),
+    }
+    return (free if keep else fixed), report
 
 
 @dc.dataclass

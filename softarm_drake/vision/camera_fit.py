@@ -34,7 +34,7 @@ def calibrate_camera(
     ext_images: list,
     ext_files: list,
     poses: list,
-    fit_k3: bool,
+    fit_k3: bool | str,
 ) -> CameraFit:
     """Calibrate camera ``name`` of the calibration directory ``out``.
 
@@ -59,6 +59,8 @@ def calibrate_camera(
             "skipped": intr.skipped,
             "reprojection_rms_px": intr.rms_px,
             "per_image_rms_px": dict(zip(intr.used, intr.per_image_rms_px, strict=True)),
+            "per_image": intr.images,
+            "k3": intr.k3,
             "fx": float(K[0, 0]),
             "fy": float(K[1, 1]),
             "cx": float(K[0, 2]),
