@@ -36,6 +36,7 @@ OE at the default orders);
 
 import contextlib
 import dataclasses as dc
+import functools
 import io
 import math
 import time
@@ -43,6 +44,7 @@ import time
 import control as ct
 import numpy as np
 from scipy import signal
+from threadpoolctl import threadpool_limits
 
 from softarm_drake.errors import InputError
 from softarm_drake.identification import nlss, pem
@@ -228,7 +230,7 @@ class Identified:
             "poles": [[float(p.real), float(p.imag)] for p in self.poles],
             "zeros": [[float(z.real), float(z.imag)] for z in self.zeros],
             "poles_std": None if self.poles_std is None else [float(x) for x in self.poles_std],
-            "stable": bool(np.all(np.abs(self.poles) < 1)),
+            "stable": bool(np.all(np.abs(self.poles) < 1)),  # NLSS: of its linearisation
             "dc_gain": dc_gain(self.num, self.den),
             "operating_point": {"u_mean": self.u_mean, "y_mean": self.y_mean},
             "residual_whiteness_ok": self.residuals["whiteness_ok"],
@@ -330,6 +332,22 @@ class Experiment:
         return cls(part(slice(0, n_est)), part(slice(n_est, None)), True, init_samples, rec)
 
 
+def _one_blas_thread(fn):
+    """Run ``fn`` with one BLAS thread. A multi-start fit of a nonlinear model
+    amplifies the last-digit differences that a multi-threaded BLAS leaves
+    between runs into a different winning start (NLSS on the tanks: 75.9 or
+    76.5 % from one run to the next); single-threaded, a run repeats exactly,
+    and these problems are too small to gain from threads."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with threadpool_limits(limits=1, user_api="blas"):
+            return fn(*args, **kwargs)
+
+    return wrapper
+
+
+@_one_blas_thread
 def identify(
     rec: Record,
     method: str,
@@ -723,7 +741,9 @@ def assess(result: Identified, reference: Identified) -> Identified:
     reasons = []
     if not math.isfinite(result.fit_percent):
         reasons.append("the validation fit is not finite")
-    if result.poles.size and np.max(np.abs(result.poles)) >= 1.0:
+    # (NLSS: its poles are a linearisation at the mean input, which may be locally unstable
+    # where the simulated model is bounded; its simulation fits judge it)
+    if result.method != "nlss" and result.poles.size and np.max(np.abs(result.poles)) >= 1.0:
         reasons.append(f"unstable plant model (pole magnitude {np.max(np.abs(result.poles)):.4f})")
     ref_pole = float(np.max(np.abs(reference.poles))) if reference.poles.size else 0.0
     nf = result.orders.get("nf", result.orders.get("na", 0))
