@@ -6,7 +6,6 @@ python -m softarm_drake.sysid [--data FILE.csv [--validation FILE.csv] | --gener
                               [--criterion bic|aic|fpe|validation] [--out DIR]
 """
 
-import math
 import sys
 import time
 from pathlib import Path
@@ -108,6 +107,7 @@ def main(args) -> int:
         assess,
         best_of,
         every_model,
+        fit_key,
         identify,
         parse_orders,
         references,
@@ -170,7 +170,7 @@ def main(args) -> int:
     nk = next((r.orders["nk"] for r in results if r.method == "bj"), None)
     nk = next((r.orders["nk"] for r in results if "nk" in r.orders), 1) if nk is None else nk
     refs = references(rec, args.split, nk, known=results, **experiment)
-    reference = max(refs, key=lambda r: r.fit_percent if math.isfinite(r.fit_percent) else -1e300)
+    reference = max(refs, key=fit_key)
     models = every_model(results, refs)
     for r in models:
         assess(r, reference)
@@ -184,7 +184,7 @@ def main(args) -> int:
     with atomic_output_dir(args.out) as out:
         if args.data is None:
             sd.write_csv(out / "data.csv", rec)
-        systems = {_label(r): ct.tf(r.num, r.den, r.dt) for r in results}
+        systems = {r.label: ct.tf(r.num, r.den, r.dt) for r in results}
         plot_fit(exp, results, out / "fit.png")
         plot_residuals(results, out / "residuals.png")
         plot_bode(systems, out / "bode.png", title="identified G = B/F (discrete; NLSS: linearised)")
@@ -236,7 +236,7 @@ def main(args) -> int:
             conv = "" if r.converged else "  (did not converge)"
             unit = r.units.get("y") or "y units"
             print(
-                f"  {_label(r):22s} {_orders_text(r.orders):38s} fit {r.fit_percent:6.2f} %  "
+                f"  {r.label:22s} {_orders_text(r.orders):38s} fit {r.fit_percent:6.2f} %  "
                 f"RMSE {r.rmse['validation']:.4g} {unit}  residuals {w:9s}  {r.wall_time_s:5.2f} s{conv}"
             )
         for r in results:
@@ -248,7 +248,7 @@ def main(args) -> int:
     if best is None:
         print(f"best: none (every method failed); {where}")
     else:
-        print(f"best: {_label(best)} ({best.fit_percent:.2f} %); {where}")
+        print(f"best: {best.label} ({best.fit_percent:.2f} %); {where}")
     return EXIT_OK
 
 
@@ -265,10 +265,6 @@ def _print_selection(r, top: int = 5) -> None:
             f"    {c['stage']:26s} {_orders_text(c['orders']):38s} {crit} {c[crit]:9.4f}  "
             f"validation fit {c['validation_fit_percent']:6.2f} %"
         )
-
-
-def _label(r) -> str:
-    return r.method.upper() if r.role == "result" else f"{r.method.upper()} ({r.role})"
 
 
 def _table_row(r) -> dict:

@@ -51,11 +51,6 @@ class Record:
     def dt(self) -> float:
         return float(np.median(np.diff(self.t)))
 
-    def label(self, column: str) -> str:
-        """``"u [V]"``, or ``"u (units not declared)"``."""
-        unit = self.units.get(column)
-        return f"{column} [{unit}]" if unit else f"{column} (units not declared)"
-
 
 def validate_record(t, u, y, source: str = "data", units: dict | None = None) -> Record:
     """Check a record; raises :class:`InputError` naming the problem."""

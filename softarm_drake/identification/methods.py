@@ -201,6 +201,13 @@ class Identified:
     role: str = "result"  # result | reference | candidate (the order search's)
     candidates: list = dc.field(default_factory=list, repr=False)  # the order search's other fits
 
+    @property
+    def label(self) -> str:
+        """``"OE"``, or ``"OE (reference)"`` / ``"OE (candidate)"`` for a model
+        that is not its method's result."""
+        name = self.method.upper()
+        return name if self.role == "result" else f"{name} ({self.role})"
+
     def to_json(self) -> dict:
         out = {
             "method": self.method,
@@ -728,10 +735,11 @@ def references(rec: Record, split: float, nk: int = 1, known=(), **experiment) -
 
 def reference_fit(rec: Record, split: float, nk: int = 1, known=(), **experiment) -> Identified:
     """The better of the two :func:`references`."""
-    return max(references(rec, split, nk, known, **experiment), key=_fit_key)
+    return max(references(rec, split, nk, known, **experiment), key=fit_key)
 
 
-def _fit_key(r) -> float:
+def fit_key(r) -> float:
+    """Sort key of a model by its validation fit (a non-finite fit last)."""
     return r.fit_percent if math.isfinite(r.fit_percent) else -1e300
 
 
@@ -769,7 +777,7 @@ def assess(result: Identified, reference: Identified) -> Identified:
 def best_of(results, methods=METHODS) -> Identified | None:
     """The highest validation fit among results that did not fail."""
     ok = [r for r in results if r.status != "failed" and r.method in methods]
-    return max(ok, key=_fit_key) if ok else None
+    return max(ok, key=fit_key) if ok else None
 
 
 def every_model(results, refs=()) -> list:

@@ -96,28 +96,9 @@ class Layout:
 
 @njit(cache=True)
 def _simulate(theta, u, nx, nh, x0, want_jacobian):
-    """(y, dy/dθ, final state) of the model (module docstring) from ``x0``
-    (``theta``'s own x0 block is ignored here; the Jacobian's x0 columns are
-    the derivative with respect to ``x0``)."""
-    i = 0
-    a = theta[i : i + nx * nx].reshape(nx, nx)
-    i += nx * nx
-    bb = theta[i : i + nx]
-    i += nx
-    cc = theta[i : i + nx]
-    i += nx
-    dd = theta[i]
-    i += 1
-    ww = theta[i : i + nx * nh].reshape(nx, nh)
-    i += nx * nh
-    wy = theta[i : i + nh]
-    i += nh
-    vv = theta[i : i + nh * (nx + 1)].reshape(nh, nx + 1)
-    i += nh * (nx + 1)
-    bh = theta[i : i + nh]
-    i += nh
-    c0 = theta[i]
-    i += 1
+    """(y, dy/dθ) of the model (module docstring) from ``x0`` (``theta``'s own
+    x0 block is ignored here; the Jacobian's x0 columns are the derivative
+    with respect to ``x0``). The blocks sit in :class:`Layout`'s order."""
     p = theta.shape[0]
     o_a = 0
     o_b = o_a + nx * nx
@@ -129,6 +110,15 @@ def _simulate(theta, u, nx, nh, x0, want_jacobian):
     o_bh = o_v + nh * (nx + 1)
     o_c0 = o_bh + nh
     o_x0 = o_c0 + 1
+    a = theta[o_a:o_b].reshape(nx, nx)
+    bb = theta[o_b:o_c]
+    cc = theta[o_c:o_d]
+    dd = theta[o_d]
+    ww = theta[o_w:o_wy].reshape(nx, nh)
+    wy = theta[o_wy:o_v]
+    vv = theta[o_v:o_bh].reshape(nh, nx + 1)
+    bh = theta[o_bh:o_c0]
+    c0 = theta[o_c0]
     n = u.shape[0]
     y = np.empty(n)
     jac = np.zeros((n if want_jacobian else 1, p))
@@ -203,20 +193,20 @@ def _simulate(theta, u, nx, nh, x0, want_jacobian):
                 acc += ww[r, j] * h[j]
             x_new[r] = acc
         x = x_new
-    return y, jac, x
+    return y, jac
 
 
 def simulate(theta, layout: Layout, u, x0=None) -> np.ndarray:
     """The model's output on ``u`` (scaled units) from ``x0`` (default: θ's own)."""
     sl = layout.slices()
     x0 = theta[sl["x0"]] if x0 is None else np.asarray(x0, float)
-    y, _, _ = _simulate(np.asarray(theta, float), np.asarray(u, float), layout.nx, layout.nh, x0, False)
+    y, _ = _simulate(np.asarray(theta, float), np.asarray(u, float), layout.nx, layout.nh, x0, False)
     return y
 
 
 def jacobian(theta, layout: Layout, u) -> np.ndarray:
     sl = layout.slices()
-    _, jac, _ = _simulate(
+    _, jac = _simulate(
         np.asarray(theta, float), np.asarray(u, float), layout.nx, layout.nh, theta[sl["x0"]], True
     )
     return jac
@@ -257,6 +247,8 @@ def train(
     n = len(y)
     scale = 1.0 / math.sqrt(n)
     ridge = math.sqrt(RIDGE)
+    reg = np.zeros((net.size, layout.n))  # the ridge's rows of the Jacobian (constant)
+    reg[np.arange(net.size), net] = ridge
 
     def fun(th):
         yh = simulate(th, layout, u)
@@ -269,8 +261,6 @@ def train(
         j = jacobian(th, layout, u) * scale
         if not np.all(np.isfinite(j)):
             j = np.nan_to_num(j, nan=0.0, posinf=0.0, neginf=0.0)
-        reg = np.zeros((net.size, layout.n))
-        reg[np.arange(net.size), net] = ridge
         return np.vstack([j, reg])
 
     theta_linear = np.asarray(theta_linear, float).copy()
@@ -316,7 +306,7 @@ def initial_state(theta, layout: Layout, u, y, samples: int) -> np.ndarray:
         return np.r_[simulate(theta, layout, u, x) - y, 1e-6 * x]
 
     def jac(x):
-        _, j, _ = _simulate(theta, u, layout.nx, layout.nh, x, True)
+        _, j = _simulate(theta, u, layout.nx, layout.nh, x, True)
         return np.vstack([j[:, sl["x0"]], 1e-6 * np.eye(layout.nx)])
 
     best = None

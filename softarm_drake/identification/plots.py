@@ -26,8 +26,7 @@ def plot_fit(exp, results, path) -> None:
     fig, (ax, au) = subplots(2, 1, figsize=(11, 6.5), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
     ax.plot(val.t, val.y * ys, color="0.6", lw=1.0, label="measured")
     for r in results:
-        name = r.method.upper() if r.role == "result" else f"{r.method.upper()} ({r.role})"
-        ax.plot(val.t, r.y_val * ys, lw=1.1, label=f"{name} (fit {r.fit_percent:.1f} %)")
+        ax.plot(val.t, r.y_val * ys, lw=1.1, label=f"{r.label} (fit {r.fit_percent:.1f} %)")
     where = (
         "validation part: simulated on from the estimation part"
         if exp.joined

@@ -105,19 +105,13 @@ def _plant_grid(method, delays):
         ]
     if method == "nlss":
         return [{"nx": nx, "nh": m.DEFAULT_ORDERS["nlss"]["nh"]} for nx in NLSS_NX]
-    out = []
-    for n in PLANT_ORDERS:
-        for nb in range(max(1, n - 1), n + 2):
-            for nk in delays:
-                out.append(
-                    {
-                        "arx": {"na": n, "nb": nb, "nk": nk},
-                        "oe": {"nb": nb, "nf": n, "nk": nk},
-                        "armax": {"na": n, "nb": nb, "nc": 1, "nk": nk},
-                        "bj": {"nb": nb, "nc": 1, "nd": 1, "nf": n, "nk": nk},
-                    }[method]
-                )
-    return out
+    shape = {  # the plant order n, B's length nb and the delay nk in the method's own structure
+        "arx": lambda n, nb, nk: {"na": n, "nb": nb, "nk": nk},
+        "oe": lambda n, nb, nk: {"nb": nb, "nf": n, "nk": nk},
+        "armax": lambda n, nb, nk: {"na": n, "nb": nb, "nc": 1, "nk": nk},
+        "bj": lambda n, nb, nk: {"nb": nb, "nc": 1, "nd": 1, "nf": n, "nk": nk},
+    }[method]
+    return [shape(n, nb, nk) for n in PLANT_ORDERS for nb in range(max(1, n - 1), n + 2) for nk in delays]
 
 
 def _second_grid(method, p):

@@ -96,8 +96,13 @@ def calibrate_intrinsics(images: dict, board: BoardSpec, *, fit_k3: bool | str =
 def fit_intrinsics(obj: list, img: list, size: tuple, fit_k3: bool | str = "auto"):
     """``cv2.calibrateCamera`` on corner correspondences, with k3 fixed at 0,
     fitted, or (``"auto"``) fitted when that lowers the RMS by more than
-    :data:`K3_GAIN`: ((rms, K, dist, rvecs, tvecs), the k3 report)."""
-    fixed = cv2.calibrateCamera(obj, img, size, None, None, flags=cv2.CALIB_FIX_K3)
+    :data:`K3_GAIN`: ((rms, K, dist, rvecs, tvecs), the k3 report; a forced
+    choice fits only its own model, the other RMS is then ``None``)."""
+    fixed = (
+        cv2.calibrateCamera(obj, img, size, None, None, flags=cv2.CALIB_FIX_K3)
+        if fit_k3 is not True
+        else None
+    )
     free = cv2.calibrateCamera(obj, img, size, None, None, flags=0) if fit_k3 is not False else None
     if fit_k3 is True:
         keep, why = True, "asked for (--fit-k3)"
@@ -113,7 +118,7 @@ def fit_intrinsics(obj: list, img: list, size: tuple, fit_k3: bool | str = "auto
     report = {
         "fitted": bool(keep),
         "why": why,
-        "rms_px_k3_fixed": float(fixed[0]),
+        "rms_px_k3_fixed": None if fixed is None else float(fixed[0]),
         "rms_px_k3_fitted": None if free is None else float(free[0]),
     }
     return (free if keep else fixed), report
