@@ -5,6 +5,9 @@
 name: paper_obstacle_tracking_paper_pid_no_repulsion
 tracking:
   scene: paper_scene   # a built-in scene (planning/paper_scene.yaml) or a file path
+  # this file shows the paper's PID leaving the path (tens of mm): the geofence would
+  # rightly vent at its corridor (docs/tracking.md), so it is off here, in simulation only
+  geofence: {enabled: false}
   planner: astar
   spacing_m: 0.01
   waypoint_spacing_m: 0.005

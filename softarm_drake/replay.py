@@ -3,7 +3,9 @@
 ``replay LOG`` rebuilds the run's ``summary.json``, ``trajectory.csv`` and
 plots from the log alone: the recorded scenario, the logged commands and
 what the rig sent, through the same trial runner and reports as the live run
-(:mod:`softarm_drake.replaying`). ``--rerun`` feeds the logged measurements
+(:mod:`softarm_drake.replaying`). A tracking run's log also holds its scene,
+plan and scene check (the header), so the replay tracks the logged plan
+with the same path source and geofence, and needs no scene file. ``--rerun`` feeds the logged measurements
 through the controller Diagram instead (the recorded scenario's, or
 ``--scenario``'s) and compares the commands it computes with the logged
 ones, by trial and sequence. ``--csv`` also writes every channel as CSV.
@@ -178,7 +180,19 @@ def main(args) -> int:
 
     logged_file = Path(record.header.get("scenario_file") or str(record.path))
     scenario_file = cli.resolve_file("scenario", args.scenario) if args.scenario is not None else logged_file
-    task = ReachingTask(scenario, scenario_file, knowledge=knowledge)
+    tracking = record.header.get("tracking")
+    if tracking:  # a tracking run: its logged plan, its logged scene check
+        from softarm_drake.planning.scene import scene_from_yaml
+        from softarm_drake.tracking.task import TrackingTask
+
+        if scenario.tracking is None:
+            raise InputError(f"{args.log} is a tracking run: --scenario must have a tracking: section")
+        bench_text = tracking.get("bench_scene_yaml") or ""
+        bench = scene_from_yaml(bench_text, "the rig's scene in the run log") if bench_text else None
+        task = TrackingTask(scenario, scenario_file, logged=tracking, bench=bench)
+        scenario = task.scenario
+    else:
+        task = ReachingTask(scenario, scenario_file, knowledge=knowledge)
     station = MakeLogStation(scenario, record)
     controller = None
     if not args.rerun:
@@ -190,7 +204,13 @@ def main(args) -> int:
             offset_s=c.offset_s,
             design_for=lambda target: make_controller(scenario, station).design_for(target),
         )
-    ad = build_diagram(scenario, station=station, controller=controller)
+    ad = build_diagram(
+        scenario,
+        station=station,
+        controller=controller,
+        target_source=task.target_source(),
+        safety=task.safety(),
+    )
     run = runs.run_task(scenario, task, ad, quiet=args.quiet, desc="rerun" if args.rerun else "replay")
 
     report = None

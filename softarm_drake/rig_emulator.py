@@ -1,8 +1,8 @@
 """The rig emulator process: plant, valves and camera behind the rig's LCM
 channels (``docs/rig.md``; protocol in :mod:`softarm_drake.emulator.server`).
 
-python -m softarm_drake.rig_emulator [--scenario FILE|NAME] [--lcm-url URL] [--trials N]
-                                     [--idle-timeout S] [--out DIR]
+python -m softarm_drake.rig_emulator [--scenario FILE|NAME] [--scene FILE|NAME] [--lcm-url URL]
+                                     [--trials N] [--idle-timeout S] [--out DIR]
 """
 
 import dataclasses as dc
@@ -17,9 +17,13 @@ EXAMPLES = """\
   python -m softarm_drake.simulate --scenario rig --trials 3
   python -m softarm_drake.rig_emulator --lcm-url "udpm://239.255.76.67:7668?ttl=0" --trials 3
   python -m softarm_drake.rig_emulator --scenario my_rig.yaml --idle-timeout 600
+  python -m softarm_drake.rig_emulator --scene paper_scene &    # a bench with the paper's obstacle
+  python -m softarm_drake.simulate --scenario rig_tracking      # plan and track around it over LCM
 
 The emulator serves trials until the controller's run ends (SHUTDOWN), --trials trials, or
 --idle-timeout seconds without a trial start; lockstep or real time as the scenario's rig.lockstep.
+With --scene (or a scenario with a tracking: section) it holds that scene's obstacles: it declares
+them on SOFTARM_BENCH_SCENE and sends the arm body's true clearance with its ground truth.
 Every run writes run.lcmlog (an LCM log of the bus) and emulator.json into --out.
 """
 
@@ -29,6 +33,13 @@ def build_parser():
         "rig_emulator", "Emulate the soft-arm rig (valves, plant, camera) behind its LCM channels.", EXAMPLES
     )
     cli.add_scenario(p, "rig_emulator")
+    cli.add_scenario(
+        p,
+        None,
+        kind="scene",
+        help="the obstacle scene the bench holds, a file or a built-in name "
+        "(default: the scenario's tracking.scene, if it has a tracking: section; else none)",
+    )
     cli.add_lcm_url(p)
     p.add_argument("--trials", type=int, help="exit after serving this many trials")
     p.add_argument("--idle-timeout", type=float, help="exit after this long (s) without a trial start")
@@ -50,6 +61,7 @@ def main(args) -> int:
         raise InputError(f"--trials must be >= 1, got {args.trials}")
     if args.idle_timeout is not None and not args.idle_timeout > 0:
         raise InputError(f"--idle-timeout must be > 0 s, got {args.idle_timeout}")
+    scene = load_bench_scene(args, scenario, scenario_file)
     from softarm_drake.sensors.rendering import require_rendering
 
     require_rendering(scenario.camera)
@@ -71,12 +83,16 @@ def main(args) -> int:
         bus = LcmBus(scenario.rig.lcm)
     except RuntimeError as exc:
         raise InputError(str(exc)) from exc
+    held = scene_record(scene)
     run_log = cli.open_lcm_log(
-        args, bus, scenario_header(scenario, "rig_emulator", scenario_file=str(scenario_file))
+        args,
+        bus,
+        scenario_header(scenario, "rig_emulator", scenario_file=str(scenario_file), bench_scene=held),
     )
-    emulator = RigEmulator(scenario, bus=bus, log=log)
+    emulator = RigEmulator(scenario, bus=bus, log=log, scene=scene)
     mode = "lockstep" if scenario.rig.lockstep else "real time"
-    log(f"serving on {url} ({mode}); waiting for a controller")
+    holding = f", holding scene {scene.name!r}" if scene is not None else ""
+    log(f"serving on {url} ({mode}{holding}); waiting for a controller")
     t0 = time.perf_counter()
     reason = "an error"
     try:
@@ -98,6 +114,7 @@ def main(args) -> int:
                     "scenario_file": str(scenario_file),
                     "lcm_url": url,
                     "mode": mode,
+                    "scene": held,
                     "stopped_because": reason,
                     "trials_served": emulator.trials_served,
                     "commands_received": io.received,
@@ -115,6 +132,36 @@ def main(args) -> int:
             )
             log(f"stopped ({reason}): {emulator.trials_served} trial(s); wrote {args.out}/")
     return EXIT_OK
+
+
+def load_bench_scene(args, scenario, scenario_file):
+    """The scene the emulator holds: ``--scene``, else the scenario's
+    ``tracking.scene``, else None (InputError, exit 2, for one it cannot load)."""
+    from softarm_drake.planning.scene import load_scene
+
+    if args.scene is not None:
+        path = cli.resolve_file("scene", args.scene)
+    elif scenario.tracking is not None:
+        path = cli.resolve_file("scene", scenario.tracking.scene, relative_to=[scenario_file.parent])
+    else:
+        return None
+    try:
+        return load_scene(path)
+    except InputError as exc:
+        raise InputError(f"the emulator cannot load scene {path}: {exc}") from exc
+
+
+def scene_record(scene) -> dict | None:
+    """What the logs say of the scene the emulator holds."""
+    if scene is None:
+        return None
+    from softarm_drake.planning.scene import obstacles_digest
+
+    return {
+        "name": scene.name,
+        "digest": obstacles_digest(scene),
+        "obstacles": [o.name for o in scene.obstacles],
+    }
 
 
 if __name__ == "__main__":

@@ -38,3 +38,12 @@ GROUND_TRUTH = (
     Signal("valve_pressure", 5, "valves", "pressure"),
 )
 GROUND_TRUTH_NAMES = tuple(s.name for s in GROUND_TRUTH)
+
+#: Ground truth a station has only when it holds an obstacle scene (a
+#: tracking run): the least distance between the arm's body and the
+#: obstacles (m; negative: penetration), from the station's body monitor.
+#: NaN where no scene is held (the control test, a real rig).
+SCENE_TRUTH = (Signal("body_clearance", 1, "body_monitor", "body_clearance"),)
+
+#: every ground-truth signal a run can report
+ALL_TRUTH = GROUND_TRUTH + SCENE_TRUTH

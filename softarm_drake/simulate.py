@@ -6,8 +6,9 @@ Every run goes through the same Diagram builder and trial runner
 (``docs/architecture.md``); the task decides what the Diagram's target is and
 what is reported. Outputs (all or nothing): ``summary.json``,
 ``trajectory.csv``, the task's figures, ``diagram.dot``/``.svg`` of the
-Diagram that ran. Exit codes: 0 ok, 1 no path (tracking), 2 bad input,
-3 the controller vented (a fault).
+Diagram that ran. Exit codes: 0 ok, 1 no path (tracking), 2 bad input
+(including a rig that holds other obstacles than the plan's), 3 the
+controller vented (a fault, the tracking geofence included).
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ EXAMPLES = """\
   python -m softarm_drake.simulate --scenario paper_obstacle_tracking              # plan + track
   python -m softarm_drake.simulate --scenario paper_obstacle_tracking --planner bitstar
   python -m softarm_drake.simulate --scenario rig --trials 3  # against the rig over LCM
+  python -m softarm_drake.simulate --scenario rig_tracking --scene sphere_post_tilted  # plan + track, rig
 """
 
 #: options every kind of run accepts; the rest only where the task lists them
@@ -134,8 +136,33 @@ def make_task(scenario, scenario_file, args):
         what = "tracking scenarios (a 'tracking:' section)" if scenario.tracking else "control-test scenarios"
         raise InputError(f"{', '.join(refused)} does not apply to {what}")
     if scenario.tracking is not None:
-        return kind(scenario, scenario_file, scene=args.scene, planner=args.planner, duration_s=args.duration)
+        bench = bench_scene(scenario) if scenario.station == "rig" else None
+        return kind(
+            scenario,
+            scenario_file,
+            scene=args.scene,
+            planner=args.planner,
+            duration_s=args.duration,
+            bench=bench,
+        )
     return kind(scenario, scenario_file, knowledge=args.knowledge)
+
+
+def bench_scene(scenario):
+    """The scene the rig declares within ``rig.scene_wait_s`` (None: none)."""
+    from softarm_drake.planning.scene import obstacles_digest, scene_from_yaml
+    from softarm_drake.rig.bench import listen_for_scene
+
+    try:
+        msg = listen_for_scene(scenario.rig, scenario.rig.scene_wait_s)
+    except RuntimeError as exc:
+        raise InputError(str(exc)) from exc
+    if msg is None:
+        return None
+    scene = scene_from_yaml(msg.yaml, f"the scene the rig declares ({msg.name!r})")
+    if obstacles_digest(scene) != msg.digest:
+        raise InputError(f"the rig's scene declaration {msg.name!r} is damaged (its digest does not match)")
+    return scene
 
 
 @cli.command(build_parser)
@@ -158,7 +185,11 @@ def main(args) -> int:
         task.draw(meshcat)
     t0 = time.perf_counter()
     ad = build_diagram(
-        scenario, meshcat=meshcat, scene_setup=task.scene_setup(), target_source=task.target_source()
+        scenario,
+        meshcat=meshcat,
+        scene_setup=task.scene_setup(),
+        target_source=task.target_source(),
+        safety=task.safety(),
     )
     if meshcat is not None and ad.station.cameras:
         from softarm_drake.viz.meshcat_viz import draw_camera_frusta
@@ -177,6 +208,7 @@ def main(args) -> int:
             "simulate",
             scenario_file=str(scenario_file),
             knowledge_file=str(Path(knowledge["file"]).resolve()) if knowledge else "",
+            **task.log_header(),
         )
         run_log = cli.open_lcm_log(args, ad.station.bus, header)
     try:

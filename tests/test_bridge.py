@@ -159,6 +159,9 @@ def test_the_bridge_forwards_valid_commands_and_vents_on_the_rest(rig):
     try:
         # corrupt from here on (opening a port discards what was waiting in it)
         wait_for(lambda: bridge.counters.mcu_frames > 0, "the bridge hearing the MCU", poll=bridge.poll)
+        # a frame cut in two when the port opened fails its CRC once, before any corruption
+        # (how often depends on the moment the port opens): counted from here on
+        before = bridge.summary()["bad_crc"]
         wire.corrupt_every = 4
         plan = [
             (1, 0, TARGET, TARGET),  # forwarded
@@ -192,14 +195,16 @@ def test_the_bridge_forwards_valid_commands_and_vents_on_the_rest(rig):
         )
         wire.corrupt_every = 0  # then every corrupt frame sent must be counted, none more
         wait_for(
-            lambda: bridge.summary()["bad_crc"] >= wire.corrupted, "every corrupt frame", poll=bridge.poll
+            lambda: bridge.summary()["bad_crc"] - before >= wire.corrupted,
+            "every corrupt frame",
+            poll=bridge.poll,
         )
     finally:
         bridge.close("test over")
         port.close()
     s = bridge.summary()
     assert s["commands_rejected"] == 2 and s["commands_duplicate"] == 1 and s["commands_ignored"] == 1
-    assert s["bad_crc"] == wire.corrupted
+    assert s["bad_crc"] - before == wire.corrupted
     readings = np.array([row for st in statuses for row in st.chamber_pressure_pa])
     assert np.all(np.isfinite(readings)) and readings.min() >= 0 and readings.max() <= 10000.0 + 1e-6
     rejected = [

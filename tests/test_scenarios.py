@@ -48,6 +48,7 @@ BEHAVIOUR = {
     ),
     "rig.yaml": "test_rig.test_two_processes_reproduce_the_pure_simulation",
     "rig_emulator.yaml": "test_rig.test_two_processes_reproduce_the_pure_simulation",
+    "rig_tracking.yaml": "test_rig_tracking.test_tracking_over_lcm_equals_the_pure_simulation",
     "rig_emulator_rendered.yaml": "test_camera_serve.test_the_rig_loop_closes_through_the_vision",
     "paper_obstacle_tracking_rendered.yaml": (
         "test_rendered_camera.test_tracking_through_three_cameras_around_the_obstacle"

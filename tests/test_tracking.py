@@ -208,13 +208,13 @@ def test_body_monitor_measures_the_arm_body_against_real_obstacles():
     minus the arm's radius (25 mm)."""
     from softarm_drake.planning.scene import Obstacle, Scene
     from softarm_drake.simulation.diagram import build_diagram
-    from softarm_drake.tracking.monitor import add_obstacles
+    from softarm_drake.simulation.obstacles import scene_setup_for
 
     sc = load_scenario(DIAGRAMS / "paper_control_test.yaml")
     scene = Scene(
         obstacles=[Obstacle("b", [0.1, -0.05, 0.2], [0.2, 0.05, 0.5])], start=[0, 0, 0.574], goal=[0, 0, 0.6]
     )
-    ad = build_diagram(sc, scene_setup=lambda b, sg, g: add_obstacles(b, sg, g, scene, log_period_s=0.05))
+    ad = build_diagram(sc, scene_setup=scene_setup_for(scene))
     ctx = ad.diagram.CreateDefaultContext()
     ad.station.set_home(ctx, [0.0, 0.0, 0.574])
     ad.diagram.ExecuteInitializationEvents(ctx)  # the arm homes there
@@ -254,3 +254,62 @@ def test_small_bends_need_the_antagonistic_bias(bias, holds):
     tr = run_trials(build_diagram(sc), sc).trials[0]
     error = np.abs(tr.true_tip[-40:, 0] - 0.010).max()
     assert (error < 0.002) == holds
+
+
+def test_the_geofence_vents_on_a_body_near_an_obstacle_and_off_its_corridor():
+    """Driven by hand (no clock, no LCM): a tip whose model body is 0.5 mm
+    from a box (margin 1 mm) trips BODY_NEAR at the first fresh frame and zeroes the command; a
+    tip 20 mm off the path trips OFF_CORRIDOR; a tip on the path, clear of
+    the box, passes the command through; a stale frame is not checked."""
+    from softarm_drake.arm import kinematics
+    from softarm_drake.arm.params import ArmParams
+    from softarm_drake.config.scenario import GeofenceConfig
+    from softarm_drake.planning.scene import Obstacle, Scene
+    from softarm_drake.tracking import geofence as gf
+
+    tip = kinematics.tip_from_config(0.30, np.zeros(2))  # the straight arm: its body is a 25 mm cylinder
+    path = [tip - [0, 0.05, 0], tip + [0, 0.05, 0]]
+
+    def run(obstacles, measured, cfg=None):
+        fence = gf.MakeGeofence(
+            cfg=cfg or GeofenceConfig(),
+            scenes=[("planned", Scene(obstacles=obstacles), (cfg or GeofenceConfig()).body_margin_m)],
+            path=np.asarray(path),
+            arm_params=ArmParams(),
+            period_s=0.2,
+            offset_s=0.05,
+        )
+        d = fence.diagram
+        ctx = d.CreateDefaultContext()
+        d.GetInputPort("pressure_command").FixValue(ctx, np.full(5, 5000.0))
+        d.GetInputPort("tip_measurement").FixValue(ctx, np.asarray(measured, float))
+        d.GetInputPort("tip_valid").FixValue(ctx, [1.0])
+        d.GetInputPort("tip_timestamp").FixValue(ctx, [0.05])
+        d.ExecuteInitializationEvents(ctx)
+        guard_ctx = fence.guard.GetMyMutableContextFromRoot(ctx)
+        state = fence.guard.EvalUniquePeriodicDiscreteUpdate(guard_ctx)
+        guard_ctx.SetDiscreteState(state)
+        ctx.SetTime(0.05)
+        return fence, ctx
+
+    radius = max(ArmParams().outer_width_m / 2, ArmParams().tip_ball_radius_m)
+    near = Obstacle("wall", [radius + 0.0005, -0.2, 0.3], [0.2, 0.2, 0.9])  # 0.5 mm beyond the body
+    fence, ctx = run([near], tip)
+    assert fence.tripped(ctx) and "'wall'" in fence.reason(ctx) and "0.5 mm" in fence.reason(ctx)
+    out = fence.diagram.GetOutputPort("pressure_command").Eval(ctx)
+    assert np.all(out == 0)
+    assert fence.diagram.GetOutputPort("geofence").Eval(ctx)[2] == gf.BODY_NEAR
+    assert fence.termination(ctx) == ""  # the trial runs on hold_after_trip_s after the trip
+    ctx.SetTime(0.05 + GeofenceConfig().hold_after_trip_s)
+    assert fence.termination(ctx).startswith("geofence:")
+
+    far = Obstacle("wall", [radius + 0.05, -0.2, 0.3], [0.2, 0.2, 0.9])
+    fence, ctx = run([far], tip)
+    assert not fence.tripped(ctx)
+    assert np.all(fence.diagram.GetOutputPort("pressure_command").Eval(ctx) == 5000.0)
+    g = fence.diagram.GetOutputPort("geofence").Eval(ctx)
+    assert g[3] == pytest.approx(0.05, abs=2e-3) and g[4] == pytest.approx(0.0, abs=1e-12)
+
+    fence, ctx = run([far], tip + [-0.02, 0, 0])  # 20 mm off the path (corridor 12 mm), away from the wall
+    assert fence.tripped(ctx) and "20.0 mm from the planned path" in fence.reason(ctx)
+    assert fence.diagram.GetOutputPort("geofence").Eval(ctx)[2] == gf.OFF_CORRIDOR

@@ -117,6 +117,44 @@ def timing_name(t: Timed | Waypoints) -> str:
 
 
 @dc.dataclass
+class GeofenceConfig:
+    """``tracking.geofence``: the controller side's guard against obstacles
+    (``docs/tracking.md``, *Geofence*). From each fresh valid frame it
+    predicts the arm's body with the controller's arm model (the body is
+    fixed by the tip: the kinematics) and vents when that body comes closer
+    than ``body_margin_m`` to an obstacle (the planned ones, and the ones
+    the bench declares where they differ), or the measured tip leaves the
+    planned path by more than ``max_deviation_m``. Only the measurement and
+    the model: no ground truth."""
+
+    enabled: bool = True
+    """False: no geofence (the run is not guarded)."""
+
+    body_margin_m: float = 0.001
+    """Vent when the predicted body is this close to a planned obstacle (m).
+    The plan keeps the body ``alert_margin`` minus half the arm's width
+    (5 mm on the built-in scenes) from them; tracking passes there at 5-7 mm."""
+
+    declared_margin_m: float = 0.008
+    """The same for an obstacle the bench declares where the plan has it
+    elsewhere (m): the plan promises nothing about it, and a vented arm
+    still moves 4-5 mm before it stops (docs/tracking.md)."""
+
+    lookahead_s: float = 0.4
+    """The body's approach over the last frame, extrapolated this far ahead,
+    counts too: a body closing in fast vents earlier (two frames at 5 Hz:
+    the frame that shows it and the vent's own period)."""
+
+    max_deviation_m: float = 0.012
+    """Vent when the measured tip is this far from the planned path (m)."""
+
+    hold_after_trip_s: float = 2.0
+    """After a trip the valves stay vented and the trial runs on this long
+    (the arm relaxes; the ground truth of an emulator shows where it went),
+    then ends."""
+
+
+@dc.dataclass
 class TrackingConfig:
     """Obstacle-avoiding trajectory tracking (``docs/tracking.md``): plan, then
     drive the planned path through the arm Diagram one waypoint at a time."""
@@ -179,6 +217,9 @@ class TrackingConfig:
 
     goal_trim_limit_m: float = 0.01
     """Bound of the goal trim per axis."""
+
+    geofence: GeofenceConfig = dc.field(default_factory=GeofenceConfig)
+    """The controller side's guard against obstacles (see :class:`GeofenceConfig`)."""
 
 
 @dc.dataclass
@@ -341,8 +382,16 @@ def load_scenario(path: str | Path, text: str = "") -> Scenario:
     file before validation, as hardware_sim layers its overrides: e.g.
     ``"{task: {trials: 3}, controller: {ilc: {q_cutoff_hz: 0.3}}}"``. Its
     keys are checked like the file's; a relative ``arm_file`` in it is taken
-    from the working directory."""
-    path = Path(path)
+    from the working directory.
+
+    ``base: NAME|FILE`` in a scenario file: the file is layered over that
+    scenario (a built-in name, or a file relative to this one), loaded the
+    same way, so a variant says only what differs (e.g. ``rig_tracking`` is
+    ``paper_obstacle_tracking`` on the rig)."""
+    return _load(Path(path), text, ())
+
+
+def _load(path: Path, text: str, chain: tuple) -> Scenario:
     raw = read_yaml_mapping(path, "scenario")
     if {"pwm", "identification"} & set(raw):  # the finger rig's sections: another kind of file
         raise InputError(
@@ -350,8 +399,25 @@ def load_scenario(path: str | Path, text: str = "") -> Scenario:
             "python -m softarm_drake.sysid --generate and compare_controllers; the arm commands take an "
             "arm scenario (e.g. paper_control_test)"
         )
+    base_name = raw.pop("base", None)
     raw, file_text = include_arm(path, raw, "scenario")
-    scenario = load_typed(path, Scenario, raw, moved=MOVED_KEYS, text=file_text)
+    if base_name is not None:
+        from softarm_drake.io.yamlfile import dump_yaml
+        from softarm_drake.resources import resolve
+
+        if not isinstance(base_name, str) or not base_name:
+            raise InputError(
+                f"{path}: base must name a scenario (a built-in name or a file), got {base_name!r}"
+            )
+        base_path = resolve("scenario", base_name, relative_to=[path.parent]).resolve()
+        if base_path in chain or base_path == path.resolve():
+            raise InputError(f"{path}: base {base_name!r} layers the scenario over itself (a cycle)")
+        base = _load(base_path, "", (*chain, path.resolve()))
+        scenario = load_typed(
+            path, Scenario, raw, moved=MOVED_KEYS, text=file_text or dump_yaml(raw), defaults=base
+        )
+    else:
+        scenario = load_typed(path, Scenario, raw, moved=MOVED_KEYS, text=file_text)
     if text:
         scenario = _layer(scenario, text, "--scenario-text")
     try:
@@ -452,6 +518,10 @@ def validate_scenario(s: Scenario) -> None:
             "max_duration_s",
             "goal_trim_limit_m",
         )
+        if not tr.scene:
+            raise ValueError(
+                "tracking.scene is empty: a tracking run plans on a scene (a file or a built-in name)"
+            )
         require_positive(tr, positive, "tracking")
         if isinstance(tr.timing, Timed):
             require_positive(tr.timing, ("speed_m_s", "accel_m_s2"), "tracking.timing")
@@ -460,13 +530,17 @@ def validate_scenario(s: Scenario) -> None:
         require_positive(tr, non_negative, "tracking", allow_zero=True)
         if tr.connectivity not in (6, 18, 26):
             raise ValueError("tracking.connectivity must be 6, 18 or 26")
+        require_positive(
+            tr.geofence, ("body_margin_m", "declared_margin_m", "max_deviation_m"), "tracking.geofence"
+        )
+        require_positive(
+            tr.geofence, ("lookahead_s", "hold_after_trip_s"), "tracking.geofence", allow_zero=True
+        )
     if s.station not in STATIONS:
         raise ValueError(f"station must be one of {STATIONS}, got {s.station!r}")
     validate_rig(s.rig)
     if s.station == "rig":
         validate_rig_timing(s)
-        if s.tracking is not None:
-            raise ValueError("tracking runs on the simulated station only (station: sim)")
         if s.simulation.time_step_s == 0:
             raise ValueError("station 'rig' needs the discrete plant timeline (simulation.time_step_s > 0)")
     if s.plant is not None:

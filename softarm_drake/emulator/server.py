@@ -22,6 +22,15 @@ Protocol, per trial (channels and types in :mod:`softarm_drake.rig.messages`):
    publishes the final truth and status (``final = true``) with the last
    samples. SHUTDOWN ends the emulator.
 
+With a scene (``--scene``, or the scenario's ``tracking.scene``) the
+emulator's SceneGraph holds the obstacles: a rendered camera sees them (and
+loses the ball behind them), and the body monitor's true clearance goes out
+with the ground truth, on the truth channel only. While it waits for a trial
+it homes the arm at the scene's start (where a tracking run begins) and
+declares the scene on ``SOFTARM_BENCH_SCENE`` (:mod:`softarm_drake.rig.bench`)
+every :data:`DECLARE_PERIOD_S`, so a controller can check that it plans
+around the obstacles that are there.
+
 Safety on the rig side, the serial bridge's rules: a command that is out of
 range (negative, above the controller's limits, not finite, unknown mode)
 is counted, never applied, and vents every channel for the rest of the
@@ -46,9 +55,12 @@ from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 from softarm_drake.config.scenario import Scenario
 from softarm_drake.rig import messages as m
 from softarm_drake.rig.transport import LcmBus
-from softarm_drake.signals import GROUND_TRUTH
+from softarm_drake.signals import ALL_TRUTH, GROUND_TRUTH, SCENE_TRUTH
 from softarm_drake.stations.sim import MakeSimStation
 from softarm_drake.timeline import make_timeline
+
+#: how often the emulator declares its scene while it waits for a trial (wall, s)
+DECLARE_PERIOD_S = 0.2
 
 
 @dc.dataclass
@@ -74,10 +86,12 @@ class RigEmulatorIo(LeafSystem):
         - valve_pressure
         - true_tip
         - configuration
+        - body_clearance
         output_ports:
         - pressure_command
 
-    - station outputs (the camera and the ground truth).
+    - station outputs (the camera and the ground truth; ``body_clearance``
+      NaN when the emulator holds no scene).
     - ``pressure_command`` (5, Pa): to the station's valves; 0 when vented.
 
     The command applied is state, set by an event: in lockstep by the gate
@@ -105,7 +119,7 @@ class RigEmulatorIo(LeafSystem):
         self._tip = self.DeclareVectorInputPort("tip_measurement", 3)
         self._valid = self.DeclareVectorInputPort("tip_valid", 1)
         self._stamp = self.DeclareVectorInputPort("tip_timestamp", 1)
-        self._truth = {s.name: self.DeclareVectorInputPort(s.name, s.size) for s in GROUND_TRUTH}
+        self._truth = {s.name: self.DeclareVectorInputPort(s.name, s.size) for s in ALL_TRUTH}
         self._state = self.DeclareAbstractState(AbstractValue.Make(EmulatorState()))
         self.DeclareVectorOutputPort("pressure_command", BasicVector(5), self._calc_command)
         self.DeclarePeriodicPublishEvent(scenario.simulation.log_period_s, 0.0, self._sample)
@@ -282,7 +296,7 @@ class RigEmulatorIo(LeafSystem):
 
     def _sample(self, context) -> None:
         t = context.get_time()
-        self._samples.append((t, *(np.array(self._truth[s.name].Eval(context)) for s in GROUND_TRUTH)))
+        self._samples.append((t, *(np.array(self._truth[s.name].Eval(context)) for s in ALL_TRUTH)))
         if self._frames_in_sample and self._tl.is_control_tick(round(t / self._tl.h)):
             self._frame(context)
 
@@ -316,7 +330,7 @@ class RigEmulatorIo(LeafSystem):
         rows = [r for r in self._samples if r[0] <= t_end + 1e-9]
         self._samples = []
         samples = {"t_s": [r[0] for r in rows]}
-        for i, s in enumerate(GROUND_TRUTH, start=1):
+        for i, s in enumerate(ALL_TRUTH, start=1):
             samples[s.name] = np.array([r[i] for r in rows]).reshape(-1, s.size)
         t_s = context.get_time() if math.isinf(t_end) else t_end
         truth = m.make_truth(t_s=t_s, trial=st.trial, sequence=self._status_seq, final=final, samples=samples)
@@ -356,18 +370,40 @@ class RigEmulator:
 
     ``bus``: its :class:`~softarm_drake.rig.transport.LcmBus` (default: one
     from ``scenario.rig.lcm``); a run log (:class:`~softarm_drake.rig.runlog.RunLog`)
-    attaches to it."""
+    attaches to it. ``scene``: the obstacle scene it holds (a loaded
+    :class:`~softarm_drake.planning.scene.Scene`; None: none)."""
 
-    def __init__(self, scenario: Scenario, *, bus: LcmBus | None = None, log=print):
+    def __init__(self, scenario: Scenario, *, bus: LcmBus | None = None, log=print, scene=None):
+        if scene is not None:  # a tracking run starts at the scene's start: the arm homes there
+            scenario = dc.replace(scenario, task=dc.replace(scenario.task, start_m=list(scene.start)))
         self.scenario = scenario
         self.log = log
         self.bus = bus or LcmBus(scenario.rig.lcm)
+        self.scene = scene
         builder = DiagramBuilder()
-        self.station = MakeSimStation(scenario, export_truth=True)
+        setup = None
+        self._declaration = None
+        if scene is not None:
+            from softarm_drake.planning.scene import obstacles_digest, scene_yaml
+            from softarm_drake.simulation.obstacles import scene_setup_for
+
+            setup = scene_setup_for(scene)
+            self._declaration = m.make_scene(
+                name=scene.name, digest=obstacles_digest(scene), yaml=scene_yaml(scene)
+            )
+        self.station = MakeSimStation(scenario, export_truth=True, scene_setup=setup)
         station = builder.AddNamedSystem("station", self.station.diagram)
         io = builder.AddNamedSystem("rig_io", RigEmulatorIo(scenario=scenario, bus=self.bus))
         for name in ("tip_measurement", "tip_valid", "tip_timestamp") + tuple(s.name for s in GROUND_TRUTH):
             builder.Connect(station.GetOutputPort(name), io.GetInputPort(name))
+        for s in SCENE_TRUTH:
+            if scene is not None:
+                builder.Connect(station.GetOutputPort(s.name), io.GetInputPort(s.name))
+            else:
+                from pydrake.systems.primitives import ConstantVectorSource
+
+                none = builder.AddNamedSystem(f"no_{s.name}", ConstantVectorSource(np.full(s.size, np.nan)))
+                builder.Connect(none.get_output_port(), io.GetInputPort(s.name))
         builder.Connect(io.GetOutputPort("pressure_command"), station.GetInputPort("pressure_command"))
         self.diagram = builder.Build()
         self.diagram.set_name("rig_emulator")
@@ -401,12 +437,16 @@ class RigEmulator:
         io = self.io
         last = 0
         idle0 = time.monotonic()
+        declared = -math.inf
         while True:
             while io.start_request is None or io.start_request.trial == last:
                 if io.shutdown:
                     return 0
                 if idle_timeout_s is not None and time.monotonic() - idle0 > idle_timeout_s:
                     return 0
+                if self._declaration is not None and time.monotonic() - declared >= DECLARE_PERIOD_S:
+                    self.declare_scene()
+                    declared = time.monotonic()
                 self.bus.poll(20)
                 io.repeat_finals()
             start = io.start_request
@@ -438,6 +478,12 @@ class RigEmulator:
             if max_trials is not None and self.trials_served >= max_trials:
                 self._linger(1.0)  # answer a repeated END_TRIAL if our final status was lost
                 return 0
+
+    def declare_scene(self) -> None:
+        """Say on the bench-scene channel which obstacles this bench holds."""
+        if self._declaration is not None:
+            self._declaration.wall_utime = m.wall_utime()
+            self.bus.publish(self.scenario.rig.channels.bench_scene, self._declaration.encode())
 
     def _linger(self, seconds: float) -> None:
         t_end = time.monotonic() + seconds

@@ -210,3 +210,67 @@ def load_scene(path: str | Path) -> Scene:
     for note in validate_scene(scene):
         warnings.warn(note, stacklevel=2)
     return scene
+
+
+def scene_yaml(scene: Scene) -> str:
+    """The whole scene as YAML (mesh and model files as absolute paths):
+    what a run log keeps and a rig declares, loadable by :func:`scene_from_yaml`."""
+    from pydrake.common.yaml import yaml_dump_typed
+
+    return yaml_dump_typed(scene)
+
+
+def scene_from_yaml(text: str, what: str = "scene") -> Scene:
+    """A scene from :func:`scene_yaml`'s text, validated (InputError naming ``what``)."""
+    from pydrake.common.yaml import yaml_load_typed
+
+    try:
+        scene = yaml_load_typed(schema=Scene, data=text)
+    except (RuntimeError, ValueError, TypeError, AssertionError) as exc:
+        raise InputError(f"{what}: {exc}") from exc
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # a thin margin was warned about where the scene was loaded
+        validate_scene(scene)
+    return scene
+
+
+def obstacles_digest(scene: Scene) -> str:
+    """sha256 of the obstacles' canonical YAML (their names, shapes and
+    poses in frame A, nothing else): two scenes with this digest put the
+    same obstacles in the same places, whatever else differs (start, goal,
+    margins, the file's formatting)."""
+    import hashlib
+
+    from pydrake.common.yaml import yaml_dump_typed
+
+    text = yaml_dump_typed(Scene(name="", description="", obstacles=list(scene.obstacles), arm=ArmParams()))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def compare_scenes(planned: Scene, bench: Scene) -> dict:
+    """How the obstacles a bench declares relate to the planned ones:
+    ``match`` (the same digest), ``displaced`` (the same obstacle names,
+    some in other places or of other sizes: which ones in ``moved``) or
+    ``different`` (other obstacles: ``missing`` and ``extra`` name them)."""
+    a = {o.name: o for o in planned.obstacles}
+    b = {o.name: o for o in bench.obstacles}
+    if obstacles_digest(planned) == obstacles_digest(bench):
+        status, moved = "match", []
+    elif set(a) == set(b):
+        moved = sorted(
+            n
+            for n in a
+            if obstacles_digest(dc.replace(planned, obstacles=[a[n]]))
+            != obstacles_digest(dc.replace(bench, obstacles=[b[n]]))
+        )
+        status = "displaced"
+    else:
+        status, moved = "different", []
+    return {
+        "status": status,
+        "planned": {"name": planned.name, "digest": obstacles_digest(planned)},
+        "bench": {"name": bench.name, "digest": obstacles_digest(bench)},
+        "moved": moved,
+        "missing": sorted(set(a) - set(b)),
+        "extra": sorted(set(b) - set(a)),
+    }

@@ -42,6 +42,10 @@ class RigChannels:
     controller_status: str = "SOFTARM_CONTROLLER_STATUS"
     """Controller -> rig and operators: ``status_t`` (health and the reason of a vent)."""
 
+    bench_scene: str = "SOFTARM_BENCH_SCENE"
+    """Rig -> controller: ``scene_t``, the obstacles the bench holds (optional;
+    the emulator declares its scene while it waits for a trial)."""
+
     emulator_truth: str = "SOFTARM_EMULATOR_TRUTH"
     """Rig emulator -> anyone: ``emulator_truth_t`` (the simulation's ground
     truth; a real rig never publishes it)."""
@@ -91,6 +95,11 @@ class RigConfig:
     startup_timeout_s: float = 30.0
     """How long the controller waits for the rig at each trial start (wall)."""
 
+    scene_wait_s: float = 2.0
+    """Tracking: how long the controller listens for the scene the bench
+    declares (``SOFTARM_BENCH_SCENE``; the emulator declares its scene,
+    a real rig may declare none) before it plans (wall; 0: do not listen)."""
+
     command_timeout_s: float = 0.5
     """The rig side's command watchdog (wall): during a trial, no valid
     command for this long vents the valves, on the serial bridge
@@ -121,6 +130,7 @@ def validate_rig(r: RigConfig) -> None:
         ),
         "rig",
     )
+    require_positive(r, ("scene_wait_s",), "rig", allow_zero=True)
     for name in ("workspace_min_m", "workspace_max_m"):
         v = getattr(r, name)
         if len(v) != 3 or not all(math.isfinite(x) for x in v):

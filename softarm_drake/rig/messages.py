@@ -25,11 +25,12 @@ import numpy as np
 
 from softarm_drake.rig.lcmtypes.softarm_lcm import (
     emulator_truth_t,
+    scene_t,
     status_t,
     tip_measurement_t,
     valve_command_t,
 )
-from softarm_drake.signals import GROUND_TRUTH
+from softarm_drake.signals import ALL_TRUTH
 
 #: valve_command_t.mode: PRESSURE, VENT (all 0 Pa), END_TRIAL (utime = trial length),
 #: SHUTDOWN (the controller run is over)
@@ -39,12 +40,17 @@ STATE_OK, STATE_VENTED, STATE_FAULT = 0, 1, 2
 #: the field of each ground-truth signal: in ``status_t`` (what a rig
 #: measures) or in ``emulator_truth_t`` (what only a simulation knows)
 STATUS_FIELDS = {"chamber_pressure": "chamber_pressure_pa", "valve_pressure": "valve_pressure_pa"}
-TRUTH_FIELDS = {"true_tip": "true_tip_m", "configuration": "configuration"}
-if set(STATUS_FIELDS) | set(TRUTH_FIELDS) != {s.name for s in GROUND_TRUTH}:
+TRUTH_FIELDS = {
+    "true_tip": "true_tip_m",
+    "configuration": "configuration",
+    "body_clearance": "body_clearance_m",  # one value per sample: a flat array
+}
+if set(STATUS_FIELDS) | set(TRUTH_FIELDS) != {s.name for s in ALL_TRUTH}:
     raise ImportError("every ground-truth signal needs a message field")
 
 __all__ = [
     "emulator_truth_t",
+    "scene_t",
     "status_t",
     "tip_measurement_t",
     "valve_command_t",
@@ -53,6 +59,7 @@ __all__ = [
     "make_command",
     "make_status",
     "make_truth",
+    "make_scene",
     "check_measurement",
     "check_status",
     "check_command",
@@ -98,11 +105,11 @@ def _samples(msg, fields: dict, samples) -> None:
     n = len(s.get("t_s", []))
     msg.n = n
     msg.t_s = [float(v) for v in s.get("t_s", [])]
-    for signal in GROUND_TRUTH:
+    for signal in ALL_TRUTH:
         if signal.name in fields:
             width = signal.size
             arr = np.asarray(s.get(signal.name, np.full((n, width), np.nan)), dtype=float).reshape(n, width)
-            setattr(msg, fields[signal.name], arr.tolist())
+            setattr(msg, fields[signal.name], arr.tolist() if width > 1 else arr[:, 0].tolist())
 
 
 def make_status(
@@ -126,13 +133,25 @@ def make_status(
 
 def make_truth(*, t_s, trial, sequence, final=False, samples=None):
     """An emulator's ground truth: ``samples`` holds ``t_s`` and ``true_tip``,
-    ``configuration`` (n, 3)."""
+    ``configuration`` (n, 3) and ``body_clearance`` (n, 1; NaN without a scene)."""
     msg = emulator_truth_t()
     msg.utime = to_utime(t_s)
     msg.trial = int(trial)
     msg.sequence = int(sequence)
     msg.final = bool(final)
     _samples(msg, TRUTH_FIELDS, samples)
+    msg.wall_utime = wall_utime()
+    return msg
+
+
+def make_scene(*, name: str, digest: str, yaml: str):
+    """A bench's scene declaration (``scene_t``): the scene's name, the
+    digest of its obstacles and the whole scene as YAML."""
+    msg = scene_t()
+    msg.utime = 0
+    msg.name = str(name)
+    msg.digest = str(digest)
+    msg.yaml = str(yaml)
     msg.wall_utime = wall_utime()
     return msg
 
@@ -271,6 +290,7 @@ def malformed(msg) -> str:
     if isinstance(msg, emulator_truth_t):
         ok = msg.n >= 0 and len(msg.t_s) == msg.n
         ok = ok and _rows_ok(msg.true_tip_m, msg.n, 3) and _rows_ok(msg.configuration, msg.n, 3)
+        ok = ok and len(msg.body_clearance_m) == msg.n
         return "" if ok else "truth sample sizes disagree with its count"
     return ""
 

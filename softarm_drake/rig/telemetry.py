@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from softarm_drake.rig import messages as m
-from softarm_drake.signals import GROUND_TRUTH
+from softarm_drake.signals import ALL_TRUTH
 
 #: what the station shows before a trial's first frame and from a fault on
 NO_FRAME = (np.full(3, np.nan), 0.0, -math.inf)
@@ -70,11 +70,12 @@ def assemble(statuses, truths, t_end: float):
     """A trial's telemetry from its rig statuses and emulator truth messages
     (each in sequence order): (t (n,), {signal: (n, size)}, truth source).
     Measured signals come from the status telemetry, the simulation-only
-    ones from the emulator's truth (NaN without it; source ``none``)."""
+    ones from the emulator's truth (NaN without it; source ``none``), the
+    body clearance too (NaN when the emulator holds no scene)."""
     t = np.array([v for msg in statuses for v in msg.t_s], dtype=float)
     keep = t <= t_end + 1e-9
     out = {}
-    for s in GROUND_TRUTH:
+    for s in ALL_TRUTH:
         if s.name in m.STATUS_FIELDS:
             rows = [r for msg in statuses for r in getattr(msg, m.STATUS_FIELDS[s.name])]
             out[s.name] = np.asarray(rows, dtype=float).reshape(-1, s.size)[keep]
@@ -92,4 +93,4 @@ def ground_truth_on(grid, statuses, truths, t_end: float):
     ({signal: (len(grid), size)}, source)."""
     grid = np.asarray(grid, dtype=float)
     t, logs, source = assemble(statuses, truths, t_end)
-    return {s.name: on_grid(grid, t, logs[s.name], s.size) for s in GROUND_TRUTH}, source
+    return {s.name: on_grid(grid, t, logs[s.name], s.size) for s in ALL_TRUTH}, source

@@ -6,6 +6,7 @@
     ├── station     the simulated station or the rig (same exported ports)
     ├── controller  PidIlcController or ArmAxisController (same ports)
     ├── target      TargetSource, or any system with a ``target`` output
+    ├── safety      (optional) between controller and station: the tracking geofence
     └── *_log       command, measured tip, status and target loggers
 
 The controller connects to the station *by port name*
@@ -53,6 +54,10 @@ class ArmDiagram:
     controller: Controller
     target: object
     loggers: dict
+    safety: object = None
+    """The safety system between controller and station (None: none), e.g.
+    the tracking :class:`~softarm_drake.tracking.geofence.Geofence`: it has
+    ``diagram``, ``tripped(root)``, ``reason(root)`` and ``termination(root)``."""
 
     @property
     def station_system(self):
@@ -134,6 +139,7 @@ def build_diagram(
     lcm=None,
     station: Station | None = None,
     controller=None,
+    safety=None,
 ) -> ArmDiagram:
     """Build the Diagram for ``scenario``.
 
@@ -150,6 +156,10 @@ def build_diagram(
             names (e.g. a run log played back, :mod:`softarm_drake.replaying`).
         controller: a controller system instead of the one
             ``scenario.control_law`` names (it needs the same ports).
+        safety: a system between the controller's ``pressure_command`` and
+            the station's (its ``diagram`` has ``pressure_command`` in and
+            out and the station's measurement ports as inputs), e.g. the
+            tracking geofence. ``command_log`` logs what reaches the station.
     """
     builder = DiagramBuilder()
     if station is None:
@@ -163,18 +173,37 @@ def build_diagram(
             "target", target_source or TargetSource(target_m=scenario.task.target_m)
         ),
     }
-    connect_controller(builder, systems["station"], systems["controller"])
+    if safety is None:
+        connect_controller(builder, systems["station"], systems["controller"])
+        command = systems["controller"].GetOutputPort("pressure_command")
+    else:
+        guard = systems["safety"] = builder.AddNamedSystem("safety", safety.diagram)
+        for name in MEASUREMENT_PORTS:
+            builder.Connect(systems["station"].GetOutputPort(name), systems["controller"].GetInputPort(name))
+            builder.Connect(systems["station"].GetOutputPort(name), guard.GetInputPort(name))
+        builder.Connect(
+            systems["controller"].GetOutputPort("pressure_command"), guard.GetInputPort("pressure_command")
+        )
+        command = guard.GetOutputPort("pressure_command")
+        builder.Connect(command, systems["station"].GetInputPort("pressure_command"))
     builder.Connect(systems["target"].GetOutputPort("target"), systems["controller"].GetInputPort("target"))
     for name in ("tip_measurement", "tip_valid"):
         if systems["target"].HasInputPort(name):
             builder.Connect(systems["station"].GetOutputPort(name), systems["target"].GetInputPort(name))
     loggers = {}
     for name, (system, port) in LOGGERS.items():
-        logger = LogVectorOutput(
-            systems[system].GetOutputPort(port), builder, scenario.simulation.log_period_s
+        source = (
+            command if name == "command_log" and safety is not None else systems[system].GetOutputPort(port)
         )
+        logger = LogVectorOutput(source, builder, scenario.simulation.log_period_s)
         logger.set_name(name)
         loggers[name] = logger
+    if safety is not None:
+        logger = LogVectorOutput(
+            systems["safety"].GetOutputPort("geofence"), builder, scenario.simulation.log_period_s
+        )
+        logger.set_name("geofence_log")
+        loggers["geofence_log"] = logger
     diagram = builder.Build()
     diagram.set_name("softarm")
-    return ArmDiagram(diagram, station, systems["controller"], systems["target"], loggers)
+    return ArmDiagram(diagram, station, systems["controller"], systems["target"], loggers, safety)

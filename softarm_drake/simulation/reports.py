@@ -55,7 +55,10 @@ def pressure_summary(tr) -> dict:
 
 
 def vent_reason(tr) -> str | None:
-    """Why a trial vented (the station's fault first), None if it did not."""
+    """Why a trial vented (the station's fault first, then the safety
+    system's trip, then the controller's reason), None if it did not."""
     if not tr.vented:
         return None
-    return tr.link_fault or REASON_TEXT.get(tr.vent_reason, str(tr.vent_reason))
+    if tr.link_fault or tr.safety_trip:
+        return tr.link_fault or tr.safety_trip
+    return REASON_TEXT.get(tr.vent_reason, str(tr.vent_reason))

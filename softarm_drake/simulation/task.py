@@ -44,6 +44,16 @@ class Task:
         """``f(builder, scene_graph, arm_geometry)`` adding geometry (or None)."""
         return None
 
+    def safety(self):
+        """A safety system between controller and station (None: none;
+        tracking: the geofence), as ``build_diagram(safety=...)`` takes it."""
+        return None
+
+    def log_header(self) -> dict:
+        """What a rig run's LCM log header keeps of the task (so that a
+        replay needs no other file)."""
+        return {}
+
     def draw(self, meshcat) -> None:
         """Static things for a live Meshcat (targets, obstacles, paths)."""
 

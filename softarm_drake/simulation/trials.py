@@ -64,6 +64,12 @@ class TrialResult:
     camera: dict | None = None  # the station's camera diagnostics of the trial (None: it has none)
     learning: dict | None = None  # the learning supervisor after the trial (None: no learning)
     link: dict | None = None  # the station's link figures of the trial (rig: command latency; None: sim)
+    body_clearance: np.ndarray = dc.field(default_factory=lambda: np.zeros(0))
+    """(n,) the true body-obstacle clearance (m) where the station holds a
+    scene (the simulation's, an emulator's), NaN elsewhere."""
+    safety_trip: str = ""  # why the safety system (the tracking geofence) vented ('' = it did not)
+    geofence: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 6)))
+    """(n, 6) the geofence's output on the log grid (empty without one)."""
 
 
 @dc.dataclass
@@ -147,7 +153,7 @@ def run_trials(
     context = simulator.get_mutable_context()
     ctrl_ctx = ad.controller.GetMyContextFromRoot(context)
     target_ctx = ad.target.GetMyContextFromRoot(context)
-    terminates = hasattr(ad.target, "termination")
+    terminates = hasattr(ad.target, "termination") or ad.safety is not None
     state = {"trial": 0, "next_progress": 0.0, "terminated": ""}
 
     def monitor(root):
@@ -155,11 +161,12 @@ def run_trials(
         if progress is not None and t >= state["next_progress"]:
             progress(state["trial"], t, root)
             state["next_progress"] = t + progress_period_s
-        if terminates:
+        why = ad.safety.termination(root) if ad.safety is not None else ""
+        if not why and hasattr(ad.target, "termination"):
             why = ad.target.termination(target_ctx)
-            if why:
-                state["terminated"] = why
-                return EventStatus.ReachedTermination(ad.target, why)
+        if why:
+            state["terminated"] = why
+            return EventStatus.ReachedTermination(ad.target, why)
         return EventStatus.Succeeded()
 
     if progress is not None or terminates:
@@ -188,6 +195,7 @@ def run_trials(
             met["measured_rmse_m"] = trial_metrics(t, meas[None], goal, task.tolerance_m)["rmse_m"][0]
             fb = ad.controller.feedback_state(ctrl_ctx)
             link_fault = ad.station.fault(context)
+            trip = ad.safety.reason(context) if ad.safety is not None else ""
             res = TrialResult(
                 trial=trial,
                 t=t,
@@ -199,7 +207,7 @@ def run_trials(
                 valve_pressure=truth["valve_pressure"][:n],
                 configuration=truth["configuration"][:n],
                 metrics=met,
-                vented=bool(fb.vented[0] > 0) or bool(link_fault),
+                vented=bool(fb.vented[0] > 0) or bool(link_fault) or bool(trip),
                 vent_reason=int(fb.reason[0]),
                 memory=ad.controller.memory(ctrl_ctx),
                 records=ad.controller.records(ctrl_ctx),
@@ -212,6 +220,11 @@ def run_trials(
                 camera=ad.station.camera_diagnostics(context, trial),
                 learning=learning_report(ad.controller, ctrl_ctx, scenario),
                 link=ad.station.trial_link(trial),
+                body_clearance=truth["body_clearance"][:n, 0],
+                safety_trip=trip,
+                geofence=read_log(ad.loggers["geofence_log"], context)[1][:n]
+                if "geofence_log" in ad.loggers
+                else np.zeros((0, 6)),
             )
             results.append(res)
             note = (res.learning or {}).get("event", "")

@@ -35,7 +35,7 @@ import dataclasses as dc
 import numpy as np
 from pydrake.systems.framework import BasicVector, NumericParameterIndex
 
-from softarm_drake.signals import GROUND_TRUTH
+from softarm_drake.signals import ALL_TRUTH
 
 
 class TrialIndex:
@@ -75,7 +75,8 @@ def trial_indexed(system) -> list:
 @dc.dataclass
 class GroundTruth:
     """One trial's ground truth on the log grid ``t`` (n,): per signal of
-    :data:`GROUND_TRUTH` an (n, size) array (NaN where a sample never arrived),
+    :data:`~softarm_drake.signals.ALL_TRUTH` an (n, size) array (NaN where a
+    sample never arrived; the body clearance NaN where no scene is held),
     and where it came from (``simulation``, ``emulator`` or ``none``)."""
 
     t: np.ndarray
@@ -89,7 +90,7 @@ class GroundTruth:
     def missing(cls, t) -> GroundTruth:
         """No ground truth (a real rig): every signal NaN."""
         t = np.asarray(t, dtype=float)
-        return cls(t, {s.name: np.full((len(t), s.size), np.nan) for s in GROUND_TRUTH}, "none")
+        return cls(t, {s.name: np.full((len(t), s.size), np.nan) for s in ALL_TRUTH}, "none")
 
 
 class Station(abc.ABC):

@@ -18,6 +18,7 @@ the controller's own statuses. The commands the Diagram computes are kept by
 from __future__ import annotations
 
 import dataclasses as dc
+import math
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -169,8 +170,16 @@ class LogStation(Station):
             raise RuntimeError(f"the log holds {len(self.record.trials)} trial(s), not {trial}")
 
     def end_trial(self, root_context, trial: int, t_end: float, log_times) -> GroundTruth:
-        played = self.player.played(self.player.GetMyContextFromRoot(root_context))
+        ctx = self.player.GetMyContextFromRoot(root_context)
+        played = self.player.played(ctx)
         self.computed.update({(trial, seq): cmd for seq, cmd in played.computed})
+        tl, rig = self.player.timeline, self._scenario.rig
+        seq = tl.control_updates_by(t_end)
+        slot = tl.control_update_time(seq - 1) + rig.publish_delay_s if seq > 0 else math.nan
+        if abs(t_end - slot) < 1e-9 and (trial, seq) not in self.computed:
+            # a trial that ended early (the tracking goal held) ends on the publish slot: its
+            # publish went out live, but the player's keep (an update) would come after the end
+            self.computed[(trial, seq)] = np.array(self.player.get_input_port(0).Eval(ctx), dtype=float)
         self.missing_commands.extend((trial, seq) for seq in played.missing)
         tr = self.record.trial(trial)
         signals, source = telemetry.ground_truth_on(

@@ -123,8 +123,11 @@ def load_record(path, *, scenario: Scenario | None = None) -> RunRecord:
         raise InputError(f"{contents.path}: the header records no scenario")
     recorded = scenario_from_text(header["scenario_yaml"], f"{contents.path} (recorded scenario)")
     use = scenario or recorded
-    if use.tracking is not None:
-        raise InputError(f"{contents.path}: replay covers control-test runs; this scenario is a tracking run")
+    if use.tracking is not None and "tracking" not in header:
+        raise InputError(
+            f"{contents.path}: a tracking scenario, but the log holds no plan (written by "
+            f"{header.get('process')}); replay the controller's log (simulate's run.lcmlog)"
+        )
     trials, other_runs, undecodable = _split(contents, use, header.get("channel_suffix", ""))
     if undecodable:
         warnings.append(

@@ -12,6 +12,8 @@ Inside::
     arm_geometry  ArmGeometry             configuration -> SceneGraph poses
     scene_graph   SceneGraph
     <signal>_log  VectorLogSink           ground truth (GROUND_TRUTH), not ports
+    body_monitor  BodyClearanceMonitor    (with a scene) SceneGraph -> body_clearance,
+                                          logged as ground truth (SCENE_TRUTH)
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from softarm_drake.config.scenario import CosseratPlant, Scenario, plant_arm, pl
 from softarm_drake.controllers import quadrant
 from softarm_drake.sensors.camera import KinematicCamera
 from softarm_drake.sensors.tip_tracker import TipTracker
-from softarm_drake.signals import GROUND_TRUTH
+from softarm_drake.signals import GROUND_TRUTH, SCENE_TRUTH
 from softarm_drake.stations.interface import GroundTruth, Station
 from softarm_drake.valves.systems import ProportionalValveBank
 
@@ -86,6 +88,13 @@ class SimStation(Station):
             log = self.diagram.GetSubsystemByName(truth_logger_name(s.name)).FindLog(root_context)
             t = log.sample_times().copy()
             signals[s.name] = log.data().T.copy()
+        for s in SCENE_TRUTH:  # NaN where the station holds no scene
+            name = truth_logger_name(s.name)
+            if self.diagram.HasSubsystemNamed(name):
+                values = self.diagram.GetSubsystemByName(name).FindLog(root_context).data().T.copy()
+            else:
+                values = np.full((len(t), s.size), np.nan)
+            signals[s.name] = values
         return GroundTruth(t, signals, "simulation")
 
     def end_trial(self, root_context, trial: int, t_end: float, log_times) -> GroundTruth:
@@ -145,9 +154,13 @@ def MakeSimStation(
             MeshcatVisualizer (illustration role) on the station's SceneGraph.
         scene_setup: optional ``f(builder, scene_graph, arm_geometry)``
             registering more geometry (e.g. obstacles) and systems that use
-            it before the Diagram is built.
+            it before the Diagram is built; it may return a system with a
+            ``body_clearance`` output (the body monitor of a scene), which
+            the station logs as ground truth
+            (:data:`~softarm_drake.signals.SCENE_TRUTH`).
         export_truth: also export the ground truth as ports named after
-            :data:`~.interface.GROUND_TRUTH` (the rig emulator publishes them);
+            :data:`~softarm_drake.signals.GROUND_TRUTH` (the rig emulator
+            publishes them), and ``body_clearance`` when a scene is held;
             a controller's station never does, the rig has no such ports.
     """
     model = derive_model(scenario.arm)
@@ -178,8 +191,7 @@ def MakeSimStation(
     builder.Connect(valves.GetOutputPort("pressure"), arm.GetInputPort("valve_pressure"))
     builder.Connect(arm.GetOutputPort("configuration"), geometry.GetInputPort("configuration"))
     camera = add_camera(builder, scenario, scene_graph, arm)
-    if scene_setup is not None:
-        scene_setup(builder, scene_graph, geometry)
+    monitor = scene_setup(builder, scene_graph, geometry) if scene_setup is not None else None
 
     builder.ExportInput(valves.GetInputPort("pressure_command"), "pressure_command")
     builder.ExportOutput(camera.GetOutputPort("position"), "tip_measurement")
@@ -193,6 +205,13 @@ def MakeSimStation(
         if export_truth and s.name != "chamber_pressure":  # already a station output
             builder.ExportOutput(port, s.name)
         LogVectorOutput(port, builder, scenario.simulation.log_period_s).set_name(truth_logger_name(s.name))
+    if monitor is not None and monitor.HasOutputPort("body_clearance"):
+        for s in SCENE_TRUTH:
+            port = monitor.GetOutputPort(s.port)
+            if export_truth:
+                builder.ExportOutput(port, s.name)
+            logger = LogVectorOutput(port, builder, scenario.simulation.log_period_s)
+            logger.set_name(truth_logger_name(s.name))
 
     if meshcat is not None:
         MeshcatVisualizer.AddToBuilder(

@@ -8,3 +8,4 @@ from .valve_command_t import valve_command_t as valve_command_t
 from .tip_measurement_t import tip_measurement_t as tip_measurement_t
 from .status_t import status_t as status_t
 from .emulator_truth_t import emulator_truth_t as emulator_truth_t
+from .scene_t import scene_t as scene_t

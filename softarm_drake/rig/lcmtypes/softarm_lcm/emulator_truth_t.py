@@ -14,11 +14,11 @@ class emulator_truth_t(object):
     measurement. A real rig never publishes it.
     """
 
-    __slots__ = ["utime", "wall_utime", "trial", "sequence", "final", "n", "t_s", "true_tip_m", "configuration"]
+    __slots__ = ["utime", "wall_utime", "trial", "sequence", "final", "n", "t_s", "true_tip_m", "configuration", "body_clearance_m"]
 
-    __typenames__ = ["int64_t", "int64_t", "int32_t", "int64_t", "boolean", "int32_t", "double", "double", "double"]
+    __typenames__ = ["int64_t", "int64_t", "int32_t", "int64_t", "boolean", "int32_t", "double", "double", "double", "double"]
 
-    __dimensions__ = [None, None, None, None, None, None, ["n"], ["n", 3], ["n", 3]]
+    __dimensions__ = [None, None, None, None, None, None, ["n"], ["n", 3], ["n", 3], ["n"]]
 
     def __init__(self):
         self.utime = 0
@@ -55,6 +55,12 @@ class emulator_truth_t(object):
         LCM Type: double[n][3]
         """
 
+        self.body_clearance_m = []
+        """
+        the arm's configuration (PEA length l, bending beta_x, beta_y)
+        LCM Type: double[n]
+        """
+
 
     def encode(self):
         buf = BytesIO()
@@ -69,6 +75,7 @@ class emulator_truth_t(object):
             buf.write(struct.pack('>3d', *self.true_tip_m[i0][:3]))
         for i0 in range(self.n):
             buf.write(struct.pack('>3d', *self.configuration[i0][:3]))
+        buf.write(struct.pack('>%dd' % self.n, *self.body_clearance_m[:self.n]))
 
     @staticmethod
     def decode(data: bytes):
@@ -93,12 +100,13 @@ class emulator_truth_t(object):
         self.configuration = []
         for i0 in range(self.n):
             self.configuration.append(struct.unpack('>3d', buf.read(24)))
+        self.body_clearance_m = struct.unpack('>%dd' % self.n, buf.read(self.n * 8))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if emulator_truth_t in parents: return 0
-        tmphash = (0xab8942a13320699) & 0xffffffffffffffff
+        tmphash = (0xe65675e246ec5f52) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None

@@ -1,5 +1,7 @@
-"""Safety during tracking (``docs/tracking.md``): the real arm body against the real,
-unexpanded obstacles, with Drake geometry queries."""
+"""Obstacles in a station's SceneGraph and the arm body's clearance from
+them (``docs/tracking.md``): the real arm body against the real, unexpanded
+obstacles, with Drake geometry queries. The simulated station of a tracking
+run and the rig emulator holding a scene both build them here."""
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -16,7 +18,6 @@ from pydrake.geometry import (
     Rgba,
 )
 from pydrake.systems.framework import LeafSystem
-from pydrake.systems.primitives import LogVectorOutput
 
 OBSTACLE_RGBA = [0.63, 0.32, 0.18, 1.0]
 ALERT_RGBA = [1.0, 0.65, 0.0, 0.18]
@@ -62,14 +63,13 @@ class BodyClearanceMonitor(LeafSystem):
         return float(best)
 
 
-def add_obstacles(
-    builder, scene_graph, geometry, scene, *, log_period_s: float, log_name: str = "body_clearance_log"
-):
+def add_obstacles(builder, scene_graph, geometry, scene):
     """Register the scene's obstacles, every part of every shape
     (proximity, illustration and perception: rendered cameras see them) and
     alert regions (illustration only, transparent; rounded bands for shapes)
-    in ``scene_graph``, and add a :class:`BodyClearanceMonitor` with a logger
-    named ``log_name``."""
+    in ``scene_graph``, and add a :class:`BodyClearanceMonitor` named
+    ``body_monitor``, which is returned (the station logs its clearance as
+    ground truth)."""
     from softarm_drake.planning.obstacles import alert_display_shape
 
     source = scene_graph.RegisterSource("obstacles")
@@ -99,6 +99,14 @@ def add_obstacles(
         "body_monitor", BodyClearanceMonitor(arm_ids=arm_ids, obstacle_ids=obstacle_ids)
     )
     builder.Connect(scene_graph.get_query_output_port(), monitor.GetInputPort("query"))
-    logger = LogVectorOutput(monitor.GetOutputPort("body_clearance"), builder, log_period_s)
-    logger.set_name(log_name)
     return monitor
+
+
+def scene_setup_for(scene):
+    """The ``scene_setup`` of :func:`~softarm_drake.stations.sim.MakeSimStation`
+    that puts ``scene``'s obstacles and the body monitor into the station."""
+
+    def setup(builder, scene_graph, geometry):
+        return add_obstacles(builder, scene_graph, geometry, scene)
+
+    return setup

@@ -1,0 +1,271 @@
+"""Plan and track around obstacles over LCM (``docs/tracking.md``, *On the
+rig*): the tracking Diagram against the emulator, obstacles on both sides of
+the wire, the bench's scene checked against the plan, the geofence, tracking
+logs replayed and re-run, and the bad inputs."""
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+from softarm_drake.errors import EXIT_FAULT, EXIT_INPUT
+
+from .conftest import DIAGRAMS, REPO, run_module
+from .test_rig import _emulator, _free_url, needs_multicast
+
+SCENES = REPO / "tests" / "data" / "scenes"
+MOVED = SCENES / "paper_scene_box_moved.yaml"
+
+#: a loaded CI machine can stall a process for a second (these tests are not about the
+#: watchdog), and the controller waits for the bench's scene as long as the emulator needs
+LENIENT = "{rig: {link_timeout_s: 10.0, scene_wait_s: 60.0}}"
+
+#: the tracking figures the live run, the pure simulation and a replay must share
+FIGURES = (
+    "final_error_m",
+    "max_path_deviation_m",
+    "rms_path_deviation_m",
+    "min_body_obstacle_distance_m",
+    "min_tip_obstacle_distance_m",
+    "time_in_alert_region_s",
+    "duration_s",
+    "planned_length_m",
+)
+
+
+def _wait_serving(emu, timeout_s: float = 180.0) -> None:
+    """Until the emulator says it is serving (it then declares its scene): a
+    condition, never a fixed sleep."""
+    deadline = time.monotonic() + timeout_s
+    while "waiting for a controller" not in open(emu.log_path).read():
+        assert emu.poll() is None, open(emu.log_path).read()
+        assert time.monotonic() < deadline, "the emulator did not start"
+        time.sleep(0.05)
+
+
+def _pair(tmp, *, scene="paper_scene", emulator_scene=None, text=LENIENT, out="rig", extra=()):
+    """The emulator (holding ``emulator_scene``, default ``scene``) and the
+    controller tracking on ``scene``, lockstep; returns the controller's
+    CompletedProcess (the emulator has exited)."""
+    url = _free_url()
+    emu = _emulator(
+        url,
+        "--scene",
+        emulator_scene or scene,
+        "--trials",
+        1,
+        "--idle-timeout",
+        120,
+        "--out",
+        tmp / f"{out}_emu",
+        scenario=DIAGRAMS / "rig_tracking.yaml",
+        text=text,
+    )
+    try:
+        _wait_serving(emu)
+        rig = run_module(
+            "softarm_drake.simulate",
+            *("--scenario", DIAGRAMS / "rig_tracking.yaml", "--scenario-text", text, "--scene", scene),
+            *("--lcm-url", url, "--out", tmp / out, "--quiet", *extra),
+            timeout=600,
+        )
+        if rig.returncode in (0, EXIT_FAULT):
+            assert emu.wait(timeout=120) == 0, open(emu.log_path).read()
+        return rig
+    finally:
+        emu.kill()
+
+
+def _summary(path):
+    return json.loads((path / "summary.json").read_text())
+
+
+def _same_figures(a: dict, b: dict, tol: float = 1e-9) -> None:
+    for key in FIGURES:
+        assert a[key] == pytest.approx(b[key], abs=tol, rel=0), key
+    for key in ("reached_goal", "contact", "goal_held", "vented"):
+        assert a[key] == b[key], key
+    np.testing.assert_allclose(np.array(a["executed"]), np.array(b["executed"]), atol=tol, rtol=0)
+
+
+@pytest.fixture(scope="module")
+def paper_pair(tmp_path_factory):
+    """One lockstep tracking run on paper_scene (the controller's and the
+    emulator's outputs), shared by the tests that read it."""
+    tmp = tmp_path_factory.mktemp("rig_tracking")
+    if needs_multicast.args[0]:  # the tests using it are skipped too: say why
+        pytest.skip(needs_multicast.kwargs["reason"])
+    rig = _pair(tmp)
+    assert rig.returncode == 0, rig.stderr
+    return tmp
+
+
+@needs_multicast
+@pytest.mark.slow
+@pytest.mark.parametrize("scene", ["paper_scene", "sphere_post_tilted"])
+def test_tracking_over_lcm_equals_the_pure_simulation(tmp_path, scene, paper_pair):
+    """Lockstep over LCM against the emulator holding the same scene: the
+    tracking summary equals the pure simulation's (1e-9 m); the emulator's
+    truth (body clearance included) is the simulation's; the bench's scene
+    matched the plan and the geofence never tripped."""
+    if scene == "paper_scene":
+        live_dir = paper_pair / "rig"
+        emu_dir = paper_pair / "rig_emu"
+    else:
+        rig = _pair(tmp_path, scene=scene)
+        assert rig.returncode == 0, rig.stderr
+        live_dir, emu_dir = tmp_path / "rig", tmp_path / "rig_emu"
+    sim = run_module(
+        "softarm_drake.simulate",
+        *("--scenario", "paper_obstacle_tracking", "--scene", scene, "--out", tmp_path / "sim", "--quiet"),
+    )
+    assert sim.returncode == 0, sim.stderr
+    live, pure = _summary(live_dir), _summary(tmp_path / "sim")
+    assert (
+        live["station"] == "rig"
+        and live["ground_truth"] == "emulator"
+        and live["clearance_source"] == "truth"
+    )
+    assert live["reached_goal"] and not live["contact"] and live["max_path_deviation_m"] < 0.005
+    _same_figures(live, pure)
+    assert live["scene_check"]["status"] == "match"
+    assert live["geofence"]["enabled"] and not live["geofence"]["tripped"]
+    emu = json.loads((emu_dir / "emulator.json").read_text())
+    assert emu["scene"]["digest"] == live["scene_digest"] and emu["commands_rejected"] == 0
+    # both logs say which scene: the controller's plan, the emulator's bench
+    from softarm_drake.rig.runlog import read_log
+
+    planned = read_log(live_dir / "run.lcmlog").header["tracking"]
+    held = read_log(emu_dir / "run.lcmlog").header["bench_scene"]
+    assert planned["scene_digest"] == held["digest"] == live["scene_digest"]
+    assert planned["scene_check"]["status"] == "match"
+
+
+@needs_multicast
+@pytest.mark.slow
+def test_a_tracking_log_replays_to_the_live_summary_and_reruns_identically(tmp_path, paper_pair):
+    """``replay LOG`` of a tracking run rebuilds the live summary from the
+    log alone (the scene, plan and scene check are in its header); ``--rerun``
+    with the same controller computes the logged commands exactly."""
+    log = paper_pair / "rig" / "run.lcmlog"
+    p = run_module("softarm_drake.replay", log, "--out", tmp_path / "replay", "--quiet")
+    assert p.returncode == 0, p.stderr
+    live, replayed = _summary(paper_pair / "rig"), _summary(tmp_path / "replay")
+    _same_figures(live, replayed, tol=0.0)
+    assert replayed["scene_check"] == live["scene_check"] and replayed["clearance_source"] == "truth"
+    assert (tmp_path / "replay" / "tracking_paths.png").stat().st_size > 0
+    r = run_module("softarm_drake.replay", log, "--rerun", "--out", tmp_path / "rerun", "--quiet")
+    assert r.returncode == 0, r.stdout + r.stderr
+    rerun = _summary(tmp_path / "rerun")["rerun"]
+    assert rerun["identical"] and rerun["commands_compared"] > 100 and rerun["commands_differing"] == 0
+
+
+@needs_multicast
+@pytest.mark.slow
+def test_the_geofence_vents_before_a_displaced_obstacle_is_touched(tmp_path):
+    """The bench's box sits 25 mm nearer the path than the plan has it: the
+    controller is told (scene check ``displaced``), tracks, and the geofence
+    vents before the body touches it (the emulator's truth), with its reason
+    in the summary and on the controller status channel in the log. The same
+    run without the geofence touches the box: the test can fail."""
+    rig = _pair(tmp_path, emulator_scene=MOVED)
+    assert rig.returncode == EXIT_FAULT, rig.stdout + rig.stderr
+    s = _summary(tmp_path / "rig")
+    assert s["scene_check"]["status"] == "displaced" and s["scene_check"]["moved"] == ["box1"]
+    assert s["geofence"]["tripped"] and s["vent_reason"].startswith("geofence:")
+    assert "as the rig declares it" in s["vent_reason"]
+    assert not s["contact"] and s["min_body_obstacle_distance_m"] > 0  # truth, over the whole trial
+    assert s["clearance_source"] == "truth" and not s["reached_goal"]
+    assert "geofence:" in rig.stderr
+    from softarm_drake.rig import messages as m
+    from softarm_drake.rig.runlog import read_log
+
+    contents = read_log(tmp_path / "rig" / "run.lcmlog")
+    finals = [
+        msg
+        for ev in contents.events
+        if ev.channel == "SOFTARM_CONTROLLER_STATUS"
+        and (msg := m.decode(m.status_t, ev.data)) is not None
+        and msg.final
+    ]
+    assert finals and finals[-1].state == m.STATE_VENTED and finals[-1].reason.startswith("geofence:")
+
+    off = "{rig: {link_timeout_s: 10.0, scene_wait_s: 60.0}, tracking: {geofence: {enabled: false}}}"
+    unguarded = _pair(tmp_path, emulator_scene=MOVED, text=off, out="unguarded")
+    assert unguarded.returncode == 0, unguarded.stderr
+    assert _summary(tmp_path / "unguarded")["contact"]
+
+
+# --- bad input ------------------------------------------------------------------------
+
+
+@needs_multicast
+def test_a_rig_holding_other_obstacles_is_refused_before_anything_moves(tmp_path):
+    """The emulator holds two_obstacles, the controller plans on paper_scene:
+    exit 2 naming both, no trial started, nothing written."""
+    url = _free_url()
+    emu = _emulator(
+        url,
+        *("--scene", "two_obstacles", "--idle-timeout", 60, "--out", tmp_path / "emu"),
+        scenario=DIAGRAMS / "rig_tracking.yaml",
+        text=LENIENT,
+    )
+    try:
+        _wait_serving(emu)
+        p = run_module(
+            "softarm_drake.simulate",
+            *("--scenario", DIAGRAMS / "rig_tracking.yaml", "--scenario-text", LENIENT),
+            *("--lcm-url", url, "--out", tmp_path / "out"),
+        )
+    finally:
+        emu.terminate()
+        emu.wait(timeout=60)
+    assert p.returncode == EXIT_INPUT, p.stderr
+    assert "scene mismatch" in p.stderr and "'paper_scene'" in p.stderr and "'two_obstacles'" in p.stderr
+    assert not (tmp_path / "out").exists()
+    assert json.loads((tmp_path / "emu" / "emulator.json").read_text())["trials_served"] == 0
+
+
+def test_an_emulator_scene_it_cannot_load_is_bad_input(tmp_path):
+    bad = tmp_path / "bad_scene.yaml"
+    bad.write_text("name: bad\nobstacles:\n  - {name: a, sphere: {radius: -1}}\n")
+    for scene, said in ((bad, "cannot load scene"), ("no_such_scene", "scene file not found")):
+        p = run_module(
+            "softarm_drake.rig_emulator", "--scene", scene, "--out", tmp_path / "emu", "--trials", 1
+        )
+        assert p.returncode == EXIT_INPUT and said in p.stderr, p.stderr
+        assert not (tmp_path / "emu").exists()
+
+
+def test_a_rig_tracking_scenario_without_a_scene_is_bad_input(tmp_path):
+    p = run_module(
+        "softarm_drake.simulate",
+        *(
+            "--scenario",
+            "rig_tracking",
+            "--scenario-text",
+            "{tracking: {scene: ''}}",
+            "--out",
+            tmp_path / "o",
+        ),
+    )
+    assert p.returncode == EXIT_INPUT and "tracking.scene is empty" in p.stderr, p.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_scenes_compare_by_their_obstacles():
+    """Same obstacles in another file: ``match``; one moved: ``displaced``
+    naming it; other obstacles: ``different``, naming what is missing and extra."""
+    import dataclasses as dc
+
+    from softarm_drake.planning.scene import compare_scenes, load_scene, scene_from_yaml, scene_yaml
+    from softarm_drake.resources import resolve
+
+    paper = load_scene(resolve("scene", "paper_scene"))
+    again = dc.replace(scene_from_yaml(scene_yaml(paper)), start=[0.0, 0.12, 0.71], description="other words")
+    assert compare_scenes(paper, again)["status"] == "match"
+    moved = compare_scenes(paper, load_scene(MOVED))
+    assert moved["status"] == "displaced" and moved["moved"] == ["box1"]
+    other = compare_scenes(paper, load_scene(resolve("scene", "two_obstacles")))
+    assert other["status"] == "different" and other["missing"] == ["box1"] and other["extra"]
