@@ -124,6 +124,7 @@ def main(args) -> int:
                     "camera": {
                         "kind": scenario.camera.kind,
                         "tracker_frames": emulator.camera_frames or None,
+                        "views_without_ball": emulator.views_without_ball or None,
                     },
                     "max_command_lateness_s": io.max_command_lateness_s if not scenario.rig.lockstep else 0.0,
                     "wall_time_s": time.perf_counter() - t0,

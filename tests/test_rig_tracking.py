@@ -44,13 +44,38 @@ def _wait_serving(emu, timeout_s: float = 180.0) -> None:
         time.sleep(0.05)
 
 
+def _with_emulator(emu_args, command, *, scenario=DIAGRAMS / "rig_tracking.yaml", text=LENIENT, serves=True):
+    """Start the emulator (``emu_args``, on ``scenario`` with ``text``), wait
+    until it serves, run ``command(url)`` and return its result; then wait
+    for the emulator's own exit (``serves``: it served its trials) or stop it."""
+    url = _free_url()
+    emu = _emulator(url, *emu_args, scenario=scenario, text=text)
+    try:
+        _wait_serving(emu)
+        result = command(url)
+        if serves and getattr(result, "returncode", 0) in (0, EXIT_FAULT):
+            assert emu.wait(timeout=120) == 0, open(emu.log_path).read()
+        else:
+            emu.terminate()
+            emu.wait(timeout=60)
+        return result
+    finally:
+        emu.kill()
+
+
+def _simulate(url, scenario, out, *args, text=LENIENT):
+    return run_module(
+        "softarm_drake.simulate",
+        *("--scenario", scenario, "--scenario-text", text, "--lcm-url", url, "--out", out, "--quiet", *args),
+        timeout=600,
+    )
+
+
 def _pair(tmp, *, scene="paper_scene", emulator_scene=None, text=LENIENT, out="rig", extra=()):
     """The emulator (holding ``emulator_scene``, default ``scene``) and the
     controller tracking on ``scene``, lockstep; returns the controller's
     CompletedProcess (the emulator has exited)."""
-    url = _free_url()
-    emu = _emulator(
-        url,
+    emu_args = (
         "--scene",
         emulator_scene or scene,
         "--trials",
@@ -59,22 +84,14 @@ def _pair(tmp, *, scene="paper_scene", emulator_scene=None, text=LENIENT, out="r
         120,
         "--out",
         tmp / f"{out}_emu",
-        scenario=DIAGRAMS / "rig_tracking.yaml",
+    )
+    return _with_emulator(
+        emu_args,
+        lambda url: _simulate(
+            url, DIAGRAMS / "rig_tracking.yaml", tmp / out, "--scene", scene, *extra, text=text
+        ),
         text=text,
     )
-    try:
-        _wait_serving(emu)
-        rig = run_module(
-            "softarm_drake.simulate",
-            *("--scenario", DIAGRAMS / "rig_tracking.yaml", "--scenario-text", text, "--scene", scene),
-            *("--lcm-url", url, "--out", tmp / out, "--quiet", *extra),
-            timeout=600,
-        )
-        if rig.returncode in (0, EXIT_FAULT):
-            assert emu.wait(timeout=120) == 0, open(emu.log_path).read()
-        return rig
-    finally:
-        emu.kill()
 
 
 def _summary(path):
@@ -204,23 +221,11 @@ def test_the_geofence_vents_before_a_displaced_obstacle_is_touched(tmp_path):
 def test_a_rig_holding_other_obstacles_is_refused_before_anything_moves(tmp_path):
     """The emulator holds two_obstacles, the controller plans on paper_scene:
     exit 2 naming both, no trial started, nothing written."""
-    url = _free_url()
-    emu = _emulator(
-        url,
-        *("--scene", "two_obstacles", "--idle-timeout", 60, "--out", tmp_path / "emu"),
-        scenario=DIAGRAMS / "rig_tracking.yaml",
-        text=LENIENT,
+    p = _with_emulator(
+        ("--scene", "two_obstacles", "--idle-timeout", 60, "--out", tmp_path / "emu"),
+        lambda url: _simulate(url, DIAGRAMS / "rig_tracking.yaml", tmp_path / "out"),
+        serves=False,
     )
-    try:
-        _wait_serving(emu)
-        p = run_module(
-            "softarm_drake.simulate",
-            *("--scenario", DIAGRAMS / "rig_tracking.yaml", "--scenario-text", LENIENT),
-            *("--lcm-url", url, "--out", tmp_path / "out"),
-        )
-    finally:
-        emu.terminate()
-        emu.wait(timeout=60)
     assert p.returncode == EXIT_INPUT, p.stderr
     assert "scene mismatch" in p.stderr and "'paper_scene'" in p.stderr and "'two_obstacles'" in p.stderr
     assert not (tmp_path / "out").exists()
@@ -269,3 +274,93 @@ def test_scenes_compare_by_their_obstacles():
     assert moved["status"] == "displaced" and moved["moved"] == ["box1"]
     other = compare_scenes(paper, load_scene(resolve("scene", "two_obstacles")))
     assert other["status"] == "different" and other["missing"] == ["box1"] and other["extra"]
+
+
+@needs_multicast
+@pytest.mark.slow
+def test_real_time_tracking_over_lcm_reaches_the_goal_without_contact(tmp_path):
+    """``rig.lockstep: false``: both processes on the wall clock, as on a real
+    rig. What holds on any machine: the run is paced by the wall clock (never
+    faster than real time), the goal is reached, nothing touches (the
+    emulator's truth), no frame is lost; the deviation bound holds when every
+    command took effect within 3 of the emulator's 10 ms polls of its slot (a
+    machine that stalls a process longer changes the command timing itself)."""
+    text = "{rig: {link_timeout_s: 10.0, scene_wait_s: 60.0, lockstep: false}}"
+    rig = _pair(tmp_path, text=text)
+    assert rig.returncode == 0, rig.stderr
+    s = _summary(tmp_path / "rig")
+    assert s["rig"]["mode"] == "real time" and s["rig"]["link_fault"] is None
+    assert 0 < s["performance"]["realtime_factor"] <= 1.05
+    assert s["reached_goal"] and not s["contact"] and s["clearance_source"] == "truth"
+    assert s["rig"]["tip_messages_missing"] == 0
+    late = json.loads((tmp_path / "rig_emu" / "emulator.json").read_text())["max_command_lateness_s"]
+    if late <= 0.03:
+        assert s["max_path_deviation_m"] < 0.005
+
+
+@needs_multicast
+@pytest.mark.slow
+def test_the_rendered_trio_over_lcm_sees_the_obstacle_hide_the_ball(tmp_path):
+    """The emulator renders three cameras with the scene's box in its
+    SceneGraph: the box hides the ball from some views (counted per camera
+    in emulator.json), the tracker keeps every frame from the others, and the
+    run completes at the goal without contact."""
+    scenario = DIAGRAMS / "rig_tracking_rendered.yaml"
+    rig = _with_emulator(
+        ("--trials", 1, "--idle-timeout", 120, "--out", tmp_path / "emu"),
+        lambda url: _simulate(url, scenario, tmp_path / "rig"),
+        scenario=scenario,
+    )
+    assert rig.returncode == 0, rig.stderr
+    s = _summary(tmp_path / "rig")
+    assert s["reached_goal"] and not s["contact"] and s["scene_check"]["status"] == "match"
+    cam = json.loads((tmp_path / "emu" / "emulator.json").read_text())["camera"]
+    frames = cam["tracker_frames"]
+    assert cam["kind"] == "rendered" and frames["valid"] == sum(frames.values()) > 100
+    hidden = cam["views_without_ball"]
+    assert set(hidden) == {"cam_x", "cam_y", "cam_z"} and hidden["cam_x"] + hidden["cam_y"] > 0
+
+
+@needs_multicast
+@pytest.mark.slow
+def test_tracking_with_an_arm_fitted_over_lcm_to_a_different_arm(tmp_path):
+    """The emulator runs an arm the controller's model is not (natural
+    frequencies halved, gas time constants doubled, a 7 kPa preload);
+    ``fit_arm experiment`` + ``fit_arm fit`` over LCM fit the model to it,
+    and a rig tracking scenario with ``arm_file:`` plans and tracks on
+    paper_scene with the fitted arm: the goal, no contact (truth), max
+    deviation < 5 mm."""
+    arm = (
+        "{elongation_natural_frequency_rad_s: 3.5, bending_natural_frequency_rad_s: 4.5, "
+        "pea_gas_time_constant_s: 0.3, bellows_gas_time_constant_s: 0.4, elongation_preload_pa: 7000.0}"
+    )
+    (tmp_path / "emu.yaml").write_text(f"base: rig_tracking\nname: emulated_slow_arm\narm: {arm}\n")
+    emulated = tmp_path / "emu.yaml"
+
+    def experiment(url):
+        return run_module(
+            "softarm_drake.fit_arm",
+            *("experiment", "--scenario", "rig_tracking", "--scenario-text", LENIENT),
+            *("--lcm-url", url, "--out", tmp_path / "excitation", "--quiet"),
+        )
+
+    e = _with_emulator(
+        ("--idle-timeout", 60, "--out", tmp_path / "emu_fit"), experiment, scenario=emulated, serves=False
+    )
+    assert e.returncode == 0, e.stderr
+    f = run_module(
+        "softarm_drake.fit_arm",
+        *("fit", "--data", tmp_path / "excitation" / "excitation.csv", "--scenario", "rig_tracking"),
+        *("--out", tmp_path / "fit", "--quiet"),
+    )
+    assert f.returncode == 0, f.stderr
+    (tmp_path / "fitted.yaml").write_text("base: rig_tracking\nname: fitted\narm_file: fit/arm_fitted.yaml\n")
+    rig = _with_emulator(
+        ("--trials", 1, "--out", tmp_path / "emu"),
+        lambda url: _simulate(url, tmp_path / "fitted.yaml", tmp_path / "rig"),
+        scenario=emulated,
+    )
+    assert rig.returncode == 0, rig.stderr
+    s = _summary(tmp_path / "rig")
+    assert s["reached_goal"] and not s["contact"] and s["clearance_source"] == "truth"
+    assert s["max_path_deviation_m"] < 0.005 and not s["geofence"]["tripped"]

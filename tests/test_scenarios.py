@@ -49,6 +49,9 @@ BEHAVIOUR = {
     "rig.yaml": "test_rig.test_two_processes_reproduce_the_pure_simulation",
     "rig_emulator.yaml": "test_rig.test_two_processes_reproduce_the_pure_simulation",
     "rig_tracking.yaml": "test_rig_tracking.test_tracking_over_lcm_equals_the_pure_simulation",
+    "rig_tracking_rendered.yaml": (
+        "test_rig_tracking.test_the_rendered_trio_over_lcm_sees_the_obstacle_hide_the_ball"
+    ),
     "rig_emulator_rendered.yaml": "test_camera_serve.test_the_rig_loop_closes_through_the_vision",
     "paper_obstacle_tracking_rendered.yaml": (
         "test_rendered_camera.test_tracking_through_three_cameras_around_the_obstacle"

@@ -273,7 +273,7 @@ def test_the_geofence_vents_on_a_body_near_an_obstacle_and_off_its_corridor():
     def run(obstacles, measured, cfg=None):
         fence = gf.MakeGeofence(
             cfg=cfg or GeofenceConfig(),
-            scenes=[("planned", Scene(obstacles=obstacles), (cfg or GeofenceConfig()).body_margin_m)],
+            scenes=[("planned", Scene(obstacles=obstacles), False)],
             path=np.asarray(path),
             arm_params=ArmParams(),
             period_s=0.2,
@@ -313,3 +313,32 @@ def test_the_geofence_vents_on_a_body_near_an_obstacle_and_off_its_corridor():
     fence, ctx = run([far], tip + [-0.02, 0, 0])  # 20 mm off the path (corridor 12 mm), away from the wall
     assert fence.tripped(ctx) and "20.0 mm from the planned path" in fence.reason(ctx)
     assert fence.diagram.GetOutputPort("geofence").Eval(ctx)[2] == gf.OFF_CORRIDOR
+
+
+def test_a_corner_limit_slows_the_profile_there_and_nowhere_else():
+    """A limit mid-path: the speed at it is the limit, the acceleration never
+    exceeds its bound, the profile still ends at rest at the end, takes longer
+    than the trapezoid, and equals the trapezoid with a limit it never meets."""
+    s, total = speed_profile(0.25, 0.012, 0.0025, limits=[(0.1, 0.004)])
+    t = np.linspace(0, total, 40001)
+    pos = np.array([s(x) for x in t])
+    v = np.diff(pos) / np.diff(t)
+    at = np.argmin(np.abs(pos[:-1] - 0.1))
+    assert v[at] == pytest.approx(0.004, abs=2e-5)
+    assert np.max(np.abs(np.diff(v) / np.diff(t)[1:])) <= 0.0025 * 1.01
+    assert pos[-1] == pytest.approx(0.25) and v.min() >= -1e-12 and v.max() == pytest.approx(0.012, rel=1e-3)
+    s0, total0 = speed_profile(0.25, 0.012, 0.0025)
+    assert total > total0
+    s1, total1 = speed_profile(0.25, 0.012, 0.0025, limits=[(0.1, 0.05)])  # above the cruise speed
+    assert total1 == pytest.approx(total0) and all(s1(x) == pytest.approx(s0(x), abs=1e-12) for x in t[::400])
+
+
+def test_the_timed_target_slows_at_a_right_angle_only():
+    from softarm_drake.tracking.waypoints import corner_limits
+
+    w = np.array([[0, 0, 0.6], [0.05, 0, 0.6], [0.05, 0.05, 0.6], [0.10, 0.10, 0.6]])
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(w, axis=0), axis=1))])
+    limits = corner_limits(w, arc, 0.012, 0.004)
+    assert limits[0] == (pytest.approx(0.05), pytest.approx(0.004))  # 90 degrees: the corner speed
+    assert limits[1][1] == pytest.approx(0.004 + 0.008 * np.cos(np.pi / 4))  # 45 degrees: blended
+    assert corner_limits(w[[0, 1]], arc[:2], 0.012, 0.004) == []

@@ -103,6 +103,11 @@ class Timed:
     lead_s: float = 1.0
     """The target runs this far ahead of the clock (the arm's lag)."""
 
+    corner_speed_m_s: float = 0.004
+    """The target's speed where the path turns by a right angle or more
+    (blending to ``speed_m_s`` on straight stretches): a lagging arm
+    overshoots a corner taken at full speed (docs/tracking.md)."""
+
 
 @dc.dataclass
 class Waypoints:
@@ -524,7 +529,7 @@ def validate_scenario(s: Scenario) -> None:
             )
         require_positive(tr, positive, "tracking")
         if isinstance(tr.timing, Timed):
-            require_positive(tr.timing, ("speed_m_s", "accel_m_s2"), "tracking.timing")
+            require_positive(tr.timing, ("speed_m_s", "accel_m_s2", "corner_speed_m_s"), "tracking.timing")
             require_positive(tr.timing, ("lead_s",), "tracking.timing", allow_zero=True)
         non_negative = ("hold_time_s", "repulsion_gain", "repulsion_band_m", "goal_trim_gain_per_s")
         require_positive(tr, non_negative, "tracking", allow_zero=True)

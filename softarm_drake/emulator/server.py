@@ -411,6 +411,9 @@ class RigEmulator:
         self.trials_served = 0
         #: the rendered camera's frames per outcome over the trials served (empty: kinematic)
         self.camera_frames: dict = {}
+        #: per rendered camera, its views that showed no ball (the ball hidden, by an obstacle
+        #: or the arm, or out of the picture) over the trials served
+        self.views_without_ball: dict = {}
         self._trial = None  # the trial being served (None between trials)
         self._new_simulator()
 
@@ -473,6 +476,10 @@ class RigEmulator:
             if cam is not None:
                 for k, v in cam["counts"].items():
                     self.camera_frames[k] = self.camera_frames.get(k, 0) + v
+                for record in cam["records"]:
+                    for view in record.views:
+                        name, missed = view["camera"], int(view["candidates"] == 0)
+                        self.views_without_ball[name] = self.views_without_ball.get(name, 0) + missed
             last = trial
             idle0 = time.monotonic()
             if max_trials is not None and self.trials_served >= max_trials:

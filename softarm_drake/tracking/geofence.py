@@ -42,7 +42,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
 from softarm_drake.arm import kinematics
 from softarm_drake.arm.geometry import add_arm_geometry
-from softarm_drake.tracking.distances import polyline_distance
+from softarm_drake.tracking.distances import polyline_distance, resample
 
 #: trip codes (the ``geofence`` output and the summary)
 CLEAR, BODY_NEAR, BODY_CLOSING, OFF_CORRIDOR = 0, 1, 2, 3
@@ -52,8 +52,12 @@ CLEAR, BODY_NEAR, BODY_CLOSING, OFF_CORRIDOR = 0, 1, 2, 3
 GEOFENCE_SIZE = 6
 
 # discrete state layout: these, then each guarded obstacle's clearance at the last checked frame
-_TRIPPED, _TRIP_T, _CODE, _CLEAR, _DEV, _NEAREST, _STAMP, _VALUE = range(8)
-_FIXED = 8
+_TRIPPED, _TRIP_T, _CODE, _CLEAR, _DEV, _NEAREST, _STAMP, _VALUE, _MARGIN = range(9)
+_FIXED = 9
+
+#: a declared obstacle gets the larger margin this far (along the path) before the plan's
+#: body stops keeping its usual clearance from it: the arm is warned while it approaches
+BLOCKED_AHEAD_M = 0.02
 
 
 class PredictedConfiguration(LeafSystem):
@@ -128,7 +132,10 @@ class GeofenceGuard(LeafSystem):
         self._cfg = cfg
         self._path = np.asarray(path, dtype=float)
         self.obstacle_names = list(obstacle_names)
-        self._margins = np.asarray(margins, dtype=float)
+        #: (samples, obstacles): each obstacle's margin by where along the path the tip is
+        #: (the nearest of :attr:`samples`); set by :func:`MakeGeofence`
+        self.samples = self._path.copy()
+        self.margins = np.tile(np.asarray(margins, dtype=float), (len(self.samples), 1))
         self._arm = set(arm_ids)
         self._obstacle_index = {gid: i for i, gid in enumerate(obstacle_ids)}
         self._cmd = self.DeclareVectorInputPort("pressure_command", 5)
@@ -145,7 +152,7 @@ class GeofenceGuard(LeafSystem):
         )
 
     def _initial(self) -> np.ndarray:
-        x = np.full(_FIXED + len(self._margins), np.nan)
+        x = np.full(_FIXED + self.margins.shape[1], np.nan)
         x[[_TRIPPED, _CODE]] = 0.0
         x[_STAMP] = -np.inf
         x[_NEAREST] = -1
@@ -157,7 +164,7 @@ class GeofenceGuard(LeafSystem):
     def clearances(self, context) -> np.ndarray:
         """The least signed distance of the model's body to each guarded
         obstacle (inf beyond 1 m)."""
-        out = np.full(len(self._margins), np.inf)
+        out = np.full(self.margins.shape[1], np.inf)
         for pair in self._query.Eval(context).ComputeSignedDistancePairwiseClosestPoints(max_distance=1.0):
             a, b = pair.id_A, pair.id_B
             obstacle = b if a in self._arm else a if b in self._arm else None
@@ -181,25 +188,24 @@ class GeofenceGuard(LeafSystem):
         dt = stamp - x[_STAMP]
         with np.errstate(invalid="ignore"):  # inf - inf: an obstacle beyond reach both times
             closing = np.where(np.isfinite(prev) & np.isfinite(d), np.maximum(0.0, (prev - d) / dt), 0.0)
-        nearest = int(np.argmin(d - self._margins)) if len(d) else -1
+        margins = self.margins[int(np.argmin(np.linalg.norm(self.samples - tip, axis=1)))]
+        nearest = int(np.argmin(d - margins)) if len(d) else -1
         x[_FIXED:] = d
         x[_CLEAR] = float(d.min()) if len(d) else math.inf
         x[_DEV], x[_STAMP], x[_NEAREST] = deviation, stamp, nearest
         code, value = CLEAR, math.nan
-        near = d < self._margins
-        closing_in = d - closing * cfg.lookahead_s < self._margins
+        near = d < margins
+        closing_in = d - closing * cfg.lookahead_s < margins
         if near.any():
-            nearest = int(np.argmin(np.where(near, d - self._margins, np.inf)))
+            nearest = int(np.argmin(np.where(near, d - margins, np.inf)))
             code, value = BODY_NEAR, d[nearest]
         elif closing_in.any():
-            nearest = int(
-                np.argmin(np.where(closing_in, d - closing * cfg.lookahead_s - self._margins, np.inf))
-            )
+            nearest = int(np.argmin(np.where(closing_in, d - closing * cfg.lookahead_s - margins, np.inf)))
             code, value = BODY_CLOSING, closing[nearest]
         elif deviation > cfg.max_deviation_m:
             code, value = OFF_CORRIDOR, deviation
         if code in (BODY_NEAR, BODY_CLOSING):
-            x[_NEAREST], x[_CLEAR] = nearest, d[nearest]
+            x[_NEAREST], x[_CLEAR], x[_MARGIN] = nearest, d[nearest], margins[nearest]
         if code != CLEAR:
             x[_TRIPPED], x[_TRIP_T], x[_CODE], x[_VALUE] = 1.0, context.get_time(), code, value
         state.get_mutable_vector(self._state).SetFromVector(x)
@@ -224,7 +230,7 @@ class GeofenceGuard(LeafSystem):
         cfg = self._cfg
         k = int(x[_NEAREST])
         name = self.obstacle_names[k] if k >= 0 else "?"
-        margin = self._margins[k] * 1e3 if k >= 0 else math.nan
+        margin = x[_MARGIN] * 1e3
         at = f"at t = {x[_TRIP_T]:.2f} s"
         if int(x[_CODE]) == BODY_NEAR:
             return (
@@ -278,15 +284,21 @@ def MakeGeofence(*, cfg, scenes, path, arm_params, period_s: float, offset_s: fl
 
     Args:
         cfg: the scenario's ``tracking.geofence``.
-        scenes: (label, scene, margin) triples whose obstacles it guards,
-            each with its margin (m): the planned scene with
-            ``cfg.body_margin_m``, the bench's when it declares displaced
-            obstacles with ``cfg.declared_margin_m``. An obstacle of the same
-            name and place is guarded once (with the smaller margin). With
-            more than one scene, obstacles are named ``name (label)``.
+        scenes: (label, scene, declared) triples whose obstacles it guards:
+            the planned scene (``declared`` False), and the bench's when it
+            declares displaced obstacles (True). An obstacle of the same name
+            and place is guarded once, as the first scene has it. With more
+            than one scene, obstacles are named ``name (label)``.
         path: the planned path (the corridor's centre line), (N, 3) m.
         arm_params: the controller's arm model (the predicted body).
         period_s, offset_s: the controller's update timing.
+
+    Margins: ``cfg.body_margin_m`` for a planned obstacle. A declared one
+    gets it too where the planned path keeps the body its usual clearance
+    from it (the scene's ``alert_margin`` less half the arm's width: there
+    the bench's obstacle is no nearer than a planned one would be), and
+    ``cfg.declared_margin_m`` where it does not, from
+    :data:`BLOCKED_AHEAD_M` before: that part of the plan runs into it.
     """
     builder = DiagramBuilder()
     scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
@@ -296,14 +308,15 @@ def MakeGeofence(*, cfg, scenes, path, arm_params, period_s: float, offset_s: fl
     )
     builder.Connect(predicted.GetOutputPort("configuration"), geometry.GetInputPort("configuration"))
     source = scene_graph.RegisterSource("guarded_obstacles")
-    obstacle_ids, names, margins, seen = [], [], [], set()
-    for which, scene, margin in scenes:
+    obstacle_ids, names, usual, seen = [], [], [], set()
+    for which, scene, declared in scenes:
         for k, part in enumerate(scene.parts()):
             key = (part.obstacle, str(part.shape), str(part.X_AG.GetAsMatrix34().round(12).tolist()))
             if key in seen:
                 continue
             seen.add(key)
-            margins.append(margin)
+            # the clearance the plan keeps from it if it does not block the path (None: planned)
+            usual.append(scene.alert_margin - arm_params.outer_width_m / 2 if declared else None)
             label = f"{part.obstacle} ({which})" if len(scenes) > 1 else part.obstacle
             gid = scene_graph.RegisterAnchoredGeometry(
                 source, GeometryInstance(part.X_AG, part.shape, f"guarded_{len(obstacle_ids)}_{k}")
@@ -321,7 +334,7 @@ def MakeGeofence(*, cfg, scenes, path, arm_params, period_s: float, offset_s: fl
             cfg=cfg,
             path=path,
             obstacle_names=names,
-            margins=margins,
+            margins=[cfg.body_margin_m] * len(names),
             arm_ids=arm_ids,
             obstacle_ids=obstacle_ids,
             period_s=period_s,
@@ -338,4 +351,33 @@ def MakeGeofence(*, cfg, scenes, path, arm_params, period_s: float, offset_s: fl
     builder.ExportOutput(guard.GetOutputPort("geofence"), "geofence")
     diagram = builder.Build()
     diagram.set_name("geofence")
+    if any(u is not None for u in usual):
+        _declared_margins(diagram, guard, cfg, path, usual)
     return Geofence(diagram, guard, sorted(set(names)))
+
+
+def _declared_margins(diagram, guard, cfg, path, usual) -> None:
+    """Set the guard's margins along the path (:func:`MakeGeofence`): the
+    model's body posed at path samples 5 mm apart, against each declared
+    obstacle, in a Context of its own."""
+    samples = resample(np.asarray(path, dtype=float), 0.005)
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(samples, axis=0), axis=1))])
+    ctx = diagram.CreateDefaultContext()
+    diagram.GetInputPort("tip_valid").FixValue(ctx, [1.0])
+    tip = diagram.GetInputPort("tip_measurement")
+    guard_ctx = guard.GetMyContextFromRoot(ctx)
+    clear = []
+    for p in samples:
+        tip.FixValue(ctx, p)
+        clear.append(guard.clearances(guard_ctx))
+    clear = np.array(clear)
+    margins = np.full(clear.shape, cfg.body_margin_m)
+    for k, keep in enumerate(usual):
+        if keep is None:
+            continue
+        blocked = clear[:, k] < keep - 5e-4
+        for j in range(len(samples)):
+            ahead = (arc >= arc[j] - 1e-9) & (arc <= arc[j] + BLOCKED_AHEAD_M)
+            if np.any(blocked & ahead):
+                margins[j, k] = cfg.declared_margin_m
+    guard.samples, guard.margins = samples, margins

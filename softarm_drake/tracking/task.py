@@ -240,10 +240,9 @@ class TrackingTask(Task):
             return None
         from softarm_drake.tracking.geofence import MakeGeofence
 
-        g = self.cfg.geofence
-        guarded = [("planned", self.scene, g.body_margin_m)]
+        guarded = [("planned", self.scene, False)]
         if self.scene_check.get("status") == "displaced":
-            guarded.append(("as the rig declares it", self.bench, g.declared_margin_m))
+            guarded.append(("as the rig declares it", self.bench, True))
         c = self.scenario.controller
         return MakeGeofence(
             cfg=self.cfg.geofence,

@@ -155,33 +155,78 @@ class WaypointSource(LeafSystem):
         x[0], x[1], x[2:5], x[5:8] = index, held, target, trim
 
 
-def speed_profile(length_m: float, speed_m_s: float, accel_m_s2: float):
-    """(s(t), duration) of a trapezoidal speed profile over ``length_m``:
-    accelerate at ``accel_m_s2`` to ``speed_m_s``, cruise, brake to rest at
-    the end (a triangle when the path is too short to reach the speed)."""
-    v, a, L = float(speed_m_s), float(accel_m_s2), float(length_m)
-    if not (v > 0 and a > 0):
-        raise ValueError("speed_m_s and accel_m_s2 must be > 0")
-    t_ramp = v / a
-    if a * t_ramp**2 > L:  # triangle
-        t_ramp = (L / a) ** 0.5
-        v = a * t_ramp
-    cruise = (L - a * t_ramp**2) / v
-    total = 2 * t_ramp + cruise
+def speed_profile(length_m: float, speed_m_s: float, accel_m_s2: float, limits=()):
+    """(s(t), duration) of the fastest speed profile over ``length_m`` that
+    starts and ends at rest, never exceeds ``speed_m_s``, accelerates and
+    brakes at ``accel_m_s2`` and passes each of ``limits`` ((arc length,
+    speed) pairs: a corner's speed) no faster than that speed. Without
+    limits it is the trapezoid: accelerate, cruise, brake (a triangle when
+    the path is too short to reach the speed).
 
-    def s(t: float) -> float:
-        if t <= 0:
+    Exact, piece by piece: the limits are first made reachable (a forward
+    and a backward pass: no speed above what the acceleration allows from
+    the previous point or towards the next), then each stretch between two
+    of them is a trapezoid between two speeds, and s(t) is evaluated on its
+    constant-acceleration pieces. Written here because it is a dozen lines
+    of kinematics; tested against the closed-form trapezoid."""
+    v_max, a, L = float(speed_m_s), float(accel_m_s2), float(length_m)
+    if not (v_max > 0 and a > 0):
+        raise ValueError("speed_m_s and accel_m_s2 must be > 0")
+    pts = sorted((float(s), min(float(v), v_max)) for s, v in limits if 0 < s < L)
+    s_k = np.array([0.0, *(p[0] for p in pts), L])
+    v_k = np.array([0.0, *(p[1] for p in pts), 0.0])
+    for i in range(1, len(s_k)):  # forward: reachable from the previous point
+        v_k[i] = min(v_k[i], (v_k[i - 1] ** 2 + 2 * a * (s_k[i] - s_k[i - 1])) ** 0.5)
+    for i in range(len(s_k) - 2, -1, -1):  # backward: able to brake to the next one
+        v_k[i] = min(v_k[i], (v_k[i + 1] ** 2 + 2 * a * (s_k[i + 1] - s_k[i])) ** 0.5)
+    pieces = []  # (t0, s0, v0, acceleration)
+    t = 0.0
+    for i in range(len(s_k) - 1):
+        d, va, vb = s_k[i + 1] - s_k[i], v_k[i], v_k[i + 1]
+        vp = min(v_max, ((2 * a * d + va**2 + vb**2) / 2) ** 0.5)  # the stretch's peak speed
+        d1, d3 = (vp**2 - va**2) / (2 * a), (vp**2 - vb**2) / (2 * a)
+        d2 = max(d - d1 - d3, 0.0)
+        s0 = s_k[i]
+        for acc, v0, dur, dist in (
+            (a, va, (vp - va) / a, d1),
+            (0.0, vp, d2 / vp if vp > 0 else 0.0, d2),
+            (-a, vp, (vp - vb) / a, d3),
+        ):
+            if dur > 1e-12:
+                pieces.append((t, s0, v0, acc))
+                t += dur
+                s0 += dist
+    starts = np.array([p[0] for p in pieces])
+    total = t
+
+    def s(time: float) -> float:
+        if time <= 0:
             return 0.0
-        if t < t_ramp:
-            return 0.5 * a * t * t
-        if t < t_ramp + cruise:
-            return 0.5 * a * t_ramp**2 + v * (t - t_ramp)
-        if t < total:
-            r = total - t
-            return L - 0.5 * a * r * r
-        return L
+        if time >= total:
+            return L
+        t0, s0, v0, acc = pieces[int(np.searchsorted(starts, time, side="right") - 1)]
+        tau = time - t0
+        return min(s0 + v0 * tau + 0.5 * acc * tau * tau, L)
 
     return s, total
+
+
+def corner_limits(waypoints, arc, speed_m_s: float, corner_speed_m_s: float) -> list:
+    """(arc length, speed) at each interior waypoint where the path turns:
+    ``corner_speed_m_s`` at a right angle or sharper, blending to the full
+    speed on a straight line (speed = corner + (full - corner) cos(turn))."""
+    w = np.asarray(waypoints, dtype=float)
+    out = []
+    for i in range(1, len(w) - 1):
+        u, v = w[i] - w[i - 1], w[i + 1] - w[i]
+        nu, nv = np.linalg.norm(u), np.linalg.norm(v)
+        if nu < 1e-12 or nv < 1e-12:
+            continue
+        cos_turn = float(np.clip(np.dot(u, v) / (nu * nv), -1.0, 1.0))
+        limit = corner_speed_m_s + (speed_m_s - corner_speed_m_s) * max(cos_turn, 0.0)
+        if limit < speed_m_s - 1e-12:
+            out.append((float(arc[i]), limit))
+    return out
 
 
 class TimedPathSource(WaypointSource):
@@ -193,13 +238,15 @@ class TimedPathSource(WaypointSource):
     Same ports as :class:`WaypointSource` (``waypoint_index``: the last
     waypoint the target has passed)."""
 
-    def __init__(self, *, waypoints, speed_m_s, accel_m_s2, lead_s=0.0, **kwargs):
+    def __init__(self, *, waypoints, speed_m_s, accel_m_s2, lead_s=0.0, corner_speed_m_s=None, **kwargs):
         super().__init__(waypoints=waypoints, **kwargs)
         if not (np.isfinite(lead_s) and lead_s >= 0):
             raise ValueError(f"lead_s must be >= 0, got {lead_s}")
         seg = np.linalg.norm(np.diff(self._w, axis=0), axis=1)
         self._arc = np.concatenate([[0.0], np.cumsum(seg)])
-        self._s, self.duration_s = speed_profile(max(self._arc[-1], 1e-9), speed_m_s, accel_m_s2)
+        corner = speed_m_s if corner_speed_m_s is None else corner_speed_m_s
+        limits = corner_limits(self._w, self._arc, speed_m_s, corner)
+        self._s, self.duration_s = speed_profile(max(self._arc[-1], 1e-9), speed_m_s, accel_m_s2, limits)
         self._lead = float(lead_s)
 
     def point_at(self, s: float) -> tuple[np.ndarray, int]:
