@@ -317,8 +317,11 @@ def test_the_rendered_trio_over_lcm_sees_the_obstacle_hide_the_ball(tmp_path):
     cam = json.loads((tmp_path / "emu" / "emulator.json").read_text())["camera"]
     frames = cam["tracker_frames"]
     assert cam["kind"] == "rendered" and frames["valid"] == sum(frames.values()) > 100
-    hidden = cam["views_without_ball"]
-    assert set(hidden) == {"cam_x", "cam_y", "cam_z"} and hidden["cam_x"] + hidden["cam_y"] > 0
+    missed = cam["views_without_ball"]
+    assert set(missed) == {"cam_x", "cam_y", "cam_z"}
+    assert (
+        missed["cam_x"]["hidden"] + missed["cam_y"]["hidden"] > 0
+    )  # the ball in the picture, behind the box
 
 
 @needs_multicast

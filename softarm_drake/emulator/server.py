@@ -411,8 +411,9 @@ class RigEmulator:
         self.trials_served = 0
         #: the rendered camera's frames per outcome over the trials served (empty: kinematic)
         self.camera_frames: dict = {}
-        #: per rendered camera, its views that showed no ball (the ball hidden, by an obstacle
-        #: or the arm, or out of the picture) over the trials served
+        #: per rendered camera, its views that showed no ball over the trials served:
+        #: ``hidden`` (the true tip is in the picture: an obstacle or the arm covers it) and
+        #: ``out_of_view``
         self.views_without_ball: dict = {}
         self._trial = None  # the trial being served (None between trials)
         self._new_simulator()
@@ -476,15 +477,31 @@ class RigEmulator:
             if cam is not None:
                 for k, v in cam["counts"].items():
                     self.camera_frames[k] = self.camera_frames.get(k, 0) + v
-                for record in cam["records"]:
-                    for view in record.views:
-                        name, missed = view["camera"], int(view["candidates"] == 0)
-                        self.views_without_ball[name] = self.views_without_ball.get(name, 0) + missed
+                self._count_views_without_ball(context, cam["records"])
             last = trial
             idle0 = time.monotonic()
             if max_trials is not None and self.trials_served >= max_trials:
                 self._linger(1.0)  # answer a repeated END_TRIAL if our final status was lost
                 return 0
+
+    def _count_views_without_ball(self, context, records) -> None:
+        """Sort each view that found no ball by where the true tip was then:
+        inside the camera's picture (hidden) or not (out of view)."""
+        truth = self.station.ground_truth(context)
+        cams = {c.name: c for c in self.station.cameras or []}
+        for record in records:
+            k = int(np.argmin(np.abs(truth.t - record.t))) if len(truth.t) else -1
+            for view in record.views:
+                counts = self.views_without_ball.setdefault(view["camera"], {"hidden": 0, "out_of_view": 0})
+                if view["candidates"] != 0:
+                    continue
+                cal = cams.get(view["camera"])
+                inside = False
+                if cal is not None and k >= 0 and np.all(np.isfinite(truth["true_tip"][k])):
+                    tip = truth["true_tip"][k]
+                    u, v = cal.project(tip)[0]
+                    inside = cal.to_camera(tip)[2] > 0 and 0 <= u < cal.width and 0 <= v < cal.height
+                counts["hidden" if inside else "out_of_view"] += 1
 
     def declare_scene(self) -> None:
         """Say on the bench-scene channel which obstacles this bench holds."""
