@@ -20,6 +20,8 @@ MOVED = SCENES / "paper_scene_box_moved.yaml"
 #: a loaded CI machine can stall a process for a second (these tests are not about the
 #: watchdog), and the controller waits for the bench's scene as long as the emulator needs
 LENIENT = "{rig: {link_timeout_s: 10.0, scene_wait_s: 60.0}}"
+#: the same, for a rig that declares nothing: the controller listens 3 s for it
+LENIENT_SHORT = "{rig: {link_timeout_s: 10.0, scene_wait_s: 3.0}}"
 
 #: the tracking figures the live run, the pure simulation and a replay must share
 FIGURES = (
@@ -367,3 +369,26 @@ def test_tracking_with_an_arm_fitted_over_lcm_to_a_different_arm(tmp_path):
     s = _summary(tmp_path / "rig")
     assert s["reached_goal"] and not s["contact"] and s["clearance_source"] == "truth"
     assert s["max_path_deviation_m"] < 0.005 and not s["geofence"]["tripped"]
+
+
+@needs_multicast
+@pytest.mark.slow
+def test_a_rig_that_declares_no_scene_is_tracked_on_the_measurement(tmp_path):
+    """An emulator holding no scene (as a real rig that declares none): the
+    scene check says ``undeclared`` and the run goes on; with no true body
+    clearance the figures use the body predicted from the measured tip, and
+    say so."""
+    homed = "{task: {start_m: [0.0, 0.13, 0.71]}, controller: {antagonistic_bias_pa: 4500.0}}"
+    rig = _with_emulator(
+        ("--trials", 1, "--idle-timeout", 120, "--out", tmp_path / "emu"),
+        lambda url: _simulate(url, DIAGRAMS / "rig_tracking.yaml", tmp_path / "rig", text=LENIENT_SHORT),
+        scenario=DIAGRAMS / "rig_emulator.yaml",
+        text=homed,
+    )
+    assert rig.returncode == 0, rig.stderr
+    s = _summary(tmp_path / "rig")
+    assert s["scene_check"]["status"] == "undeclared" and "unverified" in s["scene_check"]["note"]
+    assert s["clearance_source"] == "predicted from the measured tip" and s["tip_source"] == "true tip"
+    assert s["reached_goal"] and s["min_body_obstacle_distance_m"] == pytest.approx(
+        s["geofence"]["min_predicted_body_clearance_m"]
+    )
