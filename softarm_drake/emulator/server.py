@@ -379,7 +379,6 @@ class RigEmulator:
         self.scenario = scenario
         self.log = log
         self.bus = bus or LcmBus(scenario.rig.lcm)
-        self.scene = scene
         builder = DiagramBuilder()
         setup = None
         self._declaration = None

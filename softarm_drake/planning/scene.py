@@ -243,7 +243,7 @@ def obstacles_digest(scene: Scene) -> str:
 
     from pydrake.common.yaml import yaml_dump_typed
 
-    text = yaml_dump_typed(Scene(name="", description="", obstacles=list(scene.obstacles), arm=ArmParams()))
+    text = yaml_dump_typed(Scene(obstacles=list(scene.obstacles)))  # every other field at its default
     return hashlib.sha256(text.encode()).hexdigest()
 
 

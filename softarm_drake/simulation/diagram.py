@@ -109,11 +109,20 @@ def make_controller(scenario: Scenario, station: Station):
     return PidIlcController(**common)
 
 
-def connect_controller(builder, station, controller) -> None:
-    """Wire a controller to a station through their named ports."""
+def connect_controller(builder, station, controller, safety=None):
+    """Wire a controller to a station through their named ports, through
+    ``safety`` (a system with ``pressure_command`` in and out and the
+    measurement ports as inputs) when one is given; returns the command
+    port that reaches the station."""
     for name in MEASUREMENT_PORTS:
-        builder.Connect(station.GetOutputPort(name), controller.GetInputPort(name))
-    builder.Connect(controller.GetOutputPort("pressure_command"), station.GetInputPort("pressure_command"))
+        for system in (controller, safety) if safety is not None else (controller,):
+            builder.Connect(station.GetOutputPort(name), system.GetInputPort(name))
+    command = controller.GetOutputPort("pressure_command")
+    if safety is not None:
+        builder.Connect(command, safety.GetInputPort("pressure_command"))
+        command = safety.GetOutputPort("pressure_command")
+    builder.Connect(command, station.GetInputPort("pressure_command"))
+    return command
 
 
 def make_station(scenario: Scenario, *, meshcat=None, scene_setup=None, lcm=None) -> Station:
@@ -173,28 +182,16 @@ def build_diagram(
             "target", target_source or TargetSource(target_m=scenario.task.target_m)
         ),
     }
-    if safety is None:
-        connect_controller(builder, systems["station"], systems["controller"])
-        command = systems["controller"].GetOutputPort("pressure_command")
-    else:
-        guard = systems["safety"] = builder.AddNamedSystem("safety", safety.diagram)
-        for name in MEASUREMENT_PORTS:
-            builder.Connect(systems["station"].GetOutputPort(name), systems["controller"].GetInputPort(name))
-            builder.Connect(systems["station"].GetOutputPort(name), guard.GetInputPort(name))
-        builder.Connect(
-            systems["controller"].GetOutputPort("pressure_command"), guard.GetInputPort("pressure_command")
-        )
-        command = guard.GetOutputPort("pressure_command")
-        builder.Connect(command, systems["station"].GetInputPort("pressure_command"))
+    if safety is not None:
+        systems["safety"] = builder.AddNamedSystem("safety", safety.diagram)
+    command = connect_controller(builder, systems["station"], systems["controller"], systems.get("safety"))
     builder.Connect(systems["target"].GetOutputPort("target"), systems["controller"].GetInputPort("target"))
     for name in ("tip_measurement", "tip_valid"):
         if systems["target"].HasInputPort(name):
             builder.Connect(systems["station"].GetOutputPort(name), systems["target"].GetInputPort(name))
     loggers = {}
     for name, (system, port) in LOGGERS.items():
-        source = (
-            command if name == "command_log" and safety is not None else systems[system].GetOutputPort(port)
-        )
+        source = command if name == "command_log" else systems[system].GetOutputPort(port)
         logger = LogVectorOutput(source, builder, scenario.simulation.log_period_s)
         logger.set_name(name)
         loggers[name] = logger

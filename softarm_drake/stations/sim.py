@@ -205,7 +205,7 @@ def MakeSimStation(
         if export_truth and s.name != "chamber_pressure":  # already a station output
             builder.ExportOutput(port, s.name)
         LogVectorOutput(port, builder, scenario.simulation.log_period_s).set_name(truth_logger_name(s.name))
-    if monitor is not None and monitor.HasOutputPort("body_clearance"):
+    if monitor is not None and all(monitor.HasOutputPort(s.port) for s in SCENE_TRUTH):
         for s in SCENE_TRUTH:
             port = monitor.GetOutputPort(s.port)
             if export_truth:

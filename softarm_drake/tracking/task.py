@@ -132,6 +132,7 @@ class TrackingTask(Task):
             self.checker_kind = checker.kind
             self.plan = plan_for_tracking(self.scene, cfg, checker)  # NoSolutionError: exit 1, pre-simulation
             self.path = np.asarray(self.plan["waypoints"] if cfg.smooth else self.plan["raw_waypoints"])
+        self.digest = obstacles_digest(self.scene)  # the planned obstacles' (planning/scene.py)
         self.bench = bench
         self.scene_check = self._check_bench(scenario)
         self.waypoints = resample(self.path, cfg.waypoint_spacing_m)
@@ -186,10 +187,6 @@ class TrackingTask(Task):
                 file=sys.stderr,
             )
         return check
-
-    @property
-    def digest(self) -> str:
-        return obstacles_digest(self.scene)
 
     def log_header(self) -> dict:
         """What a run log keeps of the plan, so that ``replay`` needs no file."""
