@@ -107,6 +107,7 @@ def build_parser():
     )
     _add_tracker_scenario(s)
     cli.add_lcm_url(s)
+    cli.add_lab_tools(s, mcap=False)
     cli.add_outputs(s, "out/camera_serve")
     r = sub.add_parser(
         "render-board", help="Drake renders of a board seen by a calibrated camera (known truth)"
@@ -339,7 +340,8 @@ def cmd_serve(args) -> int:
     frames = FrameSources(sources, kind="device" if args.device is not None else "video")
     period = 1.0 / frames.fps if frames.fps else 1.0 / (args.rate or 1.0 / scenario.camera.period_s)
     t_start = time.perf_counter()
-    run = {"stopped": "end of the video" if frames.kind == "video" else "", "node": None}
+    cli.check_lab_tools(args)
+    run = {"stopped": "end of the video" if frames.kind == "video" else "", "node": None, "rerun": None}
     try:
         run["node"] = node = CameraNode(
             cameras=cams,
@@ -349,6 +351,12 @@ def cmd_serve(args) -> int:
             bus=LcmBus(rig.lcm),
             trial=args.trial,
         )
+        run["rerun"] = session = cli.start_rerun(args, f"camera node: {', '.join(c.name for c in cams)}")
+        if session is not None:
+            from softarm_drake.viz.rerun_view import NodeFrames
+
+            session.scene(None, None, cams)
+            node.frame_sink = NodeFrames(session, [c.name for c in cams])
         print(
             f"serving {len(cams)} camera(s) at {1 / period:g} fps on {rig.lcm.lcm_url} "
             f"({'trial ' + str(args.trial) if args.trial else 'following the controller'})",
@@ -408,6 +416,7 @@ def _write_served(args, cams, sources, frames, period, rig, run, t_start) -> Non
     }
     with atomic_output_dir(args.out) as out:
         plot_served(out / "serve.png", node.published)
+        summary["rerun_view"] = run["rerun"].close(out / "run.rrd") if run["rerun"] is not None else None
         write_json(out / "serve.json", summary)
 
 

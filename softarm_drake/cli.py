@@ -267,12 +267,15 @@ def place_lcm_log(log, out_dir: Path) -> dict | None:
     return {"file": "run.lcmlog" if log.into_out else str(path), "events": log.events}
 
 
-def finish_outputs(args, log, summary: dict, json_name: str) -> None:
-    """``summary`` as ``json_name`` and the run log into ``--out``, all or nothing."""
+def finish_outputs(args, log, summary: dict, json_name: str, rerun=None) -> None:
+    """``summary`` as ``json_name``, the run log and (``rerun``: a
+    :class:`~softarm_drake.viz.rerun_view.RerunSession`) ``run.rrd`` into ``--out``, all or nothing."""
     from softarm_drake.io.outputs import atomic_output_dir, write_json
 
     with atomic_output_dir(args.out) as out:
         summary["lcm_log"] = place_lcm_log(log, out)
+        if rerun is not None:
+            summary["rerun_view"] = rerun.close(out / "run.rrd")
         write_json(out / json_name, summary)
 
 
@@ -298,3 +301,82 @@ def progress(*, total, unit: str, desc: str, quiet: bool):
     from tqdm import tqdm
 
     return tqdm(total=total, unit=unit, desc=desc, disable=quiet, file=sys.stderr, smoothing=0.1)
+
+
+def add_lab_tools(p, *, mcap: bool = True, images: bool = False):
+    """``--rerun-view [serve|save]`` (the run in Rerun, served on localhost
+    and saved as ``run.rrd`` in ``--out``) and its ports; with ``mcap``
+    ``--mcap FILE`` (the run as a ROS 2 bag), with ``images`` ``--mcap-images``."""
+    if mcap:
+        p.add_argument(
+            "--mcap",
+            type=Path,
+            metavar="FILE",
+            help="also write the run as a ROS 2 bag (MCAP, ros2 encoding): ros2 bag play, Foxglove",
+        )
+    if images:
+        p.add_argument(
+            "--mcap-images",
+            action="store_true",
+            help="--mcap with camera: !Rendered: also every camera frame (sensor_msgs/Image; large)",
+        )
+    p.add_argument(
+        "--rerun-view",
+        nargs="?",
+        const="serve",
+        choices=("serve", "save"),
+        help="show the run in Rerun: serve (default) = a web viewer on localhost and --out/run.rrd; "
+        "save = run.rrd only",
+    )
+    p.add_argument(
+        "--rerun-port", type=int, help="--rerun-view: the data server's port (default: a free one)"
+    )
+    p.add_argument(
+        "--rerun-web-port", type=int, help="--rerun-view: the web viewer's port (default: a free one)"
+    )
+
+
+def check_lab_tools(args) -> None:
+    """The lab-tool options given are consistent (InputError naming the one that is not)."""
+    bag = getattr(args, "mcap", None)
+    if getattr(args, "mcap_images", False) and bag is None:
+        raise InputError("--mcap-images applies with --mcap FILE")
+    if bag is not None and bag.suffix != ".mcap":
+        raise InputError(f"--mcap: the file must end in .mcap, got {bag}")
+    if bag is not None and bag.is_dir():
+        raise InputError(f"--mcap: {bag} is a directory")
+    for flag, value in (("--rerun-port", args.rerun_port), ("--rerun-web-port", args.rerun_web_port)):
+        if value is not None:
+            if args.rerun_view is None:
+                raise InputError(f"{flag} applies with --rerun-view")
+            if not 1 <= value <= 65535:
+                raise InputError(f"{flag} must be a port number 1-65535, got {value}")
+
+
+def start_rerun(args, name: str):
+    """The Rerun session ``--rerun-view`` asks for (None: none), writing beside ``--out``."""
+    if args.rerun_view is None:
+        return None
+    from softarm_drake.viz.rerun_view import RerunSession
+
+    return RerunSession(
+        args.out.with_name(f".{args.out.name}.run.rrd.partial"),
+        serve=args.rerun_view == "serve",
+        grpc_port=args.rerun_port,
+        web_port=args.rerun_web_port,
+        name=name,
+    )
+
+
+def keep_rerun_open(args, rrd) -> None:
+    """After the run: serve the saved recording again until Enter, when
+    someone is at the terminal (the viewer keeps what it received anyway)."""
+    if args.rerun_view != "serve" or rrd is None or not sys.stdin.isatty():
+        return
+    from softarm_drake.viz.rerun_view import serve_file
+
+    session = serve_file(rrd, grpc_port=args.rerun_port, web_port=args.rerun_web_port)
+    try:
+        input(f"Rerun is still serving the run at {session.viewer_url}; press Enter to exit. ")
+    finally:
+        session.discard()

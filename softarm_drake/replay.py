@@ -8,7 +8,10 @@ plan and scene check (the header), so the replay tracks the logged plan
 with the same path source and geofence, and needs no scene file. ``--rerun`` feeds the logged measurements
 through the controller Diagram instead (the recorded scenario's, or
 ``--scenario``'s) and compares the commands it computes with the logged
-ones, by trial and sequence. ``--csv`` also writes every channel as CSV.
+ones, by trial and sequence. ``--csv`` also writes every channel as CSV,
+``--mcap FILE`` the run as a ROS 2 bag (:mod:`softarm_drake.replaying.bag`),
+and ``--rerun-view`` shows it in Rerun and saves ``run.rrd``
+(:mod:`softarm_drake.viz.rerun_view`).
 
 Exit codes: 0 replayed (``--rerun``: the commands are identical), 1
 ``--rerun`` found differences, 2 bad input (no usable log, no tip
@@ -34,6 +37,8 @@ EXAMPLES = """\
   python -m softarm_drake.replay out/simulate/run.lcmlog --rerun              # same controller: identical?
   python -m softarm_drake.replay run.lcmlog --rerun --scenario my_new_gains.yaml --out out/regression
   python -m softarm_drake.replay run.lcmlog --csv                            # + csv/<CHANNEL>.csv
+  python -m softarm_drake.replay run.lcmlog --mcap out/run.mcap              # a ROS 2 bag (Foxglove)
+  python -m softarm_drake.replay run.lcmlog --rerun-view                     # watch it in Rerun (+ run.rrd)
 """
 
 #: scenario fields the log's timeline depends on: a rerun scenario must keep them
@@ -73,6 +78,7 @@ def build_parser():
         help="--rerun: a command differs when a set-point differs by more than this (Pa; default 1e-6)",
     )
     p.add_argument("--csv", action="store_true", help="also write each channel as csv/<CHANNEL>.csv")
+    cli.add_lab_tools(p, images=False)
     cli.add_outputs(p, "out/replay")
     return p
 
@@ -134,6 +140,7 @@ def main(args) -> int:
     from softarm_drake.stations.log_record import load_record
 
     text = cli.scenario_text(args)
+    cli.check_lab_tools(args)
     if (args.scenario is not None or text) and not args.rerun:
         raise InputError(
             "--scenario and --scenario-text apply with --rerun (a plain replay uses the logged scenario)"
@@ -251,9 +258,13 @@ def main(args) -> int:
 
             summary["csv"] = export_csv(record.contents, out / "csv")
         summary["lcm_log"] = None
+        runs.write_lab_views(
+            args, out, summary, scenario=scenario, task=task, run=run, t0_ns=0, contents=record.contents
+        )
         summary["performance"] = runs.performance(run, t0)
         write_json(out / "summary.json", summary)
     runs.print_report(args.out, summary, task)
+    cli.keep_rerun_open(args, args.out / "run.rrd" if summary.get("rerun_view") else None)
     if report is not None:
         from softarm_drake.replaying.rerun import report_lines
 

@@ -24,7 +24,8 @@ The emulator serves trials until the controller's run ends (SHUTDOWN), --trials 
 --idle-timeout seconds without a trial start; lockstep or real time as the scenario's rig.lockstep.
 With --scene (or a scenario with a tracking: section) it holds that scene's obstacles: it declares
 them on SOFTARM_BENCH_SCENE and sends the arm body's true clearance with its ground truth.
-Every run writes run.lcmlog (an LCM log of the bus) and emulator.json into --out.
+Every run writes run.lcmlog (an LCM log of the bus) and emulator.json into --out; with --rerun-view
+the emulator's own view of the run (the true arm, the commands it applies, its camera) in Rerun.
 """
 
 
@@ -43,6 +44,7 @@ def build_parser():
     cli.add_lcm_url(p)
     p.add_argument("--trials", type=int, help="exit after serving this many trials")
     p.add_argument("--idle-timeout", type=float, help="exit after this long (s) without a trial start")
+    cli.add_lab_tools(p, mcap=False)
     cli.add_lcm_log(p)
     cli.add_outputs(p, "out/rig_emulator")
     return p
@@ -61,6 +63,7 @@ def main(args) -> int:
         raise InputError(f"--trials must be >= 1, got {args.trials}")
     if args.idle_timeout is not None and not args.idle_timeout > 0:
         raise InputError(f"--idle-timeout must be > 0 s, got {args.idle_timeout}")
+    cli.check_lab_tools(args)
     scene = load_bench_scene(args, scenario, scenario_file)
     from softarm_drake.sensors.rendering import require_rendering
 
@@ -90,6 +93,16 @@ def main(args) -> int:
         scenario_header(scenario, "rig_emulator", scenario_file=str(scenario_file), bench_scene=held),
     )
     emulator = RigEmulator(scenario, bus=bus, log=log, scene=scene)
+    session = cli.start_rerun(args, f"rig emulator: {scenario.name}")
+    if session is not None:  # the emulator's own view: the true arm, what it applies, its camera
+        from softarm_drake.viz.rerun_view import LiveView, RerunFrames, emulator_reader
+
+        session.scene(scene, None, emulator.station.cameras or [])
+        emulator.view = LiveView(session, emulator_reader(emulator), scenario.arm)
+        if emulator.station.cameras:
+            emulator.station.camera.frame_sink = RerunFrames(
+                emulator.view, [c.name for c in emulator.station.cameras]
+            )
     mode = "lockstep" if scenario.rig.lockstep else "real time"
     holding = f", holding scene {scene.name!r}" if scene is not None else ""
     log(f"serving on {url} ({mode}{holding}); waiting for a controller")
@@ -130,6 +143,7 @@ def main(args) -> int:
                     "wall_time_s": time.perf_counter() - t0,
                 },
                 "emulator.json",
+                rerun=session,
             )
             log(f"stopped ({reason}): {emulator.trials_served} trial(s); wrote {args.out}/")
     return EXIT_OK

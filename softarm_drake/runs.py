@@ -10,34 +10,94 @@ import time
 from softarm_drake import cli
 
 
-def run_task(scenario, task, ad, *, quiet: bool, meshcat=None, desc: str | None = None):
+def run_task(scenario, task, ad, *, quiet: bool, meshcat=None, desc: str | None = None, view=None):
     """:func:`~softarm_drake.simulation.trials.run_trials` with the task's
-    hooks and a progress bar in simulated seconds; returns the RunResult."""
+    hooks and a progress bar in simulated seconds; returns the RunResult.
+    ``view``: a live view (:class:`~softarm_drake.viz.rerun_view.LiveView`)
+    fed from the Diagram's logs as the run goes on (its ``tick`` is the
+    Diagram's observer, :func:`~softarm_drake.simulation.diagram.build_diagram`)."""
     from softarm_drake.simulation.trials import run_trials
 
     total = scenario.task.trials * scenario.task.trial_duration_s
     with cli.progress(total=total, unit="s", desc=desc or task.name, quiet=quiet) as bar:
-        done = {"s": 0.0}
+        done = {"s": 0.0, "run_s": 0.0}
 
         def progress(trial, t, root):
             bar.n = round(done["s"] + t, 1)
             bar.set_postfix_str(task.progress_note(ad, trial, root), refresh=False)
             bar.refresh()
 
+        def before_trial(trial, root):
+            if view is not None:
+                view.begin_trial(trial, done["run_s"], root)
+            task.before_trial(ad, trial, root)
+
+        def collect(root):
+            if view is not None:
+                view.finish_trial(root)
+            return task.collect(ad, root)
+
         def on_trial(result):
             done["s"] += scenario.task.trial_duration_s
+            done["run_s"] += result.duration_s
             bar.n = round(done["s"], 1)
             bar.refresh()
+            if view is not None:
+                view.end_trial(result)
             task.on_trial(result, meshcat)
 
         return run_trials(
             ad,
             scenario,
             on_trial=on_trial,
-            before_trial=lambda trial, root: task.before_trial(ad, trial, root),
-            collect=lambda root: task.collect(ad, root),
+            before_trial=before_trial,
+            collect=collect,
             progress=None if quiet else progress,
         )
+
+
+def write_lab_views(
+    args, out, summary: dict, *, scenario, task, run, t0_ns, contents=None, suffix="", session=None, images=()
+):
+    """``--mcap`` and ``--rerun-view`` of a finished run into ``summary``
+    (``mcap``, ``rerun_view``): the bag at ``args.mcap``; the Rerun recording
+    (``session``: the live one, else one made now from the run) as
+    ``out/run.rrd``. ``contents``: the run's LCM log, whose header gives the
+    run's start and channel suffix (else ``t0_ns`` and ``suffix``)."""
+    from softarm_drake.viz import run_signals as rs
+
+    summary["mcap"] = summary["rerun_view"] = None
+    if args.mcap is None and args.rerun_view is None:
+        return
+    if contents is not None:
+        t0_ns = int(contents.header.get("started_wall_utime", t0_ns // 1000)) * 1000
+        suffix = contents.header.get("channel_suffix", suffix)
+    signals = rs.from_run(run, t0_ns)
+    if contents is not None:
+        signals = rs.with_lcm(signals, contents, scenario, suffix)
+    rec = task.static_scene()
+    if args.mcap is not None:
+        from softarm_drake.replaying.bag import run_cameras, write_bag
+
+        summary["mcap"] = write_bag(
+            args.mcap,
+            scenario=scenario,
+            signals=signals,
+            contents=contents,
+            suffix=suffix,
+            scene=rec.get("scene"),
+            planned=rec.get("planned"),
+            cameras=run_cameras(scenario),
+            images=images,
+        )
+    if args.rerun_view is not None:
+        from softarm_drake.replaying.bag import run_cameras
+
+        if session is None:
+            session = cli.start_rerun(args, f"{task.name}: {scenario.name}")
+            session.scene(rec.get("scene"), rec.get("planned"), run_cameras(scenario))
+            session.run_signals(signals, scenario.arm)
+        summary["rerun_view"] = session.close(out / "run.rrd")
 
 
 def write_run(out, *, scenario, scenario_file, task, run, ad, record=None) -> dict:

@@ -6,7 +6,9 @@ Every run goes through the same Diagram builder and trial runner
 (``docs/architecture.md``); the task decides what the Diagram's target is and
 what is reported. Outputs (all or nothing): ``summary.json``,
 ``trajectory.csv``, the task's figures, ``diagram.dot``/``.svg`` of the
-Diagram that ran. Exit codes: 0 ok, 1 no path (tracking), 2 bad input
+Diagram that ran; with ``--rerun-view`` the run's Rerun recording ``run.rrd``
+(live while it runs), with ``--mcap FILE`` the run as a ROS 2 bag. Exit codes: 0 ok,
+1 no path (tracking), 2 bad input
 (including a rig that holds other obstacles than the plan's), 3 the
 controller vented (a fault, the tracking geofence included).
 """
@@ -40,6 +42,8 @@ EXAMPLES = """\
   python -m softarm_drake.simulate --scenario paper_obstacle_tracking --planner bitstar
   python -m softarm_drake.simulate --scenario rig --trials 3  # against the rig over LCM
   python -m softarm_drake.simulate --scenario rig_tracking --scene sphere_post_tilted  # plan + track, rig
+  python -m softarm_drake.simulate --rerun-view --trials 3     # watch it live in Rerun (+ --out/run.rrd)
+  python -m softarm_drake.simulate --mcap out/run.mcap          # the run as a ROS 2 bag (Foxglove, ros2 bag)
 """
 
 #: options every kind of run accepts; the rest only where the task lists them
@@ -86,6 +90,7 @@ def build_parser():
         action="store_true",
         help="camera: !Rendered: also write every camera's frames, per trial, into --out/camera_video/",
     )
+    cli.add_lab_tools(p, images=True)
     cli.add_lcm_url(p)
     cli.add_lcm_log(p)
     return p
@@ -113,6 +118,9 @@ def apply_overrides(scenario, args):
     scenario = cli.apply_rig_options(scenario, args)
     if args.camera_video and (scenario.camera.kind != "rendered" or scenario.station != "sim"):
         raise InputError("--camera-video needs the simulated station with camera: !Rendered")
+    cli.check_lab_tools(args)
+    if args.mcap_images and (scenario.camera.kind != "rendered" or scenario.station != "sim"):
+        raise InputError("--mcap-images needs the simulated station with camera: !Rendered")
     if args.meshcat and scenario.station == "rig":
         raise InputError(
             "--meshcat shows the simulated station; with station: rig use --record after the run"
@@ -172,9 +180,7 @@ def main(args) -> int:
     task = make_task(scenario, scenario_file, args)
     scenario = task.scenario
 
-    # Heavy imports after the input checks: bad input fails fast.
-    from softarm_drake.simulation.diagram import build_diagram
-
+    # Heavy imports (build_and_run's) after the input checks: bad input fails fast.
     if scenario.station == "sim":  # the rig renders nothing here
         from softarm_drake.sensors.rendering import require_rendering
 
@@ -184,12 +190,30 @@ def main(args) -> int:
     if meshcat is not None:
         task.draw(meshcat)
     t0 = time.perf_counter()
+    session = cli.start_rerun(args, f"{task.name}: {scenario.name}")
+    try:
+        return build_and_run(args, scenario, scenario_file, task, meshcat, session, t0)
+    finally:
+        if session is not None and not session.closed:
+            session.discard()  # the run did not finish: no recording in --out
+
+
+def build_and_run(args, scenario, scenario_file, task, meshcat, session, t0) -> int:
+    """Build the Diagram (with the live view's observer), open the run log, run and report."""
+    from softarm_drake.simulation.diagram import build_diagram
+
+    view = None
+    if session is not None:
+        from softarm_drake.viz.rerun_view import LiveView
+
+        view = LiveView(session, None, scenario.arm)
     ad = build_diagram(
         scenario,
         meshcat=meshcat,
         scene_setup=task.scene_setup(),
         target_source=task.target_source(),
         safety=task.safety(),
+        observer=view.observer if view is not None else None,
     )
     if meshcat is not None and ad.station.cameras:
         from softarm_drake.viz.meshcat_viz import draw_camera_frusta
@@ -212,18 +236,27 @@ def main(args) -> int:
         )
         run_log = cli.open_lcm_log(args, ad.station.bus, header)
     try:
-        return run_and_report(args, scenario, scenario_file, task, ad, meshcat, run_log, t0)
+        return run_and_report(args, scenario, scenario_file, task, ad, meshcat, run_log, t0, view)
     finally:
         if run_log is not None and run_log.path.exists() and run_log.path.name.endswith(".partial"):
             run_log.close()  # the run did not finish: the log stays beside --out
             print(f"the run's LCM log is kept at {run_log.path}", file=sys.stderr)
 
 
-def run_and_report(args, scenario, scenario_file, task, ad, meshcat, run_log, t0) -> int:
+def run_and_report(args, scenario, scenario_file, task, ad, meshcat, run_log, t0, view) -> int:
     """Run the trials and write the outputs (``main`` after the Diagram is built)."""
+    session = view.session if view is not None else None
     with contextlib.ExitStack() as stack:
+        sinks = live_view(view, task, ad)
         video = stack.enter_context(camera_video(args, scenario, ad))
-        run = runs.run_task(scenario, task, ad, quiet=args.quiet, meshcat=meshcat)
+        bag_frames = None
+        if args.mcap_images:
+            from softarm_drake.replaying.bag import BagFrames
+
+            bag_frames = BagFrames([c.name for c in ad.station.cameras])
+        stack.enter_context(frame_sinks(ad, [video, bag_frames, *sinks]))
+        t0_ns = time.time_ns()
+        run = runs.run_task(scenario, task, ad, quiet=args.quiet, meshcat=meshcat, view=view)
         if video is not None:
             video.close()
         with atomic_output_dir(args.out) as out:
@@ -244,15 +277,63 @@ def run_and_report(args, scenario, scenario_file, task, ad, meshcat, run_log, t0
                     "files": video.files,
                 }
             summary["lcm_log"] = cli.place_lcm_log(run_log, out)
+            contents = None
+            if run_log is not None and args.mcap is not None:
+                from softarm_drake.rig.runlog import read_log
+
+                contents = read_log(out / "run.lcmlog" if run_log.into_out else run_log.path)
+            runs.write_lab_views(
+                args,
+                out,
+                summary,
+                scenario=scenario,
+                task=task,
+                run=run,
+                t0_ns=t0_ns,
+                contents=contents,
+                session=session,
+                images=bag_frames.frames if bag_frames is not None else (),
+            )
             summary["performance"] = runs.performance(run, t0)
             write_json(out / "summary.json", summary)
     runs.print_report(args.out, summary, task)
     cli.keep_meshcat_open(meshcat)
+    cli.keep_rerun_open(args, args.out / "run.rrd" if session is not None else None)
     fault = task.fault(run)
     if fault:
         print(f"FAULT: {fault}", file=sys.stderr)
         return EXIT_FAULT
     return EXIT_OK
+
+
+def live_view(view, task, ad) -> list:
+    """Connect the live Rerun view (None: none) to the built Diagram: its
+    logs, the task's scene; returns its frame sinks (the rendered cameras')."""
+    if view is None:
+        return []
+    from softarm_drake.viz.rerun_view import RerunFrames, diagram_reader
+
+    info = task.static_scene()
+    view.session.scene(info.get("scene"), info.get("planned"), ad.station.cameras or [])
+    view.reader = diagram_reader(ad)
+    return [RerunFrames(view, [c.name for c in ad.station.cameras])] if ad.station.cameras else []
+
+
+@contextlib.contextmanager
+def frame_sinks(ad, sinks):
+    """The tracker's frame sink for the run: every one of ``sinks`` (none: untouched)."""
+    sinks = [s for s in sinks if s is not None]
+    if not sinks:
+        yield
+        return
+    from softarm_drake.vision.video import FrameTee
+
+    tracker = ad.station.camera
+    tracker.frame_sink = FrameTee(sinks)
+    try:
+        yield
+    finally:
+        tracker.frame_sink = None
 
 
 @contextlib.contextmanager
@@ -266,14 +347,11 @@ def camera_video(args, scenario, ad):
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
     folder = Path(tempfile.mkdtemp(prefix=f".{args.out.name}.video-", dir=args.out.parent))
-    tracker = ad.station.camera
     recorder = VideoRecorder(folder, [c.name for c in ad.station.cameras], 1.0 / scenario.camera.period_s)
-    tracker.frame_sink = recorder
     try:
         yield recorder
     finally:
         recorder.close()
-        tracker.frame_sink = None
         shutil.rmtree(folder, ignore_errors=True)
 
 

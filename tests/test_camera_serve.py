@@ -109,6 +109,8 @@ def test_serving_video_files_of_a_rendered_trial(tmp_path, rendered_trial):
             "--out",
             tmp_path / "o",
             "--quiet",
+            "--rerun-view",
+            "save",
             timeout=300,
         )
         assert proc.returncode == 0, proc.stderr
@@ -130,6 +132,17 @@ def test_serving_video_files_of_a_rendered_trial(tmp_path, rendered_trial):
     s = json.loads((tmp_path / "o" / "serve.json").read_text())
     assert s["frames_published"] == 30 and s["frames_valid"] == 30 and s["fps"] == pytest.approx(5.0)
     assert s["stopped"] == "end of the video" and (tmp_path / "o" / "serve.png").is_file()
+    # --rerun-view: each frame set in Rerun, the ball drawn where it was found, the tip it gave
+    from softarm_drake.viz.rerun_view import read_rrd
+
+    assert s["rerun_view"]["file"] == "run.rrd"
+    rrd = read_rrd(tmp_path / "o" / "run.rrd")
+    for cam in ("cam_x", "cam_y"):
+        assert len(rrd[f"/world/cameras/{cam}/image"]["trial_time"]) == 30
+        assert all(len(p) == 1 for p in rrd[f"/world/cameras/{cam}/image/detection"]["Points2D:positions"])
+    tips = rrd["/plots/tip/measured"]
+    assert list(tips["trial_time"]) == [round(x.capture_time_s * 1e9) for x in msgs]
+    assert np.allclose(np.array(tips["Scalars:scalars"], float), [x.position_m for x in msgs], rtol=0, atol=0)
 
 
 def test_the_node_follows_the_controllers_trials_and_stops_on_shutdown(tmp_path, rendered_trial):

@@ -289,3 +289,123 @@ def test_a_corrupt_message_is_left_out_and_located(recorded, tmp_path):
         f"1 message(s) on the rig's channels do not decode (corrupt), the first at event 900 of {len(events)}"
         in p.stderr
     )
+
+
+@pytest.mark.slow
+def test_replay_writes_every_lcm_message_into_a_ros2_bag(recorded, tmp_path):
+    """``replay --mcap`` of the 3-trial lockstep run: each message of the
+    controller's log is on its mirror topic once, with its fields, its
+    receive time and its stamp on the run clock; the commands, frames,
+    telemetry and truth are on the typed topics with their values."""
+    from softarm_drake.rig.runlog import read_log
+    from softarm_drake.viz import run_signals as rs
+
+    from .test_lab_tools import _bag, _ns
+
+    log = recorded / "rig" / "run.lcmlog"
+    proc = run_module(
+        "softarm_drake.replay", log, "--out", tmp_path / "r", "--mcap", tmp_path / "run.mcap", "--quiet"
+    )
+    assert proc.returncode == 0, proc.stderr
+    bag = _bag(tmp_path / "run.mcap")
+    contents = read_log(log)
+    summary = _summary(tmp_path / "r" / "summary.json")
+    t0 = contents.header["started_wall_utime"] * 1000
+    assert summary["mcap"]["run_start_ns"] == t0
+    scenario_record = load_record_scenario(log)
+    start = {k: (k - 1) * scenario_record.task.trial_duration_s for k in (1, 2, 3)}  # each ran its length
+    mirror = {"command": "/softarm/rig/valve_command", "tip": "/softarm/rig/tip_measurement",
+              "status": "/softarm/rig/status", "controller": "/softarm/controller/status",
+              "truth": "/softarm/rig/emulator_truth"}  # fmt: skip
+    seen = {topic: 0 for topic in mirror.values()}
+    typed = {"/softarm/pressure/command": 0, "/softarm/tip/measured": 0, "/softarm/pressure/chamber": 0,
+             "/softarm/tip/true": 0, "/softarm/configuration": 0}  # fmt: skip
+    last = None
+    for _, event, role, msg in rs.lcm_messages(contents, scenario_record):
+        topic = mirror[role]
+        log_time, publish_time, ros = bag[topic][seen[topic]]
+        seen[topic] += 1
+        fields = {kv.key: kv.value for kv in ros.status[0].values}
+        for name, dims in zip(msg.__slots__, msg.__dimensions__, strict=True):
+            if dims is None:
+                v = getattr(msg, name)
+                assert fields[name] == (repr(float(v)) if isinstance(v, float) else str(v)), (topic, name)
+        assert fields["log_receive_utime"] == str(event.utime) and publish_time == event.utime * 1000
+        if msg.trial >= 1:
+            last = msg.trial
+            want = t0 + round((start[msg.trial] + msg.utime * 1e-6) * 1e9)
+            assert log_time == _ns(ros.header.stamp) == want, (topic, msg.trial, msg.sequence)
+        if msg.trial < 1:  # on no trial's clock (the final VENT, SHUTDOWN): the mirror topic only
+            continue
+        if role == "command" and msg.mode in (m.MODE_PRESSURE, m.MODE_VENT):
+            _, _, js = bag["/softarm/pressure/command"][typed["/softarm/pressure/command"]]
+            typed["/softarm/pressure/command"] += 1
+            assert list(js.effort) == list(msg.pressure_pa)
+            assert _ns(js.header.stamp) == t0 + round((start[msg.trial] + msg.utime * 1e-6) * 1e9)
+        elif role == "tip":
+            _, _, p = bag["/softarm/tip/measured"][typed["/softarm/tip/measured"]]
+            typed["/softarm/tip/measured"] += 1
+            assert _ns(p.header.stamp) == t0 + round((start[msg.trial] + msg.capture_time_s) * 1e9)
+            if msg.valid:
+                assert [p.point.x, p.point.y, p.point.z] == list(msg.position_m)
+        elif role == "status":
+            for i in range(msg.n):
+                _, _, js = bag["/softarm/pressure/chamber"][typed["/softarm/pressure/chamber"]]
+                typed["/softarm/pressure/chamber"] += 1
+                assert list(js.effort) == list(msg.chamber_pressure_pa[i])
+                assert _ns(js.header.stamp) == t0 + round((start[msg.trial] + msg.t_s[i]) * 1e9)
+        elif role == "truth":
+            for i in range(msg.n):
+                _, _, p = bag["/softarm/tip/true"][typed["/softarm/tip/true"]]
+                _, _, q = bag["/softarm/configuration"][typed["/softarm/configuration"]]
+                typed["/softarm/tip/true"] += 1
+                typed["/softarm/configuration"] += 1
+                assert [p.point.x, p.point.y, p.point.z] == list(msg.true_tip_m[i])
+                assert list(q.position) == list(msg.configuration[i])
+    assert last == 3
+    for topic, n in seen.items():  # one for one: nothing more on the mirror topics
+        assert n == len(bag[topic]) and n > 0, topic
+    for topic, n in typed.items():
+        assert n == len(bag[topic]) and n > 0, topic
+    assert json.loads(bag["/softarm/log_header"][0][2].data)["process"] == "simulate"
+
+
+def load_record_scenario(log):
+    from softarm_drake.stations.log_record import load_record
+
+    return load_record(log).scenario
+
+
+@pytest.mark.slow
+def test_replay_rerun_view_saves_the_logged_run(recorded, tmp_path):
+    """``replay --rerun-view save``: the logged run in Rerun: the target and
+    the truth on the replayed trajectory's grid, each command as the rig got it."""
+    from softarm_drake.rig.runlog import read_log
+    from softarm_drake.viz import run_signals as rs
+    from softarm_drake.viz.rerun_view import read_rrd
+
+    log = recorded / "rig" / "run.lcmlog"
+    proc = run_module("softarm_drake.replay", log, "--out", tmp_path / "r", "--rerun-view", "save", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    rrd = read_rrd(tmp_path / "r" / "run.rrd")
+    assert sorted(set(rrd["/plots/tip/target"]["trial"])) == [1, 2, 3]
+    with open(tmp_path / "r" / "trajectory.csv") as f:
+        rows = [r for r in csv.DictReader(f) if r["trial"] == "1"]
+    for entity, prefix in (("/plots/tip/target", "target"), ("/plots/tip/true", "true")):
+        e = rrd[entity]
+        mine = e["trial"] == 1
+        values = np.array([v for v, k in zip(e["Scalars:scalars"], mine, strict=True) if k], float)
+        want = np.array([[float(r[f"{prefix}_{a}_m"]) for a in "xyz"] for r in rows])
+        assert list(e["trial_time"][mine]) == [round(float(r["t_s"]) * 1e9) for r in rows]
+        assert np.allclose(values, want, rtol=5e-6), entity
+    sent = [
+        msg
+        for _, _, role, msg in rs.lcm_messages(read_log(log), load_record_scenario(log))
+        if role == "command" and msg.trial == 1 and msg.mode in (m.MODE_PRESSURE, m.MODE_VENT)
+    ]
+    e = rrd["/plots/pressure/command"]
+    mine = e["trial"] == 1
+    assert list(e["trial_time"][mine]) == [msg.utime * 1000 for msg in sent]
+    got = [v for v, k in zip(e["Scalars:scalars"], mine, strict=True) if k]
+    assert got == [list(msg.pressure_pa) for msg in sent]
+    assert "/world/arm" in rrd and "/events" in rrd

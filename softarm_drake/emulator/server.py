@@ -51,11 +51,13 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import LogVectorOutput
 
 from softarm_drake.config.scenario import Scenario
 from softarm_drake.rig import messages as m
 from softarm_drake.rig.transport import LcmBus
 from softarm_drake.signals import ALL_TRUTH, GROUND_TRUTH, SCENE_TRUTH
+from softarm_drake.simulation.diagram import log_sinks
 from softarm_drake.stations.sim import MakeSimStation
 from softarm_drake.timeline import make_timeline
 
@@ -404,6 +406,12 @@ class RigEmulator:
                 none = builder.AddNamedSystem(f"no_{s.name}", ConstantVectorSource(np.full(s.size, np.nan)))
                 builder.Connect(none.get_output_port(), io.GetInputPort(s.name))
         builder.Connect(io.GetOutputPort("pressure_command"), station.GetInputPort("pressure_command"))
+        # what a live view shows besides the truth: the commands applied, the camera's tip
+        period = scenario.simulation.log_period_s
+        LogVectorOutput(io.GetOutputPort("pressure_command"), builder, period).set_name("command_log")
+        LogVectorOutput(station.GetOutputPort("tip_measurement"), builder, period).set_name(
+            "measured_tip_log"
+        )
         self.diagram = builder.Build()
         self.diagram.set_name("rig_emulator")
         self.io = io
@@ -415,6 +423,9 @@ class RigEmulator:
         #: ``out_of_view``
         self.views_without_ball: dict = {}
         self._trial = None  # the trial being served (None between trials)
+        #: a live view (:class:`~softarm_drake.viz.rerun_view.LiveView`) fed as trials run (None: none)
+        self.view = None
+        self._run_s = 0.0  # the served trials' lengths so far (the view's run clock)
         self._new_simulator()
 
     def stop(self, reason: str) -> None:
@@ -429,6 +440,16 @@ class RigEmulator:
         self.io.publish_final(io_ctx, context.get_time())
         self.log(f"trial {self._trial}: vented, {st.reason}")
         self._trial = None
+
+    def _end_view(self, context, trial: int, t_end: float) -> None:
+        from softarm_drake.viz import run_signals as rs
+
+        self.view.finish_trial(context)
+        st = self.io.state(self.io.GetMyContextFromRoot(context))
+        events = [rs.Event(t_end, rs.ERROR, f"rig vented: {st.reason}")] if st.vented else []
+        events.append(rs.Event(t_end, rs.INFO, f"trial {trial} ended at {t_end:.2f} s"))
+        self.view.session.events(trial, self._run_s, events)
+        self._run_s += t_end
 
     def _new_simulator(self) -> None:
         self.simulator = Simulator(self.diagram)
@@ -458,13 +479,21 @@ class RigEmulator:
                 self._new_simulator()  # a new run: fresh camera noise stream, as a fresh simulate
             context = self.simulator.get_mutable_context()
             context.SetTime(0.0)  # Initialize re-homes the arm (its initialization events)
+            for logger in log_sinks(self.diagram):  # each trial's logs on their own (trial clock)
+                logger.FindMutableLog(context).Clear()
             io.begin(io.GetMyMutableContextFromRoot(context), trial, start)
             self.simulator.Initialize()
             self.log(f"trial {trial}: started")
             self._trial = trial
+            if self.view is not None:
+                if trial == 1:
+                    self._run_s = 0.0
+                self.view.begin_trial(trial, self._run_s)
             t_end = self._run_trial(context, trial)
             io.publish_final(io.GetMyContextFromRoot(context), t_end)
             self._trial = None
+            if self.view is not None:
+                self._end_view(context, trial, t_end)
             st = io.state(io.GetMyContextFromRoot(context))
             self.log(
                 f"trial {trial}: ended at {t_end:.2f} s"
@@ -547,5 +576,7 @@ class RigEmulator:
                     continue
                 t_next = min(t_next, planned)
             self.simulator.AdvanceTo(t_next)
+            if self.view is not None:
+                self.view.update(context)
             if not self.scenario.rig.lockstep:
                 self.bus.poll(0)

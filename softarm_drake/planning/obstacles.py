@@ -381,3 +381,18 @@ def alert_display_shape(part: Part) -> tuple[object, RigidTransform]:
     text = _obj_text(vertices[used], remap[triangles])
     mesh = Mesh(InMemoryMesh(mesh_file=MemoryFile(text, ".obj", f"alert_{part.obstacle}.obj")), 1.0)
     return mesh, RigidTransform()
+
+
+def hull_triangles(part: Part) -> tuple[np.ndarray, np.ndarray]:
+    """A convex part's hull as a triangle mesh in frame A: vertices (n, 3)
+    and triangles (m, 3) of vertex indices (each face fanned from its first
+    vertex), for viewers that draw meshes (the MCAP markers, Rerun)."""
+    hull = part.shape.GetConvexHull()
+    X = part.X_AG
+    v = np.array([X.multiply(hull.vertex(i)) for i in range(hull.num_vertices())])
+    tris = []
+    for f in range(hull.num_elements()):
+        face = hull.element(f)
+        idx = [face.vertex(j) for j in range(face.num_vertices())]
+        tris += [[idx[0], idx[j], idx[j + 1]] for j in range(1, len(idx) - 1)]
+    return v, np.asarray(tris, dtype=int).reshape(-1, 3)

@@ -114,6 +114,8 @@ class CameraNode:
         self.shutdown = False
         self._fixed_trial = trial
         self.published: list[dict] = []  # every published frame (for the summary and plot)
+        #: ``f(trial, capture_time_s, images, fix)`` after each frame set tracked (e.g. a live view)
+        self.frame_sink = None
         bus.subscribe(rig.channels.valve_command, self._on_command)
 
     def _on_command(self, data: bytes) -> None:
@@ -156,6 +158,8 @@ class CameraNode:
         msg.utime = m.to_utime(max(time.monotonic() - self.t0, msg.capture_time_s))
         msg.wall_utime = m.wall_utime()
         self.bus.publish(self.rig.channels.tip_measurement, msg.encode())
+        if self.frame_sink is not None:
+            self.frame_sink(msg.trial, msg.capture_time_s, images, fix)
         self.sequence += 1
         self.counters.frames_published += 1
         if fix.valid:

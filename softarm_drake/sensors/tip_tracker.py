@@ -90,7 +90,8 @@ class TipTracker(FrameCamera):
     instant sees the new frame.
 
     ``frame_sink``: an optional output device for every frame set
-    (``new_trial()``, ``write(images)``; e.g.
+    (``new_trial()``, ``write(images, record)`` with the frame set's
+    :class:`FrameRecord`; e.g.
     :class:`softarm_drake.vision.video.VideoRecorder`), written by publish
     events (at each capture, after the update; at initialization, a new
     trial), never by an update.
@@ -146,7 +147,8 @@ class TipTracker(FrameCamera):
     def _write_frames(self, context) -> None:
         images = self.tracker_log(context).images
         if self.frame_sink is not None and images is not None:
-            self.frame_sink.write(list(images))
+            log = self.tracker_log(context)
+            self.frame_sink.write(list(images), log.records[-1] if log.records else None)
 
     def images(self, context, frame_index: int) -> list[np.ndarray]:
         """The frame set as the tracker sees it (RGB uint8, one per camera)."""

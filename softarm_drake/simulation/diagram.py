@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import dataclasses as dc
 
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
 from softarm_drake.config.scenario import Scenario
@@ -139,6 +139,26 @@ def make_station(scenario: Scenario, *, meshcat=None, scene_setup=None, lcm=None
     return MakeSimStation(scenario, meshcat=meshcat, scene_setup=scene_setup)
 
 
+class PeriodicCallback(LeafSystem):
+    """Calls ``callback()`` every ``period_s`` of simulated time, from a
+    periodic publish event (no ports, no state): an observer of the whole
+    Diagram, such as a live view reading its logs, at a fixed rate rather
+    than on every step.
+
+    .. pydrake_system::
+
+        name: PeriodicCallback
+    """
+
+    def __init__(self, period_s: float, callback):
+        super().__init__()
+        self._callback = callback
+        self.DeclarePeriodicPublishEvent(period_s, 0.0, self._publish)
+
+    def _publish(self, context) -> None:
+        self._callback()
+
+
 def build_diagram(
     scenario: Scenario,
     *,
@@ -149,6 +169,7 @@ def build_diagram(
     station: Station | None = None,
     controller=None,
     safety=None,
+    observer=None,
 ) -> ArmDiagram:
     """Build the Diagram for ``scenario``.
 
@@ -169,6 +190,9 @@ def build_diagram(
             the station's (its ``diagram`` has ``pressure_command`` in and
             out and the station's measurement ports as inputs), e.g. the
             tracking geofence. ``command_log`` logs what reaches the station.
+        observer: ``(period_s, callback)``: ``callback()`` every ``period_s``
+            of simulated time (a :class:`PeriodicCallback` named ``observer``),
+            e.g. a live view.
     """
     builder = DiagramBuilder()
     if station is None:
@@ -201,6 +225,8 @@ def build_diagram(
         )
         logger.set_name("geofence_log")
         loggers["geofence_log"] = logger
+    if observer is not None:
+        builder.AddNamedSystem("observer", PeriodicCallback(*observer))
     diagram = builder.Build()
     diagram.set_name("softarm")
     return ArmDiagram(diagram, station, systems["controller"], systems["target"], loggers, safety)

@@ -57,6 +57,11 @@ class Task:
     def draw(self, meshcat) -> None:
         """Static things for a live Meshcat (targets, obstacles, paths)."""
 
+    def static_scene(self) -> dict:
+        """What a run's views show that does not move: optional ``scene``
+        (obstacles) and ``planned`` (path (n, 3)), for the MCAP file and Rerun."""
+        return {}
+
     # --- running -------------------------------------------------------------------
     def before_trial(self, ad, trial: int, root_context) -> None:
         """Before each trial's ``Initialize`` (e.g. seed the learning memory)."""

@@ -162,25 +162,35 @@ def load_record(path, *, scenario: Scenario | None = None) -> RunRecord:
     return RunRecord(contents.path, header, recorded, trials, contents.damage, warnings, other_runs, contents)
 
 
-def _split(contents: LogContents, scenario: Scenario, suffix: str) -> tuple[list[TrialLog], int, list]:
-    """The first run's trials (a run starts at trial 1's first command), the
-    number of runs after it, and the events of our channels that do not
-    decode (their index in the log)."""
+#: what each rig channel carries: role -> LCM type
+ROLE_TYPES = {
+    "command": m.valve_command_t,
+    "tip": m.tip_measurement_t,
+    "status": m.status_t,
+    "truth": m.emulator_truth_t,
+    "controller": m.status_t,
+}
+
+
+def channel_roles(scenario: Scenario, suffix: str = "") -> dict[str, str]:
+    """{channel name on the bus: role} of the rig's channels (roles of
+    :data:`ROLE_TYPES`; ``suffix``: the log's channel suffix)."""
     ch = scenario.rig.channels
-    names = {
+    return {
         ch.valve_command + suffix: "command",
         ch.tip_measurement + suffix: "tip",
         ch.rig_status + suffix: "status",
         ch.emulator_truth + suffix: "truth",
         ch.controller_status + suffix: "controller",
     }
-    kinds = {
-        "command": m.valve_command_t,
-        "tip": m.tip_measurement_t,
-        "status": m.status_t,
-        "truth": m.emulator_truth_t,
-        "controller": m.status_t,
-    }
+
+
+def _split(contents: LogContents, scenario: Scenario, suffix: str) -> tuple[list[TrialLog], int, list]:
+    """The first run's trials (a run starts at trial 1's first command), the
+    number of runs after it, and the events of our channels that do not
+    decode (their index in the log)."""
+    names = channel_roles(scenario, suffix)
+    kinds = ROLE_TYPES
     trials: dict[int, TrialLog] = {}
     runs = 0
     undecodable = []

@@ -277,6 +277,9 @@ class TrackingTask(Task):
             return tr.geofence[:, 3], "predicted from the measured tip"
         return np.full(len(tr.t), np.nan), "none"
 
+    def static_scene(self) -> dict:
+        return {"scene": self.scene, "planned": self.path}
+
     def recording(self, run) -> dict:
         tr = run.trials[0]
         return {

@@ -29,7 +29,8 @@ class VideoRecorder:
         self.close()
         self.trial += 1
 
-    def write(self, images: list[np.ndarray]) -> None:
+    def write(self, images: list[np.ndarray], record=None) -> None:
+        """One frame set (``record``, what the tracker found, is not needed here)."""
         if not self._writers:
             if self.trial == 0:
                 self.trial = 1
@@ -48,3 +49,18 @@ class VideoRecorder:
         for writer in self._writers:
             writer.release()
         self._writers = []
+
+
+class FrameTee:
+    """Several frame sinks behind the tracker's one ``frame_sink``."""
+
+    def __init__(self, sinks):
+        self.sinks = [s for s in sinks if s is not None]
+
+    def new_trial(self) -> None:
+        for s in self.sinks:
+            s.new_trial()
+
+    def write(self, images, record=None) -> None:
+        for s in self.sinks:
+            s.write(images, record)
