@@ -220,6 +220,14 @@ def test_a_rendered_tracking_run_in_both_tools(tmp_path):
     assert "/world/obstacles/0" in rrd and "/world/path/planned" in rrd
     assert "Pinhole:image_from_camera" in rrd["/world/cameras/cam_x"]["static"]
     assert len(rrd["/world/cameras/cam_x/image"]["trial_time"]) == len(bag["/softarm/camera/cam_x/image"])
+    # the run's values: the truth and the target as trajectory.csv has them
+    rows = _trajectory(tmp_path / "o" / "trajectory.csv")[1]
+    for entity, prefix in (("/plots/tip/true", "true"), ("/plots/tip/target", "target")):
+        values = np.array(rrd[entity]["Scalars:scalars"], float)
+        assert list(rrd[entity]["trial_time"]) == [round(float(r["t_s"]) * 1e9) for r in rows]
+        assert np.allclose(values, _col(rows, [f"{prefix}_{a}_m" for a in "xyz"]), rtol=5e-6), entity
+    clearance = np.array(rrd["/plots/body_clearance"]["Scalars:scalars"], float)[:, 0]
+    assert np.allclose(clearance, [m[2].data for m in bag["/softarm/body_clearance"]], rtol=0, atol=0)
     found = [
         p
         for c in ("cam_x", "cam_y", "cam_z")
