@@ -134,7 +134,7 @@ def bench_arm(name: str, arm: dict, out: Path, port: int) -> dict:
     )
     t_exp = time.perf_counter() - t0
     fit = out / f"fit_{name}"
-    extra = ["--hysteresis"] if "hysteresis_pressure_pa" in arm else []
+    extra = []  # default options: the fit chooses the structure from the record
     _run(
         "softarm_drake.fit_arm",
         "fit",
@@ -168,6 +168,14 @@ def bench_arm(name: str, arm: dict, out: Path, port: int) -> dict:
         "rmse_after_mm": [1e3 * v for v in s["tip_rmse_holdout_m"]["after"]],
         "max_error_determined": max(abs(e) for e in determined),
         "undetermined": [n for n, v in params.items() if not v["determined"]],
+        "structure": {
+            "kept": s["structure"]["kept"],
+            "why": s["structure"]["why"],
+            "candidates": {
+                c["structure"]: [1e3 * v for v in c["holdout_rmse_m"]] for c in s["structure"]["candidates"]
+            },
+        },
+        "verdict": s["verdict"]["verdict"],
         "parameters": params,
         "fit_dir": str(fit),
     }
@@ -243,7 +251,8 @@ def main() -> None:
             f"{name:18s} RMSE x/y/z {r['rmse_before_mm'][0]:.1f}/{r['rmse_before_mm'][1]:.1f}/"
             f"{r['rmse_before_mm'][2]:.1f} -> {r['rmse_after_mm'][0]:.2f}/{r['rmse_after_mm'][1]:.2f}/"
             f"{r['rmse_after_mm'][2]:.2f} mm; determined within {100 * r['max_error_determined']:.2f} %; "
-            f"flagged {r['undetermined']}; fit {r['fit_wall_s']:.1f} s"
+            f"flagged {r['undetermined']}; fit {r['fit_wall_s']:.1f} s; kept {r['structure']['kept']} "
+            f"{r['structure']['candidates']}; {r['verdict']}"
         )
     if "soft_low_preload" in result["arms"]:
         k = bench_knowledge(

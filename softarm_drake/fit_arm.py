@@ -44,7 +44,21 @@ def build_parser():
     cli.add_scenario(
         f, None, flag="--initial", help="scenario whose arm starts the fit (default: --scenario's)"
     )
-    f.add_argument("--hysteresis", action="store_true", help="also fit the hysteresis loop's width")
+    g = f.add_mutually_exclusive_group()
+    g.add_argument(
+        "--hysteresis",
+        dest="hysteresis",
+        action="store_const",
+        const=True,
+        help="always fit the hysteresis loop's width (default: keep it only if the held-out error says so)",
+    )
+    g.add_argument(
+        "--no-hysteresis",
+        dest="hysteresis",
+        action="store_const",
+        const=False,
+        help="never fit a hysteresis (the model without one)",
+    )
     f.add_argument(
         "--holdout", type=float, default=0.3, help="last fraction kept for validation (default 0.3)"
     )
@@ -196,6 +210,10 @@ def cmd_fit(args) -> int:
         f"held-out tip RMSE x/y/z: {before[0]:.2f}/{before[1]:.2f}/{before[2]:.2f} mm (initial) -> "
         f"{after[0]:.2f}/{after[1]:.2f}/{after[2]:.2f} mm (fitted); {result.wall_time_s:.1f} s"
     )
+    for c in result.structure["candidates"]:
+        mm = np.array(c["holdout_rmse_m"]) * 1e3
+        print(f"  structure {c['structure']:14s} held-out x/y/z {mm[0]:.2f}/{mm[1]:.2f}/{mm[2]:.2f} mm")
+    print(f"kept: {result.structure['kept']} ({result.structure['why']}); model: {result.verdict['verdict']}")
     for name, why in result.undetermined.items():
         print(f"warning: {name} is not determined by the data ({why})", file=sys.stderr)
     print(f"wrote {args.out}/arm_fitted.yaml and fit.json (use it with arm_file: in a scenario)")
@@ -236,6 +254,8 @@ def calibration_summary(result, args, scenario_file, initial_file, plots) -> dic
             "axes": ["x", "y", "z"],
         },
         "noise": result.noise,
+        "structure": result.structure,
+        "verdict": result.verdict,
         "stages": result.stages,
         "converged": result.converged,
         "wall_time_s": result.wall_time_s,

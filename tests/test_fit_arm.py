@@ -213,6 +213,10 @@ def test_a_fit_that_does_not_converge_exits_1_and_writes_nothing(tmp_path, good_
             ["fit", "--data", "x.csv", "--hold", "rest_length_m"],
             "--hold: 'rest_length_m' is not fitted anyway",
         ),
+        (
+            ["fit", "--data", "x.csv", "--hysteresis", "--no-hysteresis"],
+            "argument --no-hysteresis: not allowed with argument --hysteresis",
+        ),
         (["experiment", "--lcm-url", "udpm://239.255.76.67:7667?ttl=0"], "--lcm-url applies to"),
         (["experiment", "--scenario", "no_such_scenario"], "no_such_scenario"),
     ],

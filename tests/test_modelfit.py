@@ -94,6 +94,10 @@ def test_fit_recovers_an_arm_that_differs_from_the_default():
     assert "elongation_gravity_load_pa" in r.undetermined
     assert "elongation_preload_pa" in r.undetermined
     assert r.converged
+    # no hysteresis in this arm: tried, and dropped for not earning its place
+    assert r.structure["kept"] == "without hysteresis" and len(r.structure["candidates"]) == 2
+    assert "hysteresis_pressure_pa" not in r.names and r.fitted.hysteresis_pressure_pa == 0.0
+    assert r.verdict["verdict"] == "within noise"
 
 
 @pytest.mark.slow
@@ -103,10 +107,15 @@ def test_geometry_is_fitted_only_when_asked_and_held_parameters_stay():
     a held gravity load keeps its value while the preload becomes determined."""
     real = dc.replace(ArmParams(), rest_length_m=0.297, full_length_m=0.50, elongation_preload_pa=5500.0)
     rec, valves = _record(real, seed=3)
-    fixed = modelfit.fit(rec, valves, ArmParams())
+    fixed = modelfit.fit(rec, valves, ArmParams(), hysteresis=False)
     assert "rest_length_m" not in fixed.names and fixed.fitted.rest_length_m == ArmParams().rest_length_m
     free = modelfit.fit(
-        rec, valves, ArmParams(), also=("rest_length_m",), hold=("elongation_gravity_load_pa",)
+        rec,
+        valves,
+        ArmParams(),
+        hysteresis=False,
+        also=("rest_length_m",),
+        hold=("elongation_gravity_load_pa",),
     )
     assert free.fitted.rest_length_m == pytest.approx(0.297, rel=0.01)
     assert free.fitted.elongation_gravity_load_pa == ArmParams().elongation_gravity_load_pa
@@ -117,3 +126,51 @@ def test_geometry_is_fitted_only_when_asked_and_held_parameters_stay():
         modelfit.check_names(("bellows_flow_scale",), ())
     with pytest.raises(InputError, match="both name"):
         modelfit.check_names(("full_length_m",), ("full_length_m",))
+
+
+#: an arm with a Bouc-Wen loop the default model lacks, a 2x faster elongation mode and pea line
+HYSTERETIC = {
+    "hysteresis_pressure_pa": 300.0,
+    "elongation_natural_frequency_rad_s": 14.0,
+    "pea_gas_time_constant_s": 0.075,
+}
+
+
+def _pid_trial(tmp_path, name, arm: dict):
+    """One PID-only trial to a target the excitation never held, on ``arm``:
+    the true tip (n, 3) from trajectory.csv."""
+    import csv
+    import json
+
+    from .conftest import run_module
+
+    out = tmp_path / name
+    p = run_module(
+        "softarm_drake.simulate", "--scenario", "pid_only", "--scenario-text", json.dumps({"arm": arm}),
+        "--trials", "1", "--target", "0.05", "-0.08", "0.70", "--out", out, "--quiet",
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    with open(out / "trajectory.csv") as f:
+        return np.array([[float(r[f"true_{a}_m"]) for a in "xyz"] for r in csv.DictReader(f)])
+
+
+@pytest.mark.slow
+def test_a_hysteretic_arm_gets_its_hysteresis_without_being_asked(tmp_path):
+    """Default options on a hysteretic arm: both structures are fitted, the
+    hysteresis is kept because the held-out error says so (to the camera's
+    noise), and the fitted model predicts a new closed-loop PID trial on
+    that arm to within 2 mm RMSE."""
+    real = dc.replace(ArmParams(), **HYSTERETIC)
+    rec, valves = _record(real, seed=5)
+    r = modelfit.fit(rec, valves, ArmParams())
+    cands = {c["structure"]: c for c in r.structure["candidates"]}
+    assert r.structure["kept"] == "hysteresis", r.structure["why"]
+    assert max(cands["no hysteresis"]["holdout_rmse_m"]) > 2e-3  # without it: millimetres off
+    assert max(r.rmse_after_m) <= 1e-3, r.rmse_after_m
+    assert r.fitted.hysteresis_pressure_pa == pytest.approx(300.0, rel=0.1)
+    assert r.verdict["verdict"] == "within noise"
+    fitted = {k: v for k, v in dc.asdict(r.fitted).items()}
+    true_tip = _pid_trial(tmp_path, "real", dc.asdict(real))
+    predicted = _pid_trial(tmp_path, "fitted", fitted)
+    rmse = np.sqrt(np.mean((predicted - true_tip) ** 2, axis=0))
+    assert np.all(rmse <= 2e-3), rmse

@@ -106,6 +106,8 @@ class FitResult:
     noise: dict  # the record's scatter about the fitted model: tip_m, pressure_pa
     simulated_tip: np.ndarray  # (2, n, 3): the initial and the fitted model over the whole record
     simulated_pressure: np.ndarray  # (2, n, 5)
+    structure: dict | None = None  # the structures tried and why this one was kept (select_structure)
+    verdict: dict | None = None  # is the model adequate? (model_verdict)
 
 
 def _with(params: ArmParams, names, theta, initial: ArmParams) -> ArmParams:
@@ -257,7 +259,7 @@ def holdout_rmse(measured_tip, simulated_tip, split: int) -> list:
     return [float(x) for x in np.sqrt(np.mean(err**2, axis=0))]
 
 
-def fit(
+def fit_one(
     rec: Record,
     valves: ValveParams,
     initial: ArmParams,
@@ -272,8 +274,9 @@ def fit(
     also: tuple = (),
     hold: tuple = (),
 ) -> FitResult:
-    """Fit ``initial`` to ``rec`` in the three stages of the module docstring
-    (``progress(text)``, if given, hears of each stage as it starts)."""
+    """Fit ``initial`` to ``rec`` in the three stages of the module docstring,
+    in one structure (``hysteresis``: also fit the loop's width); ``progress(text)``,
+    if given, hears of each stage as it starts."""
     t0 = time.perf_counter()
     say = progress or (lambda text: None)
     split = int(round(len(rec.t) * (1 - holdout)))
@@ -395,3 +398,107 @@ def _stage(name, names, r, samples) -> dict:
         "status": int(r.status),
         "message": str(r.message),
     }
+
+
+#: a richer structure is kept when it lowers the held-out tip RMSE by more than this fraction ...
+KEEP_FRACTION = 0.10
+#: ... and by more than this many of the record's tip noise levels (σ)
+KEEP_NOISE = 0.2
+#: the model is "within noise" when every axis's held-out RMSE is at most this many camera σ
+ADEQUATE_NOISE = 2.0
+
+
+def holdout_norm(rmse) -> float:
+    """One figure of a per-axis held-out RMSE: the root of the mean square over the axes."""
+    return float(np.sqrt(np.mean(np.square(rmse))))
+
+
+def select_structure(simple: FitResult, richer: FitResult, part: str) -> tuple[FitResult, dict]:
+    """Keep ``richer`` (``simple`` with ``part`` fitted too) only if it earns
+    it on the held-out part: its RMSE (:func:`holdout_norm`) lower by more than
+    :data:`KEEP_FRACTION` *and* by more than :data:`KEEP_NOISE` of the
+    record's tip noise; returns (the kept fit, the report)."""
+    a, b = holdout_norm(simple.rmse_after_m), holdout_norm(richer.rmse_after_m)
+    sigma = simple.noise["tip_m"]
+    gain = a - b
+    keep = richer.converged and b <= (1 - KEEP_FRACTION) * a and gain > KEEP_NOISE * sigma
+    why = (
+        f"{part} lowers the held-out RMSE {a * 1e3:.2f} -> {b * 1e3:.2f} mm "
+        f"({100 * gain / a:.0f} %, {gain / sigma:.1f} σ of the record's tip noise)"
+    )
+    if not keep:
+        need = f"> {100 * KEEP_FRACTION:.0f} % and > {KEEP_NOISE:g} σ = {KEEP_NOISE * sigma * 1e3:.2f} mm"
+        why = (
+            f"{part} does not earn its place: held-out RMSE {a * 1e3:.2f} -> {b * 1e3:.2f} mm (needs {need})"
+        )
+    kept = richer if keep else simple
+    return kept, {"kept": part if keep else "without " + part, "why": why}
+
+
+def model_verdict(result: FitResult, tip_sigma_m: float) -> dict:
+    """``within noise`` when every axis's held-out RMSE is within
+    :data:`ADEQUATE_NOISE` camera σ, else ``inadequate: N mm`` (the worst axis)."""
+    worst = float(max(result.rmse_after_m))
+    limit = ADEQUATE_NOISE * tip_sigma_m
+    text = "within noise" if worst <= limit else f"inadequate: {worst * 1e3:.1f} mm"
+    return {"verdict": text, "worst_axis_rmse_m": worst, "limit_m": limit}
+
+
+def _candidate(name: str, parts: list, r: FitResult) -> dict:
+    return {
+        "structure": name,
+        "parts": parts,
+        "holdout_rmse_m": r.rmse_after_m,
+        "holdout_norm_m": holdout_norm(r.rmse_after_m),
+        "converged": r.converged,
+        "wall_time_s": r.wall_time_s,
+    }
+
+
+def fit(
+    rec: Record, valves: ValveParams, initial: ArmParams, *, hysteresis: bool | None = None, **kw
+) -> FitResult:
+    """Fit ``initial`` to ``rec``, choosing the model's structure from the data.
+
+    The model's optional part is the Bouc-Wen hysteresis. ``hysteresis``
+    True or False forces or forbids it; None (the default) fits both
+    structures and keeps the hysteresis only if it lowers the held-out error
+    beyond the noise (:func:`select_structure`). The result's ``structure``
+    lists each candidate's held-out error and why the kept one was kept;
+    ``verdict`` says whether the kept model is within the camera's noise.
+    Other keywords as :func:`fit_one`."""
+    sigma = kw.get("tip_sigma_m", 0.5e-3)
+    say = kw.get("progress") or (lambda text: None)
+    t0 = time.perf_counter()
+    base = dc.replace(initial, hysteresis_pressure_pa=0.0)
+    if hysteresis is not None:
+        say(f"structure: {'with' if hysteresis else 'without'} hysteresis (as asked)")
+        r = fit_one(rec, valves, initial if hysteresis else base, hysteresis=hysteresis, **kw)
+        name = "hysteresis" if hysteresis else "no hysteresis"
+        r.structure = {
+            "candidates": [_candidate(name, ["hysteresis"] if hysteresis else [], r)],
+            "kept": name,
+            "why": "forced by --hysteresis" if hysteresis else "forbidden by --no-hysteresis",
+            "criterion": None,
+        }
+    else:
+        say("structure 1/2: without hysteresis")
+        simple = fit_one(rec, valves, base, hysteresis=False, **kw)
+        say("structure 2/2: with a fitted hysteresis")
+        richer = fit_one(rec, valves, initial, hysteresis=True, **kw)
+        r, choice = select_structure(simple, richer, "hysteresis")
+        r.structure = {
+            "candidates": [
+                _candidate("no hysteresis", [], simple),
+                _candidate("hysteresis", ["hysteresis"], richer),
+            ],
+            **choice,
+            "criterion": (
+                "a part is kept when it lowers the held-out tip RMSE (root mean square over the axes) by "
+                f"more than {100 * KEEP_FRACTION:.0f} % and by more than {KEEP_NOISE:g} of the record's "
+                "tip noise σ"
+            ),
+        }
+    r.wall_time_s = time.perf_counter() - t0
+    r.verdict = model_verdict(r, sigma)
+    return r
