@@ -4,6 +4,7 @@ python -m softarm_drake.knowledge build [--scenario FILE|NAME] [--spacing M] [--
                                         [--workers N] [--executor process|dask] [--resume]
 python -m softarm_drake.knowledge info FILE
 python -m softarm_drake.knowledge lookup FILE X Y Z [--json]
+python -m softarm_drake.knowledge add RUN_DIR FILE [--trial N] [--to FILE]   (a run's learnt outputs)
 
 Background and measured figures: ``docs/knowledge.md``.
 """
@@ -27,6 +28,7 @@ EXAMPLES = """\
   python -m softarm_drake.knowledge build --executor dask --workers 4
   python -m softarm_drake.knowledge info out/knowledge.kdb
   python -m softarm_drake.knowledge lookup out/knowledge.kdb 0.111 0.098 0.733
+  python -m softarm_drake.knowledge add out/rig out/knowledge.kdb    # what a rig run learnt, at its target
 """
 
 
@@ -71,6 +73,17 @@ def build_parser():
     i.add_argument("file", type=Path)
     i.add_argument("--json", action="store_true")
     i.add_argument("--plot", type=Path, metavar="PNG", help="also draw the database to this image")
+    a = sub.add_parser(
+        "add",
+        help="store a completed run's learnt outputs at its target (measured; preferred at lookup)",
+    )
+    a.add_argument("run", type=Path, help="the run's --out directory (simulate: sim or rig)")
+    a.add_argument("file", type=Path, help="the knowledge database to extend")
+    a.add_argument("--trial", type=int, help="which trial's outputs (default: the run's last)")
+    a.add_argument(
+        "--to", type=Path, metavar="FILE", help="write the extended database here (default: in place)"
+    )
+    a.add_argument("--json", action="store_true")
     lk = sub.add_parser("lookup", help="the knowledge point used for a target")
     lk.add_argument("file", type=Path)
     # one metavar: argparse (Python < 3.12) cannot format a tuple metavar on a positional
@@ -174,6 +187,21 @@ def cmd_info(args) -> int:
     return EXIT_OK
 
 
+def cmd_add(args) -> int:
+    from softarm_drake.knowledgebase.measured import add_run
+
+    entry = add_run(args.run, args.file, args.to, trial=args.trial)
+    if args.json:
+        print(json.dumps(entry))
+    else:
+        print(
+            f"stored trial {entry['trial']} of {args.run} ({entry['station']} station, "
+            f"{entry['trials_learnt']} trials learnt) at target {entry['target_m']} m as a measured entry "
+            f"of {entry['file']} ({entry['measured_entries']} measured, {entry['replaced']} replaced)"
+        )
+    return EXIT_OK
+
+
 def cmd_lookup(args) -> int:
     from softarm_drake.knowledgebase.store import KnowledgeStore
 
@@ -200,7 +228,7 @@ def cmd_lookup(args) -> int:
 def main(args) -> int:
     if args.command == "lookup" and not all(np.isfinite(args.xyz)):
         raise InputError(f"X Y Z must be finite numbers, got {args.xyz}")
-    return {"build": cmd_build, "info": cmd_info, "lookup": cmd_lookup}[args.command](args)
+    return {"build": cmd_build, "info": cmd_info, "lookup": cmd_lookup, "add": cmd_add}[args.command](args)
 
 
 if __name__ == "__main__":

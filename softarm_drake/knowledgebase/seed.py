@@ -30,6 +30,9 @@ def memory_from_outputs(outputs, target, n_steps: int, bias: float = 0.0) -> np.
 
 
 def seed_for(store, target, n_steps: int, bias: float = 0.0):
-    """(memory (n_steps, 3), knowledge point (3,)) for a target."""
-    point, flat = store.nearest_reachable(target)
-    return memory_from_outputs(store.outputs(flat), target, n_steps, bias), point
+    """(memory (n_steps, 3), knowledge point (3,), where it came from) for a
+    target: a measured entry where there is one, the model's corrected by
+    nearby measured ones, else the model's
+    (:meth:`~softarm_drake.knowledgebase.store.KnowledgeStore.outputs_for`)."""
+    outputs, point, source = store.outputs_for(target)
+    return memory_from_outputs(outputs, target, n_steps, bias), point, source

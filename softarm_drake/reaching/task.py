@@ -96,12 +96,17 @@ def open_knowledge(scenario, scenario_file: Path, override: Path | None):
             file=sys.stderr,
         )
     target = np.asarray(scenario.task.target_m, dtype=float)
-    point, _ = store.nearest_reachable(target)
     bias = scenario.controller.antagonistic_bias_pa
+    _, point, source = seed_for(store, target, 1, bias)
     return {
         "file": str(path),
         "knowledge_point_m": point,
         "params_hash_match": match,
+        "source": source["source"],
+        "measured_entries": [
+            {k: e[k] for k in ("target_m", "distance_m", "weight", "run", "station") if k in e}
+            for e in source["entries"]
+        ],
         "memory": lambda n: seed_for(store, target, n, bias)[0],
     }
 
