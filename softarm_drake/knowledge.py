@@ -182,6 +182,11 @@ def cmd_info(args) -> int:
         f"plant step {b['time_step_s']} s, seed {b['seed']}"
     )
     print(f"params hash   {info['params_hash']}")
+    for e in info["measured_entries"]:  # learnt on an arm (knowledge add), preferred at lookup
+        print(
+            f"measured      at {e['target_m']} m: trial {e['trial']} of {e['run']} "
+            f"({e['station']} station, {e['trials_learnt']} trials)"
+        )
     if "plot" in info:
         print(f"plot          {info['plot']}")
     return EXIT_OK

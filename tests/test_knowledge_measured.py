@@ -58,6 +58,11 @@ def test_a_stored_run_is_preferred_at_its_target_and_blended_near_it(tmp_path):
     store = KnowledgeStore(tmp_path / "learnt.kdb")
     model = KnowledgeStore(db)
     assert store.info()["measured_entries"][0]["run"] == str(run.resolve())
+    p = run_module("softarm_drake.knowledge", "info", tmp_path / "learnt.kdb")
+    assert (
+        "measured      at [0.1, 0.11, 0.67] m: trial 8 of" in p.stdout
+        and "(sim station, 8 trials)" in p.stdout
+    )
     import csv
 
     with open(run / "trajectory.csv") as f:
