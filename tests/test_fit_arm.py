@@ -311,3 +311,27 @@ def test_the_old_verb_names_the_new_command():
     assert p.returncode == 2
     assert "python -m softarm_drake.fit_arm fit --data x.csv" in p.stderr
     assert "softarm_drake.camera calibrate" in p.stderr
+
+
+@pytest.mark.slow
+def test_an_arm_outside_the_models_family_is_called_inadequate(tmp_path):
+    """The Cosserat rod (PyElastica; not the reduced model's family): the
+    experiment and the fit run through, and the report says the model is
+    inadequate, with its figure, instead of passing a centimetre-off fit as
+    good; neither structure is within the camera's noise."""
+    exc = tmp_path / "exc"
+    p = run_module(
+        "softarm_drake.fit_arm", "experiment", "--scenario", "cosserat_arm", "--out", exc, "--quiet"
+    )
+    assert p.returncode == 0, p.stderr
+    fit = tmp_path / "fit"
+    p = run_module(
+        "softarm_drake.fit_arm", "fit", "--data", exc / "excitation.csv", "--scenario", "paper_control_test",
+        "--out", fit,
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    s = json.loads((fit / "fit.json").read_text())
+    worst = max(s["tip_rmse_holdout_m"]["after"])
+    assert s["verdict"]["verdict"] == f"inadequate: {worst * 1e3:.1f} mm" and worst > 5e-3
+    assert all(max(c["holdout_rmse_m"]) > 2e-3 for c in s["structure"]["candidates"])
+    assert f"model: inadequate: {worst * 1e3:.1f} mm" in p.stdout
