@@ -92,7 +92,7 @@ def main(args) -> int:
         bus,
         scenario_header(scenario, "rig_emulator", scenario_file=str(scenario_file), bench_scene=held),
     )
-    emulator = RigEmulator(scenario, bus=bus, log=log, scene=scene)
+    emulator = RigEmulator(scenario, bus=bus, log=log, scene=scene, live_view=args.rerun_view is not None)
     session = cli.start_rerun(args, f"rig emulator: {scenario.name}")
     if session is not None:  # the emulator's own view: the true arm, what it applies, its camera
         from softarm_drake.viz.rerun_view import LiveView, RerunFrames, emulator_reader

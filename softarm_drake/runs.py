@@ -57,46 +57,45 @@ def run_task(scenario, task, ad, *, quiet: bool, meshcat=None, desc: str | None 
 
 
 def write_lab_views(
-    args, out, summary: dict, *, scenario, task, run, t0_ns, contents=None, suffix="", session=None, images=()
+    args, out, summary: dict, *, scenario, task, run, t0_ns, contents=None, session=None, images=()
 ):
     """``--mcap`` and ``--rerun-view`` of a finished run into ``summary``
     (``mcap``, ``rerun_view``): the bag at ``args.mcap``; the Rerun recording
     (``session``: the live one, else one made now from the run) as
     ``out/run.rrd``. ``contents``: the run's LCM log, whose header gives the
-    run's start and channel suffix (else ``t0_ns`` and ``suffix``)."""
-    from softarm_drake.viz import run_signals as rs
-
+    run's start (else ``t0_ns``) and channel suffix."""
     summary["mcap"] = summary["rerun_view"] = None
-    if args.mcap is None and args.rerun_view is None:
-        return
-    if contents is not None:
-        t0_ns = int(contents.header.get("started_wall_utime", t0_ns // 1000)) * 1000
-        suffix = contents.header.get("channel_suffix", suffix)
-    signals = rs.from_run(run, t0_ns)
-    if contents is not None:
-        signals = rs.with_lcm(signals, contents, scenario, suffix)
-    rec = task.static_scene()
-    if args.mcap is not None:
+    offline = args.rerun_view is not None and session is None
+    if args.mcap is not None or offline:  # the run's signals, for the bag or a recording made now
         from softarm_drake.replaying.bag import run_cameras, write_bag
+        from softarm_drake.viz import run_signals as rs
 
-        summary["mcap"] = write_bag(
-            args.mcap,
-            scenario=scenario,
-            signals=signals,
-            contents=contents,
-            suffix=suffix,
-            scene=rec.get("scene"),
-            planned=rec.get("planned"),
-            cameras=run_cameras(scenario),
-            images=images,
-        )
-    if args.rerun_view is not None:
-        from softarm_drake.replaying.bag import run_cameras
-
-        if session is None:
+        suffix = ""
+        if contents is not None:
+            t0_ns = int(contents.header.get("started_wall_utime", t0_ns // 1000)) * 1000
+            suffix = contents.header.get("channel_suffix", "")
+        signals = rs.from_run(run, t0_ns)
+        if contents is not None:
+            signals = rs.with_lcm(signals, contents, scenario, suffix)
+        rec = task.static_scene()
+        cameras = run_cameras(scenario)
+        if args.mcap is not None:
+            summary["mcap"] = write_bag(
+                args.mcap,
+                scenario=scenario,
+                signals=signals,
+                contents=contents,
+                suffix=suffix,
+                scene=rec.get("scene"),
+                planned=rec.get("planned"),
+                cameras=cameras,
+                images=images,
+            )
+        if offline:
             session = cli.start_rerun(args, f"{task.name}: {scenario.name}")
-            session.scene(rec.get("scene"), rec.get("planned"), run_cameras(scenario))
+            session.scene(rec.get("scene"), rec.get("planned"), cameras)
             session.run_signals(signals, scenario.arm)
+    if session is not None:
         summary["rerun_view"] = session.close(out / "run.rrd")
 
 

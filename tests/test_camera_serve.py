@@ -20,7 +20,7 @@ from softarm_drake.rig.transport import LcmBus
 from softarm_drake.vision.video import SUFFIX
 
 from .conftest import DIAGRAMS, needs_rendering, run_module
-from .test_rig import LENIENT, _emulator, _free_url, _simulate_rig, _spawn, wait_for
+from .test_rig import _free_url, _simulate_rig, _spawn, run_lockstep_pair, wait_for
 
 pytestmark = needs_rendering  # every test here renders with Drake's VTK engine
 
@@ -208,22 +208,7 @@ def test_the_rig_loop_closes_through_the_vision(tmp_path):
     """The emulator with camera: !Rendered (its tip measurements come from
     rendered pairs and the TipTracker) and the controller over LCM, lockstep:
     3 trials of the control test reach the paper target."""
-    url = _free_url()
-    emu = _emulator(
-        url,
-        "--trials",
-        3,
-        "--out",
-        tmp_path / "emu",
-        scenario=DIAGRAMS / "rig_emulator_rendered.yaml",
-        text=LENIENT,
-    )
-    try:
-        rig = _simulate_rig(url, tmp_path / "rig", "--trials", 3, text=LENIENT)
-        assert rig.returncode == 0, rig.stderr
-        assert emu.wait(timeout=120) == 0, open(emu.log_path).read()
-    finally:
-        emu.kill()
+    run_lockstep_pair(tmp_path, trials=3, emu_scenario=DIAGRAMS / "rig_emulator_rendered.yaml", wait_s=120)
     s = json.loads((tmp_path / "rig" / "summary.json").read_text())
     assert s["rig"]["link_fault"] is None and s["ground_truth"] == "emulator"
     for t in s["trials"]:

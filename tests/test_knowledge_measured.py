@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from .conftest import run_module
-from .test_rig import _emulator, _free_url, _simulate_rig, needs_multicast
+from .test_rig import needs_multicast, run_lockstep_pair
 
 BOX = ["0.08", "0.09", "0.65", "0.12", "0.13", "0.69"]  # around the paper's target (0.10, 0.11, 0.67)
 #: the emulated arm: 30 % softer (stroke and bend), a 3 kPa fold preload
@@ -156,23 +156,19 @@ def test_a_rig_runs_entry_seeds_trial_1_where_the_models_does_not(tmp_path):
 
     def on_the_rig(out, trials, knowledge):
         """One controller run against a fresh emulator of the soft arm (it stops at the run's SHUTDOWN)."""
-        url = _free_url()
-        emu = _emulator(url, "--trials", trials, "--out", out.with_name(out.name + "_emu"), text=emulated)
-        try:
-            p = _simulate_rig(url, out, "--trials", trials, "--knowledge", knowledge, text=text)
-            assert p.returncode == 0, p.stderr
-            assert emu.wait(timeout=120) == 0, open(emu.log_path).read()
-        finally:
-            emu.kill()
+        run_lockstep_pair(
+            tmp_path, trials=trials, out=out, emu_out=f"{out}_emu", rig_args=("--knowledge", knowledge),
+            emu_text=emulated, rig_text=text, wait_s=120,
+        )  # fmt: skip
 
-    on_the_rig(tmp_path / "model_trial1", 1, db)
-    on_the_rig(tmp_path / "learn", 10, db)
+    on_the_rig("model_trial1", 1, db)
+    on_the_rig("learn", 10, db)
     p = run_module(
         "softarm_drake.knowledge", "add", tmp_path / "learn", db, "--to", tmp_path / "rig.kdb", "--json"
     )
     assert p.returncode == 0, p.stderr
     assert json.loads(p.stdout)["station"] == "rig"
-    on_the_rig(tmp_path / "rig_trial1", 1, tmp_path / "rig.kdb")
+    on_the_rig("rig_trial1", 1, tmp_path / "rig.kdb")
     limit = np.array([5.0, 8.0, 5.0])
     model = _summary(tmp_path / "model_trial1")
     rig = _summary(tmp_path / "rig_trial1")

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from .conftest import needs_rendering, run_module
-from .test_rig import LENIENT, _emulator, _free_url, _simulate_rig, needs_multicast
+from .test_rig import needs_multicast, run_lockstep_pair
 
 
 def _trajectory(path):
@@ -378,14 +378,7 @@ def test_the_emulators_view_shows_what_it_simulated(tmp_path):
     from softarm_drake.rig.runlog import read_log
     from softarm_drake.viz.rerun_view import read_rrd
 
-    url = _free_url()
-    emu = _emulator(url, "--trials", 2, "--out", tmp_path / "emu", "--rerun-view", "save", text=LENIENT)
-    try:
-        rig = _simulate_rig(url, tmp_path / "rig", "--trials", 2, text=LENIENT)
-        assert rig.returncode == 0, rig.stderr
-        assert emu.wait(timeout=120) == 0, open(emu.log_path).read()
-    finally:
-        emu.kill()
+    run_lockstep_pair(tmp_path, trials=2, emu_args=("--rerun-view", "save"), wait_s=120)
     rrd = read_rrd(tmp_path / "emu" / "run.rrd")
     truths = {}
     commands = {}

@@ -132,16 +132,37 @@ def _emulator(url, *extra, scenario=DIAGRAMS / "rig_emulator.yaml", text=""):
     return proc
 
 
-def run_lockstep_pair(tmp, *, trials: int, rig_url=None, controller_url=None) -> None:
-    """The emulator (``--out tmp/emu``) and the controller (``tmp/rig``), lockstep,
-    ``trials`` trials of the control test; both must succeed. The controller
-    may listen on another URL than the emulator (a relay between them)."""
+def run_lockstep_pair(
+    tmp,
+    *,
+    trials: int,
+    rig_url=None,
+    controller_url=None,
+    out="rig",
+    emu_out="emu",
+    emu_args=(),
+    rig_args=(),
+    emu_scenario=DIAGRAMS / "rig_emulator.yaml",
+    emu_text=LENIENT,
+    rig_text=LENIENT,
+    wait_s=60,
+):
+    """The emulator (``--out tmp/<emu_out>``, on ``emu_scenario`` with
+    ``emu_text`` and ``emu_args``) and the controller (``tmp/<out>``, with
+    ``rig_text`` and ``rig_args``), lockstep, ``trials`` trials of the control
+    test; both must succeed (the emulator within ``wait_s`` of the
+    controller). The controller may listen on another URL than the emulator
+    (a relay between them)."""
     rig_url = rig_url or _free_url()
-    emu = _emulator(rig_url, "--trials", trials, "--out", tmp / "emu", text=LENIENT)
+    emu = _emulator(
+        rig_url, "--trials", trials, "--out", tmp / emu_out, *emu_args, scenario=emu_scenario, text=emu_text
+    )
     try:
-        rig = _simulate_rig(controller_url or rig_url, tmp / "rig", "--trials", trials, text=LENIENT)
+        rig = _simulate_rig(
+            controller_url or rig_url, tmp / out, "--trials", trials, *rig_args, text=rig_text
+        )
         assert rig.returncode == 0, rig.stderr
-        assert emu.wait(timeout=60) == 0, open(emu.log_path).read()
+        assert emu.wait(timeout=wait_s) == 0, open(emu.log_path).read()
     finally:
         emu.kill()
 

@@ -373,9 +373,13 @@ class RigEmulator:
     ``bus``: its :class:`~softarm_drake.rig.transport.LcmBus` (default: one
     from ``scenario.rig.lcm``); a run log (:class:`~softarm_drake.rig.runlog.RunLog`)
     attaches to it. ``scene``: the obstacle scene it holds (a loaded
-    :class:`~softarm_drake.planning.scene.Scene`; None: none)."""
+    :class:`~softarm_drake.planning.scene.Scene`; None: none). ``live_view``:
+    also log what a live view shows (the commands applied, the camera's tip;
+    :func:`~softarm_drake.viz.rerun_view.emulator_reader` reads them)."""
 
-    def __init__(self, scenario: Scenario, *, bus: LcmBus | None = None, log=print, scene=None):
+    def __init__(
+        self, scenario: Scenario, *, bus: LcmBus | None = None, log=print, scene=None, live_view: bool = False
+    ):
         if scene is not None:  # a tracking run starts at the scene's start: the arm homes there
             scenario = dc.replace(scenario, task=dc.replace(scenario.task, start_m=list(scene.start)))
         self.scenario = scenario
@@ -406,12 +410,12 @@ class RigEmulator:
                 none = builder.AddNamedSystem(f"no_{s.name}", ConstantVectorSource(np.full(s.size, np.nan)))
                 builder.Connect(none.get_output_port(), io.GetInputPort(s.name))
         builder.Connect(io.GetOutputPort("pressure_command"), station.GetInputPort("pressure_command"))
-        # what a live view shows besides the truth: the commands applied, the camera's tip
-        period = scenario.simulation.log_period_s
-        LogVectorOutput(io.GetOutputPort("pressure_command"), builder, period).set_name("command_log")
-        LogVectorOutput(station.GetOutputPort("tip_measurement"), builder, period).set_name(
-            "measured_tip_log"
-        )
+        if live_view:  # what a live view shows besides the truth: the commands applied, the camera's tip
+            period = scenario.simulation.log_period_s
+            LogVectorOutput(io.GetOutputPort("pressure_command"), builder, period).set_name("command_log")
+            LogVectorOutput(station.GetOutputPort("tip_measurement"), builder, period).set_name(
+                "measured_tip_log"
+            )
         self.diagram = builder.Build()
         self.diagram.set_name("rig_emulator")
         self.io = io

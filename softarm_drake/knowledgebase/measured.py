@@ -22,9 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from softarm_drake.arm.params import CHANNELS
 from softarm_drake.errors import InputError
-
-CHANNELS = ("pea", "b1", "b2", "b3", "b4")
 
 
 def _read_run(run_dir: Path):
@@ -110,15 +109,9 @@ def add_run(run_dir, db_path, out_path=None, *, trial: int | None = None) -> dic
     replaced = len(entries) - len(keep)
     entries = [entries[i] for i in keep] + [entry]
     data = [data[i] for i in keep] + [np.clip(np.round(outputs), 0, 65535).astype(np.uint16)]
-    header = {
-        k: v
-        for k, v in store.header.items()
-        if k not in ("data_sha256", "flags_offset", "data_offset", "data_shape", "measured_offset")
-    }
-    header["measured"] = entries
-    write_store(
+    write_store(  # the layout keys of the old header are written anew
         Path(out_path or db_path),
-        header,
+        dict(store.header, measured=entries),
         np.asarray(store.flags),
         np.asarray(store.data),
         measured=np.array(data, dtype=np.uint16),

@@ -27,12 +27,3 @@ def memory_from_outputs(outputs, target, n_steps: int, bias: float = 0.0) -> np.
     if len(axis) >= n_steps:
         return axis[:n_steps].copy()
     return np.vstack([axis, np.repeat(axis[-1:], n_steps - len(axis), axis=0)])
-
-
-def seed_for(store, target, n_steps: int, bias: float = 0.0):
-    """(memory (n_steps, 3), knowledge point (3,), where it came from) for a
-    target: a measured entry where there is one, the model's corrected by
-    nearby measured ones, else the model's
-    (:meth:`~softarm_drake.knowledgebase.store.KnowledgeStore.outputs_for`)."""
-    outputs, point, source = store.outputs_for(target)
-    return memory_from_outputs(outputs, target, n_steps, bias), point, source

@@ -71,6 +71,8 @@ ROBUST_SCALE = 3.0
 #: smallest noise level, as a fraction of the nominal σ (readings without
 #: noise would otherwise get unbounded weight)
 NOISE_FLOOR = 0.05
+#: the camera's noise level (σ, m) the fit assumes unless told
+TIP_SIGMA_M = 0.5e-3
 #: a hold counts as settled this long after its command last changed
 SETTLE_S = 3.0
 
@@ -267,7 +269,7 @@ def fit_one(
     max_step_s: float = 0.025,
     hysteresis: bool = False,
     holdout: float = 0.3,
-    tip_sigma_m: float = 0.5e-3,
+    tip_sigma_m: float = TIP_SIGMA_M,
     pressure_sigma_pa: float = 200.0,
     max_nfev: int = 200,
     progress=None,
@@ -456,7 +458,14 @@ def _candidate(name: str, parts: list, r: FitResult) -> dict:
 
 
 def fit(
-    rec: Record, valves: ValveParams, initial: ArmParams, *, hysteresis: bool | None = None, **kw
+    rec: Record,
+    valves: ValveParams,
+    initial: ArmParams,
+    *,
+    hysteresis: bool | None = None,
+    tip_sigma_m: float = TIP_SIGMA_M,
+    progress=None,
+    **kw,
 ) -> FitResult:
     """Fit ``initial`` to ``rec``, choosing the model's structure from the data.
 
@@ -467,8 +476,8 @@ def fit(
     lists each candidate's held-out error and why the kept one was kept;
     ``verdict`` says whether the kept model is within the camera's noise.
     Other keywords as :func:`fit_one`."""
-    sigma = kw.get("tip_sigma_m", 0.5e-3)
-    say = kw.get("progress") or (lambda text: None)
+    say = progress or (lambda text: None)
+    kw.update(tip_sigma_m=tip_sigma_m, progress=progress)
     t0 = time.perf_counter()
     base = dc.replace(initial, hysteresis_pressure_pa=0.0)
     if hysteresis is not None:
@@ -500,5 +509,5 @@ def fit(
             ),
         }
     r.wall_time_s = time.perf_counter() - t0
-    r.verdict = model_verdict(r, sigma)
+    r.verdict = model_verdict(r, tip_sigma_m)
     return r

@@ -84,7 +84,7 @@ def open_knowledge(scenario, scenario_file: Path, override: Path | None):
     candidates = [name] if name.is_absolute() or override is not None else [name, scenario_file.parent / name]
     path = next((c for c in candidates if c.exists()), candidates[0])
     from softarm_drake.knowledgebase.build import BuildSpec
-    from softarm_drake.knowledgebase.seed import seed_for
+    from softarm_drake.knowledgebase.seed import memory_from_outputs
     from softarm_drake.knowledgebase.store import KnowledgeStore
 
     store = KnowledgeStore(path)
@@ -97,7 +97,8 @@ def open_knowledge(scenario, scenario_file: Path, override: Path | None):
         )
     target = np.asarray(scenario.task.target_m, dtype=float)
     bias = scenario.controller.antagonistic_bias_pa
-    _, point, source = seed_for(store, target, 1, bias)
+    # a measured entry where there is one, the model's corrected by nearby ones, else the model's
+    outputs, point, source = store.outputs_for(target)
     return {
         "file": str(path),
         "knowledge_point_m": point,
@@ -107,7 +108,7 @@ def open_knowledge(scenario, scenario_file: Path, override: Path | None):
             {k: e[k] for k in ("target_m", "distance_m", "weight", "run", "station") if k in e}
             for e in source["entries"]
         ],
-        "memory": lambda n: seed_for(store, target, n, bias)[0],
+        "memory": lambda n: memory_from_outputs(outputs, target, n, bias),
     }
 
 

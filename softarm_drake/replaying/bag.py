@@ -25,11 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
+from softarm_drake.arm.params import CHANNELS
 from softarm_drake.io import ros2_msgs
 from softarm_drake.rig import messages as m
 from softarm_drake.viz import run_signals as rs
 
-CHANNELS = ("pea", "b1", "b2", "b3", "b4")
 CONFIGURATION = ("pea_length", "bend_x", "bend_y")
 FRAME = "A"
 
@@ -80,7 +80,6 @@ MIRROR = {
 }
 LOG_LEVELS = {rs.INFO: 20, rs.WARN: 30, rs.ERROR: 40}
 DIAGNOSTIC_LEVELS = {m.STATE_OK: 0, m.STATE_VENTED: 1, m.STATE_FAULT: 2}
-ARM_RATE_HZ = 10.0
 
 
 def scalar_fields(msg) -> list[tuple[str, str]]:
@@ -411,27 +410,11 @@ def _write_trial(w: _Writer, signals: rs.RunSignals, tr: rs.TrialSignals, scenar
         )
 
 
-def arm_samples(tr: rs.TrialSignals, rate_hz: float = ARM_RATE_HZ):
+def arm_samples(tr: rs.TrialSignals, rate_hz: float = rs.ARM_RATE_HZ):
     """(t, configuration) at ``rate_hz``: the true configuration where the
-    run has it, else posed from the measured tip (the arm's kinematics)."""
-    from softarm_drake.arm import kinematics
-
-    if len(tr.configuration.t):
-        t, q = tr.configuration.t, tr.configuration.values
-    else:
-        good = np.all(np.isfinite(tr.tip.values), axis=1)
-        t = tr.tip.t[good]
-        q = np.array(
-            [[l, b[0], b[1]] for l, b in map(kinematics.config_from_tip, tr.tip.values[good])]
-        ).reshape(-1, 3)
-    if not len(t):
-        return []
-    out, next_t = [], -np.inf
-    for ti, qi in zip(t, q, strict=True):
-        if ti >= next_t - 1e-9:
-            out.append((float(ti), qi))
-            next_t = ti + 1.0 / rate_hz
-    return out
+    run has it, else posed from the measured frames (the arm's kinematics)."""
+    q = rs.body_configuration(tr, tr.tip)
+    return [(float(q.t[i]), q.values[i]) for i in rs.decimate(q.t, rate_hz)]
 
 
 def _write_mirrors(w: _Writer, signals: rs.RunSignals, contents, scenario, suffix: str) -> None:

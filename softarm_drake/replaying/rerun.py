@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from softarm_drake.arm.params import CHANNELS
 from softarm_drake.io.figures import save_figure, subplots
 from softarm_drake.io.tables import markdown_table, sig
-from softarm_drake.simulation.reports import CHANNELS
 
 
 def compare_commands(trials, computed: dict, tolerance_pa: float) -> dict:

@@ -145,10 +145,9 @@ class TipTracker(FrameCamera):
             self.frame_sink.new_trial()
 
     def _write_frames(self, context) -> None:
-        images = self.tracker_log(context).images
-        if self.frame_sink is not None and images is not None:
-            log = self.tracker_log(context)
-            self.frame_sink.write(list(images), log.records[-1] if log.records else None)
+        log = self.tracker_log(context)
+        if self.frame_sink is not None and log.images is not None:
+            self.frame_sink.write(list(log.images), log.records[-1] if log.records else None)
 
     def images(self, context, frame_index: int) -> list[np.ndarray]:
         """The frame set as the tracker sees it (RGB uint8, one per camera)."""

@@ -8,9 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from softarm_drake.arm.params import CHANNELS
 from softarm_drake.controllers.output_stage import REASON_TEXT
-
-CHANNELS = ("pea", "b1", "b2", "b3", "b4")
 
 #: trajectory.csv columns (SI units, frame A)
 TRAJECTORY_COLUMNS = (

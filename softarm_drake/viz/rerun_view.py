@@ -50,12 +50,11 @@ from pathlib import Path
 
 import numpy as np
 
+from softarm_drake.arm.params import CHANNELS
 from softarm_drake.viz import run_signals as rs
 
 APPLICATION = "softarm_drake"
 AXES = ("x", "y", "z")
-CHANNELS = ("pea", "b1", "b2", "b3", "b4")
-ARM_RATE_HZ = 10.0
 FLUSH_S = 0.2
 #: the largest share of the wall time a live view spends sending
 BUDGET = 0.05
@@ -71,6 +70,17 @@ SERIES = {
     "plots/pressure/valve": CHANNELS,
     "plots/controller/vented": ("vented",),
     "plots/body_clearance": ("body clearance",),
+}
+#: a signal (a reader's key, a TrialSignals field) -> (its time series, its 3D points or None)
+ENTITIES = {
+    "measured": ("plots/tip/measured", "world/tip/measured"),
+    "target": ("plots/tip/target", "world/target"),
+    "true_tip": ("plots/tip/true", "world/tip/true"),
+    "command": ("plots/pressure/command", None),
+    "chamber": ("plots/pressure/chamber", None),
+    "valve": ("plots/pressure/valve", None),
+    "vented": ("plots/controller/vented", None),
+    "body_clearance": ("plots/body_clearance", None),
 }
 POINTS = {
     "world/tip/measured": (0.9, 0.1, 0.1),
@@ -269,20 +279,22 @@ class RerunSession:
         )
         self.counts["world/arm"] = self.counts.get("world/arm", 0) + n
 
+    def _at(self, trial: int, start_s: float, t: float) -> None:
+        """The recording's time cursor at trial time ``t`` (every timeline)."""
+        self.rec.set_time("trial_time", duration=float(t))
+        self.rec.set_time("run_time", duration=start_s + float(t))
+        self.rec.set_time("trial", sequence=int(trial))
+
     def events(self, trial: int, start_s: float, events) -> None:
         for e in events:
-            self.rec.set_time("trial_time", duration=float(e.t))
-            self.rec.set_time("run_time", duration=start_s + float(e.t))
-            self.rec.set_time("trial", sequence=int(trial))
+            self._at(trial, start_s, e.t)
             self.rec.log("events", self.rr.TextLog(f"trial {trial}: {e.text}", level=LEVELS[e.level]))
             self.counts["events"] = self.counts.get("events", 0) + 1
 
     def image(self, name: str, trial: int, start_s: float, t: float, rgb, pixel=None) -> None:
         """A camera frame, and the detected ball (pixel (u, v), None: not found)."""
         rr = self.rr
-        self.rec.set_time("trial_time", duration=float(t))
-        self.rec.set_time("run_time", duration=start_s + float(t))
-        self.rec.set_time("trial", sequence=int(trial))
+        self._at(trial, start_s, t)
         base = f"world/cameras/{name}"
         self.rec.log(f"{base}/image", rr.Image(np.ascontiguousarray(rgb[..., :3])))
         pts = (
@@ -366,35 +378,31 @@ def _shape(rr, part):
     return rr.Mesh3D(vertex_positions=v, triangle_indices=tris, vertex_colors=color * len(v))
 
 
-def arm_times(t, configs, rate_hz: float = ARM_RATE_HZ, after: float = -np.inf):
-    """Indices of samples at most ``rate_hz`` apart (the first later than ``after``)."""
-    keep, next_t = [], after
-    for i, ti in enumerate(t):
-        if ti >= next_t - 1e-9:
-            keep.append(i)
-            next_t = ti + 1.0 / rate_hz
-    return np.asarray(keep, int)
+def send(session: RerunSession, key: str, trial: int, start_s: float, t, values) -> None:
+    """One signal of :data:`ENTITIES` (``key``) into its entities: the
+    finite rows as a time series, each finite point in 3D."""
+    series, points = ENTITIES[key]
+    t = np.asarray(t, float)
+    if not len(t):
+        return
+    v = np.asarray(values, float).reshape(len(t), -1)
+    good = np.all(np.isfinite(v), axis=1)
+    session.series(series, trial, start_s, t[good], v[good])
+    if points:
+        session.points(points, trial, start_s, t, v)
 
 
 def log_trial(session: RerunSession, tr: rs.TrialSignals, params) -> None:
     """One finished trial's signals into ``session``."""
     k, s0 = tr.trial, tr.start_s
-    session.series("plots/tip/measured", k, s0, tr.measured.t, tr.measured.values)
-    session.points("world/tip/measured", k, s0, tr.measured.t, tr.measured.values)
-    session.series("plots/tip/target", k, s0, tr.target.t, tr.target.values)
-    session.points("world/target", k, s0, tr.target.t, tr.target.values)
-    session.series("plots/tip/true", k, s0, tr.true_tip.t, tr.true_tip.values)
-    session.points("world/tip/true", k, s0, tr.true_tip.t, tr.true_tip.values)
+    for key in ENTITIES:
+        series = getattr(tr, key, None)  # ``vented`` is only in a live Diagram's logs
+        if series is not None:
+            send(session, key, k, s0, series.t, series.values)
     err = _error(tr.measured, tr.target)
     session.series("plots/tip/error", k, s0, err.t, err.values)
-    session.series("plots/pressure/command", k, s0, tr.command.t, tr.command.values)
-    session.series("plots/pressure/chamber", k, s0, tr.chamber.t, tr.chamber.values)
-    session.series("plots/pressure/valve", k, s0, tr.valve.t, tr.valve.values)
-    session.series("plots/body_clearance", k, s0, tr.body_clearance.t, tr.body_clearance.values)
-    q = tr.configuration
-    if not len(q.t):  # no truth: the arm posed from the measured tip
-        q = _config_from_tip(tr.measured)
-    idx = arm_times(q.t, q.values)
+    q = rs.body_configuration(tr, tr.measured)  # no truth: posed from the measured tip
+    idx = rs.decimate(q.t)
     session.arm(k, s0, q.t[idx], q.values[idx], params)
     session.events(k, s0, tr.events)
 
@@ -406,14 +414,6 @@ def _error(tip: rs.Series, target: rs.Series) -> rs.Series:
     j = np.clip(np.searchsorted(target.t, tip.t, side="right") - 1, 0, len(target.t) - 1)
     e = np.linalg.norm(tip.values - target.values[j], axis=1)
     return rs.Series.of(tip.t, e, 1).finite()
-
-
-def _config_from_tip(tip: rs.Series) -> rs.Series:
-    from softarm_drake.arm import kinematics
-
-    good = np.all(np.isfinite(tip.values), axis=1)
-    q = [[l, b[0], b[1]] for l, b in map(kinematics.config_from_tip, tip.values[good])]
-    return rs.Series.of(tip.t[good], np.asarray(q, float).reshape(-1, 3), 3)
 
 
 class LiveView:
@@ -430,17 +430,6 @@ class LiveView:
     ``true_tip``, ``command`` (n, 5), ``chamber``, ``valve``,
     ``configuration`` (n, 3), ``vented`` (n,), ``body_clearance`` (n,).
     """
-
-    MAP = {
-        "measured": ("plots/tip/measured", "world/tip/measured"),
-        "target": ("plots/tip/target", "world/target"),
-        "true_tip": ("plots/tip/true", "world/tip/true"),
-        "command": ("plots/pressure/command", None),
-        "chamber": ("plots/pressure/chamber", None),
-        "valve": ("plots/pressure/valve", None),
-        "vented": ("plots/controller/vented", None),
-        "body_clearance": ("plots/body_clearance", None),
-    }
 
     #: the observer's period (simulated s): how often :meth:`tick` looks for new samples
     TICK_S = 0.1
@@ -489,17 +478,10 @@ class LiveView:
             return
         tn = t[new]
         s = self.session
-        for key, (series, points) in self.MAP.items():
-            if key not in logs:
-                continue
-            v = np.asarray(logs[key], float)
-            v = v.reshape(len(v), -1)[new] if len(v) >= len(t) else None
-            if v is None:
-                continue
-            good = np.all(np.isfinite(v), axis=1)
-            s.series(series, self.trial, self.start_s, tn[good], v[good])
-            if points:
-                s.points(points, self.trial, self.start_s, tn, v)
+        for key in ENTITIES:
+            v = np.asarray(logs.get(key, ()), float)
+            if len(v) >= len(t):
+                send(s, key, self.trial, self.start_s, tn, v.reshape(len(v), -1)[new])
         if "measured" in logs and "target" in logs:
             m = np.asarray(logs["measured"], float)[new]
             g = np.asarray(logs["target"], float)[new]
@@ -514,18 +496,15 @@ class LiveView:
                 s.events(self.trial, self.start_s, [rs.Event(float(tn[i]), rs.ERROR, "controller vented")])
         q = logs.get("configuration")
         if q is None and "measured" in logs:
-            qs = _config_from_tip(rs.Series.of(tn, np.asarray(logs["measured"], float)[new], 3))
-            qt, qv = qs.t, qs.values
+            qs = rs.posed_from_tip(rs.Series.of(tn, np.asarray(logs["measured"], float)[new], 3))
         elif q is not None:
-            qt, qv = tn, np.asarray(q, float).reshape(-1, 3)[new]
-            good = np.all(np.isfinite(qv), axis=1)
-            qt, qv = qt[good], qv[good]
+            qs = rs.Series.of(tn, np.asarray(q, float).reshape(-1, 3)[new], 3).finite()
         else:
-            qt, qv = np.zeros(0), np.zeros((0, 3))
-        idx = arm_times(qt, qv, after=self.last_arm_t)
+            qs = rs.Series.empty(3)
+        idx = rs.decimate(qs.t, after=self.last_arm_t)
         if len(idx):
-            s.arm(self.trial, self.start_s, qt[idx], qv[idx], self.params)
-            self.last_arm_t = float(qt[idx[-1]]) + 1.0 / ARM_RATE_HZ
+            s.arm(self.trial, self.start_s, qs.t[idx], qs.values[idx], self.params)
+            self.last_arm_t = float(qs.t[idx[-1]]) + 1.0 / rs.ARM_RATE_HZ
         self.sent = len(t)
 
     def finish_trial(self, root) -> None:

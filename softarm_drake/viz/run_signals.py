@@ -32,6 +32,9 @@ import numpy as np
 from softarm_drake.rig import messages as m
 from softarm_drake.simulation.reports import vent_reason
 
+#: the rate the arm's body is drawn at (MCAP markers, Rerun)
+ARM_RATE_HZ = 10.0
+
 #: (level, text) of an event: levels as Rerun's and diagnostic_msgs' (INFO, WARN, ERROR)
 INFO, WARN, ERROR = "INFO", "WARN", "ERROR"
 STATE_NAMES = {m.STATE_OK: "OK", m.STATE_VENTED: "VENTED", m.STATE_FAULT: "FAULT"}
@@ -160,6 +163,32 @@ def from_run_trial(tr, start_s: float) -> TrialSignals:
         events=events,
         source="run",
     )
+
+
+def decimate(t, rate_hz: float = ARM_RATE_HZ, after: float = -math.inf) -> np.ndarray:
+    """Indices of the samples at times ``t`` kept at most ``rate_hz``: the
+    first at or after ``after``, then each at least ``1 / rate_hz`` later."""
+    keep, next_t = [], after
+    for i, ti in enumerate(t):
+        if ti >= next_t - 1e-9:
+            keep.append(i)
+            next_t = ti + 1.0 / rate_hz
+    return np.asarray(keep, int)
+
+
+def posed_from_tip(tip: Series) -> Series:
+    """The arm's configuration posed from a tip (its kinematics), where the tip is finite."""
+    from softarm_drake.arm import kinematics
+
+    good = np.all(np.isfinite(tip.values), axis=1)
+    q = [[l, b[0], b[1]] for l, b in map(kinematics.config_from_tip, tip.values[good])]
+    return Series.of(tip.t[good], np.asarray(q, float).reshape(-1, 3), 3)
+
+
+def body_configuration(tr: TrialSignals, tip: Series) -> Series:
+    """The configuration to draw the body in: the true one where the run has
+    it, else posed from ``tip`` (a real rig has no truth)."""
+    return tr.configuration if len(tr.configuration.t) else posed_from_tip(tip)
 
 
 def _outcome(tr) -> str:
