@@ -10,7 +10,7 @@ and sends no set-point to an MCU that differs from it or does not answer
 within --hello-timeout: a fault, exit 3. Whatever ends it (SHUTDOWN from the
 controller, --duration, Ctrl-C, SIGTERM, an error), the last frame it writes
 to the MCU is VENT. Exit codes: 0
-SHUTDOWN or --duration, 2 bad input, 3 the MCU link failed or the MCU was refused, 130 Ctrl-C,
+SHUTDOWN or --duration, 2 bad input, 3 the MCU link failed (at any time) or the MCU was refused, 130 Ctrl-C,
 143 SIGTERM.
 """
 
@@ -149,6 +149,13 @@ def main(args) -> int:
                     )
     if bridge.fault:
         print(f"FAULT: {bridge.fault}", file=sys.stderr)
+        return EXIT_FAULT
+    if bridge.counters.link_losses:
+        print(
+            f"FAULT: lost the MCU link {bridge.counters.link_losses} time(s) "
+            "(each vented; heard again after)",
+            file=sys.stderr,
+        )
         return EXIT_FAULT
     return EXIT_OK
 

@@ -123,11 +123,17 @@ def rig(request, tmp_path):
 
 
 def make_bridge(wire, bus, **kw):
+    """A bridge in this process. Its MCU-silence limit is a hung peer's
+    unless a test sets it: on a loaded machine this process (or the MCU's)
+    can be off the CPU for longer than the rig's 0.5 s, and a test about
+    something else must not read that as a lost link (the lost link is
+    tested on a clock the test drives)."""
     import serial
 
     from softarm_drake.rig.bridge import SerialBridge
 
     port = serial.Serial(wire.host, 115200, timeout=0)
+    kw.setdefault("mcu_timeout_s", LIMIT_S)
     bridge = SerialBridge(
         port, bus, channels=CH, pressure_limits_pa=SCENARIO.controller.pressure_limit_pa, **kw
     )
@@ -274,6 +280,8 @@ def bridge_process(rig, tmp_path):
             url,
             "--out",
             out,
+            "--mcu-timeout",  # a hung MCU's, not the rig's 0.5 s: see make_bridge
+            str(LIMIT_S),
         ],
         cwd=REPO,
         stdout=log,
@@ -746,3 +754,60 @@ def test_the_mcu_programs_loop_allocates_nothing_under_micropython():
     got = dict(zip(words[::2], (int(w) for w in words[1::2]), strict=True))
     assert got["ticks"] == 3000 and got["frames"] > 3000 and got["sent"] >= 2 * 3000
     assert got["allocated"] == 0, p.stdout
+
+
+def test_a_lost_mcu_link_vents_latches_and_resumes_only_after_hello_and_a_new_trial():
+    """The MCU silent for mcu_timeout_s (on a clock the test drives): a
+    fault, VENT, the heartbeat stops, the trial's later commands are
+    ignored. Heard again, the MCU must send its MCU_HELLO again; only a new
+    trial's first command is forwarded after that, and the loss is counted."""
+    bridge, port, bus, t = _fake_bridge(mcu_timeout_s=0.5, hello_timeout_s=5.0)
+
+    def step(dt, frames=()):
+        for f in frames:
+            port.rx += f
+        t[0] += dt
+        bridge.poll(0)
+
+    def pressures(k):
+        return fr.encode(fr.PRESSURES, k, [10_000 * k, 1000.0, 0, 0, 0, 0])
+
+    def sent():
+        return [f.type for f in fr.FrameParser().feed(bytes(port.tx))]
+
+    def lcm_command(trial, seq):
+        bridge._on_command(
+            m.make_command(
+                t_s=0.2 * seq, trial=trial, sequence=seq, measurement_sequence=seq - 1, pressures=TARGET
+            ).encode()
+        )
+
+    step(0.01, [fr.encode(fr.MCU_HELLO, 0, fr.hello_values(500))])
+    assert bridge.mcu_hello is not None
+    for k in range(10):  # a trial running: set-points forwarded, heartbeats going
+        lcm_command(1, k)
+        step(0.05, [pressures(k)])
+    assert sent().count(fr.SET_PRESSURES) == 10 and fr.HEARTBEAT in sent()
+    port.tx.clear()
+    for k in range(10, 20):  # the MCU goes quiet; the controller does not
+        lcm_command(1, k)
+        step(0.1)
+    assert bridge.fault.startswith("lost MCU link") and bridge.counters.link_losses == 1
+    assert sent().count(fr.SET_PRESSURES) < 10 and sent()[-1] != fr.SET_PRESSURES
+    vented_at = sent().index(fr.VENT)
+    assert fr.SET_PRESSURES not in sent()[vented_at:] and fr.HEARTBEAT not in sent()[vented_at:]
+    last = m.status_t.decode(bus.published[-1][1])
+    assert last.state == m.STATE_FAULT and "lost MCU link" in last.reason
+    port.tx.clear()
+    step(0.01, [pressures(20)])  # heard again: no HELLO yet, so nothing forwarded
+    assert not bridge.fault and bridge.mcu_hello is None
+    lcm_command(1, 20)  # the same trial: still latched
+    lcm_command(2, 0)  # a new trial, but the MCU has not said who it is
+    step(0.01)
+    assert fr.SET_PRESSURES not in sent() and fr.HELLO in sent()
+    step(0.01, [fr.encode(fr.MCU_HELLO, 1, fr.hello_values(500))])
+    lcm_command(2, 1)  # now forwarded
+    step(0.01)
+    assert sent().count(fr.SET_PRESSURES) == 1
+    s = bridge.summary()
+    assert s["link_losses"] == 1 and s["commands_before_hello"] == 1 and s["fault"] is None

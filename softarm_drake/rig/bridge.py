@@ -36,7 +36,11 @@ Fail-safe rules:
   command (the rig's re-homing) pressurises again;
 * **SHUTDOWN**: VENT, then :attr:`SerialBridge.stop_reason` is set and the
   command exits 0;
-* **MCU silent** for ``mcu_timeout_s``: a fault, VENT, reported;
+* **MCU silent** for ``mcu_timeout_s``: a fault, VENT, reported, and the
+  trial is latched (the heartbeat stops). When the MCU is heard again the
+  link fault clears, but the MCU must pass its MCU_HELLO again (it may have
+  rebooted) and commands resume only with a new trial's first command; every
+  loss is counted (``link_losses``) and the command exits 3 when there was any;
 * :meth:`SerialBridge.close` sends VENT before anything else; the command
   calls it from a ``finally`` on every exit (SHUTDOWN, Ctrl-C, SIGTERM, an
   exception). Only SIGKILL skips it, and then the MCU's watchdog vents.
@@ -52,6 +56,8 @@ import numpy as np
 from softarm_drake.rig import messages as m
 from softarm_drake.rig import serial_frames as fr
 
+LOST_LINK = "lost MCU link"
+
 
 @dc.dataclass
 class BridgeCounters:
@@ -66,6 +72,7 @@ class BridgeCounters:
     statuses_published: int = 0
     hellos_sent: int = 0
     commands_before_hello: int = 0  # valid, but the MCU was not yet accepted: not forwarded
+    link_losses: int = 0  # the MCU silent for mcu_timeout_s (each a fault and a VENT)
 
 
 class SerialBridge:
@@ -245,8 +252,9 @@ class SerialBridge:
             self.counters.heartbeats_sent += 1
             self._last_heartbeat = now
         if not self.fault and now - self._last_mcu > self.mcu_timeout_s:
-            self.fault = f"lost MCU link: no valid frame for {self.mcu_timeout_s:g} s"
-            self.vent(self.fault)
+            self.fault = f"{LOST_LINK}: no valid frame for {self.mcu_timeout_s:g} s"
+            self.counters.link_losses += 1
+            self._latch(self.fault)
             self._publish(float("nan"), [float("nan")] * 5)
 
     def _serial(self, now: float) -> None:
@@ -255,6 +263,9 @@ class SerialBridge:
         data = self.port.read(self.port.in_waiting or 1)
         for frame in self.parser.feed(data):
             self._last_mcu = now
+            if self.fault.startswith(LOST_LINK):  # heard again: the MCU must say who it is again
+                self.fault, self.mcu_hello = "", None
+                self._started, self._last_hello = now, None
             self.counters.mcu_frames += 1
             if frame.type == fr.MCU_HELLO:
                 self._on_hello(frame.values)

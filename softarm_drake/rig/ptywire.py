@@ -21,9 +21,13 @@ import numpy as np
 from softarm_drake.rig import serial_frames as fr
 
 
-def _write_all(fd: int, data: bytes) -> None:
-    """A non-blocking pty may take part of a write: pass the rest on when it can."""
-    while data:
+def _write_all(fd: int, data: bytes, halt: threading.Event) -> None:
+    """A non-blocking pty may take part of a write: pass the rest on when it
+    can, until the wire is closed. A reader that stopped reading (a killed
+    bridge, a stopped MCU program) fills the pty's buffer; the wire then waits
+    for it, as a UART's sender would, but never past :meth:`PtyWire.close`
+    (which would otherwise wait on this thread for ever)."""
+    while data and not halt.is_set():
         try:
             data = data[os.write(fd, data) :]
         except BlockingIOError:
@@ -67,9 +71,9 @@ class PtyWire(threading.Thread):
                 if fd == self._host_master:
                     now = time.monotonic()
                     self.to_mcu += [(now, f) for f in self._down.feed(data)]
-                    _write_all(self._mcu_master, data)
+                    _write_all(self._mcu_master, data, self._halt)
                 else:
-                    _write_all(self._host_master, self._tamper(data))
+                    _write_all(self._host_master, self._tamper(data), self._halt)
 
     def _tamper(self, data: bytes) -> bytes:
         """Pass the MCU's bytes on, frame by frame, corrupting some."""
@@ -104,14 +108,3 @@ class PtyWire(threading.Thread):
         self.join()
         for fd in (self._host_master, self._mcu_master, *self._slaves):
             os.close(fd)
-
-
-def _write_all(fd: int, data: bytes):
-    """A non-blocking pty may take part of a write: pass the rest on when it can."""
-    import select
-
-    while data:
-        try:
-            data = data[os.write(fd, data) :]
-        except BlockingIOError:
-            select.select([], [fd], [], 0.01)
