@@ -53,6 +53,24 @@ ARMS = {
         "elongation_natural_frequency_rad_s": 14.0,
         "pea_gas_time_constant_s": 0.075,
     },
+    "own_valves": {},  # the default arm behind five regulators unlike the datasheet (VALVES)
+}
+#: the emulated arms' own valves (a scenario valves: section), where they are not the datasheet's
+VALVES = {
+    "own_valves": {
+        "channels": {
+            "pea": {"dead_zone_pa": 3000.0, "time_constant_s": 0.03, "exhaust_time_constant_s": 0.08},
+            "b1": {"dead_zone_pa": 3500.0, "time_constant_s": 0.05, "exhaust_time_constant_s": 0.15},
+            "b2": {"dead_zone_pa": 2500.0, "time_constant_s": 0.02, "exhaust_time_constant_s": 0.06},
+            "b3": {"dead_zone_pa": 4500.0, "time_constant_s": 0.15},
+            "b4": {
+                "dead_zone_pa": 4000.0,
+                "time_constant_s": 0.1,
+                "exhaust_time_constant_s": 0.3,
+                "dac_bits": 8,
+            },
+        }
+    }
 }
 TARGET_BOX = ["0.08", "0.09", "0.65", "0.12", "0.13", "0.69"]
 #: controller pressure limits a lab would set for an arm (the default 25 kPa otherwise)
@@ -81,9 +99,10 @@ def _run(*args, timeout=1800):
     return p
 
 
-def _with_emulator(arm: dict, out: Path, tag: str, port: int, *controller_args):
+def _with_emulator(arm: dict, out: Path, tag: str, port: int, *controller_args, valves=None):
     url = f"udpm://239.255.76.67:{port}?ttl=0"
-    emu_scn = _lenient("rig_emulator.yaml", out, name=f"emu_{tag}", arm=arm)
+    own = {"valves": valves} if valves else {}
+    emu_scn = _lenient("rig_emulator.yaml", out, name=f"emu_{tag}", arm=arm, **own)
     log = open(out / f"emulator_{tag}.log", "w")
     emu = subprocess.Popen(
         [
@@ -131,6 +150,7 @@ def bench_arm(name: str, arm: dict, out: Path, port: int) -> dict:
         "--out",
         exc,
         "--quiet",
+        valves=VALVES.get(name),
     )
     t_exp = time.perf_counter() - t0
     fit = out / f"fit_{name}"
@@ -176,9 +196,33 @@ def bench_arm(name: str, arm: dict, out: Path, port: int) -> dict:
             },
         },
         "verdict": s["verdict"]["verdict"],
+        "valves": _valve_errors(s["valves"], VALVES.get(name)),
         "parameters": params,
         "fit_dir": str(fit),
     }
+
+
+def _valve_errors(report: dict, truth: dict | None) -> dict:
+    """Per channel: [fitted, emulated] dead zone, lags and DAC bits."""
+    import numpy as np
+
+    from softarm_drake.valves.proportional import ValveChannel, ValveParams, bank, channel_values
+
+    if not report.get("fitted"):
+        return {}
+    channels = (truth or {}).get("channels", {})
+    real = ValveParams(channels={k: ValveChannel(**v) for k, v in channels.items()})
+    exhaust = np.broadcast_to(bank(real).exhaust_s, (5,))
+    out = {}
+    for k, (ch, v) in enumerate(report["channels"].items()):
+        out[ch] = {
+            "dead_zone_pa": [v["dead_zone_pa"]["fitted"], float(channel_values(real, "dead_zone_pa")[k])],
+            "dead_zone_interval_pa": v["dead_zone_pa"]["interval"],
+            "fill_s": [v["time_constant_s"]["fitted"], float(channel_values(real, "time_constant_s")[k])],
+            "exhaust_s": [v["exhaust_time_constant_s"]["fitted"], float(exhaust[k])],
+            "dac_bits": [v["dac_bits"]["fitted"], int(channel_values(real, "dac_bits")[k])],
+        }
+    return out
 
 
 def bench_knowledge(arm_name: str, arm: dict, fit_dir: Path, out: Path, port: int) -> dict:
@@ -254,6 +298,8 @@ def main() -> None:
             f"flagged {r['undetermined']}; fit {r['fit_wall_s']:.1f} s; kept {r['structure']['kept']} "
             f"{r['structure']['candidates']}; {r['verdict']}"
         )
+        for ch, v in r["valves"].items():
+            print(f"    valve {ch}: [fitted, emulated] {v}")
     if "soft_low_preload" in result["arms"]:
         k = bench_knowledge(
             "soft_low_preload",

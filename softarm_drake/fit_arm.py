@@ -2,8 +2,8 @@
 
 python -m softarm_drake.fit_arm experiment [--scenario FILE|NAME] [--out DIR] [--seed N]
 python -m softarm_drake.fit_arm fit --data excitation.csv [--scenario FILE|NAME] [--initial FILE|NAME]
-                                      [--hysteresis] [--fit-also NAME,...] [--hold NAME,...]
-                                      [--holdout 0.3] [--max-evaluations 200] [--out DIR]
+                                      [--[no-]hysteresis] [--[no-]correction] [--fit-also NAME,...]
+                                      [--hold NAME,...] [--holdout 0.3] [--max-evaluations 200] [--out DIR]
 """
 
 import dataclasses as dc
@@ -44,21 +44,31 @@ def build_parser():
     cli.add_scenario(
         f, None, flag="--initial", help="scenario whose arm starts the fit (default: --scenario's)"
     )
-    g = f.add_mutually_exclusive_group()
-    g.add_argument(
-        "--hysteresis",
-        dest="hysteresis",
-        action="store_const",
-        const=True,
-        help="always fit the hysteresis loop's width (default: keep it only if the held-out error says so)",
-    )
-    g.add_argument(
-        "--no-hysteresis",
-        dest="hysteresis",
-        action="store_const",
-        const=False,
-        help="never fit a hysteresis (the model without one)",
-    )
+    for dest, part, on, off in (
+        (
+            "hysteresis",
+            "hysteresis",
+            "always fit the hysteresis loop's width (default: keep it only if the held-out error says so)",
+            "never fit a hysteresis (the model without one)",
+        ),
+        (
+            "fit_valves",
+            "fit-valves",
+            "fit each channel's valve dead zone, DAC resolution and lags (default: when the record has "
+            "chamber pressures)",
+            "keep the scenario's valves",
+        ),
+        (
+            "correction",
+            "correction",
+            "always fit a learnt tip correction on top of the physics (default: only where the physics "
+            "misses the held-out data beyond the noise, and kept only if the held-out error says so)",
+            "never fit a learnt correction (the physical model alone)",
+        ),
+    ):  # each optional part: forced, forbidden, or (default) chosen from the data
+        g = f.add_mutually_exclusive_group()
+        g.add_argument(f"--{part}", dest=dest, action="store_const", const=True, help=on)
+        g.add_argument(f"--no-{part}", dest=dest, action="store_const", const=False, help=off)
     f.add_argument(
         "--holdout", type=float, default=0.3, help="last fraction kept for validation (default 0.3)"
     )
@@ -183,6 +193,8 @@ def cmd_fit(args) -> int:
         initial,
         max_step_s=max_step,
         hysteresis=args.hysteresis,
+        learnt_correction=args.correction,
+        valves_from_data=args.fit_valves,
         holdout=args.holdout,
         max_nfev=args.max_evaluations,
         also=also,
@@ -195,7 +207,8 @@ def cmd_fit(args) -> int:
     from softarm_drake.modelfit.plots import plot_fit_pressure, plot_fit_tip
 
     with atomic_output_dir(args.out) as out:
-        write_arm_file(out / "arm_fitted.yaml", result.fitted, source=str(args.data))
+        fitted_valves = result.valves if result.valve_report.get("fitted") else None
+        write_arm_file(out / "arm_fitted.yaml", result.fitted, source=str(args.data), valves=fitted_valves)
         tip, pressure = result.simulated_tip, result.simulated_pressure
         plot_fit_tip(rec, tip[0], tip[1], result.split_index, out / "fit_tip.png")
         plots = ["fit_tip.png"]
@@ -213,20 +226,42 @@ def cmd_fit(args) -> int:
     for c in result.structure["candidates"]:
         mm = np.array(c["holdout_rmse_m"]) * 1e3
         print(f"  structure {c['structure']:14s} held-out x/y/z {mm[0]:.2f}/{mm[1]:.2f}/{mm[2]:.2f} mm")
-    print(f"kept: {result.structure['kept']} ({result.structure['why']}); model: {result.verdict['verdict']}")
+    vr = result.valve_report
+    if vr.get("fitted"):
+        for ch, v in vr["channels"].items():
+            dz, bits = v["dead_zone_pa"], v["dac_bits"]
+            print(
+                f"  valve {ch:3s} dead zone {dz['initial'] / 1e3:.1f} -> {dz['fitted'] / 1e3:.2f} kPa "
+                f"[{dz['interval'][0] / 1e3:.1f}, {dz['interval'][1] / 1e3:.1f}], "
+                f"fill {v['time_constant_s']['fitted'] * 1e3:.0f} ms, "
+                f"exhaust {v['exhaust_time_constant_s']['fitted'] * 1e3:.0f} ms, DAC {bits['fitted']} bit"
+            )
+    else:
+        print(f"  valves: {vr['why']}")
+    print(f"kept: {result.structure['kept']} ({result.structure['why']})")
+    print(
+        f"learnt correction: {'kept' if result.structure['correction']['kept'] else 'none'} "
+        f"({result.structure['correction']['why']}); model: {result.verdict['verdict']}"
+    )
     for name, why in result.undetermined.items():
         print(f"warning: {name} is not determined by the data ({why})", file=sys.stderr)
     print(f"wrote {args.out}/arm_fitted.yaml and fit.json (use it with arm_file: in a scenario)")
     return EXIT_OK
 
 
-def write_arm_file(path: Path, params, *, source: str) -> None:
+def write_arm_file(path: Path, params, *, source: str, valves=None) -> None:
+    """The fitted arm as an arm file (``arm:``, and ``valves:`` when they were fitted)."""
     import yaml
 
-    body = yaml.safe_dump({"arm": dc.asdict(params)}, sort_keys=False)
+    sections = {"arm": dc.asdict(params)}
+    if valves is not None:
+        sections["valves"] = dc.asdict(valves)
+    body = yaml.safe_dump(sections, sort_keys=False)
     path.write_text(
         f"# The arm fitted by python -m softarm_drake.fit_arm fit to {source}.\n"
-        "# Use it from a scenario with  arm_file: <this file>  (docs/model_fit.md).\n" + body
+        "# Use it from a scenario with  arm_file: <this file>  (docs/model_fit.md)"
+        + (": it brings the fitted valves too.\n" if valves is not None else ".\n")
+        + body
     )
 
 
@@ -255,6 +290,7 @@ def calibration_summary(result, args, scenario_file, initial_file, plots) -> dic
         },
         "noise": result.noise,
         "structure": result.structure,
+        "valves": result.valve_report,
         "verdict": result.verdict,
         "stages": result.stages,
         "converged": result.converged,

@@ -51,7 +51,7 @@ def test_experiment_and_fit_recover_another_arm(tmp_path):
     p = run_module("softarm_drake.fit_arm", "experiment", "--scenario", real, "--out", exc, "--quiet")
     assert p.returncode == 0, p.stderr
     e = json.loads((exc / "experiment.json").read_text())
-    assert 180 <= e["duration_s"] <= 360 and e["tip_frames"] > 1000 and e["chamber_pressures"]
+    assert 180 <= e["duration_s"] <= 420 and e["tip_frames"] > 1000 and e["chamber_pressures"]
     fit = tmp_path / "fit"
     p = run_module(
         "softarm_drake.fit_arm",
@@ -316,9 +316,10 @@ def test_the_old_verb_names_the_new_command():
 @pytest.mark.slow
 def test_an_arm_outside_the_models_family_is_called_inadequate(tmp_path):
     """The Cosserat rod (PyElastica; not the reduced model's family): the
-    experiment and the fit run through, and the report says the model is
-    inadequate, with its figure, instead of passing a centimetre-off fit as
-    good; neither structure is within the camera's noise."""
+    experiment and the fit run through, the learnt correction is tried and
+    kept (it more than halves the physics' held-out error), and the report
+    still says the model is inadequate, with its figure, instead of passing
+    a centimetre-off fit as good; no candidate is within the camera's noise."""
     exc = tmp_path / "exc"
     p = run_module(
         "softarm_drake.fit_arm", "experiment", "--scenario", "cosserat_arm", "--out", exc, "--quiet"
@@ -335,3 +336,7 @@ def test_an_arm_outside_the_models_family_is_called_inadequate(tmp_path):
     assert s["verdict"]["verdict"] == f"inadequate: {worst * 1e3:.1f} mm" and worst > 5e-3
     assert all(max(c["holdout_rmse_m"]) > 2e-3 for c in s["structure"]["candidates"])
     assert f"model: inadequate: {worst * 1e3:.1f} mm" in p.stdout
+    assert s["structure"]["correction"]["kept"], s["structure"]["correction"]
+    assert worst < 0.5 * s["verdict"]["physical_worst_axis_rmse_m"]
+    arm = yaml.safe_load((fit / "arm_fitted.yaml").read_text())["arm"]
+    assert arm["tip_correction"]["radial_degree"] > 0  # exported with the fitted arm

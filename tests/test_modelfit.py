@@ -19,7 +19,7 @@ LIMITS = [25e3] * 5
 
 def test_excitation_stays_inside_the_limits_and_never_drives_antagonists():
     d = excitation.design(LIMITS, dt=0.05)
-    assert 180 <= d.duration_s <= 360  # a few minutes
+    assert 180 <= d.duration_s <= 420  # a few minutes
     assert np.all(d.commands >= 0) and np.all(d.commands <= np.asarray(LIMITS))
     for a, b in ((1, 3), (2, 4)):
         assert not np.any((d.commands[:, a] > 0) & (d.commands[:, b] > 0))
@@ -56,11 +56,13 @@ def test_open_loop_simulation_is_the_station_step_by_step():
                 v = valve_step(valves, v, cmd[r], 0.025)
 
 
-def _record(real: ArmParams, seed=0, camera_every=4):
+def _record(real: ArmParams, seed=0, camera_every=4, real_valves: ValveParams | None = None):
+    """An excitation record of ``real`` behind ``real_valves`` (default: the
+    datasheet's), and the datasheet's valves the fit starts from."""
     valves = ValveParams()
     d = excitation.design(LIMITS, dt=0.05)
     n_sub = openloop.steps_per_row(0.05, 0.025)
-    delivered = openloop.valve_outputs(valves, d.commands, 0.05, n_sub)
+    delivered = openloop.valve_outputs(real_valves or valves, d.commands, 0.05, n_sub)
     tip, p = openloop.simulate([derive_model(real)], delivered, 0.05, n_sub, len(d.t))
     rng = np.random.default_rng(seed)
     meas = tip[0] + rng.normal(0, 0.5e-3, tip[0].shape)
@@ -174,3 +176,78 @@ def test_a_hysteretic_arm_gets_its_hysteresis_without_being_asked(tmp_path):
     predicted = _pid_trial(tmp_path, "fitted", fitted)
     rmse = np.sqrt(np.mean((predicted - true_tip) ** 2, axis=0))
     assert np.all(rmse <= 2e-3), rmse
+
+
+@pytest.mark.slow
+def test_a_static_map_the_physics_cannot_follow_gets_a_learnt_correction():
+    """An arm whose bend angle grows with its extension (θ × l / 0.4 m): the
+    reduced model's physics cannot produce that (its gravity moment only
+    lowers a longer arm's bend), so its held-out error stays centimetres off;
+    with default options the fit learns a correction on top of it, keeps it
+    because the held-out error says so, and calls the model ``corrected`` at
+    the camera's noise. The physics refitted around the correction stays the
+    arm's (within 5 % where determined)."""
+    from softarm_drake.arm import kinematics
+
+    real = ArmParams()
+    valves = ValveParams()
+    d = excitation.design(LIMITS, dt=0.05)
+    n_sub = openloop.steps_per_row(0.05, 0.025)
+    delivered = openloop.valve_outputs(valves, d.commands, 0.05, n_sub)
+    m = derive_model(real)
+    x = openloop.states([m], delivered, 0.05, n_sub, len(d.t))[0]
+    l = m.l_fold + x[:, 0]
+    tip = kinematics.tip_from_config(l, x[:, 1:3] * (l / 0.4)[:, None])
+    rng = np.random.default_rng(7)
+    meas = tip + rng.normal(0, 0.5e-3, tip.shape)
+    meas[np.arange(len(d.t)) % 4 != 0] = np.nan
+    rec = modelfit.Record(d.t, d.commands, meas, x[:, dynamics.P] + rng.normal(0, 100, (len(d.t), 5)))
+    r = modelfit.fit(rec, valves, ArmParams())
+    cands = {c["structure"]: c for c in r.structure["candidates"]}
+    assert max(cands["no hysteresis"]["holdout_rmse_m"]) > 5e-3  # the physics alone: centimetres off
+    assert r.structure["correction"]["kept"], r.structure["correction"]["why"]
+    assert max(r.rmse_after_m) <= 1e-3, r.rmse_after_m
+    assert r.verdict["verdict"] == "corrected" and r.verdict["physical_worst_axis_rmse_m"] > 5e-3
+    for name in ("full_length_m", "elongation_natural_frequency_rad_s", "bending_natural_frequency_rad_s"):
+        if name not in r.undetermined:
+            assert getattr(r.fitted, name) == pytest.approx(getattr(real, name), rel=0.05), name
+
+
+@pytest.mark.slow
+def test_each_valves_dead_zone_lags_and_dac_come_from_the_record():
+    """Five regulators that differ from the datasheet and from each other
+    (dead zones 2.5-4.5 kPa, filling 20-150 ms, exhausting up to 3x slower,
+    one on an 8-bit DAC): fitted with default options from the datasheet's
+    valves, the held-out error falls from millimetres to the camera's noise;
+    the dead zones come back within the staircase's 500 Pa where the data
+    determine them, the 8-bit DAC is found, and every filling and exhausting
+    lag comes back within 15 % (fitted beside the chambers' own gas lags,
+    which act in series with them)."""
+    from softarm_drake.valves.proportional import ValveChannel
+
+    channels = {
+        "pea": ValveChannel(dead_zone_pa=3000.0, time_constant_s=0.03, exhaust_time_constant_s=0.08),
+        "b1": ValveChannel(dead_zone_pa=3500.0, time_constant_s=0.05, exhaust_time_constant_s=0.15),
+        "b2": ValveChannel(dead_zone_pa=2500.0, time_constant_s=0.02, exhaust_time_constant_s=0.06),
+        "b3": ValveChannel(dead_zone_pa=4500.0, time_constant_s=0.15),
+        "b4": ValveChannel(dead_zone_pa=4000.0, time_constant_s=0.1, exhaust_time_constant_s=0.3, dac_bits=8),
+    }
+    real = dc.replace(ArmParams(), full_length_m=0.47, elongation_preload_pa=6000.0)
+    rec, valves = _record(real, seed=3, real_valves=ValveParams(channels=channels))
+    datasheet = modelfit.fit(rec, valves, ArmParams(), valves_from_data=False, learnt_correction=False)
+    assert max(datasheet.rmse_after_m) > 2e-3, datasheet.rmse_after_m  # the datasheet's valves: mm off
+    r = modelfit.fit(rec, valves, ArmParams())
+    assert max(r.rmse_after_m) <= 1e-3, r.rmse_after_m
+    assert r.verdict["verdict"] == "within noise"
+    found = r.valve_report["channels"]
+    for ch, truth in channels.items():
+        dz = found[ch]["dead_zone_pa"]
+        if dz["determined"]:
+            assert abs(dz["fitted"] - truth.dead_zone_pa) <= 500.0, (ch, dz)
+        exhaust = truth.exhaust_time_constant_s or truth.time_constant_s
+        assert found[ch]["exhaust_time_constant_s"]["fitted"] == pytest.approx(exhaust, rel=0.15), ch
+        assert found[ch]["time_constant_s"]["fitted"] == pytest.approx(truth.time_constant_s, rel=0.15), ch
+    assert found["b4"]["dac_bits"]["fitted"] == 8
+    assert [found[ch]["dac_bits"]["fitted"] for ch in ("pea", "b1", "b2", "b3")] == [12] * 4
+    assert sum(found[ch]["dead_zone_pa"]["determined"] for ch in channels) >= 4
+    assert r.valves.channels["b4"].dac_bits == 8  # and the fitted valves are what the result carries

@@ -303,12 +303,48 @@ def test_arm_file_replaces_the_arm_section(tmp_path):
     assert s.arm_file.endswith("arm_fitted.yaml")
 
 
+def test_an_arm_file_with_fitted_valves_brings_them_to_the_station_and_the_model(tmp_path):
+    """fit_arm's arm file with a valves: section: the scenario's valves are
+    the fitted ones, per channel, in the simulated station's valve bank and
+    in the model the controller side designs on."""
+    from softarm_drake.config.scenario import plant_valves
+    from softarm_drake.simulation.diagram import build_diagram
+    from softarm_drake.valves import proportional as pv
+
+    (tmp_path / "arm_fitted.yaml").write_text(
+        "arm: {full_length_m: 0.47}\n"
+        "valves: {dead_zone_pa: 4000.0, channels: {b2: {dead_zone_pa: 2500.0, time_constant_s: 0.03, "
+        "exhaust_time_constant_s: 0.09}, pea: {dac_bits: 8}}}\n"
+    )
+    scen = tmp_path / "fitted.yaml"
+    scen.write_text("name: fitted\narm_file: arm_fitted.yaml\n")
+    s = load_scenario(scen)
+    assert s.valves.channels["b2"].dead_zone_pa == 2500.0 and plant_valves(s) is s.valves
+    b = pv.bank(s.valves)
+    np.testing.assert_array_equal(b.dead_zone_pa, [4000.0, 4000.0, 2500.0, 4000.0, 4000.0])
+    np.testing.assert_array_equal(b.fill_s, [0.1, 0.1, 0.03, 0.1, 0.1])
+    np.testing.assert_array_equal(b.exhaust_s, [0.1, 0.1, 0.09, 0.1, 0.1])
+    out = pv.target_pressure(s.valves, np.full(5, 3000.0))
+    assert out[2] > 2000.0 and np.all(out[[1, 3, 4]] == 0.0)  # only b2 delivers 3 kPa
+    assert pv.pressure_resolution(s.valves) == pytest.approx(895e3 / 255)  # the coarsest channel's
+    ad = build_diagram(s)
+    station = next(x for x in ad.diagram.GetSystems() if x.get_name() == "station")
+    bank_system = next(x for x in station.GetSystems() if x.get_name() == "valves")
+    assert bank_system.params.channels["b2"].time_constant_s == 0.03
+
+
 @pytest.mark.parametrize(
     "scenario, arm, message",
     [
         ("arm_file: arm.yaml\narm: {full_length_m: 0.5}\n", "arm: {}\n", "arm or arm_file, not both"),
         ("arm_file: missing.yaml\n", None, "arm_file 'missing.yaml' not found"),
-        ("arm_file: arm.yaml\n", "arm: {}\nvalves: {}\n", "holds one mapping, arm:"),
+        ("arm_file: arm.yaml\n", "arm: {}\ncamera: {}\n", "holds arm: \\(and valves:"),
+        ("arm_file: arm.yaml\nvalves: {dead_zone_pa: 3000.0}\n", "arm: {}\nvalves: {}\n", "not both"),
+        (
+            "arm_file: arm.yaml\n",
+            "arm: {}\nvalves: {channels: {b5: {dead_zone_pa: 1.0}}}\n",
+            "unknown channel 'b5'",
+        ),
         ("arm_file: arm.yaml\n", "arm: {full_lenght_m: 0.5}\n", "full_length_m"),
         ("arm_file: arm.yaml\n", "arm: {full_length_m: 0.2}\n", "full_length_m"),
     ],

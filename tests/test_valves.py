@@ -73,3 +73,46 @@ def test_drake_valve_bank_matches_the_model(time_step):
 def test_bad_parameters_are_named():
     with pytest.raises(ValueError, match="valves.dead_zone_pa"):
         pv.validate_valve_params(pv.ValveParams(dead_zone_pa=-1))
+
+
+def test_per_channel_values_override_the_banks_everywhere():
+    """``channels`` overrides the bank's dead zone, lags and DAC per channel:
+    the steady state, the Drake valve bank's response (stepped by Drake) and
+    the fit's open-loop filter all equal ``valve_step`` iterated by hand."""
+    from softarm_drake.modelfit import openloop
+
+    v = pv.ValveParams(
+        channels={
+            "pea": pv.ValveChannel(dead_zone_pa=2500.0, time_constant_s=0.03, exhaust_time_constant_s=0.2),
+            "b3": pv.ValveChannel(dac_bits=8, time_constant_s=0.25),
+        }
+    )
+    pv.validate_valve_params(v)
+    out = pv.target_pressure(v, np.array([3000.0, 3000.0, 10_000.0, 10_000.0, 10_000.0]))
+    assert out[0] > 2500.0 and out[1] == 0.0  # pea's own dead zone, b1 the bank's
+    step8 = 895e3 / 255
+    assert out[3] == pytest.approx(round(10_000.0 / step8) * step8)  # b3's 8-bit DAC
+    assert out[2] == pytest.approx(10_000.0, abs=895e3 / 4095)
+    # a command history with rises and falls, held over 10 ms rows of two 5 ms steps
+    rng = np.random.default_rng(0)
+    commands = np.repeat(rng.uniform(0, 20e3, (20, 5)), 10, axis=0)
+    h, n_sub = 0.005, 2
+    by_hand = [pv.target_pressure(v, commands[0])]
+    for row in commands:
+        for _ in range(n_sub):
+            by_hand.append(pv.valve_step(v, by_hand[-1], row, h))
+    np.testing.assert_allclose(openloop.valve_outputs(v, commands, h * n_sub, n_sub), by_hand, atol=1e-9)
+    builder = DiagramBuilder()
+    bank = builder.AddSystem(ProportionalValveBank(params=v, time_step=h, home_pressure=by_hand[0]))
+    src = builder.AddSystem(ConstantVectorSource(commands[0]))
+    builder.Connect(src.get_output_port(), bank.get_input_port())
+    sim = Simulator(builder.Build())
+    sim.Initialize()
+    ctx = sim.get_mutable_context()
+    for k, row in enumerate(commands[:40]):
+        src.get_mutable_source_value(src.GetMyContextFromRoot(ctx)).SetFromVector(row)
+        sim.AdvanceTo((k + 1) * h * n_sub)
+        got = bank.get_output_port(0).Eval(bank.GetMyContextFromRoot(ctx))
+        np.testing.assert_allclose(got, by_hand[(k + 1) * n_sub], atol=1e-9)
+    with pytest.raises(ValueError, match="valves.channels.b2.time_constant_s"):
+        pv.validate_valve_params(pv.ValveParams(channels={"b2": pv.ValveChannel(time_constant_s=0.0)}))

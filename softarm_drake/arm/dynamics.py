@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from softarm_drake.arm import kinematics, statics
+from softarm_drake.arm import statics
 from softarm_drake.arm.elastic import bending_load_coefficient, elongation_load
 from softarm_drake.arm.params import N_CHANNELS, ArmModel
 
@@ -159,7 +159,7 @@ def step(m: ArmModel, x: np.ndarray, u: np.ndarray, h: float, substeps: int = 1)
 def tip_position(m: ArmModel, x) -> np.ndarray:
     """Tip position (..., 3) in frame A."""
     x = np.asarray(x)
-    return kinematics.tip_from_config(m.l_fold + x[..., 0], x[..., 1:3])
+    return statics.tip_for_config(m, m.l_fold + x[..., 0], x[..., 1:3])
 
 
 def configuration(m: ArmModel, x) -> np.ndarray:
@@ -184,7 +184,7 @@ def equilibrium_state(m: ArmModel, pressures) -> np.ndarray:
 def state_holding_tip(m: ArmModel, tip) -> tuple[np.ndarray, np.ndarray]:
     """State at rest at ``tip`` and the chamber pressures that hold it."""
     pressures, _ = statics.pressures_for_tip(m, tip)
-    l, beta = kinematics.config_from_tip(tip)
+    l, beta = statics.config_for_tip(m, tip)
     x = np.zeros(np.shape(pressures)[:-1] + (NX,))
     x[..., 0] = l - m.l_fold
     x[..., 1:3] = beta

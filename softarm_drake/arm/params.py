@@ -61,6 +61,8 @@ import math
 
 import numpy as np
 
+from softarm_drake.arm.correction import TipCorrection, validate_correction
+
 #: The five pressure channels, in the order used by every port and array.
 CHANNELS = ("pea", "b1", "b2", "b3", "b4")
 N_CHANNELS = len(CHANNELS)
@@ -194,6 +196,10 @@ class ArmParams:
     """Length of the PBA. Only 0 (the paper's zero-length 2-DOF joint) is
     supported: a nonzero value is refused so kinematics stay consistent."""
 
+    tip_correction: TipCorrection = dc.field(default_factory=TipCorrection)
+    """A learnt correction of the tip where the physics above stops (fitted by
+    ``fit_arm fit``; :mod:`softarm_drake.arm.correction`). Degree 0: none."""
+
 
 @dc.dataclass(frozen=True)
 class ArmModel:
@@ -271,6 +277,9 @@ def validate_arm_params(p: ArmParams) -> None:
     """Raise ``ValueError`` naming the first parameter that is out of range."""
     for f in dc.fields(p):
         v = getattr(p, f.name)
+        if isinstance(v, TipCorrection):
+            validate_correction(v)
+            continue
         vals = v if isinstance(v, list) else [v]
         for x in vals:
             if not math.isfinite(float(x)):

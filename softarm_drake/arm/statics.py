@@ -13,7 +13,7 @@ import dataclasses as dc
 
 import numpy as np
 
-from softarm_drake.arm import kinematics
+from softarm_drake.arm import correction
 from softarm_drake.arm.elastic import bending_load_coefficient, elongation_load
 from softarm_drake.arm.params import N_CHANNELS, ArmModel
 
@@ -66,6 +66,18 @@ def actuation_from_pressures(p) -> np.ndarray:
     return np.stack([p[..., 0], p[..., 2] - p[..., 4], p[..., 1] - p[..., 3]], axis=-1)
 
 
+def tip_for_config(m: ArmModel, l, beta) -> np.ndarray:
+    """The model's tip (..., 3) at configurations (l, beta): eq. 6 plus the
+    model's learnt correction, if it has one (:mod:`~softarm_drake.arm.correction`)."""
+    return correction.tip(m.params.tip_correction, l, beta)
+
+
+def config_for_tip(m: ArmModel, tip) -> tuple[np.ndarray, np.ndarray]:
+    """The model's configuration (l, beta) whose tip is ``tip``: eq. 6's
+    inverse, through the model's learnt correction if it has one."""
+    return correction.config_for_tip(m.params.tip_correction, tip)
+
+
 def pressures_for_tip(m: ArmModel, tip):
     """Inverse static map: the pressures that hold the tip at ``tip`` (..., 3).
 
@@ -73,7 +85,7 @@ def pressures_for_tip(m: ArmModel, tip):
     generalised actuation, whose first entry is negative where the point lies
     above the rest length (needs vacuum). Non-finite where z <= 0.
     """
-    l, beta = kinematics.config_from_tip(tip)
+    l, beta = config_for_tip(m, tip)
     a = actuation_for_config(m, l, beta)
     return pressures_from_actuation(a), a
 
@@ -102,7 +114,7 @@ def reachability(m: ArmModel, tip, max_pressure_pa: float | None = None) -> Reac
     finite = np.all(np.isfinite(tip), axis=-1) & (tip[..., 2] > 0)
     safe_tip = np.where(finite[..., None], tip, np.array([0.0, 0.0, 1.0]))
     pressures, a = pressures_for_tip(m, safe_tip)
-    l, beta = kinematics.config_from_tip(safe_tip)
+    l, beta = config_for_tip(m, safe_tip)
     theta = np.hypot(beta[..., 0], beta[..., 1])
     no_solution = ~finite | (theta > np.pi / 2)
     needs_vacuum = a[..., 0] < -NEGATIVE_PRESSURE_TOLERANCE_PA
@@ -143,4 +155,4 @@ def equilibrium_from_pressures(m: ArmModel, pressures):
 def tip_from_pressures(m: ArmModel, pressures) -> np.ndarray:
     """Static tip position for the given chamber pressures."""
     e, beta = equilibrium_from_pressures(m, pressures)
-    return kinematics.tip_from_config(m.l_fold + e, beta)
+    return tip_for_config(m, m.l_fold + e, beta)

@@ -146,7 +146,9 @@ def include_arm(path: Path, raw: dict, what: str) -> tuple[dict, str | None]:
     """``raw`` (a scenario or scene mapping) with its ``arm_file`` read into
     ``arm`` (and the YAML text to load), or unchanged (None) without one.
     The file is looked up beside ``path``, then in the working directory;
-    it holds one mapping, ``arm:`` (e.g. ``fit_arm fit``'s arm_fitted.yaml)."""
+    it holds ``arm:`` and, when ``fit_arm fit`` fitted them, ``valves:``
+    (its arm_fitted.yaml). A scenario takes both (its own ``valves`` and a
+    file's are refused together); a scene has no valves and takes the arm."""
 
     name = raw.get("arm_file")
     if not name:
@@ -162,9 +164,16 @@ def include_arm(path: Path, raw: dict, what: str) -> tuple[dict, str | None]:
             f"{path}: arm_file {name!r} not found (looked in {path.parent} and the working directory)"
         )
     included = read_yaml_mapping(found, "arm file")
-    if set(included) != {"arm"} or not isinstance(included["arm"], dict):
-        raise InputError(f"{found}: an arm file holds one mapping, arm:, got keys {sorted(included)}")
+    if not {"arm"} <= set(included) <= {"arm", "valves"} or not isinstance(included["arm"], dict):
+        raise InputError(
+            f"{found}: an arm file holds arm: (and valves: when they were fitted), "
+            f"got keys {sorted(included)}"
+        )
     merged = dict(raw, arm=included["arm"], arm_file=str(found))
+    if "valves" in included and what == "scenario":
+        if "valves" in raw:
+            raise InputError(f"{path}: give valves or an arm_file with fitted valves ({found}), not both")
+        merged["valves"] = included["valves"]
     return merged, dump_yaml(merged)
 
 

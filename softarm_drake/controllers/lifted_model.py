@@ -25,12 +25,12 @@ import dataclasses as dc
 
 import numpy as np
 
-from softarm_drake.arm import dynamics, kinematics
+from softarm_drake.arm import dynamics, statics
 from softarm_drake.arm.params import ArmModel
 from softarm_drake.controllers import quadrant
 from softarm_drake.controllers.pid_ilc_law import pid_increment
 from softarm_drake.controllers.settings import PidIlcParams
-from softarm_drake.valves.proportional import ValveParams
+from softarm_drake.valves.proportional import ValveParams, bank
 
 NZ = dynamics.NX + 5  # plant state + valve state
 
@@ -39,7 +39,7 @@ def _tick(m: ArmModel, vp: ValveParams, h: float, z, cmd):
     """Smooth (no dead zone / quantisation) plant + valve tick."""
     x = z[..., : dynamics.NX]
     v = z[..., dynamics.NX :]
-    a = 1.0 - np.exp(-h / vp.time_constant_s)
+    a = 1.0 - np.exp(-h / bank(vp).fill_s)  # each channel's filling lag
     return np.concatenate([dynamics.step(m, x, v, h), v + a * (cmd - v)], axis=-1)
 
 
@@ -74,9 +74,9 @@ def linearize_tick(m: ArmModel, vp: ValveParams, h: float, x_eq, p_eq):
 def linearization_point(m: ArmModel, start, target, bias: float = 0.0):
     """Rest state, chamber pressures and axis outputs midway (in l, beta)
     between start and target, for the actuation mode given by ``bias``."""
-    l0, b0 = kinematics.config_from_tip(np.atleast_2d(start))
-    l1, b1 = kinematics.config_from_tip(np.atleast_2d(target))
-    tip_mid = kinematics.tip_from_config(0.5 * (l0 + l1), 0.5 * (b0 + b1))
+    l0, b0 = statics.config_for_tip(m, np.atleast_2d(start))
+    l1, b1 = statics.config_for_tip(m, np.atleast_2d(target))
+    tip_mid = statics.tip_for_config(m, 0.5 * (l0 + l1), 0.5 * (b0 + b1))
     axis = quadrant.static_axis_outputs(m, tip_mid, bias)
     pressures = quadrant.channels_from_axes(axis, np.atleast_2d(target), bias)
     return dynamics.equilibrium_state(m, pressures), pressures, axis

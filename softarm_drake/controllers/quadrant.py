@@ -105,10 +105,10 @@ def static_axis_outputs(model, target, bias: float) -> np.ndarray:
     """Axis outputs that hold ``target`` at rest (inverse static map), in the
     units of the mode: selected-bellows pressures (paper) or signed net
     bending demands (antagonistic)."""
-    from softarm_drake.arm import kinematics, statics
+    from softarm_drake.arm import statics
 
     target = np.atleast_2d(np.asarray(target, dtype=float))
-    l, beta = kinematics.config_from_tip(target)
+    l, beta = statics.config_for_tip(model, target)
     a = statics.actuation_for_config(model, l, beta)  # (a_e, a_x, a_y)
     axis = np.stack([a[..., 1], a[..., 2], np.maximum(a[..., 0], 0.0)], axis=-1)
     if bias <= 0:

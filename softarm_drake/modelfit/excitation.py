@@ -8,9 +8,12 @@ antagonistic bellows (b1/b3, b2/b4) from being driven together, which would
 only stiffen the joint. Levels are fractions of each channel's limit, so one
 design serves any limit set.
 
-Sections (about 5 minutes in all at the defaults):
+Sections (about 6 minutes in all at the defaults):
 
 1. settle at a mid ``pea`` level (excluded from the fit's residuals);
+   then the valves' dead zones: each channel alone through a staircase of
+   short holds from 1.5 to 6 kPa (absolute: dead zones are a few kPa
+   whatever the limits), where a valve starts to deliver;
 2. statics of ``pea``: holds at seven levels from below the fold preload to
    the limit, bellows empty;
 3. statics of the bellows: each at three levels, at two ``pea`` levels
@@ -28,6 +31,10 @@ import dataclasses as dc
 import numpy as np
 
 from softarm_drake.errors import InputError
+
+#: the staircase that finds each valve's dead zone (Pa), and its holds (s)
+DEAD_ZONE_LEVELS_PA = (1500.0, 2000.0, 2500.0, 3000.0, 3500.0, 4000.0, 4500.0, 5000.0, 6000.0)
+DEAD_ZONE_HOLD_S = 0.6
 
 #: bellows pairs that bend the joint in opposite directions (b1/b3: y, b2/b4: x)
 ANTAGONIST = {1: 3, 3: 1, 2: 4, 4: 2}
@@ -66,6 +73,13 @@ def design(
     pea_mid = 0.5 * lim[0]
     base = np.array([pea_mid, 0, 0, 0, 0])
     segs.append(("settle", hold(base, 10.0)))
+    for ch in range(5):  # the dead zones: pea from empty, a bellows with the arm half extended
+        rest = np.zeros(5) if ch == 0 else base.copy()
+        for level in DEAD_ZONE_LEVELS_PA:
+            p = rest.copy()
+            p[ch] = min(level, lim[ch])
+            segs.append(("valves: dead zones", hold(p, DEAD_ZONE_HOLD_S)))
+        segs.append(("valves: dead zones", hold(rest, 1.0)))
     for f in (0.1, 0.2, 0.3, 0.45, 0.6, 0.8, 1.0):
         segs.append(("statics: pea", hold([f * lim[0], 0, 0, 0, 0], hold_s)))
     for pea in (0.25, 1.0):  # two extensions: bending stiffness and the gravity moment (∝ length) apart

@@ -19,6 +19,12 @@ Stages, so that each group of parameters is fitted to the data that determine it
    (natural frequencies, damping, gas time constants; hysteresis if asked);
 3. **everything** together from there.
 
+Around them (:func:`fit`): first the **valves** of each channel with the
+arm held (:func:`fit_valves`, two rounds with the arm), then the arm's
+**structure** (with or without hysteresis, :func:`select_structure`), then a
+**learnt correction** of the tip where the physics still misses
+(:func:`fit_correction`), each kept only when the held-out error says so.
+
 Standard errors come from the last Jacobian, s² (JᵀJ)⁻¹ with s² the
 residual variance; a parameter whose relative standard error exceeds
 ``UNDETERMINED`` (or that sits in a direction the data do not see) is
@@ -38,10 +44,10 @@ import time
 import numpy as np
 from scipy import optimize
 
-from softarm_drake.arm import statics
-from softarm_drake.arm.params import ArmParams, derive_model
+from softarm_drake.arm import correction, dynamics, kinematics, statics
+from softarm_drake.arm.params import CHANNELS, ArmParams, derive_model
 from softarm_drake.modelfit import openloop
-from softarm_drake.valves.proportional import ValveParams, target_pressure
+from softarm_drake.valves.proportional import ValveChannel, ValveParams, bank, channel_values, target_pressure
 
 STATIC_PARAMETERS = (
     "full_length_m",
@@ -110,6 +116,9 @@ class FitResult:
     simulated_pressure: np.ndarray  # (2, n, 5)
     structure: dict | None = None  # the structures tried and why this one was kept (select_structure)
     verdict: dict | None = None  # is the model adequate? (model_verdict)
+    problem: Problem | None = dc.field(default=None, repr=False)  # the estimation problem it solved
+    valves: ValveParams | None = None  # the valves the fit used (fitted ones when fit_valves ran)
+    valve_report: dict | None = None  # what fit_valves found, or why it did not run
 
 
 def _with(params: ArmParams, names, theta, initial: ArmParams) -> ArmParams:
@@ -178,10 +187,13 @@ class Problem:
 
         return scale(r_tip, self.tip_sigma), scale(r_p, self.p_sigma)
 
-    def residuals_of(self, tip, pressure) -> np.ndarray:
-        """Stacked normalised residuals for one simulation ((rows, 3), (rows, 5))."""
+    def residuals_of(self, tip, pressure, *, tip_too: bool = True) -> np.ndarray:
+        """Stacked normalised residuals for one simulation ((rows, 3), (rows, 5));
+        ``tip_too=False``: the pressure readings' alone (where the record has them)."""
         n = self.n_rows
-        r = [((tip - self.rec.tip[:n])[self.tip_rows[:n]] / self.tip_sigma).ravel()]
+        r = []
+        if tip_too or self.rec.chamber is None:
+            r.append(((tip - self.rec.tip[:n])[self.tip_rows[:n]] / self.tip_sigma).ravel())
         if self.rec.chamber is not None:
             r.append(((pressure - self.rec.chamber[:n])[self.p_rows[:n]] / self.p_sigma).ravel())
         return np.concatenate(r)
@@ -219,31 +231,20 @@ def _fit_statics(rec, valves, initial, names, rows, tip_sigma):
     ), int(sel.sum())
 
 
-def _fit_dynamic(problem: Problem, base: ArmParams, names, theta0, max_nfev):
-    initial = problem.initial
-
-    def fun(theta):
-        tip, p = problem.simulate([_with(base, names, theta, initial)])
-        return problem.residuals_of(tip[0], p[0])
+def solve(residual_sets, theta0, lo, hi, max_nfev: int):
+    """``least_squares`` with the fit's robust loss on ``theta`` within
+    [lo, hi]; ``residual_sets(list of theta)`` gives each one's residual
+    vector, so a forward-difference Jacobian (step 1e-4) is one batch of
+    simulations (one compiled parallel loop)."""
 
     def jac(theta):
         h = 1e-4
-        sets = [_with(base, names, theta, initial)]
-        for i in range(len(names)):
-            th = theta.copy()
-            th[i] += h
-            sets.append(_with(base, names, th, initial))
-        tip, p = problem.simulate(sets)
-        r0 = problem.residuals_of(tip[0], p[0])
-        return np.column_stack(
-            [(problem.residuals_of(tip[i + 1], p[i + 1]) - r0) / h for i in range(len(names))]
-        )
+        r = residual_sets([theta] + [theta + h * e for e in np.eye(len(theta))])
+        return np.column_stack([(r[i + 1] - r[0]) / h for i in range(len(theta))])
 
-    lo, hi = _bounds(names, initial)
-    theta0 = np.clip(theta0, lo + 1e-9, hi - 1e-9)
     return optimize.least_squares(
-        fun,
-        theta0,
+        lambda th: residual_sets([th])[0],
+        np.clip(theta0, lo + 1e-9, hi - 1e-9),
         jac=jac,
         bounds=(lo, hi),
         loss="soft_l1",
@@ -251,6 +252,17 @@ def _fit_dynamic(problem: Problem, base: ArmParams, names, theta0, max_nfev):
         x_scale=1.0,
         max_nfev=max_nfev,
     )
+
+
+def _fit_dynamic(problem: Problem, base: ArmParams, names, theta0, max_nfev):
+    initial = problem.initial
+
+    def residual_sets(thetas):
+        tip, p = problem.simulate([_with(base, names, th, initial) for th in thetas])
+        return [problem.residuals_of(tip[i], p[i]) for i in range(len(thetas))]
+
+    lo, hi = _bounds(names, initial)
+    return solve(residual_sets, theta0, lo, hi, max_nfev)
 
 
 def holdout_rmse(measured_tip, simulated_tip, split: int) -> list:
@@ -319,31 +331,14 @@ def fit_one(
     r3 = _fit_dynamic(problem, initial, names, r3.x, max_nfev)
     stages.append(_stage("all parameters", names, r3, int(problem.tip_rows.sum())))
     fitted = _with(initial, names, r3.x, initial)
-    # standard errors (log-ratio -> physical: dv = v dθ); the residuals are
-    # now in units of their own scatter
-    jac = r3.jac
-    dof = max(1, jac.shape[0] - jac.shape[1])
-    s2 = float(np.sum(r3.fun**2)) / dof
-    cov = s2 * np.linalg.pinv(jac.T @ jac)
-    se_theta = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    se = {n: float(getattr(fitted, n) * s) for n, s in zip(names, se_theta, strict=True)}
-    undetermined = {
-        n: f"relative standard error {s:.2f}"
-        for n, s in zip(names, se_theta, strict=True)
-        if not s <= UNDETERMINED
-    }
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = cov / np.outer(se_theta, se_theta)
-    for i, j in zip(*np.triu_indices(len(names), 1), strict=True):
-        if abs(corr[i, j]) > CORRELATED:  # the data see mostly a combination of the two
-            for a, b in ((i, j), (j, i)):
-                if se_theta[a] > UNDETERMINED / 3:
-                    undetermined.setdefault(names[a], f"correlated with {names[b]} ({corr[i, j]:+.3f})")
+    se, undetermined = _uncertainty(names, fitted, r3)
     # both models over the whole record, once: the held-out figures and the plots
     tips, pressures = openloop.simulate(
         [derive_model(initial), derive_model(fitted)], problem.delivered, rec.dt, problem.n_sub, len(rec.t)
     )
     return FitResult(
+        problem=problem,
+        valves=valves,
         simulated_tip=tips,
         simulated_pressure=pressures,
         initial=initial,
@@ -360,6 +355,240 @@ def fit_one(
         split_time_s=float(rec.t[split]),
         noise={"tip_m": tip_sigma, "pressure_pa": p_sigma if rec.chamber is not None else None},
     )
+
+
+def _uncertainty(names, fitted: ArmParams, r) -> tuple[dict, dict]:
+    """(standard errors, undetermined parameters) from a least-squares result
+    whose residuals are in units of their own scatter (module docstring)."""
+    # standard errors (log-ratio -> physical: dv = v dθ); the residuals are
+    # now in units of their own scatter
+    jac = r.jac
+    dof = max(1, jac.shape[0] - jac.shape[1])
+    s2 = float(np.sum(r.fun**2)) / dof
+    cov = s2 * np.linalg.pinv(jac.T @ jac)
+    se_theta = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    se = {n: float(getattr(fitted, n) * s) for n, s in zip(names, se_theta, strict=True)}
+    undetermined = {
+        n: f"relative standard error {s:.2f}"
+        for n, s in zip(names, se_theta, strict=True)
+        if not s <= UNDETERMINED
+    }
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(se_theta, se_theta)
+    for i, j in zip(*np.triu_indices(len(names), 1), strict=True):
+        if abs(corr[i, j]) > CORRELATED:  # the data see mostly a combination of the two
+            for a, b in ((i, j), (j, i)):
+                if se_theta[a] > UNDETERMINED / 3:
+                    undetermined.setdefault(names[a], f"correlated with {names[b]} ({corr[i, j]:+.3f})")
+    return se, undetermined
+
+
+# --- the valves -------------------------------------------------------------------------------
+
+#: dead zones (Pa) a channel's profile is searched over
+DEAD_ZONE_GRID_PA = np.arange(0.0, 8001.0, 100.0)
+#: DAC resolutions (bits; 0 = none) a channel is tried with
+DAC_BITS = (0, 8, 10, 12, 14, 16)
+#: a discrete valve value replaces the scenario's only when the likelihood-ratio
+#: statistic 2 Δcost exceeds this (χ² with one degree of freedom at 1 %)
+LIKELIHOOD_RATIO_1PCT = 6.63
+#: the valves' lags are fitted within this factor of the scenario's
+VALVE_LAG_RANGE = (0.05, 10.0)
+
+
+def _same_valves(a: ValveParams, b: ValveParams) -> bool:
+    """Do ``a`` and ``b`` give every channel the same valve law?"""
+    x, y = bank(a), bank(b)
+    return all(
+        np.allclose(
+            np.broadcast_to(getattr(x, f), (len(CHANNELS),)), np.broadcast_to(getattr(y, f), (len(CHANNELS),))
+        )
+        for f in ("dead_zone_pa", "fill_s", "exhaust_s", "dac_bits")
+    ) and (x.voltage_min_v, x.voltage_max_v, x.pressure_min_pa, x.pressure_max_pa) == (
+        y.voltage_min_v,
+        y.voltage_max_v,
+        y.pressure_min_pa,
+        y.pressure_max_pa,
+    )
+
+
+def _flat_bottom(costs, best: int, tol: float) -> tuple[int, int]:
+    """The contiguous run of grid points around ``best`` whose cost is within
+    ``tol`` of its: a dead zone's cost is flat between the commands the
+    record visits, and the middle of that run is the estimate."""
+    lo = hi = best
+    while lo > 0 and costs[lo - 1] <= costs[best] + tol:
+        lo -= 1
+    while hi < len(costs) - 1 and costs[hi + 1] <= costs[best] + tol:
+        hi += 1
+    return lo, hi
+
+
+def _robust_cost(r) -> float:
+    """The soft-L1 cost ``least_squares`` minimises (knee at :data:`ROBUST_SCALE`)."""
+    z = (np.asarray(r) / ROBUST_SCALE) ** 2
+    return float(0.5 * ROBUST_SCALE**2 * np.sum(2.0 * (np.sqrt(1.0 + z) - 1.0)))
+
+
+def _with_channel(valves: ValveParams, channel: str, **values) -> ValveParams:
+    own = valves.channels.get(channel, ValveChannel())
+    return dc.replace(valves, channels={**valves.channels, channel: dc.replace(own, **values)})
+
+
+def _valve_residuals(problem: Problem, pairs) -> list:
+    """The record's residuals for each (arm model, valves) pair: the chamber
+    pressure readings' where the record has them (they see the valves
+    directly; the tip would let the valves make up for what the arm's model
+    lacks), else the tip's."""
+    rec = problem.rec
+    delivered = np.stack([openloop.valve_outputs(v, rec.commands, rec.dt, problem.n_sub) for _, v in pairs])
+    models = [m for m, _ in pairs]
+    x = openloop.states(models, delivered, rec.dt, problem.n_sub, problem.n_rows)
+    return [
+        problem.residuals_of(dynamics.tip_position(m, s), s[:, dynamics.P], tip_too=False)
+        for m, s in zip(models, x, strict=True)
+    ]
+
+
+#: the chamber lags a valve's lag acts in series with: fitted beside the valves' (never kept)
+GAS_PARAMETERS = ("pea_gas_time_constant_s", "bellows_gas_time_constant_s")
+#: χ² with ten degrees of freedom at 1 %: the fitted lags replace the scenario's only beyond this
+LIKELIHOOD_RATIO_10DOF_1PCT = 23.21
+
+
+def fit_valves(first: FitResult, valves: ValveParams, *, max_nfev: int = 100) -> tuple[ValveParams, dict]:
+    """Each channel's dead zone, DAC resolution and filling / exhausting lags
+    from the record, with the arm of ``first`` (a fit with ``valves``) held
+    but for its chambers' gas lags, which act in series with the valves' and
+    are fitted beside them so that neither takes the other's part
+    (``docs/model_fit.md``, "The valves"):
+
+    * the lags as log-ratios to the scenario's (within
+      :data:`VALVE_LAG_RANGE`) by least squares; they replace the
+      scenario's only when the likelihood ratio against the gas lags alone
+      beats :data:`LIKELIHOOD_RATIO_10DOF_1PCT`;
+    * the dead zone by a profile: the record's cost for every dead zone of
+      :data:`DEAD_ZONE_GRID_PA`, that channel's only (its effect is a step
+      in the delivered pressure, invisible to a finite-difference slope);
+      its interval is where 2 Δcost < 1 (about one standard error), the
+      estimate the middle of the least-cost run, and the scenario's value
+      stays unless the likelihood ratio says otherwise at 1 %;
+    * the DAC resolution among :data:`DAC_BITS` and the scenario's by the
+      same rule (:data:`LIKELIHOOD_RATIO_1PCT`);
+    * then the lags again, with the dead zones and resolutions found.
+
+    Returns (the fitted valves, the report)."""
+    problem = first.problem
+    arm0 = first.fitted
+    b0 = bank(valves)
+    lag0 = np.r_[
+        np.broadcast_to(b0.fill_s, (len(CHANNELS),)), np.broadcast_to(b0.exhaust_s, (len(CHANNELS),))
+    ].astype(float)
+    n_gas = len(GAS_PARAMETERS)
+
+    def pair(v, theta):
+        """(the arm with theta's gas lags, ``v`` with theta's valve lags; none: the scenario's)."""
+        arm = _with(arm0, GAS_PARAMETERS, theta[:n_gas], arm0)
+        if len(theta) > n_gas:
+            lags = lag0 * np.exp(theta[n_gas:])
+            for k, ch in enumerate(CHANNELS):
+                v = _with_channel(
+                    v, ch, time_constant_s=float(lags[k]), exhaust_time_constant_s=float(lags[5 + k])
+                )
+        return derive_model(arm), v
+
+    def fit_lags(v, theta0):
+        lo = np.r_[np.full(n_gas, np.log(0.2)), np.full(len(theta0) - n_gas, np.log(VALVE_LAG_RANGE[0]))]
+        hi = np.r_[np.full(n_gas, np.log(5.0)), np.full(len(theta0) - n_gas, np.log(VALVE_LAG_RANGE[1]))]
+        return solve(
+            lambda thetas: _valve_residuals(problem, [pair(v, th) for th in thetas]), theta0, lo, hi, max_nfev
+        )
+
+    def lags_test(v, start):
+        """(theta, least-squares result, likelihood ratio, accepted) of the lags against the gas alone."""
+        null = fit_lags(v, start[:n_gas])
+        full = fit_lags(v, np.r_[null.x, start[n_gas:]])
+        ratio = 2.0 * (null.cost - full.cost)
+        accepted = ratio > LIKELIHOOD_RATIO_10DOF_1PCT
+        return (full.x if accepted else np.r_[null.x, np.zeros(10)]), full, float(ratio), bool(accepted)
+
+    current = dc.replace(valves, channels=dict(valves.channels))
+    base_cost = _robust_cost(_valve_residuals(problem, [pair(current, np.zeros(n_gas))])[0])
+    theta, _, _, _ = lags_test(current, np.zeros(n_gas + 10))
+    model, current = pair(current, theta)
+
+    def cost_of(sets):
+        return np.array([_robust_cost(r) for r in _valve_residuals(problem, [(model, v) for v in sets])])
+
+    def dead_zone(v, k, ch):
+        """(v with channel k's dead zone from its profile, its report)."""
+        dz0 = float(channel_values(valves, "dead_zone_pa")[k])
+        grid = np.union1d(DEAD_ZONE_GRID_PA, [dz0])
+        costs = cost_of([_with_channel(v, ch, dead_zone_pa=float(d)) for d in grid])
+        best = int(np.argmin(costs))
+        inside = grid[2 * (costs - costs[best]) < 1.0]
+        lo, hi = _flat_bottom(costs, best, 1e-3)
+        # the data must say so (likelihood ratio at 1 %) before the scenario's dead zone goes
+        moved = 2 * (costs[grid == dz0][0] - costs[best]) > LIKELIHOOD_RATIO_1PCT
+        dz = float(np.round(0.5 * (grid[lo] + grid[hi]))) if moved else dz0
+        return _with_channel(v, ch, dead_zone_pa=dz), {
+            "initial": dz0,
+            "fitted": dz,
+            "interval": [float(inside.min()), float(inside.max())],
+            "determined": bool(inside.max() - inside.min() <= 1000.0),
+        }
+
+    report = {}
+    for k, ch in enumerate(CHANNELS):
+        current, dz_report = dead_zone(current, k, ch)
+        bits0 = int(channel_values(valves, "dac_bits")[k])
+        tried = sorted({*DAC_BITS, bits0})
+        costs_b = dict(
+            zip(tried, cost_of([_with_channel(current, ch, dac_bits=b) for b in tried]), strict=True)
+        )
+        best_bits = min(costs_b, key=costs_b.get)
+        chosen = best_bits if 2 * (costs_b[bits0] - costs_b[best_bits]) > LIKELIHOOD_RATIO_1PCT else bits0
+        current = _with_channel(current, ch, dac_bits=chosen)
+        if chosen != bits0:  # a coarser DAC moves the levels the dead zone sits between: again
+            current, dz_report = dead_zone(current, k, ch)
+        runner_up = min(c for b, c in costs_b.items() if b != chosen)
+        report[ch] = {
+            "dead_zone_pa": dz_report,
+            "dac_bits": {
+                "initial": bits0,
+                "fitted": chosen,
+                "likelihood_ratio_vs_initial": float(2 * (costs_b[bits0] - costs_b[chosen])),
+                "determined": bool(2 * (runner_up - costs_b[chosen]) > LIKELIHOOD_RATIO_1PCT),
+            },
+        }
+    # the lags again, from the scenario's, with the dead zones and resolutions found
+    _, restart = pair(current, np.r_[theta[:n_gas], np.zeros(10)])
+    theta, res, ratio, accepted = lags_test(restart, theta)
+    _, current = pair(restart, theta)
+    dof = max(1, res.jac.shape[0] - res.jac.shape[1])
+    cov = float(np.sum(res.fun**2)) / dof * np.linalg.pinv(res.jac.T @ res.jac)
+    se = np.sqrt(np.maximum(np.diag(cov), 0.0))[n_gas:]
+    lags = lag0 * np.exp(theta[n_gas:])
+    for k, ch in enumerate(CHANNELS):
+        for j, name in ((k, "time_constant_s"), (5 + k, "exhaust_time_constant_s")):
+            report[ch][name] = {
+                "initial": float(lag0[j]),
+                "fitted": float(lags[j]),
+                "standard_error": float(lags[j] * se[j]),
+                "determined": bool(accepted and se[j] <= UNDETERMINED),
+                # the chamber's own gas lag acts in series: the record sees their combination best
+                "in_series_with": "pea_gas_time_constant_s" if ch == "pea" else "bellows_gas_time_constant_s",
+            }
+    return current, {
+        "channels": report,
+        "lags": {
+            "likelihood_ratio": ratio,
+            "threshold": LIKELIHOOD_RATIO_10DOF_1PCT,
+            "kept": "fitted" if accepted else "the scenario's (the record does not tell them from its own)",
+        },
+        "cost_before": base_cost,
+        "cost_after": float(_robust_cost(_valve_residuals(problem, [pair(current, theta[:n_gas])])[0])),
+    }
 
 
 def check_names(also, hold) -> None:
@@ -437,13 +666,147 @@ def select_structure(simple: FitResult, richer: FitResult, part: str) -> tuple[F
     return kept, {"kept": part if keep else "without " + part, "why": why}
 
 
-def model_verdict(result: FitResult, tip_sigma_m: float) -> dict:
-    """``within noise`` when every axis's held-out RMSE is within
-    :data:`ADEQUATE_NOISE` camera σ, else ``inadequate: N mm`` (the worst axis)."""
+def model_verdict(result: FitResult, tip_sigma_m: float, physical: FitResult | None = None) -> dict:
+    """``within noise`` when every axis's held-out RMSE of the physical model
+    is within :data:`ADEQUATE_NOISE` camera σ; ``corrected`` when it is not
+    but the kept model with its learnt correction is; else ``inadequate: N mm``
+    (the kept model's worst axis). ``physical`` is the fit without the
+    correction when ``result`` has one."""
     worst = float(max(result.rmse_after_m))
     limit = ADEQUATE_NOISE * tip_sigma_m
-    text = "within noise" if worst <= limit else f"inadequate: {worst * 1e3:.1f} mm"
-    return {"verdict": text, "worst_axis_rmse_m": worst, "limit_m": limit}
+    has_correction = correction.active(result.fitted.tip_correction)
+    if worst > limit:
+        text = f"inadequate: {worst * 1e3:.1f} mm"
+    else:
+        text = "corrected" if has_correction else "within noise"
+    out = {"verdict": text, "worst_axis_rmse_m": worst, "limit_m": limit}
+    if physical is not None:
+        out["physical_worst_axis_rmse_m"] = float(max(physical.rmse_after_m))
+    return out
+
+
+#: the learnt correction's degrees tried (:mod:`softarm_drake.arm.correction`)
+CORRECTION_DEGREES = (1, 2, 3, 4)
+#: folds of the estimation part whose cross-validation chooses the degree ...
+CV_FOLDS = 5
+#: ... made of contiguous blocks this long (s), dealt to the folds in turn
+CV_BLOCK_S = 4.0
+#: the lowest degree whose cross-validated error is within this fraction of the least is chosen
+CV_PARSIMONY = 0.10
+
+
+def _physical_configuration(model, states):
+    """(l, beta, eq. 6's tip) of states (n, NX): the physics alone."""
+    l, beta = model.l_fold + states[:, 0], states[:, 1:3]
+    return l, beta, kinematics.tip_from_config(l, beta)
+
+
+def choose_correction_degrees(
+    l, beta, residual, rows, block_rows: int, degrees=CORRECTION_DEGREES
+) -> tuple[tuple[int, int], list]:
+    """The radial and the axial part's degrees, each with the least
+    cross-validated residual of its own part (radial: along the bend
+    direction; axial: z): the estimation rows cut into contiguous blocks of
+    ``block_rows`` rows (longer than the residual's correlation, so a fold is
+    not predicted from its own neighbours) dealt to :data:`CV_FOLDS` folds in
+    turn; each fold is predicted by a correction fitted on the others. The
+    lowest degree within :data:`CV_PARSIMONY` of the least error is chosen
+    (a higher degree that barely wins in the folds extrapolates worse to
+    bends the estimation part never reached). Returns ((radial degree,
+    axial degree), [{degree, cv_radial_rmse_m, cv_axial_rmse_m}])."""
+    fold = (np.arange(len(rows)) // max(1, block_rows)) % CV_FOLDS
+    theta = np.hypot(beta[:, 0], beta[:, 1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        unit = np.where(theta[:, None] > 0, beta / np.where(theta > 0, theta, 1.0)[:, None], 0.0)
+    table = []
+    for d in (0, *degrees):
+        radial, axial = [], []
+        for k in range(CV_FOLDS):
+            block = rows & (fold == k)
+            c = correction.fit_offsets(l, beta, residual, rows & (fold != k), d, d)
+            e = correction.offset(c, l[block], beta[block]) - residual[block]
+            radial.append(np.einsum("ij,ij->i", e[:, :2], unit[block]))
+            axial.append(e[:, 2])
+        table.append(
+            {
+                "degree": int(d),
+                "cv_radial_rmse_m": float(np.sqrt(np.mean(np.concatenate(radial) ** 2))),
+                "cv_axial_rmse_m": float(np.sqrt(np.mean(np.concatenate(axial) ** 2))),
+            }
+        )
+    best = []
+    for part in ("radial", "axial"):
+        least = min(row[f"cv_{part}_rmse_m"] for row in table)
+        best.append(
+            next(row["degree"] for row in table if row[f"cv_{part}_rmse_m"] <= (1 + CV_PARSIMONY) * least)
+        )
+    return (best[0], best[1]), table
+
+
+def fit_correction(physical: FitResult, *, max_nfev: int = 200, progress=None) -> FitResult:
+    """The physical fit plus a learnt tip correction (:mod:`softarm_drake.arm.correction`):
+    its degrees by :func:`choose_correction_degrees` on the physical fit's
+    residual, then the physical parameters refitted with the correction
+    solved inside every residual evaluation (variable projection: for each
+    parameter set the correction's coefficients are the linear
+    least-squares solution on the estimation part), so the physics is not
+    bent to make up for what only the correction can explain."""
+    say = progress or (lambda text: None)
+    t0 = time.perf_counter()
+    problem, initial, names = physical.problem, physical.initial, physical.names
+    rec, n = problem.rec, problem.n_rows
+    rows = problem.tip_rows[:n]
+
+    def run(param_sets):
+        models = [derive_model(p) for p in param_sets]
+        return models, openloop.states(models, problem.delivered, rec.dt, problem.n_sub, n)
+
+    (model,), (x,) = run([physical.fitted])
+    l, beta, tip0 = _physical_configuration(model, x)
+    degrees, table = choose_correction_degrees(
+        l, beta, rec.tip[:n] - tip0, rows, int(round(CV_BLOCK_S / rec.dt))
+    )
+    say(
+        f"learnt correction: radial degree {degrees[0]}, axial degree {degrees[1]} (cross-validated), "
+        "physics refitted around it"
+    )
+
+    def residual_sets(thetas):
+        models, xs = run([_with(initial, names, th, initial) for th in thetas])
+        out = []
+        for m, st in zip(models, xs, strict=True):
+            lm, bm, tm = _physical_configuration(m, st)
+            c = correction.fit_offsets(lm, bm, rec.tip[:n] - tm, rows, *degrees)
+            out.append(problem.residuals_of(tm + correction.offset(c, lm, bm), st[:, dynamics.P]))
+        return out
+
+    theta0 = np.array([np.log(getattr(physical.fitted, k) / getattr(initial, k)) for k in names])
+    lo, hi = _bounds(names, initial)
+    res = solve(residual_sets, theta0, lo, hi, max_nfev)
+    params = _with(initial, names, res.x, initial)
+    (m,), (x,) = run([params])
+    lm, bm, tm = _physical_configuration(m, x)
+    tip_correction = correction.fit_offsets(lm, bm, rec.tip[:n] - tm, rows, *degrees)
+    fitted = dc.replace(params, tip_correction=tip_correction)
+    tips, pressures = openloop.simulate(
+        [derive_model(initial), derive_model(fitted)], problem.delivered, rec.dt, problem.n_sub, len(rec.t)
+    )
+    se, undetermined = _uncertainty(names, fitted, res)
+    stage = _stage("all parameters, learnt correction solved inside", names, res, int(rows.sum()))
+    stage["correction_degrees"] = {"radial": degrees[0], "axial": degrees[1]}
+    stage["degree_cross_validation"] = table
+    return dc.replace(
+        physical,
+        fitted=fitted,
+        standard_error=se,
+        undetermined=undetermined,
+        rmse_after_m=holdout_rmse(rec.tip, tips[1], physical.split_index),
+        simulated_tip=tips,
+        simulated_pressure=pressures,
+        stages=[*physical.stages, stage],
+        wall_time_s=time.perf_counter() - t0,
+        converged=bool(res.status > 0),
+    )
 
 
 def _candidate(name: str, parts: list, r: FitResult) -> dict:
@@ -463,6 +826,8 @@ def fit(
     initial: ArmParams,
     *,
     hysteresis: bool | None = None,
+    learnt_correction: bool | None = None,
+    valves_from_data: bool | None = None,
     tip_sigma_m: float = TIP_SIGMA_M,
     progress=None,
     **kw,
@@ -475,10 +840,52 @@ def fit(
     beyond the noise (:func:`select_structure`). The result's ``structure``
     lists each candidate's held-out error and why the kept one was kept;
     ``verdict`` says whether the kept model is within the camera's noise.
-    Other keywords as :func:`fit_one`."""
+
+    Then the learnt correction (:func:`fit_correction`): ``learnt_correction``
+    True or False forces or forbids it; None tries it when the physical
+    model's held-out error is above the noise (:func:`model_verdict`) and
+    keeps it by the same rule as a physical part.
+
+    First the valves (:func:`fit_valves`): ``valves_from_data`` True or
+    False forces or forbids it; None fits them when the record has chamber
+    pressure readings (which see the valves directly). They are fitted with
+    the model the whole fit finds with ``valves`` (structure and correction
+    included: an arm model that misses its tip distorts the chamber
+    volumes it predicts, and the valves would make up for it), and the
+    whole fit then runs again with the valves found. Other keywords as
+    :func:`fit_one`."""
     say = progress or (lambda text: None)
-    kw.update(tip_sigma_m=tip_sigma_m, progress=progress)
     t0 = time.perf_counter()
+    if valves_from_data is False:
+        valve_report = {"fitted": False, "why": "forbidden by --no-fit-valves: the scenario's valves"}
+    elif valves_from_data is None and rec.chamber is None:
+        valve_report = {"fitted": False, "why": "the record has no chamber pressures: the scenario's valves"}
+    else:  # the whole fit with the scenario's valves, the valves with that model, the whole fit again
+        say("valves: first the whole fit with the scenario's valves")
+        options = dict(hysteresis=hysteresis, learnt_correction=learnt_correction, tip_sigma_m=tip_sigma_m)
+        pre = fit(rec, valves, initial, valves_from_data=False, progress=progress, **options, **kw)
+        say("valves: each channel's lags, dead zone and DAC resolution, with that model")
+        scenario_valves = valves
+        valves, found = fit_valves(pre, valves)
+        for k, ch in enumerate(CHANNELS):  # the report starts from the scenario's values
+            for name, entry in found["channels"][ch].items():
+                if name == "exhaust_time_constant_s":  # 0 in a scenario means "as the filling"
+                    start = np.broadcast_to(bank(scenario_valves).exhaust_s, (len(CHANNELS),))[k]
+                else:
+                    start = channel_values(scenario_valves, name)[k]
+                entry["initial"] = int(start) if name == "dac_bits" else float(start)
+        valve_report = {
+            "fitted": True,
+            "why": "from the record's chamber pressures (the tip where there are none), with the model "
+            f"first fitted with the scenario's valves ({pre.verdict['verdict']})",
+            **found,
+        }
+        if _same_valves(valves, scenario_valves):  # the record keeps the scenario's: done
+            pre.valves, pre.valve_report = scenario_valves, valve_report
+            pre.wall_time_s = time.perf_counter() - t0
+            return pre
+        say("valves: the whole fit again with the valves found")
+    kw.update(tip_sigma_m=tip_sigma_m, progress=progress)
     base = dc.replace(initial, hysteresis_pressure_pa=0.0)
     if hysteresis is not None:
         say(f"structure: {'with' if hysteresis else 'without'} hysteresis (as asked)")
@@ -508,6 +915,29 @@ def fit(
                 "tip noise σ"
             ),
         }
+    physical = r
+    physical_verdict = model_verdict(physical, tip_sigma_m)
+    if learnt_correction is False:
+        why = "forbidden by --no-correction"
+    elif learnt_correction is None and physical_verdict["verdict"] == "within noise":
+        why = "not tried: the physical model is within the noise"
+    else:
+        corrected = fit_correction(physical, max_nfev=kw.get("max_nfev", 200), progress=progress)
+        physical.structure["candidates"].append(
+            _candidate(f"{physical.structure['kept']} + learnt correction", ["learnt correction"], corrected)
+            | {
+                "correction_degrees": corrected.stages[-1]["correction_degrees"],
+                "degree_cross_validation": corrected.stages[-1]["degree_cross_validation"],
+            }
+        )
+        if learnt_correction:
+            r, why = corrected, "forced by --correction"
+        else:
+            r, choice = select_structure(physical, corrected, "a learnt correction")
+            why = choice["why"]
+        r.structure = physical.structure
+    r.structure["correction"] = {"kept": correction.active(r.fitted.tip_correction), "why": why}
     r.wall_time_s = time.perf_counter() - t0
-    r.verdict = model_verdict(r, tip_sigma_m)
+    r.verdict = model_verdict(r, tip_sigma_m, physical if r is not physical else None)
+    r.valve_report = valve_report
     return r

@@ -23,10 +23,10 @@ import numpy as np
 from numba import njit, prange
 from scipy import signal
 
-from softarm_drake.arm import dynamics, kinematics
+from softarm_drake.arm import dynamics
 from softarm_drake.arm.dynamics import rk4_step
 from softarm_drake.arm.params import ArmModel
-from softarm_drake.valves.proportional import ValveParams, target_pressure
+from softarm_drake.valves.proportional import bank, target_pressure
 
 
 def steps_per_row(dt: float, max_step_s: float) -> int:
@@ -34,23 +34,48 @@ def steps_per_row(dt: float, max_step_s: float) -> int:
     return max(1, int(math.ceil(dt / max_step_s - 1e-9)))
 
 
-def valve_outputs(valves: ValveParams, commands, dt: float, n_sub: int) -> np.ndarray:
+def valve_outputs(valves, commands, dt: float, n_sub: int) -> np.ndarray:
     """Delivered pressures (rows * n_sub + 1, 5) from commands (rows, 5),
-    starting settled at the first command's output."""
+    starting settled at the first command's output: each channel's own dead
+    zone, DAC step and filling / exhausting lags (``valves``: ValveParams
+    or a resolved ValveBank)."""
+    b = bank(valves)
     commands = np.asarray(commands, dtype=float)
     h = dt / n_sub
-    a = 1.0 - math.exp(-h / valves.time_constant_s)
-    targets = np.repeat(target_pressure(valves, commands), n_sub, axis=0)
+    a_fill = np.broadcast_to(1.0 - np.exp(-h / b.fill_s), (commands.shape[1],))
+    a_exhaust = np.broadcast_to(1.0 - np.exp(-h / b.exhaust_s), (commands.shape[1],))
+    targets = np.repeat(target_pressure(b, commands), n_sub, axis=0)
     v0 = targets[0]
-    # v[k+1] = v[k] + a (T[k] - v[k]): valve_step's exact ZOH update, as a filter
-    v, _ = signal.lfilter([a], [1.0, a - 1.0], targets, axis=0, zi=((1.0 - a) * v0)[None, :])
+    if b.symmetric:  # v[k+1] = v[k] + a (T[k] - v[k]): valve_step's exact ZOH update, as a filter
+        v = np.column_stack(
+            [
+                signal.lfilter([a], [1.0, a - 1.0], targets[:, j], zi=[(1.0 - a) * v0[j]])[0]
+                for j, a in enumerate(a_fill)
+            ]
+        )
+    else:  # the gain depends on the sign of the change: valve_step step by step
+        v = _asymmetric_lag(np.ascontiguousarray(targets), v0.copy(), a_fill.copy(), a_exhaust.copy())
     return np.vstack([v0, v])
+
+
+@njit(cache=True)
+def _asymmetric_lag(targets, v0, a_fill, a_exhaust):
+    out = np.empty_like(targets)
+    v = v0.copy()
+    for k in range(targets.shape[0]):
+        for j in range(targets.shape[1]):
+            t = targets[k, j]
+            v[j] += (a_fill[j] if t >= v[j] else a_exhaust[j]) * (t - v[j])
+        out[k] = v
+    return out
 
 
 @njit(cache=True, parallel=True)
 def _integrate(x0s, delivered, ks, h, n_sub, rows, out):
     n = x0s.shape[1]
+    shared = delivered.shape[0] == 1
     for b in prange(x0s.shape[0]):  # one model per thread
+        p = delivered[0] if shared else delivered[b]
         k1 = np.empty(n)
         k2 = np.empty(n)
         k3 = np.empty(n)
@@ -61,19 +86,27 @@ def _integrate(x0s, delivered, ks, h, n_sub, rows, out):
         step = 0
         for r in range(rows):
             for _ in range(n_sub):
-                rk4_step(x, delivered[step], ks[b], h, k1, k2, k3, k4, y)
+                rk4_step(x, p[step], ks[b], h, k1, k2, k3, k4, y)
                 step += 1
             if r + 1 < out.shape[1]:
                 out[b, r + 1] = x
 
 
-def simulate(models: list[ArmModel], delivered, dt: float, n_sub: int, rows: int):
-    """(tip (B, rows, 3), chamber pressures (B, rows, 5)) of each model, from
-    rest at the first delivered pressures."""
-    x0 = np.stack([dynamics.equilibrium_state(m, delivered[0]) for m in models])
+def states(models: list[ArmModel], delivered, dt: float, n_sub: int, rows: int) -> np.ndarray:
+    """The state (B, rows, NX) of each model at the start of every row, from
+    rest at the first delivered pressures: one (steps, 5) sequence for all
+    models, or one per model (B, steps, 5)."""
+    d = np.asarray(delivered, dtype=float)
+    d = d[None] if d.ndim == 2 else d
+    x0 = np.stack([dynamics.equilibrium_state(m, d[min(i, len(d) - 1), 0]) for i, m in enumerate(models)])
     ks = np.stack([m.kernel_params for m in models])
-    states = np.empty((len(models), rows, dynamics.NX))
-    _integrate(x0, np.ascontiguousarray(delivered), ks, dt / n_sub, n_sub, rows, states)
-    l_fold = np.array([m.l_fold for m in models])[:, None]
-    tip = kinematics.tip_from_config(l_fold + states[..., 0], states[..., 1:3])
-    return tip, states[..., dynamics.P]
+    out = np.empty((len(models), rows, dynamics.NX))
+    _integrate(x0, np.ascontiguousarray(d), ks, dt / n_sub, n_sub, rows, out)
+    return out
+
+
+def simulate(models: list[ArmModel], delivered, dt: float, n_sub: int, rows: int):
+    """(tip (B, rows, 3), chamber pressures (B, rows, 5)) of each model (:func:`states`)."""
+    x = states(models, delivered, dt, n_sub, rows)
+    tip = np.stack([dynamics.tip_position(m, s) for m, s in zip(models, x, strict=True)])
+    return tip, x[..., dynamics.P]

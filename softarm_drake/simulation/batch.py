@@ -22,7 +22,7 @@ from softarm_drake.controllers import pid_ilc_law as law
 from softarm_drake.controllers.settings import PidIlcParams
 from softarm_drake.sensors.camera_model import Kinematic, as_kinematic, capture
 from softarm_drake.timeline import Timeline
-from softarm_drake.valves.proportional import ValveParams, valve_step
+from softarm_drake.valves.proportional import ValveParams, bank, valve_step
 
 
 @dc.dataclass
@@ -117,6 +117,7 @@ def run_batch(
         design = learning_design(sm, start, target, n_steps)
     norm = None if design is None else design.contraction
     x_home, p_home = dynamics.state_holding_tip(sm.arm, start)
+    valves = bank(sm.valves)  # resolved per channel once
     frame = frame_index0
     res = BatchResult([], [], [], [], [], [], {}, memory, [], norm)
     for trial in range(1, trials + 1):
@@ -174,7 +175,7 @@ def run_batch(
             # Physics tick at t + h/2.
             cmd = s.command
             max_cmd = np.maximum(max_cmd, cmd)
-            x, v = dynamics.step(sm.arm, x, v, h), valve_step(sm.valves, v, cmd, h)
+            x, v = dynamics.step(sm.arm, x, v, h), valve_step(valves, v, cmd, h)
             if metrics:
                 max_p = np.maximum(max_p, x[:, dynamics.P])
                 min_p = np.minimum(min_p, x[:, dynamics.P])

@@ -40,6 +40,7 @@ class ProportionalValveBank(LeafSystem):
         super().__init__()
         pv.validate_valve_params(params)
         self._p = params
+        self._bank = pv.bank(params)  # resolved per channel once
         self._h = float(time_step)
         self._cmd = self.DeclareVectorInputPort("pressure_command", N_CHANNELS)
         if self._h > 0:
@@ -57,7 +58,7 @@ class ProportionalValveBank(LeafSystem):
         self.DeclareVectorOutputPort(
             "voltage",
             N_CHANNELS,
-            lambda c, o: o.SetFromVector(pv.pressure_to_voltage(self._p, self._cmd.Eval(c))),
+            lambda c, o: o.SetFromVector(pv.pressure_to_voltage(self._bank, self._cmd.Eval(c))),
         )
         self.homing = None
         if home_pressure is not None:
@@ -86,11 +87,11 @@ class ProportionalValveBank(LeafSystem):
     def _update(self, context, discrete_state):
         v = context.get_discrete_state(self._xd).get_value()
         discrete_state.get_mutable_vector(self._xd).SetFromVector(
-            pv.valve_step(self._p, v, self._cmd.Eval(context), self._h)
+            pv.valve_step(self._bank, v, self._cmd.Eval(context), self._h)
         )
 
     def DoCalcTimeDerivatives(self, context, derivatives):
         v = context.get_continuous_state_vector().CopyToVector()
         derivatives.get_mutable_vector().SetFromVector(
-            pv.valve_derivative(self._p, v, self._cmd.Eval(context))
+            pv.valve_derivative(self._bank, v, self._cmd.Eval(context))
         )
