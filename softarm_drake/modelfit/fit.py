@@ -940,4 +940,7 @@ def fit(
     r.wall_time_s = time.perf_counter() - t0
     r.verdict = model_verdict(r, tip_sigma_m, physical if r is not physical else None)
     r.valve_report = valve_report
+    if valve_report["fitted"]:  # "before" is the initial model with the scenario's valves
+        r.rmse_before_m = pre.rmse_before_m
+        r.simulated_tip[0], r.simulated_pressure[0] = pre.simulated_tip[0], pre.simulated_pressure[0]
     return r
