@@ -86,7 +86,7 @@ def test_fit_recovers_an_arm_that_differs_from_the_default():
         bending_damping_ratio=0.4,
     )
     rec, valves = _record(real)
-    r = modelfit.fit(rec, valves, ArmParams())
+    r = modelfit.fit(rec, valves, ArmParams(), valves_from_data=False)  # the valves: their own test
     assert max(r.rmse_before_m) > 0.01
     assert max(r.rmse_after_m) <= 1e-3, r.rmse_after_m
     for name in r.names:
@@ -109,7 +109,7 @@ def test_geometry_is_fitted_only_when_asked_and_held_parameters_stay():
     a held gravity load keeps its value while the preload becomes determined."""
     real = dc.replace(ArmParams(), rest_length_m=0.297, full_length_m=0.50, elongation_preload_pa=5500.0)
     rec, valves = _record(real, seed=3)
-    fixed = modelfit.fit(rec, valves, ArmParams(), hysteresis=False)
+    fixed = modelfit.fit(rec, valves, ArmParams(), hysteresis=False, valves_from_data=False)
     assert "rest_length_m" not in fixed.names and fixed.fitted.rest_length_m == ArmParams().rest_length_m
     free = modelfit.fit(
         rec,
@@ -118,6 +118,7 @@ def test_geometry_is_fitted_only_when_asked_and_held_parameters_stay():
         hysteresis=False,
         also=("rest_length_m",),
         hold=("elongation_gravity_load_pa",),
+        valves_from_data=False,
     )
     assert free.fitted.rest_length_m == pytest.approx(0.297, rel=0.01)
     assert free.fitted.elongation_gravity_load_pa == ArmParams().elongation_gravity_load_pa
