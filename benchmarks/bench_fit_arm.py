@@ -204,15 +204,14 @@ def bench_arm(name: str, arm: dict, out: Path, port: int) -> dict:
 
 def _valve_errors(report: dict, truth: dict | None) -> dict:
     """Per channel: [fitted, emulated] dead zone, lags and DAC bits."""
-    import numpy as np
 
-    from softarm_drake.valves.proportional import ValveChannel, ValveParams, bank, channel_values
+    from softarm_drake.valves.proportional import ValveChannel, ValveParams, bank, channel_values, per_channel
 
     if not report.get("fitted"):
         return {}
     channels = (truth or {}).get("channels", {})
     real = ValveParams(channels={k: ValveChannel(**v) for k, v in channels.items()})
-    exhaust = np.broadcast_to(bank(real).exhaust_s, (5,))
+    exhaust = per_channel(bank(real), "exhaust_s")
     out = {}
     for k, (ch, v) in enumerate(report["channels"].items()):
         out[ch] = {

@@ -47,7 +47,14 @@ from scipy import optimize
 from softarm_drake.arm import correction, dynamics, kinematics, statics
 from softarm_drake.arm.params import CHANNELS, ArmParams, derive_model
 from softarm_drake.modelfit import openloop
-from softarm_drake.valves.proportional import ValveChannel, ValveParams, bank, channel_values, target_pressure
+from softarm_drake.valves.proportional import (
+    ValveChannel,
+    ValveParams,
+    bank,
+    channel_values,
+    per_channel,
+    target_pressure,
+)
 
 STATIC_PARAMETERS = (
     "full_length_m",
@@ -400,9 +407,7 @@ def _same_valves(a: ValveParams, b: ValveParams) -> bool:
     """Do ``a`` and ``b`` give every channel the same valve law?"""
     x, y = bank(a), bank(b)
     return all(
-        np.allclose(
-            np.broadcast_to(getattr(x, f), (len(CHANNELS),)), np.broadcast_to(getattr(y, f), (len(CHANNELS),))
-        )
+        np.allclose(per_channel(x, f), per_channel(y, f))
         for f in ("dead_zone_pa", "fill_s", "exhaust_s", "dac_bits")
     ) and (x.voltage_min_v, x.voltage_max_v, x.pressure_min_pa, x.pressure_max_pa) == (
         y.voltage_min_v,
@@ -481,9 +486,7 @@ def fit_valves(first: FitResult, valves: ValveParams, *, max_nfev: int = 100) ->
     problem = first.problem
     arm0 = first.fitted
     b0 = bank(valves)
-    lag0 = np.r_[
-        np.broadcast_to(b0.fill_s, (len(CHANNELS),)), np.broadcast_to(b0.exhaust_s, (len(CHANNELS),))
-    ].astype(float)
+    lag0 = np.r_[per_channel(b0, "fill_s"), per_channel(b0, "exhaust_s")].astype(float)
     n_gas = len(GAS_PARAMETERS)
 
     def pair(v, theta):
@@ -870,7 +873,7 @@ def fit(
         for k, ch in enumerate(CHANNELS):  # the report starts from the scenario's values
             for name, entry in found["channels"][ch].items():
                 if name == "exhaust_time_constant_s":  # 0 in a scenario means "as the filling"
-                    start = np.broadcast_to(bank(scenario_valves).exhaust_s, (len(CHANNELS),))[k]
+                    start = per_channel(bank(scenario_valves), "exhaust_s")[k]
                 else:
                     start = channel_values(scenario_valves, name)[k]
                 entry["initial"] = int(start) if name == "dac_bits" else float(start)

@@ -26,7 +26,7 @@ from scipy import signal
 from softarm_drake.arm import dynamics
 from softarm_drake.arm.dynamics import rk4_step
 from softarm_drake.arm.params import ArmModel
-from softarm_drake.valves.proportional import bank, target_pressure
+from softarm_drake.valves.proportional import bank, per_channel, target_pressure
 
 
 def steps_per_row(dt: float, max_step_s: float) -> int:
@@ -42,8 +42,8 @@ def valve_outputs(valves, commands, dt: float, n_sub: int) -> np.ndarray:
     b = bank(valves)
     commands = np.asarray(commands, dtype=float)
     h = dt / n_sub
-    a_fill = np.broadcast_to(1.0 - np.exp(-h / b.fill_s), (commands.shape[1],))
-    a_exhaust = np.broadcast_to(1.0 - np.exp(-h / b.exhaust_s), (commands.shape[1],))
+    a_fill = 1.0 - np.exp(-h / per_channel(b, "fill_s"))
+    a_exhaust = 1.0 - np.exp(-h / per_channel(b, "exhaust_s"))
     targets = np.repeat(target_pressure(b, commands), n_sub, axis=0)
     v0 = targets[0]
     if b.symmetric:  # v[k+1] = v[k] + a (T[k] - v[k]): valve_step's exact ZOH update, as a filter
@@ -54,7 +54,7 @@ def valve_outputs(valves, commands, dt: float, n_sub: int) -> np.ndarray:
             ]
         )
     else:  # the gain depends on the sign of the change: valve_step step by step
-        v = _asymmetric_lag(np.ascontiguousarray(targets), v0.copy(), a_fill.copy(), a_exhaust.copy())
+        v = _asymmetric_lag(np.ascontiguousarray(targets), v0.copy(), a_fill, a_exhaust)
     return np.vstack([v0, v])
 
 

@@ -98,6 +98,12 @@ class ValveBank:
     symmetric: bool  # every channel exhausts as it fills
 
 
+def per_channel(b: ValveBank, name: str) -> np.ndarray:
+    """A resolved field of ``b`` (``dead_zone_pa``, ``fill_s``, ``exhaust_s``,
+    ``dac_bits``) as one value per channel (5,), scalar or not."""
+    return np.broadcast_to(np.asarray(getattr(b, name), dtype=float), (len(CHANNELS),))
+
+
 def channel_values(v: ValveParams, name: str) -> np.ndarray:
     """The field ``name`` of each channel (5,): its override, else the bank's."""
     base = getattr(v, name)
@@ -168,7 +174,7 @@ def pressure_resolutions(v) -> np.ndarray:
     """Pressure step of one DAC count per channel (5,) (0 where not quantised)."""
     b = bank(v)
     span = b.pressure_max_pa - b.pressure_min_pa
-    bits = np.broadcast_to(b.dac_bits, (len(CHANNELS),))
+    bits = per_channel(b, "dac_bits")
     with np.errstate(divide="ignore"):
         return np.where(bits > 0, span / (2.0**bits - 1), 0.0)
 
