@@ -449,8 +449,11 @@ def _valve_residuals(problem: Problem, pairs) -> list:
     delivered = np.stack([openloop.valve_outputs(v, rec.commands, rec.dt, problem.n_sub) for _, v in pairs])
     models = [m for m, _ in pairs]
     x = openloop.states(models, delivered, rec.dt, problem.n_sub, problem.n_rows)
+    pressures_only = rec.chamber is not None  # then the tip is not needed: not computed
     return [
-        problem.residuals_of(dynamics.tip_position(m, s), s[:, dynamics.P], tip_too=False)
+        problem.residuals_of(
+            None if pressures_only else dynamics.tip_position(m, s), s[:, dynamics.P], tip_too=False
+        )
         for m, s in zip(models, x, strict=True)
     ]
 
