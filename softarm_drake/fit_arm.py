@@ -52,6 +52,14 @@ def build_parser():
             "never fit a hysteresis (the model without one)",
         ),
         (
+            "mode_scaling",
+            "mode-scaling",
+            "always fit how the bending modes' inertia and damping grow with the arm's length "
+            "(default: only where the model misses the held-out data beyond the noise, and kept only if "
+            "the held-out error says so)",
+            "never fit a mode scaling (modes of constant inertia and damping)",
+        ),
+        (
             "fit_valves",
             "fit-valves",
             "fit each channel's valve dead zone, DAC resolution and lags (default: when the record has "
@@ -193,6 +201,7 @@ def cmd_fit(args) -> int:
         initial,
         max_step_s=max_step,
         hysteresis=args.hysteresis,
+        mode_scaling=args.mode_scaling,
         learnt_correction=args.correction,
         valves_from_data=args.fit_valves,
         holdout=args.holdout,
@@ -239,6 +248,8 @@ def cmd_fit(args) -> int:
     else:
         print(f"  valves: {vr['why']}")
     print(f"kept: {result.structure['kept']} ({result.structure['why']})")
+    scaling = result.structure["mode_scaling"]
+    print(f"mode scaling: {'kept' if scaling['kept'] else 'none'} ({scaling['why']})")
     print(
         f"learnt correction: {'kept' if result.structure['correction']['kept'] else 'none'} "
         f"({result.structure['correction']['why']}); model: {result.verdict['verdict']}"

@@ -65,6 +65,39 @@ def test_inverse_static_map_inverts_the_forward_map():
     np.testing.assert_allclose(back, p, atol=1e-3)
 
 
+def test_the_compiled_forward_static_map_solves_both_equations_like_brentq():
+    """The forward map's compiled bisection against scipy's brentq on the
+    same two equations, for a batch of any shape and for one pressure set."""
+    from scipy.optimize import brentq
+
+    from softarm_drake.arm.elastic import bending_load_coefficient, elongation_load
+
+    m = MODEL
+    rng = np.random.default_rng(11)
+    p = np.zeros((2, 15, 5))
+    p[..., 0] = rng.uniform(0, 25e3, (2, 15))
+    p[..., 1] = rng.uniform(0, 25e3, (2, 15))
+    p[..., 4] = rng.uniform(0, 25e3, (2, 15))
+    e, beta = statics.equilibrium_from_pressures(m, p)
+    assert e.shape == (2, 15) and beta.shape == (2, 15, 2)
+
+    def stretch(x, target):
+        return elongation_load(x, m.p_pre, m.eps, m.k_e1, m.k_e3) - target
+
+    def bend(t, l, target):
+        return bending_load_coefficient(t * t, l, m.k_b1, m.k_b3, m.gb_per_length) * t - target
+
+    for idx in np.ndindex(2, 15):
+        a = statics.actuation_from_pressures(p[idx])
+        e_ref = brentq(stretch, -0.2, 1.0, args=(a[0] + m.w_e * m.g,))
+        mag = np.hypot(a[1], a[2])
+        th_ref = brentq(bend, 0.0, np.pi, args=(m.l_fold + e_ref, mag))
+        assert e[idx] == pytest.approx(e_ref, abs=1e-9)
+        np.testing.assert_allclose(beta[idx], th_ref * a[1:] / mag, atol=1e-9)
+    one_e, one_beta = statics.equilibrium_from_pressures(m, p[1, 3])
+    assert np.shape(one_e) == () and one_e == e[1, 3] and np.array_equal(one_beta, beta[1, 3])
+
+
 def test_workspace_is_a_curved_shell_not_the_box():
     reach = lambda *tip: bool(statics.reachability(MODEL, np.array(tip)).reachable)  # noqa: E731
     assert reach(0, 0, 0.574) and reach(0, 0, 0.99) and reach(0.2, 0, 0.945)

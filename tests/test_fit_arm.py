@@ -217,6 +217,14 @@ def test_a_fit_that_does_not_converge_exits_1_and_writes_nothing(tmp_path, good_
             ["fit", "--data", "x.csv", "--hysteresis", "--no-hysteresis"],
             "argument --no-hysteresis: not allowed with argument --hysteresis",
         ),
+        (
+            ["fit", "--data", "x.csv", "--mode-scaling", "--no-mode-scaling"],
+            "argument --no-mode-scaling: not allowed with argument --mode-scaling",
+        ),
+        (
+            ["fit", "--data", "x.csv", "--fit-also", "bending_inertia_length_exponent"],
+            "part of the mode scaling: use --mode-scaling",
+        ),
         (["experiment", "--lcm-url", "udpm://239.255.76.67:7667?ttl=0"], "--lcm-url applies to"),
         (["experiment", "--scenario", "no_such_scenario"], "no_such_scenario"),
     ],
@@ -316,8 +324,9 @@ def test_the_old_verb_names_the_new_command():
 @pytest.mark.slow
 def test_an_arm_outside_the_models_family_is_called_inadequate(tmp_path):
     """The Cosserat rod (PyElastica; not the reduced model's family): the
-    experiment and the fit run through, the learnt correction is tried and
-    kept (it more than halves the physics' held-out error), and the report
+    experiment and the fit run through, the mode scaling and the learnt
+    correction are tried, the correction kept (it more than halves the
+    physics' held-out error), and the report
     still says the model is inadequate, with its figure, instead of passing
     a centimetre-off fit as good; no candidate is within the camera's noise."""
     exc = tmp_path / "exc"
@@ -338,5 +347,8 @@ def test_an_arm_outside_the_models_family_is_called_inadequate(tmp_path):
     assert f"model: inadequate: {worst * 1e3:.1f} mm" in p.stdout
     assert s["structure"]["correction"]["kept"], s["structure"]["correction"]
     assert worst < 0.5 * s["verdict"]["physical_worst_axis_rmse_m"]
+    # the mode scaling is tried too (the rod's modes do slow down with length) and reported
+    assert any("mode scaling" in c["parts"] for c in s["structure"]["candidates"])
+    assert s["structure"]["mode_scaling"]["why"] and "mode scaling:" in p.stdout
     arm = yaml.safe_load((fit / "arm_fitted.yaml").read_text())["arm"]
     assert arm["tip_correction"]["radial_degree"] > 0  # exported with the fitted arm

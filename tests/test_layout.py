@@ -5,6 +5,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -82,6 +83,45 @@ def test_loading_a_scenario_imports_configuration_only():
         heavy = {"control", "osqp", "numba", "matplotlib", "scipy", "ompl", "pydrake.geometry"}
         assert heavy.isdisjoint(out["modules"]), heavy & set(out["modules"])
         assert out["systems"] == [], out["systems"]
+
+
+def test_numbas_cache_follows_every_edit_of_the_sources(tmp_path):
+    """A compiled kernel must not outlive an edit of a function it calls in
+    another module: the cache directory is keyed by every module's size and
+    mtime, a user's NUMBA_CACHE_DIR is kept, and without a writable home the
+    cache goes to the temporary directory."""
+    import softarm_drake
+
+    tree = tmp_path / "pkg"
+    (tree / "sub").mkdir(parents=True)
+    (tree / "a.py").write_text("x = 1\n")
+    (tree / "sub" / "b.py").write_text("y = 2\n")
+    first = softarm_drake.source_digest(tree)
+    assert softarm_drake.source_digest(tree) == first
+    (tree / "sub" / "b.py").write_text("y = 3\n")  # same size, new mtime
+    os.utime(tree / "sub" / "b.py", ns=(1, 1))
+    assert softarm_drake.source_digest(tree) != first
+    code = "import os, softarm_drake; print(os.environ['NUMBA_CACHE_DIR'])"
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "XDG_CACHE_HOME")}
+    home = tmp_path / "home"
+    home.mkdir()
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env | {"HOME": str(home)}, capture_output=True, text=True
+    )
+    digest = softarm_drake.source_digest(Path(softarm_drake.__file__).parent)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == str(
+        home / ".cache" / "softarm_drake" / f"numba-{softarm_drake.__version__}-{digest}"
+    )
+    mine = env | {"HOME": str(home), "NUMBA_CACHE_DIR": str(tmp_path / "mine")}
+    out = subprocess.run([sys.executable, "-c", code], env=mine, capture_output=True, text=True)
+    assert out.stdout.strip() == str(tmp_path / "mine")
+    shutil.rmtree(home / ".cache")
+    (home / ".cache").write_text("not a directory")  # an unusable cache root
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env | {"HOME": str(home)}, capture_output=True, text=True
+    )
+    assert out.returncode == 0 and out.stdout.strip().startswith(tempfile.gettempdir()), out
 
 
 def test_pyproject_lists_every_package():

@@ -96,8 +96,14 @@ def test_fit_recovers_an_arm_that_differs_from_the_default():
     assert "elongation_gravity_load_pa" in r.undetermined
     assert "elongation_preload_pa" in r.undetermined
     assert r.converged
-    # no hysteresis in this arm: tried, and dropped for not earning its place
-    assert r.structure["kept"] == "without hysteresis" and len(r.structure["candidates"]) == 2
+    # no hysteresis in this arm: the structure without it is at the noise floor, so the
+    # richer one is not even fitted (it could not earn its place)
+    assert r.structure["kept"] == "without hysteresis" and len(r.structure["candidates"]) == 1
+    assert r.structure["why"].startswith("hysteresis not tried"), r.structure["why"]
+    assert (
+        r.structure["mode_scaling"]["why"].startswith("not tried")
+        and "bending_inertia_length_exponent" not in r.names
+    )
     assert "hysteresis_pressure_pa" not in r.names and r.fitted.hysteresis_pressure_pa == 0.0
     assert r.verdict["verdict"] == "within noise"
 
@@ -177,6 +183,62 @@ def test_a_hysteretic_arm_gets_its_hysteresis_without_being_asked(tmp_path):
     predicted = _pid_trial(tmp_path, "fitted", fitted)
     rmse = np.sqrt(np.mean((predicted - true_tip) ** 2, axis=0))
     assert np.all(rmse <= 2e-3), rmse
+
+
+@pytest.mark.slow
+def test_bending_modes_whose_inertia_grows_with_length_get_the_mode_scaling():
+    """An arm whose bending inertia and damping grow as the cube of its
+    length (the model's modes are otherwise of constant inertia): with
+    default options the constant-inertia model stays above the camera's
+    noise on the held-out part, so the mode scaling is tried, kept because
+    the held-out error says so, fitted close to the arm's exponent, and the
+    model is within the noise without a learnt correction."""
+    real = dc.replace(ArmParams(), bending_inertia_length_exponent=3.0, bending_damping_ratio=0.2)
+    rec, valves = _record(real, seed=3)
+    r = modelfit.fit(rec, valves, ArmParams(), valves_from_data=False)
+    cands = {c["structure"]: c for c in r.structure["candidates"]}
+    assert max(cands["no hysteresis"]["holdout_rmse_m"]) > 1e-3, cands  # constant inertia: beyond the noise
+    assert r.structure["mode_scaling"]["kept"], r.structure["mode_scaling"]["why"]
+    assert "bending_inertia_length_exponent" in r.names
+    assert r.fitted.bending_inertia_length_exponent == pytest.approx(3.0, abs=0.3)
+    assert max(r.rmse_after_m) <= 1e-3, r.rmse_after_m
+    assert not r.structure["correction"]["kept"] and r.verdict["verdict"] == "within noise"
+
+
+def test_the_length_exponent_scales_the_bending_inertia_and_damping_and_is_fitted_as_an_offset():
+    """At mid stroke the modes are the constant-inertia model's; at length
+    l the bending acceleration (a force over an inertia, both terms of the
+    force that are not damping unchanged) is divided by (l / l_mid) ** n,
+    the damping force grows with it; the exponent is fitted as an offset
+    (it may be 0) within the model's range."""
+    base, scaled = (
+        derive_model(ArmParams()),
+        derive_model(dc.replace(ArmParams(), bending_inertia_length_exponent=2.0)),
+    )
+    for e, rate in ((scaled.l_mid - scaled.l_fold, 0.0), (0.15, 0.0), (0.05, 0.4)):
+        x = np.zeros(dynamics.NX)
+        x[0], x[1], x[4], x[8] = e, 0.1, rate, 8e3
+        a0, a2 = (
+            dynamics.derivatives(base, x, x[dynamics.P])[4],
+            dynamics.derivatives(scaled, x, x[dynamics.P])[4],
+        )
+        ratio = ((scaled.l_fold + e) / scaled.l_mid) ** 2
+        if rate == 0.0:
+            assert a2 == pytest.approx(a0 / ratio, rel=1e-9)
+        else:  # the damping force scales with the inertia: the acceleration's damping part is unchanged
+            x0 = x.copy()
+            x0[4] = 0.0
+            d0 = a0 - dynamics.derivatives(base, x0, x0[dynamics.P])[4]
+            d2 = a2 - dynamics.derivatives(scaled, x0, x0[dynamics.P])[4]
+            assert d2 == pytest.approx(d0, rel=1e-9) and d0 < 0
+    lo, hi = modelfit._bounds(["bending_inertia_length_exponent"], ArmParams())
+    assert (lo[0], hi[0]) == modelfit.ADDITIVE["bending_inertia_length_exponent"]
+    fitted = modelfit._with(ArmParams(), ["bending_inertia_length_exponent"], [2.0], ArmParams())
+    assert fitted.bending_inertia_length_exponent == 2.0
+    with pytest.raises(ValueError, match="bending_inertia_length_exponent"):
+        derive_model(dc.replace(ArmParams(), bending_inertia_length_exponent=9.0))
+    with pytest.raises(InputError, match="--mode-scaling"):
+        modelfit.check_names(("bending_inertia_length_exponent",), ())
 
 
 @pytest.mark.slow

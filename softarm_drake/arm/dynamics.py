@@ -37,6 +37,7 @@ H = slice(11, 14)
 _L_FOLD, _P_PRE, _EPS, _KE1, _KE3, _KB1, _KB3, _GBL, _GLE, _CE, _CB, _MUE, _MUB = range(13)
 _HYST, _HE, _HB, _Z0, _Z1, _Z2, _SAB, _VB0, _VPD, _APEA, _NPOLY, _PATM = range(13, 25)
 _R = 25  # five flow resistances follow
+_LMID, _NINERTIA = 30, 31  # mid-stroke length, bending inertia exponent
 
 
 @njit(cache=True)
@@ -48,8 +49,10 @@ def _derivative_one(x, u, k, out):
     c_b = bending_load_coefficient(th2, l, k[_KB1], k[_KB3], k[_GBL])
     f_e = elongation_load(e, k[_P_PRE], k[_EPS], k[_KE1], k[_KE3])
     force_e = x[6] + k[_GLE] - f_e - k[_CE] * ve
-    force_x = (x[8] - x[10]) - c_b * bx - k[_CB] * vbx
-    force_y = (x[7] - x[9]) - c_b * by - k[_CB] * vby
+    # the bending modes' inertia and damping: constant, or growing with the length
+    scale = (l / k[_LMID]) ** k[_NINERTIA] if k[_NINERTIA] != 0.0 else 1.0
+    force_x = (x[8] - x[10]) - c_b * bx - scale * k[_CB] * vbx
+    force_y = (x[7] - x[9]) - c_b * by - scale * k[_CB] * vby
     if k[_HYST] > 0:
         for i in range(3):
             qd, z = x[3 + i], x[11 + i]
@@ -63,8 +66,8 @@ def _derivative_one(x, u, k, out):
         out[13] = 0.0
     out[0], out[1], out[2] = ve, vbx, vby
     out[3] = force_e / k[_MUE]
-    out[4] = force_x / k[_MUB]
-    out[5] = force_y / k[_MUB]
+    out[4] = force_x / (scale * k[_MUB])
+    out[5] = force_y / (scale * k[_MUB])
     # Chamber volumes and their rates (gas-structure coupling).
     s, v0 = k[_SAB], k[_VB0]
     vmin = 0.2 * v0

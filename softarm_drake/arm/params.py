@@ -35,7 +35,10 @@ Bending vector ``beta = (beta_x, beta_y)``, angle ``theta = |beta|``::
 
 ``G_b`` is the restoring moment of the weight below the PBA: a physical
 bending/elongation coupling (a longer arm needs more pressure for the same
-angle), on top of the geometric coupling of eq. 6.
+angle), on top of the geometric coupling of eq. 6. Optionally the bending
+inertia and damping grow with the length, ``mu_b(l) = mu_b (l / l_mid)**n``
+and ``c_b(l) = c_b (l / l_mid)**n`` (``bending_inertia_length_exponent``;
+0, the paper's lumped model, by default); the static map is unchanged.
 
 Chambers (polytropic, flow-limited; gas-structure coupling through ``V(q)``)::
 
@@ -134,6 +137,14 @@ class ArmParams:
     bending_damping_ratio: float = 0.3
     """Damping ratio of the bending modes at mid bend."""
 
+    bending_inertia_length_exponent: float = 0.0
+    """How the bending modes' inertia and damping grow with the PEA length:
+    both scale as ``(l / l_mid) ** exponent`` (``l_mid``: mid stroke, where
+    the two entries above hold). 0 = constant (the paper's lumped model); 2
+    for an arm of constant mass bending at constant curvature, whose
+    generalised inertia per radian grows with the square of its length and
+    whose damping is proportional to its mass."""
+
     pea_effective_area_m2: float = 1.5e-3
     """Effective piston area of one PEA (about a 44 mm hexagon)."""
 
@@ -221,6 +232,8 @@ class ArmModel:
     c_e: float
     mu_b: float
     c_b: float
+    l_mid: float  # PEA length at mid stroke: mu_b and c_b hold there
+    inertia_exponent: float  # mu_b and c_b scale as (l / l_mid) ** inertia_exponent
     n_poly: float
     p_atm: float
     area_pea: float
@@ -266,7 +279,7 @@ class ArmModel:
             self.n_poly,
             self.p_atm,
         ]
-        return np.array(head + list(self.resistance), dtype=float)
+        return np.array(head + list(self.resistance) + [self.l_mid, self.inertia_exponent], dtype=float)
 
 
 def _elastic_e(e, p_pre, eps, k1, k3):
@@ -309,6 +322,9 @@ def validate_arm_params(p: ArmParams) -> None:
         "tip_ball_radius_m",
         "calibration_gravity_m_s2",
     ]
+    n_inertia = p.bending_inertia_length_exponent
+    if not -4.0 <= n_inertia <= 6.0:
+        raise ValueError(f"arm.bending_inertia_length_exponent must be in [-4, 6], got {n_inertia!r}")
     for name in positive:
         if getattr(p, name) <= 0:
             raise ValueError(f"arm.{name} must be > 0, got {getattr(p, name)!r}")
@@ -421,6 +437,8 @@ def derive_model(p: ArmParams) -> ArmModel:
         c_e=c_e,
         mu_b=mu_b,
         c_b=c_b,
+        l_mid=l_fold + e_mid,
+        inertia_exponent=p.bending_inertia_length_exponent,
         n_poly=n,
         p_atm=p_atm,
         area_pea=p.pea_effective_area_m2,

@@ -4,7 +4,7 @@ the forward static map (pressures -> tip) and the reachable workspace.
 The dynamics in :mod:`softarm_drake.arm.dynamics` are written in force form,
 so the *inverse* map is explicit: the pressure needed to hold a configuration
 is its elastic plus gravity load. The forward map solves monotone 1-D
-equations by bisection (vectorised).
+equations by bisection (compiled).
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses as dc
 
 import numpy as np
+from numba import njit
 
 from softarm_drake.arm import correction
 from softarm_drake.arm.elastic import bending_load_coefficient, elongation_load
@@ -123,30 +124,50 @@ def reachability(m: ArmModel, tip, max_pressure_pa: float | None = None) -> Reac
     return Reachability(ok, pressures, needs_vacuum & ~no_solution, over & ~no_solution, no_solution)
 
 
-def _bisect(fun, lo, hi, target, iterations=80):
-    lo = np.broadcast_to(np.asarray(lo, dtype=float), np.shape(target)).copy()
-    hi = np.broadcast_to(np.asarray(hi, dtype=float), np.shape(target)).copy()
-    for _ in range(iterations):
-        mid = 0.5 * (lo + hi)
-        below = fun(mid) < target
-        lo = np.where(below, mid, lo)
-        hi = np.where(below, hi, mid)
-    return 0.5 * (lo + hi)
+#: bisection steps of the forward static map (below 1e-15 m / rad of bracket)
+BISECTION_STEPS = 80
+
+
+@njit(cache=True)
+def _equilibrium(a, target_e, p_pre, eps, k_e1, k_e3, l_fold, k_b1, k_b3, gb_per_length, e_out, theta_out):
+    """The two monotone 1-D equations of the forward static map, by
+    bisection, compiled: F_e(e) = a_e + w_e g on [-0.2, 1] m, then
+    (F_b + G_b)(theta) = |a_b| on [0, pi] at that length."""
+    for i in range(a.shape[0]):
+        lo, hi = -0.2, 1.0
+        for _ in range(BISECTION_STEPS):
+            mid = 0.5 * (lo + hi)
+            if elongation_load(mid, p_pre, eps, k_e1, k_e3) < target_e[i]:
+                lo = mid
+            else:
+                hi = mid
+        e = 0.5 * (lo + hi)
+        l = l_fold + e
+        mag = np.hypot(a[i, 1], a[i, 2])
+        lo, hi = 0.0, np.pi
+        for _ in range(BISECTION_STEPS):
+            mid = 0.5 * (lo + hi)
+            if bending_load_coefficient(mid * mid, l, k_b1, k_b3, gb_per_length) * mid < mag:
+                lo = mid
+            else:
+                hi = mid
+        e_out[i] = e
+        theta_out[i] = 0.5 * (lo + hi)
 
 
 def equilibrium_from_pressures(m: ArmModel, pressures):
     """Forward static map (no hysteresis): pressures (..., 5) -> (e, beta)."""
     p = np.asarray(pressures, dtype=float)
     a = actuation_from_pressures(p)
-    target_e = a[..., 0] + m.w_e * m.g
-    e = _bisect(lambda x: elastic_elongation(m, x), -0.2, 1.0, target_e)
-    l = m.l_fold + e
+    flat = np.ascontiguousarray(a.reshape(-1, 3))
+    target_e = flat[:, 0] + m.w_e * m.g
+    e = np.empty(len(flat))
+    theta = np.empty(len(flat))
+    _equilibrium(
+        flat, target_e, m.p_pre, m.eps, m.k_e1, m.k_e3, m.l_fold, m.k_b1, m.k_b3, m.gb_per_length, e, theta
+    )
+    e, theta = e.reshape(a.shape[:-1]), theta.reshape(a.shape[:-1])
     mag = np.hypot(a[..., 1], a[..., 2])
-
-    def moment(theta):
-        return bending_load_coefficient(theta**2, l, m.k_b1, m.k_b3, m.gb_per_length) * theta
-
-    theta = _bisect(moment, 0.0, np.pi, mag)
     with np.errstate(invalid="ignore", divide="ignore"):
         unit = np.where(mag[..., None] > 0, a[..., 1:] / np.where(mag > 0, mag, 1)[..., None], 0.0)
     return e, theta[..., None] * unit

@@ -74,6 +74,14 @@ DYNAMIC_PARAMETERS = (
     "bellows_gas_time_constant_s",
 )
 HYSTERESIS_PARAMETERS = ("hysteresis_pressure_pa",)
+#: the optional mode scaling: bending inertia and damping that grow with the
+#: length (ArmParams.bending_inertia_length_exponent)
+MODE_SCALING_PARAMETERS = ("bending_inertia_length_exponent",)
+#: parameters that may be 0 (or negative) are fitted as offsets from the
+#: initial value, within these physical ranges; all others as log-ratios
+ADDITIVE = {"bending_inertia_length_exponent": (-1.0, 5.0)}
+#: where the length exponent starts: an arm of constant mass bending at constant curvature
+MODE_SCALING_START = 2.0
 #: relative standard error above which a parameter counts as not determined
 UNDETERMINED = 0.03
 #: |correlation| of two parameters' estimates above which neither counts as determined
@@ -128,8 +136,19 @@ class FitResult:
     valve_report: dict | None = None  # what fit_valves found, or why it did not run
 
 
+def _value(initial: ArmParams, name: str, th: float) -> float:
+    v = getattr(initial, name)
+    return float(v + th) if name in ADDITIVE else float(v * np.exp(th))
+
+
+def _theta(initial: ArmParams, name: str, value: float) -> float:
+    """The fitted coordinate of ``value`` (the inverse of :func:`_value`)."""
+    v = getattr(initial, name)
+    return float(value - v) if name in ADDITIVE else float(np.log(value / v))
+
+
 def _with(params: ArmParams, names, theta, initial: ArmParams) -> ArmParams:
-    values = {n: getattr(initial, n) * float(np.exp(th)) for n, th in zip(names, theta, strict=True)}
+    values = {n: _value(initial, n, th) for n, th in zip(names, theta, strict=True)}
     return dc.replace(params, **values)
 
 
@@ -137,6 +156,10 @@ def _bounds(names, initial: ArmParams):
     lo, hi = [], []
     for n in names:
         v = getattr(initial, n)
+        if n in ADDITIVE:
+            lo.append(ADDITIVE[n][0] - v)
+            hi.append(ADDITIVE[n][1] - v)
+            continue
         a, b = np.log(0.2), np.log(5.0)
         if n.endswith("hardening_fraction"):
             b = min(b, np.log(0.95 / v))
@@ -238,6 +261,10 @@ def _fit_statics(rec, valves, initial, names, rows, tip_sigma):
     ), int(sel.sum())
 
 
+class NonFiniteStart(ValueError):
+    """The model at a fit's starting point does not simulate to finite values."""
+
+
 def solve(residual_sets, theta0, lo, hi, max_nfev: int):
     """``least_squares`` with the fit's robust loss on ``theta`` within
     [lo, hi]; ``residual_sets(list of theta)`` gives each one's residual
@@ -249,9 +276,12 @@ def solve(residual_sets, theta0, lo, hi, max_nfev: int):
         r = residual_sets([theta] + [theta + h * e for e in np.eye(len(theta))])
         return np.column_stack([(r[i + 1] - r[0]) / h for i in range(len(theta))])
 
+    theta0 = np.clip(theta0, lo + 1e-9, hi - 1e-9)
+    if not np.all(np.isfinite(residual_sets([theta0])[0])):
+        raise NonFiniteStart("the model does not simulate to finite values at the fit's starting point")
     return optimize.least_squares(
         lambda th: residual_sets([th])[0],
-        np.clip(theta0, lo + 1e-9, hi - 1e-9),
+        theta0,
         jac=jac,
         bounds=(lo, hi),
         loss="soft_l1",
@@ -287,6 +317,7 @@ def fit_one(
     *,
     max_step_s: float = 0.025,
     hysteresis: bool = False,
+    mode_scaling: bool = False,
     holdout: float = 0.3,
     tip_sigma_m: float = TIP_SIGMA_M,
     pressure_sigma_pa: float = 200.0,
@@ -296,7 +327,8 @@ def fit_one(
     hold: tuple = (),
 ) -> FitResult:
     """Fit ``initial`` to ``rec`` in the three stages of the module docstring,
-    in one structure (``hysteresis``: also fit the loop's width); ``progress(text)``,
+    in one structure (``hysteresis``: also fit the loop's width;
+    ``mode_scaling``: also the bending modes' length exponent); ``progress(text)``,
     if given, hears of each stage as it starts."""
     t0 = time.perf_counter()
     say = progress or (lambda text: None)
@@ -312,9 +344,13 @@ def fit_one(
     d_names = [n for n in DYNAMIC_PARAMETERS if n not in hold]
     d_names += [n for n in also if n in DYNAMIC_PARAMETERS and n not in d_names]
     d_names += list(HYSTERESIS_PARAMETERS) if hysteresis else []
+    d_names += [n for n in MODE_SCALING_PARAMETERS if n not in hold] if mode_scaling else []
     if hysteresis and initial.hysteresis_pressure_pa <= 0:
         initial = dc.replace(initial, hysteresis_pressure_pa=200.0)
         statics_fitted = dc.replace(statics_fitted, hysteresis_pressure_pa=200.0)
+    if mode_scaling and initial.bending_inertia_length_exponent == 0:
+        initial = dc.replace(initial, bending_inertia_length_exponent=MODE_SCALING_START)
+        statics_fitted = dc.replace(statics_fitted, bending_inertia_length_exponent=MODE_SCALING_START)
     problem = Problem(
         rec,
         valves,
@@ -374,12 +410,17 @@ def _uncertainty(names, fitted: ArmParams, r) -> tuple[dict, dict]:
     s2 = float(np.sum(r.fun**2)) / dof
     cov = s2 * np.linalg.pinv(jac.T @ jac)
     se_theta = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    se = {n: float(getattr(fitted, n) * s) for n, s in zip(names, se_theta, strict=True)}
+    se = {
+        n: float(s if n in ADDITIVE else getattr(fitted, n) * s) for n, s in zip(names, se_theta, strict=True)
+    }
     undetermined = {
         n: f"relative standard error {s:.2f}"
         for n, s in zip(names, se_theta, strict=True)
-        if not s <= UNDETERMINED
+        if not s <= UNDETERMINED and n not in ADDITIVE
     }
+    for n in names:  # an offset is determined when its standard error is small against its range
+        if n in ADDITIVE and not se[n] <= UNDETERMINED * (ADDITIVE[n][1] - ADDITIVE[n][0]):
+            undetermined[n] = f"standard error {se[n]:.3g}"
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(se_theta, se_theta)
     for i, j in zip(*np.triu_indices(len(names), 1), strict=True):
@@ -604,11 +645,13 @@ def check_names(also, hold) -> None:
     from softarm_drake.errors import InputError
 
     fields = {f.name: f for f in dc.fields(ArmParams)}
-    fittable = set(STATIC_PARAMETERS) | set(DYNAMIC_PARAMETERS)
+    fittable = set(STATIC_PARAMETERS) | set(DYNAMIC_PARAMETERS) | set(MODE_SCALING_PARAMETERS)
     for flag, names in (("--fit-also", also), ("--hold", hold)):
         for n in names:
             if n not in fields or fields[n].type not in (float, "float"):
                 raise InputError(f"{flag}: {n!r} is not a scalar arm parameter")
+            if flag == "--fit-also" and n in MODE_SCALING_PARAMETERS:
+                raise InputError(f"--fit-also: {n!r} is part of the mode scaling: use --mode-scaling")
             if flag == "--hold" and n not in fittable:
                 raise InputError(
                     f"--hold: {n!r} is not fitted anyway (fitted: {', '.join(sorted(fittable))})"
@@ -670,6 +713,15 @@ def select_structure(simple: FitResult, richer: FitResult, part: str) -> tuple[F
         )
     kept = richer if keep else simple
     return kept, {"kept": part if keep else "without " + part, "why": why}
+
+
+def at_noise_floor(r: FitResult) -> bool:
+    """Is ``r``'s held-out RMSE (:func:`holdout_norm`) already at the
+    record's tip noise σ? The held-out error of any model is at least the
+    noise, so a richer structure could then not lower it by
+    :data:`KEEP_FRACTION` (``σ / (1 - KEEP_FRACTION)`` or less): it is not
+    fitted at all."""
+    return holdout_norm(r.rmse_after_m) <= r.noise["tip_m"] / (1 - KEEP_FRACTION)
 
 
 def model_verdict(result: FitResult, tip_sigma_m: float, physical: FitResult | None = None) -> dict:
@@ -749,7 +801,7 @@ def choose_correction_degrees(
     return (best[0], best[1]), table
 
 
-def fit_correction(physical: FitResult, *, max_nfev: int = 200, progress=None) -> FitResult:
+def fit_correction(physical: FitResult, *, also: tuple = (), max_nfev: int = 200, progress=None) -> FitResult:
     """The physical fit plus a learnt tip correction (:mod:`softarm_drake.arm.correction`):
     its degrees by :func:`choose_correction_degrees` on the physical fit's
     residual, then the physical parameters refitted with the correction
@@ -759,7 +811,8 @@ def fit_correction(physical: FitResult, *, max_nfev: int = 200, progress=None) -
     bent to make up for what only the correction can explain."""
     say = progress or (lambda text: None)
     t0 = time.perf_counter()
-    problem, initial, names = physical.problem, physical.initial, physical.names
+    problem, initial = physical.problem, physical.initial
+    names = list(physical.names) + [k for k in also if k not in physical.names]
     rec, n = problem.rec, problem.n_rows
     rows = problem.tip_rows[:n]
 
@@ -786,9 +839,26 @@ def fit_correction(physical: FitResult, *, max_nfev: int = 200, progress=None) -
             out.append(problem.residuals_of(tm + correction.offset(c, lm, bm), st[:, dynamics.P]))
         return out
 
-    theta0 = np.array([np.log(getattr(physical.fitted, k) / getattr(initial, k)) for k in names])
     lo, hi = _bounds(names, initial)
-    res = solve(residual_sets, theta0, lo, hi, max_nfev)
+    starts = [physical.fitted]
+    if set(MODE_SCALING_PARAMETERS) & set(also):
+        # a mode that scales with length is a different mode: start it from the
+        # constant-curvature exponent, at the physical fit's and at the initial
+        # arm's bending mode (a fit without it may have damped the mode away)
+        mode = ("bending_natural_frequency_rad_s", "bending_damping_ratio")
+        scaled = dc.replace(physical.fitted, bending_inertia_length_exponent=MODE_SCALING_START)
+        starts = [scaled, dc.replace(scaled, **{k: getattr(initial, k) for k in mode})]
+        starts.append(physical.fitted)  # the physical fit itself, should both diverge
+    res = None
+    for start in starts:  # the lowest cost on the estimation part
+        if res is not None and start is physical.fitted and len(starts) > 1:
+            break  # the fallback is not needed
+        theta0 = np.array([_theta(initial, k, getattr(start, k)) for k in names])
+        try:
+            r = solve(residual_sets, theta0, lo, hi, max_nfev)
+        except NonFiniteStart:  # a start whose mode the integrator cannot follow
+            continue
+        res = r if res is None or r.cost < res.cost else res
     params = _with(initial, names, res.x, initial)
     (m,), (x,) = run([params])
     lm, bm, tm = _physical_configuration(m, x)
@@ -815,6 +885,102 @@ def fit_correction(physical: FitResult, *, max_nfev: int = 200, progress=None) -
     )
 
 
+#: the refinements of a physical structure: flag, key of the report's ``structure``
+REFINEMENTS = {
+    "mode scaling": ("--mode-scaling", "mode_scaling"),
+    "learnt correction": ("--correction", "correction"),
+}
+SCALING, CORRECTION = "mode scaling", "learnt correction"
+
+
+def refine(physical: FitResult, options: dict, fit_scaled, tip_sigma_m: float, max_nfev: int, progress=None):
+    """The refinements of the kept physical structure: the mode scaling
+    (a physical part) and the learnt correction, each tried only where the
+    model is not within the noise (or when forced) and kept by the held-out
+    rule of :func:`select_structure`.
+
+    Candidates: the physics; the physics with the mode scaling
+    (``fit_scaled()``, a :func:`fit_one`); the correction on each; for the
+    scaling with the correction, the lower-cost of the correction on the
+    scaled physics and the correction with the scaling freed in its refit
+    (the scaling may pay only once the correction has the statics). From the
+    simplest allowed candidate a richer one (one part more) is taken when it
+    earns its part, the best such first, until none does. ``options``: part
+    -> True (forced) / False (forbidden) / None (chosen from the data).
+    Returns (the kept fit, its physics without the correction)."""
+    say = progress or (lambda text: None)
+    structure, label = physical.structure, physical.structure["kept"]
+    cands = {frozenset(): physical}
+    why = {}
+
+    def within(r):
+        return model_verdict(r, tip_sigma_m)["verdict"] == "within noise"
+
+    def add(parts, r):
+        entry = _candidate(" + ".join([label, *[p for p in REFINEMENTS if p in parts]]), sorted(parts), r)
+        if CORRECTION in parts:
+            entry |= {k: r.stages[-1][k] for k in ("correction_degrees", "degree_cross_validation")}
+        structure["candidates"].append(entry)
+        cands[frozenset(parts)] = r
+
+    def correct(r, also=()):
+        return fit_correction(r, also=also, max_nfev=max_nfev, progress=progress)
+
+    if options[SCALING] is None and within(physical):
+        why[SCALING] = "not tried: the physical model is within the noise"
+    elif options[SCALING] is not False:
+        say(f"structure: {label} + mode scaling")
+        try:
+            add({SCALING}, fit_scaled())
+        except NonFiniteStart as exc:
+            why[SCALING] = f"could not be fitted: {exc}"
+    best_physics = _select(cands, {SCALING: options[SCALING]}, why)
+    if options[CORRECTION] is None and within(best_physics):
+        why[CORRECTION] = "not tried: the physical model is within the noise"
+    elif options[CORRECTION] is not False:
+        scaled = cands.get(frozenset({SCALING}))
+        if options[SCALING] is not True:
+            add({CORRECTION}, correct(physical))
+        if scaled is not None:
+            say("structure: the learnt correction with the mode scaling")
+            on_scaled, freed = correct(scaled), correct(physical, MODE_SCALING_PARAMETERS)
+            lower = on_scaled if on_scaled.stages[-1]["cost"] <= freed.stages[-1]["cost"] else freed
+            add({SCALING, CORRECTION}, lower)
+    kept = _select(cands, options, why)
+    parts = next(k for k, v in cands.items() if v is kept)
+    for part, (flag, key) in REFINEMENTS.items():
+        if options[part] is not None and not why.get(part, "").startswith("could not"):
+            why[part] = f"forced by {flag}" if options[part] else f"forbidden by --no-{flag[2:]}"
+        structure[key] = {"kept": part in parts, "why": why.get(part, "")}
+    kept.structure = structure
+    return kept, cands[parts - {CORRECTION}]
+
+
+def _select(cands: dict, options: dict, why: dict) -> FitResult:
+    """Climb from the simplest allowed candidate (:func:`refine`); ``why``
+    hears, per part, the last verdict of the held-out rule on it."""
+
+    def allowed(parts):
+        return all((p in parts) == o for p, o in options.items() if o is not None)
+
+    pool = {k: v for k, v in cands.items() if allowed(k)}
+    if not pool:
+        return cands[frozenset()]
+    current = min(pool, key=len)
+    while True:
+        richer = []
+        for k in pool:
+            if len(k) == len(current) + 1 and current < k:
+                (part,) = k - current
+                _, choice = select_structure(pool[current], pool[k], part)
+                why[part] = choice["why"]
+                if choice["kept"] == part:
+                    richer.append(k)
+        if not richer:
+            return pool[current]
+        current = min(richer, key=lambda k: holdout_norm(pool[k].rmse_after_m))
+
+
 def _candidate(name: str, parts: list, r: FitResult) -> dict:
     return {
         "structure": name,
@@ -832,6 +998,7 @@ def fit(
     initial: ArmParams,
     *,
     hysteresis: bool | None = None,
+    mode_scaling: bool | None = None,
     learnt_correction: bool | None = None,
     valves_from_data: bool | None = None,
     tip_sigma_m: float = TIP_SIGMA_M,
@@ -840,25 +1007,29 @@ def fit(
 ) -> FitResult:
     """Fit ``initial`` to ``rec``, choosing the model's structure from the data.
 
-    The model's optional part is the Bouc-Wen hysteresis. ``hysteresis``
-    True or False forces or forbids it; None (the default) fits both
-    structures and keeps the hysteresis only if it lowers the held-out error
-    beyond the noise (:func:`select_structure`). The result's ``structure``
-    lists each candidate's held-out error and why the kept one was kept;
-    ``verdict`` says whether the kept model is within the camera's noise.
+    The model's optional parts are the Bouc-Wen hysteresis and the bending
+    modes' length scaling. ``hysteresis`` True or False forces or forbids
+    the first; None (the default) fits both structures and keeps the
+    hysteresis only if it lowers the held-out error beyond the noise
+    (:func:`select_structure`). The result's ``structure`` lists each
+    candidate's held-out error and why the kept one was kept; ``verdict``
+    says whether the kept model is within the camera's noise.
 
-    Then the learnt correction (:func:`fit_correction`): ``learnt_correction``
-    True or False forces or forbids it; None tries it when the physical
-    model's held-out error is above the noise (:func:`model_verdict`) and
-    keeps it by the same rule as a physical part.
+    Then the refinements (:func:`refine`): the mode scaling
+    (``mode_scaling``) and the learnt correction (:func:`fit_correction`,
+    ``learnt_correction``), each True or False to force or forbid it, None
+    to try it where the model's held-out error is above the noise
+    (:func:`model_verdict`) and keep it by the same rule.
 
     First the valves (:func:`fit_valves`): ``valves_from_data`` True or
     False forces or forbids it; None fits them when the record has chamber
     pressure readings (which see the valves directly). They are fitted with
     the model the whole fit finds with ``valves`` (structure and correction
     included: an arm model that misses its tip distorts the chamber
-    volumes it predicts, and the valves would make up for it), and the
-    whole fit then runs again with the valves found. Other keywords as
+    volumes it predicts, and the valves would make up for it); if they
+    differ from the scenario's, the whole fit runs again with them (a
+    structure chosen with wrong valves may stand in for them: a correction
+    or a hysteresis making up for a valve's lag). Other keywords as
     :func:`fit_one`."""
     say = progress or (lambda text: None)
     t0 = time.perf_counter()
@@ -868,7 +1039,12 @@ def fit(
         valve_report = {"fitted": False, "why": "the record has no chamber pressures: the scenario's valves"}
     else:  # the whole fit with the scenario's valves, the valves with that model, the whole fit again
         say("valves: first the whole fit with the scenario's valves")
-        options = dict(hysteresis=hysteresis, learnt_correction=learnt_correction, tip_sigma_m=tip_sigma_m)
+        options = dict(
+            hysteresis=hysteresis,
+            mode_scaling=mode_scaling,
+            learnt_correction=learnt_correction,
+            tip_sigma_m=tip_sigma_m,
+        )
         pre = fit(rec, valves, initial, valves_from_data=False, progress=progress, **options, **kw)
         say("valves: each channel's lags, dead zone and DAC resolution, with that model")
         scenario_valves = valves
@@ -906,14 +1082,23 @@ def fit(
     else:
         say("structure 1/2: without hysteresis")
         simple = fit_one(rec, valves, base, hysteresis=False, **kw)
-        say("structure 2/2: with a fitted hysteresis")
-        richer = fit_one(rec, valves, initial, hysteresis=True, **kw)
-        r, choice = select_structure(simple, richer, "hysteresis")
+        candidates = [_candidate("no hysteresis", [], simple)]
+        if at_noise_floor(simple):
+            r = simple
+            a, sigma = holdout_norm(simple.rmse_after_m), simple.noise["tip_m"]
+            choice = {
+                "kept": "without hysteresis",
+                "why": f"hysteresis not tried: without it the held-out RMSE ({a * 1e3:.2f} mm) is at the "
+                f"record's tip noise ({sigma * 1e3:.2f} mm), which no richer structure can lower by "
+                f"{100 * KEEP_FRACTION:.0f} %",
+            }
+        else:
+            say("structure 2/2: with a fitted hysteresis")
+            richer = fit_one(rec, valves, initial, hysteresis=True, **kw)
+            candidates.append(_candidate("hysteresis", ["hysteresis"], richer))
+            r, choice = select_structure(simple, richer, "hysteresis")
         r.structure = {
-            "candidates": [
-                _candidate("no hysteresis", [], simple),
-                _candidate("hysteresis", ["hysteresis"], richer),
-            ],
+            "candidates": candidates,
             **choice,
             "criterion": (
                 "a part is kept when it lowers the held-out tip RMSE (root mean square over the axes) by "
@@ -921,28 +1106,13 @@ def fit(
                 "tip noise σ"
             ),
         }
-    physical = r
-    physical_verdict = model_verdict(physical, tip_sigma_m)
-    if learnt_correction is False:
-        why = "forbidden by --no-correction"
-    elif learnt_correction is None and physical_verdict["verdict"] == "within noise":
-        why = "not tried: the physical model is within the noise"
-    else:
-        corrected = fit_correction(physical, max_nfev=kw.get("max_nfev", 200), progress=progress)
-        physical.structure["candidates"].append(
-            _candidate(f"{physical.structure['kept']} + learnt correction", ["learnt correction"], corrected)
-            | {
-                "correction_degrees": corrected.stages[-1]["correction_degrees"],
-                "degree_cross_validation": corrected.stages[-1]["degree_cross_validation"],
-            }
-        )
-        if learnt_correction:
-            r, why = corrected, "forced by --correction"
-        else:
-            r, choice = select_structure(physical, corrected, "a learnt correction")
-            why = choice["why"]
-        r.structure = physical.structure
-    r.structure["correction"] = {"kept": correction.active(r.fitted.tip_correction), "why": why}
+    hyst = "hysteresis_pressure_pa" in r.names
+
+    def fit_scaled():
+        return fit_one(rec, valves, initial if hyst else base, hysteresis=hyst, mode_scaling=True, **kw)
+
+    options = {SCALING: mode_scaling, CORRECTION: learnt_correction}
+    r, physical = refine(r, options, fit_scaled, tip_sigma_m, kw.get("max_nfev", 200), progress)
     r.wall_time_s = time.perf_counter() - t0
     r.verdict = model_verdict(r, tip_sigma_m, physical if r is not physical else None)
     r.valve_report = valve_report
