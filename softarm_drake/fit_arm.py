@@ -256,6 +256,20 @@ def cmd_fit(args) -> int:
     )
     for name, why in result.undetermined.items():
         print(f"warning: {name} is not determined by the data ({why})", file=sys.stderr)
+    step = result.step_check
+    if not step["stable"] and "why" in step:
+        print(
+            f"warning: the fitted model {step['why']} at the {step['step_s'] * 1e3:.1f} ms step",
+            file=sys.stderr,
+        )
+    elif not step["stable"]:
+        print(
+            f"warning: the fitted modes are too stiff for the {step['step_s'] * 1e3:.1f} ms step: "
+            f"RK4 amplifies them by up to {step['max_rk4_amplification']:.2f} per step (eigenvalue "
+            f"{step['stiffest_eigenvalue_per_s'][0]:.0f}{step['stiffest_eigenvalue_per_s'][1]:+.0f}j /s); "
+            "run the model with a smaller simulation.time_step_s",
+            file=sys.stderr,
+        )
     print(f"wrote {args.out}/arm_fitted.yaml and fit.json (use it with arm_file: in a scenario)")
     return EXIT_OK
 
@@ -303,6 +317,7 @@ def calibration_summary(result, args, scenario_file, initial_file, plots) -> dic
         "structure": result.structure,
         "valves": result.valve_report,
         "verdict": result.verdict,
+        "step_check": result.step_check,
         "stages": result.stages,
         "converged": result.converged,
         "wall_time_s": result.wall_time_s,

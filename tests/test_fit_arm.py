@@ -349,6 +349,10 @@ def test_an_arm_outside_the_models_family_is_called_inadequate(tmp_path):
     assert worst < 0.5 * s["verdict"]["physical_worst_axis_rmse_m"]
     # the mode scaling is tried too (the rod's modes do slow down with length) and reported
     assert any("mode scaling" in c["parts"] for c in s["structure"]["candidates"])
+    assert s["step_check"]["stable"] and s["step_check"]["states_checked"] > 0  # the station's step holds it
+    for c in s["structure"]["candidates"]:  # every candidate names all its parts
+        named = [x for x in c["structure"].split(" + ") if x not in ("no hysteresis", "without hysteresis")]
+        assert c["parts"] == named, c
     assert s["structure"]["mode_scaling"]["why"] and "mode scaling:" in p.stdout
     arm = yaml.safe_load((fit / "arm_fitted.yaml").read_text())["arm"]
     assert arm["tip_correction"]["radial_degree"] > 0  # exported with the fitted arm

@@ -314,3 +314,30 @@ def test_each_valves_dead_zone_lags_and_dac_come_from_the_record():
     assert [found[ch]["dac_bits"]["fitted"] for ch in ("pea", "b1", "b2", "b3")] == [12] * 4
     assert sum(found[ch]["dead_zone_pa"]["determined"] for ch in channels) >= 4
     assert r.valves.channels["b4"].dac_bits == 8  # and the fitted valves are what the result carries
+
+
+def test_the_step_check_finds_the_modes_rk4_cannot_follow_like_the_steps_themselves():
+    """The fit's step check (RK4's amplification at the model's eigenvalues)
+    against the real RK4 step of the dynamics: a small disturbance of a pose
+    held by a model with a stiff bending mode grows per step by the factor
+    the check reports (power iteration over 40 steps), the datasheet arm's
+    modes are followed, and a smaller step follows the stiff ones too."""
+    stiff = derive_model(dc.replace(ArmParams(), bending_natural_frequency_rad_s=110.0))
+    x0 = dynamics.equilibrium_state(stiff, np.array([12e3, 0.0, 8e3, 0.0, 0.0]))
+    h = 0.025
+    report = modelfit.step_stability(stiff, x0[None], h)
+    assert not report["stable"] and report["max_rk4_amplification"] > 1.05
+    d = np.zeros(dynamics.NX)
+    d[4] = 1.0  # a bending rate; renormalised every step, so it stays a small disturbance
+    growth = []
+    for _ in range(40):
+        x = dynamics.step(stiff, x0 + 1e-7 * d, x0[dynamics.P], h)
+        d = (x - dynamics.step(stiff, x0, x0[dynamics.P], h)) / 1e-7
+        growth.append(np.linalg.norm(d))
+        d /= growth[-1]
+    assert np.mean(growth[-10:]) == pytest.approx(report["max_rk4_amplification"], rel=0.1)
+    assert modelfit.step_stability(stiff, x0[None], 0.002)["stable"]
+    datasheet = derive_model(ArmParams())
+    held = dynamics.equilibrium_state(datasheet, np.array([[4e3, 0, 0, 0, 0], [20e3, 0, 20e3, 0, 0]]))
+    assert modelfit.step_stability(datasheet, held, h)["stable"]
+    assert modelfit.step_stability(stiff, np.full((3, dynamics.NX), np.nan), h)["why"] == "the model diverges"

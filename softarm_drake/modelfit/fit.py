@@ -134,6 +134,7 @@ class FitResult:
     problem: Problem | None = dc.field(default=None, repr=False)  # the estimation problem it solved
     valves: ValveParams | None = None  # the valves the fit used (fitted ones when fit_valves ran)
     valve_report: dict | None = None  # what fit_valves found, or why it did not run
+    step_check: dict | None = None  # can the station's RK4 step follow the fitted modes? (step_stability)
 
 
 def _value(initial: ArmParams, name: str, th: float) -> float:
@@ -724,6 +725,46 @@ def at_noise_floor(r: FitResult) -> bool:
     return holdout_norm(r.rmse_after_m) <= r.noise["tip_m"] / (1 - KEEP_FRACTION)
 
 
+#: states along the record at which the fitted model's step stability is checked
+STEP_CHECK_STATES = 200
+
+
+def step_stability(model, states: np.ndarray, h: float) -> dict:
+    """Can the station's RK4 step ``h`` hold the model's poses? At up to
+    :data:`STEP_CHECK_STATES` of ``states`` (the record's settled holds,
+    from rest to full extension: at rest the hysteresis adds no stiffness,
+    while in fast motion its state relaxes briefly at rates no step need
+    follow), the largest modulus of RK4's amplification factor
+    R(z) = 1 + z + z²/2 + z³/6 + z⁴/24 over the eigenvalues h λ of the
+    linearised dynamics (finite differences of :func:`dynamics.derivatives`,
+    the valve outputs held at the chamber pressures): above 1 the integrator
+    is unstable there, and a fit with stiffer modes than the step is
+    reported rather than silently exported."""
+    x = np.asarray(states, dtype=float)
+    if not np.all(np.isfinite(x)):
+        return {"step_s": float(h), "states_checked": 0, "stable": False, "why": "the model diverges"}
+    x = x[np.linspace(0, len(x) - 1, min(len(x), STEP_CHECK_STATES)).astype(int)]
+    u = x[:, dynamics.P]
+    eps = np.maximum(1e-6, 1e-6 * np.abs(x))
+    f0 = dynamics.derivatives(model, x, u)
+    jac = np.empty((len(x), dynamics.NX, dynamics.NX))
+    for j in range(dynamics.NX):
+        xp = x.copy()
+        xp[:, j] += eps[:, j]
+        jac[:, :, j] = (dynamics.derivatives(model, xp, u) - f0) / eps[:, j : j + 1]
+    lam = np.linalg.eigvals(jac)
+    z = h * lam
+    amplification = np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)
+    worst = np.unravel_index(np.argmax(amplification), amplification.shape)
+    return {
+        "step_s": float(h),
+        "states_checked": len(x),
+        "max_rk4_amplification": float(amplification[worst]),
+        "stiffest_eigenvalue_per_s": [float(lam[worst].real), float(lam[worst].imag)],
+        "stable": bool(amplification[worst] <= 1.0 + 1e-9),
+    }
+
+
 def model_verdict(result: FitResult, tip_sigma_m: float, physical: FitResult | None = None) -> dict:
     """``within noise`` when every axis's held-out RMSE of the physical model
     is within :data:`ADEQUATE_NOISE` camera σ; ``corrected`` when it is not
@@ -910,6 +951,7 @@ def refine(physical: FitResult, options: dict, fit_scaled, tip_sigma_m: float, m
     Returns (the kept fit, its physics without the correction)."""
     say = progress or (lambda text: None)
     structure, label = physical.structure, physical.structure["kept"]
+    base_parts = ["hysteresis"] if "hysteresis_pressure_pa" in physical.names else []
     cands = {frozenset(): physical}
     why = {}
 
@@ -917,7 +959,8 @@ def refine(physical: FitResult, options: dict, fit_scaled, tip_sigma_m: float, m
         return model_verdict(r, tip_sigma_m)["verdict"] == "within noise"
 
     def add(parts, r):
-        entry = _candidate(" + ".join([label, *[p for p in REFINEMENTS if p in parts]]), sorted(parts), r)
+        names = [p for p in REFINEMENTS if p in parts]
+        entry = _candidate(" + ".join([label, *names]), base_parts + names, r)
         if CORRECTION in parts:
             entry |= {k: r.stages[-1][k] for k in ("correction_degrees", "degree_cross_validation")}
         structure["candidates"].append(entry)
@@ -1116,6 +1159,14 @@ def fit(
     r.wall_time_s = time.perf_counter() - t0
     r.verdict = model_verdict(r, tip_sigma_m, physical if r is not physical else None)
     r.valve_report = valve_report
+    problem = r.problem
+    states = openloop.states([derive_model(r.fitted)], problem.delivered, rec.dt, problem.n_sub, len(rec.t))[
+        0
+    ]
+    held = settled_rows(rec)  # the settled holds (the tip's frames are not needed)
+    r.step_check = step_stability(
+        derive_model(r.fitted), states[held] if held.any() else states, rec.dt / problem.n_sub
+    )
     if valve_report["fitted"]:  # "before" is the initial model with the scenario's valves
         r.rmse_before_m = pre.rmse_before_m
         r.simulated_tip[0], r.simulated_pressure[0] = pre.simulated_tip[0], pre.simulated_pressure[0]
