@@ -881,25 +881,28 @@ def fit_correction(physical: FitResult, *, also: tuple = (), max_nfev: int = 200
         return out
 
     lo, hi = _bounds(names, initial)
-    starts = [physical.fitted]
+
+    def lowest_cost(starts):  # the best solve from these starts, on the estimation part
+        best = None
+        for start in starts:
+            theta0 = np.array([_theta(initial, k, getattr(start, k)) for k in names])
+            try:
+                r = solve(residual_sets, theta0, lo, hi, max_nfev)
+            except NonFiniteStart:  # a start whose mode the integrator cannot follow
+                continue
+            best = r if best is None or r.cost < best.cost else best
+        return best
+
+    res = None
     if set(MODE_SCALING_PARAMETERS) & set(also):
         # a mode that scales with length is a different mode: start it from the
         # constant-curvature exponent, at the physical fit's and at the initial
         # arm's bending mode (a fit without it may have damped the mode away)
         mode = ("bending_natural_frequency_rad_s", "bending_damping_ratio")
         scaled = dc.replace(physical.fitted, bending_inertia_length_exponent=MODE_SCALING_START)
-        starts = [scaled, dc.replace(scaled, **{k: getattr(initial, k) for k in mode})]
-        starts.append(physical.fitted)  # the physical fit itself, should both diverge
-    res = None
-    for start in starts:  # the lowest cost on the estimation part
-        if res is not None and start is physical.fitted and len(starts) > 1:
-            break  # the fallback is not needed
-        theta0 = np.array([_theta(initial, k, getattr(start, k)) for k in names])
-        try:
-            r = solve(residual_sets, theta0, lo, hi, max_nfev)
-        except NonFiniteStart:  # a start whose mode the integrator cannot follow
-            continue
-        res = r if res is None or r.cost < res.cost else res
+        res = lowest_cost([scaled, dc.replace(scaled, **{k: getattr(initial, k) for k in mode})])
+    if res is None:  # no scaling, or both of its starts diverge: from the physical fit itself
+        res = lowest_cost([physical.fitted])
     params = _with(initial, names, res.x, initial)
     (m,), (x,) = run([params])
     lm, bm, tm = _physical_configuration(m, x)
@@ -1160,13 +1163,10 @@ def fit(
     r.verdict = model_verdict(r, tip_sigma_m, physical if r is not physical else None)
     r.valve_report = valve_report
     problem = r.problem
-    states = openloop.states([derive_model(r.fitted)], problem.delivered, rec.dt, problem.n_sub, len(rec.t))[
-        0
-    ]
-    held = settled_rows(rec)  # the settled holds (the tip's frames are not needed)
-    r.step_check = step_stability(
-        derive_model(r.fitted), states[held] if held.any() else states, rec.dt / problem.n_sub
-    )
+    model = derive_model(r.fitted)
+    states = openloop.states([model], problem.delivered, rec.dt, problem.n_sub, len(rec.t))[0]
+    held = settled_rows(rec)  # the settled holds (rows with a frame)
+    r.step_check = step_stability(model, states[held] if held.any() else states, rec.dt / problem.n_sub)
     if valve_report["fitted"]:  # "before" is the initial model with the scenario's valves
         r.rmse_before_m = pre.rmse_before_m
         r.simulated_tip[0], r.simulated_pressure[0] = pre.simulated_tip[0], pre.simulated_pressure[0]
