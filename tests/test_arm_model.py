@@ -2,6 +2,7 @@
 gravity, hysteresis, and one source of truth for the dynamics."""
 
 import dataclasses as dc
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -205,3 +206,29 @@ def test_invalid_parameters_are_refused_by_name():
         derive_model(dc.replace(ArmParams(), pba_length_m=0.05))
     with pytest.raises(ValueError, match="arm.rest_length_m"):
         derive_model(dc.replace(ArmParams(), rest_length_m=float("nan")))
+
+
+def test_the_cosserat_rod_homes_at_the_start_whatever_the_design_models_guess():
+    """The rod's homing finds the ``pea`` pressure that holds its settled tip
+    at the start's height from the controller's model's holding pressures.
+    A model fitted to the rod may guess below the rod's preload, where the
+    rod's height does not change with the pressure and a secant stalls: it
+    homed at rest, 30 mm below the start, until the bracketed fallback. A
+    start below the rod's rest homes at 0, one beyond its reach at the
+    rated pressure."""
+    pytest.importorskip("elastica")
+    from softarm_drake.arm.cosserat import HOMING_TOLERANCE_M, CosseratArmPlant
+    from softarm_drake.config.scenario import load_scenario
+
+    sc = load_scenario(Path(__file__).parents[1] / "diagrams" / "cosserat_arm.yaml")
+    rod = CosseratArmPlant(params=sc.plant.rod, time_step=sc.simulation.time_step_s, gravity_m_s2=9.81)
+    start = np.array([0.0, 0.0, 0.604])
+    rest_z = rod.static_tip(np.zeros(5))[2]
+    assert rest_z < start[2] - 0.02  # the start needs the pea above its preload
+    for guess in (3176.0, 4800.0):  # below the preload (the stalled secant), close to the root
+        p = rod.holding_pressures(start, np.array([guess, 0, 0, 0, 0]))
+        assert sc.plant.rod.preload_pa < p[0] < sc.plant.rod.rated_pressure_pa
+        assert abs(rod.static_tip(p)[2] - start[2]) < 2 * HOMING_TOLERANCE_M, guess
+    assert rod.holding_pressures(np.array([0, 0, rest_z - 0.05]), np.array([3000.0, 0, 0, 0, 0]))[0] == 0.0
+    far = rod.holding_pressures(np.array([0, 0, 2.0]), np.array([3000.0, 0, 0, 0, 0]))[0]
+    assert far == sc.plant.rod.rated_pressure_pa

@@ -328,7 +328,12 @@ def test_an_arm_outside_the_models_family_is_called_inadequate(tmp_path):
     correction are tried, the correction kept (it more than halves the
     physics' held-out error), and the report
     still says the model is inadequate, with its figure, instead of passing
-    a centimetre-off fit as good; no candidate is within the camera's noise."""
+    a centimetre-off fit as good; no candidate is within the camera's noise.
+
+    With the scenario's valves (``--no-fit-valves``): the fit of the valves
+    would run the whole structure search twice (about a minute more here)
+    and is tested on its own arm (``test_modelfit``'s valve tests); the rod's
+    fitted valves are reported in docs/model_fit.md."""
     exc = tmp_path / "exc"
     p = run_module(
         "softarm_drake.fit_arm", "experiment", "--scenario", "cosserat_arm", "--out", exc, "--quiet"
@@ -337,7 +342,7 @@ def test_an_arm_outside_the_models_family_is_called_inadequate(tmp_path):
     fit = tmp_path / "fit"
     p = run_module(
         "softarm_drake.fit_arm", "fit", "--data", exc / "excitation.csv", "--scenario", "paper_control_test",
-        "--out", fit,
+        "--no-fit-valves", "--out", fit,
     )  # fmt: skip
     assert p.returncode == 0, p.stderr
     s = json.loads((fit / "fit.json").read_text())

@@ -55,6 +55,10 @@ def _import_elastica():
     return elastica
 
 
+#: how close (m) the homed rod's settled tip comes to the start's height
+HOMING_TOLERANCE_M = 1e-4
+
+
 class _Rod:
     """PyElastica's rod and stepper, and the pressure -> strain law."""
 
@@ -277,14 +281,32 @@ class CosseratArmPlant(LeafSystem):
         a, b = p[0], p[0] * 1.1 + 200.0
         fa, fb = height(a), height(b)
         for _ in range(8):
-            if abs(fb) < 1e-4 or fb == fa:
+            if abs(fb) < HOMING_TOLERANCE_M or fb == fa:
                 break
             a, b, fa = b, b - fb * (b - a) / (fb - fa), fb
             b = float(np.clip(b, 0.0, self._p.rated_pressure_pa))
             fb = height(b)
+        if abs(fb) >= HOMING_TOLERANCE_M:  # the secant stalled (a guess below the preload: flat height)
+            b = self._bracketed_pea(height)
         p[0] = b
         self._holding[key] = p
         return p.copy()
+
+    def _bracketed_pea(self, height) -> float:
+        """The ``pea`` pressure where ``height`` (settled tip z minus the
+        start's, non-decreasing in the pressure) crosses 0, by scipy's
+        ``brentq`` on [0, rated pressure]: the secant above starts from the
+        design model's guess and stalls where the rod's height is flat (below
+        its preload). A start below the rod's rest homes at 0; one above its
+        rated extension at the rated pressure."""
+        from scipy.optimize import brentq
+
+        hi = float(self._p.rated_pressure_pa)
+        if height(0.0) >= 0.0:
+            return 0.0
+        if height(hi) <= 0.0:
+            return hi
+        return float(brentq(height, 0.0, hi, xtol=1.0))
 
     def static_tip(self, chambers) -> np.ndarray:
         """The settled tip under constant chamber pressures."""
