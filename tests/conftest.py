@@ -10,6 +10,18 @@ from pathlib import Path
 
 import pytest
 
+# One compiled-kernel thread per test worker when the workers already fill the
+# cores (``make test`` runs ``-n 2`` on two): numba's parallel loops would
+# otherwise start a thread per core in every worker (and in every command a
+# test starts), and the oversubscribed cores ran the model-fit tests 18 %
+# slower (2 min 41 s against 2 min 12 s, tests/test_modelfit.py, -n 2). Set
+# before numba is imported; a NUMBA_NUM_THREADS of the caller's own stays.
+if "PYTEST_XDIST_WORKER_COUNT" in os.environ:
+    _cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    os.environ.setdefault(
+        "NUMBA_NUM_THREADS", str(max(1, _cores // int(os.environ["PYTEST_XDIST_WORKER_COUNT"])))
+    )
+
 REPO = Path(__file__).resolve().parents[1]
 DIAGRAMS = REPO / "diagrams"
 
