@@ -137,3 +137,63 @@ def test_every_user_of_the_models_tip_map_sees_the_correction():
     offset = correction.offset(arm.tip_correction, q[:, 0], q[:, 1:3])
     assert np.abs(offset).max() > 0.02  # and the offset it adds is centimetres
     assert json.dumps(dc.asdict(arm))  # the fitted arm file carries it
+
+
+def test_the_compiled_offset_equals_the_numpy_offset():
+    """The planner's compiled copy of the correction (``offset_packed`` on
+    ``packed``) gives the numpy offset to rounding, for every pair of
+    degrees, at bends in every direction, unbent included."""
+    l, beta = _configurations(400, seed=5)
+    beta[:20] = 0.0
+    rng = np.random.default_rng(2)
+    for radial in range(correction.MAX_DEGREE + 1):
+        for axial in (0, 1, 3, correction.MAX_DEGREE):
+            c = TipCorrection(
+                radial_degree=radial,
+                axial_degree=axial,
+                length_center_m=0.4,
+                length_scale_m=0.08,
+                bend_scale_rad=0.35,
+                radial_m=list(rng.normal(0, 0.01, len(correction.terms(radial)) if radial else 0)),
+                axial_m=list(rng.normal(0, 0.01, len(correction.terms(axial)) if axial else 0)),
+            )
+            p = correction.packed(c)
+            got = np.array([correction.offset_packed(p, a, b[0], b[1]) for a, b in zip(l, beta, strict=True)])
+            np.testing.assert_allclose(got, correction.offset(c, l, beta), rtol=1e-12, atol=1e-15)
+
+
+def test_the_inverse_map_inverts_a_correction_that_bends_faster_than_eq6():
+    """A correction whose radial part grows faster with the bend than eq. 6's
+    tip does (the one fitted to the Cosserat rod, which bends 40 % further
+    than the model; its coefficients rounded): a fixed point on eq. 6's
+    inverse diverges there, Newton's inverse finds every configuration to
+    0.1 µm, and a tip no configuration has is no solution (it used to come
+    back as a reachable tip with NaN pressures). Bends up to 1.6 times the
+    largest the correction was fitted on."""
+    from softarm_drake.arm import kinematics
+
+    c = TipCorrection(
+        radial_degree=1,
+        axial_degree=2,
+        length_center_m=0.417,
+        length_scale_m=0.13,
+        bend_scale_rad=0.095,
+        radial_m=[0.12, 0.07, -0.035],
+        axial_m=[-0.012, -0.057, -0.032, 0.049, 0.034, 0.026],
+    )
+    l, beta = _configurations(500, seed=4, theta_max=0.15)
+    tips = correction.tip(c, l, beta)
+    q_l, q_beta = kinematics.config_from_tip(tips)  # the fixed point it replaced
+    for _ in range(correction.INVERSE_ITERATIONS):
+        with np.errstate(invalid="ignore", over="ignore"):
+            q_l, q_beta = kinematics.config_from_tip(tips - correction.offset(c, q_l, q_beta))
+    with np.errstate(invalid="ignore"):
+        fixed_point_miss = np.linalg.norm(correction.tip(c, q_l, q_beta) - tips, axis=-1)
+    assert np.mean(~(fixed_point_miss < 1e-4)) > 0.5  # it fails on most of them
+    l2, beta2 = correction.config_for_tip(c, tips)
+    assert np.all(np.isfinite(l2))
+    assert np.abs(correction.tip(c, l2, beta2) - tips).max() < 1e-7
+    m = derive_model(dc.replace(ArmParams(), tip_correction=c))
+    r = statics.reachability(m, np.array([[0.0, 0.0, 0.05], tips[0]]))  # 5 cm below the mount: none
+    assert r.no_solution[0] and not r.reachable[0]
+    assert not r.no_solution[1]

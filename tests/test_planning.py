@@ -659,3 +659,42 @@ def test_alert_bands_are_drawn_rounded():
     _, alert, _ = ObstacleDistance(scene_named("shapes_tilted_box")).distances(v)
     assert np.all(alert[:, 0] <= 1e-9) and np.all(alert[:, 0] > -2e-3)  # on the band's surface
     assert len(tris) > 100
+
+
+def _with_correction(scene: Scene, dz_m: float = -0.03) -> Scene:
+    """The scene's arm with a learnt tip correction that moves every tip by
+    ``dz_m`` along z (a fitted arm of another family settles elsewhere for
+    the same configuration)."""
+    from softarm_drake.arm.correction import TipCorrection
+
+    c = TipCorrection(axial_degree=1, axial_m=[dz_m, 0.0, 0.0])
+    return dc.replace(scene, arm=dc.replace(scene.arm, tip_correction=c))
+
+
+def test_the_planners_workspace_is_the_corrected_arms():
+    """With a learnt tip correction, the planner's workspace is the one
+    ``simulate`` refuses targets by (the statics through the corrected
+    inverse map), not the reduced model's own: the compiled kernel's test
+    (:func:`kernel.physical_tip`) on 20,000 random points, with and without
+    obstacles and by both checkers; A* and OMPL plan paths on it that both
+    checkers accept."""
+    from softarm_drake.arm import statics
+    from softarm_drake.arm.params import derive_model
+
+    base = scene_named("paper_scene")
+    scene = _with_correction(base)
+    pts = random_points(scene, 20_000, seed=11)
+    reach = statics.reachability(derive_model(scene.arm), pts, scene.max_pressure_pa).reachable
+    free = AnalyticChecker(dc.replace(scene, obstacles=[]))
+    assert np.array_equal(free.status(pts) == kernel.VALID, reach)
+    own = AnalyticChecker(dc.replace(base, obstacles=[])).status(pts) == kernel.VALID
+    assert np.mean(own != reach) > 0.02, np.mean(own != reach)  # the correction moves the workspace
+    drake, analytic = DrakeChecker(scene), AnalyticChecker(scene)
+    assert np.array_equal(drake.status(pts) == kernel.VALID, analytic.status(pts) == kernel.VALID)
+    r = plan_astar(scene, spacing=0.01)
+    assert r.success, r.message
+    rec = ompl_planners.run_isolated(scene, "rrtconnect", [0], 120.0, max_checks=CHECK_BUDGET)[0]
+    assert rec["success"] and not rec["crashed"]
+    for path in (r.waypoints, rec["waypoints"]):
+        for checker in (drake, analytic):
+            assert checker.path_status(path) == (kernel.VALID, -1), checker.kind

@@ -117,7 +117,7 @@ def reachability(m: ArmModel, tip, max_pressure_pa: float | None = None) -> Reac
     pressures, a = pressures_for_tip(m, safe_tip)
     l, beta = config_for_tip(m, safe_tip)
     theta = np.hypot(beta[..., 0], beta[..., 1])
-    no_solution = ~finite | (theta > np.pi / 2)
+    no_solution = ~finite | ~np.isfinite(l) | ~(theta <= np.pi / 2)  # NaN: no configuration
     needs_vacuum = a[..., 0] < -NEGATIVE_PRESSURE_TOLERANCE_PA
     over = np.max(pressures, axis=-1) > max_pressure_pa * (1 + 1e-9)
     ok = ~no_solution & ~needs_vacuum & ~over

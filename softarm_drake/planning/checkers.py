@@ -48,6 +48,7 @@ from pydrake.geometry import (
 )
 from pydrake.math import RigidTransform, RotationMatrix
 
+from softarm_drake.arm import correction
 from softarm_drake.arm.params import derive_model
 from softarm_drake.errors import InputError
 from softarm_drake.planning import kernel
@@ -156,12 +157,12 @@ class AnalyticChecker(_Checker):
 
 
 def pea_length_range(reach) -> tuple[float, float]:
-    """(shortest, longest) PEA length of a reachable tip. The elongation
-    load depends on l alone, so the on-axis tips (0, 0, l) bound it; found by
-    bisection on the shared workspace test."""
+    """(shortest, longest) PEA length of a reachable configuration. The
+    elongation load depends on l alone, so the on-axis tips (0, 0, l) bound
+    it; found by bisection on the shared workspace test."""
 
-    def ok(l):
-        return kernel.reach_status(0.0, 0.0, 2.0 * l, reach) == kernel.VALID  # straight: tip at z = 2 l
+    def ok(l):  # straight: tip at z = 2 l (the reduced model's own tip: no correction)
+        return kernel.physical_reach_status(0.0, 0.0, 2.0 * l, reach) == kernel.VALID
 
     ls = np.linspace(1e-3, 5.0, 5000)
     good = np.flatnonzero([ok(v) for v in ls])
@@ -177,6 +178,19 @@ def pea_length_range(reach) -> tuple[float, float]:
     lo = edge(ls[good[0]], ls[good[0] - 1]) if good[0] > 0 else ls[0]
     hi = edge(ls[good[-1]], ls[good[-1] + 1]) if good[-1] + 1 < len(ls) else ls[-1]
     return float(lo), float(hi)
+
+
+def corrected_axis_lengths(c, l_lo: float, l_hi: float) -> tuple[float, float]:
+    """The range of the eq. 6 PEA lengths (|tip|² / 2 z) of the corrected
+    tips of every configuration with a PEA length in [l_lo, l_hi] and a bend
+    up to 90° (a 200 x 91 grid; the correction is axisymmetric), together
+    with [l_lo, l_hi]: the axes the checkers draw through a reachable tip
+    of an arm with a learnt correction have these lengths."""
+    ll, tt = np.meshgrid(np.linspace(l_lo, l_hi, 200), np.linspace(0.0, np.pi / 2, 91), indexing="ij")
+    tip = correction.tip(c, ll.ravel(), np.stack([tt.ravel(), np.zeros(tt.size)], axis=-1))
+    tip = tip[tip[:, 2] > 0]
+    axis = np.sum(tip**2, axis=1) / (2 * tip[:, 2])
+    return float(min(l_lo, axis.min())), float(max(l_hi, axis.max()))
 
 
 def _rotations_z_to(d) -> np.ndarray:
@@ -213,6 +227,8 @@ class DrakeChecker(_Checker):
         self.parts = scene.parts()
         self.radius = radius
         l_lo, l_hi = pea_length_range(self.reach)
+        if correction.active(scene.arm.tip_correction):  # the axes run through the corrected tip
+            l_lo, l_hi = corrected_axis_lengths(scene.arm.tip_correction, l_lo, l_hi)
         self.l_lo, self.l_hi = 0.999 * l_lo, 1.001 * l_hi
         self.seg = self.l_lo
         self.n_caps = max(2, math.ceil(self.l_hi / self.seg - 1e-12))

@@ -30,6 +30,7 @@ import math
 import numpy as np
 from numba import njit
 
+from softarm_drake.arm.correction import eq6_tip, invert_packed, packed
 from softarm_drake.arm.elastic import bending_load_coefficient, elongation_load
 
 #: how deep (m) a point must be inside an alert region to count as inside
@@ -79,11 +80,16 @@ REACH_FIELDS = (
 )
 
 
+#: where the arm's learnt tip correction starts in the packed reach parameters
+REACH_CORRECTION = 11
+
+
 def reach_parameters(model, max_pressure_pa: float) -> np.ndarray:
-    """Pack the arm model constants the kernel needs."""
+    """Pack the arm model constants the kernel needs, its learnt tip
+    correction last (``correction.packed``: degrees 0 when it has none)."""
     from softarm_drake.arm.statics import NEGATIVE_PRESSURE_TOLERANCE_PA
 
-    return np.array(
+    head = np.array(
         [
             model.l_fold,
             model.p_pre,
@@ -99,6 +105,7 @@ def reach_parameters(model, max_pressure_pa: float) -> np.ndarray:
         ],
         dtype=np.float64,
     )
+    return np.concatenate([head, packed(model.params.tip_correction)])
 
 
 @njit(cache=True)
@@ -270,8 +277,31 @@ def collision_status(x, y, z, bmin, bmax, caps):
 
 
 @njit(cache=True)
+def physical_tip(x, y, z, reach):
+    """The tip eq. 6 gives for the configuration whose *corrected* tip is
+    (x, y, z) (``correction.invert_packed``, what the statics' inverse map
+    solves). (x, y, z) itself for an arm without a learnt correction; NaN
+    where no configuration has that tip."""
+    p = reach[REACH_CORRECTION:]
+    if p[0] == 0.0 and p[1] == 0.0:
+        return x, y, z
+    l, bx, by = invert_packed(p, x, y, z)
+    if not math.isfinite(l):
+        return math.nan, math.nan, math.nan
+    return eq6_tip(l, bx, by)
+
+
+@njit(cache=True)
 def reach_status(x, y, z, reach):
-    """Workspace part only: 0, NO_SOLUTION, NEEDS_VACUUM or OVER_PRESSURE."""
+    """Workspace part only: 0, NO_SOLUTION, NEEDS_VACUUM or OVER_PRESSURE
+    (through the arm's learnt tip correction, :func:`physical_tip`)."""
+    x, y, z = physical_tip(x, y, z, reach)
+    return physical_reach_status(x, y, z, reach)
+
+
+@njit(cache=True)
+def physical_reach_status(x, y, z, reach):
+    """:func:`reach_status` of a tip of the reduced model's own map (eq. 6)."""
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)) or z <= 0.0:
         return NO_SOLUTION
     l = (x * x + y * y + z * z) / (2.0 * z)
