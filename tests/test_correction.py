@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from softarm_drake.arm import correction, dynamics, statics
+from softarm_drake.arm import correction, correction_kernel, dynamics, statics
 from softarm_drake.arm.correction import TipCorrection
 from softarm_drake.arm.params import ArmParams, derive_model
 from softarm_drake.controllers import quadrant
@@ -158,7 +158,9 @@ def test_the_compiled_offset_equals_the_numpy_offset():
                 axial_m=list(rng.normal(0, 0.01, len(correction.terms(axial)) if axial else 0)),
             )
             p = correction.packed(c)
-            got = np.array([correction.offset_packed(p, a, b[0], b[1]) for a, b in zip(l, beta, strict=True)])
+            got = np.array(
+                [correction_kernel.offset_packed(p, a, b[0], b[1]) for a, b in zip(l, beta, strict=True)]
+            )
             np.testing.assert_allclose(got, correction.offset(c, l, beta), rtol=1e-12, atol=1e-15)
 
 
@@ -184,7 +186,7 @@ def test_the_inverse_map_inverts_a_correction_that_bends_faster_than_eq6():
     l, beta = _configurations(500, seed=4, theta_max=0.15)
     tips = correction.tip(c, l, beta)
     q_l, q_beta = kinematics.config_from_tip(tips)  # the fixed point it replaced
-    for _ in range(correction.INVERSE_ITERATIONS):
+    for _ in range(correction_kernel.INVERSE_ITERATIONS):
         with np.errstate(invalid="ignore", over="ignore"):
             q_l, q_beta = kinematics.config_from_tip(tips - correction.offset(c, q_l, q_beta))
     with np.errstate(invalid="ignore"):

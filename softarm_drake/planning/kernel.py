@@ -30,7 +30,8 @@ import math
 import numpy as np
 from numba import njit
 
-from softarm_drake.arm.correction import eq6_tip, invert_packed, packed
+from softarm_drake.arm.correction import packed
+from softarm_drake.arm.correction_kernel import eq6_tip, invert_packed
 from softarm_drake.arm.elastic import bending_load_coefficient, elongation_load
 
 #: how deep (m) a point must be inside an alert region to count as inside
@@ -279,7 +280,7 @@ def collision_status(x, y, z, bmin, bmax, caps):
 @njit(cache=True)
 def physical_tip(x, y, z, reach):
     """The tip eq. 6 gives for the configuration whose *corrected* tip is
-    (x, y, z) (``correction.invert_packed``, what the statics' inverse map
+    (x, y, z) (``correction_kernel.invert_packed``, what the statics' inverse map
     solves). (x, y, z) itself for an arm without a learnt correction; NaN
     where no configuration has that tip."""
     p = reach[REACH_CORRECTION:]
