@@ -164,6 +164,25 @@ def test_the_compiled_offset_equals_the_numpy_offset():
             np.testing.assert_allclose(got, correction.offset(c, l, beta), rtol=1e-12, atol=1e-15)
 
 
+def test_the_compiled_eq6_maps_are_the_kinematics_maps():
+    """The compiled kernel's eq. 6 forward and inverse maps (``eq6_tip``,
+    ``eq6_inverse``) against :mod:`softarm_drake.arm.kinematics`, unbent
+    included: the forward to rounding, the inverse to rounding of the
+    kinematics' own tips."""
+    from softarm_drake.arm import kinematics
+
+    l, beta = _configurations(300, seed=7)
+    beta[:10] = 0.0
+    tips = kinematics.tip_from_config(l, beta)
+    got = np.array([correction_kernel.eq6_tip(a, b[0], b[1]) for a, b in zip(l, beta, strict=True)])
+    np.testing.assert_allclose(got, tips, rtol=1e-12, atol=1e-15)
+    back = np.array([correction_kernel.eq6_inverse(*t) for t in tips])
+    l_ref, beta_ref = kinematics.config_from_tip(tips)
+    np.testing.assert_allclose(back[:, 0], l_ref, rtol=1e-12)
+    np.testing.assert_allclose(back[:, 1:], beta_ref, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(back[:, 0], l, rtol=1e-9)
+
+
 def test_the_inverse_map_inverts_a_correction_that_bends_faster_than_eq6():
     """A correction whose radial part grows faster with the bend than eq. 6's
     tip does (the one fitted to the Cosserat rod, which bends 40 % further

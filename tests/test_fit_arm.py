@@ -200,6 +200,25 @@ def test_a_fit_that_does_not_converge_exits_1_and_writes_nothing(tmp_path, good_
     assert not out.exists()
 
 
+@pytest.mark.slow
+def test_a_starting_arm_the_step_cannot_integrate_exits_1_and_writes_nothing(tmp_path, good_csv):
+    """An initial arm with a bending mode RK4's 25 ms step amplifies at the
+    record's holds: the fit cannot start (every trial model must run at
+    the station's step), says why and what to change, and writes nothing."""
+    data = tmp_path / "exc.csv"
+    data.write_text("\n".join(good_csv) + "\n")
+    initial = tmp_path / "stiff.yaml"
+    initial.write_text("base: paper_control_test\narm: {bending_natural_frequency_rad_s: 110.0}\n")
+    out = tmp_path / "fit"
+    p = run_module(
+        "softarm_drake.fit_arm", "fit", "--data", data, "--initial", initial, "--out", out, "--quiet"
+    )  # fmt: skip
+    assert p.returncode == 1, p.stderr
+    assert "the fit cannot start" in p.stderr and "simulation.time_step_s" in p.stderr, p.stderr
+    assert "Traceback" not in p.stderr
+    assert not out.exists()
+
+
 @pytest.mark.parametrize(
     "args, message",
     [
@@ -325,8 +344,8 @@ def test_the_old_verb_names_the_new_command():
 def test_an_arm_outside_the_models_family_is_called_inadequate(tmp_path):
     """The Cosserat rod (PyElastica; not the reduced model's family): the
     experiment and the fit run through, the mode scaling and the learnt
-    correction are tried, the correction kept (it more than halves the
-    physics' held-out error), and the report
+    correction are tried, the correction kept (it lowers the physics'
+    held-out error by more than the rule's 10 %), and the report
     still says the model is inadequate, with its figure, instead of passing
     a centimetre-off fit as good; no candidate is within the camera's noise.
 
@@ -351,7 +370,7 @@ def test_an_arm_outside_the_models_family_is_called_inadequate(tmp_path):
     assert all(max(c["holdout_rmse_m"]) > 2e-3 for c in s["structure"]["candidates"])
     assert f"model: inadequate: {worst * 1e3:.1f} mm" in p.stdout
     assert s["structure"]["correction"]["kept"], s["structure"]["correction"]
-    assert worst < 0.5 * s["verdict"]["physical_worst_axis_rmse_m"]
+    assert worst < (1 - 0.10) * s["verdict"]["physical_worst_axis_rmse_m"]
     # the mode scaling is tried too (the rod's modes do slow down with length) and reported
     assert any("mode scaling" in c["parts"] for c in s["structure"]["candidates"])
     assert s["step_check"]["stable"] and s["step_check"]["states_checked"] > 0  # the station's step holds it

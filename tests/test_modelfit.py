@@ -341,3 +341,99 @@ def test_the_step_check_finds_the_modes_rk4_cannot_follow_like_the_steps_themsel
     held = dynamics.equilibrium_state(datasheet, np.array([[4e3, 0, 0, 0, 0], [20e3, 0, 20e3, 0, 0]]))
     assert modelfit.step_stability(datasheet, held, h)["stable"]
     assert modelfit.step_stability(stiff, np.full((3, dynamics.NX), np.nan), h)["why"] == "the model diverges"
+
+
+def _hold_problem(arm=None, *, chamber: bool = False):
+    """A 20 s record of two holds (pea alone, then a bellows too) as an estimation problem."""
+    t = np.arange(0.0, 20.0, 0.05)
+    commands = np.zeros((len(t), 5))
+    commands[:, 0] = 12e3
+    commands[t >= 10.0, 2] = 8e3
+    valves = ValveParams()
+    tip = np.zeros((len(t), 3))
+    rec = modelfit.Record(
+        t=t, commands=commands, tip=tip, chamber=target_pressure(valves, commands) if chamber else None
+    )
+    return modelfit.Problem(
+        rec, valves, arm or ArmParams(), max_step_s=0.025, tip_sigma_m=0.5e-3, pressure_sigma_pa=200.0,
+        rows=slice(0, len(t)), skip_s=0.0,
+    )  # fmt: skip
+
+
+def test_a_trial_model_the_stations_step_cannot_integrate_gets_no_finite_residuals():
+    """The fit's wall: a model whose bending mode RK4's 25 ms step amplifies
+    at the record's settled holds is not integrable there, and its residuals
+    are non-finite (the optimiser then shortens its step instead of
+    ending on it); the datasheet arm's are finite."""
+    problem = _hold_problem()
+    assert len(problem.hold_ends) == 2  # one pose per settled hold
+    stiff = dc.replace(ArmParams(), bending_natural_frequency_rad_s=110.0)
+    (m_ok, m_stiff), (x_ok, x_stiff) = problem.states([ArmParams(), stiff])
+    assert problem.integrable(m_ok, x_ok) and not problem.integrable(m_stiff, x_stiff)
+    tip = dynamics.tip_position(m_ok, x_ok)
+    assert np.all(np.isfinite(problem.residuals_of_states(m_ok, x_ok, tip)))
+    assert not np.any(np.isfinite(problem.residuals_of_states(m_stiff, x_stiff, tip)))
+
+
+def test_a_fit_stops_at_a_wall_of_diverging_models_instead_of_crashing():
+    """A parameter step whose model diverges (non-finite residuals) in the
+    forward-difference Jacobian: the column comes from the backward
+    difference, and the fit ends before the wall (it used to crash in
+    scipy's SVD on the non-finite Jacobian)."""
+
+    def residual_sets(thetas):  # the data want theta = 1; models beyond 0.5 diverge
+        return [
+            np.full(4, np.nan) if th[0] > 0.5 else np.r_[th[0] - 1.0, 0.1 * (th[0] - 1.0), 0, 0]
+            for th in thetas
+        ]
+
+    r = modelfit.solve(residual_sets, np.array([0.5 - 5e-5]), np.array([-1.0]), np.array([2.0]), max_nfev=50)
+    assert np.isfinite(r.x[0]) and r.x[0] <= 0.5 and np.all(np.isfinite(r.jac))
+
+
+def test_pressure_readings_weigh_no_more_than_their_sensor_is_worth_where_the_model_misses_the_tip():
+    """Noise-free pressure readings that the model follows (a residual far
+    below the sensor's nominal σ): while the model follows the tip to the
+    camera's noise they keep the weight of their own scatter (floored at 5 %
+    of the nominal: they pin what the tip sees poorly); where it misses the
+    tip by more than twice the camera's σ they weigh as their nominal σ,
+    the sensor's accuracy, and cannot outweigh the tip. The tip's σ
+    follows its scatter either way."""
+    problem = _hold_problem(chamber=True)
+    n_tip = int(problem.tip_rows[: problem.n_rows].sum()) * 3
+    n_p = int(problem.p_rows[: problem.n_rows].sum()) * 5
+    rng = np.random.default_rng(0)
+    p = rng.normal(0, 1e-3, n_p)  # residuals in units of the nominal σ
+    tip_sigma, p_sigma = problem.noise_levels(np.r_[rng.normal(0, 5.0, n_tip), p])
+    assert tip_sigma == pytest.approx(5.0 * 0.5e-3, rel=0.1)
+    assert p_sigma == 200.0
+    tip_sigma, p_sigma = problem.noise_levels(np.r_[rng.normal(0, 1.0, n_tip), p])
+    assert tip_sigma == pytest.approx(0.5e-3, rel=0.1)
+    assert p_sigma == pytest.approx(0.05 * 200.0)
+
+
+def test_a_part_that_pays_only_beside_another_is_kept_with_it():
+    """The structure climb: neither refinement earns its place alone (the
+    correction's fit did not converge, which the report says), but both
+    together lower the held-out error by more than the rule asks: both are
+    kept; a two-part step that does not earn it is not."""
+    from types import SimpleNamespace
+
+    def cand(mm, converged=True):
+        return SimpleNamespace(
+            rmse_after_m=[mm * 1e-3] * 3, converged=converged, noise={"tip_m": 0.5e-3},
+            stages=[{"message": "The maximum number of function evaluations is exceeded."}],
+        )  # fmt: skip
+
+    S, C = modelfit.SCALING, modelfit.CORRECTION
+    cands = {frozenset(): cand(30), frozenset({S}): cand(29.5), frozenset({C}): cand(18, converged=False)}
+    why = {}
+    assert (
+        modelfit._select({**cands, frozenset({S, C}): cand(10)}, {S: None, C: None}, why)
+        is not cands[frozenset()]
+    )
+    assert "mode scaling + learnt correction lowers" in why[S] and why[S] == why[C]
+    why = {}
+    kept = modelfit._select({**cands, frozenset({S, C}): cand(28)}, {S: None, C: None}, why)
+    assert kept is cands[frozenset()]
+    assert "did not converge" in why[C] and "does not earn" in why[S]

@@ -71,6 +71,8 @@ def eq6_tip(l, bx, by):
 
 #: the inverse map's homotopy: the correction scaled up to 1 in this many steps
 HOMOTOPY_STEPS = 8
+#: the homotopy's intermediate steps need only land near the path (m); the last one meets the tolerance
+HOMOTOPY_TOLERANCE_M = 1e-3
 
 
 @njit(cache=True)
@@ -160,8 +162,8 @@ def invert_packed(p, x, y, z):
     q[:] = start
     miss = math.inf
     for k in range(1, HOMOTOPY_STEPS + 1):
-        last = k == HOMOTOPY_STEPS
-        miss = _newton(p, k / HOMOTOPY_STEPS, q, x, y, z, INVERSE_TOLERANCE_M if last else 1e-9 + 1e-3)
+        tolerance = INVERSE_TOLERANCE_M if k == HOMOTOPY_STEPS else HOMOTOPY_TOLERANCE_M
+        miss = _newton(p, k / HOMOTOPY_STEPS, q, x, y, z, tolerance)
         if not np.all(np.isfinite(q)):
             return nan, nan, nan
     if miss < 1e3 * INVERSE_TOLERANCE_M:

@@ -7,7 +7,13 @@ open-loop simulation of its commands (:mod:`.openloop`, the station's valve
 law and the one dynamics kernel): tip per axis (σ = ``tip_sigma_m``) and,
 where the record has them, chamber pressures (σ = ``pressure_sigma_pa``).
 Parameters are fitted as log-ratios to their initial values, so every
-one is scale-free and stays positive.
+one is scale-free and stays positive. Each group's σ is then re-estimated
+from its own residuals (:meth:`Problem.noise_levels`), the pressure
+readings' never below their nominal σ where the model misses the tip
+beyond the camera's noise (a transducer's accuracy: readings the model
+follows almost exactly would otherwise outweigh the tip), and
+every trial model must be one the station's RK4 step can integrate at the
+record's settled holds (:meth:`Problem.integrable`: a wall, not a penalty).
 
 Stages, so that each group of parameters is fitted to the data that determine it:
 
@@ -92,6 +98,10 @@ ROBUST_SCALE = 3.0
 #: smallest noise level, as a fraction of the nominal σ (readings without
 #: noise would otherwise get unbounded weight)
 NOISE_FLOOR = 0.05
+#: the pressure readings' floor, a fraction of their nominal σ (``pressure_sigma_pa``), where
+#: the model misses the tip beyond the noise: the sensor's accuracy, whatever their
+#: repeatability (:meth:`Problem.noise_levels`, ``docs/model_fit.md``, "The loss")
+PRESSURE_FLOOR = 1.0
 #: the camera's noise level (σ, m) the fit assumes unless told
 TIP_SIGMA_M = 0.5e-3
 #: a hold counts as settled this long after its command last changed
@@ -201,22 +211,56 @@ class Problem:
         self.tip_rows = keep & np.all(np.isfinite(rec.tip), axis=1)
         self.p_rows = keep & (np.all(np.isfinite(rec.chamber), axis=1) if rec.chamber is not None else False)
         self.n_rows = int(np.flatnonzero(keep)[-1]) + 1 if keep.any() else 0
+        self.h = rec.dt / self.n_sub
+        settled = settled_rows(rec)[: self.n_rows]  # the last settled row of each hold it simulates
+        self.hold_ends = np.flatnonzero(settled & ~np.r_[settled[1:], False])
 
-    def simulate(self, param_sets):
+    def states(self, param_sets):
+        """(models, states (B, n_rows, NX)) of the parameter sets over the simulated rows."""
         models = [derive_model(p) for p in param_sets]
-        return openloop.simulate(models, self.delivered, self.rec.dt, self.n_sub, self.n_rows)
+        return models, openloop.states(models, self.delivered, self.rec.dt, self.n_sub, self.n_rows)
+
+    def integrable(self, model, x) -> bool:
+        """Can the station's RK4 step (``h``) hold ``model`` at the poses
+        ``x`` (n_rows, NX) takes at the end of every settled hold
+        (:func:`rk4_amplification`)? Every trial model of the fit must: one
+        that cannot is given non-finite residuals, which the optimiser
+        treats as a wall (it shortens its step), so the fit never ends on
+        modes stiffer than the step that will run them."""
+        if not self.hold_ends.size:
+            return True
+        amplification, _ = rk4_amplification(model, x[self.hold_ends], self.h)
+        return bool(np.all(amplification <= 1.0 + STEP_TOLERANCE))
+
+    def residuals_of_states(self, model, x, tip) -> np.ndarray:
+        """:meth:`residuals_of` for one simulation (its states ``x`` and the
+        ``tip`` they give), non-finite where ``model`` is not :meth:`integrable`."""
+        r = self.residuals_of(tip, x[:, dynamics.P])
+        return r if self.integrable(model, x) else np.full_like(r, np.nan)
 
     def noise_levels(self, residuals) -> tuple[float, float]:
         """(tip σ, pressure σ) that make each group's normalised residuals
-        unit-variance (a robust scale: 1.4826 × median absolute residual,
-        at least ``NOISE_FLOOR`` of the nominal σ)."""
+        unit-variance (a robust scale: 1.4826 × median absolute residual),
+        each at least :data:`NOISE_FLOOR` of its nominal σ, and the
+        pressures' at least their nominal σ (:data:`PRESSURE_FLOOR`) when
+        the model misses the tip by more than :data:`ADEQUATE_NOISE` of the
+        camera's σ (root mean square: the robust scale would hide the
+        transients a model cannot follow behind its well-fitted holds): a residual's scale is the
+        readings' noise only where the model can follow them, and a model
+        that cannot follow the tip may follow chambers that are mere lags of
+        their valves while it gets the arm wrong; their weight then stops at
+        their sensor's accuracy. (Where the model is right, noise-free
+        readings keep the weight that pins what the tip sees poorly.)"""
         n_tip = int(self.tip_rows[: self.n_rows].sum()) * 3
         r_tip, r_p = residuals[:n_tip], residuals[n_tip:]
 
-        def scale(r, sigma):  # floored at 5 % of the nominal σ (noise-free readings)
-            return float(sigma * max(1.4826 * np.median(np.abs(r)), NOISE_FLOOR)) if r.size else sigma
+        def spread(r):
+            return float(1.4826 * np.median(np.abs(r))) if r.size else 1.0
 
-        return scale(r_tip, self.tip_sigma), scale(r_p, self.p_sigma)
+        tip = max(spread(r_tip), NOISE_FLOOR)
+        misses = r_tip.size and float(np.sqrt(np.mean(r_tip**2))) > ADEQUATE_NOISE
+        floor = PRESSURE_FLOOR if misses else NOISE_FLOOR
+        return float(self.tip_sigma * tip), float(self.p_sigma * max(spread(r_p), floor))
 
     def residuals_of(self, tip, pressure, *, tip_too: bool = True) -> np.ndarray:
         """Stacked normalised residuals for one simulation ((rows, 3), (rows, 5));
@@ -275,11 +319,21 @@ def solve(residual_sets, theta0, lo, hi, max_nfev: int):
     def jac(theta):
         h = 1e-4
         r = residual_sets([theta] + [theta + h * e for e in np.eye(len(theta))])
-        return np.column_stack([(r[i + 1] - r[0]) / h for i in range(len(theta))])
+        cols = [(r[i + 1] - r[0]) / h for i in range(len(theta))]
+        bad = [i for i, c in enumerate(cols) if not np.all(np.isfinite(c))]
+        if bad:  # a step whose model diverges (a mode the integrator cannot follow): the other side
+            back = residual_sets([theta - h * np.eye(len(theta))[i] for i in bad])
+            for i, rb in zip(bad, back, strict=True):
+                c = (r[0] - rb) / h
+                cols[i] = c if np.all(np.isfinite(c)) else np.zeros_like(r[0])  # neither: not moved now
+        return np.column_stack(cols)
 
     theta0 = np.clip(theta0, lo + 1e-9, hi - 1e-9)
     if not np.all(np.isfinite(residual_sets([theta0])[0])):
-        raise NonFiniteStart("the model does not simulate to finite values at the fit's starting point")
+        raise NonFiniteStart(
+            "the model at the fit's starting point does not simulate to finite values, or has modes "
+            "stiffer than its step can integrate"
+        )
     return optimize.least_squares(
         lambda th: residual_sets([th])[0],
         theta0,
@@ -296,8 +350,11 @@ def _fit_dynamic(problem: Problem, base: ArmParams, names, theta0, max_nfev):
     initial = problem.initial
 
     def residual_sets(thetas):
-        tip, p = problem.simulate([_with(base, names, th, initial) for th in thetas])
-        return [problem.residuals_of(tip[i], p[i]) for i in range(len(thetas))]
+        models, xs = problem.states([_with(base, names, th, initial) for th in thetas])
+        return [
+            problem.residuals_of_states(m, x, dynamics.tip_position(m, x))
+            for m, x in zip(models, xs, strict=True)
+        ]
 
     lo, hi = _bounds(names, initial)
     return solve(residual_sets, theta0, lo, hi, max_nfev)
@@ -565,8 +622,9 @@ def fit_valves(first: FitResult, valves: ValveParams, *, max_nfev: int = 100) ->
     theta, _, _, _ = lags_test(current, np.zeros(n_gas + 10))
     model, current = pair(current, theta)
 
-    def cost_of(sets):
-        return np.array([_robust_cost(r) for r in _valve_residuals(problem, [(model, v) for v in sets])])
+    def cost_of(sets):  # a set whose arm diverges costs infinitely much
+        costs = np.array([_robust_cost(r) for r in _valve_residuals(problem, [(model, v) for v in sets])])
+        return np.where(np.isfinite(costs), costs, np.inf)
 
     def dead_zone(v, k, ch):
         """(v with channel k's dead zone from its profile, its report)."""
@@ -574,6 +632,8 @@ def fit_valves(first: FitResult, valves: ValveParams, *, max_nfev: int = 100) ->
         grid = np.union1d(DEAD_ZONE_GRID_PA, [dz0])
         costs = cost_of([_with_channel(v, ch, dead_zone_pa=float(d)) for d in grid])
         best = int(np.argmin(costs))
+        if not np.isfinite(costs[best]):  # the arm diverges whatever the dead zone: the scenario's
+            return v, {"initial": dz0, "fitted": dz0, "interval": [dz0, dz0], "determined": False}
         inside = grid[2 * (costs - costs[best]) < 1.0]
         lo, hi = _flat_bottom(costs, best, 1e-3)
         # the data must say so (likelihood ratio at 1 %) before the scenario's dead zone goes
@@ -707,7 +767,12 @@ def select_structure(simple: FitResult, richer: FitResult, part: str) -> tuple[F
         f"{part} lowers the held-out RMSE {a * 1e3:.2f} -> {b * 1e3:.2f} mm "
         f"({100 * gain / a:.0f} %, {gain / sigma:.1f} σ of the record's tip noise)"
     )
-    if not keep:
+    if not richer.converged:
+        why = (
+            f"{part} is not eligible: its fit did not converge ({richer.stages[-1]['message']}; "
+            f"held-out RMSE {a * 1e3:.2f} -> {b * 1e3:.2f} mm; --max-evaluations raises the budget)"
+        )
+    elif not keep:
         need = f"> {100 * KEEP_FRACTION:.0f} % and > {KEEP_NOISE:g} σ = {KEEP_NOISE * sigma * 1e3:.2f} mm"
         why = (
             f"{part} does not earn its place: held-out RMSE {a * 1e3:.2f} -> {b * 1e3:.2f} mm (needs {need})"
@@ -744,6 +809,33 @@ def step_stability(model, states: np.ndarray, h: float) -> dict:
     if not np.all(np.isfinite(x)):
         return {"step_s": float(h), "states_checked": 0, "stable": False, "why": "the model diverges"}
     x = x[np.linspace(0, len(x) - 1, min(len(x), STEP_CHECK_STATES)).astype(int)]
+    amplification, lam = rk4_amplification(model, x, h)
+    worst = int(np.argmax(amplification))
+    k = int(np.argmax(_rk4_modulus(h * lam[worst])))
+    return {
+        "step_s": float(h),
+        "states_checked": len(x),
+        "max_rk4_amplification": float(amplification[worst]),
+        "stiffest_eigenvalue_per_s": [float(lam[worst, k].real), float(lam[worst, k].imag)],
+        "stable": bool(amplification[worst] <= 1.0 + STEP_TOLERANCE),
+    }
+
+
+#: RK4's amplification may exceed 1 by this much (rounding) and still count as stable
+STEP_TOLERANCE = 1e-9
+
+
+def _rk4_modulus(z):
+    return np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)
+
+
+def rk4_amplification(model, states, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """(the largest modulus of RK4's amplification factor per state (n,),
+    the eigenvalues λ (n, NX)) of the dynamics linearised at ``states``
+    (n, NX) (finite differences of :func:`dynamics.derivatives`, the valve
+    outputs held at the chamber pressures), for the step ``h``; NaN where a
+    state or its linearisation is not finite."""
+    x = np.asarray(states, dtype=float)
     u = x[:, dynamics.P]
     eps = np.maximum(1e-6, 1e-6 * np.abs(x))
     f0 = dynamics.derivatives(model, x, u)
@@ -752,17 +844,14 @@ def step_stability(model, states: np.ndarray, h: float) -> dict:
         xp = x.copy()
         xp[:, j] += eps[:, j]
         jac[:, :, j] = (dynamics.derivatives(model, xp, u) - f0) / eps[:, j : j + 1]
-    lam = np.linalg.eigvals(jac)
-    z = h * lam
-    amplification = np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)
-    worst = np.unravel_index(np.argmax(amplification), amplification.shape)
-    return {
-        "step_s": float(h),
-        "states_checked": len(x),
-        "max_rk4_amplification": float(amplification[worst]),
-        "stiffest_eigenvalue_per_s": [float(lam[worst].real), float(lam[worst].imag)],
-        "stable": bool(amplification[worst] <= 1.0 + 1e-9),
-    }
+    finite = np.all(np.isfinite(jac), axis=(1, 2))
+    lam = np.full((len(x), dynamics.NX), np.nan, dtype=complex)
+    if finite.any():
+        lam[finite] = np.linalg.eigvals(jac[finite])
+    amplification = np.where(
+        finite, np.max(_rk4_modulus(h * np.where(finite[:, None], lam, 0)), axis=1), np.nan
+    )
+    return amplification, lam
 
 
 def model_verdict(result: FitResult, tip_sigma_m: float, physical: FitResult | None = None) -> dict:
@@ -857,10 +946,7 @@ def fit_correction(physical: FitResult, *, also: tuple = (), max_nfev: int = 200
     rec, n = problem.rec, problem.n_rows
     rows = problem.tip_rows[:n]
 
-    def run(param_sets):
-        models = [derive_model(p) for p in param_sets]
-        return models, openloop.states(models, problem.delivered, rec.dt, problem.n_sub, n)
-
+    run = problem.states
     (model,), (x,) = run([physical.fitted])
     l, beta, tip0 = _physical_configuration(model, x)
     degrees, table = choose_correction_degrees(
@@ -877,7 +963,7 @@ def fit_correction(physical: FitResult, *, also: tuple = (), max_nfev: int = 200
         for m, st in zip(models, xs, strict=True):
             lm, bm, tm = _physical_configuration(m, st)
             c = correction.fit_offsets(lm, bm, rec.tip[:n] - tm, rows, *degrees)
-            out.append(problem.residuals_of(tm + correction.offset(c, lm, bm), st[:, dynamics.P]))
+            out.append(problem.residuals_of_states(m, st, tm + correction.offset(c, lm, bm)))
         return out
 
     lo, hi = _bounds(names, initial)
@@ -1003,7 +1089,11 @@ def refine(physical: FitResult, options: dict, fit_scaled, tip_sigma_m: float, m
 
 
 def _select(cands: dict, options: dict, why: dict) -> FitResult:
-    """Climb from the simplest allowed candidate (:func:`refine`); ``why``
+    """Climb from the simplest allowed candidate (:func:`refine`): to the
+    best of the candidates one part richer that earn that part by the
+    held-out rule; where none does, to the best of those two parts richer
+    that earn both together (a part that pays only beside another: the
+    mode scaling once the correction has the statics), and so on; ``why``
     hears, per part, the last verdict of the held-out rule on it."""
 
     def allowed(parts):
@@ -1015,13 +1105,18 @@ def _select(cands: dict, options: dict, why: dict) -> FitResult:
     current = min(pool, key=len)
     while True:
         richer = []
-        for k in pool:
-            if len(k) == len(current) + 1 and current < k:
-                (part,) = k - current
-                _, choice = select_structure(pool[current], pool[k], part)
-                why[part] = choice["why"]
-                if choice["kept"] == part:
-                    richer.append(k)
+        for step in range(1, max(map(len, pool)) - len(current) + 1):
+            for k in pool:
+                if len(k) == len(current) + step and current < k:
+                    part = " + ".join(p for p in REFINEMENTS if p in k - current)
+                    _, choice = select_structure(pool[current], pool[k], part)
+                    for p in k - current:  # a part's verdict is the last on the smallest step naming it
+                        if step == 1 or p not in why or choice["kept"] == part:
+                            why[p] = choice["why"]
+                    if choice["kept"] == part:
+                        richer.append(k)
+            if richer:
+                break
         if not richer:
             return pool[current]
         current = min(richer, key=lambda k: holdout_norm(pool[k].rmse_after_m))
