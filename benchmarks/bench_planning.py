@@ -1,5 +1,8 @@
 """Planning speed: A* (both modes) at 10 mm and 2 mm on the paper's
-scene, validity checks per second (analytic vs Drake).
+scene, validity checks per second (analytic vs Drake), and the same
+checks and an A* search on an arm with a learnt tip correction (the one
+fitted to the Cosserat rod, its coefficients rounded: every check inverts
+the corrected map).
 
     .venv/bin/python benchmarks/bench_planning.py [--out out/benchmarks]
 
@@ -9,6 +12,7 @@ compiled code loaded from its cache by a first call).
 """
 
 import argparse
+import dataclasses as dc
 import json
 import sys
 import time
@@ -17,6 +21,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from softarm_drake.arm.correction import TipCorrection  # noqa: E402
 from softarm_drake.planning.checkers import AnalyticChecker, DrakeChecker, random_points  # noqa: E402
 from softarm_drake.planning.grid_astar import plan_astar  # noqa: E402
 from softarm_drake.planning.scene import load_scene  # noqa: E402
@@ -60,6 +65,29 @@ def main():
     few = pts[:5000]
     t, _ = best_of(lambda: drake.collision_status(few), 1)
     rows["drake_points_per_s"] = len(few) / t
+    rod = TipCorrection(  # the Cosserat rod's, rounded (tests/test_correction.py)
+        radial_degree=1,
+        axial_degree=2,
+        length_center_m=0.417,
+        length_scale_m=0.13,
+        bend_scale_rad=0.095,
+        radial_m=[0.12, 0.07, -0.035],
+        axial_m=[-0.012, -0.057, -0.032, 0.049, 0.034, 0.026],
+    )
+    corrected = dc.replace(scene, arm=dc.replace(scene.arm, tip_correction=rod))
+    checker = AnalyticChecker(corrected)
+    few = pts[:200_000]
+    checker.status(few[:10])
+    t, _ = best_of(lambda: checker.status(few))
+    rows["corrected_arm_points_per_s"] = len(few) / t
+    for spacing in (0.02, 0.01):
+        t, r = best_of(lambda: plan_astar(corrected, spacing=spacing, smooth=False), 1)  # noqa: B023
+        rows[f"corrected_arm_astar_optimal_{spacing}"] = {
+            "time_s": t,
+            "success": r.success,
+            "expansions": r.details["expansions"],
+            "validity_checks": r.validity_checks,
+        }
     (args.out / "planning.json").write_text(json.dumps(rows, indent=2) + "\n")
     print(json.dumps(rows, indent=2))
 

@@ -698,3 +698,30 @@ def test_the_planners_workspace_is_the_corrected_arms():
     for path in (r.waypoints, rec["waypoints"]):
         for checker in (drake, analytic):
             assert checker.path_status(path) == (kernel.VALID, -1), checker.kind
+
+
+def test_the_drake_checkers_axes_cover_the_corrected_arms_reachable_tips_only():
+    """The correction fitted to the Cosserat rod (rounded) grows without
+    bound beyond the bends it was fitted on: the Drake checker's capsule
+    chain covers the axes of the corrected arm's *reachable* tips (it used
+    to cover every bend up to 90°, axes metres long, hundreds of capsules a
+    tip and a checker that took minutes to build), and still agrees with
+    the analytic checker, which A* plans with."""
+    from softarm_drake.arm.correction import TipCorrection
+
+    rod = TipCorrection(
+        radial_degree=1, axial_degree=2, length_center_m=0.417, length_scale_m=0.13, bend_scale_rad=0.095,
+        radial_m=[0.12, 0.07, -0.035], axial_m=[-0.012, -0.057, -0.032, 0.049, 0.034, 0.026],
+    )  # fmt: skip
+    base = scene_named("paper_scene")
+    scene = dc.replace(base, arm=dc.replace(base.arm, tip_correction=rod))
+    drake, analytic = DrakeChecker(scene, batch=16), AnalyticChecker(scene)
+    assert drake.l_hi < 2.0 * DrakeChecker(base, batch=16).l_hi and drake.n_caps <= 3, (
+        drake.l_hi,
+        drake.n_caps,
+    )
+    pts = random_points(scene, 5000, seed=3)
+    valid = analytic.status(pts) == kernel.VALID
+    assert 0.05 < np.mean(valid) < 0.95
+    assert np.array_equal(drake.status(pts) == kernel.VALID, valid)
+    assert plan_astar(scene, spacing=0.01).success

@@ -26,10 +26,14 @@ def _series(p, start, degree, u, v2):
     """sum_k p[start + k] u**i_k v2**j_k over :func:`terms` (degree), and the next index."""
     total = 0.0
     k = start
+    ui = 1.0
     for i in range(degree + 1):
-        for j in range(degree + 1 - i):
-            total += p[k] * u**i * v2**j
+        vj = 1.0
+        for _ in range(degree + 1 - i):
+            total += p[k] * ui * vj
+            vj *= v2
             k += 1
+        ui *= u
     return total, k
 
 
@@ -83,6 +87,29 @@ def _corrected_miss(p, scale, l, bx, by, x, y, z):
 
 
 @njit(cache=True)
+def _solve3(a, b, out) -> bool:
+    """``out`` = a⁻¹ b for a 3 × 3 ``a`` by Cramer's rule (False where ``a``
+    is singular). By hand: LAPACK's solve through numba costs more than the
+    rest of a Newton iteration on three unknowns."""
+    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
+    c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
+    c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+    det = a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02
+    if not abs(det) > 1e-300:  # NaN too
+        return False
+    c10 = a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]
+    c11 = a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]
+    c12 = a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]
+    c20 = a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]
+    c21 = a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]
+    c22 = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
+    out[0] = (c00 * b[0] + c10 * b[1] + c20 * b[2]) / det
+    out[1] = (c01 * b[0] + c11 * b[1] + c21 * b[2]) / det
+    out[2] = (c02 * b[0] + c12 * b[1] + c22 * b[2]) / det
+    return True
+
+
+@njit(cache=True)
 def _newton(p, scale, q, x, y, z, tolerance):
     """Newton's method on ``q`` (in place) for the tip with the correction
     scaled by ``scale``, its step halved until the mismatch falls; returns
@@ -91,30 +118,33 @@ def _newton(p, scale, q, x, y, z, tolerance):
     f[0], f[1], f[2] = _corrected_miss(p, scale, q[0], q[1], q[2], x, y, z)
     miss = math.sqrt(f[0] ** 2 + f[1] ** 2 + f[2] ** 2)
     jac = np.empty((3, 3))
+    qs = np.empty(3)
+    step = np.empty(3)
     for _ in range(INVERSE_ITERATIONS):
         if miss < tolerance:
             break
         for j in range(3):
-            qs = q.copy()
+            qs[:] = q
             qs[j] += _JACOBIAN_STEP
             gx, gy, gz = _corrected_miss(p, scale, qs[0], qs[1], qs[2], x, y, z)
             jac[0, j] = (gx - f[0]) / _JACOBIAN_STEP
             jac[1, j] = (gy - f[1]) / _JACOBIAN_STEP
             jac[2, j] = (gz - f[2]) / _JACOBIAN_STEP
-        if not np.all(np.isfinite(jac)) or abs(np.linalg.det(jac)) < 1e-300:
+        if not _solve3(jac, f, step) or not (
+            math.isfinite(step[0]) and math.isfinite(step[1]) and math.isfinite(step[2])
+        ):
             break
-        step = np.linalg.solve(jac, f)
         # at most 5 cm of length and 0.1 rad of bend a step: Newton's full step
         # from far off can leave the lengths a polynomial correction holds for
         size = min(1.0, 0.05 / (abs(step[0]) + 1e-300), 0.1 / (math.hypot(step[1], step[2]) + 1e-300))
         improved = False
         for _ in range(40):  # halve the step until the mismatch falls
-            trial = q - size * step
-            if trial[0] > 0.0:
-                g0, g1, g2 = _corrected_miss(p, scale, trial[0], trial[1], trial[2], x, y, z)
+            t0, t1, t2 = q[0] - size * step[0], q[1] - size * step[1], q[2] - size * step[2]
+            if t0 > 0.0:
+                g0, g1, g2 = _corrected_miss(p, scale, t0, t1, t2, x, y, z)
                 new = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
                 if new < miss:
-                    q[:] = trial
+                    q[0], q[1], q[2] = t0, t1, t2
                     f[0], f[1], f[2] = g0, g1, g2
                     miss = new
                     improved = True

@@ -100,7 +100,7 @@ ROBUST_SCALE = 3.0
 NOISE_FLOOR = 0.05
 #: the pressure readings' floor, a fraction of their nominal σ (``pressure_sigma_pa``), where
 #: the model misses the tip beyond the noise: the sensor's accuracy, whatever their
-#: repeatability (:meth:`Problem.noise_levels`, ``docs/model_fit.md``, "The loss")
+#: repeatability (:meth:`Problem.noise_levels`, ``docs/model_fit.md``, "It works in three stages")
 PRESSURE_FLOOR = 1.0
 #: the camera's noise level (σ, m) the fit assumes unless told
 TIP_SIGMA_M = 0.5e-3

@@ -48,7 +48,7 @@ from pydrake.geometry import (
 )
 from pydrake.math import RigidTransform, RotationMatrix
 
-from softarm_drake.arm import correction
+from softarm_drake.arm import correction, kinematics
 from softarm_drake.arm.params import derive_model
 from softarm_drake.errors import InputError
 from softarm_drake.planning import kernel
@@ -180,17 +180,44 @@ def pea_length_range(reach) -> tuple[float, float]:
     return float(lo), float(hi)
 
 
-def corrected_axis_lengths(c, l_lo: float, l_hi: float) -> tuple[float, float]:
+def axis_length_bounds(lo, hi) -> tuple[float, float]:
+    """(least, greatest) eq. 6 PEA length |p|² / 2 z of a tip p in the
+    planning box [lo, hi] (z > 0): at least z_min / 2 (the minimum over z of
+    (r² + z²) / 2 z, r = |(x, y)|, is at z = r), at most the largest over
+    the box's corners (convex in z, growing with r)."""
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    return 0.5 * float(lo[2]), float(np.max(np.sum(corners**2, axis=1) / (2 * corners[:, 2])))
+
+
+def corrected_axis_lengths(c, l_lo: float, l_hi: float, reach, box_lo, box_hi) -> tuple[float, float]:
     """The range of the eq. 6 PEA lengths (|tip|² / 2 z) of the corrected
-    tips of every configuration with a PEA length in [l_lo, l_hi] and a bend
-    up to 90° (a 200 x 91 grid; the correction is axisymmetric), together
-    with [l_lo, l_hi]: the axes the checkers draw through a reachable tip
-    of an arm with a learnt correction have these lengths."""
-    ll, tt = np.meshgrid(np.linspace(l_lo, l_hi, 200), np.linspace(0.0, np.pi / 2, 91), indexing="ij")
-    tip = correction.tip(c, ll.ravel(), np.stack([tt.ravel(), np.zeros(tt.size)], axis=-1))
+    tips of every *reachable* configuration (PEA length in [l_lo, l_hi], a
+    bend up to what the pressure limits allow: the workspace test of
+    ``reach`` on the configuration's own tip; a 200 x 901 grid of length
+    and bend up to 90°, the correction being axisymmetric, each length's
+    reachable bends extended by one grid step past their edge), together
+    with [l_lo, l_hi], within :func:`axis_length_bounds` of the planning
+    box [box_lo, box_hi] (a tip outside it is never checked for
+    collisions: it is out of bounds): the axes the checkers draw through a
+    reachable tip of an arm with a learnt correction have these lengths.
+    Beyond the bends it was fitted on, a correction's polynomial grows
+    without bound (the Cosserat rod's, on the paper's arm at 90°, to axes
+    2 km long, and a Drake checker of thousands of capsules a tip)."""
+    l = np.linspace(l_lo, l_hi, 200)
+    theta = np.linspace(0.0, np.pi / 2, 901)
+    ll, tt = np.meshgrid(l, theta, indexing="ij")
+    own = kinematics.tip_from_config(ll.ravel(), np.stack([tt.ravel(), np.zeros(tt.size)], axis=-1))
+    ok = (kernel.physical_points_status(np.ascontiguousarray(own), reach) == kernel.VALID).reshape(ll.shape)
+    ok |= np.c_[np.zeros((len(l), 1), bool), ok[:, :-1]]  # one step past each length's edge
+    tip = correction.tip(c, ll[ok], np.stack([tt[ok], np.zeros(int(ok.sum()))], axis=-1))
     tip = tip[tip[:, 2] > 0]
     axis = np.sum(tip**2, axis=1) / (2 * tip[:, 2])
-    return float(min(l_lo, axis.min())), float(max(l_hi, axis.max()))
+    least, greatest = axis_length_bounds(box_lo, box_hi)
+    lo = min(l_lo, float(axis.min())) if len(axis) else l_lo
+    hi = max(l_hi, float(axis.max())) if len(axis) else l_hi
+    # within the box's range, but never inside the physics' own [l_lo, l_hi]
+    return float(max(lo, min(least, l_lo))), float(min(hi, max(greatest, l_hi)))
 
 
 def _rotations_z_to(d) -> np.ndarray:
@@ -228,7 +255,9 @@ class DrakeChecker(_Checker):
         self.radius = radius
         l_lo, l_hi = pea_length_range(self.reach)
         if correction.active(scene.arm.tip_correction):  # the axes run through the corrected tip
-            l_lo, l_hi = corrected_axis_lengths(scene.arm.tip_correction, l_lo, l_hi)
+            l_lo, l_hi = corrected_axis_lengths(
+                scene.arm.tip_correction, l_lo, l_hi, self.reach, scene.bounds_min, scene.bounds_max
+            )
         self.l_lo, self.l_hi = 0.999 * l_lo, 1.001 * l_hi
         self.seg = self.l_lo
         self.n_caps = max(2, math.ceil(self.l_hi / self.seg - 1e-12))

@@ -325,6 +325,15 @@ def physical_reach_status(x, y, z, reach):
 
 
 @njit(cache=True)
+def physical_points_status(points, reach):
+    """:func:`physical_reach_status` (N,) of tips (N, 3) of the reduced model's own map."""
+    out = np.empty(points.shape[0], dtype=np.int8)
+    for i in range(points.shape[0]):
+        out[i] = physical_reach_status(points[i, 0], points[i, 1], points[i, 2], reach)
+    return out
+
+
+@njit(cache=True)
 def point_status(x, y, z, bmin, bmax, caps, reach):
     """Validity code of one tip point (obstacle reasons take precedence)."""
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)) or z <= 0.0:
