@@ -21,10 +21,10 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from softarm_drake.arm.correction import TipCorrection  # noqa: E402
 from softarm_drake.planning.checkers import AnalyticChecker, DrakeChecker, random_points  # noqa: E402
 from softarm_drake.planning.grid_astar import plan_astar  # noqa: E402
 from softarm_drake.planning.scene import load_scene  # noqa: E402
+from tests.corrections import cosserat_rod_correction  # noqa: E402
 
 
 def best_of(fn, n=3):
@@ -65,15 +65,7 @@ def main():
     few = pts[:5000]
     t, _ = best_of(lambda: drake.collision_status(few), 1)
     rows["drake_points_per_s"] = len(few) / t
-    rod = TipCorrection(  # the Cosserat rod's, rounded (tests/test_correction.py)
-        radial_degree=1,
-        axial_degree=2,
-        length_center_m=0.417,
-        length_scale_m=0.13,
-        bend_scale_rad=0.095,
-        radial_m=[0.12, 0.07, -0.035],
-        axial_m=[-0.012, -0.057, -0.032, 0.049, 0.034, 0.026],
-    )
+    rod = cosserat_rod_correction()
     corrected = dc.replace(scene, arm=dc.replace(scene.arm, tip_correction=rod))
     checker = AnalyticChecker(corrected)
     few = pts[:200_000]

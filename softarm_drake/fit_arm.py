@@ -173,25 +173,6 @@ def cmd_experiment(args) -> int:
     return EXIT_OK
 
 
-def _fit(mf, rec, scenario, initial, max_step, args, also, hold):
-    """``modelfit.fit`` with the command's options."""
-    return mf.fit(
-        rec,
-        scenario.valves,
-        initial,
-        max_step_s=max_step,
-        hysteresis=args.hysteresis,
-        mode_scaling=args.mode_scaling,
-        learnt_correction=args.correction,
-        valves_from_data=args.fit_valves,
-        holdout=args.holdout,
-        max_nfev=args.max_evaluations,
-        also=also,
-        hold=hold,
-        progress=None if args.quiet else (lambda text: print(f"  {text} ...", file=sys.stderr)),
-    )
-
-
 def cmd_fit(args) -> int:
     import numpy as np
 
@@ -215,7 +196,21 @@ def cmd_fit(args) -> int:
         print(f"fitting {len(rec.t)} rows ({rec.t[-1] - rec.t[0]:.0f} s) ...", file=sys.stderr)
     max_step = scenario.simulation.time_step_s or 0.025
     try:
-        result = _fit(mf, rec, scenario, initial, max_step, args, also, hold)
+        result = mf.fit(
+            rec,
+            scenario.valves,
+            initial,
+            max_step_s=max_step,
+            hysteresis=args.hysteresis,
+            mode_scaling=args.mode_scaling,
+            learnt_correction=args.correction,
+            valves_from_data=args.fit_valves,
+            holdout=args.holdout,
+            max_nfev=args.max_evaluations,
+            also=also,
+            hold=hold,
+            progress=None if args.quiet else (lambda text: print(f"  {text} ...", file=sys.stderr)),
+        )
     except mf.NonFiniteStart as exc:  # the starting arm itself cannot be simulated at this step
         print(
             f"the fit cannot start: {exc} (at the {max_step * 1e3:.1f} ms step of {scenario_file}: "

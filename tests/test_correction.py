@@ -14,6 +14,7 @@ from softarm_drake.arm.params import ArmParams, derive_model
 from softarm_drake.controllers import quadrant
 
 from .conftest import run_module
+from .corrections import cosserat_rod_correction
 
 
 def _configurations(n, seed=0, theta_max=0.5):
@@ -193,15 +194,7 @@ def test_the_inverse_map_inverts_a_correction_that_bends_faster_than_eq6():
     largest the correction was fitted on."""
     from softarm_drake.arm import kinematics
 
-    c = TipCorrection(
-        radial_degree=1,
-        axial_degree=2,
-        length_center_m=0.417,
-        length_scale_m=0.13,
-        bend_scale_rad=0.095,
-        radial_m=[0.12, 0.07, -0.035],
-        axial_m=[-0.012, -0.057, -0.032, 0.049, 0.034, 0.026],
-    )
+    c = cosserat_rod_correction()
     l, beta = _configurations(500, seed=4, theta_max=0.15)
     tips = correction.tip(c, l, beta)
     q_l, q_beta = kinematics.config_from_tip(tips)  # the fixed point it replaced

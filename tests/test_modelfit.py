@@ -343,7 +343,7 @@ def test_the_step_check_finds_the_modes_rk4_cannot_follow_like_the_steps_themsel
     assert modelfit.step_stability(stiff, np.full((3, dynamics.NX), np.nan), h)["why"] == "the model diverges"
 
 
-def _hold_problem(arm=None, *, chamber: bool = False):
+def _hold_problem(*, chamber: bool = False):
     """A 20 s record of two holds (pea alone, then a bellows too) as an estimation problem."""
     t = np.arange(0.0, 20.0, 0.05)
     commands = np.zeros((len(t), 5))
@@ -355,7 +355,7 @@ def _hold_problem(arm=None, *, chamber: bool = False):
         t=t, commands=commands, tip=tip, chamber=target_pressure(valves, commands) if chamber else None
     )
     return modelfit.Problem(
-        rec, valves, arm or ArmParams(), max_step_s=0.025, tip_sigma_m=0.5e-3, pressure_sigma_pa=200.0,
+        rec, valves, ArmParams(), max_step_s=0.025, tip_sigma_m=0.5e-3, pressure_sigma_pa=200.0,
         rows=slice(0, len(t)), skip_s=0.0,
     )  # fmt: skip
 

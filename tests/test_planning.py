@@ -23,6 +23,7 @@ from softarm_drake.planning.obstacles import analytic_uncovered
 from softarm_drake.planning.scene import Obstacle, Scene, load_scene
 
 from .conftest import REPO, run_module
+from .corrections import cosserat_rod_correction
 
 SCENES = sorted((REPO / "planning").glob("*.yaml"))
 FEASIBLE = [p for p in SCENES if p.stem != "infeasible"]
@@ -707,12 +708,7 @@ def test_the_drake_checkers_axes_cover_the_corrected_arms_reachable_tips_only():
     to cover every bend up to 90°, axes metres long, hundreds of capsules a
     tip and a checker that took minutes to build), and still agrees with
     the analytic checker, which A* plans with."""
-    from softarm_drake.arm.correction import TipCorrection
-
-    rod = TipCorrection(
-        radial_degree=1, axial_degree=2, length_center_m=0.417, length_scale_m=0.13, bend_scale_rad=0.095,
-        radial_m=[0.12, 0.07, -0.035], axial_m=[-0.012, -0.057, -0.032, 0.049, 0.034, 0.026],
-    )  # fmt: skip
+    rod = cosserat_rod_correction()
     base = scene_named("paper_scene")
     scene = dc.replace(base, arm=dc.replace(base.arm, tip_correction=rod))
     drake, analytic = DrakeChecker(scene, batch=16), AnalyticChecker(scene)

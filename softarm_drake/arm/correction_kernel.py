@@ -56,11 +56,19 @@ def offset_packed(p, l, bx, by):
 
 
 @njit(cache=True)
-def eq6_inverse(x, y, z):
-    """(l, beta_x, beta_y) of a tip by eq. 6 (``kinematics.config_from_tip``; z > 0)."""
+def eq6_polar(x, y, z):
+    """(l, r, theta) of a tip by eq. 6: the PEA length, the tip's distance
+    from the z axis and the bend angle (z > 0); the planner's workspace test
+    uses them as they are."""
     l = (x * x + y * y + z * z) / (2.0 * z)
     r = math.hypot(x, y)
-    theta = math.atan2(r, z - l)
+    return l, r, math.atan2(r, z - l)
+
+
+@njit(cache=True)
+def eq6_inverse(x, y, z):
+    """(l, beta_x, beta_y) of a tip by eq. 6 (``kinematics.config_from_tip``; z > 0)."""
+    l, r, theta = eq6_polar(x, y, z)
     scale = theta / r if r > 0.0 else 1.0 / l
     return l, x * scale, y * scale
 

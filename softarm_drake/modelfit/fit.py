@@ -258,7 +258,7 @@ class Problem:
             return float(1.4826 * np.median(np.abs(r))) if r.size else 1.0
 
         tip = max(spread(r_tip), NOISE_FLOOR)
-        misses = r_tip.size and float(np.sqrt(np.mean(r_tip**2))) > ADEQUATE_NOISE
+        misses = r_tip.size > 0 and float(np.sqrt(np.mean(r_tip**2))) > ADEQUATE_NOISE
         floor = PRESSURE_FLOOR if misses else NOISE_FLOOR
         return float(self.tip_sigma * tip), float(self.p_sigma * max(spread(r_p), floor))
 
@@ -946,8 +946,7 @@ def fit_correction(physical: FitResult, *, also: tuple = (), max_nfev: int = 200
     rec, n = problem.rec, problem.n_rows
     rows = problem.tip_rows[:n]
 
-    run = problem.states
-    (model,), (x,) = run([physical.fitted])
+    (model,), (x,) = problem.states([physical.fitted])
     l, beta, tip0 = _physical_configuration(model, x)
     degrees, table = choose_correction_degrees(
         l, beta, rec.tip[:n] - tip0, rows, int(round(CV_BLOCK_S / rec.dt))
@@ -958,7 +957,7 @@ def fit_correction(physical: FitResult, *, also: tuple = (), max_nfev: int = 200
     )
 
     def residual_sets(thetas):
-        models, xs = run([_with(initial, names, th, initial) for th in thetas])
+        models, xs = problem.states([_with(initial, names, th, initial) for th in thetas])
         out = []
         for m, st in zip(models, xs, strict=True):
             lm, bm, tm = _physical_configuration(m, st)
@@ -990,7 +989,7 @@ def fit_correction(physical: FitResult, *, also: tuple = (), max_nfev: int = 200
     if res is None:  # no scaling, or both of its starts diverge: from the physical fit itself
         res = lowest_cost([physical.fitted])
     params = _with(initial, names, res.x, initial)
-    (m,), (x,) = run([params])
+    (m,), (x,) = problem.states([params])
     lm, bm, tm = _physical_configuration(m, x)
     tip_correction = correction.fit_offsets(lm, bm, rec.tip[:n] - tm, rows, *degrees)
     fitted = dc.replace(params, tip_correction=tip_correction)

@@ -165,7 +165,8 @@ def pea_length_range(reach) -> tuple[float, float]:
         return kernel.physical_reach_status(0.0, 0.0, 2.0 * l, reach) == kernel.VALID
 
     ls = np.linspace(1e-3, 5.0, 5000)
-    good = np.flatnonzero([ok(v) for v in ls])
+    axis = np.column_stack([np.zeros((len(ls), 2)), 2.0 * ls])
+    good = np.flatnonzero(kernel.physical_points_status(axis, reach) == kernel.VALID)
     if len(good) == 0:
         raise InputError("the arm reaches no tip on its own axis: check the arm parameters")
 

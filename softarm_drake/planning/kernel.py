@@ -31,7 +31,7 @@ import numpy as np
 from numba import njit
 
 from softarm_drake.arm.correction import packed
-from softarm_drake.arm.correction_kernel import eq6_tip, invert_packed
+from softarm_drake.arm.correction_kernel import eq6_polar, eq6_tip, invert_packed
 from softarm_drake.arm.elastic import bending_load_coefficient, elongation_load
 
 #: how deep (m) a point must be inside an alert region to count as inside
@@ -305,9 +305,7 @@ def physical_reach_status(x, y, z, reach):
     """:func:`reach_status` of a tip of the reduced model's own map (eq. 6)."""
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)) or z <= 0.0:
         return NO_SOLUTION
-    l = (x * x + y * y + z * z) / (2.0 * z)
-    r = math.hypot(x, y)
-    theta = math.atan2(r, z - l)
+    l, r, theta = eq6_polar(x, y, z)
     if theta > math.pi / 2:
         return NO_SOLUTION
     a_e = elongation_load(l - reach[0], reach[1], reach[2], reach[3], reach[4]) - reach[5]
