@@ -60,6 +60,15 @@ def build_parser():
             "never fit a mode scaling (modes of constant inertia and damping)",
         ),
         (
+            "nonlinear_elasticity",
+            "nonlinear-elasticity",
+            "always fit the nonlinear elasticity: a power-law PEA spring and segments that stiffen with "
+            "their pressure (default: only where the model misses the held-out data beyond the noise, and "
+            "kept only if the held-out error says so)",
+            "never fit a nonlinear elasticity (a linear-plus-cubic PEA spring, stiffness independent "
+            "of pressure)",
+        ),
+        (
             "fit_valves",
             "fit-valves",
             "fit each channel's valve dead zone, DAC resolution and lags (default: when the record has "
@@ -203,6 +212,7 @@ def cmd_fit(args) -> int:
             max_step_s=max_step,
             hysteresis=args.hysteresis,
             mode_scaling=args.mode_scaling,
+            nonlinear_elasticity=args.nonlinear_elasticity,
             learnt_correction=args.correction,
             valves_from_data=args.fit_valves,
             holdout=args.holdout,
@@ -257,8 +267,9 @@ def cmd_fit(args) -> int:
     else:
         print(f"  valves: {vr['why']}")
     print(f"kept: {result.structure['kept']} ({result.structure['why']})")
-    scaling = result.structure["mode_scaling"]
-    print(f"mode scaling: {'kept' if scaling['kept'] else 'none'} ({scaling['why']})")
+    for part, key in (("mode scaling", "mode_scaling"), ("nonlinear elasticity", "nonlinear_elasticity")):
+        entry = result.structure[key]
+        print(f"{part}: {'kept' if entry['kept'] else 'none'} ({entry['why']})")
     print(
         f"learnt correction: {'kept' if result.structure['correction']['kept'] else 'none'} "
         f"({result.structure['correction']['why']}); model: {result.verdict['verdict']}"

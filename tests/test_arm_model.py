@@ -11,6 +11,27 @@ from softarm_drake.arm import dynamics, statics
 from softarm_drake.arm.params import ArmParams, derive_model
 
 MODEL = derive_model(ArmParams())
+#: an arm with the optional nonlinear elasticity: a power-law PEA spring and pressure stiffening
+NONLINEAR = derive_model(
+    dc.replace(
+        ArmParams(),
+        elongation_spring_exponent=1.4,
+        elongation_pressure_stiffening=0.8,
+        bending_pressure_stiffening=1.5,
+    )
+)
+
+
+def bending_pressures(seed: int, n: int, *, pea_from: float, pea_to: float = 20e3) -> np.ndarray:
+    """``n`` random pressure sets (n, 5): pea in [pea_from, pea_to], b1 and b2 in [0, 20 kPa]."""
+    rng = np.random.default_rng(seed)
+    p = np.zeros((n, 5))
+    p[:, 0] = rng.uniform(pea_from, pea_to, n)
+    p[:, 1:3] = rng.uniform(0, 20e3, (n, 2))
+    return p
+
+
+ARMS = pytest.mark.parametrize("m", [MODEL, NONLINEAR], ids=["paper arm", "stiffened, power-law spring"])
 
 
 def settle(model, pressures, seconds=25.0, h=0.025, x0=None):
@@ -55,25 +76,25 @@ def test_home_is_held_above_the_valve_dead_zone():
     assert statics.reachability(MODEL, np.array([0.0, 0.0, 0.604])).reachable
 
 
-def test_inverse_static_map_inverts_the_forward_map():
-    rng = np.random.default_rng(3)
-    p = np.zeros((200, 5))
-    p[:, 0] = rng.uniform(5e3, 20e3, 200)
-    p[:, 2] = rng.uniform(0, 20e3, 200)
-    p[:, 1] = rng.uniform(0, 20e3, 200)
-    tips = statics.tip_from_pressures(MODEL, p)
-    back, _ = statics.pressures_for_tip(MODEL, tips)
+@ARMS
+def test_inverse_static_map_inverts_the_forward_map(m):
+    p = bending_pressures(3, 200, pea_from=5e3)
+    tips = statics.tip_from_pressures(m, p)
+    back, _ = statics.pressures_for_tip(m, tips)
     np.testing.assert_allclose(back, p, atol=1e-3)
 
 
-def test_the_compiled_forward_static_map_solves_both_equations_like_brentq():
+@ARMS
+def test_the_compiled_forward_static_map_solves_both_equations_like_brentq(m):
     """The forward map's compiled bisection against scipy's brentq on the
-    same two equations, for a batch of any shape and for one pressure set."""
+    same two equations, for a batch of any shape and for one pressure set;
+    with pressure stiffening and a power-law PEA spring the equations are
+    written here from the model's docstring: F_e(e) = p + G_e / s_e and
+    (F_b + G_b / s_b)(theta) = |a|, s from the chamber pressures."""
     from scipy.optimize import brentq
 
-    from softarm_drake.arm.elastic import bending_load_coefficient, elongation_load
+    from softarm_drake.arm.elastic import bending_load_coefficient
 
-    m = MODEL
     rng = np.random.default_rng(11)
     p = np.zeros((2, 15, 5))
     p[..., 0] = rng.uniform(0, 25e3, (2, 15))
@@ -82,17 +103,23 @@ def test_the_compiled_forward_static_map_solves_both_equations_like_brentq():
     e, beta = statics.equilibrium_from_pressures(m, p)
     assert e.shape == (2, 15) and beta.shape == (2, 15, 2)
 
+    n, e_full = m.params.elongation_spring_exponent, m.params.full_length_m - m.l_fold
+
     def stretch(x, target):
-        return elongation_load(x, m.p_pre, m.eps, m.k_e1, m.k_e3) - target
+        spring = m.k_e1 * e_full * np.sign(x) * abs(x / e_full) ** n
+        return m.p_pre * np.tanh(x / m.eps) + spring + m.k_e3 * x**3 - target
 
-    def bend(t, l, target):
-        return bending_load_coefficient(t * t, l, m.k_b1, m.k_b3, m.gb_per_length) * t - target
+    def bend(t, l, gb, target):
+        return bending_load_coefficient(t * t, l, m.k_b1, m.k_b3, gb) * t - target
 
+    rated = m.params.rated_pressure_pa
     for idx in np.ndindex(2, 15):
         a = statics.actuation_from_pressures(p[idx])
-        e_ref = brentq(stretch, -0.2, 1.0, args=(a[0] + m.w_e * m.g,))
+        s_e = 1 + m.params.elongation_pressure_stiffening * p[idx][0] / rated
+        s_b = 1 + m.params.bending_pressure_stiffening * p[idx][1:].sum() / rated
+        e_ref = brentq(stretch, -0.2, 1.0, args=(a[0] + m.w_e * m.g / s_e,))
         mag = np.hypot(a[1], a[2])
-        th_ref = brentq(bend, 0.0, np.pi, args=(m.l_fold + e_ref, mag))
+        th_ref = brentq(bend, 0.0, np.pi, args=(m.l_fold + e_ref, m.gb_per_length / s_b, mag))
         assert e[idx] == pytest.approx(e_ref, abs=1e-9)
         np.testing.assert_allclose(beta[idx], th_ref * a[1:] / mag, atol=1e-9)
     one_e, one_beta = statics.equilibrium_from_pressures(m, p[1, 3])
@@ -232,3 +259,28 @@ def test_the_cosserat_rod_homes_at_the_start_whatever_the_design_models_guess():
     assert rod.holding_pressures(np.array([0, 0, rest_z - 0.05]), np.array([3000.0, 0, 0, 0, 0]))[0] == 0.0
     far = rod.holding_pressures(np.array([0, 0, 2.0]), np.array([3000.0, 0, 0, 0, 0]))[0]
     assert far == sc.plant.rod.rated_pressure_pa
+
+
+def test_a_pressure_stiffened_arm_rests_where_its_statics_say_and_sags_less():
+    """With pressure stiffening and a power-law PEA spring the static maps
+    and the dynamics still agree (the equilibrium of any pressures is a rest
+    point of the dynamics; the inverse map: the test above, on both arms),
+    the calibration targets still hold, and a bend held by two bellows sags less
+    under gravity than one the same size held by one: the stiffening makes
+    the bend depend on its direction, as a real pressurised bellows does."""
+    m = NONLINEAR
+    p = bending_pressures(5, 300, pea_from=0.0, pea_to=25e3)
+    x = dynamics.equilibrium_state(m, p)
+    rates = dynamics.derivatives(m, x, p)
+    assert np.max(np.abs(rates[:, 3:6])) < 1e-6  # no generalised force left at rest
+    assert statics.tip_from_pressures(m, [0, 0, 0, 0, 0])[2] == pytest.approx(0.574, abs=1e-9)
+    assert statics.tip_from_pressures(m, [20e3, 0, 0, 0, 0])[2] == pytest.approx(0.990, abs=1e-9)
+    assert statics.tip_from_pressures(m, [20e3, 0, 20e3, 0, 0])[0] == pytest.approx(0.202, abs=1e-9)
+    # the same bending demand |a| = 14 kPa, by one bellows and by two at 45 degrees
+    one = statics.equilibrium_from_pressures(m, [15e3, 0, 14e3, 0, 0])[1]
+    two = statics.equilibrium_from_pressures(m, [15e3, 14e3 / np.sqrt(2), 14e3 / np.sqrt(2), 0, 0])[1]
+    assert np.hypot(*two) > np.hypot(*one) + 1e-3  # the stiffer PBA sags less
+    plain = derive_model(ArmParams())
+    a = statics.equilibrium_from_pressures(plain, [15e3, 0, 14e3, 0, 0])[1]
+    b = statics.equilibrium_from_pressures(plain, [15e3, 14e3 / np.sqrt(2), 14e3 / np.sqrt(2), 0, 0])[1]
+    assert np.hypot(*a) == pytest.approx(np.hypot(*b), abs=1e-12)  # without it: isotropic

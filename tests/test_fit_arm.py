@@ -244,6 +244,10 @@ def test_a_starting_arm_the_step_cannot_integrate_exits_1_and_writes_nothing(tmp
             ["fit", "--data", "x.csv", "--fit-also", "bending_inertia_length_exponent"],
             "part of the mode scaling: use --mode-scaling",
         ),
+        (
+            ["fit", "--data", "x.csv", "--fit-also", "bending_pressure_stiffening"],
+            "part of the nonlinear elasticity: use --nonlinear-elasticity",
+        ),
         (["experiment", "--lcm-url", "udpm://239.255.76.67:7667?ttl=0"], "--lcm-url applies to"),
         (["experiment", "--scenario", "no_such_scenario"], "no_such_scenario"),
     ],

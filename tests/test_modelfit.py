@@ -104,6 +104,8 @@ def test_fit_recovers_an_arm_that_differs_from_the_default():
         r.structure["mode_scaling"]["why"].startswith("not tried")
         and "bending_inertia_length_exponent" not in r.names
     )
+    assert r.structure["nonlinear_elasticity"]["why"].startswith("not tried")
+    assert not set(modelfit.ELASTICITY_PARAMETERS) & set(r.names)
     assert "hysteresis_pressure_pa" not in r.names and r.fitted.hysteresis_pressure_pa == 0.0
     assert r.verdict["verdict"] == "within noise"
 
@@ -239,6 +241,11 @@ def test_the_length_exponent_scales_the_bending_inertia_and_damping_and_is_fitte
         derive_model(dc.replace(ArmParams(), bending_inertia_length_exponent=9.0))
     with pytest.raises(InputError, match="--mode-scaling"):
         modelfit.check_names(("bending_inertia_length_exponent",), ())
+    for name in modelfit.ELASTICITY_PARAMETERS:  # the nonlinear elasticity is a part too
+        with pytest.raises(InputError, match="--nonlinear-elasticity"):
+            modelfit.check_names((name,), ())
+        lo, hi = modelfit._bounds([name], ArmParams())  # from the linear, unstiffened arm up
+        assert getattr(ArmParams(), name) + lo[0] == modelfit.ADDITIVE[name][0]
 
 
 @pytest.mark.slow
@@ -437,3 +444,25 @@ def test_a_part_that_pays_only_beside_another_is_kept_with_it():
     kept = modelfit._select({**cands, frozenset({S, C}): cand(28)}, {S: None, C: None}, why)
     assert kept is cands[frozenset()]
     assert "did not converge" in why[C] and "does not earn" in why[S]
+
+
+@pytest.mark.slow
+def test_an_arm_with_a_power_law_spring_and_pressure_stiffening_gets_the_nonlinear_elasticity():
+    """An arm whose PEA spring is a power law past the fold (exponent 1.3)
+    and whose bellows stiffen the PBA as they fill: with default options the
+    model without the nonlinear elasticity stays above the camera's noise on
+    the held-out part, so the part is tried, kept because the held-out error
+    says so, its exponent and stiffening found, and the model is within the
+    noise without a learnt correction."""
+    real = dc.replace(ArmParams(), elongation_spring_exponent=1.3, bending_pressure_stiffening=1.0)
+    rec, valves = _record(real, seed=4)
+    r = modelfit.fit(rec, valves, ArmParams(), valves_from_data=False)
+    cands = {c["structure"]: c for c in r.structure["candidates"]}
+    assert max(cands["no hysteresis"]["holdout_rmse_m"]) > 1e-3, cands  # a linear spring: beyond the noise
+    assert r.structure["nonlinear_elasticity"]["kept"], r.structure["nonlinear_elasticity"]["why"]
+    assert set(modelfit.ELASTICITY_PARAMETERS) <= set(r.names)
+    assert r.fitted.elongation_spring_exponent == pytest.approx(1.3, abs=0.05)
+    assert r.fitted.bending_pressure_stiffening == pytest.approx(1.0, abs=0.2)
+    assert max(r.rmse_after_m) <= 1e-3, r.rmse_after_m
+    assert not r.structure["correction"]["kept"] and r.verdict["verdict"] == "within noise"
+    assert not r.structure["mode_scaling"]["kept"]  # the part the arm has, not one that came along

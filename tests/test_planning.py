@@ -129,13 +129,25 @@ def test_segment_box_test_is_exact_at_corners():
     assert not kernel.segment_hits_box(-1.0, 1.0, 0.5, 2.0, 1.0, 0.5, mn, mx)  # slides along a face
 
 
-def test_workspace_part_matches_the_statics_module():
+@pytest.mark.parametrize("nonlinear", [False, True], ids=["paper arm", "stiffened, power-law spring"])
+def test_workspace_part_matches_the_statics_module(nonlinear):
+    """The planner's compiled workspace test and the statics' reachability
+    agree point for point; with pressure stiffening (whose demand depends on
+    the bend's direction) and a power-law PEA spring too."""
     from softarm_drake.arm import statics
 
     scene = scene_named("paper_scene")
+    if nonlinear:
+        extra = dict(
+            elongation_spring_exponent=1.3,
+            elongation_pressure_stiffening=0.6,
+            bending_pressure_stiffening=1.2,
+        )
+        scene = dc.replace(scene, arm=dc.replace(scene.arm, **extra))
     checker = AnalyticChecker(dc.replace(scene, obstacles=[]))
     pts = random_points(scene, 20_000, seed=3)
     reach = statics.reachability(checker.model, pts, scene.max_pressure_pa).reachable
+    assert 0.05 < reach.mean() < 0.95  # both kinds of answer are tested
     assert np.array_equal(checker.status(pts) == kernel.VALID, reach)
 
 

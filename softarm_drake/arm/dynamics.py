@@ -22,7 +22,7 @@ import numpy as np
 from numba import njit
 
 from softarm_drake.arm import statics
-from softarm_drake.arm.elastic import bending_load_coefficient, elongation_load
+from softarm_drake.arm.elastic import bending_elastic_coefficient, bending_load_coefficient, elongation_load
 from softarm_drake.arm.params import N_CHANNELS, ArmModel
 
 NQ = 3
@@ -38,6 +38,8 @@ _L_FOLD, _P_PRE, _EPS, _KE1, _KE3, _KB1, _KB3, _GBL, _GLE, _CE, _CB, _MUE, _MUB 
 _HYST, _HE, _HB, _Z0, _Z1, _Z2, _SAB, _VB0, _VPD, _APEA, _NPOLY, _PATM = range(13, 25)
 _R = 25  # five flow resistances follow
 _LMID, _NINERTIA = 30, 31  # mid-stroke length, bending inertia exponent
+_SE, _SB = 32, 33  # pressure stiffening of the PEA and of the PBA, per Pa
+_NE, _EFULL = 34, 35  # the PEA spring's exponent and its reference elongation (full extension)
 
 
 @njit(cache=True)
@@ -47,12 +49,21 @@ def _derivative_one(x, u, k, out):
     l = k[_L_FOLD] + e
     th2 = bx * bx + by * by
     c_b = bending_load_coefficient(th2, l, k[_KB1], k[_KB3], k[_GBL])
-    f_e = elongation_load(e, k[_P_PRE], k[_EPS], k[_KE1], k[_KE3])
+    f_e = elongation_load(e, k[_P_PRE], k[_EPS], k[_KE1], k[_KE3], k[_NE], k[_EFULL])
     force_e = x[6] + k[_GLE] - f_e - k[_CE] * ve
     # the bending modes' inertia and damping: constant, or growing with the length
     scale = (l / k[_LMID]) ** k[_NINERTIA] if k[_NINERTIA] != 0.0 else 1.0
     force_x = (x[8] - x[10]) - c_b * bx - scale * k[_CB] * vbx
     force_y = (x[7] - x[9]) - c_b * by - scale * k[_CB] * vby
+    if k[_SE] != 0.0 or k[_SB] != 0.0:
+        # pressure stiffening: s (a - F) - G instead of a - F - G, each segment's
+        # stiffness s growing with the pressure that actuates it
+        s_e = 1.0 + k[_SE] * max(x[6], 0.0)
+        s_b = 1.0 + k[_SB] * (max(x[7], 0.0) + max(x[8], 0.0) + max(x[9], 0.0) + max(x[10], 0.0))
+        elastic_b = bending_elastic_coefficient(th2, k[_KB1], k[_KB3])
+        force_e += (s_e - 1.0) * (x[6] - f_e)
+        force_x += (s_b - 1.0) * ((x[8] - x[10]) - elastic_b * bx)
+        force_y += (s_b - 1.0) * ((x[7] - x[9]) - elastic_b * by)
     if k[_HYST] > 0:
         for i in range(3):
             qd, z = x[3 + i], x[11 + i]

@@ -21,6 +21,9 @@ Elongation ``e`` of each PEA (PEA1 and PEA2 share one pressure)::
     mu_e * e'' = p_pea + G_e - F_e(e) - c_e * e'
     F_e(e) = P_pre * tanh(e / eps) + k_e1 * e + k_e3 * e**3
 
+(with ``elongation_spring_exponent`` n other than 1 the linear term is
+``k_e1 e_full sign(e) |e / e_full|**n``, e_full the elongation at full extension)
+
 ``P_pre`` is the preload of the folded origami (the structure is vacuum-folded
 and stays folded until the pressure beats the elastic energy stored in the
 folds), ``k_e3`` makes the spring stiffen. ``G_e = w_e * g`` is the weight
@@ -32,6 +35,16 @@ Bending vector ``beta = (beta_x, beta_y)``, angle ``theta = |beta|``::
     F_b(beta) = (k_b1 + k_b3 * theta**2) * beta
     G_b = w_b * g * (l / l_full) * sin(theta) * beta / theta
     a_x = p_b2 - p_b4,   a_y = p_b1 - p_b3
+
+Optional pressure stiffening (``elongation_pressure_stiffening`` sigma_e,
+``bending_pressure_stiffening`` sigma_b, 0 by default): pressurised walls
+stiffen, so the elastic terms become ``s_e (p_pea - F_e(e))`` and
+``s_b (a - F_b(beta))`` with ``s_e = 1 + sigma_e p_pea / p_rated`` and
+``s_b = 1 + sigma_b (p_b1 + ... + p_b4) / p_rated`` (chamber pressures,
+negative ones counting as 0). The pressures still set the pose the
+unloaded arm takes; gravity (and inertia) act against a stiffer arm, so a
+pressurised arm sags less. At rest the demand is the closed form of
+:func:`softarm_drake.arm.elastic.stiffened_demand`.
 
 ``G_b`` is the restoring moment of the weight below the PBA: a physical
 bending/elongation coupling (a longer arm needs more pressure for the same
@@ -145,6 +158,27 @@ class ArmParams:
     generalised inertia per radian grows with the square of its length and
     whose damping is proportional to its mass."""
 
+    elongation_spring_exponent: float = 1.0
+    """Exponent n of the PEA spring's first term past the fold,
+    ``k_e1 e_full (e / e_full)^n`` (1: linear, the paper's arm). Above 1 the
+    unfolding PEA is soft just past the fold and stiffens (an origami whose
+    length grows like a power below 1 of the pressure); the calibration
+    targets hold whatever n."""
+
+    elongation_pressure_stiffening: float = 0.0
+    """Growth of the PEAs' axial stiffness with their pressure: the
+    stiffness is ``1 + this * p_pea / rated_pressure_pa`` times the
+    unpressurised one (0 = none). The pressure still sets the length the PEA
+    takes unloaded; a stiffened PEA stretches less under the weight below it."""
+
+    bending_pressure_stiffening: float = 0.0
+    """Growth of the PBA's bending stiffness with its bellows' pressures:
+    ``1 + this * (p_b1 + ... + p_b4) / rated_pressure_pa`` times the
+    unpressurised one (0 = none; pressurised walls stiffen). The bellows
+    still set the bend the PBA takes unloaded; a stiffened PBA sags less
+    under the distal weight, so a bend held by two bellows sags less than
+    one of the same angle held by one."""
+
     pea_effective_area_m2: float = 1.5e-3
     """Effective piston area of one PEA (about a 44 mm hexagon)."""
 
@@ -249,6 +283,10 @@ class ArmModel:
     gb_per_length: float  # w_b * g / l_full, Pa per m
     bellows_area_arm: float  # A_b * r_b, m^3 per rad
     hysteretic: bool
+    stiffening_e: float = 0.0  # PEA stiffness grows by this per Pa of p_pea (1/Pa)
+    stiffening_b: float = 0.0  # PBA stiffness grows by this per Pa of the bellows' total (1/Pa)
+    n_e: float = 1.0  # the PEA spring's exponent (elongation_spring_exponent)
+    e_full: float = 1.0  # elongation at full extension (m), the exponent's reference
 
     @functools.cached_property
     def kernel_params(self) -> np.ndarray:
@@ -279,11 +317,28 @@ class ArmModel:
             self.n_poly,
             self.p_atm,
         ]
-        return np.array(head + list(self.resistance) + [self.l_mid, self.inertia_exponent], dtype=float)
+        tail = [
+            self.l_mid,
+            self.inertia_exponent,
+            self.stiffening_e,
+            self.stiffening_b,
+            self.n_e,
+            self.e_full,
+        ]
+        return np.array(head + list(self.resistance) + tail, dtype=float)
 
 
-def _elastic_e(e, p_pre, eps, k1, k3):
-    return p_pre * np.tanh(e / eps) + k1 * e + k3 * e**3
+#: the PEA spring's exponents an arm may have (1: linear)
+MIN_SPRING_EXPONENT, MAX_SPRING_EXPONENT = 1.0, 3.0
+#: the largest pressure stiffening (relative growth per rated pressure) an arm may have
+MAX_STIFFENING = 5.0
+
+
+def _elastic_e(e, p_pre, eps, k1, k3, n, e_ref):
+    # the compiled law itself, imported here: loading a scenario must not import numba
+    from softarm_drake.arm.elastic import elongation_load
+
+    return float(elongation_load(e, p_pre, eps, k1, k3, n, e_ref))
 
 
 def validate_arm_params(p: ArmParams) -> None:
@@ -322,6 +377,14 @@ def validate_arm_params(p: ArmParams) -> None:
         "tip_ball_radius_m",
         "calibration_gravity_m_s2",
     ]
+    if not MIN_SPRING_EXPONENT <= p.elongation_spring_exponent <= MAX_SPRING_EXPONENT:
+        raise ValueError(
+            f"arm.elongation_spring_exponent must be in [{MIN_SPRING_EXPONENT:g}, {MAX_SPRING_EXPONENT:g}], "
+            f"got {p.elongation_spring_exponent!r}"
+        )
+    for name in ("elongation_pressure_stiffening", "bending_pressure_stiffening"):
+        if not 0.0 <= getattr(p, name) <= MAX_STIFFENING:
+            raise ValueError(f"arm.{name} must be in [0, {MAX_STIFFENING:g}], got {getattr(p, name)!r}")
     n_inertia = p.bending_inertia_length_exponent
     if not -4.0 <= n_inertia <= 6.0:
         raise ValueError(f"arm.bending_inertia_length_exponent must be in [-4, 6], got {n_inertia!r}")
@@ -371,18 +434,20 @@ def derive_model(p: ArmParams) -> ArmModel:
 
     # Elongation springs: the rest length in lab gravity sits slightly off the
     # fold stop (the weight pulls against the preload); iterate to consistency.
+    n_e = p.elongation_spring_exponent
     e_rest = 0.0
     for _ in range(50):
         l_fold = p.rest_length_m - e_rest
         e_full = p.full_length_m - l_fold
-        elastic = rated + ge_cal - p_pre * math.tanh(e_full / eps)
+        # at the rated pressure the stiffened PEA carries the weight with s_e times the stiffness
+        elastic = rated + ge_cal / (1.0 + p.elongation_pressure_stiffening) - p_pre * math.tanh(e_full / eps)
         k_e3 = p.elongation_hardening_fraction * elastic / e_full**3
         k_e1 = (1 - p.elongation_hardening_fraction) * elastic / e_full
         # Solve F_e(e_rest) = ge_cal (monotone) by bisection.
         lo, hi = -0.05, 0.05
         for _ in range(100):
             mid = 0.5 * (lo + hi)
-            if _elastic_e(mid, p_pre, eps, k_e1, k_e3) < ge_cal:
+            if _elastic_e(mid, p_pre, eps, k_e1, k_e3, n_e, e_full) < ge_cal:
                 lo = mid
             else:
                 hi = mid
@@ -396,19 +461,24 @@ def derive_model(p: ArmParams) -> ArmModel:
 
     # Bending springs, calibrated at full extension, one bellows at rated.
     theta_f = math.asin(p.full_bend_offset_m / p.full_length_m)
-    elastic_b = rated - w_b * g_cal * math.sin(theta_f)
+    elastic_b = rated - w_b * g_cal * math.sin(theta_f) / (1.0 + p.bending_pressure_stiffening)
     if elastic_b <= 0:
         raise ValueError("arm.bending_gravity_moment_pa is too large for the calibration")
     k_b3 = p.bending_hardening_fraction * elastic_b / theta_f**3
     k_b1 = (1 - p.bending_hardening_fraction) * elastic_b / theta_f
 
-    # Masses and damping from the linearised stiffness at mid stroke / bend.
+    # Masses and damping from the linearised stiffness at mid stroke / bend
+    # (stiffened by the pressure that holds it there, so the frequencies and
+    # damping ratios keep their meaning whatever the stiffening).
     e_mid = 0.5 * e_full
-    slope_e = k_e1 + 3 * k_e3 * e_mid**2
+    p_mid = max(_elastic_e(e_mid, p_pre, eps, k_e1, k_e3, n_e, e_full) - ge_cal, 0.0)
+    s_e_mid = 1.0 + p.elongation_pressure_stiffening * p_mid / rated
+    slope_e = s_e_mid * (n_e * k_e1 * (e_mid / e_full) ** (n_e - 1) + 3 * k_e3 * e_mid**2)
     mu_e = slope_e / p.elongation_natural_frequency_rad_s**2
     c_e = 2 * p.elongation_damping_ratio * slope_e / p.elongation_natural_frequency_rad_s
     th_mid = 0.5 * theta_f
-    slope_b = k_b1 + 3 * k_b3 * th_mid**2
+    s_b_mid = 1.0 + p.bending_pressure_stiffening * (k_b1 + k_b3 * th_mid**2) * th_mid / rated
+    slope_b = s_b_mid * (k_b1 + 3 * k_b3 * th_mid**2)
     mu_b = slope_b / p.bending_natural_frequency_rad_s**2
     c_b = 2 * p.bending_damping_ratio * slope_b / p.bending_natural_frequency_rad_s
 
@@ -454,4 +524,8 @@ def derive_model(p: ArmParams) -> ArmModel:
         gb_per_length=w_b * p.gravity_m_s2 / p.full_length_m,
         bellows_area_arm=p.bellows_effective_area_m2 * p.bellows_moment_arm_m,
         hysteretic=p.hysteresis_pressure_pa > 0,
+        stiffening_e=p.elongation_pressure_stiffening / rated,
+        stiffening_b=p.bending_pressure_stiffening / rated,
+        n_e=p.elongation_spring_exponent,
+        e_full=e_full,
     )

@@ -15,7 +15,13 @@ import numpy as np
 from numba import njit
 
 from softarm_drake.arm import correction
-from softarm_drake.arm.elastic import bending_load_coefficient, elongation_load
+from softarm_drake.arm.elastic import (
+    bending_elastic_coefficient,
+    bending_gravity_coefficient,
+    bending_load_coefficient,
+    elongation_load,
+    stiffened_demand,
+)
 from softarm_drake.arm.params import N_CHANNELS, ArmModel
 
 #: Tolerance on "needs negative pressure": the fold stop leaves the rest pose
@@ -25,25 +31,60 @@ NEGATIVE_PRESSURE_TOLERANCE_PA = 5.0
 
 def elastic_elongation(m: ArmModel, e):
     """Elastic restoring pressure F_e(e) of one PEA (Pa)."""
-    return elongation_load(np.asarray(e, dtype=float), m.p_pre, m.eps, m.k_e1, m.k_e3)
+    return elongation_load(np.asarray(e, dtype=float), m.p_pre, m.eps, m.k_e1, m.k_e3, m.n_e, m.e_full)
+
+
+@njit(cache=True)
+def _demands(elastic, load, k, out):
+    for i in range(elastic.shape[0]):
+        out[i] = stiffened_demand(elastic[i], load[i], k[i])
+
+
+def stiffened_demands(elastic, load, k) -> np.ndarray:
+    """:func:`~softarm_drake.arm.elastic.stiffened_demand` on arrays (broadcast)."""
+    e, w, s = np.broadcast_arrays(*(np.asarray(v, dtype=float) for v in (elastic, load, k)))
+    out = np.empty(e.size)
+    _demands(*(np.ascontiguousarray(v).ravel() for v in (e, w, s)), out)
+    return out.reshape(e.shape)
 
 
 def bending_coefficient(m: ArmModel, beta, l):
-    """Scalar c with (F_b + G_b)(beta) = c * beta (isotropic bending)."""
+    """Scalar c with a_b = c * beta: the bending actuation that holds beta
+    at length l against the elastic and gravity loads (isotropic bending;
+    with pressure stiffening it depends on the direction too, through the
+    bellows' total pressure ``|a_x| + |a_y|`` of the least-pressure choice)."""
     beta = np.asarray(beta, dtype=float)
     th2 = beta[..., 0] ** 2 + beta[..., 1] ** 2
     l = np.broadcast_to(np.asarray(l, dtype=float), th2.shape)
-    return bending_load_coefficient(th2, l, m.k_b1, m.k_b3, m.gb_per_length)
+    if m.stiffening_b == 0.0:
+        return bending_load_coefficient(th2, l, m.k_b1, m.k_b3, m.gb_per_length)
+    theta = np.sqrt(th2)
+    safe = np.where(theta > 0, theta, 1.0)
+    l1 = np.where(theta > 0, (np.abs(beta[..., 0]) + np.abs(beta[..., 1])) / safe, 1.0)  # |u|_1
+    elastic = bending_elastic_coefficient(th2, m.k_b1, m.k_b3) * theta
+    gravity = bending_gravity_coefficient(th2, l, m.gb_per_length) * theta
+    demand = stiffened_demands(elastic, gravity, m.stiffening_b * l1)
+    return np.where(
+        theta > 0, demand / safe, bending_load_coefficient(th2, l, m.k_b1, m.k_b3, m.gb_per_length)
+    )
+
+
+def elongation_demand(m: ArmModel, e):
+    """The ``pea`` actuation (Pa) that holds elongation e at rest against the
+    weight below the PEA (negative: the arm needs vacuum there)."""
+    f = elastic_elongation(m, e)
+    if m.stiffening_e == 0.0:
+        return f - m.w_e * m.g
+    return stiffened_demands(f, -m.w_e * m.g, m.stiffening_e)
 
 
 def actuation_for_config(m: ArmModel, l, beta):
     """Generalised actuation (a_e, a_x, a_y) in Pa that holds (l, beta) at rest."""
     l = np.asarray(l, dtype=float)
     beta = np.asarray(beta, dtype=float)
-    e = l - m.l_fold
-    a_e = elastic_elongation(m, e) - m.w_e * m.g
+    a_e = elongation_demand(m, l - m.l_fold)
     c = bending_coefficient(m, beta, l)
-    return np.stack([a_e, c * beta[..., 0], c * beta[..., 1]], axis=-1)
+    return np.stack(np.broadcast_arrays(a_e, c * beta[..., 0], c * beta[..., 1]), axis=-1)
 
 
 def pressures_from_actuation(a) -> np.ndarray:
@@ -129,15 +170,17 @@ BISECTION_STEPS = 80
 
 
 @njit(cache=True)
-def _equilibrium(a, target_e, p_pre, eps, k_e1, k_e3, l_fold, k_b1, k_b3, gb_per_length, e_out, theta_out):
+def _equilibrium(a, target_e, elong, l_fold, k_b1, k_b3, gb_per_length, e_out, theta_out):
     """The two monotone 1-D equations of the forward static map, by
-    bisection, compiled: F_e(e) = a_e + w_e g on [-0.2, 1] m, then
-    (F_b + G_b)(theta) = |a_b| on [0, pi] at that length."""
+    bisection, compiled: F_e(e) = a_e + w_e g / s_e on [-0.2, 1] m, then
+    (F_b + G_b / s_b)(theta) = |a_b| on [0, pi] at that length (the
+    stiffenings s of the given pressures are in ``target_e`` and in each
+    point's ``gb_per_length``)."""
     for i in range(a.shape[0]):
         lo, hi = -0.2, 1.0
         for _ in range(BISECTION_STEPS):
             mid = 0.5 * (lo + hi)
-            if elongation_load(mid, p_pre, eps, k_e1, k_e3) < target_e[i]:
+            if elongation_load(mid, elong[0], elong[1], elong[2], elong[3], elong[4], elong[5]) < target_e[i]:
                 lo = mid
             else:
                 hi = mid
@@ -147,7 +190,7 @@ def _equilibrium(a, target_e, p_pre, eps, k_e1, k_e3, l_fold, k_b1, k_b3, gb_per
         lo, hi = 0.0, np.pi
         for _ in range(BISECTION_STEPS):
             mid = 0.5 * (lo + hi)
-            if bending_load_coefficient(mid * mid, l, k_b1, k_b3, gb_per_length) * mid < mag:
+            if bending_load_coefficient(mid * mid, l, k_b1, k_b3, gb_per_length[i]) * mid < mag:
                 lo = mid
             else:
                 hi = mid
@@ -160,12 +203,15 @@ def equilibrium_from_pressures(m: ArmModel, pressures):
     p = np.asarray(pressures, dtype=float)
     a = actuation_from_pressures(p)
     flat = np.ascontiguousarray(a.reshape(-1, 3))
-    target_e = flat[:, 0] + m.w_e * m.g
+    chambers = np.maximum(p.reshape(-1, N_CHANNELS), 0.0)
+    s_e = 1.0 + m.stiffening_e * chambers[:, 0]  # the stiffening these pressures give (docs/model.md)
+    s_b = 1.0 + m.stiffening_b * chambers[:, 1:].sum(axis=1)
+    target_e = flat[:, 0] + m.w_e * m.g / s_e
+    gb = np.ascontiguousarray(m.gb_per_length / s_b)
     e = np.empty(len(flat))
     theta = np.empty(len(flat))
-    _equilibrium(
-        flat, target_e, m.p_pre, m.eps, m.k_e1, m.k_e3, m.l_fold, m.k_b1, m.k_b3, m.gb_per_length, e, theta
-    )
+    elong = np.array([m.p_pre, m.eps, m.k_e1, m.k_e3, m.n_e, m.e_full])
+    _equilibrium(flat, target_e, elong, m.l_fold, m.k_b1, m.k_b3, gb, e, theta)
     e, theta = e.reshape(a.shape[:-1]), theta.reshape(a.shape[:-1])
     mag = np.hypot(a[..., 1], a[..., 2])
     with np.errstate(invalid="ignore", divide="ignore"):

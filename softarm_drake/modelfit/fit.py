@@ -83,9 +83,27 @@ HYSTERESIS_PARAMETERS = ("hysteresis_pressure_pa",)
 #: the optional mode scaling: bending inertia and damping that grow with the
 #: length (ArmParams.bending_inertia_length_exponent)
 MODE_SCALING_PARAMETERS = ("bending_inertia_length_exponent",)
+#: the optional nonlinear elasticity: the PEA spring's power law and the
+#: pressure stiffening of both segments (statics and dynamics alike)
+ELASTICITY_PARAMETERS = (
+    "elongation_spring_exponent",
+    "elongation_pressure_stiffening",
+    "bending_pressure_stiffening",
+)
+#: where they start when the initial arm has none (the linear, unstiffened values are their bounds)
+ELASTICITY_START = {
+    "elongation_spring_exponent": 1.2,
+    "elongation_pressure_stiffening": 0.3,
+    "bending_pressure_stiffening": 0.3,
+}
 #: parameters that may be 0 (or negative) are fitted as offsets from the
 #: initial value, within these physical ranges; all others as log-ratios
-ADDITIVE = {"bending_inertia_length_exponent": (-1.0, 5.0)}
+ADDITIVE = {
+    "bending_inertia_length_exponent": (-1.0, 5.0),
+    "elongation_pressure_stiffening": (0.0, 3.0),
+    "bending_pressure_stiffening": (0.0, 3.0),
+    "elongation_spring_exponent": (1.0, 3.0),
+}
 #: where the length exponent starts: an arm of constant mass bending at constant curvature
 MODE_SCALING_START = 2.0
 #: relative standard error above which a parameter counts as not determined
@@ -310,11 +328,22 @@ class NonFiniteStart(ValueError):
     """The model at a fit's starting point does not simulate to finite values."""
 
 
-def solve(residual_sets, theta0, lo, hi, max_nfev: int):
+#: where a start on the wall of diverging models steps back to, as fractions of
+#: the way from a known-good point (:func:`solve`'s ``fallback``)
+BACK_OFF = (0.999, 0.99, 0.9, 0.5, 0.0)
+
+
+def solve(residual_sets, theta0, lo, hi, max_nfev: int, fallback=None):
     """``least_squares`` with the fit's robust loss on ``theta`` within
     [lo, hi]; ``residual_sets(list of theta)`` gives each one's residual
     vector, so a forward-difference Jacobian (step 1e-4) is one batch of
-    simulations (one compiled parallel loop)."""
+    simulations (one compiled parallel loop).
+
+    A stage that ended on the wall of models the step cannot integrate
+    (:meth:`Problem.integrable`) hands the next one a start a rounding away
+    from it: with ``fallback`` (a point known to simulate, the previous
+    stage's start) a start that does not simulate steps back towards it
+    (:data:`BACK_OFF`, all tried in one batch) before the fit gives up."""
 
     def jac(theta):
         h = 1e-4
@@ -329,6 +358,11 @@ def solve(residual_sets, theta0, lo, hi, max_nfev: int):
         return np.column_stack(cols)
 
     theta0 = np.clip(theta0, lo + 1e-9, hi - 1e-9)
+    if not np.all(np.isfinite(residual_sets([theta0])[0])) and fallback is not None:
+        back = np.clip(np.asarray(fallback, dtype=float), lo + 1e-9, hi - 1e-9)
+        tries = [back + f * (theta0 - back) for f in BACK_OFF]
+        finite = [bool(np.all(np.isfinite(r))) for r in residual_sets(tries)]
+        theta0 = tries[finite.index(True)] if any(finite) else theta0
     if not np.all(np.isfinite(residual_sets([theta0])[0])):
         raise NonFiniteStart(
             "the model at the fit's starting point does not simulate to finite values, or has modes "
@@ -346,7 +380,7 @@ def solve(residual_sets, theta0, lo, hi, max_nfev: int):
     )
 
 
-def _fit_dynamic(problem: Problem, base: ArmParams, names, theta0, max_nfev):
+def _fit_dynamic(problem: Problem, base: ArmParams, names, theta0, max_nfev, fallback=None):
     initial = problem.initial
 
     def residual_sets(thetas):
@@ -357,7 +391,7 @@ def _fit_dynamic(problem: Problem, base: ArmParams, names, theta0, max_nfev):
         ]
 
     lo, hi = _bounds(names, initial)
-    return solve(residual_sets, theta0, lo, hi, max_nfev)
+    return solve(residual_sets, theta0, lo, hi, max_nfev, fallback)
 
 
 def holdout_rmse(measured_tip, simulated_tip, split: int) -> list:
@@ -376,6 +410,7 @@ def fit_one(
     max_step_s: float = 0.025,
     hysteresis: bool = False,
     mode_scaling: bool = False,
+    elasticity: bool = False,
     holdout: float = 0.3,
     tip_sigma_m: float = TIP_SIGMA_M,
     pressure_sigma_pa: float = 200.0,
@@ -386,7 +421,8 @@ def fit_one(
 ) -> FitResult:
     """Fit ``initial`` to ``rec`` in the three stages of the module docstring,
     in one structure (``hysteresis``: also fit the loop's width;
-    ``mode_scaling``: also the bending modes' length exponent); ``progress(text)``,
+    ``mode_scaling``: also the bending modes' length exponent; ``elasticity``:
+    also the nonlinear elasticity, from the statics on); ``progress(text)``,
     if given, hears of each stage as it starts."""
     t0 = time.perf_counter()
     say = progress or (lambda text: None)
@@ -394,7 +430,12 @@ def fit_one(
     est = slice(0, split)
     stages = []
     check_names(also, hold)
-    s_names = [n for n in (*STATIC_PARAMETERS, *also) if n not in hold and n not in DYNAMIC_PARAMETERS]
+    rich = [n for n in ELASTICITY_PARAMETERS if n not in hold] if elasticity else []
+    s_names = [n for n in (*STATIC_PARAMETERS, *also, *rich) if n not in hold and n not in DYNAMIC_PARAMETERS]
+    if elasticity:  # from inside its bounds: the linear, unstiffened arm is their edge
+        initial = dc.replace(
+            initial, **{n: v for n, v in ELASTICITY_START.items() if getattr(initial, n) == ADDITIVE[n][0]}
+        )
     say("stage 1/3: statics from the settled holds")
     r1, n_holds = _fit_statics(rec, valves, initial, s_names, est, tip_sigma_m)
     stages.append(_stage("statics (settled holds)", s_names, r1, n_holds))
@@ -424,12 +465,13 @@ def fit_one(
     names = s_names + d_names
     theta_all = np.r_[r1.x, r2.x]
     say("stage 3/3: all parameters, then again with the record's own noise levels")
-    r3 = _fit_dynamic(problem, initial, names, theta_all, max_nfev)
+    stage2_start = np.r_[r1.x, np.zeros(len(d_names))]  # it simulated: stage 2 started there
+    r3 = _fit_dynamic(problem, initial, names, theta_all, max_nfev, stage2_start)
     # the record's own noise levels (tip, pressures), then refit with them:
     # the two kinds of residual weigh by what they really scatter
     tip_sigma, p_sigma = problem.noise_levels(r3.fun)
     problem.tip_sigma, problem.p_sigma = tip_sigma, p_sigma
-    r3 = _fit_dynamic(problem, initial, names, r3.x, max_nfev)
+    r3 = _fit_dynamic(problem, initial, names, r3.x, max_nfev, stage2_start)
     stages.append(_stage("all parameters", names, r3, int(problem.tip_rows.sum())))
     fitted = _with(initial, names, r3.x, initial)
     se, undetermined = _uncertainty(names, fitted, r3)
@@ -707,12 +749,17 @@ def check_names(also, hold) -> None:
 
     fields = {f.name: f for f in dc.fields(ArmParams)}
     fittable = set(STATIC_PARAMETERS) | set(DYNAMIC_PARAMETERS) | set(MODE_SCALING_PARAMETERS)
+    fittable |= set(ELASTICITY_PARAMETERS)
     for flag, names in (("--fit-also", also), ("--hold", hold)):
         for n in names:
             if n not in fields or fields[n].type not in (float, "float"):
                 raise InputError(f"{flag}: {n!r} is not a scalar arm parameter")
             if flag == "--fit-also" and n in MODE_SCALING_PARAMETERS:
                 raise InputError(f"--fit-also: {n!r} is part of the mode scaling: use --mode-scaling")
+            if flag == "--fit-also" and n in ELASTICITY_PARAMETERS:
+                raise InputError(
+                    f"--fit-also: {n!r} is part of the nonlinear elasticity: use --nonlinear-elasticity"
+                )
             if flag == "--hold" and n not in fittable:
                 raise InputError(
                     f"--hold: {n!r} is not fitted anyway (fitted: {', '.join(sorted(fittable))})"
@@ -747,6 +794,15 @@ KEEP_FRACTION = 0.10
 KEEP_NOISE = 0.2
 #: the model is "within noise" when every axis's held-out RMSE is at most this many camera σ
 ADEQUATE_NOISE = 2.0
+
+
+def estimation_rmse(r: FitResult) -> float:
+    """The tip RMSE (m, :func:`holdout_norm` over the axes) of ``r``'s model
+    on the rows its estimation part fits: one measure for fits whose costs
+    are in units of different noise levels (each fit estimates its own)."""
+    seen = r.problem.tip_rows.copy()
+    err = r.simulated_tip[1][: len(seen)][seen] - r.problem.rec.tip[: len(seen)][seen]
+    return holdout_norm(np.sqrt(np.mean(err**2, axis=0)))
 
 
 def holdout_norm(rmse) -> float:
@@ -972,7 +1028,8 @@ def fit_correction(physical: FitResult, *, also: tuple = (), max_nfev: int = 200
         for start in starts:
             theta0 = np.array([_theta(initial, k, getattr(start, k)) for k in names])
             try:
-                r = solve(residual_sets, theta0, lo, hi, max_nfev)
+                # a physical fit that ended on the wall of diverging models steps back towards the initial arm
+                r = solve(residual_sets, theta0, lo, hi, max_nfev, fallback=np.zeros(len(names)))
             except NonFiniteStart:  # a start whose mode the integrator cannot follow
                 continue
             best = r if best is None or r.cost < best.cost else best
@@ -986,8 +1043,12 @@ def fit_correction(physical: FitResult, *, also: tuple = (), max_nfev: int = 200
         mode = ("bending_natural_frequency_rad_s", "bending_damping_ratio")
         scaled = dc.replace(physical.fitted, bending_inertia_length_exponent=MODE_SCALING_START)
         res = lowest_cost([scaled, dc.replace(scaled, **{k: getattr(initial, k) for k in mode})])
+    if res is None and set(ELASTICITY_PARAMETERS) & set(also):  # from inside its bounds, as fit_one does
+        res = lowest_cost([dc.replace(physical.fitted, **ELASTICITY_START)])
     if res is None:  # no scaling, or both of its starts diverge: from the physical fit itself
         res = lowest_cost([physical.fitted])
+    if res is None:
+        raise NonFiniteStart("no start of the correction's refit simulates at the station's step")
     params = _with(initial, names, res.x, initial)
     (m,), (x,) = problem.states([params])
     lm, bm, tm = _physical_configuration(m, x)
@@ -1017,19 +1078,22 @@ def fit_correction(physical: FitResult, *, also: tuple = (), max_nfev: int = 200
 #: the refinements of a physical structure: flag, key of the report's ``structure``
 REFINEMENTS = {
     "mode scaling": ("--mode-scaling", "mode_scaling"),
+    "nonlinear elasticity": ("--nonlinear-elasticity", "nonlinear_elasticity"),
     "learnt correction": ("--correction", "correction"),
 }
-SCALING, CORRECTION = "mode scaling", "learnt correction"
+SCALING, ELASTICITY, CORRECTION = "mode scaling", "nonlinear elasticity", "learnt correction"
 
 
-def refine(physical: FitResult, options: dict, fit_scaled, tip_sigma_m: float, max_nfev: int, progress=None):
-    """The refinements of the kept physical structure: the mode scaling
-    (a physical part) and the learnt correction, each tried only where the
-    model is not within the noise (or when forced) and kept by the held-out
-    rule of :func:`select_structure`.
+def refine(physical: FitResult, options: dict, fit_richer, tip_sigma_m: float, max_nfev: int, progress=None):
+    """The refinements of the kept physical structure: the mode scaling and
+    the nonlinear elasticity (physical parts) and the learnt correction,
+    each tried only where the model is not within the noise (or when
+    forced) and kept by the held-out rule of :func:`select_structure`.
 
     Candidates: the physics; the physics with the mode scaling
-    (``fit_scaled()``, a :func:`fit_one`); the correction on each; for the
+    (``fit_richer(scaling=True, elasticity=False)``, a :func:`fit_one`); the
+    nonlinear elasticity on the better of those two (with the mode scaling
+    where it earned its place); the correction on each; for the
     scaling with the correction, the lower-cost of the correction on the
     scaled physics and the correction with the scaling freed in its refit
     (the scaling may pay only once the correction has the statics). From the
@@ -1062,10 +1126,22 @@ def refine(physical: FitResult, options: dict, fit_scaled, tip_sigma_m: float, m
     elif options[SCALING] is not False:
         say(f"structure: {label} + mode scaling")
         try:
-            add({SCALING}, fit_scaled())
+            add({SCALING}, fit_richer(scaling=True, elasticity=False))
         except NonFiniteStart as exc:
             why[SCALING] = f"could not be fitted: {exc}"
     best_physics = _select(cands, {SCALING: options[SCALING]}, why)
+    elastic = None  # the parts of the nonlinear elasticity's candidate, if fitted
+    if options[ELASTICITY] is None and within(best_physics):
+        why[ELASTICITY] = "not tried: the physical model is within the noise"
+    elif options[ELASTICITY] is not False:
+        scaled = any(v is best_physics for k, v in cands.items() if SCALING in k)  # on the best physics
+        elastic = frozenset({ELASTICITY, SCALING} if scaled else {ELASTICITY})
+        say(f"structure: {label} + " + " + ".join(p for p in REFINEMENTS if p in elastic))
+        try:
+            add(elastic, fit_richer(scaling=scaled, elasticity=True))
+        except NonFiniteStart as exc:
+            why[ELASTICITY], elastic = f"could not be fitted: {exc}", None
+        best_physics = _select(cands, {SCALING: options[SCALING], ELASTICITY: options[ELASTICITY]}, why)
     if options[CORRECTION] is None and within(best_physics):
         why[CORRECTION] = "not tried: the physical model is within the noise"
     elif options[CORRECTION] is not False:
@@ -1075,8 +1151,24 @@ def refine(physical: FitResult, options: dict, fit_scaled, tip_sigma_m: float, m
         if scaled is not None:
             say("structure: the learnt correction with the mode scaling")
             on_scaled, freed = correct(scaled), correct(physical, MODE_SCALING_PARAMETERS)
-            lower = on_scaled if on_scaled.stages[-1]["cost"] <= freed.stages[-1]["cost"] else freed
+            lower = min((on_scaled, freed), key=estimation_rmse)
             add({SCALING, CORRECTION}, lower)
+        if elastic is not None:
+            # as for the scaling: the lower-cost of the correction on the elastic physics and
+            # the corrected fit without the elasticity refitted with it freed (the
+            # elasticity may pay only once the correction has the statics)
+            say("structure: the learnt correction with the nonlinear elasticity")
+            starts = [(cands[elastic], ())]
+            without = cands.get((elastic - {ELASTICITY}) | {CORRECTION})
+            starts += [(without, ELASTICITY_PARAMETERS)] if without is not None else []
+            tries = []
+            for r, also in starts:
+                try:
+                    tries.append(correct(r, also))
+                except NonFiniteStart as exc:
+                    why[ELASTICITY] = f"could not be fitted with the learnt correction: {exc}"
+            if tries:
+                add(elastic | {CORRECTION}, min(tries, key=estimation_rmse))
     kept = _select(cands, options, why)
     parts = next(k for k, v in cands.items() if v is kept)
     for part, (flag, key) in REFINEMENTS.items():
@@ -1139,6 +1231,7 @@ def fit(
     *,
     hysteresis: bool | None = None,
     mode_scaling: bool | None = None,
+    nonlinear_elasticity: bool | None = None,
     learnt_correction: bool | None = None,
     valves_from_data: bool | None = None,
     tip_sigma_m: float = TIP_SIGMA_M,
@@ -1147,8 +1240,8 @@ def fit(
 ) -> FitResult:
     """Fit ``initial`` to ``rec``, choosing the model's structure from the data.
 
-    The model's optional parts are the Bouc-Wen hysteresis and the bending
-    modes' length scaling. ``hysteresis`` True or False forces or forbids
+    The model's optional parts are the Bouc-Wen hysteresis, the bending
+    modes' length scaling and the nonlinear elasticity. ``hysteresis`` True or False forces or forbids
     the first; None (the default) fits both structures and keeps the
     hysteresis only if it lowers the held-out error beyond the noise
     (:func:`select_structure`). The result's ``structure`` lists each
@@ -1156,7 +1249,9 @@ def fit(
     says whether the kept model is within the camera's noise.
 
     Then the refinements (:func:`refine`): the mode scaling
-    (``mode_scaling``) and the learnt correction (:func:`fit_correction`,
+    (``mode_scaling``), the nonlinear elasticity (``nonlinear_elasticity``:
+    the PEA spring's power law and the pressure stiffening,
+    :data:`ELASTICITY_PARAMETERS`) and the learnt correction (:func:`fit_correction`,
     ``learnt_correction``), each True or False to force or forbid it, None
     to try it where the model's held-out error is above the noise
     (:func:`model_verdict`) and keep it by the same rule.
@@ -1182,6 +1277,7 @@ def fit(
         options = dict(
             hysteresis=hysteresis,
             mode_scaling=mode_scaling,
+            nonlinear_elasticity=nonlinear_elasticity,
             learnt_correction=learnt_correction,
             tip_sigma_m=tip_sigma_m,
         )
@@ -1248,11 +1344,12 @@ def fit(
         }
     hyst = "hysteresis_pressure_pa" in r.names
 
-    def fit_scaled():
-        return fit_one(rec, valves, initial if hyst else base, hysteresis=hyst, mode_scaling=True, **kw)
+    def fit_richer(scaling: bool, elasticity: bool):
+        start = initial if hyst else base
+        return fit_one(rec, valves, start, hysteresis=hyst, mode_scaling=scaling, elasticity=elasticity, **kw)
 
-    options = {SCALING: mode_scaling, CORRECTION: learnt_correction}
-    r, physical = refine(r, options, fit_scaled, tip_sigma_m, kw.get("max_nfev", 200), progress)
+    options = {SCALING: mode_scaling, ELASTICITY: nonlinear_elasticity, CORRECTION: learnt_correction}
+    r, physical = refine(r, options, fit_richer, tip_sigma_m, kw.get("max_nfev", 200), progress)
     r.wall_time_s = time.perf_counter() - t0
     r.verdict = model_verdict(r, tip_sigma_m, physical if r is not physical else None)
     r.valve_report = valve_report

@@ -32,7 +32,12 @@ from numba import njit
 
 from softarm_drake.arm.correction import packed
 from softarm_drake.arm.correction_kernel import eq6_polar, eq6_tip, invert_packed
-from softarm_drake.arm.elastic import bending_load_coefficient, elongation_load
+from softarm_drake.arm.elastic import (
+    bending_elastic_coefficient,
+    bending_gravity_coefficient,
+    elongation_load,
+    stiffened_demand,
+)
 
 #: how deep (m) a point must be inside an alert region to count as inside
 BORDER_TOLERANCE_M = 1e-9
@@ -78,11 +83,15 @@ REACH_FIELDS = (
     "gb_per_length",
     "p_max",
     "neg_tol",
+    "stiffening_e",
+    "stiffening_b",
+    "n_e",
+    "e_full",
 )
 
 
 #: where the arm's learnt tip correction starts in the packed reach parameters
-REACH_CORRECTION = 11
+REACH_CORRECTION = len(REACH_FIELDS)
 
 
 def reach_parameters(model, max_pressure_pa: float) -> np.ndarray:
@@ -103,6 +112,10 @@ def reach_parameters(model, max_pressure_pa: float) -> np.ndarray:
             model.gb_per_length,
             max_pressure_pa,
             NEGATIVE_PRESSURE_TOLERANCE_PA,
+            model.stiffening_e,
+            model.stiffening_b,
+            model.n_e,
+            model.e_full,
         ],
         dtype=np.float64,
     )
@@ -308,15 +321,19 @@ def physical_reach_status(x, y, z, reach):
     l, r, theta = eq6_polar(x, y, z)
     if theta > math.pi / 2:
         return NO_SOLUTION
-    a_e = elongation_load(l - reach[0], reach[1], reach[2], reach[3], reach[4]) - reach[5]
+    f_e = elongation_load(l - reach[0], reach[1], reach[2], reach[3], reach[4], reach[13], reach[14])
+    a_e = stiffened_demand(f_e, -reach[5], reach[11])
     if a_e < -reach[10]:
         return NEEDS_VACUUM
     p_max = reach[9] * (1.0 + 1e-9)
     if a_e > p_max:
         return OVER_PRESSURE
     if r > 0.0:
-        c = bending_load_coefficient(theta * theta, l, reach[6], reach[7], reach[8])
-        scale = c * theta / r
+        th2 = theta * theta
+        elastic = bending_elastic_coefficient(th2, reach[6], reach[7]) * theta
+        gravity = bending_gravity_coefficient(th2, l, reach[8]) * theta
+        # the bellows' total pressure |a_x| + |a_y| stiffens the PBA: per unit demand, (|x| + |y|) / r
+        scale = stiffened_demand(elastic, gravity, reach[12] * (abs(x) + abs(y)) / r) / r
         if abs(scale * x) > p_max or abs(scale * y) > p_max:
             return OVER_PRESSURE
     return VALID
