@@ -347,8 +347,8 @@ def test_the_old_verb_names_the_new_command():
 @pytest.mark.slow
 def test_an_arm_outside_the_models_family_is_called_inadequate(tmp_path):
     """The Cosserat rod (PyElastica; not the reduced model's family): the
-    experiment and the fit run through, the mode scaling and the learnt
-    correction are tried, the correction kept (it lowers the physics'
+    experiment and the fit run through, the mode scaling, the nonlinear
+    elasticity and the learnt correction are tried, the correction kept (it lowers the physics'
     held-out error by more than the rule's 10 %), and the report
     still says the model is inadequate, with its figure, instead of passing
     a centimetre-off fit as good; no candidate is within the camera's noise.
@@ -382,5 +382,9 @@ def test_an_arm_outside_the_models_family_is_called_inadequate(tmp_path):
         named = [x for x in c["structure"].split(" + ") if x not in ("no hysteresis", "without hysteresis")]
         assert c["parts"] == named, c
     assert s["structure"]["mode_scaling"]["why"] and "mode scaling:" in p.stdout
+    # and the nonlinear elasticity (the rod's PEA unfolds as a power of the pressure, its segments
+    # stiffen), with the correction too, each judged by the rule and reported
+    assert {"nonlinear elasticity", "learnt correction"} <= set(s["structure"]["candidates"][-1]["parts"])
+    assert s["structure"]["nonlinear_elasticity"]["why"] and "nonlinear elasticity:" in p.stdout
     arm = yaml.safe_load((fit / "arm_fitted.yaml").read_text())["arm"]
     assert arm["tip_correction"]["radial_degree"] > 0  # exported with the fitted arm
