@@ -209,10 +209,27 @@ def _rewrite(src, dst, keep=lambda e: True, header=None):
     out.close()
 
 
+def _mid_event_offset(path, fraction: float) -> int:
+    """A byte offset in the middle of the event that spans ``fraction`` of
+    the log (a cut at a plain fraction of the size may land on an event's
+    boundary: the log's length depends on how the live run was timed)."""
+    log = lcm.EventLog(str(path), "r")
+    target = int(log.size() * fraction)
+    start = log.tell()
+    while log.read_next_event() is not None:
+        end = log.tell()
+        if end > target:
+            log.close()
+            return (start + end) // 2
+        start = end
+    raise AssertionError(f"{path} ends before {fraction} of its size")
+
+
 def test_a_truncated_log_is_replayed_up_to_the_damage(recorded, tmp_path):
-    data = (recorded / "rig" / "run.lcmlog").read_bytes()
+    log = recorded / "rig" / "run.lcmlog"
+    data = log.read_bytes()
     cut = tmp_path / "cut.lcmlog"
-    cut.write_bytes(data[: int(len(data) * 0.8)])  # mid-trial 3, mid-event
+    cut.write_bytes(data[: _mid_event_offset(log, 0.8)])  # mid-trial 3, mid-event
     p = run_module("softarm_drake.replay", cut, "--out", tmp_path / "r", "--quiet")
     assert p.returncode == 0, p.stderr
     assert "truncated or damaged at byte" in p.stderr and "trial 3 is incomplete" in p.stderr
