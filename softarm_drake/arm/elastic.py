@@ -60,3 +60,15 @@ def stiffened_demand(elastic, load, k):
         return total
     b = 1.0 - k * elastic
     return 2.0 * total / (b + np.sqrt(b * b + 4.0 * k * total))
+
+
+@njit(cache=True)
+def bending_demand(theta, l, k1, k3, gb_per_length, k):
+    """|a| (Pa): the bending actuation that holds the bend angle ``theta``
+    at PEA length l against the elastic and gravity loads, the PBA
+    stiffening by ``k`` per Pa of that demand (``sigma_b / p_rated`` times
+    the bellows' total per unit demand, ``|u_x| + |u_y|`` of the bend's
+    direction u under the least-pressure choice; 0: no stiffening)."""
+    th2 = theta * theta
+    elastic = bending_elastic_coefficient(th2, k1, k3) * theta
+    return stiffened_demand(elastic, bending_gravity_coefficient(th2, l, gb_per_length) * theta, k)

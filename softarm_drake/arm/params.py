@@ -286,7 +286,11 @@ class ArmModel:
     stiffening_e: float = 0.0  # PEA stiffness grows by this per Pa of p_pea (1/Pa)
     stiffening_b: float = 0.0  # PBA stiffness grows by this per Pa of the bellows' total (1/Pa)
     n_e: float = 1.0  # the PEA spring's exponent (elongation_spring_exponent)
-    e_full: float = 1.0  # elongation at full extension (m), the exponent's reference
+
+    @property
+    def e_full(self) -> float:
+        """Elongation at full extension (m), the spring exponent's reference."""
+        return self.l_full - self.l_fold
 
     @functools.cached_property
     def kernel_params(self) -> np.ndarray:
@@ -527,5 +531,4 @@ def derive_model(p: ArmParams) -> ArmModel:
         stiffening_e=p.elongation_pressure_stiffening / rated,
         stiffening_b=p.bending_pressure_stiffening / rated,
         n_e=p.elongation_spring_exponent,
-        e_full=e_full,
     )

@@ -16,8 +16,7 @@ from numba import njit
 
 from softarm_drake.arm import correction
 from softarm_drake.arm.elastic import (
-    bending_elastic_coefficient,
-    bending_gravity_coefficient,
+    bending_demand,
     bending_load_coefficient,
     elongation_load,
     stiffened_demand,
@@ -38,6 +37,12 @@ def elastic_elongation(m: ArmModel, e):
 def _demands(elastic, load, k, out):
     for i in range(elastic.shape[0]):
         out[i] = stiffened_demand(elastic[i], load[i], k[i])
+
+
+@njit(cache=True)
+def _bending_demands(theta, l, k1, k3, gb_per_length, k, out):
+    for i in range(theta.shape[0]):
+        out[i] = bending_demand(theta[i], l[i], k1, k3, gb_per_length, k[i])
 
 
 def stiffened_demands(elastic, load, k) -> np.ndarray:
@@ -61,9 +66,10 @@ def bending_coefficient(m: ArmModel, beta, l):
     theta = np.sqrt(th2)
     safe = np.where(theta > 0, theta, 1.0)
     l1 = np.where(theta > 0, (np.abs(beta[..., 0]) + np.abs(beta[..., 1])) / safe, 1.0)  # |u|_1
-    elastic = bending_elastic_coefficient(th2, m.k_b1, m.k_b3) * theta
-    gravity = bending_gravity_coefficient(th2, l, m.gb_per_length) * theta
-    demand = stiffened_demands(elastic, gravity, m.stiffening_b * l1)
+    demand = np.empty(theta.size)
+    flat = [np.ascontiguousarray(v, dtype=float).ravel() for v in (theta, l, m.stiffening_b * l1)]
+    _bending_demands(flat[0], flat[1], m.k_b1, m.k_b3, m.gb_per_length, flat[2], demand)
+    demand = demand.reshape(theta.shape)
     return np.where(
         theta > 0, demand / safe, bending_load_coefficient(th2, l, m.k_b1, m.k_b3, m.gb_per_length)
     )

@@ -800,8 +800,8 @@ def estimation_rmse(r: FitResult) -> float:
     """The tip RMSE (m, :func:`holdout_norm` over the axes) of ``r``'s model
     on the rows its estimation part fits: one measure for fits whose costs
     are in units of different noise levels (each fit estimates its own)."""
-    seen = r.problem.tip_rows.copy()
-    err = r.simulated_tip[1][: len(seen)][seen] - r.problem.rec.tip[: len(seen)][seen]
+    seen = r.problem.tip_rows
+    err = r.simulated_tip[1][seen] - r.problem.rec.tip[seen]
     return holdout_norm(np.sqrt(np.mean(err**2, axis=0)))
 
 

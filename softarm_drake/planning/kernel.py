@@ -32,12 +32,7 @@ from numba import njit
 
 from softarm_drake.arm.correction import packed
 from softarm_drake.arm.correction_kernel import eq6_polar, eq6_tip, invert_packed
-from softarm_drake.arm.elastic import (
-    bending_elastic_coefficient,
-    bending_gravity_coefficient,
-    elongation_load,
-    stiffened_demand,
-)
+from softarm_drake.arm.elastic import bending_demand, elongation_load, stiffened_demand
 
 #: how deep (m) a point must be inside an alert region to count as inside
 BORDER_TOLERANCE_M = 1e-9
@@ -329,11 +324,8 @@ def physical_reach_status(x, y, z, reach):
     if a_e > p_max:
         return OVER_PRESSURE
     if r > 0.0:
-        th2 = theta * theta
-        elastic = bending_elastic_coefficient(th2, reach[6], reach[7]) * theta
-        gravity = bending_gravity_coefficient(th2, l, reach[8]) * theta
         # the bellows' total pressure |a_x| + |a_y| stiffens the PBA: per unit demand, (|x| + |y|) / r
-        scale = stiffened_demand(elastic, gravity, reach[12] * (abs(x) + abs(y)) / r) / r
+        scale = bending_demand(theta, l, reach[6], reach[7], reach[8], reach[12] * (abs(x) + abs(y)) / r) / r
         if abs(scale * x) > p_max or abs(scale * y) > p_max:
             return OVER_PRESSURE
     return VALID
