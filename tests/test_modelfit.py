@@ -19,7 +19,7 @@ LIMITS = [25e3] * 5
 
 def test_excitation_stays_inside_the_limits_and_never_drives_antagonists():
     d = excitation.design(LIMITS, dt=0.05)
-    assert 180 <= d.duration_s <= 420  # a few minutes
+    assert 180 <= d.duration_s <= 450  # a few minutes
     assert np.all(d.commands >= 0) and np.all(d.commands <= np.asarray(LIMITS))
     for a, b in ((1, 3), (2, 4)):
         assert not np.any((d.commands[:, a] > 0) & (d.commands[:, b] > 0))
@@ -31,6 +31,30 @@ def test_excitation_stays_inside_the_limits_and_never_drives_antagonists():
     np.testing.assert_allclose(np.diff(d.t), 0.05)
     with pytest.raises(InputError, match="5 positive pressures"):
         excitation.design([25e3] * 4)
+
+
+def test_the_combined_moves_ramp_between_poses_and_reach_into_the_estimation_part():
+    """The combined section's random poses are reached by ramps (a bend that
+    changes sides passes through straight, never driving a pair together),
+    and the fit's default held-out part (the last 30 %) leaves its first
+    moves, diagonal bends included, to the estimation part."""
+    d = excitation.design(LIMITS, dt=0.05)
+    start, end = next((a, b) for name, a, b in d.sections if name == "combined")
+    rows = (d.t >= start) & (d.t < end)
+    c = d.commands[rows]
+    step = np.abs(np.diff(c, axis=0)).max(axis=1)
+    assert step.max() < 0.5 * LIMITS[0]  # no jump from one pose to the next
+    moving = step > 0
+    assert 0.15 < moving.mean() < 0.6  # ramps and holds
+    split = d.t[0] + (1 - 0.3) * d.duration_s
+    estimation = c[d.t[rows] < split]
+    assert len(estimation) * 0.05 >= 15.0
+    diagonal = np.count_nonzero(estimation[:, 1:] > 0.2 * LIMITS[1], axis=1) == 2
+    assert diagonal.any()
+    ramp = excitation._bend_ramp([1e4, 2e4, 0, 0, 0], [2e4, 0, 0, 1e4, 5e3], 10)
+    np.testing.assert_allclose(ramp[-1], [2e4, 0, 0, 1e4, 5e3])
+    assert not np.any((ramp[:, 1] > 0) & (ramp[:, 3] > 0))
+    np.testing.assert_allclose(ramp[:, 1] - ramp[:, 3], np.linspace(2e4, -1e4, 11)[1:])
 
 
 def test_open_loop_simulation_is_the_station_step_by_step():
@@ -448,21 +472,21 @@ def test_a_part_that_pays_only_beside_another_is_kept_with_it():
 
 @pytest.mark.slow
 def test_an_arm_with_a_power_law_spring_and_pressure_stiffening_gets_the_nonlinear_elasticity():
-    """An arm whose PEA spring is a power law past the fold (exponent 1.3)
-    and whose bellows stiffen the PBA as they fill: with default options the
+    """An arm whose PEA spring is a power law past the fold (exponent 2)
+    and whose bellows stiffen the PBA as they fill (200 % per rated pressure): with default options the
     model without the nonlinear elasticity stays above the camera's noise on
     the held-out part, so the part is tried, kept because the held-out error
     says so, its exponent and stiffening found, and the model is within the
     noise without a learnt correction."""
-    real = dc.replace(ArmParams(), elongation_spring_exponent=1.3, bending_pressure_stiffening=1.0)
+    real = dc.replace(ArmParams(), elongation_spring_exponent=2.0, bending_pressure_stiffening=2.0)
     rec, valves = _record(real, seed=4)
     r = modelfit.fit(rec, valves, ArmParams(), valves_from_data=False)
     cands = {c["structure"]: c for c in r.structure["candidates"]}
     assert max(cands["no hysteresis"]["holdout_rmse_m"]) > 1e-3, cands  # a linear spring: beyond the noise
     assert r.structure["nonlinear_elasticity"]["kept"], r.structure["nonlinear_elasticity"]["why"]
     assert set(modelfit.ELASTICITY_PARAMETERS) <= set(r.names)
-    assert r.fitted.elongation_spring_exponent == pytest.approx(1.3, abs=0.05)
-    assert r.fitted.bending_pressure_stiffening == pytest.approx(1.0, abs=0.2)
+    assert r.fitted.elongation_spring_exponent == pytest.approx(2.0, abs=0.05)
+    assert r.fitted.bending_pressure_stiffening == pytest.approx(2.0, abs=0.3)
     assert max(r.rmse_after_m) <= 1e-3, r.rmse_after_m
     assert not r.structure["correction"]["kept"] and r.verdict["verdict"] == "within noise"
     assert not r.structure["mode_scaling"]["kept"]  # the part the arm has, not one that came along

@@ -8,7 +8,7 @@ antagonistic bellows (b1/b3, b2/b4) from being driven together, which would
 only stiffen the joint. Levels are fractions of each channel's limit, so one
 design serves any limit set.
 
-Sections (about 6 minutes in all at the defaults):
+Sections (about 7 minutes in all at the defaults):
 
 1. settle at a mid ``pea`` level (excluded from the fit's residuals);
    then the valves' dead zones: each channel alone through a staircase of
@@ -20,8 +20,16 @@ Sections (about 6 minutes in all at the defaults):
    (the gravity moment grows with length, the bending stiffness does not);
 4. dynamics: ``pea`` steps up and down, a slow ``pea`` ramp up and down
    (hysteresis), bellows steps and a ramp;
-5. combined bending and extension: a seeded random sequence of holds of
-   ``pea`` with one or two adjacent bellows.
+5. combined bending and extension (150 s): a seeded random sequence of
+   poses, ``pea`` with one or two adjacent bellows, each reached by a
+   ramp of 0.5–1.5 s and held 1.5–3 s. The fit's held-out part (its last
+   30 %) is most of it, and its first 20 s or so are in the estimation
+   part: a fit sees the diagonal bends it is judged on (the sections
+   before drive one bellows at a time), and the held-out error measures
+   the model on moves like a controller's (a step from a full bend to the
+   opposite one swings the tip at over 1 m/s, where 20 ms of timing is
+   20 mm: a figure about one swing's timing, not the workspace;
+   ``docs/model_fit.md``, "The experiment").
 """
 
 from __future__ import annotations
@@ -39,6 +47,31 @@ DEAD_ZONE_HOLD_S = 0.6
 #: bellows pairs that bend the joint in opposite directions (b1/b3: y, b2/b4: x)
 ANTAGONIST = {1: 3, 3: 1, 2: 4, 4: 2}
 
+#: the combined section: each random pose is reached by a ramp of this many
+#: seconds, then held this long (uniformly drawn)
+COMBINED_RAMP_S = (0.5, 1.5)
+COMBINED_HOLD_S = (1.5, 3.0)
+
+
+def _bend_ramp(p0, p1, steps: int) -> np.ndarray:
+    """Commands (steps, 5) from ``p0`` to ``p1`` (the last row is ``p1``),
+    linear in the ``pea`` pressure and in each antagonistic pair's
+    difference (b1 − b3, b2 − b4): a bend that changes sides passes
+    through straight, so the two bellows of a pair are never driven
+    together."""
+    s = (np.arange(1, steps + 1) / steps)[:, None]
+    p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
+
+    def pairs(p):
+        return np.array([p[0], p[1] - p[3], p[2] - p[4]])
+
+    a = (1 - s) * pairs(p0) + s * pairs(p1)
+    out = np.zeros((steps, 5))
+    out[:, 0] = a[:, 0]
+    out[:, 1], out[:, 3] = np.maximum(a[:, 1], 0.0), np.maximum(-a[:, 1], 0.0)
+    out[:, 2], out[:, 4] = np.maximum(a[:, 2], 0.0), np.maximum(-a[:, 2], 0.0)
+    return out
+
 
 @dc.dataclass
 class Design:
@@ -52,7 +85,7 @@ class Design:
 
 
 def design(
-    limits_pa, *, dt: float = 0.05, hold_s: float = 6.0, seed: int = 0, combined_s: float = 90.0
+    limits_pa, *, dt: float = 0.05, hold_s: float = 6.0, seed: int = 0, combined_s: float = 150.0
 ) -> Design:
     """The excitation for channel limits ``limits_pa`` (5,) sampled at ``dt``."""
     lim = np.asarray(limits_pa, dtype=float)
@@ -104,8 +137,8 @@ def design(
     segs.append(("dynamics: bellows ramp", ramp(base, up, 5.0)))
     segs.append(("dynamics: bellows ramp", ramp(up, base, 5.0)))
     t_comb = 0.0
+    previous = segs[-1][1][-1]
     while t_comb < combined_s:
-        seconds = float(rng.uniform(1.5, 4.0))
         p = np.zeros(5)
         p[0] = rng.uniform(0.15, 1.0) * lim[0]
         first = int(rng.integers(1, 5))
@@ -113,8 +146,11 @@ def design(
         if rng.random() < 0.5:  # a neighbour, never the antagonist
             second = first % 4 + 1
             p[second] = rng.uniform(0.2, 1.0) * lim[second]
-        segs.append(("combined", hold(p, seconds)))
-        t_comb += seconds
+        ramp_s, hold_s_ = float(rng.uniform(*COMBINED_RAMP_S)), float(rng.uniform(*COMBINED_HOLD_S))
+        segs.append(("combined", _bend_ramp(previous, p, max(1, int(round(ramp_s / dt))))))
+        segs.append(("combined", hold(p, hold_s_)))
+        previous = p
+        t_comb += ramp_s + hold_s_
     commands = np.vstack([c for _, c in segs])
     commands = np.clip(commands, 0.0, lim)
     for ch, other in ANTAGONIST.items():

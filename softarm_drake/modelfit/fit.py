@@ -1259,9 +1259,11 @@ def fit(
     First the valves (:func:`fit_valves`): ``valves_from_data`` True or
     False forces or forbids it; None fits them when the record has chamber
     pressure readings (which see the valves directly). They are fitted with
-    the model the whole fit finds with ``valves`` (structure and correction
+    the model the fit finds with ``valves`` (hysteresis and correction
     included: an arm model that misses its tip distorts the chamber
-    volumes it predicts, and the valves would make up for it); if they
+    volumes it predicts, and the valves would make up for it; the mode
+    scaling and the nonlinear elasticity only where forced: they barely
+    move those volumes, and would double that fit's time); if they
     differ from the scenario's, the whole fit runs again with them (a
     structure chosen with wrong valves may stand in for them: a correction
     or a hysteresis making up for a valve's lag). Other keywords as
@@ -1273,15 +1275,12 @@ def fit(
     elif valves_from_data is None and rec.chamber is None:
         valve_report = {"fitted": False, "why": "the record has no chamber pressures: the scenario's valves"}
     else:  # the whole fit with the scenario's valves, the valves with that model, the whole fit again
-        say("valves: first the whole fit with the scenario's valves")
-        options = dict(
-            hysteresis=hysteresis,
-            mode_scaling=mode_scaling,
-            nonlinear_elasticity=nonlinear_elasticity,
-            learnt_correction=learnt_correction,
-            tip_sigma_m=tip_sigma_m,
-        )
-        pre = fit(rec, valves, initial, valves_from_data=False, progress=progress, **options, **kw)
+        say("valves: first the fit with the scenario's valves (structure and correction)")
+        options = dict(hysteresis=hysteresis, learnt_correction=learnt_correction, tip_sigma_m=tip_sigma_m)
+        # the physical refinements only where forced: they barely move the chamber
+        # volumes the valves are fitted against, and cost half of that fit
+        light = dict(mode_scaling=mode_scaling or False, nonlinear_elasticity=nonlinear_elasticity or False)
+        pre = fit(rec, valves, initial, valves_from_data=False, progress=progress, **options, **light, **kw)
         say("valves: each channel's lags, dead zone and DAC resolution, with that model")
         scenario_valves = valves
         valves, found = fit_valves(pre, valves)
@@ -1298,11 +1297,19 @@ def fit(
             f"first fitted with the scenario's valves ({pre.verdict['verdict']})",
             **found,
         }
-        if _same_valves(valves, scenario_valves):  # the record keeps the scenario's: done
+        # the refinements the first fit left out, where they would have been tried
+        skipped = None in (mode_scaling, nonlinear_elasticity) and pre.verdict["verdict"] != "within noise"
+        same = _same_valves(valves, scenario_valves)
+        if same and not skipped:  # the record keeps the scenario's valves: done
             pre.valves, pre.valve_report = scenario_valves, valve_report
             pre.wall_time_s = time.perf_counter() - t0
             return pre
-        say("valves: the whole fit again with the valves found")
+        say(
+            "valves: the scenario's kept; the whole fit with the physical refinements"
+            if same
+            else "valves: the whole fit again with the valves found"
+        )
+        valves = scenario_valves if same else valves
     kw.update(tip_sigma_m=tip_sigma_m, progress=progress)
     base = dc.replace(initial, hysteresis_pressure_pa=0.0)
     if hysteresis is not None:
