@@ -44,6 +44,7 @@ areas, volumes) is never fitted.
 
 from __future__ import annotations
 
+import copy
 import dataclasses as dc
 import time
 
@@ -163,6 +164,7 @@ class FitResult:
     valves: ValveParams | None = None  # the valves the fit used (fitted ones when fit_valves ran)
     valve_report: dict | None = None  # what fit_valves found, or why it did not run
     step_check: dict | None = None  # can the station's RK4 step follow the fitted modes? (step_stability)
+    structured: FitResult | None = dc.field(default=None, repr=False)  # the physical structure before refine
 
 
 def _value(initial: ArmParams, name: str, th: float) -> float:
@@ -1270,6 +1272,7 @@ def fit(
     :func:`fit_one`."""
     say = progress or (lambda text: None)
     t0 = time.perf_counter()
+    reuse = None  # a structure fitted with these valves already (the valve stage's first fit)
     if valves_from_data is False:
         valve_report = {"fitted": False, "why": "forbidden by --no-fit-valves: the scenario's valves"}
     elif valves_from_data is None and rec.chamber is None:
@@ -1305,14 +1308,17 @@ def fit(
             pre.wall_time_s = time.perf_counter() - t0
             return pre
         say(
-            "valves: the scenario's kept; the whole fit with the physical refinements"
+            "valves: the scenario's kept; the physical refinements on the structure already fitted"
             if same
             else "valves: the whole fit again with the valves found"
         )
         valves = scenario_valves if same else valves
+        reuse = pre.structured if same else None
     kw.update(tip_sigma_m=tip_sigma_m, progress=progress)
     base = dc.replace(initial, hysteresis_pressure_pa=0.0)
-    if hysteresis is not None:
+    if reuse is not None:  # the same valves: the structure the first fit chose, as it was before refine
+        r = dc.replace(reuse, structure=copy.deepcopy(reuse.structure))
+    elif hysteresis is not None:
         say(f"structure: {'with' if hysteresis else 'without'} hysteresis (as asked)")
         r = fit_one(rec, valves, initial if hysteresis else base, hysteresis=hysteresis, **kw)
         name = "hysteresis" if hysteresis else "no hysteresis"
@@ -1356,7 +1362,9 @@ def fit(
         return fit_one(rec, valves, start, hysteresis=hyst, mode_scaling=scaling, elasticity=elasticity, **kw)
 
     options = {SCALING: mode_scaling, ELASTICITY: nonlinear_elasticity, CORRECTION: learnt_correction}
+    structured = dc.replace(r, structure=copy.deepcopy(r.structure))  # refine adds to the report
     r, physical = refine(r, options, fit_richer, tip_sigma_m, kw.get("max_nfev", 200), progress)
+    r.structured = structured
     r.wall_time_s = time.perf_counter() - t0
     r.verdict = model_verdict(r, tip_sigma_m, physical if r is not physical else None)
     r.valve_report = valve_report
