@@ -406,6 +406,36 @@ def test_a_trial_model_the_stations_step_cannot_integrate_gets_no_finite_residua
     assert not np.any(np.isfinite(problem.residuals_of_states(m_stiff, x_stiff, tip)))
 
 
+def test_a_parameter_set_the_model_rejects_is_a_wall_and_not_a_crash(monkeypatch):
+    """Inside their own bounds two parameters can contradict each other (a
+    bend offset past a full length that came down towards it), and
+    ``derive_model`` rejects the set. A fit's trial there gets non-finite
+    residuals (a wall, like a diverging model) instead of a traceback; the
+    valid sets beside it simulate exactly as ``Problem.states`` does; a
+    dynamics stage started next to the contradiction steps into it, is
+    refused, and ends on a valid arm."""
+    problem = _hold_problem(chamber=True)
+    bad = dc.replace(ArmParams(), full_length_m=0.33, full_bend_offset_m=0.34)
+    with pytest.raises(ValueError, match="full_bend_offset_m"):
+        derive_model(bad)
+    assert modelfit.derived(bad) is None
+    (m, x), (none, no_x) = problem.trial_states([ArmParams(), bad])
+    (m0,), (x0,) = problem.states([ArmParams()])
+    np.testing.assert_array_equal(x, x0)
+    assert none is None and no_x is None
+    ok = problem.residuals_of_states(m, x, dynamics.tip_position(m, x))
+    assert problem.wall().shape == ok.shape and not np.any(np.isfinite(problem.wall()))
+    walls = []
+    wall = problem.wall
+    monkeypatch.setattr(problem, "wall", lambda: walls.append(1) or wall())
+    names = ["full_length_m", "full_bend_offset_m"]
+    a = ArmParams()
+    start = np.log([0.33 / a.full_length_m, 0.32999 / a.full_bend_offset_m])  # a difference step short of it
+    r = modelfit._fit_dynamic(problem, a, names, start, max_nfev=30)
+    assert walls, "the stage never reached the contradiction: the test proves nothing"
+    assert np.isfinite(r.cost) and modelfit.derived(modelfit._with(a, names, r.x, a)) is not None
+
+
 def test_a_fit_stops_at_a_wall_of_diverging_models_instead_of_crashing():
     """A parameter step whose model diverges (non-finite residuals) in the
     forward-difference Jacobian: the column comes from the backward

@@ -240,6 +240,25 @@ class Problem:
         models = [derive_model(p) for p in param_sets]
         return models, openloop.states(models, self.delivered, self.rec.dt, self.n_sub, self.n_rows)
 
+    def trial_states(self, param_sets) -> list:
+        """[(model, states)] of a fit's trial parameter sets, (None, None)
+        for a set :func:`derive_model` rejects (two parameters inside their
+        own bounds can still contradict each other: a bend offset past the
+        full length): such a set is a wall, like a model that diverges
+        (:meth:`wall`). The others are simulated in one batch, as
+        :meth:`states` would."""
+        models = [derived(p) for p in param_sets]
+        good = [m for m in models if m is not None]
+        xs = iter(openloop.states(good, self.delivered, self.rec.dt, self.n_sub, self.n_rows) if good else [])
+        return [(m, next(xs)) if m is not None else (None, None) for m in models]
+
+    def wall(self) -> np.ndarray:
+        """The residuals of a parameter set the fit must not enter: all non-finite."""
+        n = self.n_rows
+        size = int(self.tip_rows[:n].sum()) * 3
+        size += int(self.p_rows[:n].sum()) * len(CHANNELS) if self.rec.chamber is not None else 0
+        return np.full(size, np.nan)
+
     def integrable(self, model, x) -> bool:
         """Can the station's RK4 step (``h``) hold ``model`` at the poses
         ``x`` (n_rows, NX) takes at the end of every settled hold
@@ -294,6 +313,20 @@ class Problem:
         return np.concatenate(r)
 
 
+def derived(params: ArmParams):
+    """:func:`derive_model` of ``params``, or None where it rejects them."""
+    try:
+        return derive_model(params)
+    except ValueError:
+        return None
+
+
+#: the statics stage's residual (in σ) for a parameter set :func:`derive_model`
+#: rejects: finite, so that scipy's own finite differences stay finite, and far
+#: above any real miss, so that a step there is refused
+STATICS_WALL = 1e6
+
+
 def settled_rows(rec: Record, settle_s: float = SETTLE_S) -> np.ndarray:
     """Rows whose command has been constant for ``settle_s`` and whose tip was seen."""
     changed = np.r_[True, np.any(np.diff(rec.commands, axis=0) != 0, axis=1)]
@@ -310,7 +343,9 @@ def _fit_statics(rec, valves, initial, names, rows, tip_sigma):
     measured = rec.tip[sel]
 
     def fun(theta):
-        m = derive_model(_with(initial, names, theta, initial))
+        m = derived(_with(initial, names, theta, initial))
+        if m is None:  # a wall (derived): refused as a step
+            return np.full(measured.size, STATICS_WALL)
         return ((statics.tip_from_pressures(m, p_rest) - measured) / tip_sigma).ravel()
 
     lo, hi = _bounds(names, initial)
@@ -386,10 +421,10 @@ def _fit_dynamic(problem: Problem, base: ArmParams, names, theta0, max_nfev, fal
     initial = problem.initial
 
     def residual_sets(thetas):
-        models, xs = problem.states([_with(base, names, th, initial) for th in thetas])
+        trials = problem.trial_states([_with(base, names, th, initial) for th in thetas])
         return [
-            problem.residuals_of_states(m, x, dynamics.tip_position(m, x))
-            for m, x in zip(models, xs, strict=True)
+            problem.wall() if m is None else problem.residuals_of_states(m, x, dynamics.tip_position(m, x))
+            for m, x in trials
         ]
 
     lo, hi = _bounds(names, initial)
@@ -1015,9 +1050,11 @@ def fit_correction(physical: FitResult, *, also: tuple = (), max_nfev: int = 200
     )
 
     def residual_sets(thetas):
-        models, xs = problem.states([_with(initial, names, th, initial) for th in thetas])
         out = []
-        for m, st in zip(models, xs, strict=True):
+        for m, st in problem.trial_states([_with(initial, names, th, initial) for th in thetas]):
+            if m is None:  # a wall (Problem.trial_states)
+                out.append(problem.wall())
+                continue
             lm, bm, tm = _physical_configuration(m, st)
             c = correction.fit_offsets(lm, bm, rec.tip[:n] - tm, rows, *degrees)
             out.append(problem.residuals_of_states(m, st, tm + correction.offset(c, lm, bm)))
