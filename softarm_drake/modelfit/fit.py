@@ -238,7 +238,10 @@ class Problem:
     def states(self, param_sets):
         """(models, states (B, n_rows, NX)) of the parameter sets over the simulated rows."""
         models = [derive_model(p) for p in param_sets]
-        return models, openloop.states(models, self.delivered, self.rec.dt, self.n_sub, self.n_rows)
+        return models, self._simulate(models)
+
+    def _simulate(self, models) -> np.ndarray:
+        return openloop.states(models, self.delivered, self.rec.dt, self.n_sub, self.n_rows)
 
     def trial_states(self, param_sets) -> list:
         """[(model, states)] of a fit's trial parameter sets, (None, None)
@@ -249,15 +252,15 @@ class Problem:
         :meth:`states` would."""
         models = [derived(p) for p in param_sets]
         good = [m for m in models if m is not None]
-        xs = iter(openloop.states(good, self.delivered, self.rec.dt, self.n_sub, self.n_rows) if good else [])
+        xs = iter(self._simulate(good) if good else [])
         return [(m, next(xs)) if m is not None else (None, None) for m in models]
 
     def wall(self) -> np.ndarray:
-        """The residuals of a parameter set the fit must not enter: all non-finite."""
-        n = self.n_rows
-        size = int(self.tip_rows[:n].sum()) * 3
-        size += int(self.p_rows[:n].sum()) * len(CHANNELS) if self.rec.chamber is not None else 0
-        return np.full(size, np.nan)
+        """The residuals of a parameter set the fit must not enter: all non-finite
+        (:meth:`residuals_of` of a tip and pressures that are nowhere)."""
+        return self.residuals_of(
+            np.full((self.n_rows, 3), np.nan), np.full((self.n_rows, len(CHANNELS)), np.nan)
+        )
 
     def integrable(self, model, x) -> bool:
         """Can the station's RK4 step (``h``) hold ``model`` at the poses
