@@ -156,6 +156,42 @@ def test_extension_sucks_pressure_gas_structure_coupling():
     assert dynamics.derivatives(MODEL, x, x[dynamics.P])[6] < 0
 
 
+def test_a_rigid_chamber_is_a_first_order_lag_of_its_valve_whatever_the_arm_does():
+    """Volume coupling 0: each chamber's pressure rate is n (p_atm + p) / V_rest
+    (u - p) / R, the same at any extension, bend and rate; 0.5: half the
+    suction of an extending PEA and of a bending bellows; 1 (the default) is
+    the arm's own volume change."""
+    rigid = derive_model(dc.replace(ArmParams(), pea_volume_coupling=0.0, bellows_volume_coupling=0.0))
+    half = derive_model(dc.replace(ArmParams(), pea_volume_coupling=0.5, bellows_volume_coupling=0.5))
+    rest = (rigid.v_pea_rest, *[rigid.v_b0] * 4)
+    u = np.array([12e3, 9e3, 3e3, 0.0, 1e3])
+    for p in ([5e3, 0, 0, 0, 0], [18e3, 15e3, 0, 0, 8e3]):
+        x = dynamics.equilibrium_state(rigid, p)
+        x[3:6] = [0.05, 0.4, -0.3]  # extending and bending
+        rate = dynamics.derivatives(rigid, x, u)[dynamics.P]
+        pr = x[dynamics.P]
+        want = rigid.n_poly * (rigid.p_atm + pr) / np.array(rest) * (u - pr) / rigid.resistance
+        np.testing.assert_allclose(rate, want, rtol=1e-12)
+    x = dynamics.equilibrium_state(MODEL, [8e3, 6e3, 0, 0, 0])
+    x[3:6] = [0.05, 0.4, 0.0]  # the valves hold: only the motion moves the pressures
+    hold = x[dynamics.P]
+    full = dynamics.derivatives(MODEL, x, hold)[dynamics.P]
+    halved = dynamics.derivatives(half, x, hold)[dynamics.P]
+    # extension sucks, bending toward +x opens b2 and squeezes b4, b1 and b3 see nothing
+    assert full[0] < 0 and full[2] < 0 and full[4] > 0 and full[1] == full[3] == 0
+    # half the volume rate into a volume of rest + half the change
+    v_pea = MODEL.v_pea_dead + 2 * MODEL.area_pea * (MODEL.l_fold + x[0])
+    v_b = MODEL.v_b0 + np.array([1, -1]) * MODEL.bellows_area_arm * x[1]
+    v_rest = np.array([MODEL.v_pea_rest, MODEL.v_b0, MODEL.v_b0])
+    v = np.r_[v_pea, v_b]
+    np.testing.assert_allclose(
+        halved[[0, 2, 4]], 0.5 * full[[0, 2, 4]] * v / (v_rest + 0.5 * (v - v_rest)), rtol=1e-12
+    )
+    assert ArmParams().pea_volume_coupling == ArmParams().bellows_volume_coupling == 1.0
+    with pytest.raises(ValueError, match="bellows_volume_coupling"):
+        derive_model(dc.replace(ArmParams(), bellows_volume_coupling=-0.1))
+
+
 def test_pea_is_slower_than_the_bellows():
     """63 % rise time of z after a pea step vs of x after a bellows step: the
     PEA's volume and structural compliance make it the slow channel, although

@@ -97,10 +97,13 @@ def _record(real: ArmParams, seed=0, camera_every=4, real_valves: ValveParams | 
 @pytest.mark.slow
 def test_fit_recovers_an_arm_that_differs_from_the_default():
     """A "real arm" 5 % shorter at full extension, with a 6 kPa fold preload,
-    a faster elongation mode, a slower pea line and more bending damping:
-    the held-out tip error falls from centimetres to the camera's noise,
-    the determined parameters come back within 5 %, and the preload / gravity
-    load pair, which lab-gravity data see only as a difference, is flagged."""
+    a faster elongation mode, a slower pea line, more bending damping and
+    chambers that see less of the structure's volume change (pea 60 %,
+    bellows 30 %): the held-out tip error falls from centimetres to the
+    camera's noise, the determined parameters (the couplings among them,
+    from the chamber readings) come back within 5 %, and the preload /
+    gravity load pair, which lab-gravity data see only as a difference, is
+    flagged."""
     real = dc.replace(
         ArmParams(),
         full_length_m=0.47,
@@ -108,6 +111,8 @@ def test_fit_recovers_an_arm_that_differs_from_the_default():
         elongation_natural_frequency_rad_s=10.0,
         pea_gas_time_constant_s=0.25,
         bending_damping_ratio=0.4,
+        pea_volume_coupling=0.6,
+        bellows_volume_coupling=0.3,
     )
     rec, valves = _record(real)
     r = modelfit.fit(rec, valves, ArmParams(), valves_from_data=False)  # the valves: their own test
@@ -119,6 +124,8 @@ def test_fit_recovers_an_arm_that_differs_from_the_default():
         assert getattr(r.fitted, name) == pytest.approx(getattr(real, name), rel=0.05), name
     assert "elongation_gravity_load_pa" in r.undetermined
     assert "elongation_preload_pa" in r.undetermined
+    for name in modelfit.CHAMBER_PARAMETERS:
+        assert name in r.names and name not in r.undetermined, name
     assert r.converged
     # no hysteresis in this arm: the structure without it is at the noise floor, so the
     # richer one is not even fitted (it could not earn its place)
@@ -315,8 +322,10 @@ def test_each_valves_dead_zone_lags_and_dac_come_from_the_record():
     valves, the held-out error falls from millimetres to the camera's noise;
     the dead zones come back within the staircase's 500 Pa where the data
     determine them, the 8-bit DAC is found, and every filling and exhausting
-    lag comes back within 15 % (fitted beside the chambers' own gas lags,
-    which act in series with them)."""
+    lag comes back within 15 % (fitted beside the chambers' own gas lags and
+    volume couplings, which act in series with them), but for the pea valve's
+    30 ms filling, behind a chamber some 30 times slower whose volume coupling
+    lengthens its fill too: within 20 %."""
     from softarm_drake.valves.proportional import ValveChannel
 
     channels = {
@@ -340,7 +349,8 @@ def test_each_valves_dead_zone_lags_and_dac_come_from_the_record():
             assert abs(dz["fitted"] - truth.dead_zone_pa) <= 500.0, (ch, dz)
         exhaust = truth.exhaust_time_constant_s or truth.time_constant_s
         assert found[ch]["exhaust_time_constant_s"]["fitted"] == pytest.approx(exhaust, rel=0.15), ch
-        assert found[ch]["time_constant_s"]["fitted"] == pytest.approx(truth.time_constant_s, rel=0.15), ch
+        fill = 0.2 if ch == "pea" else 0.15
+        assert found[ch]["time_constant_s"]["fitted"] == pytest.approx(truth.time_constant_s, rel=fill), ch
     assert found["b4"]["dac_bits"]["fitted"] == 8
     assert [found[ch]["dac_bits"]["fitted"] for ch in ("pea", "b1", "b2", "b3")] == [12] * 4
     assert sum(found[ch]["dead_zone_pa"]["determined"] for ch in channels) >= 4
@@ -404,6 +414,34 @@ def test_a_trial_model_the_stations_step_cannot_integrate_gets_no_finite_residua
     tip = dynamics.tip_position(m_ok, x_ok)
     assert np.all(np.isfinite(problem.residuals_of_states(m_ok, x_ok, tip)))
     assert not np.any(np.isfinite(problem.residuals_of_states(m_stiff, x_stiff, tip)))
+
+
+def test_a_model_that_chatters_at_the_fold_is_a_wall_even_where_the_records_holds_never_rest():
+    """A fast elongation mode (30 rad/s at mid stroke) is followed by the 25 ms
+    step at every hold of a record whose PEAs stay unfolded (12 kPa), but at
+    the fold its stiffness is several times higher and RK4 chatters there
+    (the vented arm: the pea chamber swings by kPa each step instead of
+    decaying): the fold's poses are checked too, so the fit walls it off and
+    the exported model's step check reports it."""
+    problem = _hold_problem(chamber=True)
+    fast = dc.replace(ArmParams(), elongation_natural_frequency_rad_s=30.0, elongation_preload_pa=5300.0)
+    (m_ok, m_fast), (x_ok, x_fast) = problem.states([ArmParams(), fast])
+    h = problem.h
+    holds = x_fast[problem.hold_ends]
+    assert modelfit.step_stability(m_fast, holds, h)["stable"]  # the holds alone pass
+    assert not modelfit.step_stability(m_fast, holds, h, also=modelfit.folded_states(m_fast))["stable"]
+    assert problem.integrable(m_ok, x_ok) and not problem.integrable(m_fast, x_fast)
+    # and it is the real step that chatters: a vented arm at 1 kPa does not decay, it swings
+    x = dynamics.equilibrium_state(m_fast, np.array([1e3, 0, 0, 0, 0]))
+    swings = []
+    for _ in range(20):
+        x = dynamics.step(m_fast, x, np.zeros(5), h)
+        swings.append(x[6])
+    assert min(swings) < -500.0  # a vented chamber far below the atmosphere: numerical, not physical
+    x = dynamics.equilibrium_state(m_ok, np.array([1e3, 0, 0, 0, 0]))
+    for _ in range(20):
+        x = dynamics.step(m_ok, x, np.zeros(5), h)
+        assert -1.0 < x[6] < 1e3
 
 
 def test_a_parameter_set_the_model_rejects_is_a_wall_and_not_a_crash(monkeypatch):
@@ -520,3 +558,19 @@ def test_an_arm_with_a_power_law_spring_and_pressure_stiffening_gets_the_nonline
     assert max(r.rmse_after_m) <= 1e-3, r.rmse_after_m
     assert not r.structure["correction"]["kept"] and r.verdict["verdict"] == "within noise"
     assert not r.structure["mode_scaling"]["kept"]  # the part the arm has, not one that came along
+
+
+def test_a_model_millimetres_off_is_never_at_the_noise_floor_its_own_residuals_inflate():
+    """The shortcut that skips the richer structures ("the held-out error is at
+    the record's noise") holds only for a model the verdict calls within the
+    noise: a hysteretic arm fitted without its loop misses every hold by
+    millimetres, and the record's σ, the robust scale of that fit's own
+    residuals, came out 3.40 mm beside its 3.39 mm held-out error (its
+    hysteresis then went untried); a model at the camera's 0.5 mm is."""
+    from types import SimpleNamespace
+
+    off = SimpleNamespace(rmse_after_m=[1.97e-3, 1.85e-3, 5.18e-3], noise={"tip_m": 3.40e-3})
+    assert modelfit.holdout_norm(off.rmse_after_m) <= off.noise["tip_m"] / (1 - modelfit.KEEP_FRACTION)
+    assert not modelfit.at_noise_floor(off, modelfit.TIP_SIGMA_M)
+    good = SimpleNamespace(rmse_after_m=[0.50e-3, 0.48e-3, 0.47e-3], noise={"tip_m": 0.49e-3})
+    assert modelfit.at_noise_floor(good, modelfit.TIP_SIGMA_M)

@@ -40,6 +40,7 @@ _R = 25  # five flow resistances follow
 _LMID, _NINERTIA = 30, 31  # mid-stroke length, bending inertia exponent
 _SE, _SB = 32, 33  # pressure stiffening of the PEA and of the PBA, per Pa
 _NE, _EFULL = 34, 35  # the PEA spring's exponent and its reference elongation (full extension)
+_CPEA, _CBEL, _VPEA0 = 36, 37, 38  # the chambers' volume couplings, the pea chamber's rest volume
 
 
 @njit(cache=True)
@@ -79,10 +80,16 @@ def _derivative_one(x, u, k, out):
     out[3] = force_e / k[_MUE]
     out[4] = force_x / (scale * k[_MUB])
     out[5] = force_y / (scale * k[_MUB])
-    # Chamber volumes and their rates (gas-structure coupling).
+    # Chamber volumes and their rates (gas-structure coupling, as much of it
+    # as the chambers see: their rest volumes plus c times the change)
     s, v0 = k[_SAB], k[_VB0]
+    if k[_CBEL] != 1.0:
+        s *= k[_CBEL]
     vmin = 0.2 * v0
+    c_pea = k[_CPEA]
     vol0 = k[_VPD] + 2.0 * k[_APEA] * l
+    if c_pea != 1.0:
+        vol0 = k[_VPEA0] + c_pea * (vol0 - k[_VPEA0])
     vols = (
         vol0,
         max(v0 + s * by, vmin),
@@ -90,7 +97,7 @@ def _derivative_one(x, u, k, out):
         max(v0 - s * by, vmin),
         max(v0 - s * bx, vmin),
     )
-    dvols = (2.0 * k[_APEA] * ve, s * vby, s * vbx, -s * vby, -s * vbx)
+    dvols = (c_pea * 2.0 * k[_APEA] * ve, s * vby, s * vbx, -s * vby, -s * vbx)
     for i in range(5):
         p = x[6 + i]
         out[6 + i] = (k[_NPOLY] * (k[_PATM] + p) / vols[i]) * ((u[i] - p) / k[_R + i] - dvols[i])

@@ -65,6 +65,14 @@ reports. We chose this model over a plain volume-dependent first-order lag
 because it needs no extra assumption to produce both effects: one flow
 resistance per channel, with physical volumes.
 
+How much of the structure's volume change the gas sees is a property of the
+arm, not of the equation (``pea_volume_coupling``, ``bellows_volume_coupling``,
+``c``): ``V_i = V_i,rest + c (V_i(q) - V_i,rest)``, ``V_i' = c V_i'(q, q')``.
+1 is the arm above (the default); 0 a rigid chamber, whose pressure is a
+first-order lag of its valve (time constant ``R V_rest / (n (p_atm + p))``,
+the gas time constant at 0 Pa) whatever the arm does: a chamber stiffer than
+the structure it drives, or a line whose volume dwarfs the chamber's.
+
 Optional rate-independent hysteresis (Bouc-Wen, n = 1) adds
 ``F_h = hysteresis_pressure * z`` with ``z' = q' - (|q'| z + q' |z|) / (2 z_max)``,
 ``z`` in [-1, 1] after normalisation. Off by default (the calibration targets
@@ -205,6 +213,16 @@ class ArmParams:
     resistance is ~48x the pea line's; the pea is still the slow channel
     because of its volume and structural compliance."""
 
+    pea_volume_coupling: float = 1.0
+    """Fraction of the PEAs' volume change with their extension that the
+    ``pea`` chamber's gas sees (module docstring): 1 the volume of two
+    pistons of ``pea_effective_area_m2`` (the paper's arm), 0 a rigid
+    chamber of the rest volume (a first-order lag of its valve). In [0, 2]."""
+
+    bellows_volume_coupling: float = 1.0
+    """The same for each bellows' volume change with the bend (1: a bellows of
+    ``bellows_effective_area_m2`` at ``bellows_moment_arm_m``; 0: rigid). In [0, 2]."""
+
     bellows_flow_scale: list[float] = dc.field(default_factory=lambda: [1.0, 1.0, 1.0, 1.0])
     """Per-bellows multiplier of the flow resistance (b1..b4): models unequal
     tubing. 1 = nominal."""
@@ -286,6 +304,9 @@ class ArmModel:
     stiffening_e: float = 0.0  # PEA stiffness grows by this per Pa of p_pea (1/Pa)
     stiffening_b: float = 0.0  # PBA stiffness grows by this per Pa of the bellows' total (1/Pa)
     n_e: float = 1.0  # the PEA spring's exponent (elongation_spring_exponent)
+    coupling_pea: float = 1.0  # pea_volume_coupling
+    coupling_b: float = 1.0  # bellows_volume_coupling
+    v_pea_rest: float = 0.0  # the pea chamber's volume at the rest length (m^3)
 
     @property
     def e_full(self) -> float:
@@ -328,6 +349,9 @@ class ArmModel:
             self.stiffening_b,
             self.n_e,
             self.e_full,
+            self.coupling_pea,
+            self.coupling_b,
+            self.v_pea_rest,
         ]
         return np.array(head + list(self.resistance) + tail, dtype=float)
 
@@ -336,6 +360,8 @@ class ArmModel:
 MIN_SPRING_EXPONENT, MAX_SPRING_EXPONENT = 1.0, 3.0
 #: the largest pressure stiffening (relative growth per rated pressure) an arm may have
 MAX_STIFFENING = 5.0
+#: the largest chamber volume coupling an arm may have (1: the structure's own volume change)
+MAX_VOLUME_COUPLING = 2.0
 
 
 def _elastic_e(e, p_pre, eps, k1, k3, n, e_ref):
@@ -389,6 +415,9 @@ def validate_arm_params(p: ArmParams) -> None:
     for name in ("elongation_pressure_stiffening", "bending_pressure_stiffening"):
         if not 0.0 <= getattr(p, name) <= MAX_STIFFENING:
             raise ValueError(f"arm.{name} must be in [0, {MAX_STIFFENING:g}], got {getattr(p, name)!r}")
+    for name in ("pea_volume_coupling", "bellows_volume_coupling"):
+        if not 0.0 <= getattr(p, name) <= MAX_VOLUME_COUPLING:
+            raise ValueError(f"arm.{name} must be in [0, {MAX_VOLUME_COUPLING:g}], got {getattr(p, name)!r}")
     n_inertia = p.bending_inertia_length_exponent
     if not -4.0 <= n_inertia <= 6.0:
         raise ValueError(f"arm.bending_inertia_length_exponent must be in [-4, 6], got {n_inertia!r}")
@@ -427,6 +456,8 @@ def validate_arm_params(p: ArmParams) -> None:
 
 def derive_model(p: ArmParams) -> ArmModel:
     """Compute the calibrated constants from ``p`` (see the module docstring)."""
+    from scipy import optimize  # here: loading a scenario stays light
+
     validate_arm_params(p)
     g_cal = p.calibration_gravity_m_s2
     w_e = p.elongation_gravity_load_pa / g_cal
@@ -447,15 +478,18 @@ def derive_model(p: ArmParams) -> ArmModel:
         elastic = rated + ge_cal / (1.0 + p.elongation_pressure_stiffening) - p_pre * math.tanh(e_full / eps)
         k_e3 = p.elongation_hardening_fraction * elastic / e_full**3
         k_e1 = (1 - p.elongation_hardening_fraction) * elastic / e_full
-        # Solve F_e(e_rest) = ge_cal (monotone) by bisection.
+
+        # Solve F_e(e_rest) = ge_cal (monotone) in [-5 cm, 5 cm] (an end if it has no root there)
+        def excess(e, k_e1=k_e1, k_e3=k_e3, e_full=e_full):
+            return _elastic_e(e, p_pre, eps, k_e1, k_e3, n_e, e_full) - ge_cal
+
         lo, hi = -0.05, 0.05
-        for _ in range(100):
-            mid = 0.5 * (lo + hi)
-            if _elastic_e(mid, p_pre, eps, k_e1, k_e3, n_e, e_full) < ge_cal:
-                lo = mid
-            else:
-                hi = mid
-        new = 0.5 * (lo + hi)
+        if excess(hi) < 0:
+            new = hi
+        elif excess(lo) >= 0:
+            new = lo
+        else:
+            new = optimize.brentq(excess, lo, hi, xtol=1e-15, rtol=4 * np.finfo(float).eps)
         if abs(new - e_rest) < 1e-12:
             e_rest = new
             break
@@ -531,4 +565,7 @@ def derive_model(p: ArmParams) -> ArmModel:
         stiffening_e=p.elongation_pressure_stiffening / rated,
         stiffening_b=p.bending_pressure_stiffening / rated,
         n_e=p.elongation_spring_exponent,
+        coupling_pea=p.pea_volume_coupling,
+        coupling_b=p.bellows_volume_coupling,
+        v_pea_rest=v_pea_rest,
     )

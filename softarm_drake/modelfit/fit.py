@@ -81,6 +81,11 @@ DYNAMIC_PARAMETERS = (
     "bellows_gas_time_constant_s",
 )
 HYSTERESIS_PARAMETERS = ("hysteresis_pressure_pa",)
+#: how much of the structure's volume change each chamber's gas sees: fitted
+#: with the dynamics where the record has chamber pressure readings (which
+#: see it directly: a bend that compresses the opposite bellows, a fill that
+#: lags the extension), held at the initial arm's otherwise
+CHAMBER_PARAMETERS = ("pea_volume_coupling", "bellows_volume_coupling")
 #: the optional mode scaling: bending inertia and damping that grow with the
 #: length (ArmParams.bending_inertia_length_exponent)
 MODE_SCALING_PARAMETERS = ("bending_inertia_length_exponent",)
@@ -104,6 +109,8 @@ ADDITIVE = {
     "elongation_pressure_stiffening": (0.0, 3.0),
     "bending_pressure_stiffening": (0.0, 3.0),
     "elongation_spring_exponent": (1.0, 3.0),
+    "pea_volume_coupling": (0.0, 2.0),
+    "bellows_volume_coupling": (0.0, 2.0),
 }
 #: where the length exponent starts: an arm of constant mass bending at constant curvature
 MODE_SCALING_START = 2.0
@@ -192,6 +199,8 @@ def _bounds(names, initial: ArmParams):
             hi.append(ADDITIVE[n][1] - v)
             continue
         a, b = np.log(0.2), np.log(5.0)
+        if n in GAS_PARAMETERS:  # a chamber's gas lag may be all but gone behind a slow valve
+            a = np.log(GAS_LAG_FLOOR)
         if n.endswith("hardening_fraction"):
             b = min(b, np.log(0.95 / v))
         if n == "full_bend_offset_m":
@@ -233,7 +242,12 @@ class Problem:
         self.n_rows = int(np.flatnonzero(keep)[-1]) + 1 if keep.any() else 0
         self.h = rec.dt / self.n_sub
         settled = settled_rows(rec)[: self.n_rows]  # the last settled row of each hold it simulates
-        self.hold_ends = np.flatnonzero(settled & ~np.r_[settled[1:], False])
+        ends = np.flatnonzero(settled & ~np.r_[settled[1:], False])
+        # one per pose: a record holds its levels again and again (the excitation's
+        # estimation part: 321 hold ends, 33 distinct commands), and the same
+        # pose has the same modes; the last hold of each, the most settled
+        _, last = np.unique(np.round(rec.commands[ends][::-1]), axis=0, return_index=True)
+        self.hold_ends = np.sort(ends[::-1][last])
 
     def states(self, param_sets):
         """(models, states (B, n_rows, NX)) of the parameter sets over the simulated rows."""
@@ -264,14 +278,19 @@ class Problem:
 
     def integrable(self, model, x) -> bool:
         """Can the station's RK4 step (``h``) hold ``model`` at the poses
-        ``x`` (n_rows, NX) takes at the end of every settled hold
+        ``x`` (n_rows, NX) takes at the end of every settled hold, and at
+        the fold (:func:`folded_states`: a record's holds may never rest
+        there, every trial from a vented arm passes it)
         (:func:`rk4_amplification`)? Every trial model of the fit must: one
         that cannot is given non-finite residuals, which the optimiser
         treats as a wall (it shortens its step), so the fit never ends on
-        modes stiffer than the step that will run them."""
-        if not self.hold_ends.size:
-            return True
-        amplification, _ = rk4_amplification(model, x[self.hold_ends], self.h)
+        modes stiffer than the step that will run them. The wall is drawn
+        at a step :data:`STEP_MARGIN` longer than ``h``: a fit pressed
+        against it ends with its stiffest mode just inside, and a pose the
+        wall did not check (another hold of a pose it did, a held-out one:
+        the exported model's :func:`step_stability`) must not be just outside."""
+        poses = np.vstack([x[self.hold_ends], folded_states(model)])
+        amplification, _ = rk4_amplification(model, poses, self.h * (1.0 + STEP_MARGIN))
         return bool(np.all(amplification <= 1.0 + STEP_TOLERANCE))
 
     def residuals_of_states(self, model, x, tip) -> np.ndarray:
@@ -368,6 +387,12 @@ class NonFiniteStart(ValueError):
     """The model at a fit's starting point does not simulate to finite values."""
 
 
+#: a simulated stage stops when a step lowers its cost by less than this fraction
+#: (scipy's default is 1e-8): on a record's ~30,000 residuals in units of their
+#: σ, a cost of ~10⁴ changing by 10⁻² is a hundredth of the Δχ² = 1 that moves a
+#: parameter by one standard error, and the last iterations of a fit on a flat
+#: minimum (the Cosserat rod's correction refits) cost up to 20 s each
+COST_TOLERANCE = 1e-6
 #: where a start on the wall of diverging models steps back to, as fractions of
 #: the way from a known-good point (:func:`solve`'s ``fallback``)
 BACK_OFF = (0.999, 0.99, 0.9, 0.5, 0.0)
@@ -416,6 +441,7 @@ def solve(residual_sets, theta0, lo, hi, max_nfev: int, fallback=None):
         loss="soft_l1",
         f_scale=ROBUST_SCALE,
         x_scale=1.0,
+        ftol=COST_TOLERANCE,
         max_nfev=max_nfev,
     )
 
@@ -471,7 +497,8 @@ def fit_one(
     stages = []
     check_names(also, hold)
     rich = [n for n in ELASTICITY_PARAMETERS if n not in hold] if elasticity else []
-    s_names = [n for n in (*STATIC_PARAMETERS, *also, *rich) if n not in hold and n not in DYNAMIC_PARAMETERS]
+    dynamic = (*DYNAMIC_PARAMETERS, *CHAMBER_PARAMETERS)
+    s_names = [n for n in (*STATIC_PARAMETERS, *also, *rich) if n not in hold and n not in dynamic]
     if elasticity:  # from inside its bounds: the linear, unstiffened arm is their edge
         initial = dc.replace(
             initial, **{n: v for n, v in ELASTICITY_START.items() if getattr(initial, n) == ADDITIVE[n][0]}
@@ -481,7 +508,9 @@ def fit_one(
     stages.append(_stage("statics (settled holds)", s_names, r1, n_holds))
     statics_fitted = _with(initial, s_names, r1.x, initial)
     d_names = [n for n in DYNAMIC_PARAMETERS if n not in hold]
-    d_names += [n for n in also if n in DYNAMIC_PARAMETERS and n not in d_names]
+    if rec.chamber is not None:
+        d_names += [n for n in CHAMBER_PARAMETERS if n not in hold]
+    d_names += [n for n in also if n in dynamic and n not in d_names]
     d_names += list(HYSTERESIS_PARAMETERS) if hysteresis else []
     d_names += [n for n in MODE_SCALING_PARAMETERS if n not in hold] if mode_scaling else []
     if hysteresis and initial.hysteresis_pressure_pa <= 0:
@@ -639,8 +668,14 @@ def _valve_residuals(problem: Problem, pairs) -> list:
     ]
 
 
-#: the chamber lags a valve's lag acts in series with: fitted beside the valves' (never kept)
+#: the chamber lags a valve's lag acts in series with: fitted beside the valves' (never kept),
+#: with the volume couplings that lengthen them where the arm's fit fitted those
 GAS_PARAMETERS = ("pea_gas_time_constant_s", "bellows_gas_time_constant_s")
+#: the gas lags' lower bound, as a fraction of the initial arm's (the other parameters' is 0.2):
+#: where a chamber is little more than its valve's lag, the valve takes the lag (it alone
+#: fills and exhausts at different rates) and the chamber's gas lag all but vanishes; the
+#: step's wall (:meth:`Problem.integrable`) still keeps it within what the station can run
+GAS_LAG_FLOOR = 0.05
 #: χ² with ten degrees of freedom at 1 %: the fitted lags replace the scenario's only beyond this
 LIKELIHOOD_RATIO_10DOF_1PCT = 23.21
 
@@ -648,8 +683,9 @@ LIKELIHOOD_RATIO_10DOF_1PCT = 23.21
 def fit_valves(first: FitResult, valves: ValveParams, *, max_nfev: int = 100) -> tuple[ValveParams, dict]:
     """Each channel's dead zone, DAC resolution and filling / exhausting lags
     from the record, with the arm of ``first`` (a fit with ``valves``) held
-    but for its chambers' gas lags, which act in series with the valves' and
-    are fitted beside them so that neither takes the other's part
+    but for its chambers' gas lags and volume couplings (where ``first``
+    fitted them), which act in series with the valves' and are fitted
+    beside them so that neither takes the other's part
     (``docs/model_fit.md``, "The valves"):
 
     * the lags as log-ratios to the scenario's (within
@@ -671,11 +707,12 @@ def fit_valves(first: FitResult, valves: ValveParams, *, max_nfev: int = 100) ->
     arm0 = first.fitted
     b0 = bank(valves)
     lag0 = np.r_[per_channel(b0, "fill_s"), per_channel(b0, "exhaust_s")].astype(float)
-    n_gas = len(GAS_PARAMETERS)
+    gas = (*GAS_PARAMETERS, *(n for n in CHAMBER_PARAMETERS if n in first.names))
+    n_gas = len(gas)
 
     def pair(v, theta):
         """(the arm with theta's gas lags, ``v`` with theta's valve lags; none: the scenario's)."""
-        arm = _with(arm0, GAS_PARAMETERS, theta[:n_gas], arm0)
+        arm = _with(arm0, gas, theta[:n_gas], arm0)
         if len(theta) > n_gas:
             lags = lag0 * np.exp(theta[n_gas:])
             for k, ch in enumerate(CHANNELS):
@@ -684,9 +721,11 @@ def fit_valves(first: FitResult, valves: ValveParams, *, max_nfev: int = 100) ->
                 )
         return derive_model(arm), v
 
+    gas_lo, gas_hi = _bounds(gas, arm0)
+
     def fit_lags(v, theta0):
-        lo = np.r_[np.full(n_gas, np.log(0.2)), np.full(len(theta0) - n_gas, np.log(VALVE_LAG_RANGE[0]))]
-        hi = np.r_[np.full(n_gas, np.log(5.0)), np.full(len(theta0) - n_gas, np.log(VALVE_LAG_RANGE[1]))]
+        lo = np.r_[gas_lo, np.full(len(theta0) - n_gas, np.log(VALVE_LAG_RANGE[0]))]
+        hi = np.r_[gas_hi, np.full(len(theta0) - n_gas, np.log(VALVE_LAG_RANGE[1]))]
         return solve(
             lambda thetas: _valve_residuals(problem, [pair(v, th) for th in thetas]), theta0, lo, hi, max_nfev
         )
@@ -789,7 +828,7 @@ def check_names(also, hold) -> None:
 
     fields = {f.name: f for f in dc.fields(ArmParams)}
     fittable = set(STATIC_PARAMETERS) | set(DYNAMIC_PARAMETERS) | set(MODE_SCALING_PARAMETERS)
-    fittable |= set(ELASTICITY_PARAMETERS)
+    fittable |= set(ELASTICITY_PARAMETERS) | set(CHAMBER_PARAMETERS)
     for flag, names in (("--fit-also", also), ("--hold", hold)):
         for n in names:
             if n not in fields or fields[n].type not in (float, "float"):
@@ -877,20 +916,40 @@ def select_structure(simple: FitResult, richer: FitResult, part: str) -> tuple[F
     return kept, {"kept": part if keep else "without " + part, "why": why}
 
 
-def at_noise_floor(r: FitResult) -> bool:
+def at_noise_floor(r: FitResult, tip_sigma_m: float) -> bool:
     """Is ``r``'s held-out RMSE (:func:`holdout_norm`) already at the
     record's tip noise σ? The held-out error of any model is at least the
     noise, so a richer structure could then not lower it by
     :data:`KEEP_FRACTION` (``σ / (1 - KEEP_FRACTION)`` or less): it is not
-    fitted at all."""
-    return holdout_norm(r.rmse_after_m) <= r.noise["tip_m"] / (1 - KEEP_FRACTION)
+    fitted at all. Only for a model the verdict would call within the
+    noise (every axis within :data:`ADEQUATE_NOISE` camera σ,
+    ``tip_sigma_m``): the record's σ is the robust scale of the fit's own
+    residuals, and a model that misses every hold by millimetres (a
+    hysteretic arm fitted without its loop) inflates it to its own error."""
+    within = max(r.rmse_after_m) <= ADEQUATE_NOISE * tip_sigma_m
+    return within and holdout_norm(r.rmse_after_m) <= r.noise["tip_m"] / (1 - KEEP_FRACTION)
 
 
 #: states along the record at which the fitted model's step stability is checked
 STEP_CHECK_STATES = 200
 
 
-def step_stability(model, states: np.ndarray, h: float) -> dict:
+#: the PEA pressures of :func:`folded_states`, as fractions of the arm's fold preload
+FOLD_PROBES = np.linspace(0.0, 1.5, 7)
+
+
+def folded_states(model) -> np.ndarray:
+    """The arm at rest with its PEAs at and around the fold (pea from 0 to
+    1.5 times the preload, the bellows vented): where the fold stop makes
+    the elongation stiffest, which a vented or homing arm passes whether or
+    not a record's holds rest there (a fitted model that is stable at every
+    hold of its record can still chatter at the fold at the station's step)."""
+    p = np.zeros((len(FOLD_PROBES), len(CHANNELS)))
+    p[:, 0] = FOLD_PROBES * model.params.elongation_preload_pa
+    return dynamics.equilibrium_state(model, p)
+
+
+def step_stability(model, states: np.ndarray, h: float, also: np.ndarray | None = None) -> dict:
     """Can the station's RK4 step ``h`` hold the model's poses? At up to
     :data:`STEP_CHECK_STATES` of ``states`` (the record's settled holds,
     from rest to full extension: at rest the hysteresis adds no stiffness,
@@ -900,11 +959,14 @@ def step_stability(model, states: np.ndarray, h: float) -> dict:
     linearised dynamics (finite differences of :func:`dynamics.derivatives`,
     the valve outputs held at the chamber pressures): above 1 the integrator
     is unstable there, and a fit with stiffer modes than the step is
-    reported rather than silently exported."""
+    reported rather than silently exported. ``also``: poses checked besides
+    (all of them: :func:`folded_states`)."""
     x = np.asarray(states, dtype=float)
     if not np.all(np.isfinite(x)):
         return {"step_s": float(h), "states_checked": 0, "stable": False, "why": "the model diverges"}
     x = x[np.linspace(0, len(x) - 1, min(len(x), STEP_CHECK_STATES)).astype(int)]
+    if also is not None:
+        x = np.vstack([x, also])
     amplification, lam = rk4_amplification(model, x, h)
     worst = int(np.argmax(amplification))
     k = int(np.argmax(_rk4_modulus(h * lam[worst])))
@@ -919,6 +981,10 @@ def step_stability(model, states: np.ndarray, h: float) -> dict:
 
 #: RK4's amplification may exceed 1 by this much (rounding) and still count as stable
 STEP_TOLERANCE = 1e-9
+#: the fit's wall (:meth:`Problem.integrable`) checks its poses at a step this much longer
+#: than the station's: a rod fit that ended on a wall drawn at the step itself was amplified
+#: 1.0014-fold per step at a pose the wall had not checked
+STEP_MARGIN = 0.05
 
 
 def _rk4_modulus(z):
@@ -935,15 +1001,19 @@ def rk4_amplification(model, states, h: float) -> tuple[np.ndarray, np.ndarray]:
     u = x[:, dynamics.P]
     eps = np.maximum(1e-6, 1e-6 * np.abs(x))
     f0 = dynamics.derivatives(model, x, u)
-    jac = np.empty((len(x), dynamics.NX, dynamics.NX))
-    for j in range(dynamics.NX):
+    # without hysteresis its states neither move nor act: their eigenvalues are 0
+    # (amplification 1), and the rest is the leading block's (half the work)
+    n = dynamics.NX if model.hysteretic else dynamics.H.start
+    jac = np.empty((len(x), n, n))
+    for j in range(n):
         xp = x.copy()
         xp[:, j] += eps[:, j]
-        jac[:, :, j] = (dynamics.derivatives(model, xp, u) - f0) / eps[:, j : j + 1]
+        jac[:, :, j] = ((dynamics.derivatives(model, xp, u) - f0) / eps[:, j : j + 1])[:, :n]
     finite = np.all(np.isfinite(jac), axis=(1, 2))
     lam = np.full((len(x), dynamics.NX), np.nan, dtype=complex)
+    lam[:, n:] = 0.0
     if finite.any():
-        lam[finite] = np.linalg.eigvals(jac[finite])
+        lam[finite, :n] = np.linalg.eigvals(jac[finite])
     amplification = np.where(
         finite, np.max(_rk4_modulus(h * np.where(finite[:, None], lam, 0)), axis=1), np.nan
     )
@@ -1372,7 +1442,7 @@ def fit(
         say("structure 1/2: without hysteresis")
         simple = fit_one(rec, valves, base, hysteresis=False, **kw)
         candidates = [_candidate("no hysteresis", [], simple)]
-        if at_noise_floor(simple):
+        if at_noise_floor(simple, tip_sigma_m):
             r = simple
             a, sigma = holdout_norm(simple.rmse_after_m), simple.noise["tip_m"]
             choice = {
@@ -1398,8 +1468,8 @@ def fit(
     hyst = "hysteresis_pressure_pa" in r.names
 
     def fit_richer(scaling: bool, elasticity: bool):
-        start = initial if hyst else base
-        return fit_one(rec, valves, start, hysteresis=hyst, mode_scaling=scaling, elasticity=elasticity, **kw)
+        arm0 = initial if hyst else base
+        return fit_one(rec, valves, arm0, hysteresis=hyst, mode_scaling=scaling, elasticity=elasticity, **kw)
 
     options = {SCALING: mode_scaling, ELASTICITY: nonlinear_elasticity, CORRECTION: learnt_correction}
     structured = dc.replace(r, structure=copy.deepcopy(r.structure))  # refine adds to the report
@@ -1412,7 +1482,8 @@ def fit(
     model = derive_model(r.fitted)
     states = openloop.states([model], problem.delivered, rec.dt, problem.n_sub, len(rec.t))[0]
     held = settled_rows(rec)  # the settled holds (rows with a frame)
-    r.step_check = step_stability(model, states[held] if held.any() else states, rec.dt / problem.n_sub)
+    poses = states[held] if held.any() else states
+    r.step_check = step_stability(model, poses, rec.dt / problem.n_sub, also=folded_states(model))
     if valve_report["fitted"]:  # "before" is the initial model with the scenario's valves
         r.rmse_before_m = pre.rmse_before_m
         r.simulated_tip[0], r.simulated_pressure[0] = pre.simulated_tip[0], pre.simulated_pressure[0]
