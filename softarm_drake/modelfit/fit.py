@@ -52,7 +52,7 @@ import numpy as np
 from scipy import optimize
 
 from softarm_drake.arm import correction, dynamics, kinematics, statics
-from softarm_drake.arm.params import CHANNELS, ArmParams, derive_model
+from softarm_drake.arm.params import CHANNELS, MAX_VOLUME_COUPLING, ArmParams, derive_model
 from softarm_drake.modelfit import openloop
 from softarm_drake.valves.proportional import (
     ValveChannel,
@@ -109,8 +109,8 @@ ADDITIVE = {
     "elongation_pressure_stiffening": (0.0, 3.0),
     "bending_pressure_stiffening": (0.0, 3.0),
     "elongation_spring_exponent": (1.0, 3.0),
-    "pea_volume_coupling": (0.0, 2.0),
-    "bellows_volume_coupling": (0.0, 2.0),
+    "pea_volume_coupling": (0.0, MAX_VOLUME_COUPLING),
+    "bellows_volume_coupling": (0.0, MAX_VOLUME_COUPLING),
 }
 #: where the length exponent starts: an arm of constant mass bending at constant curvature
 MODE_SCALING_START = 2.0
