@@ -926,7 +926,7 @@ def at_noise_floor(r: FitResult, tip_sigma_m: float) -> bool:
     ``tip_sigma_m``): the record's σ is the robust scale of the fit's own
     residuals, and a model that misses every hold by millimetres (a
     hysteretic arm fitted without its loop) inflates it to its own error."""
-    within = max(r.rmse_after_m) <= ADEQUATE_NOISE * tip_sigma_m
+    within = within_adequate_noise(r.rmse_after_m, tip_sigma_m)
     return within and holdout_norm(r.rmse_after_m) <= r.noise["tip_m"] / (1 - KEEP_FRACTION)
 
 
@@ -1020,6 +1020,12 @@ def rk4_amplification(model, states, h: float) -> tuple[np.ndarray, np.ndarray]:
     return amplification, lam
 
 
+def within_adequate_noise(rmse_m, tip_sigma_m: float) -> bool:
+    """Is every axis of a held-out RMSE within :data:`ADEQUATE_NOISE` camera σ
+    (the verdict's "within noise" / "corrected" limit)?"""
+    return float(max(rmse_m)) <= ADEQUATE_NOISE * tip_sigma_m
+
+
 def model_verdict(result: FitResult, tip_sigma_m: float, physical: FitResult | None = None) -> dict:
     """``within noise`` when every axis's held-out RMSE of the physical model
     is within :data:`ADEQUATE_NOISE` camera σ; ``corrected`` when it is not
@@ -1029,7 +1035,7 @@ def model_verdict(result: FitResult, tip_sigma_m: float, physical: FitResult | N
     worst = float(max(result.rmse_after_m))
     limit = ADEQUATE_NOISE * tip_sigma_m
     has_correction = correction.active(result.fitted.tip_correction)
-    if worst > limit:
+    if not within_adequate_noise(result.rmse_after_m, tip_sigma_m):
         text = f"inadequate: {worst * 1e3:.1f} mm"
     else:
         text = "corrected" if has_correction else "within noise"
