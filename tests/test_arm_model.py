@@ -192,6 +192,32 @@ def test_a_rigid_chamber_is_a_first_order_lag_of_its_valve_whatever_the_arm_does
         derive_model(dc.replace(ArmParams(), bellows_volume_coupling=-0.1))
 
 
+def test_a_line_that_exhausts_slowly_has_its_resistance_times_the_ratio_only_while_emptying():
+    """Exhaust ratio x: a chamber whose valve pressure is below its own flows
+    through x R (a rigid chamber: a lag x times longer while it exhausts), one
+    filling through R as before; the flow is continuous where the two meet,
+    and 1 (the default) is the one resistance both ways."""
+    base = dict(pea_volume_coupling=0.0, bellows_volume_coupling=0.0)
+    one = derive_model(dc.replace(ArmParams(), **base))
+    slow = derive_model(
+        dc.replace(ArmParams(), **base, pea_gas_exhaust_ratio=2.0, bellows_gas_exhaust_ratio=3.0)
+    )
+    ratio = np.array([2.0, 3.0, 3.0, 3.0, 3.0])
+    x = dynamics.equilibrium_state(one, [10e3, 8e3, 0, 0, 6e3])
+    pr = x[dynamics.P]
+    for u, filling in ((pr + 2e3, True), (pr - 2e3, False)):
+        r1 = dynamics.derivatives(one, x, u)[dynamics.P]
+        rx = dynamics.derivatives(slow, x, u)[dynamics.P]
+        np.testing.assert_allclose(rx, r1 if filling else r1 / ratio, rtol=1e-12)
+    # continuous: 1 Pa either side of the chamber's own pressure gives rates 1 Pa apart in size
+    up = dynamics.derivatives(slow, x, pr + 1.0)[dynamics.P]
+    down = dynamics.derivatives(slow, x, pr - 1.0)[dynamics.P]
+    np.testing.assert_allclose(-down * ratio, up, rtol=1e-3)
+    assert ArmParams().pea_gas_exhaust_ratio == ArmParams().bellows_gas_exhaust_ratio == 1.0
+    with pytest.raises(ValueError, match="pea_gas_exhaust_ratio"):
+        derive_model(dc.replace(ArmParams(), pea_gas_exhaust_ratio=0.05))
+
+
 def test_pea_is_slower_than_the_bellows():
     """63 % rise time of z after a pea step vs of x after a bellows step: the
     PEA's volume and structural compliance make it the slow channel, although

@@ -51,7 +51,7 @@ def test_experiment_and_fit_recover_another_arm(tmp_path):
     p = run_module("softarm_drake.fit_arm", "experiment", "--scenario", real, "--out", exc, "--quiet")
     assert p.returncode == 0, p.stderr
     e = json.loads((exc / "experiment.json").read_text())
-    assert 180 <= e["duration_s"] <= 450 and e["tip_frames"] > 1000 and e["chamber_pressures"]
+    assert 180 <= e["duration_s"] <= 480 and e["tip_frames"] > 1000 and e["chamber_pressures"]
     fit = tmp_path / "fit"
     p = run_module(
         "softarm_drake.fit_arm",

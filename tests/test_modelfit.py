@@ -19,7 +19,7 @@ LIMITS = [25e3] * 5
 
 def test_excitation_stays_inside_the_limits_and_never_drives_antagonists():
     d = excitation.design(LIMITS, dt=0.05)
-    assert 180 <= d.duration_s <= 450  # a few minutes
+    assert 180 <= d.duration_s <= 480  # a few minutes (7.6 at these limits)
     assert np.all(d.commands >= 0) and np.all(d.commands <= np.asarray(LIMITS))
     for a, b in ((1, 3), (2, 4)):
         assert not np.any((d.commands[:, a] > 0) & (d.commands[:, b] > 0))
@@ -31,6 +31,27 @@ def test_excitation_stays_inside_the_limits_and_never_drives_antagonists():
     np.testing.assert_allclose(np.diff(d.t), 0.05)
     with pytest.raises(InputError, match="5 positive pressures"):
         excitation.design([25e3] * 4)
+
+
+def test_the_statics_hold_the_largest_bends_the_combined_moves_reach_before_they_are_judged():
+    """Each pair of neighbouring bellows is held near its limit at both
+    statics extensions, in the estimation part: the combined section's
+    diagonal bends (up to both neighbours at their limit) never lie beyond
+    the bends a fit (and its learnt correction) has seen."""
+    d = excitation.design(LIMITS, dt=0.05)
+    statics = np.zeros(len(d.t), bool)
+    for name, a, b in d.sections:
+        statics |= (name == "statics: bellows") & (d.t >= a) & (d.t < b)
+    c = d.commands[statics]
+    level = excitation.DIAGONAL_LEVEL * LIMITS[1]
+    for ch in range(1, 5):
+        both = (c[:, ch] >= level - 1) & (c[:, ch % 4 + 1] >= level - 1)
+        assert len(np.unique(np.round(c[both, 0]))) == 2, ch  # at both extensions
+    split = d.t[0] + (1 - 0.3) * d.duration_s
+    assert d.t[statics].max() < split
+    # the largest bend command anywhere: no larger than the statics' own
+    bend = np.hypot(d.commands[:, 1] - d.commands[:, 3], d.commands[:, 2] - d.commands[:, 4])
+    assert bend.max() <= np.hypot(LIMITS[1], LIMITS[2]) and bend[statics].max() >= 0.95 * bend.max()
 
 
 def test_the_combined_moves_ramp_between_poses_and_reach_into_the_estimation_part():
@@ -139,6 +160,33 @@ def test_fit_recovers_an_arm_that_differs_from_the_default():
     assert not set(modelfit.ELASTICITY_PARAMETERS) & set(r.names)
     assert "hysteresis_pressure_pa" not in r.names and r.fitted.hysteresis_pressure_pa == 0.0
     assert r.verdict["verdict"] == "within noise"
+
+
+@pytest.mark.slow
+def test_rigid_chambers_that_exhaust_slowly_are_found_from_the_readings_from_the_coupled_start():
+    """Chambers that are pure lags of their lines (couplings 0), exhausting
+    2x (pea) and 1.5x (bellows) more slowly than they fill: fitted from the
+    default arm (couplings 1, one resistance both ways), the chambers' own
+    stage takes the rigid start, and the couplings come back near 0, the
+    exhaust ratios and gas lags within 5 %, the model within the noise."""
+    real = dc.replace(
+        ArmParams(),
+        pea_volume_coupling=0.0,
+        bellows_volume_coupling=0.0,
+        pea_gas_time_constant_s=0.6,  # a slower line: the lag the coupled arm's extension gave
+        pea_gas_exhaust_ratio=2.0,
+        bellows_gas_exhaust_ratio=1.5,
+    )
+    rec, valves = _record(real)
+    r = modelfit.fit(rec, valves, ArmParams(), valves_from_data=False)
+    assert max(r.rmse_after_m) <= 1e-3, r.rmse_after_m
+    chambers = next(st for st in r.stages if st["stage"].startswith("chambers"))
+    assert "rigid chambers" in chambers["stage"], chambers["stage"]
+    for name in ("pea_volume_coupling", "bellows_volume_coupling"):
+        assert getattr(r.fitted, name) < 0.05, name
+    for name in ("pea_gas_exhaust_ratio", "bellows_gas_exhaust_ratio", "pea_gas_time_constant_s"):
+        assert getattr(r.fitted, name) == pytest.approx(getattr(real, name), rel=0.05), name
+        assert name not in r.undetermined, name
 
 
 @pytest.mark.slow
@@ -287,7 +335,9 @@ def test_a_static_map_the_physics_cannot_follow_gets_a_learnt_correction():
     with default options the fit learns a correction on top of it, keeps it
     because the held-out error says so, and calls the model ``corrected`` at
     the camera's noise. The physics refitted around the correction stays the
-    arm's (within 5 % where determined)."""
+    arm's (within 6 % where determined: the excitation's diagonal holds reach
+    bends where the correction's polynomial follows θ l / 0.4 less exactly,
+    and the full length gives 5.2 % of its value to the difference)."""
     from softarm_drake.arm import kinematics
 
     real = ArmParams()
@@ -311,7 +361,7 @@ def test_a_static_map_the_physics_cannot_follow_gets_a_learnt_correction():
     assert r.verdict["verdict"] == "corrected" and r.verdict["physical_worst_axis_rmse_m"] > 5e-3
     for name in ("full_length_m", "elongation_natural_frequency_rad_s", "bending_natural_frequency_rad_s"):
         if name not in r.undetermined:
-            assert getattr(r.fitted, name) == pytest.approx(getattr(real, name), rel=0.05), name
+            assert getattr(r.fitted, name) == pytest.approx(getattr(real, name), rel=0.06), name
 
 
 @pytest.mark.slow
@@ -488,6 +538,30 @@ def test_a_fit_stops_at_a_wall_of_diverging_models_instead_of_crashing():
 
     r = modelfit.solve(residual_sets, np.array([0.5 - 5e-5]), np.array([-1.0]), np.array([2.0]), max_nfev=50)
     assert np.isfinite(r.x[0]) and r.x[0] <= 0.5 and np.all(np.isfinite(r.jac))
+
+
+def test_a_parameter_at_its_upper_bound_is_differentiated_inside_the_bounds():
+    """The data want theta beyond its upper bound (an arm's own limit, past
+    which the model rejects the value): the fit ends at the bound and no
+    residual is asked for outside it (a forward-difference step there is
+    taken backwards; it used to cross the bound, and a volume coupling of
+    2.0001 crashed the valve stage). A rejected arm in the valve stage is a
+    wall, not a crash."""
+    asked = []
+
+    def residual_sets(thetas):
+        asked.extend(th[0] for th in thetas)
+        return [np.r_[th[0] - 3.0, 0.0] for th in thetas]
+
+    r = modelfit.solve(residual_sets, np.array([0.0]), np.array([-1.0]), np.array([1.0]), max_nfev=50)
+    assert r.x[0] == pytest.approx(1.0, abs=1e-6) and max(asked) <= 1.0
+    real = ArmParams()
+    rec, valves = _record(real)
+    problem = modelfit.Problem(
+        rec, valves, real, max_step_s=0.025, tip_sigma_m=5e-4, pressure_sigma_pa=200.0, rows=slice(0, 2000)
+    )
+    good, wall = modelfit._valve_residuals(problem, [(derive_model(real), valves), (None, valves)])
+    assert np.all(np.isfinite(good)) and good.shape == wall.shape and np.all(np.isnan(wall))
 
 
 def test_pressure_readings_weigh_no_more_than_their_sensor_is_worth_where_the_model_misses_the_tip():

@@ -41,6 +41,7 @@ _LMID, _NINERTIA = 30, 31  # mid-stroke length, bending inertia exponent
 _SE, _SB = 32, 33  # pressure stiffening of the PEA and of the PBA, per Pa
 _NE, _EFULL = 34, 35  # the PEA spring's exponent and its reference elongation (full extension)
 _CPEA, _CBEL, _VPEA0 = 36, 37, 38  # the chambers' volume couplings, the pea chamber's rest volume
+_XPEA, _XBEL = 39, 40  # the lines' exhaust-to-fill resistance ratios
 
 
 @njit(cache=True)
@@ -100,7 +101,10 @@ def _derivative_one(x, u, k, out):
     dvols = (c_pea * 2.0 * k[_APEA] * ve, s * vby, s * vbx, -s * vby, -s * vbx)
     for i in range(5):
         p = x[6 + i]
-        out[6 + i] = (k[_NPOLY] * (k[_PATM] + p) / vols[i]) * ((u[i] - p) / k[_R + i] - dvols[i])
+        r = k[_R + i]
+        if u[i] < p:  # exhausting: through the line's exhaust resistance
+            r *= k[_XPEA] if i == 0 else k[_XBEL]
+        out[6 + i] = (k[_NPOLY] * (k[_PATM] + p) / vols[i]) * ((u[i] - p) / r - dvols[i])
 
 
 @njit(cache=True)

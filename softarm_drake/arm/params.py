@@ -72,6 +72,11 @@ arm, not of the equation (``pea_volume_coupling``, ``bellows_volume_coupling``,
 first-order lag of its valve (time constant ``R V_rest / (n (p_atm + p))``,
 the gas time constant at 0 Pa) whatever the arm does: a chamber stiffer than
 the structure it drives, or a line whose volume dwarfs the chamber's.
+A line may also exhaust more slowly than it fills (``pea_gas_exhaust_ratio``,
+``bellows_gas_exhaust_ratio``, ``x``): while the chamber empties
+(``P_valve_i < p_i``) its resistance is ``x R_i``. The flow stays
+continuous (it is 0 where the two meet); 1, the default, is the one
+resistance both ways.
 
 Optional rate-independent hysteresis (Bouc-Wen, n = 1) adds
 ``F_h = hysteresis_pressure * z`` with ``z' = q' - (|q'| z + q' |z|) / (2 z_max)``,
@@ -223,6 +228,17 @@ class ArmParams:
     """The same for each bellows' volume change with the bend (1: a bellows of
     ``bellows_effective_area_m2`` at ``bellows_moment_arm_m``; 0: rigid). In [0, 2]."""
 
+    pea_gas_exhaust_ratio: float = 1.0
+    """How much slower the ``pea`` chamber's gas exhausts than it fills: the
+    flow resistance while the chamber empties (valve pressure below the
+    chamber's) is this multiple of the filling one (module docstring). 1
+    (the default): one resistance both ways, the paper's arm; a chamber
+    that fills faster than it exhausts (a restrictive exhaust port, a check
+    valve in the line) has more. In [0.1, 10]."""
+
+    bellows_gas_exhaust_ratio: float = 1.0
+    """The same for each bellows' line."""
+
     bellows_flow_scale: list[float] = dc.field(default_factory=lambda: [1.0, 1.0, 1.0, 1.0])
     """Per-bellows multiplier of the flow resistance (b1..b4): models unequal
     tubing. 1 = nominal."""
@@ -307,6 +323,8 @@ class ArmModel:
     coupling_pea: float = 1.0  # pea_volume_coupling
     coupling_b: float = 1.0  # bellows_volume_coupling
     v_pea_rest: float = 0.0  # the pea chamber's volume at the rest length (m^3)
+    exhaust_ratio_pea: float = 1.0  # pea_gas_exhaust_ratio
+    exhaust_ratio_b: float = 1.0  # bellows_gas_exhaust_ratio
 
     @property
     def e_full(self) -> float:
@@ -352,6 +370,8 @@ class ArmModel:
             self.coupling_pea,
             self.coupling_b,
             self.v_pea_rest,
+            self.exhaust_ratio_pea,
+            self.exhaust_ratio_b,
         ]
         return np.array(head + list(self.resistance) + tail, dtype=float)
 
@@ -362,6 +382,8 @@ MIN_SPRING_EXPONENT, MAX_SPRING_EXPONENT = 1.0, 3.0
 MAX_STIFFENING = 5.0
 #: the largest chamber volume coupling an arm may have (1: the structure's own volume change)
 MAX_VOLUME_COUPLING = 2.0
+#: the range of a line's exhaust-to-fill resistance ratio
+MIN_EXHAUST_RATIO, MAX_EXHAUST_RATIO = 0.1, 10.0
 
 
 def _elastic_e(e, p_pre, eps, k1, k3, n, e_ref):
@@ -418,6 +440,12 @@ def validate_arm_params(p: ArmParams) -> None:
     for name in ("pea_volume_coupling", "bellows_volume_coupling"):
         if not 0.0 <= getattr(p, name) <= MAX_VOLUME_COUPLING:
             raise ValueError(f"arm.{name} must be in [0, {MAX_VOLUME_COUPLING:g}], got {getattr(p, name)!r}")
+    for name in ("pea_gas_exhaust_ratio", "bellows_gas_exhaust_ratio"):
+        v = getattr(p, name)
+        if not MIN_EXHAUST_RATIO <= v <= MAX_EXHAUST_RATIO:
+            raise ValueError(
+                f"arm.{name} must be in [{MIN_EXHAUST_RATIO:g}, {MAX_EXHAUST_RATIO:g}], got {v!r}"
+            )
     n_inertia = p.bending_inertia_length_exponent
     if not -4.0 <= n_inertia <= 6.0:
         raise ValueError(f"arm.bending_inertia_length_exponent must be in [-4, 6], got {n_inertia!r}")
@@ -568,4 +596,6 @@ def derive_model(p: ArmParams) -> ArmModel:
         coupling_pea=p.pea_volume_coupling,
         coupling_b=p.bellows_volume_coupling,
         v_pea_rest=v_pea_rest,
+        exhaust_ratio_pea=p.pea_gas_exhaust_ratio,
+        exhaust_ratio_b=p.bellows_gas_exhaust_ratio,
     )

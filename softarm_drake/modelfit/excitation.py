@@ -8,7 +8,7 @@ antagonistic bellows (b1/b3, b2/b4) from being driven together, which would
 only stiffen the joint. Levels are fractions of each channel's limit, so one
 design serves any limit set.
 
-Sections (about 7 minutes in all at the defaults):
+Sections (about 7.5 minutes in all at the defaults):
 
 1. settle at a mid ``pea`` level (excluded from the fit's residuals);
    then the valves' dead zones: each channel alone through a staircase of
@@ -16,8 +16,10 @@ Sections (about 7 minutes in all at the defaults):
    whatever the limits), where a valve starts to deliver;
 2. statics of ``pea``: holds at seven levels from below the fold preload to
    the limit, bellows empty;
-3. statics of the bellows: each at three levels, at two ``pea`` levels
-   (the gravity moment grows with length, the bending stiffness does not);
+3. statics of the bellows: each at three levels, and each pair of
+   neighbours together near their limit (the largest, diagonal bends), at
+   two ``pea`` levels (the gravity moment grows with length, the bending
+   stiffness does not);
 4. dynamics: ``pea`` steps up and down, a slow ``pea`` ramp up and down
    (hysteresis), bellows steps and a ramp;
 5. combined bending and extension (150 s): a seeded random sequence of
@@ -43,6 +45,11 @@ from softarm_drake.errors import InputError
 #: the staircase that finds each valve's dead zone (Pa), and its holds (s)
 DEAD_ZONE_LEVELS_PA = (1500.0, 2000.0, 2500.0, 3000.0, 3500.0, 4000.0, 4500.0, 5000.0, 6000.0)
 DEAD_ZONE_HOLD_S = 0.6
+
+#: the level of each of two neighbouring bellows in the statics' diagonal holds (the
+#: workspace's largest bends, which the combined section reaches: a fit judged on
+#: them must have seen them, a learnt correction above all)
+DIAGONAL_LEVEL = 0.95
 
 #: bellows pairs that bend the joint in opposite directions (b1/b3: y, b2/b4: x)
 ANTAGONIST = {1: 3, 3: 1, 2: 4, 4: 2}
@@ -123,6 +130,12 @@ def design(
                 p[0] = pea * lim[0]
                 p[ch] = f * lim[ch]
                 segs.append(("statics: bellows", hold(p, 4.0)))
+        for ch in range(1, 5):  # the largest bends: two neighbours together (never the antagonist)
+            p = np.zeros(5)
+            p[0] = pea * lim[0]
+            p[ch] = DIAGONAL_LEVEL * lim[ch]
+            p[ch % 4 + 1] = DIAGONAL_LEVEL * lim[ch % 4 + 1]
+            segs.append(("statics: bellows", hold(p, 4.0)))
     for f in (0.8, 0.3, 1.0, 0.5, 0.1, 0.6):  # steps up and down from the previous level
         segs.append(("dynamics: pea steps", hold([f * lim[0], 0, 0, 0, 0], 4.0)))
     segs.append(("dynamics: pea ramp", ramp([0.05 * lim[0], 0, 0, 0, 0], [lim[0], 0, 0, 0, 0], 10.0)))

@@ -22,7 +22,10 @@ Stages, so that each group of parameters is fitted to the data that determine it
    stiffness at full extension and bend, hardening, gravity load and
    moment);
 2. **dynamics** on the whole estimation part with the statics fixed
-   (natural frequencies, damping, gas time constants; hysteresis if asked);
+   (natural frequencies, damping, gas time constants; hysteresis if asked;
+   where the record has chamber readings the chambers' couplings and
+   exhaust ratios, after a fit of the chambers alone to their readings
+   from two starts, :func:`_fit_chambers`);
 3. **everything** together from there.
 
 Around them (:func:`fit`): first the **valves** of each channel with the
@@ -85,7 +88,12 @@ HYSTERESIS_PARAMETERS = ("hysteresis_pressure_pa",)
 #: with the dynamics where the record has chamber pressure readings (which
 #: see it directly: a bend that compresses the opposite bellows, a fill that
 #: lags the extension), held at the initial arm's otherwise
-CHAMBER_PARAMETERS = ("pea_volume_coupling", "bellows_volume_coupling")
+CHAMBER_PARAMETERS = (
+    "pea_volume_coupling",
+    "bellows_volume_coupling",
+    "pea_gas_exhaust_ratio",
+    "bellows_gas_exhaust_ratio",
+)
 #: the optional mode scaling: bending inertia and damping that grow with the
 #: length (ArmParams.bending_inertia_length_exponent)
 MODE_SCALING_PARAMETERS = ("bending_inertia_length_exponent",)
@@ -105,7 +113,7 @@ ELASTICITY_START = {
 #: parameters that may be 0 (or negative) are fitted as offsets from the
 #: initial value, within these physical ranges; all others as log-ratios
 ADDITIVE = {
-    "bending_inertia_length_exponent": (-1.0, 5.0),
+    "bending_inertia_length_exponent": (-1.0, 6.0),
     "elongation_pressure_stiffening": (0.0, 3.0),
     "bending_pressure_stiffening": (0.0, 3.0),
     "elongation_spring_exponent": (1.0, 3.0),
@@ -411,14 +419,16 @@ def solve(residual_sets, theta0, lo, hi, max_nfev: int, fallback=None):
     (:data:`BACK_OFF`, all tried in one batch) before the fit gives up."""
 
     def jac(theta):
-        h = 1e-4
-        r = residual_sets([theta] + [theta + h * e for e in np.eye(len(theta))])
-        cols = [(r[i + 1] - r[0]) / h for i in range(len(theta))]
+        # forward steps, but backward where a forward one would leave the bounds (a
+        # parameter at its upper bound: the arm may reject the value past it)
+        h = np.where(theta + 1e-4 <= hi, 1e-4, -1e-4)
+        r = residual_sets([theta] + [theta + h[i] * e for i, e in enumerate(np.eye(len(theta)))])
+        cols = [(r[i + 1] - r[0]) / h[i] for i in range(len(theta))]
         bad = [i for i, c in enumerate(cols) if not np.all(np.isfinite(c))]
         if bad:  # a step whose model diverges (a mode the integrator cannot follow): the other side
-            back = residual_sets([theta - h * np.eye(len(theta))[i] for i in bad])
+            back = residual_sets([theta - h[i] * np.eye(len(theta))[i] for i in bad])
             for i, rb in zip(bad, back, strict=True):
-                c = (r[0] - rb) / h
+                c = (r[0] - rb) / h[i]
                 cols[i] = c if np.all(np.isfinite(c)) else np.zeros_like(r[0])  # neither: not moved now
         return np.column_stack(cols)
 
@@ -458,6 +468,54 @@ def _fit_dynamic(problem: Problem, base: ArmParams, names, theta0, max_nfev, fal
 
     lo, hi = _bounds(names, initial)
     return solve(residual_sets, theta0, lo, hi, max_nfev, fallback)
+
+
+def _fit_chambers(problem: Problem, base: ArmParams, names, max_nfev):
+    """The chambers' parameters ``names`` (gas lags, volume couplings,
+    exhaust ratios) from the pressure readings alone, the arm's statics
+    fitted and its modes as ``base``'s (they move the chambers only through
+    the volume couplings), from two starts: ``base``'s couplings and rigid
+    chambers (couplings 0). A chamber slowed by the volume its structure
+    opens and one that is a slow lag of its line fill alike at first; fitted
+    from the wrong one, a rigid chamber ends as a fast gas lag with a large
+    coupling, chattering at every step of a staircase command where its
+    readings are smooth (``docs/model_fit.md``, "It works in three stages").
+    Returns (the lower-cost least-squares result, which start it came from)."""
+    initial = problem.initial
+
+    def residual_sets(thetas):
+        out = []
+        for m, x in problem.trial_states([_with(base, names, th, initial) for th in thetas]):
+            if m is None:  # a wall (Problem.wall), of the pressures alone
+                out.append(
+                    problem.residuals_of(
+                        None, np.full((problem.n_rows, len(CHANNELS)), np.nan), tip_too=False
+                    )
+                )
+                continue
+            r = problem.residuals_of(None, x[:, dynamics.P], tip_too=False)
+            out.append(r if problem.integrable(m, x) else np.full_like(r, np.nan))
+        return out
+
+    lo, hi = _bounds(names, initial)
+    own = np.array([_theta(initial, k, getattr(base, k)) for k in names])
+    rigid = np.array(
+        [
+            _theta(initial, k, 0.0) if k.endswith("volume_coupling") else t
+            for k, t in zip(names, own, strict=True)
+        ]
+    )
+    best = None
+    for label, start in (("the arm's couplings", own), ("rigid chambers", rigid)):
+        try:
+            r = solve(residual_sets, start, lo, hi, max_nfev, fallback=own)
+        except NonFiniteStart:
+            continue
+        if best is None or r.cost < best[0].cost:
+            best = (r, label)
+    if best is None:
+        raise NonFiniteStart("no start of the chambers' fit simulates at the station's step")
+    return best
 
 
 def holdout_rmse(measured_tip, simulated_tip, split: int) -> list:
@@ -528,13 +586,23 @@ def fit_one(
         pressure_sigma_pa=pressure_sigma_pa,
         rows=est,
     )
-    say("stage 2/3: dynamics on the estimation part")
-    r2 = _fit_dynamic(problem, statics_fitted, d_names, np.zeros(len(d_names)), max_nfev)
+    c_names = [n for n in (*GAS_PARAMETERS, *CHAMBER_PARAMETERS) if n in d_names]
+    if rec.chamber is not None and c_names:
+        say("stage 2/3: the chambers from their readings, then dynamics on the estimation part")
+        rc, start = _fit_chambers(problem, statics_fitted, c_names, max_nfev)
+        stages.append(
+            _stage(f"chambers (pressure readings, from {start})", c_names, rc, int(problem.p_rows.sum()))
+        )
+        statics_fitted = _with(statics_fitted, c_names, rc.x, initial)
+    else:
+        say("stage 2/3: dynamics on the estimation part")
+    theta_d = np.array([_theta(initial, k, getattr(statics_fitted, k)) for k in d_names])
+    r2 = _fit_dynamic(problem, statics_fitted, d_names, theta_d, max_nfev)
     stages.append(_stage("dynamics (estimation part)", d_names, r2, int(problem.tip_rows.sum())))
     names = s_names + d_names
     theta_all = np.r_[r1.x, r2.x]
     say("stage 3/3: all parameters, then again with the record's own noise levels")
-    stage2_start = np.r_[r1.x, np.zeros(len(d_names))]  # it simulated: stage 2 started there
+    stage2_start = np.r_[r1.x, theta_d]  # it simulated: stage 2 started there
     r3 = _fit_dynamic(problem, initial, names, theta_all, max_nfev, stage2_start)
     # the record's own noise levels (tip, pressures), then refit with them:
     # the two kinds of residual weigh by what they really scatter
@@ -654,18 +722,29 @@ def _valve_residuals(problem: Problem, pairs) -> list:
     """The record's residuals for each (arm model, valves) pair: the chamber
     pressure readings' where the record has them (they see the valves
     directly; the tip would let the valves make up for what the arm's model
-    lacks), else the tip's."""
+    lacks), else the tip's; non-finite (a wall) for a pair whose arm
+    :func:`derive_model` rejected (None)."""
     rec = problem.rec
-    delivered = np.stack([openloop.valve_outputs(v, rec.commands, rec.dt, problem.n_sub) for _, v in pairs])
-    models = [m for m, _ in pairs]
-    x = openloop.states(models, delivered, rec.dt, problem.n_sub, problem.n_rows)
+    good = [(m, v) for m, v in pairs if m is not None]
     pressures_only = rec.chamber is not None  # then the tip is not needed: not computed
-    return [
-        problem.residuals_of(
-            None if pressures_only else dynamics.tip_position(m, s), s[:, dynamics.P], tip_too=False
+    nowhere = np.full((problem.n_rows, dynamics.NX), np.nan)
+    out = iter([])
+    if good:
+        delivered = np.stack(
+            [openloop.valve_outputs(v, rec.commands, rec.dt, problem.n_sub) for _, v in good]
         )
-        for m, s in zip(models, x, strict=True)
-    ]
+        x = openloop.states([m for m, _ in good], delivered, rec.dt, problem.n_sub, problem.n_rows)
+        out = iter(list(zip((m for m, _ in good), x, strict=True)))
+    results = []
+    for m, _ in pairs:
+        if m is None:
+            tip = None if pressures_only else nowhere[:, :3]
+            results.append(problem.residuals_of(tip, nowhere[:, dynamics.P], tip_too=False))
+            continue
+        m, s = next(out)
+        tip = None if pressures_only else dynamics.tip_position(m, s)
+        results.append(problem.residuals_of(tip, s[:, dynamics.P], tip_too=False))
+    return results
 
 
 #: the chamber lags a valve's lag acts in series with: fitted beside the valves' (never kept),
@@ -683,8 +762,8 @@ LIKELIHOOD_RATIO_10DOF_1PCT = 23.21
 def fit_valves(first: FitResult, valves: ValveParams, *, max_nfev: int = 100) -> tuple[ValveParams, dict]:
     """Each channel's dead zone, DAC resolution and filling / exhausting lags
     from the record, with the arm of ``first`` (a fit with ``valves``) held
-    but for its chambers' gas lags and volume couplings (where ``first``
-    fitted them), which act in series with the valves' and are fitted
+    but for its chambers' gas lags, volume couplings and exhaust ratios (where
+    ``first`` fitted them), which act in series with the valves' and are fitted
     beside them so that neither takes the other's part
     (``docs/model_fit.md``, "The valves"):
 
@@ -719,7 +798,7 @@ def fit_valves(first: FitResult, valves: ValveParams, *, max_nfev: int = 100) ->
                 v = _with_channel(
                     v, ch, time_constant_s=float(lags[k]), exhaust_time_constant_s=float(lags[5 + k])
                 )
-        return derive_model(arm), v
+        return derived(arm), v  # None: an arm past its own limits, a wall
 
     gas_lo, gas_hi = _bounds(gas, arm0)
 
@@ -1214,11 +1293,15 @@ def refine(physical: FitResult, options: dict, fit_richer, tip_sigma_m: float, m
     where it earned its place); the correction on each; for the
     scaling with the correction, the lower-cost of the correction on the
     scaled physics and the correction with the scaling freed in its refit
-    (the scaling may pay only once the correction has the statics). From the
+    (the scaling may pay only once the correction has the statics); where
+    the elasticity was fitted without the scaling, also all three (the
+    scaled, corrected fit refitted with the elasticity freed). From the
     simplest allowed candidate a richer one (one part more) is taken when it
     earns its part, the best such first, until none does. ``options``: part
     -> True (forced) / False (forbidden) / None (chosen from the data).
-    Returns (the kept fit, its physics without the correction)."""
+    Returns (the kept fit, its physics without the correction: for the
+    scaling and the elasticity together, fitted only with the correction, the
+    richer of the physics fitted alone inside it)."""
     say = progress or (lambda text: None)
     structure, label = physical.structure, physical.structure["kept"]
     base_parts = ["hysteresis"] if "hysteresis_pressure_pa" in physical.names else []
@@ -1287,6 +1370,16 @@ def refine(physical: FitResult, options: dict, fit_richer, tip_sigma_m: float, m
                     why[ELASTICITY] = f"could not be fitted with the learnt correction: {exc}"
             if tries:
                 add(elastic | {CORRECTION}, min(tries, key=estimation_rmse))
+            both = cands.get(frozenset({SCALING, CORRECTION}))
+            if SCALING not in elastic and both is not None and options[SCALING] is not False:
+                # the elasticity was tried without the scaling (which did not pay on the
+                # physics alone); with the correction the scaling may pay, and the
+                # elasticity beside it: freed in the scaled, corrected fit's refit
+                say("structure: the learnt correction with the mode scaling and the nonlinear elasticity")
+                try:
+                    add({SCALING, ELASTICITY, CORRECTION}, correct(both, ELASTICITY_PARAMETERS))
+                except NonFiniteStart as exc:
+                    why[ELASTICITY] = f"could not be fitted with the learnt correction: {exc}"
     kept = _select(cands, options, why)
     parts = next(k for k, v in cands.items() if v is kept)
     for part, (flag, key) in REFINEMENTS.items():
@@ -1294,7 +1387,10 @@ def refine(physical: FitResult, options: dict, fit_richer, tip_sigma_m: float, m
             why[part] = f"forced by {flag}" if options[part] else f"forbidden by --no-{flag[2:]}"
         structure[key] = {"kept": part in parts, "why": why.get(part, "")}
     kept.structure = structure
-    return kept, cands[parts - {CORRECTION}]
+    physics = parts - {CORRECTION}
+    if physics not in cands:  # fitted only with the correction: the richest physics fitted inside it
+        physics = max((k for k in cands if CORRECTION not in k and k <= physics), key=len)
+    return kept, cands[physics]
 
 
 def _select(cands: dict, options: dict, why: dict) -> FitResult:
