@@ -726,23 +726,20 @@ def _valve_residuals(problem: Problem, pairs) -> list:
     :func:`derive_model` rejected (None)."""
     rec = problem.rec
     good = [(m, v) for m, v in pairs if m is not None]
-    pressures_only = rec.chamber is not None  # then the tip is not needed: not computed
-    nowhere = np.full((problem.n_rows, dynamics.NX), np.nan)
-    out = iter([])
+    states = iter([])
     if good:
         delivered = np.stack(
             [openloop.valve_outputs(v, rec.commands, rec.dt, problem.n_sub) for _, v in good]
         )
-        x = openloop.states([m for m, _ in good], delivered, rec.dt, problem.n_sub, problem.n_rows)
-        out = iter(list(zip((m for m, _ in good), x, strict=True)))
+        states = iter(openloop.states([m for m, _ in good], delivered, rec.dt, problem.n_sub, problem.n_rows))
+    nowhere = np.full((problem.n_rows, dynamics.NX), np.nan)
     results = []
     for m, _ in pairs:
-        if m is None:
-            tip = None if pressures_only else nowhere[:, :3]
-            results.append(problem.residuals_of(tip, nowhere[:, dynamics.P], tip_too=False))
-            continue
-        m, s = next(out)
-        tip = None if pressures_only else dynamics.tip_position(m, s)
+        s = nowhere if m is None else next(states)
+        if rec.chamber is not None:  # the pressures alone: the tip is not needed, not computed
+            tip = None
+        else:
+            tip = nowhere[:, :3] if m is None else dynamics.tip_position(m, s)
         results.append(problem.residuals_of(tip, s[:, dynamics.P], tip_too=False))
     return results
 
