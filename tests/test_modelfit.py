@@ -404,6 +404,8 @@ def test_each_valves_dead_zone_lags_and_dac_come_from_the_record():
     assert found["b4"]["dac_bits"]["fitted"] == 8
     assert [found[ch]["dac_bits"]["fitted"] for ch in ("pea", "b1", "b2", "b3")] == [12] * 4
     assert sum(found[ch]["dead_zone_pa"]["determined"] for ch in channels) >= 4
+    # the valve lags' fit starts where it cannot end above its nested null (the gas lags alone)
+    assert r.valve_report["lags"]["likelihood_ratio"] >= 0 and r.valve_report["lags"]["kept"] == "fitted"
     assert r.valves.channels["b4"].dac_bits == 8  # and the fitted valves are what the result carries
 
 

@@ -809,7 +809,13 @@ def fit_valves(first: FitResult, valves: ValveParams, *, max_nfev: int = 100) ->
     def lags_test(v, start):
         """(theta, least-squares result, likelihood ratio, accepted) of the lags against the gas alone."""
         null = fit_lags(v, start[:n_gas])
-        full = fit_lags(v, np.r_[null.x, start[n_gas:]])
+        # from the gas lags found, with the valve lags of ``start`` or the scenario's, whichever
+        # costs less there: the scenario's is the null's own point, so the full fit never starts
+        # above it (valve lags fitted beside other gas lags can, and stuck there, the lags of
+        # a rod's valves were refused with a likelihood ratio of -14558)
+        starts = [np.r_[null.x, start[n_gas:]], np.r_[null.x, np.zeros(10)]]
+        costs = np.array([_robust_cost(r) for r in _valve_residuals(problem, [pair(v, th) for th in starts])])
+        full = fit_lags(v, starts[int(np.argmin(np.where(np.isfinite(costs), costs, np.inf)))])
         ratio = 2.0 * (null.cost - full.cost)
         accepted = ratio > LIKELIHOOD_RATIO_10DOF_1PCT
         return (full.x if accepted else np.r_[null.x, np.zeros(10)]), full, float(ratio), bool(accepted)
