@@ -429,26 +429,17 @@ def validate_arm_params(p: ArmParams) -> None:
         "tip_ball_radius_m",
         "calibration_gravity_m_s2",
     ]
-    if not MIN_SPRING_EXPONENT <= p.elongation_spring_exponent <= MAX_SPRING_EXPONENT:
-        raise ValueError(
-            f"arm.elongation_spring_exponent must be in [{MIN_SPRING_EXPONENT:g}, {MAX_SPRING_EXPONENT:g}], "
-            f"got {p.elongation_spring_exponent!r}"
-        )
-    for name in ("elongation_pressure_stiffening", "bending_pressure_stiffening"):
-        if not 0.0 <= getattr(p, name) <= MAX_STIFFENING:
-            raise ValueError(f"arm.{name} must be in [0, {MAX_STIFFENING:g}], got {getattr(p, name)!r}")
-    for name in ("pea_volume_coupling", "bellows_volume_coupling"):
-        if not 0.0 <= getattr(p, name) <= MAX_VOLUME_COUPLING:
-            raise ValueError(f"arm.{name} must be in [0, {MAX_VOLUME_COUPLING:g}], got {getattr(p, name)!r}")
-    for name in ("pea_gas_exhaust_ratio", "bellows_gas_exhaust_ratio"):
-        v = getattr(p, name)
-        if not MIN_EXHAUST_RATIO <= v <= MAX_EXHAUST_RATIO:
-            raise ValueError(
-                f"arm.{name} must be in [{MIN_EXHAUST_RATIO:g}, {MAX_EXHAUST_RATIO:g}], got {v!r}"
-            )
-    n_inertia = p.bending_inertia_length_exponent
-    if not -4.0 <= n_inertia <= 6.0:
-        raise ValueError(f"arm.bending_inertia_length_exponent must be in [-4, 6], got {n_inertia!r}")
+    for names, lo, hi in (
+        (("elongation_spring_exponent",), MIN_SPRING_EXPONENT, MAX_SPRING_EXPONENT),
+        (("elongation_pressure_stiffening", "bending_pressure_stiffening"), 0.0, MAX_STIFFENING),
+        (("pea_volume_coupling", "bellows_volume_coupling"), 0.0, MAX_VOLUME_COUPLING),
+        (("pea_gas_exhaust_ratio", "bellows_gas_exhaust_ratio"), MIN_EXHAUST_RATIO, MAX_EXHAUST_RATIO),
+        (("bending_inertia_length_exponent",), -4.0, 6.0),
+    ):
+        for name in names:
+            v = getattr(p, name)
+            if not lo <= v <= hi:
+                raise ValueError(f"arm.{name} must be in [{lo:g}, {hi:g}], got {v!r}")
     for name in positive:
         if getattr(p, name) <= 0:
             raise ValueError(f"arm.{name} must be > 0, got {getattr(p, name)!r}")

@@ -8,7 +8,7 @@ antagonistic bellows (b1/b3, b2/b4) from being driven together, which would
 only stiffen the joint. Levels are fractions of each channel's limit, so one
 design serves any limit set.
 
-Sections (about 7.5 minutes in all at the defaults):
+Sections (about 7.6 minutes in all at the defaults):
 
 1. settle at a mid ``pea`` level (excluded from the fit's residuals);
    then the valves' dead zones: each channel alone through a staircase of

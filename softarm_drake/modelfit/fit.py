@@ -277,11 +277,12 @@ class Problem:
         xs = iter(self._simulate(good) if good else [])
         return [(m, next(xs)) if m is not None else (None, None) for m in models]
 
-    def wall(self) -> np.ndarray:
+    def wall(self, *, tip_too: bool = True) -> np.ndarray:
         """The residuals of a parameter set the fit must not enter: all non-finite
-        (:meth:`residuals_of` of a tip and pressures that are nowhere)."""
+        (:meth:`residuals_of` of a tip and pressures that are nowhere, with its
+        ``tip_too``)."""
         return self.residuals_of(
-            np.full((self.n_rows, 3), np.nan), np.full((self.n_rows, len(CHANNELS)), np.nan)
+            np.full((self.n_rows, 3), np.nan), np.full((self.n_rows, len(CHANNELS)), np.nan), tip_too=tip_too
         )
 
     def integrable(self, model, x) -> bool:
@@ -486,12 +487,8 @@ def _fit_chambers(problem: Problem, base: ArmParams, names, max_nfev):
     def residual_sets(thetas):
         out = []
         for m, x in problem.trial_states([_with(base, names, th, initial) for th in thetas]):
-            if m is None:  # a wall (Problem.wall), of the pressures alone
-                out.append(
-                    problem.residuals_of(
-                        None, np.full((problem.n_rows, len(CHANNELS)), np.nan), tip_too=False
-                    )
-                )
+            if m is None:
+                out.append(problem.wall(tip_too=False))
                 continue
             r = problem.residuals_of(None, x[:, dynamics.P], tip_too=False)
             out.append(r if problem.integrable(m, x) else np.full_like(r, np.nan))
@@ -732,14 +729,14 @@ def _valve_residuals(problem: Problem, pairs) -> list:
             [openloop.valve_outputs(v, rec.commands, rec.dt, problem.n_sub) for _, v in good]
         )
         states = iter(openloop.states([m for m, _ in good], delivered, rec.dt, problem.n_sub, problem.n_rows))
-    nowhere = np.full((problem.n_rows, dynamics.NX), np.nan)
+    pressures_only = rec.chamber is not None  # then the tip is not needed: not computed
     results = []
     for m, _ in pairs:
-        s = nowhere if m is None else next(states)
-        if rec.chamber is not None:  # the pressures alone: the tip is not needed, not computed
-            tip = None
-        else:
-            tip = nowhere[:, :3] if m is None else dynamics.tip_position(m, s)
+        if m is None:
+            results.append(problem.wall(tip_too=False))
+            continue
+        s = next(states)
+        tip = None if pressures_only else dynamics.tip_position(m, s)
         results.append(problem.residuals_of(tip, s[:, dynamics.P], tip_too=False))
     return results
 
