@@ -274,6 +274,7 @@ def cmd_fit(args) -> int:
         f"learnt correction: {'kept' if result.structure['correction']['kept'] else 'none'} "
         f"({result.structure['correction']['why']}); model: {result.verdict['verdict']}"
     )
+    print(breakdown_line(result.holdout_breakdown))
     for name, why in result.undetermined.items():
         print(f"warning: {name} is not determined by the data ({why})", file=sys.stderr)
     step = result.step_check
@@ -292,6 +293,24 @@ def cmd_fit(args) -> int:
         )
     print(f"wrote {args.out}/arm_fitted.yaml and fit.json (use it with arm_file: in a scenario)")
     return EXIT_OK
+
+
+def breakdown_line(b: dict) -> str:
+    """The held-out breakdown (:func:`~softarm_drake.modelfit.fit.holdout_breakdown`) in one line."""
+
+    def part(p):
+        mm = "/".join(f"{x * 1e3:.1f}" for x in p["rmse_m"]) if p["rows"] else "-"
+        return f"{mm} mm ({100 * p['share_of_mean_square']:.0f} %)"
+
+    bands = []
+    for band in b["by_model_tip_speed"]:
+        lo, hi = band["speed_m_s"]
+        name = f"tip {lo:g}-{hi:g} m/s" if hi is not None else f"tip over {lo:g} m/s"
+        bands.append(f"{name} {part(band)}")
+    return (
+        f"held-out x/y/z where (share of the mean square): ends of holds {part(b['hold_ends'])}; "
+        + "; ".join(bands)
+    )
 
 
 def write_arm_file(path: Path, params, *, source: str, valves=None) -> None:
@@ -337,6 +356,7 @@ def calibration_summary(result, args, scenario_file, initial_file, plots) -> dic
         "structure": result.structure,
         "valves": result.valve_report,
         "verdict": result.verdict,
+        "holdout_breakdown": result.holdout_breakdown,
         "step_check": result.step_check,
         "stages": result.stages,
         "converged": result.converged,

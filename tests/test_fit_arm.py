@@ -378,6 +378,12 @@ def test_an_arm_outside_the_models_family_is_called_inadequate(tmp_path):
     # the mode scaling is tried too (the rod's modes do slow down with length) and reported
     assert any("mode scaling" in c["parts"] for c in s["structure"]["candidates"])
     assert s["step_check"]["stable"] and s["step_check"]["states_checked"] > 0  # the station's step holds it
+    # where the rest is: the report splits it by the model's tip speed, and the rod's fast
+    # swings are missed far more than the ends of its holds
+    b = s["holdout_breakdown"]
+    assert sum(band["share_of_mean_square"] for band in b["by_model_tip_speed"]) == pytest.approx(1.0)
+    assert max(b["by_model_tip_speed"][-1]["rmse_m"]) > 2 * max(b["hold_ends"]["rmse_m"])
+    assert "ends of holds" in p.stdout
     for c in s["structure"]["candidates"]:  # every candidate names all its parts
         named = [x for x in c["structure"].split(" + ") if x not in ("no hysteresis", "without hysteresis")]
         assert c["parts"] == named, c

@@ -650,3 +650,39 @@ def test_a_model_millimetres_off_is_never_at_the_noise_floor_its_own_residuals_i
     assert not modelfit.at_noise_floor(off, modelfit.TIP_SIGMA_M)
     good = SimpleNamespace(rmse_after_m=[0.50e-3, 0.48e-3, 0.47e-3], noise={"tip_m": 0.49e-3})
     assert modelfit.at_noise_floor(good, modelfit.TIP_SIGMA_M)
+
+
+def test_the_held_out_breakdown_puts_an_error_made_in_fast_swings_in_the_fast_band():
+    """A model that is exact at rest and 10 mm off only in the middle of its
+    0.6 m/s swings: the breakdown's ends of holds are exact, the fast
+    band carries the whole mean square, and the held-out part's rows are
+    the only ones counted."""
+    dt = 0.05
+    t = np.arange(0, 40, dt)
+    # holds of 2 s joined by 0.5 s swings of 0.3 m (0.6 m/s), alternating sides
+    level = np.zeros_like(t)
+    commands = np.zeros((len(t), 5))
+    for k, t0 in enumerate(np.arange(0, 40, 2.5)):
+        side = 0.15 if k % 2 else -0.15
+        rows = t >= t0
+        level[rows] = side
+        commands[rows, 1] = 1e4 if k % 2 else 0.0
+        commands[rows, 3] = 0.0 if k % 2 else 1e4
+    sim = np.zeros((len(t), 3))
+    sim[:, 0] = np.convolve(level, np.ones(10) / 10, mode="full")[: len(t)]  # 0.5 s ramps between holds
+    sim[:, 2] = 0.6
+    speed = np.linalg.norm(np.gradient(sim, t, axis=0), axis=1)
+    measured = sim.copy()
+    measured[speed > 0.45, 0] += 0.01  # inside the swings, not at their first and last rows
+    measured[1::4] = np.nan  # frames missing here and there
+    rec = modelfit.Record(t=t, commands=commands, tip=measured)
+    split = len(t) // 2
+    b = modelfit.holdout_breakdown(rec, sim, split)
+    ends = b["hold_ends"]
+    assert ends["rows"] >= 6 and max(ends["rmse_m"]) == 0.0  # one frame at the end of each held-out hold
+    slow, mid, fast = b["by_model_tip_speed"]
+    assert fast["speed_m_s"] == [0.3, None] and fast["share_of_mean_square"] == pytest.approx(1.0)
+    assert 0.005 < fast["rmse_m"][0] <= 0.01 and fast["rmse_m"][1] == 0.0
+    assert slow["share_of_mean_square"] == 0.0 and mid["share_of_mean_square"] == 0.0
+    seen = np.all(np.isfinite(measured), axis=1)
+    assert slow["rows"] + mid["rows"] + fast["rows"] == seen[split:].sum()

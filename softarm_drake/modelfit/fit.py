@@ -179,6 +179,7 @@ class FitResult:
     valves: ValveParams | None = None  # the valves the fit used (fitted ones when fit_valves ran)
     valve_report: dict | None = None  # what fit_valves found, or why it did not run
     step_check: dict | None = None  # can the station's RK4 step follow the fitted modes? (step_stability)
+    holdout_breakdown: dict | None = None  # where the held-out error is (holdout_breakdown)
     structured: FitResult | None = dc.field(default=None, repr=False)  # the physical structure before refine
 
 
@@ -249,8 +250,7 @@ class Problem:
         self.p_rows = keep & (np.all(np.isfinite(rec.chamber), axis=1) if rec.chamber is not None else False)
         self.n_rows = int(np.flatnonzero(keep)[-1]) + 1 if keep.any() else 0
         self.h = rec.dt / self.n_sub
-        settled = settled_rows(rec)[: self.n_rows]  # the last settled row of each hold it simulates
-        ends = np.flatnonzero(settled & ~np.r_[settled[1:], False])
+        ends = np.flatnonzero(hold_ends(rec, SETTLE_S, end=self.n_rows))  # of each settled hold it simulates
         # one per pose: a record holds its levels again and again (the excitation's
         # estimation part: 321 hold ends, 33 distinct commands), and the same
         # pose has the same modes; the last hold of each, the most settled
@@ -523,6 +523,57 @@ def holdout_rmse(measured_tip, simulated_tip, split: int) -> list:
     return [float(x) for x in np.sqrt(np.mean(err**2, axis=0))]
 
 
+#: the tip speeds (m/s, of the fitted model) that bound the held-out breakdown's bands
+#: (:func:`holdout_breakdown`): about at rest, a controller's moves, fast swings
+BREAKDOWN_SPEEDS_M_S = (0.05, 0.3)
+
+
+def hold_ends(rec: Record, min_hold_s: float = 1.0, *, end: int | None = None) -> np.ndarray:
+    """The last row with a frame of each hold whose frame is at least
+    ``min_hold_s`` after the command last changed: where the arm has had
+    longest to settle. Rows from ``end`` on are not looked at (a hold they
+    cut ends before them)."""
+    n = len(rec.t) if end is None else min(int(end), len(rec.t))
+    changed = np.r_[True, np.any(np.diff(rec.commands[:n], axis=0) != 0, axis=1)]
+    starts = np.flatnonzero(changed)
+    ends = np.r_[starts[1:], n]
+    seen = np.all(np.isfinite(rec.tip[:n]), axis=1)
+    out = np.zeros(len(rec.t), bool)
+    for a, b in zip(starts, ends, strict=True):
+        rows = np.flatnonzero(seen[a:b])
+        if len(rows) and rec.t[a + rows[-1]] - rec.t[a] >= min_hold_s:
+            out[a + rows[-1]] = True
+    return out
+
+
+def holdout_breakdown(rec: Record, simulated_tip, split: int) -> dict:
+    """Where the held-out tip error is: the held-out RMSE per axis at the
+    end of each hold (:func:`hold_ends`), and by the tip speed of the model
+    (``simulated_tip`` (n, 3) over the record) in the bands of
+    :data:`BREAKDOWN_SPEEDS_M_S`, each with its rows and its share of the
+    held-out mean square error. A model can be right at rest and miss the
+    fastest swings' timing, or the other way round; one figure does not
+    say which (``docs/model_fit.md``, "Where the error is")."""
+    seen = np.all(np.isfinite(rec.tip), axis=1)
+    seen[:split] = False
+    err2 = (simulated_tip - rec.tip) ** 2
+    total = float(np.sum(err2[seen])) or 1.0
+    speed = np.linalg.norm(np.gradient(simulated_tip, rec.t, axis=0), axis=1)
+    edges = (0.0, *BREAKDOWN_SPEEDS_M_S, np.inf)
+
+    def part(rows) -> dict:
+        rows = rows & seen
+        n = int(rows.sum())
+        rmse = [float(x) for x in np.sqrt(np.mean(err2[rows], axis=0))] if n else None
+        return {"rows": n, "rmse_m": rmse, "share_of_mean_square": float(np.sum(err2[rows]) / total)}
+
+    bands = []
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        rows = (speed >= lo) & (speed < hi)
+        bands.append({"speed_m_s": [lo, hi if np.isfinite(hi) else None], **part(rows)})
+    return {"hold_ends": part(hold_ends(rec)), "by_model_tip_speed": bands}
+
+
 def fit_one(
     rec: Record,
     valves: ValveParams,
@@ -720,7 +771,9 @@ def _valve_residuals(problem: Problem, pairs) -> list:
     pressure readings' where the record has them (they see the valves
     directly; the tip would let the valves make up for what the arm's model
     lacks), else the tip's; non-finite (a wall) for a pair whose arm
-    :func:`derive_model` rejected (None)."""
+    :func:`derive_model` rejected (None) or whose modes the station's step
+    cannot hold (:meth:`Problem.integrable`: the valve stage frees the
+    chambers' gas lags, whose shortest is the stiffest mode)."""
     rec = problem.rec
     good = [(m, v) for m, v in pairs if m is not None]
     states = iter([])
@@ -736,6 +789,9 @@ def _valve_residuals(problem: Problem, pairs) -> list:
             results.append(problem.wall(tip_too=False))
             continue
         s = next(states)
+        if not problem.integrable(m, s):
+            results.append(problem.wall(tip_too=False))
+            continue
         tip = None if pressures_only else dynamics.tip_position(m, s)
         results.append(problem.residuals_of(tip, s[:, dynamics.P], tip_too=False))
     return results
@@ -1586,6 +1642,7 @@ def fit(
     held = settled_rows(rec)  # the settled holds (rows with a frame)
     poses = states[held] if held.any() else states
     r.step_check = step_stability(model, poses, rec.dt / problem.n_sub, also=folded_states(model))
+    r.holdout_breakdown = holdout_breakdown(rec, r.simulated_tip[1], r.split_index)
     if valve_report["fitted"]:  # "before" is the initial model with the scenario's valves
         r.rmse_before_m = pre.rmse_before_m
         r.simulated_tip[0], r.simulated_pressure[0] = pre.simulated_tip[0], pre.simulated_pressure[0]
