@@ -339,6 +339,8 @@ def test_killing_the_emulator_vents_within_the_watchdog_timeout(tmp_path):
     s = json.loads((tmp_path / "rig" / "summary.json").read_text())
     assert len(s["trials"]) == 2 and s["trials"][-1]["vented"]
     assert "lost link" in s["rig"]["link_fault"]
+    # the trial ended once its VENT was out, not after running out its clock on a dead link
+    assert s["trials"][-1]["duration_s"] < scenario.task.trial_duration_s
 
 
 class FakeRig(threading.Thread):
@@ -449,6 +451,16 @@ def test_a_bad_rig_status_vents_and_the_summary_says_why(tmp_path, hook, reason)
     assert summary["any_vented"] and summary["trials"][0]["vented"]
     assert reason in summary["trials"][0]["vent_reason"]
     assert len(summary["trials"]) == 1  # no further trial on a faulted link
+    # the trial ends where the fault is found (the 10th frame), not at its 6 s
+    period = scenario.controller.period_s
+    assert 9 * period <= summary["trials"][0]["duration_s"] <= 13 * period
+    # and its replay ends it at the same time, with the same fault
+    p = run_module("softarm_drake.replay", out / "run.lcmlog", "--out", tmp_path / "r", "--quiet")
+    assert p.returncode == 0 and "ended in a fault" in p.stderr, p.stderr  # replayed; the note says so
+    replayed = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert replayed["trials"][0]["duration_s"] == summary["trials"][0]["duration_s"]
+    assert replayed["trials"][0]["vent_reason"] == summary["trials"][0]["vent_reason"]
+    assert reason in replayed["rig"]["link_fault"]
 
 
 @needs_multicast

@@ -121,6 +121,7 @@ def trial_summary(tr) -> dict:
         "reach_time_s": np.round(m["reach_time_s"], 6),
         "settle_time_s": np.round(m["settle_time_s"], 6),
         "final_error_m": m["final_error_m"],
+        "duration_s": tr.duration_s,  # the trial's length: shorter where a station fault ended it
         **pressure_summary(tr),
         "vented": tr.vented,
         "vent_reason": vent_reason(tr),

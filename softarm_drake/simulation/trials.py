@@ -13,7 +13,9 @@ frames and the controller its per-trial state but not its learning memory
 So the runner is a thin loop, and a plain ``Initialize(); AdvanceTo(T)`` on
 a new Context runs trial 1 exactly as the runner does (tested). A target
 source with a ``termination(context) -> str`` method (the tracking
-``WaypointSource``) ends the trial early through the simulator's monitor.
+``WaypointSource``) ends the trial early through the simulator's monitor,
+and so does a station fault found mid-trial (a lost rig link: the station
+has vented; the rest of the trial would only run out the clock).
 
 The simulator is configured from the scenario's ``simulator_config`` (Drake's
 own ``SimulatorConfig``, applied with ``ApplySimulatorConfig``); the station
@@ -146,14 +148,16 @@ def run_trials(
         progress: ``f(trial, t, root_context)`` at most every
             ``progress_period_s`` of simulated time.
 
-    A station fault (e.g. a lost rig link) ends the run after that trial.
+    A station fault (e.g. a lost rig link) ends the trial at the step it is
+    found (a station whose ``faults_mid_trial``) and the run after it.
     """
     task = scenario.task
     simulator = simulator or make_simulator(ad, scenario)
     context = simulator.get_mutable_context()
     ctrl_ctx = ad.controller.GetMyContextFromRoot(context)
     target_ctx = ad.target.GetMyContextFromRoot(context)
-    terminates = hasattr(ad.target, "termination") or ad.safety is not None
+    faults = ad.station.faults_mid_trial
+    terminates = hasattr(ad.target, "termination") or ad.safety is not None or faults
     state = {"trial": 0, "next_progress": 0.0, "terminated": ""}
 
     def monitor(root):
@@ -161,6 +165,10 @@ def run_trials(
         if progress is not None and t >= state["next_progress"]:
             progress(state["trial"], t, root)
             state["next_progress"] = t + progress_period_s
+        if faults and (fault := ad.station.trial_fault(root)):
+            # the station is gone or unsafe and has vented: the trial ends here, the
+            # runner reports the fault (TrialResult.link_fault) and runs no more trials
+            return EventStatus.ReachedTermination(ad.target, f"station fault: {fault}")
         why = ad.safety.termination(root) if ad.safety is not None else ""
         if not why and hasattr(ad.target, "termination"):
             why = ad.target.termination(target_ctx)

@@ -101,10 +101,14 @@ class Station(abc.ABC):
         diagram: the station Diagram (named ``station``).
         model: the :class:`~softarm_drake.arm.params.ArmModel` the controller
             designs with (for the rig: the scenario's model of the real arm).
-        kind: ``sim`` or ``rig``.
+        kind: ``sim``, ``rig`` or ``log``.
+        faults_mid_trial: can a fault come while a trial runs (a lost rig
+            link)? The runner then watches :meth:`trial_fault` at every
+            step and ends the trial when it is non-empty.
     """
 
     kind: str = ""
+    faults_mid_trial: bool = False
 
     def __init__(self, diagram, model):
         self.diagram = diagram
@@ -121,7 +125,13 @@ class Station(abc.ABC):
         """After the trial: its ground truth on the controller's log grid."""
 
     def fault(self, root_context) -> str:
-        """Why the station is unusable ('' = it is fine); the runner stops."""
+        """Why the station is unusable ('' = it is fine); the runner stops
+        after this trial."""
+        return ""
+
+    def trial_fault(self, root_context) -> str:
+        """A fault that ends the running trial now ('' = none; only asked
+        where :attr:`faults_mid_trial`): the rig's once the link has vented."""
         return ""
 
     def trial_outcome(  # noqa: B027 (optional hook)

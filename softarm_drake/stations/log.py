@@ -156,6 +156,7 @@ class LogStation(Station):
     :attr:`missing_commands` ([(trial, sequence)])."""
 
     kind = "log"
+    faults_mid_trial = True  # as the live run: a logged fault ends the trial where the live one ended
 
     def __init__(self, diagram, model, *, record: RunRecord, player: LogPlayer, scenario):
         super().__init__(diagram, model)
@@ -190,6 +191,17 @@ class LogStation(Station):
     def fault(self, root_context) -> str:
         k = self.player.trial_index.get(self.player.GetMyContextFromRoot(root_context))
         return self.record.trial(k).link_fault() if k <= len(self.record.trials) else ""
+
+    def trial_fault(self, root_context) -> str:
+        """The logged trial's link fault from the time the live trial ended
+        (its END_TRIAL; a log without one: the scenario's trial length): the
+        replayed trial ends where the live run ended it."""
+        k = self.player.trial_index.get(self.player.GetMyContextFromRoot(root_context))
+        if k > len(self.record.trials):
+            return ""
+        tr = self.record.trial(k)
+        end = tr.end_s if tr.end_s is not None else self._scenario.task.trial_duration_s
+        return tr.link_fault() if root_context.get_time() >= end - 1e-9 else ""
 
     def realtime_rate(self, requested: float) -> float:
         return 0.0  # a log plays as fast as it can

@@ -151,6 +151,7 @@ class RigLink(LeafSystem):
         self._final_status: set[int] = set()
         self._final_truth: set[int] = set()
         self._pending: dict[int, str] = {}  # trial -> a fault a handler found, latched by the next gate
+        self.vented_trials: set[int] = set()  # trials a VENT command has gone out in
         bus.subscribe(self._rig.channels.tip_measurement, self._on_tip)
         bus.subscribe(self._rig.channels.rig_status, self._on_status)
         bus.subscribe(self._rig.channels.emulator_truth, self._on_truth)
@@ -221,6 +222,7 @@ class RigLink(LeafSystem):
             store.pop(trial, None)
         self._final_status.discard(trial)
         self._final_truth.discard(trial)
+        self.vented_trials.discard(trial)
         self.trial_index.set(context, trial)
 
     def latch_external(self, context, reason: str) -> None:
@@ -317,13 +319,16 @@ class RigLink(LeafSystem):
     def _on_publish(self, context) -> None:
         """The command answering frame k goes out now: its latency, from the
         frame's arrival (wall clock) to the command's send stamp, as a
-        replay of the run log measures it."""
+        replay of the run log measures it; and whether it is a VENT (the
+        trial may then end: :meth:`RigStation.trial_fault`)."""
         trial = self.trial_index.get(context)
         seq = self.command_sequence(context.get_time())
+        msg = self.GetOutputPort("valve_command_message").Eval(context)
+        if msg.mode == m.MODE_VENT:
+            self.vented_trials.add(trial)
         got = self._tip_received_wall.pop((trial, seq - 1), None)
         if got is not None:
-            sent = self.GetOutputPort("valve_command_message").Eval(context).wall_utime
-            self.trial_latencies_s.setdefault(trial, []).append((sent - got) * 1e-6)
+            self.trial_latencies_s.setdefault(trial, []).append((msg.wall_utime - got) * 1e-6)
 
     # --- outputs (functions of the context) --------------------------------------------
     def _shown(self, context) -> tuple[np.ndarray, float, float]:
@@ -398,6 +403,7 @@ class RigStation(Station):
     ``command_publisher``."""
 
     kind = "rig"
+    faults_mid_trial = True  # a lost link ends the trial where it is lost
 
     def __init__(self, diagram, model, *, scenario: Scenario, bus, lcm, link: RigLink, command_publisher):
         super().__init__(diagram, model)
@@ -448,6 +454,12 @@ class RigStation(Station):
 
     def fault(self, root_context) -> str:
         return self.link.fault(self.link.GetMyContextFromRoot(root_context))
+
+    def trial_fault(self, root_context) -> str:
+        """The link's fault once the trial's VENT command has gone out (the
+        first publish slot after the fault latched): the trial ends vented."""
+        ctx = self.link.GetMyContextFromRoot(root_context)
+        return self.link.fault(ctx) if self.link.trial_index.get(ctx) in self.link.vented_trials else ""
 
     def trial_outcome(
         self, root_context, trial: int, t_end: float, vented: bool, reason: str, note: str = ""
