@@ -74,6 +74,8 @@ def test_the_corrected_inverse_map_inverts_the_forward_map():
         ('{"arm": {"tip_correction": {"radial_degree": 9}}}', "tip_correction.radial_degree"),
         ('{"arm": {"tip_correction": {"axial_degree": 1, "axial_m": [0.1]}}}', "tip_correction.axial_m"),
         ('{"arm": {"tip_correction": {"bend_scale_rad": 0.0}}}', "tip_correction.bend_scale_rad"),
+        ('{"arm": {"tip_correction": {"trusted_length_m": [0.5, 0.3]}}}', "tip_correction.trusted_length_m"),
+        ('{"arm": {"tip_correction": {"trusted_bend_rad": -1.0}}}', "tip_correction.trusted_bend_rad"),
     ],
 )
 def test_a_bad_correction_is_refused_by_name(tmp_path, text, message):
@@ -163,6 +165,38 @@ def test_the_compiled_offset_equals_the_numpy_offset():
                 [correction_kernel.offset_packed(p, a, b[0], b[1]) for a, b in zip(l, beta, strict=True)]
             )
             np.testing.assert_allclose(got, correction.offset(c, l, beta), rtol=1e-12, atol=1e-15)
+
+
+def test_a_fitted_correction_holds_its_offset_at_the_edge_of_the_poses_it_was_fitted_on():
+    """Fitted on lengths 0.29–0.5 m and bends up to 0.5 rad, a correction is
+    trusted 10 % of that span and of that bend beyond: inside, its offset is
+    its polynomial's; outside (a bend of 1.2 rad, a length of 0.7 m), the
+    offset at the trusted edge in the same direction, in the numpy map and
+    the planner's compiled one alike. A correction without a trusted region
+    (an arm file written before it) extrapolates as it did."""
+    l, beta = _configurations(3000)
+    c = correction.fit_offsets(l, beta, _arc_offset(beta, 0.03), np.ones(len(l), bool), 3, 3)
+    lo, hi = c.trusted_length_m
+    span = l.max() - l.min()
+    assert lo == pytest.approx(l.min() - 0.1 * span) and hi == pytest.approx(l.max() + 0.1 * span)
+    theta_max = np.hypot(beta[:, 0], beta[:, 1]).max()
+    assert c.trusted_bend_rad == pytest.approx(1.1 * theta_max)
+    free = dc.replace(c, trusted_length_m=[], trusted_bend_rad=0.0)
+    direction = np.array([np.cos(0.7), np.sin(0.7)])
+    inside_l, inside_beta = np.array([0.51]), 0.53 * direction[None]
+    np.testing.assert_array_equal(
+        correction.offset(c, inside_l, inside_beta), correction.offset(free, inside_l, inside_beta)
+    )
+    far_l, far_beta = np.array([0.7]), 1.2 * direction[None]
+    edge = correction.offset(c, np.array([hi]), c.trusted_bend_rad * direction[None])
+    np.testing.assert_allclose(correction.offset(c, far_l, far_beta), edge, rtol=1e-12, atol=1e-15)
+    assert np.abs(correction.offset(free, far_l, far_beta) - edge).max() > 1e-4  # it would have extrapolated
+    got = correction_kernel.offset_packed(correction.packed(c), 0.7, *far_beta[0])
+    np.testing.assert_allclose(got, edge[0], rtol=1e-12, atol=1e-15)
+    short = correction.offset(c, np.array([0.1]), inside_beta)
+    np.testing.assert_allclose(
+        short, correction.offset(c, np.array([lo]), inside_beta), rtol=1e-12, atol=1e-15
+    )
 
 
 def test_the_compiled_eq6_maps_are_the_kinematics_maps():

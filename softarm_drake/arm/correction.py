@@ -20,7 +20,10 @@ degree is chosen from the data on its own. Written by hand because its form is
 the physics' symmetry (a generic regression of the tip on (l, beta_x, beta_y)
 has no reason to extrapolate from single-bellows bends to diagonal ones, and
 does not: ``docs/model_fit.md``); its coefficients are a ridge-regularised
-linear least-squares solution (:func:`fit_offsets`).
+linear least-squares solution (:func:`fit_offsets`). A fitted correction is
+trusted over its data's lengths and bends and :data:`TRUST_MARGIN` beyond;
+outside, the offset is held at the edge of that region (the coordinates are
+clipped), never extrapolated further.
 
 Because the offset is a function of the model's *state*, every user of the
 model's tip map gets it with the model's own timing: the plant's
@@ -40,6 +43,12 @@ from softarm_drake.arm import kinematics
 
 #: highest degree a correction may have (a (degree+1)(degree+2)/2-term basis per part)
 MAX_DEGREE = 4
+#: how far beyond its data a fitted correction is trusted, as a fraction of the data's
+#: span of lengths and of its largest bend: a polynomial of degree up to 4 in (u, v²) is
+#: fine a little outside its data and can be anything far outside it, so the offset is held
+#: at the trusted region's edge beyond it (a planner's or MPC's query at a pose the
+#: experiment never reached gets the nearest offset the data back, not an extrapolation)
+TRUST_MARGIN = 0.1
 
 
 @dc.dataclass
@@ -67,6 +76,15 @@ class TipCorrection:
     axial_m: list[float] = dc.field(default_factory=list)
     """Coefficients of the axial (z) offset (m), one per term of ``axial_degree``."""
 
+    trusted_length_m: list[float] = dc.field(default_factory=list)
+    """PEA lengths [shortest, longest] the correction is trusted over (its data's, and
+    :data:`TRUST_MARGIN` of their span beyond); outside, the offset is the one at the
+    nearest trusted length. Empty: every length (a polynomial extrapolates)."""
+
+    trusted_bend_rad: float = 0.0
+    """Largest bend angle the correction is trusted to (its data's, and
+    :data:`TRUST_MARGIN` beyond); beyond it, the offset of that bend. 0: every bend."""
+
 
 def active(c: TipCorrection) -> bool:
     """Does ``c`` correct anything?"""
@@ -90,6 +108,18 @@ def validate_correction(c: TipCorrection) -> None:
             raise ValueError(
                 f"arm.tip_correction.{name} must be finite{' and > 0' if name != 'length_center_m' else ''}"
             )
+    lengths = c.trusted_length_m
+    if lengths and (
+        len(lengths) != 2 or not all(math.isfinite(x) for x in lengths) or lengths[0] > lengths[1]
+    ):
+        raise ValueError(
+            "arm.tip_correction.trusted_length_m must be [shortest, longest] (finite, in order), "
+            f"got {lengths!r}"
+        )
+    if not (math.isfinite(c.trusted_bend_rad) and c.trusted_bend_rad >= 0):
+        raise ValueError(
+            f"arm.tip_correction.trusted_bend_rad must be finite and >= 0, got {c.trusted_bend_rad!r}"
+        )
     for name, degree in (("radial_m", c.radial_degree), ("axial_m", c.axial_degree)):
         n = len(terms(int(degree))) if degree else 0
         v = getattr(c, name)
@@ -113,10 +143,23 @@ def _basis(c: TipCorrection, degree: int, l, theta):
 COORDINATE_BOUND = 1e3
 
 
+def _bounds(c: TipCorrection) -> tuple[float, float, float]:
+    """The coordinates' bounds (u_lo, u_hi, v_hi): the trusted region's, within
+    :data:`COORDINATE_BOUND`."""
+    u_lo, u_hi, v_hi = -COORDINATE_BOUND, COORDINATE_BOUND, COORDINATE_BOUND
+    if c.trusted_length_m:
+        lo, hi = ((x - c.length_center_m) / c.length_scale_m for x in c.trusted_length_m)
+        u_lo, u_hi = max(u_lo, lo), min(u_hi, hi)
+    if c.trusted_bend_rad > 0:
+        v_hi = min(v_hi, c.trusted_bend_rad / c.bend_scale_rad)
+    return u_lo, u_hi, v_hi
+
+
 def _coordinates(c: TipCorrection, l, theta):
+    u_lo, u_hi, v_hi = _bounds(c)
     u = (np.asarray(l, dtype=float) - c.length_center_m) / c.length_scale_m
     v = np.asarray(theta, dtype=float) / c.bend_scale_rad
-    return np.clip(u, -COORDINATE_BOUND, COORDINATE_BOUND), np.clip(v, 0.0, COORDINATE_BOUND)
+    return np.clip(u, u_lo, u_hi), np.clip(v, 0.0, v_hi)
 
 
 def _radial_basis(c: TipCorrection, l, theta):
@@ -146,10 +189,11 @@ def packed(c: TipCorrection) -> np.ndarray:
     """``c`` as one float array for compiled code
     (:func:`~softarm_drake.arm.correction_kernel.offset_packed`):
     radial degree, axial degree, length centre, length scale, bend scale,
-    the coordinates' bound (:data:`COORDINATE_BOUND`), then the radial and
-    the axial coefficients in :func:`terms` order."""
+    the coordinates' bounds (u_lo, u_hi, v_hi: the trusted region's, within
+    :data:`COORDINATE_BOUND`), then the radial and the axial coefficients in
+    :func:`terms` order."""
     head = [c.radial_degree, c.axial_degree, c.length_center_m, c.length_scale_m, c.bend_scale_rad]
-    head.append(COORDINATE_BOUND)
+    head.extend(_bounds(c))
     return np.array(head + list(c.radial_m) + list(c.axial_m), dtype=np.float64)
 
 
@@ -192,12 +236,18 @@ def fit_offsets(
     beta = np.asarray(beta, dtype=float)
     theta = np.hypot(beta[..., 0], beta[..., 1])
     rows = np.asarray(rows, bool) & np.all(np.isfinite(residual), axis=1)
+    span = float(np.ptp(l[rows]))
     c = TipCorrection(
         radial_degree=int(radial_degree),
         axial_degree=int(axial_degree),
         length_center_m=float(np.mean(l[rows])),
         length_scale_m=float(max(np.percentile(np.abs(l[rows] - np.mean(l[rows])), 99.5), 1e-3)),
         bend_scale_rad=float(max(np.percentile(theta[rows], 99.5), 1e-2)),
+        trusted_length_m=[
+            float(np.min(l[rows]) - TRUST_MARGIN * span),
+            float(np.max(l[rows]) + TRUST_MARGIN * span),
+        ],
+        trusted_bend_rad=float(max(np.max(theta[rows]) * (1 + TRUST_MARGIN), 1e-2)),
     )  # u and v within about [-1, 1] on the data: a well-conditioned basis
     radial = np.einsum("ij,ij->i", np.nan_to_num(residual[:, :2]), _unit(beta, theta))
 

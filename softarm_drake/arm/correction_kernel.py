@@ -12,8 +12,8 @@ import numpy as np
 from numba import njit
 
 #: the packed layout's head (``correction.packed``): degrees, length centre
-#: and scale, bend scale, the coordinates' bound; then the coefficients
-PACKED_HEAD = 6
+#: and scale, bend scale, the coordinates' bounds (u_lo, u_hi, v_hi); then the coefficients
+PACKED_HEAD = 8
 #: the inverse map's Newton iterations, and the tip mismatch (m) it must reach
 INVERSE_ITERATIONS = 60
 INVERSE_TOLERANCE_M = 1e-7
@@ -46,8 +46,8 @@ def offset_packed(p, l, bx, by):
     if radial_degree == 0 and axial_degree == 0:
         return 0.0, 0.0, 0.0
     theta = math.hypot(bx, by)
-    u = min(max((l - p[2]) / p[3], -p[5]), p[5])
-    v = min(max(theta / p[4], 0.0), p[5])
+    u = min(max((l - p[2]) / p[3], p[5]), p[6])
+    v = min(max(theta / p[4], 0.0), p[7])
     radial, k = _series(p, PACKED_HEAD, radial_degree, u, v * v) if radial_degree else (0.0, PACKED_HEAD)
     axial = _series(p, k, axial_degree, u, v * v)[0] if axial_degree else 0.0
     if theta > 0.0:
