@@ -553,7 +553,7 @@ def holdout_breakdown(rec: Record, simulated_tip, split: int) -> dict:
     :data:`BREAKDOWN_SPEEDS_M_S`, each with its rows and its share of the
     held-out mean square error. A model can be right at rest and miss the
     fastest swings' timing, or the other way round; one figure does not
-    say which (``docs/model_fit.md``, "Where the error is")."""
+    say which (``docs/model_fit.md``, "A verdict on the model")."""
     seen = np.all(np.isfinite(rec.tip), axis=1)
     seen[:split] = False
     err2 = (simulated_tip - rec.tip) ** 2
