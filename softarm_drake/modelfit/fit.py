@@ -302,11 +302,13 @@ class Problem:
         amplification, _ = rk4_amplification(model, poses, self.h * (1.0 + STEP_MARGIN))
         return bool(np.all(amplification <= 1.0 + STEP_TOLERANCE))
 
-    def residuals_of_states(self, model, x, tip) -> np.ndarray:
+    def residuals_of_states(self, model, x, tip, *, tip_too: bool = True) -> np.ndarray:
         """:meth:`residuals_of` for one simulation (its states ``x`` and the
-        ``tip`` they give), non-finite where ``model`` is not :meth:`integrable`."""
-        r = self.residuals_of(tip, x[:, dynamics.P])
-        return r if self.integrable(model, x) else np.full_like(r, np.nan)
+        ``tip`` they give, with its ``tip_too``); the :meth:`wall` where
+        ``model`` is None (:func:`derived` rejected it) or not :meth:`integrable`."""
+        if model is None or not self.integrable(model, x):
+            return self.wall(tip_too=tip_too)
+        return self.residuals_of(tip, x[:, dynamics.P], tip_too=tip_too)
 
     def noise_levels(self, residuals) -> tuple[float, float]:
         """(tip σ, pressure σ) that make each group's normalised residuals
@@ -487,11 +489,7 @@ def _fit_chambers(problem: Problem, base: ArmParams, names, max_nfev):
     def residual_sets(thetas):
         out = []
         for m, x in problem.trial_states([_with(base, names, th, initial) for th in thetas]):
-            if m is None:
-                out.append(problem.wall(tip_too=False))
-                continue
-            r = problem.residuals_of(None, x[:, dynamics.P], tip_too=False)
-            out.append(r if problem.integrable(m, x) else np.full_like(r, np.nan))
+            out.append(problem.residuals_of_states(m, x, None, tip_too=False))
         return out
 
     lo, hi = _bounds(names, initial)
@@ -785,15 +783,9 @@ def _valve_residuals(problem: Problem, pairs) -> list:
     pressures_only = rec.chamber is not None  # then the tip is not needed: not computed
     results = []
     for m, _ in pairs:
-        if m is None:
-            results.append(problem.wall(tip_too=False))
-            continue
-        s = next(states)
-        if not problem.integrable(m, s):
-            results.append(problem.wall(tip_too=False))
-            continue
-        tip = None if pressures_only else dynamics.tip_position(m, s)
-        results.append(problem.residuals_of(tip, s[:, dynamics.P], tip_too=False))
+        s = None if m is None else next(states)
+        tip = None if pressures_only or m is None else dynamics.tip_position(m, s)
+        results.append(problem.residuals_of_states(m, s, tip, tip_too=False))
     return results
 
 

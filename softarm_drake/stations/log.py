@@ -188,18 +188,22 @@ class LogStation(Station):
         )
         return GroundTruth(np.array(log_times, dtype=float), signals, source)
 
-    def fault(self, root_context) -> str:
+    def _trial_log(self, root_context):
+        """The log's record of the trial in ``root_context`` (None beyond the log's trials)."""
         k = self.player.trial_index.get(self.player.GetMyContextFromRoot(root_context))
-        return self.record.trial(k).link_fault() if k <= len(self.record.trials) else ""
+        return self.record.trial(k) if k <= len(self.record.trials) else None
+
+    def fault(self, root_context) -> str:
+        tr = self._trial_log(root_context)
+        return tr.link_fault() if tr is not None else ""
 
     def trial_fault(self, root_context) -> str:
         """The logged trial's link fault from the time the live trial ended
         (its END_TRIAL; a log without one: the scenario's trial length): the
         replayed trial ends where the live run ended it."""
-        k = self.player.trial_index.get(self.player.GetMyContextFromRoot(root_context))
-        if k > len(self.record.trials):
+        tr = self._trial_log(root_context)
+        if tr is None:
             return ""
-        tr = self.record.trial(k)
         end = tr.end_s if tr.end_s is not None else self._scenario.task.trial_duration_s
         return tr.link_fault() if root_context.get_time() >= end - 1e-9 else ""
 
