@@ -277,6 +277,8 @@ def cmd_fit(args) -> int:
     print(breakdown_line(result.holdout_breakdown))
     for name, why in result.undetermined.items():
         print(f"warning: {name} is not determined by the data ({why})", file=sys.stderr)
+    for text in bound_warnings(result):
+        print(f"warning: {text}", file=sys.stderr)
     step = result.step_check
     if not step["stable"] and "why" in step:
         print(
@@ -329,6 +331,18 @@ def write_arm_file(path: Path, params, *, source: str, valves=None) -> None:
     )
 
 
+def bound_warnings(result) -> list[str]:
+    """One line per parameter the fit's search range stopped (``FitResult.at_bound``;
+    a physical limit, such as a rigid chamber's coupling of 0, is an answer, not a warning)."""
+    return [
+        f"{n} ended at the {e['side']} end of its search range ({e['bound']:.4g}): the record would "
+        "take it further, so the range is too narrow for this arm (start from an arm closer to it, "
+        "--initial) or it stands in for something the model lacks"
+        for n, e in result.at_bound.items()
+        if e["kind"] == "search range"
+    ]
+
+
 def calibration_summary(result, args, scenario_file, initial_file, plots) -> dict:
     params = {}
     for name in result.names:
@@ -338,13 +352,16 @@ def calibration_summary(result, args, scenario_file, initial_file, plots) -> dic
             "standard_error": result.standard_error[name],
             "determined": name not in result.undetermined,
             "warning": result.undetermined.get(name),
+            # None, or where it ended: {"side", "bound", "kind": "search range" | "physical limit"}
+            "at_bound": result.at_bound.get(name),
         }
     return {
         "data_file": str(args.data),
         "scenario_file": str(scenario_file),
         "initial_from": str(initial_file),
         "parameters": params,
-        "warnings": [f"{n} is not determined by the data ({w})" for n, w in result.undetermined.items()],
+        "warnings": [f"{n} is not determined by the data ({w})" for n, w in result.undetermined.items()]
+        + bound_warnings(result),
         "holdout_fraction": args.holdout,
         "holdout_start_s": result.split_time_s,
         "tip_rmse_holdout_m": {

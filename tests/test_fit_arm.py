@@ -3,6 +3,7 @@ experiment through the simulated station and over LCM against a rig emulator
 running another arm, the fit back to that arm, the fitted arm used
 downstream, and the bad-input contract."""
 
+import dataclasses as dc
 import json
 
 import numpy as np
@@ -28,8 +29,36 @@ REAL_ARM = {
 }
 
 
+def _check_report_lists_every_change(out, s):
+    """Every arm parameter the fit changed is in fit.json's table (with its
+    standard error), every warning about a parameter names one of them, and
+    one stopped by its search range is flagged and warned about."""
+    initial = dc.asdict(load_scenario(s["initial_from"]).arm)
+    fitted = yaml.safe_load((out / "arm_fitted.yaml").read_text())["arm"]
+    changed = {
+        k for k, v in fitted.items()
+        if k != "tip_correction" and not np.allclose(np.asarray(v, float), np.asarray(initial[k], float))
+    }  # fmt: skip
+    assert changed <= set(s["parameters"]), changed - set(s["parameters"])
+    for w in s["warnings"]:
+        assert w.split(" ")[0] in s["parameters"], w
+    for name, p in s["parameters"].items():
+        end = p["at_bound"] or {}
+        assert end.get("side") in (None, "lower", "upper") and end.get("kind") in (
+            None,
+            "search range",
+            "physical limit",
+        )
+        warned = any(
+            w.startswith(f"{name} ended at the {end.get('side')} end of its search range")
+            for w in s["warnings"]
+        )
+        assert warned == (end.get("kind") == "search range"), name
+
+
 def _check_fit(out, truth: dict):
     s = json.loads((out / "fit.json").read_text())
+    _check_report_lists_every_change(out, s)
     before, after = s["tip_rmse_holdout_m"]["before"], s["tip_rmse_holdout_m"]["after"]
     assert max(before) > 0.01, before  # the default model is centimetres off
     assert max(after) <= 1e-3, after  # the fitted one is at the camera's noise
@@ -394,3 +423,5 @@ def test_an_arm_outside_the_models_family_is_called_inadequate(tmp_path):
     assert s["structure"]["nonlinear_elasticity"]["why"] and "nonlinear elasticity:" in p.stdout
     arm = yaml.safe_load((fit / "arm_fitted.yaml").read_text())["arm"]
     assert arm["tip_correction"]["radial_degree"] > 0  # exported with the fitted arm
+    # the report lists every parameter of the kept model, also those its correction's refit freed
+    _check_report_lists_every_change(fit, s)

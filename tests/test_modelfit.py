@@ -686,3 +686,55 @@ def test_the_held_out_breakdown_puts_an_error_made_in_fast_swings_in_the_fast_ba
     assert slow["share_of_mean_square"] == 0.0 and mid["share_of_mean_square"] == 0.0
     seen = np.all(np.isfinite(measured), axis=1)
     assert slow["rows"] + mid["rows"] + fast["rows"] == seen[split:].sum()
+
+
+def test_a_parameter_stopped_by_its_search_range_is_reported_at_that_end():
+    """A log-ratio parameter at 0.2x its initial value (the search range's
+    end: a warning) and an offset parameter at the top of its physical
+    range (the physics' own limit: an answer) are at the ends of their
+    ranges; one well inside is not; within 1 % of the range's width counts
+    as at the end."""
+    initial = ArmParams()
+    names = [
+        "bending_hardening_fraction",
+        "bending_inertia_length_exponent",
+        "full_length_m",
+        "bending_gravity_moment_pa",
+    ]
+    top = modelfit.ADDITIVE["bending_inertia_length_exponent"][1]
+    fitted = dc.replace(
+        initial,
+        bending_hardening_fraction=0.2 * initial.bending_hardening_fraction * (1 + 1e-9),
+        bending_inertia_length_exponent=top - 1e-6,
+        full_length_m=initial.full_length_m * 1.02,
+        bending_gravity_moment_pa=initial.bending_gravity_moment_pa * 5.0 * np.exp(-0.005 * np.log(25.0)),
+    )
+    ends = modelfit.ended_at_bounds(names, initial, fitted)
+    assert ends["bending_hardening_fraction"]["side"] == "lower"
+    assert ends["bending_hardening_fraction"]["bound"] == pytest.approx(
+        0.2 * initial.bending_hardening_fraction
+    )
+    assert ends["bending_inertia_length_exponent"] == {
+        "side": "upper", "bound": pytest.approx(top), "kind": "physical limit"
+    }  # fmt: skip
+    assert ends["bending_hardening_fraction"]["kind"] == "search range"
+    assert ends["bending_gravity_moment_pa"]["side"] == "upper"  # half a per cent of the range short of it
+    assert "full_length_m" not in ends
+    assert modelfit.ended_at_bounds(names, initial, initial) == {}
+
+
+@pytest.mark.slow
+def test_a_correction_refit_that_frees_a_part_reports_every_parameter_it_fitted():
+    """The learnt correction's refit with a physical part freed beside it
+    (how the richest candidate is fitted): the result names the freed
+    parameters with their standard errors, so the report's table holds
+    every parameter of the kept model, not only the physical fit's."""
+    real = dc.replace(ArmParams(), bending_pressure_stiffening=1.0)
+    rec, valves = _record(real, seed=5)
+    physical = modelfit.fit_one(rec, valves, ArmParams(), max_nfev=40)
+    assert not set(modelfit.ELASTICITY_PARAMETERS) & set(physical.names)
+    r = modelfit.fit_correction(physical, also=modelfit.ELASTICITY_PARAMETERS, max_nfev=40)
+    assert set(modelfit.ELASTICITY_PARAMETERS) <= set(r.names)
+    assert set(r.standard_error) == set(r.names)
+    assert r.fitted.bending_pressure_stiffening > 0.3  # freed and fitted towards the arm's
+    assert set(r.undetermined) <= set(r.names)

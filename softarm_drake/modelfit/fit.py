@@ -124,6 +124,9 @@ ADDITIVE = {
 MODE_SCALING_START = 2.0
 #: relative standard error above which a parameter counts as not determined
 UNDETERMINED = 0.03
+#: a parameter that ends within this fraction of its search range's width (in the
+#: fitted coordinate: log-ratio or offset) of an end of the range is reported at that end
+AT_BOUND = 0.01
 #: |correlation| of two parameters' estimates above which neither counts as determined
 CORRELATED = 0.98
 #: residuals (in σ) beyond which the soft-L1 loss grows linearly: Gaussian
@@ -180,6 +183,7 @@ class FitResult:
     valve_report: dict | None = None  # what fit_valves found, or why it did not run
     step_check: dict | None = None  # can the station's RK4 step follow the fitted modes? (step_stability)
     holdout_breakdown: dict | None = None  # where the held-out error is (holdout_breakdown)
+    at_bound: dict = dc.field(default_factory=dict)  # parameters stopped by their range (ended_at_bounds)
     structured: FitResult | None = dc.field(default=None, repr=False)  # the physical structure before refine
 
 
@@ -207,7 +211,7 @@ def _bounds(names, initial: ArmParams):
             lo.append(ADDITIVE[n][0] - v)
             hi.append(ADDITIVE[n][1] - v)
             continue
-        a, b = np.log(0.2), np.log(5.0)
+        a, b = -np.log(SEARCH_FACTOR), np.log(SEARCH_FACTOR)
         if n in GAS_PARAMETERS:  # a chamber's gas lag may be all but gone behind a slow valve
             a = np.log(GAS_LAG_FLOOR)
         if n.endswith("hardening_fraction"):
@@ -221,6 +225,44 @@ def _bounds(names, initial: ArmParams):
         lo.append(a)
         hi.append(b)
     return np.array(lo), np.array(hi)
+
+
+#: the search range of a parameter fitted as a log-ratio: this factor of its initial value either way
+SEARCH_FACTOR = 5.0
+
+
+def ended_at_bounds(names, initial: ArmParams, fitted: ArmParams) -> dict:
+    """The parameters of a fit that ended at an end of their search range
+    (:func:`_bounds` about ``initial``, the range every stage searched):
+    name -> {"side": "lower" | "upper", "bound": the end's value, "kind"}.
+
+    ``kind`` is ``"search range"`` for the ends of a log-ratio's range
+    (:data:`SEARCH_FACTOR` either way of the initial value): there the
+    range, not the record, stopped the parameter, so the record would take
+    it further and either the range is too narrow for this arm (start from
+    an arm closer to it) or the parameter stands in for something the model
+    lacks (an arm outside its family). It is ``"physical limit"`` where
+    the end is the physics' own (a rigid chamber's coupling of 0, a
+    hardening fraction below 1, a length beyond the rest length): a value
+    there is an answer, not a warning. Within :data:`AT_BOUND` of the
+    range's width counts as at the end."""
+    lo, hi = _bounds(names, initial)
+    factor = np.log(SEARCH_FACTOR)
+    out = {}
+    for n, a, b in zip(names, lo, hi, strict=True):
+        th = _theta(initial, n, getattr(fitted, n))
+        tol = AT_BOUND * (b - a)
+        side = "lower" if th <= a + tol else "upper" if th >= b - tol else None
+        if side is None:
+            continue
+        end = a if side == "lower" else b
+        searched = n not in ADDITIVE and np.isclose(abs(end), factor)
+        out[n] = {
+            "side": side,
+            "bound": _value(initial, n, end),
+            "kind": "search range" if searched else "physical limit",
+        }
+    return out
 
 
 class Problem:
@@ -1309,6 +1351,7 @@ def fit_correction(physical: FitResult, *, also: tuple = (), max_nfev: int = 200
     return dc.replace(
         physical,
         fitted=fitted,
+        names=names,  # with the parts freed in the refit (``also``): every parameter it fitted
         standard_error=se,
         undetermined=undetermined,
         rmse_after_m=holdout_rmse(rec.tip, tips[1], physical.split_index),
@@ -1635,6 +1678,7 @@ def fit(
     poses = states[held] if held.any() else states
     r.step_check = step_stability(model, poses, rec.dt / problem.n_sub, also=folded_states(model))
     r.holdout_breakdown = holdout_breakdown(rec, r.simulated_tip[1], r.split_index)
+    r.at_bound = ended_at_bounds(r.names, r.initial, r.fitted)
     if valve_report["fitted"]:  # "before" is the initial model with the scenario's valves
         r.rmse_before_m = pre.rmse_before_m
         r.simulated_tip[0], r.simulated_pressure[0] = pre.simulated_tip[0], pre.simulated_pressure[0]
