@@ -230,22 +230,40 @@ def test_a_fit_that_does_not_converge_exits_1_and_writes_nothing(tmp_path, good_
 
 
 @pytest.mark.slow
-def test_a_starting_arm_the_step_cannot_integrate_exits_1_and_writes_nothing(tmp_path, good_csv):
+def test_a_starting_arm_the_step_cannot_integrate_is_slowed_or_exits_1_and_writes_nothing(tmp_path, good_csv):
     """An initial arm with a bending mode RK4's 25 ms step amplifies at the
-    record's holds: the fit cannot start (every trial model must run at
-    the station's step), says why and what to change, and writes nothing."""
+    record's holds. With that frequency held (``--hold``) the fit cannot
+    start (every trial model must run at the station's step): it says why
+    and what to change, and writes nothing. Free, the dynamics start from
+    that arm slowed until the step holds it; the record's arm bends at
+    9 rad/s, below the range searched about the initial 110 rad/s (a fifth
+    of it at least), so the frequency ends at that range's lower end and
+    the report says so."""
     data = tmp_path / "exc.csv"
     data.write_text("\n".join(good_csv) + "\n")
     initial = tmp_path / "stiff.yaml"
     initial.write_text("base: paper_control_test\narm: {bending_natural_frequency_rad_s: 110.0}\n")
     out = tmp_path / "fit"
-    p = run_module(
-        "softarm_drake.fit_arm", "fit", "--data", data, "--initial", initial, "--out", out, "--quiet"
-    )  # fmt: skip
+    args = ("softarm_drake.fit_arm", "fit", "--data", data, "--initial", initial, "--out", out, "--quiet")
+    p = run_module(*args, "--hold", "bending_natural_frequency_rad_s")
     assert p.returncode == 1, p.stderr
     assert "the fit cannot start" in p.stderr and "simulation.time_step_s" in p.stderr, p.stderr
     assert "Traceback" not in p.stderr
     assert not out.exists()
+    only = (
+        "--no-hysteresis",
+        "--no-mode-scaling",
+        "--no-nonlinear-elasticity",
+        "--no-correction",
+        "--no-fit-valves",
+    )
+    p = run_module(*args, *only)
+    assert p.returncode == 0, p.stderr
+    s = json.loads((out / "fit.json").read_text())
+    end = s["parameters"]["bending_natural_frequency_rad_s"]["at_bound"]
+    assert end == {"side": "lower", "bound": pytest.approx(22.0), "kind": "search range"}, end
+    assert "bending_natural_frequency_rad_s ended at the lower end of its search range (22)" in p.stderr
+    _check_report_lists_every_change(out, s)
 
 
 @pytest.mark.parametrize(

@@ -738,3 +738,33 @@ def test_a_correction_refit_that_frees_a_part_reports_every_parameter_it_fitted(
     assert set(r.standard_error) == set(r.names)
     assert r.fitted.bending_pressure_stiffening > 0.3  # freed and fitted towards the arm's
     assert set(r.undetermined) <= set(r.names)
+
+
+def test_a_start_too_stiff_for_the_step_is_slowed_until_the_step_holds_it():
+    """A statics stage can leave the arm's elongation mode stiffer than the
+    station's 25 ms step holds (the fit's wall: every start would be refused
+    and the fit could not start); the dynamics stages' start is that arm
+    with its free mode frequencies slowed until the step holds it; a held
+    frequency is never touched, and an integrable arm is left as it is."""
+    problem = _hold_problem()
+    stiff = dc.replace(ArmParams(), elongation_natural_frequency_rad_s=30.0)  # the wall: near 17 rad/s here
+    ((m, x),) = problem.trial_states([stiff])
+    assert not problem.integrable(m, x)
+    start, f = modelfit.integrable_start(problem, stiff, modelfit.DYNAMIC_PARAMETERS)
+    assert f < 1.0 and f == pytest.approx(
+        modelfit.SLOWER_START ** round(np.log(f) / np.log(modelfit.SLOWER_START))
+    )
+    ((m, x),) = problem.trial_states([start])
+    assert problem.integrable(m, x)
+    assert start.elongation_natural_frequency_rad_s == pytest.approx(30.0 * f)
+    assert start.bending_natural_frequency_rad_s == pytest.approx(
+        ArmParams().bending_natural_frequency_rad_s * f
+    )
+    # one step less slow would not do: the first integrable try is taken
+    back = dc.replace(
+        start, **{n: getattr(start, n) / modelfit.SLOWER_START for n in modelfit.MODE_FREQUENCIES}
+    )
+    ((m, x),) = problem.trial_states([back])
+    assert not problem.integrable(m, x)
+    assert modelfit.integrable_start(problem, stiff, ()) == (stiff, 1.0)  # both held: untouched
+    assert modelfit.integrable_start(problem, ArmParams(), modelfit.DYNAMIC_PARAMETERS) == (ArmParams(), 1.0)

@@ -515,6 +515,37 @@ def _fit_dynamic(problem: Problem, base: ArmParams, names, theta0, max_nfev, fal
     return solve(residual_sets, theta0, lo, hi, max_nfev, fallback)
 
 
+#: the modes' natural frequencies, which :func:`integrable_start` slows
+MODE_FREQUENCIES = ("elongation_natural_frequency_rad_s", "bending_natural_frequency_rad_s")
+#: how :func:`integrable_start` slows a start: this factor per try, at most this many tries
+SLOWER_START, START_TRIES = 0.85, 8
+
+
+def integrable_start(problem: Problem, arm: ArmParams, free) -> tuple[ArmParams, float]:
+    """``arm``, or the first of it with its free mode frequencies (those of
+    :data:`MODE_FREQUENCIES` in ``free``) slowed by :data:`SLOWER_START`
+    per try that the station's step can run at the record's poses
+    (:meth:`Problem.integrable`); and the factor applied (1: none).
+
+    The statics stage fits the loads and springs from the settled holds
+    alone, with the initial arm's modes: a preload or a gravity load moved
+    there changes the stiffness at the fold under a natural frequency that
+    did not move, and the mode can end beyond what the step holds (the
+    Cosserat rod refitted from its own fitted arm: every start of the
+    chambers' stage was a wall and the fit could not start). The dynamics
+    stages fit those frequencies anyway; they only need a start they can
+    run. Where no try runs, ``arm`` comes back unchanged and the stage
+    after says it cannot start, as before."""
+    names = [n for n in MODE_FREQUENCIES if n in free]
+    for k in range(START_TRIES + 1 if names else 1):
+        f = SLOWER_START**k
+        trial = dc.replace(arm, **{n: getattr(arm, n) * f for n in names})
+        ((m, x),) = problem.trial_states([trial])
+        if m is not None and np.all(np.isfinite(x)) and problem.integrable(m, x):
+            return trial, f
+    return arm, 1.0
+
+
 def _fit_chambers(problem: Problem, base: ArmParams, names, max_nfev):
     """The chambers' parameters ``names`` (gas lags, volume couplings,
     exhaust ratios) from the pressure readings alone, the arm's statics
@@ -674,6 +705,9 @@ def fit_one(
         pressure_sigma_pa=pressure_sigma_pa,
         rows=est,
     )
+    statics_fitted, slowed = integrable_start(problem, statics_fitted, d_names)
+    if slowed != 1.0:
+        say(f"  the statics' arm is too stiff for the station's step: modes start {slowed:.2f} times slower")
     c_names = [n for n in (*GAS_PARAMETERS, *CHAMBER_PARAMETERS) if n in d_names]
     if rec.chamber is not None and c_names:
         say("stage 2/3: the chambers from their readings, then dynamics on the estimation part")
