@@ -124,6 +124,8 @@ ADDITIVE = {
 MODE_SCALING_START = 2.0
 #: relative standard error above which a parameter counts as not determined
 UNDETERMINED = 0.03
+#: the search range of a parameter fitted as a log-ratio: this factor of its initial value either way
+SEARCH_FACTOR = 5.0
 #: a parameter that ends within this fraction of its search range's width (in the
 #: fitted coordinate: log-ratio or offset) of an end of the range is reported at that end
 AT_BOUND = 0.01
@@ -225,10 +227,6 @@ def _bounds(names, initial: ArmParams):
         lo.append(a)
         hi.append(b)
     return np.array(lo), np.array(hi)
-
-
-#: the search range of a parameter fitted as a log-ratio: this factor of its initial value either way
-SEARCH_FACTOR = 5.0
 
 
 def ended_at_bounds(names, initial: ArmParams, fitted: ArmParams) -> dict:
