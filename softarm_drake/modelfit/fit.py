@@ -522,8 +522,10 @@ SLOWER_START, START_TRIES = 0.85, 8
 def integrable_start(problem: Problem, arm: ArmParams, free) -> tuple[ArmParams, float]:
     """``arm``, or the first of it with its free mode frequencies (those of
     :data:`MODE_FREQUENCIES` in ``free``) slowed by :data:`SLOWER_START`
-    per try that the station's step can run at the record's poses
-    (:meth:`Problem.integrable`); and the factor applied (1: none).
+    per try whose residuals are finite (:meth:`Problem.residuals_of_states`:
+    the wall of a rejected, diverging or not :meth:`Problem.integrable`
+    model, as every stage's start is judged by :func:`solve`); and the
+    factor applied (1: none).
 
     The statics stage fits the loads and springs from the settled holds
     alone, with the initial arm's modes: a preload or a gravity load moved
@@ -539,7 +541,8 @@ def integrable_start(problem: Problem, arm: ArmParams, free) -> tuple[ArmParams,
         f = SLOWER_START**k
         trial = dc.replace(arm, **{n: getattr(arm, n) * f for n in names})
         ((m, x),) = problem.trial_states([trial])
-        if m is not None and np.all(np.isfinite(x)) and problem.integrable(m, x):
+        tip = None if m is None else dynamics.tip_position(m, x)
+        if np.all(np.isfinite(problem.residuals_of_states(m, x, tip))):
             return trial, f
     return arm, 1.0
 
