@@ -30,9 +30,9 @@ REAL_ARM = {
 
 
 def _check_report_lists_every_change(out, s):
-    """Every arm parameter the fit changed is in fit.json's table (with its
-    standard error), every warning about a parameter names one of them, and
-    one stopped by its search range is flagged and warned about."""
+    """Every arm parameter the fit changed is in fit.json's table, every
+    warning about a parameter names one of them, and one stopped by its
+    search range is flagged and warned about."""
     initial = dc.asdict(load_scenario(s["initial_from"]).arm)
     fitted = yaml.safe_load((out / "arm_fitted.yaml").read_text())["arm"]
     changed = {
