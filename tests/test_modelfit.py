@@ -614,6 +614,58 @@ def test_a_part_that_pays_only_beside_another_is_kept_with_it():
     assert "did not converge" in why[C] and "does not earn" in why[S]
 
 
+def test_a_records_tip_noise_is_measured_from_its_settled_holds_without_a_model():
+    """The camera's σ from the frames of the settled holds alone: 0.7 mm of
+    noise on holds that creep by 2 mm each (a drift no neighbour difference
+    sees) comes back within 10 %, whatever the poses; frames in the first
+    seconds of a hold (the arm still moving) do not count; a record
+    without enough settled frames gives None."""
+    rng = np.random.default_rng(3)
+    dt, hold = 0.05, int(8.0 / 0.05)
+    n = 30 * hold
+    t = np.arange(n) * dt
+    commands = np.repeat(rng.uniform(0, 20e3, (30, 5)), hold, axis=0)
+    since = (np.arange(n) % hold) * dt
+    poses = np.repeat(rng.uniform(-0.2, 0.2, (30, 3)), hold, axis=0) + [0, 0, 0.8]
+    swing = 0.05 * np.exp(-since / 0.5)[:, None] * np.cos(12 * since)[:, None]  # the move into each hold
+    tip = poses + swing + 2e-3 * (since / 8.0)[:, None] + rng.normal(0, 0.7e-3, (n, 3))
+    tip[np.arange(n) % 4 != 0] = np.nan  # a frame every 0.2 s
+    sigma = modelfit.record_tip_noise(modelfit.Record(t=t, commands=commands, tip=tip))
+    assert sigma == pytest.approx(0.7e-3, rel=0.1)
+    short = modelfit.Record(t=t[:hold], commands=commands[:hold], tip=tip[:hold])
+    assert modelfit.record_tip_noise(short) is None  # one hold: 24 pairs, fewer than MIN_NOISE_PAIRS
+
+
+def test_a_richer_structure_is_judged_against_the_cameras_noise_not_the_models_error():
+    """On a model millimetres off (the Cosserat rod) the fit's residual
+    scale is its own error, 5 mm, and asking a part to gain 0.2 of that
+    refused a nonlinear elasticity that took the held-out RMSE from 4.21
+    to 3.44 mm (18 %); weighed against the noise the record's settled holds
+    show (0.52 mm) it earns its place. Without a measured noise the
+    residual scale stays the yardstick, and a gain within both yardsticks is
+    still refused."""
+    from types import SimpleNamespace
+
+    def cand(mm, measured):
+        return SimpleNamespace(
+            rmse_after_m=[mm * 1e-3] * 3, converged=True,
+            noise={"tip_m": 5.0e-3, "tip_measured_m": measured}, stages=[{"message": ""}],
+        )  # fmt: skip
+
+    simple, richer = cand(4.21, 0.52e-3), cand(3.44, 0.52e-3)
+    assert modelfit.selection_sigma(simple) == 0.52e-3
+    kept, why = modelfit.select_structure(simple, richer, "nonlinear elasticity")
+    assert kept is richer and why["kept"] == "nonlinear elasticity", why
+    kept, why = modelfit.select_structure(cand(4.21, None), cand(3.44, None), "nonlinear elasticity")
+    assert kept is not richer and "1.00 mm" in why["why"], why  # 0.2 x 5 mm: the old yardstick
+    kept, _ = modelfit.select_structure(simple, cand(4.15, 0.52e-3), "nonlinear elasticity")
+    assert kept is simple  # 1.4 %: no part earns its place on that
+    # a noisy camera's own scatter is larger than a good model's residual scale: the smaller counts
+    assert (
+        modelfit.selection_sigma(SimpleNamespace(noise={"tip_m": 0.5e-3, "tip_measured_m": 0.9e-3})) == 0.5e-3
+    )
+
+
 @pytest.mark.slow
 def test_an_arm_with_a_power_law_spring_and_pressure_stiffening_gets_the_nonlinear_elasticity():
     """An arm whose PEA spring is a power law past the fold (exponent 2)

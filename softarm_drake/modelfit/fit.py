@@ -408,6 +408,36 @@ def settled_rows(rec: Record, settle_s: float = SETTLE_S) -> np.ndarray:
     return (age >= settle_s) & np.all(np.isfinite(rec.tip), axis=1)
 
 
+#: the fewest frame-to-frame differences in settled holds that measure the camera's noise
+MIN_NOISE_PAIRS = 30
+
+
+def record_tip_noise(rec: Record, settle_s: float = SETTLE_S) -> float | None:
+    """The tip's noise σ (m) measured from the record alone, no model: the
+    scatter between consecutive frames of one settled hold (rows of
+    :func:`settled_rows`, the same command, less than ``settle_s`` apart),
+    per axis ``1.4826 median |Δ| / √2`` (a robust scale of a difference of
+    two noisy frames; a slow drift left in a hold barely enters a
+    difference of neighbours), the root mean square over the axes. None
+    where the record has fewer than :data:`MIN_NOISE_PAIRS` such pairs.
+
+    Why not only the fit's own residual scale (``noise["tip_m"]``): that is
+    the noise *plus* the model's error, and a model millimetres off inflates
+    it to its own error (the Cosserat rod: 5 mm against a 0.5 mm camera),
+    so a rule that asks a richer structure to gain a share of "the noise"
+    would ask it to gain a share of the error it is mending. Both figures
+    are upper bounds of the camera's noise (this one adds any motion left in
+    a hold); :func:`selection_sigma` takes the smaller."""
+    rows = np.flatnonzero(settled_rows(rec, settle_s))
+    i, j = rows[:-1], rows[1:]
+    same = np.all(rec.commands[i] == rec.commands[j], axis=1) & (rec.t[j] - rec.t[i] < settle_s)
+    if int(same.sum()) < MIN_NOISE_PAIRS:
+        return None
+    d = rec.tip[j[same]] - rec.tip[i[same]]
+    per_axis = 1.4826 * np.median(np.abs(d), axis=0) / np.sqrt(2.0)
+    return float(np.sqrt(np.mean(per_axis**2)))
+
+
 def _fit_statics(rec, valves, initial, names, rows, tip_sigma):
     """Stage 1: rest poses of the settled holds."""
     sel = settled_rows(rec)
@@ -756,7 +786,11 @@ def fit_one(
         converged=bool(r3.status > 0),
         split_index=split,
         split_time_s=float(rec.t[split]),
-        noise={"tip_m": tip_sigma, "pressure_pa": p_sigma if rec.chamber is not None else None},
+        noise={
+            "tip_m": tip_sigma,
+            "tip_measured_m": record_tip_noise(rec),
+            "pressure_pa": p_sigma if rec.chamber is not None else None,
+        },
     )
 
 
@@ -1093,13 +1127,23 @@ def holdout_norm(rmse) -> float:
     return float(np.sqrt(np.mean(np.square(rmse))))
 
 
+def selection_sigma(r: FitResult) -> float:
+    """The record's tip noise σ (m) the structure rule weighs a gain against:
+    the smaller of the fit's residual scale (``noise["tip_m"]``) and the
+    noise measured from the record's settled holds
+    (``noise["tip_measured_m"]``, :func:`record_tip_noise`), both upper
+    bounds of the camera's noise."""
+    measured = r.noise.get("tip_measured_m")
+    return min(r.noise["tip_m"], measured) if measured is not None else r.noise["tip_m"]
+
+
 def select_structure(simple: FitResult, richer: FitResult, part: str) -> tuple[FitResult, dict]:
     """Keep ``richer`` (``simple`` with ``part`` fitted too) only if it earns
     it on the held-out part: its RMSE (:func:`holdout_norm`) lower by more than
     :data:`KEEP_FRACTION` *and* by more than :data:`KEEP_NOISE` of the
     record's tip noise; returns (the kept fit, the report)."""
     a, b = holdout_norm(simple.rmse_after_m), holdout_norm(richer.rmse_after_m)
-    sigma = simple.noise["tip_m"]
+    sigma = selection_sigma(simple)
     gain = a - b
     keep = richer.converged and b <= (1 - KEEP_FRACTION) * a and gain > KEEP_NOISE * sigma
     why = (
@@ -1131,7 +1175,7 @@ def at_noise_floor(r: FitResult, tip_sigma_m: float) -> bool:
     residuals, and a model that misses every hold by millimetres (a
     hysteretic arm fitted without its loop) inflates it to its own error."""
     within = within_adequate_noise(r.rmse_after_m, tip_sigma_m)
-    return within and holdout_norm(r.rmse_after_m) <= r.noise["tip_m"] / (1 - KEEP_FRACTION)
+    return within and holdout_norm(r.rmse_after_m) <= selection_sigma(r) / (1 - KEEP_FRACTION)
 
 
 #: states along the record at which the fitted model's step stability is checked
@@ -1672,7 +1716,7 @@ def fit(
         candidates = [_candidate("no hysteresis", [], simple)]
         if at_noise_floor(simple, tip_sigma_m):
             r = simple
-            a, sigma = holdout_norm(simple.rmse_after_m), simple.noise["tip_m"]
+            a, sigma = holdout_norm(simple.rmse_after_m), selection_sigma(simple)
             choice = {
                 "kept": "without hysteresis",
                 "why": f"hysteresis not tried: without it the held-out RMSE ({a * 1e3:.2f} mm) is at the "
@@ -1690,7 +1734,8 @@ def fit(
             "criterion": (
                 "a part is kept when it lowers the held-out tip RMSE (root mean square over the axes) by "
                 f"more than {100 * KEEP_FRACTION:.0f} % and by more than {KEEP_NOISE:g} of the record's "
-                "tip noise σ"
+                "tip noise σ (the smaller of the fit's residual scale and the frame-to-frame scatter of "
+                "the record's settled holds)"
             ),
         }
     hyst = "hysteresis_pressure_pa" in r.names
