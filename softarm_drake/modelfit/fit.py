@@ -1166,14 +1166,15 @@ def select_structure(simple: FitResult, richer: FitResult, part: str) -> tuple[F
 
 def at_noise_floor(r: FitResult, tip_sigma_m: float) -> bool:
     """Is ``r``'s held-out RMSE (:func:`holdout_norm`) already at the
-    record's tip noise σ? The held-out error of any model is at least the
-    noise, so a richer structure could then not lower it by
-    :data:`KEEP_FRACTION` (``σ / (1 - KEEP_FRACTION)`` or less): it is not
-    fitted at all. Only for a model the verdict would call within the
-    noise (every axis within :data:`ADEQUATE_NOISE` camera σ,
-    ``tip_sigma_m``): the record's σ is the robust scale of the fit's own
-    residuals, and a model that misses every hold by millimetres (a
-    hysteretic arm fitted without its loop) inflates it to its own error."""
+    record's tip noise σ (:func:`selection_sigma`)? The held-out error of
+    any model is at least the noise, so a richer structure could then not
+    lower it by :data:`KEEP_FRACTION` (``σ / (1 - KEEP_FRACTION)`` or less):
+    it is not fitted at all. Only for a model the verdict would call within
+    the noise (every axis within :data:`ADEQUATE_NOISE` camera σ,
+    ``tip_sigma_m``): where the record gives no measured noise, σ is the
+    robust scale of the fit's own residuals, and a model that misses every
+    hold by millimetres (a hysteretic arm fitted without its loop) inflates
+    it to its own error."""
     within = within_adequate_noise(r.rmse_after_m, tip_sigma_m)
     return within and holdout_norm(r.rmse_after_m) <= selection_sigma(r) / (1 - KEEP_FRACTION)
 
