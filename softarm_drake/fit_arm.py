@@ -102,6 +102,15 @@ def build_parser():
         help="keep these parameters at the initial arm's values, e.g. a weighed elongation_gravity_load_pa",
     )
     f.add_argument(
+        "--tip-sigma",
+        type=float,
+        default=None,
+        metavar="M",
+        help="the camera's noise σ in m (default 0.0005): it weighs the tip residuals and sets the "
+        "verdict's 'within noise' limit (2 σ); the fit warns where the record's settled holds "
+        "scatter far from it",
+    )
+    f.add_argument(
         "--max-evaluations",
         type=int,
         default=200,
@@ -193,6 +202,9 @@ def cmd_fit(args) -> int:
         raise InputError(f"--holdout must be in [0.05, 0.5], got {args.holdout}")
     if args.max_evaluations < 1:
         raise InputError(f"--max-evaluations must be >= 1, got {args.max_evaluations}")
+    tip_sigma = tip_sigma_of(args)
+    if not (np.isfinite(tip_sigma) and 0 < tip_sigma < 0.05):
+        raise InputError(f"--tip-sigma must be a noise level in m in (0, 0.05), got {args.tip_sigma}")
     also = tuple(n.strip() for n in args.fit_also.split(",") if n.strip())
     hold = tuple(n.strip() for n in args.hold.split(",") if n.strip())
     mf.check_names(also, hold)
@@ -217,6 +229,7 @@ def cmd_fit(args) -> int:
             valves_from_data=args.fit_valves,
             holdout=args.holdout,
             max_nfev=args.max_evaluations,
+            tip_sigma_m=tip_sigma,
             also=also,
             hold=hold,
             progress=None if args.quiet else (lambda text: print(f"  {text} ...", file=sys.stderr)),
@@ -277,7 +290,7 @@ def cmd_fit(args) -> int:
     print(breakdown_line(result.holdout_breakdown))
     for name, why in result.undetermined.items():
         print(f"warning: {name} is not determined by the data ({why})", file=sys.stderr)
-    for text in bound_warnings(result):
+    for text in bound_warnings(result) + camera_noise_warnings(result.noise.get("tip_measured_m"), tip_sigma):
         print(f"warning: {text}", file=sys.stderr)
     step = result.step_check
     if not step["stable"] and "why" in step:
@@ -343,6 +356,35 @@ def bound_warnings(result) -> list[str]:
     ]
 
 
+#: the record's measured camera noise may differ from the assumed σ by this factor either way unwarned
+NOISE_MISMATCH = 1.5
+
+
+def tip_sigma_of(args) -> float:
+    """The camera σ (m) a fit command assumes: ``--tip-sigma`` or the default."""
+    from softarm_drake.modelfit.fit import TIP_SIGMA_M
+
+    return TIP_SIGMA_M if args.tip_sigma is None else float(args.tip_sigma)
+
+
+def camera_noise_warnings(measured_m, assumed_m: float) -> list[str]:
+    """A line where the tip noise measured from the record's settled holds
+    (``noise.tip_measured_m``, model-free) is more than :data:`NOISE_MISMATCH`
+    times the camera σ the fit assumed, or less than its inverse: the
+    weights and the verdict's limit (2 σ) then do not describe this camera.
+    Nothing where the record has too few settled frames to measure it."""
+    if measured_m is None:
+        return []
+    ratio = measured_m / assumed_m
+    if 1.0 / NOISE_MISMATCH <= ratio <= NOISE_MISMATCH:
+        return []
+    return [
+        f"the record's tip noise, measured at its settled holds, is {measured_m * 1e3:.2f} mm, "
+        f"{ratio:.1f} times the camera's {assumed_m * 1e3:.2f} mm the fit assumed (its weights and the "
+        f"verdict's within-noise limit of {2 * assumed_m * 1e3:.2f} mm): give the camera's σ with --tip-sigma"
+    ]
+
+
 def calibration_summary(result, args, scenario_file, initial_file, plots) -> dict:
     params = {}
     for name in result.names:
@@ -361,7 +403,9 @@ def calibration_summary(result, args, scenario_file, initial_file, plots) -> dic
         "initial_from": str(initial_file),
         "parameters": params,
         "warnings": [f"{n} is not determined by the data ({w})" for n, w in result.undetermined.items()]
-        + bound_warnings(result),
+        + bound_warnings(result)
+        + camera_noise_warnings(result.noise.get("tip_measured_m"), tip_sigma_of(args)),
+        "tip_sigma_m": tip_sigma_of(args),
         "holdout_fraction": args.holdout,
         "holdout_start_s": result.split_time_s,
         "tip_rmse_holdout_m": {

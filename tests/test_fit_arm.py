@@ -89,6 +89,11 @@ def test_experiment_and_fit_recover_another_arm(tmp_path):
     )
     assert p.returncode == 0, p.stderr
     _check_fit(fit, REAL_ARM)
+    # the camera's noise, measured from the record's settled holds, is the emulated camera's
+    s = json.loads((fit / "fit.json").read_text())
+    assert s["noise"]["tip_measured_m"] == pytest.approx(0.5e-3, rel=0.2)
+    assert s["verdict"]["limit_m"] == pytest.approx(2 * s["tip_sigma_m"]) and s["tip_sigma_m"] == 0.5e-3
+    assert not any("tip noise, measured" in w for w in s["warnings"])
     # the fitted arm downstream: a scenario and a scene include it by reference
     (tmp_path / "fitted.yaml").write_text(f"name: fitted\narm_file: {fit / 'arm_fitted.yaml'}\n")
     s = load_scenario(tmp_path / "fitted.yaml")
@@ -295,6 +300,8 @@ def test_a_starting_arm_the_step_cannot_integrate_is_slowed_or_exits_1_and_write
             ["fit", "--data", "x.csv", "--fit-also", "bending_pressure_stiffening"],
             "part of the nonlinear elasticity: use --nonlinear-elasticity",
         ),
+        (["fit", "--data", "x.csv", "--tip-sigma", "0"], "--tip-sigma must be a noise level in m"),
+        (["fit", "--data", "x.csv", "--tip-sigma", "nan"], "--tip-sigma must be a noise level in m"),
         (["experiment", "--lcm-url", "udpm://239.255.76.67:7667?ttl=0"], "--lcm-url applies to"),
         (["experiment", "--scenario", "no_such_scenario"], "no_such_scenario"),
     ],
@@ -305,6 +312,23 @@ def test_bad_arguments_exit_2(tmp_path, args, message):
     assert p.returncode == 2, p.stderr
     assert message in p.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_a_camera_noisier_or_quieter_than_assumed_is_warned_about():
+    """The record's own tip noise (its settled holds' frame-to-frame scatter)
+    against the camera σ the fit assumed: within 1.5 times either way nothing
+    is said; beyond, the warning gives both figures, the verdict's limit it
+    moves and the option that sets it; a record too short to measure it says
+    nothing."""
+    from softarm_drake.fit_arm import camera_noise_warnings
+
+    assert camera_noise_warnings(0.52e-3, 0.5e-3) == []
+    assert camera_noise_warnings(None, 0.5e-3) == []
+    (noisy,) = camera_noise_warnings(1.2e-3, 0.5e-3)
+    assert "1.20 mm" in noisy and "2.4 times" in noisy and "1.00 mm" in noisy and "--tip-sigma" in noisy
+    (quiet,) = camera_noise_warnings(0.2e-3, 0.5e-3)
+    assert "0.4 times" in quiet
+    assert camera_noise_warnings(1.2e-3, 1.0e-3) == []  # told the camera's σ, nothing to say
 
 
 def test_tip_rows_sit_at_the_frames_capture_times(good_csv):
