@@ -633,7 +633,7 @@ def test_a_records_tip_noise_is_measured_from_its_settled_holds_without_a_model(
     sigma = modelfit.record_tip_noise(modelfit.Record(t=t, commands=commands, tip=tip))
     assert sigma == pytest.approx(0.7e-3, rel=0.1)
     short = modelfit.Record(t=t[:hold], commands=commands[:hold], tip=tip[:hold])
-    assert modelfit.record_tip_noise(short) is None  # one hold: 24 pairs, fewer than MIN_NOISE_PAIRS
+    assert modelfit.record_tip_noise(short) is None  # one hold: 23 triples, fewer than MIN_NOISE_FRAMES
 
 
 def test_a_richer_structure_is_judged_against_the_cameras_noise_not_the_models_error():

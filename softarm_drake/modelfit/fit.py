@@ -408,18 +408,21 @@ def settled_rows(rec: Record, settle_s: float = SETTLE_S) -> np.ndarray:
     return (age >= settle_s) & np.all(np.isfinite(rec.tip), axis=1)
 
 
-#: the fewest frame-to-frame differences in settled holds that measure the camera's noise
-MIN_NOISE_PAIRS = 30
+#: the fewest frame triples in settled holds that measure the camera's noise
+MIN_NOISE_FRAMES = 30
 
 
 def record_tip_noise(rec: Record, settle_s: float = SETTLE_S) -> float | None:
     """The tip's noise σ (m) measured from the record alone, no model: the
-    scatter between consecutive frames of one settled hold (rows of
-    :func:`settled_rows`, the same command, less than ``settle_s`` apart),
-    per axis ``1.4826 median |Δ| / √2`` (a robust scale of a difference of
-    two noisy frames; a slow drift left in a hold barely enters a
-    difference of neighbours), the root mean square over the axes. None
-    where the record has fewer than :data:`MIN_NOISE_PAIRS` such pairs.
+    scatter of the second difference of consecutive frames of one settled
+    hold (rows of :func:`settled_rows`, the same command, spanning less than
+    ``settle_s``), per axis ``1.4826 median |x[k+1] - 2 x[k] + x[k-1]| / √6``
+    (a robust scale of three noisy frames' second difference, whose variance
+    is 6 σ²; a creep left in a hold, locally a straight line, cancels: first
+    differences read 0.58 mm on a 0.5 mm camera watching an arm whose slow
+    pea line still creeps 3 s into a hold, second differences 0.50 mm), the
+    root mean square over the axes. None where the record has fewer than
+    :data:`MIN_NOISE_FRAMES` such triples.
 
     Why not only the fit's own residual scale (``noise["tip_m"]``): that is
     the noise *plus* the model's error, and a model millimetres off inflates
@@ -427,14 +430,15 @@ def record_tip_noise(rec: Record, settle_s: float = SETTLE_S) -> float | None:
     so a rule that asks a richer structure to gain a share of "the noise"
     would ask it to gain a share of the error it is mending. Both figures
     are upper bounds of the camera's noise (this one adds any motion left in
-    a hold); :func:`selection_sigma` takes the smaller."""
+    a hold that is not a straight line); :func:`selection_sigma` takes the
+    smaller."""
     rows = np.flatnonzero(settled_rows(rec, settle_s))
-    i, j = rows[:-1], rows[1:]
-    same = np.all(rec.commands[i] == rec.commands[j], axis=1) & (rec.t[j] - rec.t[i] < settle_s)
-    if int(same.sum()) < MIN_NOISE_PAIRS:
+    i, j, k = rows[:-2], rows[1:-1], rows[2:]
+    same = np.all(rec.commands[i] == rec.commands[k], axis=1) & (rec.t[k] - rec.t[i] < settle_s)
+    if int(same.sum()) < MIN_NOISE_FRAMES:
         return None
-    d = rec.tip[j[same]] - rec.tip[i[same]]
-    per_axis = 1.4826 * np.median(np.abs(d), axis=0) / np.sqrt(2.0)
+    d2 = rec.tip[k[same]] - 2.0 * rec.tip[j[same]] + rec.tip[i[same]]
+    per_axis = 1.4826 * np.median(np.abs(d2), axis=0) / np.sqrt(6.0)
     return float(np.sqrt(np.mean(per_axis**2)))
 
 
