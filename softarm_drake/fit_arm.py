@@ -3,7 +3,8 @@
 python -m softarm_drake.fit_arm experiment [--scenario FILE|NAME] [--out DIR] [--seed N]
 python -m softarm_drake.fit_arm fit --data excitation.csv [--scenario FILE|NAME] [--initial FILE|NAME]
                                       [--[no-]hysteresis] [--[no-]correction] [--fit-also NAME,...]
-                                      [--hold NAME,...] [--holdout 0.3] [--max-evaluations 200] [--out DIR]
+                                      [--hold NAME,...] [--holdout 0.3] [--tip-sigma 0.0005]
+                                      [--max-evaluations 200] [--out DIR]
 """
 
 import dataclasses as dc
@@ -373,6 +374,8 @@ def camera_noise_warnings(measured_m, assumed_m: float) -> list[str]:
     times the camera σ the fit assumed, or less than its inverse: the
     weights and the verdict's limit (2 σ) then do not describe this camera.
     Nothing where the record has too few settled frames to measure it."""
+    from softarm_drake.modelfit.fit import ADEQUATE_NOISE
+
     if measured_m is None:
         return []
     ratio = measured_m / assumed_m
@@ -381,7 +384,8 @@ def camera_noise_warnings(measured_m, assumed_m: float) -> list[str]:
     return [
         f"the record's tip noise, measured at its settled holds, is {measured_m * 1e3:.2f} mm, "
         f"{ratio:.1f} times the camera's {assumed_m * 1e3:.2f} mm the fit assumed (its weights and the "
-        f"verdict's within-noise limit of {2 * assumed_m * 1e3:.2f} mm): give the camera's σ with --tip-sigma"
+        f"verdict's within-noise limit of {ADEQUATE_NOISE * assumed_m * 1e3:.2f} mm): "
+        "give the camera's σ with --tip-sigma"
     ]
 
 
