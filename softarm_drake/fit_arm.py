@@ -289,9 +289,7 @@ def cmd_fit(args) -> int:
         f"({result.structure['correction']['why']}); model: {result.verdict['verdict']}"
     )
     print(breakdown_line(result.holdout_breakdown))
-    for name, why in result.undetermined.items():
-        print(f"warning: {name} is not determined by the data ({why})", file=sys.stderr)
-    for text in bound_warnings(result) + camera_noise_warnings(result.noise.get("tip_measured_m"), tip_sigma):
+    for text in fit_warnings(result, tip_sigma):
         print(f"warning: {text}", file=sys.stderr)
     step = result.step_check
     if not step["stable"] and "why" in step:
@@ -342,6 +340,18 @@ def write_arm_file(path: Path, params, *, source: str, valves=None) -> None:
         "# Use it from a scenario with  arm_file: <this file>  (docs/model_fit.md)"
         + (": it brings the fitted valves too.\n" if valves is not None else ".\n")
         + body
+    )
+
+
+def fit_warnings(result, tip_sigma_m: float) -> list[str]:
+    """Every warning of a fit, as the command prints them and ``fit.json``
+    lists them: the parameters the record does not determine, those a
+    search range stopped (:func:`bound_warnings`), and a camera whose
+    measured noise is not the σ assumed (:func:`camera_noise_warnings`)."""
+    return (
+        [f"{n} is not determined by the data ({w})" for n, w in result.undetermined.items()]
+        + bound_warnings(result)
+        + camera_noise_warnings(result.noise.get("tip_measured_m"), tip_sigma_m)
     )
 
 
@@ -401,15 +411,14 @@ def calibration_summary(result, args, scenario_file, initial_file, plots) -> dic
             # None, or where it ended: {"side", "bound", "kind": "search range" | "physical limit"}
             "at_bound": result.at_bound.get(name),
         }
+    tip_sigma = tip_sigma_of(args)
     return {
         "data_file": str(args.data),
         "scenario_file": str(scenario_file),
         "initial_from": str(initial_file),
         "parameters": params,
-        "warnings": [f"{n} is not determined by the data ({w})" for n, w in result.undetermined.items()]
-        + bound_warnings(result)
-        + camera_noise_warnings(result.noise.get("tip_measured_m"), tip_sigma_of(args)),
-        "tip_sigma_m": tip_sigma_of(args),
+        "warnings": fit_warnings(result, tip_sigma),
+        "tip_sigma_m": tip_sigma,
         "holdout_fraction": args.holdout,
         "holdout_start_s": result.split_time_s,
         "tip_rmse_holdout_m": {
