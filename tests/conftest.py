@@ -82,6 +82,33 @@ def repo() -> Path:
     return REPO
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _test_log_dir(tmp_path_factory):
+    """Where helpers that start a background process put its log (``test_rig._emulator``):
+    under pytest's own base temporary directory, which pytest prunes to its last few runs,
+    so no run leaves files in the system's temporary directory."""
+    global LOG_DIR
+    LOG_DIR = tmp_path_factory.mktemp("process_logs")
+    yield LOG_DIR
+
+
+#: set for the session by :func:`_test_log_dir`
+LOG_DIR: Path | None = None
+
+
+@contextlib.contextmanager
+def short_tmpdir_env():
+    """An environment whose ``TMPDIR`` is a fresh directory removed afterwards, for a
+    program that leaves files in it (Chromium's singleton socket and lock). Short on
+    purpose: a Unix socket's path must fit in 108 bytes, which a pytest ``tmp_path``
+    under xdist (``.../popen-gw0/test_.../``) does not leave room for, and Chromium
+    then aborts."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="sa") as d:
+        yield dict(os.environ, TMPDIR=d)
+
+
 def _rendering_problem() -> str:
     from softarm_drake.sensors.rendering import rendering_problem
 

@@ -8,7 +8,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from .conftest import DIAGRAMS, run_module
+from .conftest import DIAGRAMS, run_module, short_tmpdir_env
 
 
 def test_package_lists_its_commands():
@@ -244,27 +244,29 @@ def test_meshcat_recording_renders_in_headless_chromium(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert html.stat().st_size > 10_000
     shot = tmp_path / "shot.png"
-    subprocess.run(
-        [
-            "chromium",
-            "--headless",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--disable-quic",
-            "--no-first-run",
-            "--disable-background-networking",
-            "--disable-component-update",
-            "--disable-sync",
-            f"--user-data-dir={tmp_path / 'profile'}",
-            "--window-size=900,700",
-            "--virtual-time-budget=8000",
-            f"--screenshot={shot}",
-            html.as_uri(),
-        ],
-        capture_output=True,
-        timeout=180,
-        check=True,
-    )
+    with short_tmpdir_env() as chromium_env:
+        subprocess.run(
+            [
+                "chromium",
+                "--headless",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--disable-quic",
+                "--no-first-run",
+                "--disable-background-networking",
+                "--disable-component-update",
+                "--disable-sync",
+                f"--user-data-dir={tmp_path / 'profile'}",
+                "--window-size=900,700",
+                "--virtual-time-budget=8000",
+                f"--screenshot={shot}",
+                html.as_uri(),
+            ],
+            capture_output=True,
+            timeout=180,
+            check=True,
+            env=chromium_env,  # its singleton socket in a directory removed afterwards, not in /tmp
+        )
     img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
     r, g, b = img[..., 0], img[..., 1], img[..., 2]
     yellow = (r > 180) & (g > 150) & (b < 90)  # the tip ball

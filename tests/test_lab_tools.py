@@ -14,7 +14,7 @@ import time
 import numpy as np
 import pytest
 
-from .conftest import needs_rendering, run_module
+from .conftest import needs_rendering, run_module, short_tmpdir_env
 from .test_rig import needs_multicast, run_lockstep_pair
 
 
@@ -319,53 +319,57 @@ def test_the_served_web_viewer_connects_from_headless_chromium(tmp_path):
     session.rec.flush()
     grpc_port = session.url.split(":")[-1].split("/")[0]
     port = free_port()
-    chrome = subprocess.Popen(
-        [
-            "chromium", "--headless", "--no-sandbox", "--disable-quic", "--no-first-run",
-            "--disable-background-networking", "--disable-component-update", "--disable-sync",
-            "--enable-unsafe-swiftshader", "--use-angle=swiftshader", f"--remote-debugging-port={port}",
-            f"--user-data-dir={tmp_path / 'profile'}", "about:blank",
-        ],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )  # fmt: skip
-    try:
-        deadline = time.monotonic() + 60
-        pages = None
-        while time.monotonic() < deadline and pages is None:
-            try:
-                with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=2) as r:
-                    pages = [p for p in json.loads(r.read()) if p.get("type") == "page"]
-            except OSError:
-                time.sleep(0.3)
-        assert pages, "Chromium's DevTools endpoint did not come up"
-        ws = pages[0]["webSocketDebuggerUrl"]
-        webgl = "!!document.createElement('canvas').getContext('webgl2')"
-        results, _ = _cdp(
-            ws,
-            [("Runtime.evaluate", {"expression": webgl, "returnByValue": True})],
-            listen_s=10,
-            want=lambda e: False,
-        )
-        if not results.get(1, {}).get("result", {}).get("value"):
-            pytest.skip("headless Chromium cannot start WebGL 2 here (the viewer needs it)")
-        _, events = _cdp(
-            ws,
-            [("Network.enable", {}), ("Page.navigate", {"url": session.viewer_url})],
-            listen_s=120,
-            want=lambda e: (
-                e.get("method") == "Network.requestWillBeSent"
-                and f"127.0.0.1:{grpc_port}" in e["params"]["request"]["url"]
-            ),
-        )
-        urls = [
-            e["params"]["request"]["url"] for e in events if e.get("method") == "Network.requestWillBeSent"
-        ]
-        assert any(u.startswith(session.viewer_url.split("?")[0]) for u in urls), urls[:5]
-        assert any(f"127.0.0.1:{grpc_port}" in u for u in urls), urls[:20]
-    finally:
-        chrome.kill()
-        chrome.wait(timeout=30)
-        session.close(tmp_path / "run.rrd")
+    with short_tmpdir_env() as chromium_env:
+        chrome = subprocess.Popen(
+            [
+                "chromium", "--headless", "--no-sandbox", "--disable-quic", "--no-first-run",
+                "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                "--enable-unsafe-swiftshader", "--use-angle=swiftshader", f"--remote-debugging-port={port}",
+                f"--user-data-dir={tmp_path / 'profile'}", "about:blank",
+            ],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            env=chromium_env,  # its singleton socket in a directory removed afterwards, not in /tmp
+        )  # fmt: skip
+        try:
+            deadline = time.monotonic() + 60
+            pages = None
+            while time.monotonic() < deadline and pages is None:
+                try:
+                    with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=2) as r:
+                        pages = [p for p in json.loads(r.read()) if p.get("type") == "page"]
+                except OSError:
+                    time.sleep(0.3)
+            assert pages, "Chromium's DevTools endpoint did not come up"
+            ws = pages[0]["webSocketDebuggerUrl"]
+            webgl = "!!document.createElement('canvas').getContext('webgl2')"
+            results, _ = _cdp(
+                ws,
+                [("Runtime.evaluate", {"expression": webgl, "returnByValue": True})],
+                listen_s=10,
+                want=lambda e: False,
+            )
+            if not results.get(1, {}).get("result", {}).get("value"):
+                pytest.skip("headless Chromium cannot start WebGL 2 here (the viewer needs it)")
+            _, events = _cdp(
+                ws,
+                [("Network.enable", {}), ("Page.navigate", {"url": session.viewer_url})],
+                listen_s=120,
+                want=lambda e: (
+                    e.get("method") == "Network.requestWillBeSent"
+                    and f"127.0.0.1:{grpc_port}" in e["params"]["request"]["url"]
+                ),
+            )
+            urls = [
+                e["params"]["request"]["url"]
+                for e in events
+                if e.get("method") == "Network.requestWillBeSent"
+            ]
+            assert any(u.startswith(session.viewer_url.split("?")[0]) for u in urls), urls[:5]
+            assert any(f"127.0.0.1:{grpc_port}" in u for u in urls), urls[:20]
+        finally:
+            chrome.kill()
+            chrome.wait(timeout=30)
+            session.close(tmp_path / "run.rrd")
 
 
 @pytest.mark.slow

@@ -123,7 +123,11 @@ def _spawn(module: str, *args, log=None) -> subprocess.Popen:
 def _emulator(url, *extra, scenario=DIAGRAMS / "rig_emulator.yaml", text=""):
     import tempfile
 
-    log = tempfile.NamedTemporaryFile(prefix="rig_emulator_", suffix=".log", delete=False).name
+    from . import conftest
+
+    log = tempfile.NamedTemporaryFile(
+        prefix="rig_emulator_", suffix=".log", dir=conftest.LOG_DIR, delete=False
+    ).name
     layered = ("--scenario-text", text) if text else ()
     proc = _spawn(
         "softarm_drake.rig_emulator", "--scenario", scenario, *layered, "--lcm-url", url, *extra, log=log
