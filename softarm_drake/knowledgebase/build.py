@@ -342,9 +342,14 @@ def _run_dask(spec, targets, ranges, todo, parts, workers, progress, finished, s
     if scheduler:
         client = Client(scheduler)
     else:
-        cluster = LocalCluster(
-            n_workers=max(1, workers), threads_per_worker=1, processes=True, dashboard_address=None
-        )
+        import dask
+
+        # the cluster's scratch space with the build's own parts (removed with them),
+        # not dask's default ``dask-scratch-space`` left in the system's temporary directory
+        with dask.config.set({"temporary-directory": str(parts / "dask-scratch")}):
+            cluster = LocalCluster(
+                n_workers=max(1, workers), threads_per_worker=1, processes=True, dashboard_address=None
+            )
         client = Client(cluster)
     try:
         futures = [
