@@ -289,6 +289,7 @@ def cmd_fit(args) -> int:
         f"({result.structure['correction']['why']}); model: {result.verdict['verdict']}"
     )
     print(breakdown_line(result.holdout_breakdown))
+    print(settled_holds_line(result.settled_holds))
     for text in fit_warnings(result, tip_sigma):
         print(f"warning: {text}", file=sys.stderr)
     step = result.step_check
@@ -324,6 +325,29 @@ def breakdown_line(b: dict) -> str:
     return (
         f"held-out x/y/z where (share of the mean square): ends of holds {part(b['hold_ends'])}; "
         + "; ".join(bands)
+    )
+
+
+def command_text(command_pa) -> str:
+    """A command as its non-zero channels in kPa (``pea 25.0, b2 23.8 kPa``; ``vented``)."""
+    from softarm_drake.arm.params import CHANNELS
+
+    parts = [f"{n} {v / 1e3:.1f}" for n, v in zip(CHANNELS, command_pa, strict=True) if v > 0]
+    return ", ".join(parts) + " kPa" if parts else "vented"
+
+
+def settled_holds_line(h: dict) -> str:
+    """The settled holds' errors (:func:`~softarm_drake.modelfit.fit.settled_hold_errors`) in one line."""
+    if not h["holds"]:
+        return "settled holds of the estimation part: none to judge the rest poses by"
+    mm = "/".join(f"{x * 1e3:.1f}" for x in h["rmse_m"])
+    worst = ", ".join(
+        f"{w['error_norm_m'] * 1e3:.1f} mm at {w['t_s']:.1f} s ({command_text(w['command_pa'])})"
+        for w in h["worst"]
+    )
+    return (
+        f"settled holds of the estimation part: x/y/z {mm} mm RMS over {h['holds']}, "
+        f"median {h['median_error_m'] * 1e3:.1f} mm; worst {worst}"
     )
 
 
@@ -431,6 +455,7 @@ def calibration_summary(result, args, scenario_file, initial_file, plots) -> dic
         "valves": result.valve_report,
         "verdict": result.verdict,
         "holdout_breakdown": result.holdout_breakdown,
+        "settled_holds": result.settled_holds,
         "step_check": result.step_check,
         "stages": result.stages,
         "converged": result.converged,

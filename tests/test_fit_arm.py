@@ -94,6 +94,10 @@ def test_experiment_and_fit_recover_another_arm(tmp_path):
     assert s["noise"]["tip_measured_m"] == pytest.approx(0.5e-3, rel=0.2)
     assert s["verdict"]["limit_m"] == pytest.approx(2 * s["tip_sigma_m"]) and s["tip_sigma_m"] == 0.5e-3
     assert not any("tip noise, measured" in w for w in s["warnings"])
+    # an arm of the model's family: every settled hold of the estimation part within the noise
+    h = s["settled_holds"]
+    assert h["holds"] >= 30 and len(h["worst"]) == 3 and max(h["rmse_m"]) < 1e-3
+    assert h["worst"][0]["error_norm_m"] < 3e-3 and "settled holds of the estimation part" in p.stdout
     # the fitted arm downstream: a scenario and a scene include it by reference
     (tmp_path / "fitted.yaml").write_text(f"name: fitted\narm_file: {fit / 'arm_fitted.yaml'}\n")
     s = load_scenario(tmp_path / "fitted.yaml")

@@ -740,6 +740,43 @@ def test_the_held_out_breakdown_puts_an_error_made_in_fast_swings_in_the_fast_ba
     assert slow["rows"] + mid["rows"] + fast["rows"] == seen[split:].sum()
 
 
+def test_the_settled_hold_a_model_misses_most_is_named_with_its_command():
+    """A model exact at every settled hold but one, which it misses by 10 mm
+    in z: that hold comes first among the worst, with its time and command;
+    a hold shorter than the settling time, and the held-out part, are not
+    judged (a larger miss there is not listed); frames lost on the way change
+    nothing."""
+    dt = 0.05
+    t = np.arange(0, 60, dt)
+    commands = np.zeros((len(t), 5))
+    for k, t0 in enumerate(np.arange(0, 60, 4.0)):  # 4 s holds at stepped pea levels
+        commands[t >= t0, 0] = 2000.0 * (k + 1)
+    commands[(t >= 20.0) & (t < 21.0), 1] = 5000.0  # a 1 s hold: never settled
+    sim = np.zeros((len(t), 3))
+    sim[:, 2] = 0.6 + commands[:, 0] * 1e-5
+    measured = sim.copy()
+    missed = (t >= 8.0) & (t < 12.0)  # the hold of 6 kPa, from 8 to 12 s
+    measured[missed, 2] -= 0.01
+    measured[(t >= 20.0) & (t < 21.0), 2] -= 0.05  # the short hold, missed by more
+    split = int(np.searchsorted(t, 40.0))
+    measured[split:, 2] += 0.03  # the held-out part, missed by more still
+    measured[2::7] = np.nan
+    rec = modelfit.Record(t=t, commands=commands, tip=measured)
+    h = modelfit.settled_hold_errors(rec, sim, split)
+    first = h["worst"][0]
+    assert first["error_norm_m"] == pytest.approx(0.01) and first["error_m"][2] == pytest.approx(0.01)
+    assert 11.0 <= first["t_s"] < 12.0 and first["command_pa"] == [6000.0, 0.0, 0.0, 0.0, 0.0]
+    assert [w["error_norm_m"] for w in h["worst"][1:]] == [0.0, 0.0]
+    # the ten 4 s holds before 40 s, less the one the 1 s hold cuts in two (1 s, then 3 s
+    # whose last frame comes less than 3 s after its start)
+    assert h["holds"] == 9
+    assert h["median_error_m"] == 0.0 and h["rmse_m"][2] == pytest.approx(0.01 / np.sqrt(9))
+    from softarm_drake.fit_arm import settled_holds_line
+
+    line = settled_holds_line(h)
+    assert "worst 10.0 mm at" in line and "(pea 6.0 kPa)" in line
+
+
 def test_a_parameter_stopped_by_its_search_range_is_reported_at_that_end():
     """A log-ratio parameter at 0.2x its initial value (the search range's
     end: a warning) and an offset parameter at the top of its physical

@@ -185,6 +185,7 @@ class FitResult:
     valve_report: dict | None = None  # what fit_valves found, or why it did not run
     step_check: dict | None = None  # can the station's RK4 step follow the fitted modes? (step_stability)
     holdout_breakdown: dict | None = None  # where the held-out error is (holdout_breakdown)
+    settled_holds: dict | None = None  # the estimation part's settled holds (settled_hold_errors)
     at_bound: dict = dc.field(default_factory=dict)  # parameters stopped by their range (ended_at_bounds)
     structured: FitResult | None = dc.field(default=None, repr=False)  # the physical structure before refine
 
@@ -678,6 +679,44 @@ def holdout_breakdown(rec: Record, simulated_tip, split: int) -> dict:
         rows = (speed >= lo) & (speed < hi)
         bands.append({"speed_m_s": [lo, hi if np.isfinite(hi) else None], **part(rows)})
     return {"hold_ends": part(hold_ends(rec)), "by_model_tip_speed": bands}
+
+
+#: how many of the estimation part's worst settled holds the report names
+WORST_HOLDS = 3
+
+
+def settled_hold_errors(rec: Record, simulated_tip, split: int, count: int = WORST_HOLDS) -> dict:
+    """How the model's rest poses miss the estimation part's settled holds:
+    the error at the end of each hold that lasted at least :data:`SETTLE_S`
+    (:func:`hold_ends`, rows before ``split``), as the RMSE per axis, the
+    median error's norm, and the ``count`` worst holds with their time,
+    command and error. The held-out figures say how much a model misses; a
+    hold the model misses by several times the others says *where* its static
+    map fails (a rod longer than the scenario's arm is missed most at its
+    fold, the vented hold and the one just past the preload: docs/model_fit.md,
+    "Two more rods"), a region the held-out part may never visit."""
+    ends = np.flatnonzero(hold_ends(rec, SETTLE_S, end=split))
+    err = np.asarray(simulated_tip)[ends] - rec.tip[ends]
+    ok = np.all(np.isfinite(err), axis=1)
+    ends, err = ends[ok], err[ok]
+    if not len(ends):
+        return {"holds": 0, "rmse_m": None, "median_error_m": None, "worst": []}
+    norm = np.linalg.norm(err, axis=1)
+    worst = [
+        {
+            "t_s": float(rec.t[ends[i]]),
+            "command_pa": [float(x) for x in rec.commands[ends[i]]],
+            "error_m": [float(x) for x in err[i]],
+            "error_norm_m": float(norm[i]),
+        }
+        for i in np.argsort(-norm, kind="stable")[:count]
+    ]
+    return {
+        "holds": int(len(ends)),
+        "rmse_m": [float(x) for x in np.sqrt(np.mean(err**2, axis=0))],
+        "median_error_m": float(np.median(norm)),
+        "worst": worst,
+    }
 
 
 def fit_one(
@@ -1763,6 +1802,7 @@ def fit(
     poses = states[held] if held.any() else states
     r.step_check = step_stability(model, poses, rec.dt / problem.n_sub, also=folded_states(model))
     r.holdout_breakdown = holdout_breakdown(rec, r.simulated_tip[1], r.split_index)
+    r.settled_holds = settled_hold_errors(rec, r.simulated_tip[1], r.split_index)
     r.at_bound = ended_at_bounds(r.names, r.initial, r.fitted)
     if valve_report["fitted"]:  # "before" is the initial model with the scenario's valves
         r.rmse_before_m = pre.rmse_before_m
