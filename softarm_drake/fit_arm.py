@@ -376,7 +376,39 @@ def fit_warnings(result, tip_sigma_m: float) -> list[str]:
         [f"{n} is not determined by the data ({w})" for n, w in result.undetermined.items()]
         + bound_warnings(result)
         + camera_noise_warnings(result.noise.get("tip_measured_m"), tip_sigma_m)
+        + settled_hold_warnings(result.settled_holds, tip_sigma_m)
     )
+
+
+#: a settled hold missed by more than this many times the median hold's error ...
+HOLD_OUTLIER_FACTOR = 4.0
+#: ... and by more than this many camera σ is a pose the model's static map does not follow
+HOLD_OUTLIER_SIGMA = 10.0
+
+
+def settled_hold_warnings(holds: dict | None, tip_sigma_m: float) -> list[str]:
+    """One line naming the worst settled holds (``FitResult.settled_holds``) that the
+    model misses by more than :data:`HOLD_OUTLIER_FACTOR` times the median hold and by
+    more than :data:`HOLD_OUTLIER_SIGMA` camera σ: one region of the static map fails
+    while the rest holds, which the held-out figures may never show. On a rod 26 mm
+    longer than the scenario's arm these are its fold's holds, and giving the arm's rest
+    length, or freeing it, halves the error of a PID trial through the fold
+    (docs/model_fit.md, "Two more rods")."""
+    if not holds or not holds["holds"]:
+        return []
+    median = holds["median_error_m"]
+    limit = max(HOLD_OUTLIER_FACTOR * median, HOLD_OUTLIER_SIGMA * tip_sigma_m)
+    far = [w for w in holds["worst"] if w["error_norm_m"] > limit]
+    if not far:
+        return []
+    where = ", ".join(
+        f"{w['error_norm_m'] * 1e3:.1f} mm at {w['t_s']:.1f} s ({command_text(w['command_pa'])})" for w in far
+    )
+    return [
+        f"the model misses settled holds by {where}, against a median hold's {median * 1e3:.1f} mm: its "
+        "static map does not follow the arm there (where the arm's geometry differs from the scenario's, "
+        "give it in the --initial scenario's arm, or free it with --fit-also, e.g. rest_length_m)"
+    ]
 
 
 def bound_warnings(result) -> list[str]:

@@ -771,10 +771,17 @@ def test_the_settled_hold_a_model_misses_most_is_named_with_its_command():
     # whose last frame comes less than 3 s after its start)
     assert h["holds"] == 9
     assert h["median_error_m"] == 0.0 and h["rmse_m"][2] == pytest.approx(0.01 / np.sqrt(9))
-    from softarm_drake.fit_arm import settled_holds_line
+    from softarm_drake.fit_arm import settled_hold_warnings, settled_holds_line
 
     line = settled_holds_line(h)
     assert "worst 10.0 mm at" in line and "(pea 6.0 kPa)" in line
+    # a hold missed far beyond the others (and beyond 10 camera σ) is warned about, by name
+    (warning,) = settled_hold_warnings(h, 0.5e-3)
+    assert "10.0 mm at 12.0 s" in warning and "(pea 6.0 kPa)" in warning and "--fit-also" in warning
+    assert settled_hold_warnings(h, 1.5e-3) == []  # 10 mm is within 10 σ of a 1.5 mm camera
+    measured[missed, 2] += 0.006  # missed by 4 mm only: under 10 σ of the 0.5 mm camera
+    h = modelfit.settled_hold_errors(modelfit.Record(t=t, commands=commands, tip=measured), sim, split)
+    assert h["worst"][0]["error_norm_m"] == pytest.approx(0.004) and settled_hold_warnings(h, 0.5e-3) == []
 
 
 def test_a_parameter_stopped_by_its_search_range_is_reported_at_that_end():
