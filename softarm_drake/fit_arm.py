@@ -341,13 +341,18 @@ def settled_holds_line(h: dict) -> str:
     if not h["holds"]:
         return "settled holds of the estimation part: none to judge the rest poses by"
     mm = "/".join(f"{x * 1e3:.1f}" for x in h["rmse_m"])
-    worst = ", ".join(
-        f"{w['error_norm_m'] * 1e3:.1f} mm at {w['t_s']:.1f} s ({command_text(w['command_pa'])})"
-        for w in h["worst"]
-    )
     return (
         f"settled holds of the estimation part: x/y/z {mm} mm RMS over {h['holds']}, "
-        f"median {h['median_error_m'] * 1e3:.1f} mm; worst {worst}"
+        f"median {h['median_error_m'] * 1e3:.1f} mm; worst {holds_text(h['worst'])}"
+    )
+
+
+def holds_text(holds) -> str:
+    """Settled holds (``settled_hold_errors``'s ``worst`` entries) in words:
+    ``12.4 mm at 53.8 s (pea 5.0 kPa), ...``."""
+    return ", ".join(
+        f"{w['error_norm_m'] * 1e3:.1f} mm at {w['t_s']:.1f} s ({command_text(w['command_pa'])})"
+        for w in holds
     )
 
 
@@ -370,8 +375,10 @@ def write_arm_file(path: Path, params, *, source: str, valves=None) -> None:
 def fit_warnings(result, tip_sigma_m: float) -> list[str]:
     """Every warning of a fit, as the command prints them and ``fit.json``
     lists them: the parameters the record does not determine, those a
-    search range stopped (:func:`bound_warnings`), and a camera whose
-    measured noise is not the σ assumed (:func:`camera_noise_warnings`)."""
+    search range stopped (:func:`bound_warnings`), a camera whose
+    measured noise is not the σ assumed (:func:`camera_noise_warnings`), and
+    settled holds the model misses far beyond the others
+    (:func:`settled_hold_warnings`)."""
     return (
         [f"{n} is not determined by the data ({w})" for n, w in result.undetermined.items()]
         + bound_warnings(result)
@@ -401,13 +408,11 @@ def settled_hold_warnings(holds: dict | None, tip_sigma_m: float) -> list[str]:
     far = [w for w in holds["worst"] if w["error_norm_m"] > limit]
     if not far:
         return []
-    where = ", ".join(
-        f"{w['error_norm_m'] * 1e3:.1f} mm at {w['t_s']:.1f} s ({command_text(w['command_pa'])})" for w in far
-    )
     return [
-        f"the model misses settled holds by {where}, against a median hold's {median * 1e3:.1f} mm: its "
-        "static map does not follow the arm there (where the arm's geometry differs from the scenario's, "
-        "give it in the --initial scenario's arm, or free it with --fit-also, e.g. rest_length_m)"
+        f"the model misses settled holds by {holds_text(far)}, against a median hold's "
+        f"{median * 1e3:.1f} mm: its static map does not follow the arm there (where the arm's geometry "
+        "differs from the scenario's, give it in the --initial scenario's arm, or free it with --fit-also, "
+        "e.g. rest_length_m)"
     ]
 
 
