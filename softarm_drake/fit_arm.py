@@ -399,8 +399,9 @@ def settled_hold_warnings(holds: dict | None, tip_sigma_m: float) -> list[str]:
     more than :data:`HOLD_OUTLIER_SIGMA` camera σ: one region of the static map fails
     while the rest holds, which the held-out figures may never show. On a rod 26 mm
     longer than the scenario's arm these are its fold's holds, and giving the arm's rest
-    length, or freeing it, halves the error of a PID trial through the fold
-    (docs/model_fit.md, "Two more rods")."""
+    length, or freeing it, halves the error of a PID trial through the fold; so does
+    freeing the fold's softness, which the line also advises where every hold it names
+    is the extension's alone (the bellows vented) (docs/model_fit.md, "Two more rods")."""
     if not holds or not holds["holds"]:
         return []
     median = holds["median_error_m"]
@@ -408,11 +409,16 @@ def settled_hold_warnings(holds: dict | None, tip_sigma_m: float) -> list[str]:
     far = [w for w in holds["worst"] if w["error_norm_m"] > limit]
     if not far:
         return []
+    fold = ""
+    if all(not any(w["command_pa"][1:]) for w in far):  # the extension's holds, the bellows vented
+        fold = "; all of them are the extension's holds with the bellows vented, so free the fold's " + (
+            "softness too: --fit-also elongation_preload_softness_m"
+        )
     return [
         f"the model misses settled holds by {holds_text(far)}, against a median hold's "
         f"{median * 1e3:.1f} mm: its static map does not follow the arm there (where the arm's geometry "
         "differs from the scenario's, give it in the --initial scenario's arm, or free it with --fit-also, "
-        "e.g. rest_length_m)"
+        f"e.g. rest_length_m{fold})"
     ]
 
 

@@ -778,7 +778,14 @@ def test_the_settled_hold_a_model_misses_most_is_named_with_its_command():
     # a hold missed far beyond the others (and beyond 10 camera σ) is warned about, by name
     (warning,) = settled_hold_warnings(h, 0.5e-3)
     assert "10.0 mm at 12.0 s" in warning and "(pea 6.0 kPa)" in warning and "--fit-also" in warning
+    # an extension's hold, the bellows vented: the fold's softness is advised as well
+    assert "--fit-also elongation_preload_softness_m" in warning
     assert settled_hold_warnings(h, 1.5e-3) == []  # 10 mm is within 10 σ of a 1.5 mm camera
+    bent = commands.copy()
+    bent[(t >= 8.0) & (t < 12.0), 2] = 8000.0  # the same miss at a hold with a bellows full
+    h_bent = modelfit.settled_hold_errors(modelfit.Record(t=t, commands=bent, tip=measured), sim, split)
+    (warning,) = settled_hold_warnings(h_bent, 0.5e-3)
+    assert "b2 8.0 kPa" in warning and "rest_length_m" in warning and "softness" not in warning
     measured[missed, 2] += 0.006  # missed by 4 mm only: under 10 σ of the 0.5 mm camera
     h = modelfit.settled_hold_errors(modelfit.Record(t=t, commands=commands, tip=measured), sim, split)
     assert h["worst"][0]["error_norm_m"] == pytest.approx(0.004) and settled_hold_warnings(h, 0.5e-3) == []
