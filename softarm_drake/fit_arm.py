@@ -410,8 +410,9 @@ def settled_hold_warnings(holds: dict | None, tip_sigma_m: float) -> list[str]:
     if not far:
         return []
     fold = ""
-    if all(not any(w["command_pa"][1:]) for w in far):  # the extension's holds, the bellows vented
-        fold = "; all of them are the extension's holds with the bellows vented, so free the fold's " + (
+    if all(not any(w["command_pa"][1:]) for w in far):  # pea alone: every bellows (b1..b4) vented
+        fold = (
+            "; all of them are the extension's holds with the bellows vented, so free the fold's "
             "softness too: --fit-also elongation_preload_softness_m"
         )
     return [
