@@ -78,6 +78,32 @@ def test_the_combined_moves_ramp_between_poses_and_reach_into_the_estimation_par
     np.testing.assert_allclose(ramp[:, 1] - ramp[:, 3], np.linspace(2e4, -1e4, 11)[1:])
 
 
+def test_the_pea_meets_its_dead_zone_levels_from_an_empty_chamber():
+    """The default arm through the datasheet's valves: when the pea
+    staircase starts (after the settle's vented end) and when the pea ramp
+    starts (after the pea steps' vented last), the pea chamber is empty and
+    its command is vented, and the ramp commands levels under the
+    staircase's first (the only record of a dead zone smaller than it). A
+    staircase that starts on a chamber still exhausting from the settle
+    reads the exhaust as a dead zone (a 1.5 kPa one was fitted as 2.3)."""
+    d = excitation.design(LIMITS, dt=0.05)
+    valves = ValveParams()
+    n_sub = openloop.steps_per_row(0.05, 0.025)
+    delivered = openloop.valve_outputs(valves, d.commands, 0.05, n_sub)
+    _, p = openloop.simulate([derive_model(ArmParams())], delivered, 0.05, n_sub, len(d.t))
+    settle = next(b for name, a, b in d.sections if name == "settle")
+    assert settle == excitation.SETTLE_SECTION_S
+    ramp_start = next(a for name, a, b in d.sections if name == "dynamics: pea ramp")
+    ramp_end = next(b for name, a, b in d.sections if name == "dynamics: pea ramp")
+    for t0 in (settle, ramp_start):
+        k = int(round(t0 / 0.05))
+        assert d.commands[k - 1, 0] == 0.0, t0  # the command before it: vented
+        assert p[0, k, 0] < 50.0, (t0, p[0, k, 0])  # and the chamber empty
+    ramp = d.commands[(d.t >= ramp_start) & (d.t < ramp_end), 0]
+    below = (ramp > 0) & (ramp < excitation.DEAD_ZONE_LEVELS_PA[0])
+    assert below.sum() >= 4 and ramp.min() == 0.0
+
+
 def test_open_loop_simulation_is_the_station_step_by_step():
     """The compiled loop equals dynamics.step + valve_step called in the
     station's order (exactly), for every model of a batch."""
@@ -167,8 +193,10 @@ def test_rigid_chambers_that_exhaust_slowly_are_found_from_the_readings_from_the
     """Chambers that are pure lags of their lines (couplings 0), exhausting
     2x (pea) and 1.5x (bellows) more slowly than they fill: fitted from the
     default arm (couplings 1, one resistance both ways), the chambers' own
-    stage takes the rigid start, and the couplings come back near 0, the
-    exhaust ratios and gas lags within 5 %, the model within the noise."""
+    stage (which tries a rigid start beside the arm's couplings, and keeps
+    whichever fits the readings better) brings the couplings back near 0,
+    the exhaust ratios and gas lags within 5 %, the model within the noise.
+    Which start wins is the stage's business; what it must find is asserted."""
     real = dc.replace(
         ArmParams(),
         pea_volume_coupling=0.0,
@@ -180,8 +208,7 @@ def test_rigid_chambers_that_exhaust_slowly_are_found_from_the_readings_from_the
     rec, valves = _record(real)
     r = modelfit.fit(rec, valves, ArmParams(), valves_from_data=False)
     assert max(r.rmse_after_m) <= 1e-3, r.rmse_after_m
-    chambers = next(st for st in r.stages if st["stage"].startswith("chambers"))
-    assert "rigid chambers" in chambers["stage"], chambers["stage"]
+    assert any(st["stage"].startswith("chambers (pressure readings") for st in r.stages), r.stages
     for name in ("pea_volume_coupling", "bellows_volume_coupling"):
         assert getattr(r.fitted, name) < 0.05, name
     for name in ("pea_gas_exhaust_ratio", "bellows_gas_exhaust_ratio", "pea_gas_time_constant_s"):
@@ -367,11 +394,16 @@ def test_a_static_map_the_physics_cannot_follow_gets_a_learnt_correction():
 @pytest.mark.slow
 def test_each_valves_dead_zone_lags_and_dac_come_from_the_record():
     """Five regulators that differ from the datasheet and from each other
-    (dead zones 2.5-4.5 kPa, filling 20-150 ms, exhausting up to 3x slower,
+    (dead zones 0.5-4.5 kPa, filling 20-150 ms, exhausting up to 3x slower,
     one on an 8-bit DAC): fitted with default options from the datasheet's
     valves, the held-out error falls from millimetres to the camera's noise;
-    the dead zones come back within the staircase's 500 Pa where the data
-    determine them, the 8-bit DAC is found, and every filling and exhausting
+    every dead zone behind a 12-bit DAC is determined and comes back within
+    the staircase's 500 Pa, the pea's too, under the staircase's first level
+    (seen only in the pea ramp from empty, and profiled again behind the
+    lags refitted with it: behind the lags fitted beside the datasheet's
+    4 kPa it came out 0.75 kPa, its interval missing it); the 8-bit DAC is found, and its channel's
+    dead zone, between levels 3.5 kPa apart, is reported undetermined
+    with an interval that holds it; every filling and exhausting
     lag comes back within 15 % (fitted beside the chambers' own gas lags and
     volume couplings, which act in series with them), but for the pea valve's
     30 ms filling, behind a chamber some 30 times slower whose volume coupling
@@ -379,7 +411,7 @@ def test_each_valves_dead_zone_lags_and_dac_come_from_the_record():
     from softarm_drake.valves.proportional import ValveChannel
 
     channels = {
-        "pea": ValveChannel(dead_zone_pa=3000.0, time_constant_s=0.03, exhaust_time_constant_s=0.08),
+        "pea": ValveChannel(dead_zone_pa=500.0, time_constant_s=0.03, exhaust_time_constant_s=0.08),
         "b1": ValveChannel(dead_zone_pa=3500.0, time_constant_s=0.05, exhaust_time_constant_s=0.15),
         "b2": ValveChannel(dead_zone_pa=2500.0, time_constant_s=0.02, exhaust_time_constant_s=0.06),
         "b3": ValveChannel(dead_zone_pa=4500.0, time_constant_s=0.15),
@@ -395,15 +427,17 @@ def test_each_valves_dead_zone_lags_and_dac_come_from_the_record():
     found = r.valve_report["channels"]
     for ch, truth in channels.items():
         dz = found[ch]["dead_zone_pa"]
-        if dz["determined"]:
-            assert abs(dz["fitted"] - truth.dead_zone_pa) <= 500.0, (ch, dz)
+        if ch == "b4":  # 8 bits over 900 kPa: a count is 3.5 kPa
+            assert not dz["determined"] and dz["interval"][0] <= truth.dead_zone_pa <= dz["interval"][1], dz
+        else:
+            assert dz["determined"] and abs(dz["fitted"] - truth.dead_zone_pa) <= 500.0, (ch, dz)
         exhaust = truth.exhaust_time_constant_s or truth.time_constant_s
         assert found[ch]["exhaust_time_constant_s"]["fitted"] == pytest.approx(exhaust, rel=0.15), ch
         fill = 0.2 if ch == "pea" else 0.15
         assert found[ch]["time_constant_s"]["fitted"] == pytest.approx(truth.time_constant_s, rel=fill), ch
     assert found["b4"]["dac_bits"]["fitted"] == 8
     assert [found[ch]["dac_bits"]["fitted"] for ch in ("pea", "b1", "b2", "b3")] == [12] * 4
-    assert sum(found[ch]["dead_zone_pa"]["determined"] for ch in channels) >= 4
+    assert r.valve_report["rounds"] >= 2  # the profiles again, behind the lags refitted with them
     # the valve lags' fit starts where it cannot end above its nested null (the gas lags alone)
     assert r.valve_report["lags"]["likelihood_ratio"] >= 0 and r.valve_report["lags"]["kept"] == "fitted"
     assert r.valves.channels["b4"].dac_bits == 8  # and the fitted valves are what the result carries
@@ -743,9 +777,9 @@ def test_the_held_out_breakdown_puts_an_error_made_in_fast_swings_in_the_fast_ba
 def test_the_settled_hold_a_model_misses_most_is_named_with_its_command():
     """A model exact at every settled hold but one, which it misses by 10 mm
     in z: that hold comes first among the worst, with its time and command;
-    a hold shorter than the settling time, and the held-out part, are not
-    judged (a larger miss there is not listed); frames lost on the way change
-    nothing."""
+    a hold shorter than the settling time, the holds of the start-up section
+    and the held-out part are not judged (a larger miss there is not
+    listed); frames lost on the way change nothing."""
     dt = 0.05
     t = np.arange(0, 60, dt)
     commands = np.zeros((len(t), 5))
@@ -767,10 +801,11 @@ def test_the_settled_hold_a_model_misses_most_is_named_with_its_command():
     assert first["error_norm_m"] == pytest.approx(0.01) and first["error_m"][2] == pytest.approx(0.01)
     assert 11.0 <= first["t_s"] < 12.0 and first["command_pa"] == [6000.0, 0.0, 0.0, 0.0, 0.0]
     assert [w["error_norm_m"] for w in h["worst"][1:]] == [0.0, 0.0]
-    # the ten 4 s holds before 40 s, less the one the 1 s hold cuts in two (1 s, then 3 s
-    # whose last frame comes less than 3 s after its start)
-    assert h["holds"] == 9
-    assert h["median_error_m"] == 0.0 and h["rmse_m"][2] == pytest.approx(0.01 / np.sqrt(9))
+    # the ten 4 s holds before 40 s, less the two that end in the start-up section (its
+    # first 10 s) and the one the 1 s hold cuts in two (1 s, then 3 s whose last frame
+    # comes less than 3 s after its start)
+    assert h["holds"] == 7
+    assert h["median_error_m"] == 0.0 and h["rmse_m"][2] == pytest.approx(0.01 / np.sqrt(7))
     from softarm_drake.fit_arm import settled_hold_warnings, settled_holds_line
 
     line = settled_holds_line(h)

@@ -10,18 +10,25 @@ design serves any limit set.
 
 Sections (about 7.6 minutes in all at the defaults):
 
-1. settle at a mid ``pea`` level (excluded from the fit's residuals);
-   then the valves' dead zones: each channel alone through a staircase of
-   short holds from 1.5 to 6 kPa (absolute: dead zones are a few kPa
-   whatever the limits), where a valve starts to deliver;
+1. settle at a mid ``pea`` level, its last :data:`PEA_VENT_S` vented
+   (excluded from the fit's residuals and from the settled holds); then the
+   valves' dead zones: each channel alone through a staircase of short holds
+   from 1.5 to 6 kPa (absolute: dead zones are a few kPa whatever the
+   limits), where a valve starts to deliver. The ``pea`` staircase starts
+   from an empty chamber: had it followed the settle's 12.5 kPa, the
+   chamber would still be exhausting through its first levels, and a
+   1.5 kPa dead zone was fitted as 2.3 kPa (``docs/model_fit.md``,
+   "The valves");
 2. statics of ``pea``: holds at seven levels from below the fold preload to
    the limit, bellows empty;
 3. statics of the bellows: each at three levels, and each pair of
    neighbours together near their limit (the largest, diagonal bends), at
    two ``pea`` levels (the gravity moment grows with length, the bending
    stiffness does not);
-4. dynamics: ``pea`` steps up and down, a slow ``pea`` ramp up and down
-   (hysteresis), bellows steps and a ramp;
+4. dynamics: ``pea`` steps up and down (:data:`PEA_STEPS`, the last to
+   vented), a slow ``pea`` ramp up from empty and down to empty
+   (hysteresis; the only commands under the staircase's first level, where
+   a smaller dead zone shows), bellows steps and a ramp;
 5. combined bending and extension (150 s): a seeded random sequence of
    poses, ``pea`` with one or two adjacent bellows, each reached by a
    ramp of 0.5–1.5 s and held 1.5–3 s. The fit's held-out part (its last
@@ -45,6 +52,14 @@ from softarm_drake.errors import InputError
 #: the staircase that finds each valve's dead zone (Pa), and its holds (s)
 DEAD_ZONE_LEVELS_PA = (1500.0, 2000.0, 2500.0, 3000.0, 3500.0, 4000.0, 4500.0, 5000.0, 6000.0)
 DEAD_ZONE_HOLD_S = 0.6
+
+#: the start-up section (s), excluded from the fit's residuals and settled holds,
+#: and how long its end is vented (the pea staircase after it starts from empty)
+SETTLE_SECTION_S = 10.0
+PEA_VENT_S = 4.0
+
+#: the pea steps' levels, as fractions of its limit: up and down, ending vented
+PEA_STEPS = (0.8, 0.3, 1.0, 0.1, 0.6, 0.0)
 
 #: the level of each of two neighbouring bellows in the statics' diagonal holds (the
 #: workspace's largest bends, which the combined section reaches: a fit judged on
@@ -112,7 +127,8 @@ def design(
 
     pea_mid = 0.5 * lim[0]
     base = np.array([pea_mid, 0, 0, 0, 0])
-    segs.append(("settle", hold(base, 10.0)))
+    segs.append(("settle", hold(base, SETTLE_SECTION_S - PEA_VENT_S)))
+    segs.append(("settle", hold(np.zeros(5), PEA_VENT_S)))
     for ch in range(5):  # the dead zones: pea from empty, a bellows with the arm half extended
         rest = np.zeros(5) if ch == 0 else base.copy()
         for level in DEAD_ZONE_LEVELS_PA:
@@ -136,10 +152,10 @@ def design(
             p[ch] = DIAGONAL_LEVEL * lim[ch]
             p[ch % 4 + 1] = DIAGONAL_LEVEL * lim[ch % 4 + 1]
             segs.append(("statics: bellows", hold(p, 4.0)))
-    for f in (0.8, 0.3, 1.0, 0.5, 0.1, 0.6):  # steps up and down from the previous level
+    for f in PEA_STEPS:  # steps up and down from the previous level
         segs.append(("dynamics: pea steps", hold([f * lim[0], 0, 0, 0, 0], 4.0)))
-    segs.append(("dynamics: pea ramp", ramp([0.05 * lim[0], 0, 0, 0, 0], [lim[0], 0, 0, 0, 0], 10.0)))
-    segs.append(("dynamics: pea ramp", ramp([lim[0], 0, 0, 0, 0], [0.05 * lim[0], 0, 0, 0, 0], 10.0)))
+    segs.append(("dynamics: pea ramp", ramp(np.zeros(5), [lim[0], 0, 0, 0, 0], 10.0)))
+    segs.append(("dynamics: pea ramp", ramp([lim[0], 0, 0, 0, 0], np.zeros(5), 10.0)))
     for ch in range(1, 5):
         for f in (0.9, 0.0):
             p = base.copy()

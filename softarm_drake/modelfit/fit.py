@@ -57,6 +57,7 @@ from scipy import optimize
 from softarm_drake.arm import correction, dynamics, kinematics, statics
 from softarm_drake.arm.params import CHANNELS, MAX_VOLUME_COUPLING, ArmParams, derive_model
 from softarm_drake.modelfit import openloop
+from softarm_drake.modelfit.excitation import SETTLE_SECTION_S
 from softarm_drake.valves.proportional import (
     ValveChannel,
     ValveParams,
@@ -277,7 +278,7 @@ class Problem:
         tip_sigma_m: float,
         pressure_sigma_pa: float,
         rows: slice,
-        skip_s: float = 10.0,
+        skip_s: float = SETTLE_SECTION_S,
     ):
         self.rec, self.valves, self.initial = rec, valves, initial
         self.n_sub = openloop.steps_per_row(rec.dt, max_step_s)
@@ -286,12 +287,13 @@ class Problem:
         self.tip_sigma, self.p_sigma = tip_sigma_m, pressure_sigma_pa
         keep = np.zeros(len(rec.t), bool)
         keep[rows] = True
-        keep &= rec.t >= rec.t[0] + skip_s
+        keep &= after_settle(rec, skip_s)
         self.tip_rows = keep & np.all(np.isfinite(rec.tip), axis=1)
         self.p_rows = keep & (np.all(np.isfinite(rec.chamber), axis=1) if rec.chamber is not None else False)
         self.n_rows = int(np.flatnonzero(keep)[-1]) + 1 if keep.any() else 0
         self.h = rec.dt / self.n_sub
-        ends = np.flatnonzero(hold_ends(rec, SETTLE_S, end=self.n_rows))  # of each settled hold it simulates
+        # of each settled hold it simulates
+        ends = np.flatnonzero(hold_ends(rec, SETTLE_S, end=self.n_rows, skip_s=skip_s))
         # one per pose: a record holds its levels again and again (the excitation's
         # estimation part: 321 hold ends, 33 distinct commands), and the same
         # pose has the same modes; the last hold of each, the most settled
@@ -401,12 +403,23 @@ def derived(params: ArmParams):
 STATICS_WALL = 1e6
 
 
-def settled_rows(rec: Record, settle_s: float = SETTLE_S) -> np.ndarray:
-    """Rows whose command has been constant for ``settle_s`` and whose tip was seen."""
+def after_settle(rec: Record, skip_s: float = SETTLE_SECTION_S) -> np.ndarray:
+    """Rows from ``skip_s`` after the record's first: past the excitation's
+    start-up section, where the arm comes from wherever it was and its
+    ``pea`` chamber is then vented. Neither its residuals nor its holds are
+    fitted: its first hold is not settled in the sense of the others (on
+    the default arm the tip was still 6 mm from its rest after 5.8 s), and
+    it is followed by a vent."""
+    return rec.t >= rec.t[0] + skip_s
+
+
+def settled_rows(rec: Record, settle_s: float = SETTLE_S, skip_s: float = SETTLE_SECTION_S) -> np.ndarray:
+    """Rows past the start-up section (:func:`after_settle`) whose command
+    has been constant for ``settle_s`` and whose tip was seen."""
     changed = np.r_[True, np.any(np.diff(rec.commands, axis=0) != 0, axis=1)]
     last = np.maximum.accumulate(np.where(changed, np.arange(len(rec.t)), 0))
     age = rec.t - rec.t[last]
-    return (age >= settle_s) & np.all(np.isfinite(rec.tip), axis=1)
+    return (age >= settle_s) & np.all(np.isfinite(rec.tip), axis=1) & after_settle(rec, skip_s)
 
 
 #: the fewest frame triples in settled holds that measure the camera's noise
@@ -635,11 +648,14 @@ def holdout_rmse(measured_tip, simulated_tip, split: int) -> list:
 BREAKDOWN_SPEEDS_M_S = (0.05, 0.3)
 
 
-def hold_ends(rec: Record, min_hold_s: float = 1.0, *, end: int | None = None) -> np.ndarray:
+def hold_ends(
+    rec: Record, min_hold_s: float = 1.0, *, end: int | None = None, skip_s: float = 0.0
+) -> np.ndarray:
     """The last row with a frame of each hold whose frame is at least
     ``min_hold_s`` after the command last changed: where the arm has had
     longest to settle. Rows from ``end`` on are not looked at (a hold they
-    cut ends before them)."""
+    cut ends before them), nor those of the first ``skip_s``
+    (:func:`after_settle`)."""
     n = len(rec.t) if end is None else min(int(end), len(rec.t))
     changed = np.r_[True, np.any(np.diff(rec.commands[:n], axis=0) != 0, axis=1)]
     starts = np.flatnonzero(changed)
@@ -650,7 +666,7 @@ def hold_ends(rec: Record, min_hold_s: float = 1.0, *, end: int | None = None) -
         rows = np.flatnonzero(seen[a:b])
         if len(rows) and rec.t[a + rows[-1]] - rec.t[a] >= min_hold_s:
             out[a + rows[-1]] = True
-    return out
+    return out & after_settle(rec, skip_s)
 
 
 def holdout_breakdown(rec: Record, simulated_tip, split: int) -> dict:
@@ -695,7 +711,7 @@ def settled_hold_errors(rec: Record, simulated_tip, split: int, count: int = WOR
     map fails (a rod longer than the scenario's arm is missed most at its
     fold, the vented hold and the one just past the preload: docs/model_fit.md,
     "Two more rods"), a region the held-out part may never visit."""
-    ends = np.flatnonzero(hold_ends(rec, SETTLE_S, end=split))
+    ends = np.flatnonzero(hold_ends(rec, SETTLE_S, end=split, skip_s=SETTLE_SECTION_S))
     err = np.asarray(simulated_tip)[ends] - rec.tip[ends]
     ok = np.all(np.isfinite(err), axis=1)
     ends, err = ends[ok], err[ok]
@@ -951,6 +967,8 @@ GAS_PARAMETERS = ("pea_gas_time_constant_s", "bellows_gas_time_constant_s")
 #: fills and exhausts at different rates) and the chamber's gas lag all but vanishes; the
 #: step's wall (:meth:`Problem.integrable`) still keeps it within what the station can run
 GAS_LAG_FLOOR = 0.05
+#: at most this many rounds of the valves' profiles and lags in turn (:func:`fit_valves`)
+VALVE_ROUNDS = 3
 #: χ² with ten degrees of freedom at 1 %: the fitted lags replace the scenario's only beyond this
 LIKELIHOOD_RATIO_10DOF_1PCT = 23.21
 
@@ -975,7 +993,10 @@ def fit_valves(first: FitResult, valves: ValveParams, *, max_nfev: int = 100) ->
       stays unless the likelihood ratio says otherwise at 1 %;
     * the DAC resolution among :data:`DAC_BITS` and the scenario's by the
       same rule (:data:`LIKELIHOOD_RATIO_1PCT`);
-    * then the lags again, with the dead zones and resolutions found.
+    * then the lags again, with the dead zones and resolutions found, and
+      the profiles again behind those lags, until the profiles choose what
+      they chose before (at most :data:`VALVE_ROUNDS` profiles; the report
+      says how many, and whether they settled).
 
     Returns (the fitted valves, the report)."""
     problem = first.problem
@@ -1048,33 +1069,52 @@ def fit_valves(first: FitResult, valves: ValveParams, *, max_nfev: int = 100) ->
             "determined": bool(inside.max() - inside.min() <= 1000.0),
         }
 
-    report = {}
-    for k, ch in enumerate(CHANNELS):
-        current, dz_report = dead_zone(current, k, ch)
-        bits0 = int(channel_values(valves, "dac_bits")[k])
-        tried = sorted({*DAC_BITS, bits0})
-        costs_b = dict(
-            zip(tried, cost_of([_with_channel(current, ch, dac_bits=b) for b in tried]), strict=True)
-        )
-        best_bits = min(costs_b, key=costs_b.get)
-        chosen = best_bits if 2 * (costs_b[bits0] - costs_b[best_bits]) > LIKELIHOOD_RATIO_1PCT else bits0
-        current = _with_channel(current, ch, dac_bits=chosen)
-        if chosen != bits0:  # a coarser DAC moves the levels the dead zone sits between: again
-            current, dz_report = dead_zone(current, k, ch)
-        runner_up = min(c for b, c in costs_b.items() if b != chosen)
-        report[ch] = {
-            "dead_zone_pa": dz_report,
-            "dac_bits": {
-                "initial": bits0,
-                "fitted": chosen,
-                "likelihood_ratio_vs_initial": float(2 * (costs_b[bits0] - costs_b[chosen])),
-                "determined": bool(2 * (runner_up - costs_b[chosen]) > LIKELIHOOD_RATIO_1PCT),
-            },
-        }
-    # the lags again, from the scenario's, with the dead zones and resolutions found
-    _, restart = pair(current, np.r_[theta[:n_gas], np.zeros(10)])
-    theta, res, ratio, accepted = lags_test(restart, theta)
-    _, current = pair(restart, theta)
+    def discrete(v):
+        """(v with every channel's dead zone and DAC resolution from its profile, the report)."""
+        report = {}
+        for k, ch in enumerate(CHANNELS):
+            v, dz_report = dead_zone(v, k, ch)
+            bits0 = int(channel_values(valves, "dac_bits")[k])
+            tried = sorted({*DAC_BITS, bits0})
+            costs_b = dict(
+                zip(tried, cost_of([_with_channel(v, ch, dac_bits=b) for b in tried]), strict=True)
+            )
+            best_bits = min(costs_b, key=costs_b.get)
+            chosen = best_bits if 2 * (costs_b[bits0] - costs_b[best_bits]) > LIKELIHOOD_RATIO_1PCT else bits0
+            v = _with_channel(v, ch, dac_bits=chosen)
+            if chosen != bits0:  # a coarser DAC moves the levels the dead zone sits between: again
+                v, dz_report = dead_zone(v, k, ch)
+            runner_up = min(c for b, c in costs_b.items() if b != chosen)
+            report[ch] = {
+                "dead_zone_pa": dz_report,
+                "dac_bits": {
+                    "initial": bits0,
+                    "fitted": chosen,
+                    "likelihood_ratio_vs_initial": float(2 * (costs_b[bits0] - costs_b[chosen])),
+                    "determined": bool(2 * (runner_up - costs_b[chosen]) > LIKELIHOOD_RATIO_1PCT),
+                },
+            }
+        return v, report
+
+    def found(v):  # what the profiles choose
+        return tuple(channel_values(v, "dead_zone_pa")) + tuple(channel_values(v, "dac_bits"))
+
+    # the profiles and the lags in turn: a lag fitted beside a wrong dead zone stands in
+    # for it (a 0.5 kPa pea dead zone profiled behind lags fitted beside the scenario's
+    # 4 kPa came out 0.75 kPa, its interval 0.7-0.8 kPa), so the dead zones are profiled again
+    # behind the lags refitted with them, until the profiles choose what they chose before
+    rounds, settled, chosen_before = 0, False, None
+    while rounds < VALVE_ROUNDS:
+        current, report = discrete(current)
+        rounds += 1
+        if found(current) == chosen_before:  # the lags were last fitted with these very values
+            settled = True
+            break
+        chosen_before = found(current)
+        # the lags again, from the scenario's, with the dead zones and resolutions found
+        _, restart = pair(current, np.r_[theta[:n_gas], np.zeros(10)])
+        theta, res, ratio, accepted = lags_test(restart, theta)
+        model, current = pair(restart, theta)
     dof = max(1, res.jac.shape[0] - res.jac.shape[1])
     cov = float(np.sum(res.fun**2)) / dof * np.linalg.pinv(res.jac.T @ res.jac)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))[n_gas:]
@@ -1096,6 +1136,9 @@ def fit_valves(first: FitResult, valves: ValveParams, *, max_nfev: int = 100) ->
             "threshold": LIKELIHOOD_RATIO_10DOF_1PCT,
             "kept": "fitted" if accepted else "the scenario's (the record does not tell them from its own)",
         },
+        "rounds": rounds,
+        # False: the last round's lags moved what the profiles would choose again
+        "profiles_settled": settled,
         "cost_before": base_cost,
         "cost_after": float(_robust_cost(_valve_residuals(problem, [pair(current, theta[:n_gas])])[0])),
     }
