@@ -286,6 +286,9 @@ def test_a_hysteretic_arm_gets_its_hysteresis_without_being_asked(tmp_path):
     assert max(r.rmse_after_m) <= 1e-3, r.rmse_after_m
     assert r.fitted.hysteresis_pressure_pa == pytest.approx(300.0, rel=0.1)
     assert r.verdict["verdict"] == "within noise"
+    # behind its datasheet's valves the profiles keep the values the lags were fitted beside:
+    # one profile and one lag fit, settled
+    assert r.valve_report["rounds"] == 1 and r.valve_report["profiles_settled"], r.valve_report
     fitted = {k: v for k, v in dc.asdict(r.fitted).items()}
     true_tip = _pid_trial(tmp_path, "real", dc.asdict(real))
     predicted = _pid_trial(tmp_path, "fitted", fitted)

@@ -995,8 +995,10 @@ def fit_valves(first: FitResult, valves: ValveParams, *, max_nfev: int = 100) ->
       same rule (:data:`LIKELIHOOD_RATIO_1PCT`);
     * then the lags again, with the dead zones and resolutions found, and
       the profiles again behind those lags, until the profiles choose what
-      they chose before (at most :data:`VALVE_ROUNDS` profiles; the report
-      says how many, and whether they settled).
+      the lags were last fitted beside (at most :data:`VALVE_ROUNDS`
+      profiles; the report says how many, and whether they settled). Where
+      the first profiles keep the scenario's values, beside which the lags
+      were first fitted, that is one profile and one lag fit.
 
     Returns (the fitted valves, the report)."""
     problem = first.problem
@@ -1042,7 +1044,7 @@ def fit_valves(first: FitResult, valves: ValveParams, *, max_nfev: int = 100) ->
 
     current = dc.replace(valves, channels=dict(valves.channels))
     base_cost = _robust_cost(_valve_residuals(problem, [pair(current, np.zeros(n_gas))])[0])
-    theta, _, _, _ = lags_test(current, np.zeros(n_gas + 10))
+    theta, res, ratio, accepted = lags_test(current, np.zeros(n_gas + 10))
     model, current = pair(current, theta)
 
     def cost_of(sets):  # a set whose arm diverges costs infinitely much
@@ -1102,8 +1104,10 @@ def fit_valves(first: FitResult, valves: ValveParams, *, max_nfev: int = 100) ->
     # the profiles and the lags in turn: a lag fitted beside a wrong dead zone stands in
     # for it (a 0.5 kPa pea dead zone profiled behind lags fitted beside the scenario's
     # 4 kPa came out 0.75 kPa, its interval 0.7-0.8 kPa), so the dead zones are profiled again
-    # behind the lags refitted with them, until the profiles choose what they chose before
-    rounds, settled, chosen_before = 0, False, None
+    # behind the lags refitted with them, until the profiles choose what the lags were last
+    # fitted beside: first the scenario's values (where the profiles keep them, as on an arm
+    # behind its datasheet's valves, one profile and one lag fit are all it takes)
+    rounds, settled, chosen_before = 0, False, found(current)
     while rounds < VALVE_ROUNDS:
         current, report = discrete(current)
         rounds += 1
