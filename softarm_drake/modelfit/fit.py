@@ -649,7 +649,7 @@ BREAKDOWN_SPEEDS_M_S = (0.05, 0.3)
 
 
 def hold_ends(
-    rec: Record, min_hold_s: float = 1.0, *, end: int | None = None, skip_s: float = 0.0
+    rec: Record, min_hold_s: float = 1.0, *, end: int | None = None, skip_s: float = SETTLE_SECTION_S
 ) -> np.ndarray:
     """The last row with a frame of each hold whose frame is at least
     ``min_hold_s`` after the command last changed: where the arm has had
@@ -711,7 +711,7 @@ def settled_hold_errors(rec: Record, simulated_tip, split: int, count: int = WOR
     map fails (a rod longer than the scenario's arm is missed most at its
     fold, the vented hold and the one just past the preload: docs/model_fit.md,
     "Two more rods"), a region the held-out part may never visit."""
-    ends = np.flatnonzero(hold_ends(rec, SETTLE_S, end=split, skip_s=SETTLE_SECTION_S))
+    ends = np.flatnonzero(hold_ends(rec, SETTLE_S, end=split))
     err = np.asarray(simulated_tip)[ends] - rec.tip[ends]
     ok = np.all(np.isfinite(err), axis=1)
     ends, err = ends[ok], err[ok]
