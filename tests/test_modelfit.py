@@ -404,9 +404,9 @@ def test_each_valves_dead_zone_lags_and_dac_come_from_the_record():
     the staircase's 500 Pa, the pea's too, under the staircase's first level
     (seen only in the pea ramp from empty, and profiled again behind the
     lags refitted with it: behind the lags fitted beside the datasheet's
-    4 kPa it came out 0.75 kPa, its interval missing it); the 8-bit DAC is found, and its channel's
-    dead zone, between levels 3.5 kPa apart, is reported undetermined
-    with an interval that holds it; every filling and exhausting
+    4 kPa it came out 0.75 kPa, its interval missing it); the 8-bit DAC is
+    found, and its channel's dead zone, between levels 3.5 kPa apart, is
+    reported undetermined with an interval that holds it; every filling and exhausting
     lag comes back within 15 % (fitted beside the chambers' own gas lags and
     volume couplings, which act in series with them), but for the pea valve's
     30 ms filling, behind a chamber some 30 times slower whose volume coupling
