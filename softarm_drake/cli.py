@@ -85,6 +85,53 @@ def signals_held():
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
+class StopRequests:
+    """The signals that asked a run to stop (:func:`stop_requests`)."""
+
+    def __init__(self):
+        self.reason = ""
+
+    def __call__(self, root_context=None) -> str:
+        """The first signal's stop reason (:func:`stop_reason`), or ""."""
+        return self.reason
+
+
+@contextlib.contextmanager
+def stop_requests():
+    """While the block runs, the first SIGINT, SIGTERM or SIGHUP asks the
+    run to stop instead of raising: the returned :class:`StopRequests` says
+    why, and a trial runner that polls it (``run_trials(stop=...)``) ends the
+    trial at its next step, keeps what it recorded, and vents (a job that can
+    be resumed saves its part). A second signal raises as usual
+    (:data:`_HANDLERS`), so a stuck run still stops. Main thread only;
+    elsewhere nothing is caught."""
+    requests = StopRequests()
+    if threading.current_thread() is not threading.main_thread():
+        yield requests
+        return
+
+    def ask(signum, frame):
+        if requests.reason:  # the second one: out, as without this block
+            _HANDLERS[signum](signum, frame)
+        requests.reason = stop_reason(KeyboardInterrupt() if signum == signal.SIGINT else Terminated(signum))
+
+    previous = {sig: signal.signal(sig, ask) for sig in _HANDLERS}
+    try:
+        yield requests
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def exit_code_of(reason: str) -> int:
+    """The exit code of a run stopped by :func:`stop_requests`' ``reason``
+    (the codes :func:`command` gives the same signal raised)."""
+    if reason.startswith("interrupted"):
+        return EXIT_INTERRUPTED
+    name = reason[reason.find("(") + 1 : reason.rfind(")")]
+    return 128 + signal.Signals[name].value
+
+
 def command(build_parser, *, default_subcommand: str | None = None):
     """Decorate a command's ``main(args) -> int``: the wrapper takes ``argv``
     (default ``sys.argv[1:]``), parses it with ``build_parser()`` (argparse

@@ -1,6 +1,6 @@
 """Fit the arm model to a real arm (``docs/model_fit.md``).
 
-python -m softarm_drake.fit_arm experiment [--scenario FILE|NAME] [--out DIR] [--seed N]
+python -m softarm_drake.fit_arm experiment [--scenario FILE|NAME] [--out DIR] [--seed N] [--resume]
 python -m softarm_drake.fit_arm fit --data excitation.csv [--scenario FILE|NAME] [--initial FILE|NAME]
                                       [--[no-]hysteresis] [--[no-]correction] [--fit-also NAME,...]
                                       [--hold NAME,...] [--holdout 0.3] [--tip-sigma 0.0005]
@@ -8,6 +8,7 @@ python -m softarm_drake.fit_arm fit --data excitation.csv [--scenario FILE|NAME]
 """
 
 import dataclasses as dc
+import os
 import sys
 import time
 from pathlib import Path
@@ -20,6 +21,7 @@ EXAMPLES = """\
   python -m softarm_drake.fit_arm experiment --out out/excitation            # on the simulated station
   python -m softarm_drake.rig_emulator --scenario my_arm.yaml &                  # (or a real rig)
   python -m softarm_drake.fit_arm experiment --scenario rig --out out/excitation
+  python -m softarm_drake.fit_arm experiment --scenario rig --out out/excitation --resume  # after Ctrl-C
   python -m softarm_drake.fit_arm fit --data out/excitation/excitation.csv --out out/fit
   python -m softarm_drake.simulate --scenario my_fitted.yaml  # it says arm_file: out/fit/arm_fitted.yaml
 """
@@ -36,6 +38,12 @@ def build_parser():
     )
     cli.add_scenario(e, "paper_control_test", help="the station to excite (station: sim or rig)")
     e.add_argument("--seed", type=int, default=0, help="seed of the combined-move section")
+    e.add_argument(
+        "--resume",
+        action="store_true",
+        help="finish an interrupted experiment (Ctrl-C, SIGTERM, a lost rig link: what it recorded is "
+        "kept in OUT.partial/) from the step it stopped at, after a settle of its own",
+    )
     cli.add_lcm_url(e)
     cli.add_lcm_log(e)
     cli.add_outputs(e, "out/excitation")
@@ -121,15 +129,65 @@ def build_parser():
     return p
 
 
+def partial_dir(out: Path) -> Path:
+    """Where an interrupted experiment keeps its parts: beside ``--out``."""
+    return out.with_name(f"{out.name}.partial")
+
+
+def _fingerprint(scenario, design, seed: int) -> dict:
+    """What a resumed experiment must share with the part it continues."""
+    import hashlib
+
+    import numpy as np
+
+    c = scenario.controller
+    digest = hashlib.sha256(np.ascontiguousarray(design.commands).tobytes()).hexdigest()
+    return {
+        "scenario": scenario.name,
+        "station": scenario.station,
+        "seed": seed,
+        "command_period_s": c.period_s,
+        "command_offset_s": c.offset_s,
+        "row_period_s": scenario.simulation.log_period_s,
+        "design_sha256": digest,
+    }
+
+
 def cmd_experiment(args) -> int:
+    import json
+
     from softarm_drake.config.scenario import load_scenario, validate_scenario
+    from softarm_drake.modelfit import excitation
     from softarm_drake.modelfit import experiment as ex
+    from softarm_drake.modelfit.records import read_csv
 
     scenario_file = cli.resolve_file("scenario", args.scenario)
     scenario = load_scenario(scenario_file, cli.scenario_text(args))
     scenario = cli.apply_rig_options(scenario, args)
     design = ex.make_design(scenario, seed=args.seed)
-    scenario = ex.experiment_scenario(scenario, design)
+    limits = scenario.controller.pressure_limit_pa
+    fingerprint = _fingerprint(scenario, design, args.seed)
+    partial = partial_dir(args.out)
+    kept, progress = None, {"fingerprint": fingerprint, "resume_from_s": 0.0, "parts": [], "sections": []}
+    if args.resume:
+        if not (partial / "progress.json").is_file():
+            raise InputError(f"--resume: no interrupted experiment to resume in {partial}")
+        progress = json.loads((partial / "progress.json").read_text())
+        if progress.get("fingerprint") != fingerprint:
+            raise InputError(
+                f"--resume: {partial} holds an experiment with other settings (scenario, seed, limits or "
+                "periods); rerun with the same ones, or delete it and start afresh without --resume"
+            )
+        kept = read_csv(partial / "excitation.csv", limits)
+        part_design = excitation.resumed(design, progress["resume_from_s"], limits)
+    else:
+        if partial.exists():
+            raise InputError(
+                f"{partial} holds an interrupted experiment: finish it with --resume, "
+                "or delete it to start afresh"
+            )
+        part_design = design
+    scenario = ex.experiment_scenario(scenario, part_design)
     try:
         validate_scenario(scenario)
     except ValueError as exc:
@@ -139,13 +197,13 @@ def cmd_experiment(args) -> int:
 
         require_rendering(scenario.camera)
     from softarm_drake import runs
-    from softarm_drake.modelfit.plots import plot_record
-    from softarm_drake.modelfit.records import write_csv
     from softarm_drake.simulation.diagram import build_diagram
 
     task = ex.ExperimentTask(scenario, scenario_file)
     c = scenario.controller
-    controller = ex.ScheduleController(commands=design.commands, period_s=c.period_s, offset_s=c.offset_s)
+    controller = ex.ScheduleController(
+        commands=part_design.commands, period_s=c.period_s, offset_s=c.offset_s
+    )
     ad = build_diagram(scenario, controller=controller)
     run_log = None
     if ad.station.kind == "rig":
@@ -154,17 +212,100 @@ def cmd_experiment(args) -> int:
         header = scenario_header(scenario, "fit_arm experiment", scenario_file=str(scenario_file))
         run_log = cli.open_lcm_log(args, ad.station.bus, header)
     t0 = time.perf_counter()
-    run = runs.run_task(scenario, task, ad, quiet=args.quiet)
+    with cli.stop_requests() as stop:
+        run = runs.run_task(scenario, task, ad, quiet=args.quiet, stop=stop)
     result = run.trials[0]
-    if result.link_fault:
+    rec = ex.record_from_run(result, part_design, scenario)
+    start = float(progress["resume_from_s"])  # the part's start in the design (s)
+    offset = 0.0 if kept is None else float(kept.t[-1] + kept.dt)  # and in the joined record
+    settle = 0.0 if kept is None else excitation.SETTLE_SECTION_S  # the part's own settle, in its time
+
+    def design_time(t_part: float) -> float:
+        return start + t_part - settle
+
+    complete = result.duration_s >= part_design.duration_s - 0.5 * part_design.dt
+    part = {
+        "design_from_s": start,
+        "record_from_s": offset,
+        "ended": "complete" if complete else stop.reason or result.link_fault or result.terminated,
+        "wall_time_s": time.perf_counter() - t0,
+    }
+    if not complete:
+        return _keep_part(
+            args, partial, progress, part, kept, rec, part_design, design_time, run_log, stop.reason
+        )
+    joined = rec if kept is None else ex.join(kept, rec)
+    part |= {"design_to_s": design.duration_s, "rows": len(rec.t)}
+    sections = progress["sections"] + [[n, a + offset, b + offset] for n, a, b in part_design.sections]
+    progress["parts"].append(part)
+    _write_experiment(args, scenario, scenario_file, joined, design, sections, progress, result, run_log, t0)
+    if args.resume:
+        import shutil
+
+        shutil.rmtree(partial, ignore_errors=True)
+    return EXIT_OK
+
+
+def _keep_part(args, partial, progress, part, kept, rec, part_design, design_time, run_log, stopped) -> int:
+    """An interrupted part: what it recorded up to the step or hold it
+    resumes from, joined to the parts before, into ``partial`` (all or
+    nothing); the exit code of what stopped it."""
+    from softarm_drake.modelfit import experiment as ex
+    from softarm_drake.modelfit.records import write_csv
+
+    point = ex.resume_from(part_design, rec)
+    code = cli.exit_code_of(stopped) if stopped else EXIT_FAULT
+    if point is None:  # nothing past the part's settle: the last saved part stands
         if run_log is not None:
             run_log.close()
-        print(f"FAULT: {result.link_fault}; nothing written", file=sys.stderr)
-        return EXIT_FAULT
-    rec = ex.record_from_run(result, design, scenario)
+        where = f"; {partial} is as it was: resume with --resume" if kept is not None else "; nothing kept"
+        print(
+            f"{'FAULT' if not stopped else 'stopped'}: {part['ended']} within the settle{where}",
+            file=sys.stderr,
+        )
+        return code
+    new = ex.cut(rec, point)
+    joined = new if kept is None else ex.join(kept, new)
+    resume_s = design_time(point)
+    part |= {"design_to_s": resume_s, "rows": len(new.t)}
+    progress["sections"] += [
+        [n, a + part["record_from_s"], min(b, point) + part["record_from_s"]]
+        for n, a, b in part_design.sections
+        if a < point
+    ]
+    progress["parts"].append(part)
+    progress["resume_from_s"] = resume_s
+    k = len(progress["parts"])
+    with atomic_output_dir(partial) as out:
+        if partial.exists():
+            for old in partial.glob("run_part*.lcmlog"):  # the parts before: kept as they are
+                os.link(old, out / old.name)
+        write_csv(out / "excitation.csv", joined)
+        if run_log is not None:
+            run_log.close()
+            if run_log.into_out:
+                run_log.path.replace(out / f"run_part{k}.lcmlog")
+        write_json(out / "progress.json", progress)
+    print(
+        f"{'stopped' if stopped else 'FAULT'}: {part['ended']}; kept {joined.t[-1] + joined.dt:.0f} s of the "
+        f"excitation in {partial} (to {resume_s:.1f} s of its design); finish it with the same command and "
+        "--resume",
+        file=sys.stderr,
+    )
+    return code
+
+
+def _write_experiment(
+    args, scenario, scenario_file, rec, design, sections, progress, result, run_log, t0
+) -> None:
+    from softarm_drake.modelfit.plots import plot_record
+    from softarm_drake.modelfit.records import write_csv
+
+    partial = partial_dir(args.out)
+    c = scenario.controller
     with atomic_output_dir(args.out) as out:
         write_csv(out / "excitation.csv", rec)
-        plot_record(rec, out / "excitation.png", design.sections)
+        plot_record(rec, out / "excitation.png", [tuple(x) for x in sections])
         seen = int((rec.tip[:, 0] == rec.tip[:, 0]).sum())
         summary = {
             "scenario": scenario.name,
@@ -173,23 +314,30 @@ def cmd_experiment(args) -> int:
             "data_file": "excitation.csv",
             "rows": len(rec.t),
             "row_period_s": rec.dt,
-            "duration_s": design.duration_s,
+            "duration_s": float(rec.t[-1] + rec.dt),
+            "design_duration_s": design.duration_s,
             "tip_frames": seen,
             "chamber_pressures": rec.chamber is not None,
             "command_period_s": c.period_s,
-            "sections": [{"name": n, "start_s": a, "end_s": b} for n, a, b in design.sections],
-            "seed": args.seed,
+            "sections": [{"name": n, "start_s": a, "end_s": b} for n, a, b in sections],
+            "parts": progress["parts"],
+            "seed": progress["fingerprint"]["seed"],
             "ground_truth": result.truth_source,
             "plots": ["excitation.png"],
             "wall_time_s": time.perf_counter() - t0,
         }
+        for k, _ in enumerate(progress["parts"][:-1], start=1):  # the interrupted parts' run logs
+            log = partial / f"run_part{k}.lcmlog"
+            if log.is_file():
+                os.link(log, out / log.name)
+                progress["parts"][k - 1]["lcm_log"] = log.name
         summary["lcm_log"] = cli.place_lcm_log(run_log, out)
         write_json(out / "experiment.json", summary)
+    resumed = f" in {len(progress['parts'])} parts" if len(progress["parts"]) > 1 else ""
     print(
         f"wrote {args.out}/excitation.csv: {len(rec.t)} rows at {rec.dt:g} s, {seen} tip frames, "
-        f"{design.duration_s:.0f} s of excitation; plot excitation.png"
+        f"{rec.t[-1] + rec.dt:.0f} s of excitation{resumed}; plot excitation.png"
     )
-    return EXIT_OK
 
 
 def cmd_fit(args) -> int:

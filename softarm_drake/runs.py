@@ -10,12 +10,13 @@ import time
 from softarm_drake import cli
 
 
-def run_task(scenario, task, ad, *, quiet: bool, meshcat=None, desc: str | None = None, view=None):
+def run_task(scenario, task, ad, *, quiet: bool, meshcat=None, desc: str | None = None, view=None, stop=None):
     """:func:`~softarm_drake.simulation.trials.run_trials` with the task's
     hooks and a progress bar in simulated seconds; returns the RunResult.
     ``view``: a live view (:class:`~softarm_drake.viz.rerun_view.LiveView`)
     fed from the Diagram's logs as the run goes on (its ``tick`` is the
-    Diagram's observer, :func:`~softarm_drake.simulation.diagram.build_diagram`)."""
+    Diagram's observer, :func:`~softarm_drake.simulation.diagram.build_diagram`).
+    ``stop``: as :func:`~softarm_drake.simulation.trials.run_trials`'s."""
     from softarm_drake.simulation.trials import run_trials
 
     total = scenario.task.trials * scenario.task.trial_duration_s
@@ -53,6 +54,7 @@ def run_task(scenario, task, ad, *, quiet: bool, meshcat=None, desc: str | None 
             before_trial=before_trial,
             collect=collect,
             progress=None if quiet else progress,
+            stop=stop,
         )
 
 

@@ -471,3 +471,141 @@ def test_an_arm_outside_the_models_family_is_called_inadequate(tmp_path):
     assert arm["tip_correction"]["radial_degree"] > 0  # exported with the fitted arm
     # the report lists every parameter of the kept model, also those its correction's refit freed
     _check_report_lists_every_change(fit, s)
+
+
+def _progress_at_least(log, percent: int) -> bool:
+    """Whether the tqdm bar in ``log`` has reached ``percent`` %."""
+    import re
+
+    text = log.read_text(errors="replace") if log.exists() else ""
+    done = [int(m) for m in re.findall(r"excitation experiment:\s+(\d+)%", text)]
+    return bool(done) and max(done) >= percent
+
+
+@pytest.mark.slow
+def test_an_interrupted_experiment_keeps_its_record_and_resumes_where_it_stopped(tmp_path):
+    """Ctrl-C during the experiment: the station vents, the run exits 130
+    and keeps what it recorded in ``OUT.partial/`` (nothing in ``--out``);
+    a new experiment there is refused until it is finished or deleted, and
+    so is a resume with other settings; ``--resume`` plays a settle and the
+    rest of the design from the step it stopped at, and writes one record
+    of both parts with each part's settle marked. The run is paced at 20x
+    real time, so the signal arrives mid-run on any machine (the test waits
+    for the progress bar, not a time)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from softarm_drake.modelfit import excitation
+    from softarm_drake.modelfit.records import read_csv
+
+    out, log = tmp_path / "exc", tmp_path / "exp.log"
+    paced = "{simulator_config: {target_realtime_rate: 20.0}}"
+    cmd = [sys.executable, "-m", "softarm_drake.fit_arm", "experiment", "--out", str(out)]
+    with log.open("w") as f:
+        proc = subprocess.Popen([*cmd, "--scenario-text", paced], stdout=f, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 600
+        while not _progress_at_least(log, 20) and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=300) == 130, log.read_text()
+    finally:
+        proc.kill()
+    text = log.read_text()
+    assert "stopped: interrupted (SIGINT); kept" in text and "--resume" in text, text
+    partial = tmp_path / "exc.partial"
+    assert not out.exists() and (partial / "excitation.csv").is_file()
+    progress = json.loads((partial / "progress.json").read_text())
+    stopped_at = progress["resume_from_s"]
+    assert 0.2 * 454 - 12 <= stopped_at < 0.95 * 454, stopped_at  # its last start a second before the stop
+    p = run_module("softarm_drake.fit_arm", "experiment", "--out", out, "--quiet")
+    assert p.returncode == 2 and "exc.partial holds an interrupted experiment" in p.stderr, p.stderr
+    p = run_module("softarm_drake.fit_arm", "experiment", "--out", out, "--seed", "1", "--resume", "--quiet")
+    assert p.returncode == 2 and "other settings" in p.stderr, p.stderr
+    p = run_module("softarm_drake.fit_arm", "experiment", "--out", out, "--resume", "--quiet")
+    assert p.returncode == 0, p.stderr
+    assert "in 2 parts" in p.stdout and not partial.exists()
+    summary = json.loads((out / "experiment.json").read_text())
+    first, second = summary["parts"]
+    assert first["ended"] == "interrupted (SIGINT)" and second["ended"] == "complete"
+    assert first["design_to_s"] == second["design_from_s"] == stopped_at
+    rec = read_csv(out / "excitation.csv")
+    scenario = load_scenario(DIAGRAMS / "paper_control_test.yaml")
+    c = scenario.controller
+    design = excitation.design(c.pressure_limit_pa, dt=c.period_s)
+    resumed = excitation.resumed(design, stopped_at, c.pressure_limit_pa)
+    settle = excitation.SETTLE_SECTION_S
+    assert rec.t[-1] + rec.dt == pytest.approx(design.duration_s + settle, abs=0.2)
+    second = rec.t >= stopped_at - 1e-9
+    assert np.array_equal(
+        rec.settle, (rec.t < settle - 1e-9) | (second & (rec.t < stopped_at + settle - 1e-9))
+    )
+
+    def played(d, t):  # the command in effect at t (s from the part's start)
+        k = np.floor((t - c.offset_s) / c.period_s + 1e-9).astype(int) + 1
+        return d.commands[np.clip(np.where(t + 1e-9 >= c.offset_s, k, 0), 0, len(d.commands) - 1)]
+
+    np.testing.assert_allclose(rec.commands[~second], played(design, rec.t[~second]), atol=1e-3)
+    np.testing.assert_allclose(rec.commands[second], played(resumed, rec.t[second] - stopped_at), atol=1e-3)
+    assert np.isfinite(rec.tip[second & ~rec.settle]).all(axis=1).sum() > 100
+
+
+@pytest.mark.slow
+@needs_multicast
+def test_an_experiment_whose_rig_is_lost_resumes_over_lcm_on_the_rig_restarted(tmp_path):
+    """The rig (its emulator) dies mid-experiment: the station vents, the
+    experiment exits 3 naming the lost link and keeps what it recorded
+    before it, with its run log; on the rig restarted, ``--resume``
+    finishes it into one record and both parts' run logs."""
+    import time
+
+    from softarm_drake.modelfit.records import read_csv
+
+    from .test_rig import _spawn
+
+    url = _free_url()
+    out, log = tmp_path / "exc", tmp_path / "exp.log"
+    emu = _emulator(url, "--trials", 1, "--out", tmp_path / "emu1", text=LENIENT)
+    exp = _spawn(
+        "softarm_drake.fit_arm",
+        *("experiment", "--scenario", DIAGRAMS / "rig.yaml", "--scenario-text", LENIENT),
+        *("--lcm-url", url, "--out", out),
+        log=log,
+    )
+    try:
+        deadline = time.monotonic() + 600
+        while not _progress_at_least(log, 20) and exp.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+        emu.kill()
+        assert exp.wait(timeout=300) == 3, log.read_text()
+    finally:
+        emu.kill()
+        exp.kill()
+    text = log.read_text()
+    assert "FAULT: " in text and "lost link" in text and "--resume" in text, text
+    partial = tmp_path / "exc.partial"
+    assert not out.exists() and (partial / "run_part1.lcmlog").stat().st_size > 0
+    stopped_at = json.loads((partial / "progress.json").read_text())["resume_from_s"]
+    assert stopped_at >= 0.2 * 454 - 25, stopped_at  # the link timeout (10 s) is lost too, and a hold
+    emu = _emulator(url, "--trials", 1, "--out", tmp_path / "emu2", text=LENIENT)
+    try:
+        p = run_module(
+            "softarm_drake.fit_arm",
+            *("experiment", "--scenario", DIAGRAMS / "rig.yaml", "--scenario-text", LENIENT),
+            *("--lcm-url", url, "--out", out, "--resume", "--quiet"),
+            timeout=900,
+        )
+        assert p.returncode == 0, p.stderr
+        assert emu.wait(timeout=60) == 0, open(emu.log_path).read()
+    finally:
+        emu.kill()
+    summary = json.loads((out / "experiment.json").read_text())
+    first, second = summary["parts"]
+    assert "lost link" in first["ended"] and second["ended"] == "complete"
+    assert first["lcm_log"] == "run_part1.lcmlog" and (out / "run_part1.lcmlog").stat().st_size > 0
+    assert (out / "run.lcmlog").stat().st_size > 0 and not partial.exists()
+    rec = read_csv(out / "excitation.csv")
+    assert rec.chamber is not None and rec.settle[rec.t >= stopped_at - 1e-9][:10].all()
+    assert np.isfinite(rec.tip[rec.t < stopped_at - 1e-9]).all(axis=1).sum() > 0.8 * stopped_at / 0.2

@@ -909,3 +909,65 @@ def test_a_start_too_stiff_for_the_step_is_slowed_until_the_step_holds_it():
     assert not problem.integrable(m, x)
     assert modelfit.integrable_start(problem, stiff, ()) == (stiff, 1.0)  # both held: untouched
     assert modelfit.integrable_start(problem, ArmParams(), modelfit.DYNAMIC_PARAMETERS) == (ArmParams(), 1.0)
+
+
+def test_a_resumed_excitation_settles_then_plays_the_rest_of_the_design_from_a_step():
+    """An interrupted experiment resumes from one of the design's step or
+    hold starts: its own start-up section (the design's first 10 s), then
+    the design's commands from there, its sections shifted to follow; a
+    time that is not a start is refused."""
+    d = excitation.design(LIMITS, dt=0.05)
+    assert d.starts[0] == 0.0 and np.all(np.diff(d.starts) > 0) and d.starts[-1] < d.duration_s
+    assert len(d.starts) > 100  # a start at every hold, step and ramp: little is re-run
+    from_s = float(d.starts[len(d.starts) // 2])
+    r = excitation.resumed(d, from_s, LIMITS)
+    settle = int(round(excitation.SETTLE_SECTION_S / 0.05))
+    np.testing.assert_array_equal(r.commands[:settle], d.commands[:settle])
+    np.testing.assert_array_equal(r.commands[settle:], d.commands[int(round(from_s / 0.05)) :])
+    assert r.duration_s == pytest.approx(d.duration_s - from_s + excitation.SETTLE_SECTION_S)
+    assert r.sections[0] == ("settle", 0.0, excitation.SETTLE_SECTION_S)
+    assert r.sections[-1][0] == "combined" and r.sections[-1][2] == pytest.approx(r.duration_s)
+    assert r.starts[1] == pytest.approx(excitation.SETTLE_SECTION_S)
+    with pytest.raises(InputError, match="not where a step or hold"):
+        excitation.resumed(d, 0.5 * (from_s + d.starts[len(d.starts) // 2 + 1]), LIMITS)
+
+
+def test_a_joined_record_leaves_each_parts_settle_out_of_the_fit():
+    """Two parts of an experiment joined (``experiment.join``): one uniform
+    grid, and the second part's settle, like the first's, is in no
+    residual of the fit and no settled hold, and counts in no held-out
+    figure; rows outside the settles are fitted as before."""
+    from softarm_drake.modelfit import experiment
+
+    def part(seconds, level):
+        t = np.arange(0.0, seconds, 0.05)
+        commands = np.zeros((len(t), 5))
+        commands[:, 0] = 12e3
+        commands[t >= 15.0, 2] = level
+        settle = t < excitation.SETTLE_SECTION_S
+        return modelfit.Record(t=t, commands=commands, tip=np.zeros((len(t), 3)), settle=settle)
+
+    first = experiment.cut(part(40.0, 8e3), 30.0)
+    joined = experiment.join(first, part(40.0, 4e3))
+    np.testing.assert_allclose(np.diff(joined.t), 0.05)
+    second = joined.t >= 30.0 - 1e-9
+    resettle = second & (joined.t < 30.0 + excitation.SETTLE_SECTION_S - 1e-9)
+    assert np.array_equal(joined.settle, (joined.t < excitation.SETTLE_SECTION_S - 1e-9) | resettle)
+    p = modelfit.Problem(
+        joined, ValveParams(), ArmParams(), max_step_s=0.025, tip_sigma_m=0.5e-3, pressure_sigma_pa=200.0,
+        rows=slice(0, len(joined.t)),
+    )  # fmt: skip
+    assert not p.tip_rows[joined.settle].any() and p.tip_rows[~joined.settle].all()
+    assert not modelfit.settled_rows(joined)[resettle].any()
+    assert not modelfit.hold_ends(joined)[resettle].any() and modelfit.hold_ends(joined)[second].any()
+    sim = np.zeros_like(joined.tip)
+    sim[resettle] = 1.0  # a miss in the resumed part's settle only
+    assert modelfit.holdout_rmse(joined.tip, sim, 0, modelfit.after_settle(joined)) == [0.0] * 3
+    # a part that did not get past its first step after the settle keeps nothing
+    d = excitation.design(LIMITS, dt=0.05)
+    early = part(excitation.SETTLE_SECTION_S + 0.5, 0.0)
+    assert experiment.resume_from(d, early) is None
+    late = part(100.0, 0.0)
+    late.tip[late.t > 80.0] = np.nan  # the last frame at 80 s: resume at the last start a second before it
+    point = experiment.resume_from(d, late)
+    assert point == d.starts[d.starts <= 79.0 + 1e-9][-1]

@@ -100,10 +100,49 @@ class Design:
     t: np.ndarray  # (n,) s, uniform
     commands: np.ndarray  # (n, 5) Pa: pea, b1..b4
     sections: list  # [(name, t_start, t_end)]
+    #: where each hold, step or ramp starts (s): the points an interrupted
+    #: experiment resumes from (:func:`resumed`)
+    starts: np.ndarray = dc.field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def dt(self) -> float:
+        return float(self.t[1] - self.t[0])
 
     @property
     def duration_s(self) -> float:
-        return float(self.t[-1] + (self.t[1] - self.t[0]))
+        return float(self.t[-1] + self.dt)
+
+
+def settle_commands(limits_pa, dt: float) -> np.ndarray:
+    """The start-up section's commands: a mid ``pea`` level, then vented for
+    the last :data:`PEA_VENT_S` (module docstring, section 1)."""
+    lim = np.asarray(limits_pa, dtype=float)
+    mid = np.zeros((int(round((SETTLE_SECTION_S - PEA_VENT_S) / dt)), 5))
+    mid[:, 0] = 0.5 * lim[0]
+    return np.vstack([mid, np.zeros((int(round(PEA_VENT_S / dt)), 5))])
+
+
+def resumed(design: Design, from_s: float, limits_pa) -> Design:
+    """The rest of ``design`` from its step or hold starting at ``from_s``
+    (one of ``design.starts``), after a start-up section of its own: the
+    arm comes to a resumed experiment from wherever the interruption left
+    it (vented, for a while), and the settle brings it to the state the
+    design's start-up does, whatever that was. The fit leaves each part's
+    settle out as it does the first (the record's ``settle`` column,
+    ``docs/model_fit.md``, "An interrupted experiment")."""
+    hits = np.flatnonzero(np.isclose(design.starts, from_s, atol=0.25 * design.dt))
+    if not hits.size:
+        raise InputError(f"{from_s:g} s is not where a step or hold of the excitation starts")
+    row = int(round(design.starts[hits[0]] / design.dt))
+    settle = settle_commands(limits_pa, design.dt)
+    commands = np.vstack([settle, design.commands[row:]])
+    shift = len(settle) * design.dt - row * design.dt
+    sections = [("settle", 0.0, len(settle) * design.dt)]
+    for name, a, b in design.sections:
+        if b > row * design.dt + 1e-9:
+            sections.append((name, max(a, row * design.dt) + shift, b + shift))
+    starts = np.r_[0.0, design.starts[design.starts >= row * design.dt - 1e-9] + shift]
+    return Design(t=np.arange(len(commands)) * design.dt, commands=commands, sections=sections, starts=starts)
 
 
 def design(
@@ -127,8 +166,7 @@ def design(
 
     pea_mid = 0.5 * lim[0]
     base = np.array([pea_mid, 0, 0, 0, 0])
-    segs.append(("settle", hold(base, SETTLE_SECTION_S - PEA_VENT_S)))
-    segs.append(("settle", hold(np.zeros(5), PEA_VENT_S)))
+    segs.append(("settle", settle_commands(lim, dt)))
     for ch in range(5):  # the dead zones: pea from empty, a bellows with the arm half extended
         rest = np.zeros(5) if ch == 0 else base.copy()
         for level in DEAD_ZONE_LEVELS_PA:
@@ -185,11 +223,12 @@ def design(
     for ch, other in ANTAGONIST.items():
         assert not np.any((commands[:, ch] > 0) & (commands[:, other] > 0))
     t = np.arange(len(commands)) * dt
-    sections, at = [], 0
+    sections, starts, at = [], [], 0
     for name, c in segs:
+        starts.append(at * dt)
         if sections and sections[-1][0] == name:
             sections[-1] = (name, sections[-1][1], (at + len(c)) * dt)
         else:
             sections.append((name, at * dt, (at + len(c)) * dt))
         at += len(c)
-    return Design(t=t, commands=commands, sections=sections)
+    return Design(t=t, commands=commands, sections=sections, starts=np.asarray(starts))

@@ -9,6 +9,14 @@ the log grid (``simulation.log_period_s``): each row holds the command in
 effect from that time, the tip of the camera frame *captured* at that time
 (NaN on rows without a fresh frame, or for a lost one) and the station's
 chamber-pressure readings at their sample times (NaN where none arrived).
+
+An interrupted experiment (Ctrl-C, SIGTERM, a lost rig link or a safety
+trip: the station vents on each) keeps what it recorded up to the last step
+or hold that started :data:`RESUME_MARGIN_S` before its last frame
+(:func:`resume_from`, :func:`cut`); the rest runs later as a part of its own
+(:func:`~softarm_drake.modelfit.excitation.resumed`: a settle, then the
+design from there) and the parts are joined into one record
+(:func:`join`), each part's settle marked for the fit to leave out.
 """
 
 from __future__ import annotations
@@ -20,6 +28,7 @@ from pydrake.systems.framework import LeafSystem
 
 from softarm_drake.controllers.open_loop import OpenLoopController
 from softarm_drake.modelfit import excitation
+from softarm_drake.modelfit.excitation import SETTLE_SECTION_S
 from softarm_drake.modelfit.fit import Record
 from softarm_drake.simulation.task import Task
 from softarm_drake.simulation.trials import read_log
@@ -136,4 +145,57 @@ def record_from_run(result, design: excitation.Design, scenario) -> Record:
     chamber = np.asarray(result.chamber_pressure, dtype=float)[:n]
     if not np.any(np.all(np.isfinite(chamber), axis=1)):
         chamber = None
-    return Record(t=t, commands=commands, tip=tip, chamber=chamber)
+    return Record(t=t, commands=commands, tip=tip, chamber=chamber, settle=t < t[0] + SETTLE_SECTION_S - 1e-9)
+
+
+#: how long (s) before an interrupted part's last frame the step or hold it
+#: resumes from must have started: the frames of the rows kept have arrived
+#: (the camera's latency is tens of ms), and a rig whose link was lost for a
+#: while before the fault was declared (its timeout) sent none after it
+RESUME_MARGIN_S = 1.0
+
+
+def resume_from(design: excitation.Design, rec: Record) -> float | None:
+    """Where (the design's time, s) the excitation resumes after the
+    interrupted part ``rec`` of ``design``: the last step or hold that
+    started at least :data:`RESUME_MARGIN_S` before the part's last frame.
+    None when that is within the part's own settle: nothing worth keeping."""
+    seen = np.flatnonzero(np.all(np.isfinite(rec.tip), axis=1))
+    if not seen.size:
+        return None
+    last = rec.t[seen[-1]] - rec.t[0] - RESUME_MARGIN_S
+    starts = design.starts[(design.starts <= last + 1e-9) & (design.starts > SETTLE_SECTION_S + 1e-9)]
+    return float(starts[-1]) if starts.size else None
+
+
+def cut(rec: Record, before_s: float) -> Record:
+    """The rows of ``rec`` before ``before_s`` (from its first row)."""
+    keep = rec.t < rec.t[0] + before_s - 1e-9
+    return Record(
+        t=rec.t[keep],
+        commands=rec.commands[keep],
+        tip=rec.tip[keep],
+        chamber=None if rec.chamber is None else rec.chamber[keep],
+        settle=None if rec.settle is None else rec.settle[keep],
+    )
+
+
+def join(first: Record, then: Record) -> Record:
+    """``then`` after ``first`` on one uniform grid (its times shifted to
+    follow on), each part's settle kept (``Record.settle``). The chamber
+    readings stay only where both parts have them."""
+    if abs(first.dt - then.dt) > 1e-9 * first.dt:
+        raise ValueError(f"the parts' rows are {first.dt:g} s and {then.dt:g} s apart")
+    t = np.r_[first.t, then.t - then.t[0] + first.t[-1] + first.dt]
+
+    def flags(r: Record) -> np.ndarray:
+        return r.settle if r.settle is not None else r.t < r.t[0] + SETTLE_SECTION_S - 1e-9
+
+    both = first.chamber is not None and then.chamber is not None
+    return Record(
+        t=t,
+        commands=np.vstack([first.commands, then.commands]),
+        tip=np.vstack([first.tip, then.tip]),
+        chamber=np.vstack([first.chamber, then.chamber]) if both else None,
+        settle=np.r_[flags(first), flags(then)],
+    )

@@ -156,6 +156,9 @@ class Record:
     commands: np.ndarray  # (n, 5) Pa
     tip: np.ndarray  # (n, 3) m, NaN where no frame
     chamber: np.ndarray | None = None  # (n, 5) Pa, if measured
+    #: (n,) True on the rows of a settle the fit leaves out besides the record's
+    #: first :data:`SETTLE_SECTION_S` (each resumed part's own, :func:`after_settle`)
+    settle: np.ndarray | None = None
 
     @property
     def dt(self) -> float:
@@ -409,8 +412,11 @@ def after_settle(rec: Record, skip_s: float = SETTLE_SECTION_S) -> np.ndarray:
     ``pea`` chamber is then vented. Neither its residuals nor its holds are
     fitted: its first hold is not settled in the sense of the others (on
     the default arm the tip was still 6 mm from its rest after 5.8 s), and
-    it is followed by a vent."""
-    return rec.t >= rec.t[0] + skip_s
+    it is followed by a vent. Nor are the rows of the record's ``settle``
+    (an experiment resumed after an interruption: each later part starts
+    with a settle of its own, from wherever the arm was left)."""
+    keep = rec.t >= rec.t[0] + skip_s
+    return keep if rec.settle is None else keep & ~rec.settle
 
 
 def settled_rows(rec: Record, settle_s: float = SETTLE_S, skip_s: float = SETTLE_SECTION_S) -> np.ndarray:
@@ -635,10 +641,13 @@ def _fit_chambers(problem: Problem, base: ArmParams, names, max_nfev):
     return best
 
 
-def holdout_rmse(measured_tip, simulated_tip, split: int) -> list:
-    """Tip RMSE per axis on rows from ``split`` on (where a frame was seen)."""
+def holdout_rmse(measured_tip, simulated_tip, split: int, keep=None) -> list:
+    """Tip RMSE per axis on rows from ``split`` on (where a frame was seen,
+    and ``keep``, if given: :func:`after_settle`)."""
     seen = np.all(np.isfinite(measured_tip), axis=1)
     seen[:split] = False
+    if keep is not None:
+        seen &= keep
     err = simulated_tip[seen] - measured_tip[seen]
     return [float(x) for x in np.sqrt(np.mean(err**2, axis=0))]
 
@@ -677,7 +686,7 @@ def holdout_breakdown(rec: Record, simulated_tip, split: int) -> dict:
     held-out mean square error. A model can be right at rest and miss the
     fastest swings' timing, or the other way round; one figure does not
     say which (``docs/model_fit.md``, "A verdict on the model")."""
-    seen = np.all(np.isfinite(rec.tip), axis=1)
+    seen = np.all(np.isfinite(rec.tip), axis=1) & after_settle(rec)
     seen[:split] = False
     err2 = (simulated_tip - rec.tip) ** 2
     total = float(np.sum(err2[seen])) or 1.0
@@ -838,8 +847,8 @@ def fit_one(
         names=names,
         standard_error=se,
         undetermined=undetermined,
-        rmse_before_m=holdout_rmse(rec.tip, tips[0], split),
-        rmse_after_m=holdout_rmse(rec.tip, tips[1], split),
+        rmse_before_m=holdout_rmse(rec.tip, tips[0], split, after_settle(rec)),
+        rmse_after_m=holdout_rmse(rec.tip, tips[1], split, after_settle(rec)),
         stages=stages,
         wall_time_s=time.perf_counter() - t0,
         converged=bool(r3.status > 0),
@@ -1524,7 +1533,7 @@ def fit_correction(physical: FitResult, *, also: tuple = (), max_nfev: int = 200
         names=names,  # with the parts freed in the refit (``also``): every parameter it fitted
         standard_error=se,
         undetermined=undetermined,
-        rmse_after_m=holdout_rmse(rec.tip, tips[1], physical.split_index),
+        rmse_after_m=holdout_rmse(rec.tip, tips[1], physical.split_index, after_settle(physical.problem.rec)),
         simulated_tip=tips,
         simulated_pressure=pressures,
         stages=[*physical.stages, stage],

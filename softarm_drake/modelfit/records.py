@@ -4,7 +4,10 @@ these columns can be fitted, whatever produced them.
 Columns (SI, frame A): ``t_s``; ``cmd_pea_pa, cmd_b1_pa … cmd_b4_pa`` (the
 command in effect from that row's time); ``tip_x_m, tip_y_m, tip_z_m`` (the
 tip of a camera frame captured at that time, empty or NaN for none or a lost
-frame); optionally ``chamber_pea_pa … chamber_b4_pa`` (pressure readings).
+frame); optionally ``chamber_pea_pa … chamber_b4_pa`` (pressure readings)
+and ``settle`` (1 on the rows of a settle the fit leaves out: the start-up
+section, and in a resumed experiment each part's own; without the column,
+the first :data:`~softarm_drake.modelfit.excitation.SETTLE_SECTION_S`).
 """
 
 from __future__ import annotations
@@ -22,12 +25,14 @@ from softarm_drake.modelfit.fit import Record
 CMD = [f"cmd_{c}_pa" for c in CHANNELS]
 TIP = ["tip_x_m", "tip_y_m", "tip_z_m"]
 CHAMBER = [f"chamber_{c}_pa" for c in CHANNELS]
+SETTLE = ["settle"]
 #: shortest record a fit accepts
 MIN_DURATION_S = 60.0
 
 
 def write_csv(path: Path, rec: Record) -> None:
     header = ["t_s", *CMD, *TIP] + (CHAMBER if rec.chamber is not None else [])
+    header += SETTLE if rec.settle is not None else []
     with Path(path).open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(header)
@@ -36,12 +41,14 @@ def write_csv(path: Path, rec: Record) -> None:
             row += ["" if not np.isfinite(v) else f"{v:.7f}" for v in rec.tip[i]]
             if rec.chamber is not None:
                 row += [f"{v:.3f}" for v in rec.chamber[i]]
+            if rec.settle is not None:
+                row.append("1" if rec.settle[i] else "0")
             w.writerow(row)
 
 
 def read_csv(path: Path, limits_pa=None) -> Record:
     """Read and check a record; :class:`InputError` names the problem."""
-    data, cols = read_columns(path, ("t_s", *CMD, *TIP), optional=(CHAMBER,), empty_is_nan=True)
+    data, cols = read_columns(path, ("t_s", *CMD, *TIP), optional=(CHAMBER, SETTLE), empty_is_nan=True)
     return check(data, cols, str(path), limits_pa)
 
 
@@ -87,5 +94,15 @@ def check(data, cols, source: str, limits_pa=None) -> Record:
         raise InputError(
             f"{source}: every tip sample is lost (tip_x_m, tip_y_m, tip_z_m are all empty or NaN)"
         )
-    chamber = data[:, 9:14] if data.shape[1] >= 14 else None
-    return Record(t=t, commands=commands, tip=np.where(seen[:, None], tip, np.nan), chamber=chamber)
+    chamber = data[:, 9:14] if CHAMBER[0] in cols else None
+    settle = None
+    if SETTLE[0] in cols:
+        flags = data[:, cols.index(SETTLE[0])]
+        bad = np.flatnonzero((flags != 0) & (flags != 1))
+        if bad.size:
+            raise InputError(
+                f"{source}: settle must be 0 or 1; it is {flags[bad[0]]:g} in data row {bad[0] + 1}"
+            )
+        settle = flags == 1
+    tip = np.where(seen[:, None], tip, np.nan)
+    return Record(t=t, commands=commands, tip=tip, chamber=chamber, settle=settle)

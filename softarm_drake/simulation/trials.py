@@ -133,6 +133,7 @@ def run_trials(
     collect=None,
     progress=None,
     progress_period_s: float = 1.0,
+    stop=None,
 ) -> RunResult:
     """Run ``scenario.task.trials`` trials of ``scenario.task.trial_duration_s``.
 
@@ -147,6 +148,11 @@ def run_trials(
             ``TrialResult.extra`` (task-specific logs).
         progress: ``f(trial, t, root_context)`` at most every
             ``progress_period_s`` of simulated time.
+        stop: ``f(root_context) -> str``, asked at every step: a non-empty
+            reason ends the trial there, like a termination
+            (``TrialResult.terminated``), and the run after it
+            (:func:`softarm_drake.cli.stop_requests`: a signal that asks a
+            resumable job to stop and keep what it recorded).
 
     A station fault (e.g. a lost rig link) ends the trial at the step it is
     found (a station whose ``faults_mid_trial``) and the run after it.
@@ -158,7 +164,7 @@ def run_trials(
     target_ctx = ad.target.GetMyContextFromRoot(context)
     faults = ad.station.faults_mid_trial
     terminates = hasattr(ad.target, "termination") or ad.safety is not None or faults
-    state = {"trial": 0, "next_progress": 0.0, "terminated": ""}
+    state = {"trial": 0, "next_progress": 0.0, "terminated": "", "stopped": ""}
 
     def monitor(root):
         t = root.get_time()
@@ -169,6 +175,9 @@ def run_trials(
             # the station is gone or unsafe and has vented: the trial ends here, the
             # runner reports the fault (TrialResult.link_fault) and runs no more trials
             return EventStatus.ReachedTermination(ad.target, f"station fault: {fault}")
+        if stop is not None and (why := stop(root)):
+            state["terminated"] = state["stopped"] = why
+            return EventStatus.ReachedTermination(ad.target, why)
         why = ad.safety.termination(root) if ad.safety is not None else ""
         if not why and hasattr(ad.target, "termination"):
             why = ad.target.termination(target_ctx)
@@ -177,7 +186,7 @@ def run_trials(
             return EventStatus.ReachedTermination(ad.target, why)
         return EventStatus.Succeeded()
 
-    if progress is not None or terminates:
+    if progress is not None or terminates or stop is not None:
         simulator.set_monitor(monitor)
     results = []
     wall0 = time.perf_counter()
@@ -239,8 +248,8 @@ def run_trials(
             ad.station.trial_outcome(context, trial, t_end, res.vented, vent_reason(res) or "", note)
             if on_trial is not None:
                 on_trial(res)
-            if res.link_fault:
-                break  # the station is gone or unsafe: no further trials
+            if res.link_fault or state["stopped"]:
+                break  # the station is gone or unsafe, or the run was asked to stop: no further trials
         wall = time.perf_counter() - wall0  # the trials, not the station's teardown
     finally:
         ad.station.finish(context)  # every exit: the rig vents, the run ends
