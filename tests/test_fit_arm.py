@@ -194,6 +194,7 @@ def _edit(lines, column, fn):
         ("NaN command", "cmd_b1_pa has a missing or NaN command in data row 11"),
         ("over the limit", "cmd_pea_pa exceeds the pressure limit 25000 Pa"),
         ("negative", "cmd_b4_pa is negative"),
+        ("settle not a flag", "settle must be 0 or 1; it is 0.5 in data row 4"),
     ],
 )
 @pytest.mark.slow
@@ -216,6 +217,8 @@ def test_bad_records_exit_2_and_write_nothing(tmp_path, good_csv, case, message)
         lines = _edit(lines, "cmd_pea_pa", lambda i, v: "30000" if i == 100 else v)
     elif case == "negative":
         lines = _edit(lines, "cmd_b4_pa", lambda i, v: "-5" if i == 7 else v)
+    elif case == "settle not a flag":
+        lines = _edit(lines, "settle", lambda i, v: "0.5" if i == 3 else v)
     data = tmp_path / "bad.csv"
     data.write_text("\n".join(lines) + "\n")
     out = tmp_path / "fit"
