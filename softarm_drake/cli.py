@@ -89,11 +89,16 @@ class StopRequests:
     """The signals that asked a run to stop (:func:`stop_requests`)."""
 
     def __init__(self):
-        self.reason = ""
+        self.reason, self.signum = "", 0
 
     def __call__(self, root_context=None) -> str:
         """The first signal's stop reason (:func:`stop_reason`), or ""."""
         return self.reason
+
+    @property
+    def exit_code(self) -> int:
+        """The exit code :func:`command` gives the same signal raised (128 + its number)."""
+        return 128 + self.signum
 
 
 @contextlib.contextmanager
@@ -114,6 +119,7 @@ def stop_requests():
         if requests.reason:  # the second one: out, as without this block
             _HANDLERS[signum](signum, frame)
         requests.reason = stop_reason(KeyboardInterrupt() if signum == signal.SIGINT else Terminated(signum))
+        requests.signum = signum
 
     previous = {sig: signal.signal(sig, ask) for sig in _HANDLERS}
     try:
@@ -121,15 +127,6 @@ def stop_requests():
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-
-
-def exit_code_of(reason: str) -> int:
-    """The exit code of a run stopped by :func:`stop_requests`' ``reason``
-    (the codes :func:`command` gives the same signal raised)."""
-    if reason.startswith("interrupted"):
-        return EXIT_INTERRUPTED
-    name = reason[reason.find("(") + 1 : reason.rfind(")")]
-    return 128 + signal.Signals[name].value
 
 
 def command(build_parser, *, default_subcommand: str | None = None):

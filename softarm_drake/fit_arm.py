@@ -231,9 +231,7 @@ def cmd_experiment(args) -> int:
         "wall_time_s": time.perf_counter() - t0,
     }
     if not complete:
-        return _keep_part(
-            args, partial, progress, part, kept, rec, part_design, design_time, run_log, stop.reason
-        )
+        return _keep_part(args, partial, progress, part, kept, rec, part_design, design_time, run_log, stop)
     joined = rec if kept is None else ex.join(kept, rec)
     part |= {"design_to_s": design.duration_s, "rows": len(rec.t)}
     sections = progress["sections"] + [[n, a + offset, b + offset] for n, a, b in part_design.sections]
@@ -246,15 +244,17 @@ def cmd_experiment(args) -> int:
     return EXIT_OK
 
 
-def _keep_part(args, partial, progress, part, kept, rec, part_design, design_time, run_log, stopped) -> int:
+def _keep_part(args, partial, progress, part, kept, rec, part_design, design_time, run_log, stop) -> int:
     """An interrupted part: what it recorded up to the step or hold it
     resumes from, joined to the parts before, into ``partial`` (all or
-    nothing); the exit code of what stopped it."""
+    nothing); the exit code of what stopped it (``stop``: the run's
+    :class:`~softarm_drake.cli.StopRequests`)."""
     from softarm_drake.modelfit import experiment as ex
     from softarm_drake.modelfit.records import write_csv
 
     point = ex.resume_from(part_design, rec)
-    code = cli.exit_code_of(stopped) if stopped else EXIT_FAULT
+    stopped = bool(stop.reason)
+    code = stop.exit_code if stopped else EXIT_FAULT
     if point is None:  # nothing past the part's settle: the last saved part stands
         if run_log is not None:
             run_log.close()

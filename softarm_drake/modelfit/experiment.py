@@ -29,7 +29,7 @@ from pydrake.systems.framework import LeafSystem
 from softarm_drake.controllers.open_loop import OpenLoopController
 from softarm_drake.modelfit import excitation
 from softarm_drake.modelfit.excitation import SETTLE_SECTION_S
-from softarm_drake.modelfit.fit import Record
+from softarm_drake.modelfit.fit import Record, after_settle
 from softarm_drake.simulation.task import Task
 from softarm_drake.simulation.trials import read_log
 
@@ -145,7 +145,9 @@ def record_from_run(result, design: excitation.Design, scenario) -> Record:
     chamber = np.asarray(result.chamber_pressure, dtype=float)[:n]
     if not np.any(np.all(np.isfinite(chamber), axis=1)):
         chamber = None
-    return Record(t=t, commands=commands, tip=tip, chamber=chamber, settle=t < t[0] + SETTLE_SECTION_S - 1e-9)
+    rec = Record(t=t, commands=commands, tip=tip, chamber=chamber)
+    rec.settle = ~after_settle(rec)  # its start-up section, said in the record
+    return rec
 
 
 #: how long (s) before an interrupted part's last frame the step or hold it
@@ -188,14 +190,11 @@ def join(first: Record, then: Record) -> Record:
         raise ValueError(f"the parts' rows are {first.dt:g} s and {then.dt:g} s apart")
     t = np.r_[first.t, then.t - then.t[0] + first.t[-1] + first.dt]
 
-    def flags(r: Record) -> np.ndarray:
-        return r.settle if r.settle is not None else r.t < r.t[0] + SETTLE_SECTION_S - 1e-9
-
     both = first.chamber is not None and then.chamber is not None
     return Record(
         t=t,
         commands=np.vstack([first.commands, then.commands]),
         tip=np.vstack([first.tip, then.tip]),
         chamber=np.vstack([first.chamber, then.chamber]) if both else None,
-        settle=np.r_[flags(first), flags(then)],
+        settle=np.r_[~after_settle(first), ~after_settle(then)],
     )
