@@ -124,6 +124,23 @@ def test_experiment_and_fit_recover_another_arm(tmp_path):
     assert p.returncode == 0, p.stderr
 
 
+def _experiment_over_lcm(url, emu, out, *extra):
+    """``fit_arm experiment`` over LCM into ``out`` against the rig
+    emulator ``emu`` (one trial): both exit 0; the emulator is killed
+    whatever happens."""
+    try:
+        p = run_module(
+            "softarm_drake.fit_arm",
+            *("experiment", "--scenario", DIAGRAMS / "rig.yaml", "--scenario-text", LENIENT),
+            *("--lcm-url", url, "--out", out, "--quiet", *extra),
+            timeout=900,
+        )
+        assert p.returncode == 0, p.stderr
+        assert emu.wait(timeout=60) == 0, open(emu.log_path).read()
+    finally:
+        emu.kill()
+
+
 @pytest.mark.slow
 @needs_multicast
 def test_experiment_over_lcm_against_an_emulated_real_arm(tmp_path):
@@ -132,19 +149,8 @@ def test_experiment_over_lcm_against_an_emulated_real_arm(tmp_path):
     url = _free_url()
     # JSON is YAML: the emulated real arm layered over the emulator's scenario
     real = json.dumps({"rig": {"link_timeout_s": 10.0}, "arm": REAL_ARM})
-    emu = _emulator(url, "--trials", 1, "--out", tmp_path / "emu", text=real)
-    try:
-        exc = tmp_path / "exc"
-        p = run_module(
-            "softarm_drake.fit_arm",
-            *("experiment", "--scenario", DIAGRAMS / "rig.yaml", "--scenario-text", LENIENT),
-            *("--lcm-url", url, "--out", exc, "--quiet"),
-            timeout=900,
-        )
-        assert p.returncode == 0, p.stderr
-        assert emu.wait(timeout=60) == 0, open(emu.log_path).read()
-    finally:
-        emu.kill()
+    exc = tmp_path / "exc"
+    _experiment_over_lcm(url, _emulator(url, "--trials", 1, "--out", tmp_path / "emu", text=real), exc)
     assert (exc / "run.lcmlog").stat().st_size > 0
     fit = tmp_path / "fit"
     p = run_module(
@@ -592,18 +598,9 @@ def test_an_experiment_whose_rig_is_lost_resumes_over_lcm_on_the_rig_restarted(t
     assert not out.exists() and (partial / "run_part1.lcmlog").stat().st_size > 0
     stopped_at = json.loads((partial / "progress.json").read_text())["resume_from_s"]
     assert stopped_at >= 0.2 * 454 - 25, stopped_at  # the link timeout (10 s) is lost too, and a hold
-    emu = _emulator(url, "--trials", 1, "--out", tmp_path / "emu2", text=LENIENT)
-    try:
-        p = run_module(
-            "softarm_drake.fit_arm",
-            *("experiment", "--scenario", DIAGRAMS / "rig.yaml", "--scenario-text", LENIENT),
-            *("--lcm-url", url, "--out", out, "--resume", "--quiet"),
-            timeout=900,
-        )
-        assert p.returncode == 0, p.stderr
-        assert emu.wait(timeout=60) == 0, open(emu.log_path).read()
-    finally:
-        emu.kill()
+    _experiment_over_lcm(
+        url, _emulator(url, "--trials", 1, "--out", tmp_path / "emu2", text=LENIENT), out, "--resume"
+    )
     summary = json.loads((out / "experiment.json").read_text())
     first, second = summary["parts"]
     assert "lost link" in first["ended"] and second["ended"] == "complete"
