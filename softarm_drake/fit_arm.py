@@ -7,15 +7,17 @@ python -m softarm_drake.fit_arm fit --data excitation.csv [--scenario FILE|NAME]
                                       [--max-evaluations 200] [--out DIR]
 """
 
+import copy
 import dataclasses as dc
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
 
 from softarm_drake import cli
 from softarm_drake.errors import EXIT_FAULT, EXIT_NO_SOLUTION, EXIT_OK, InputError
-from softarm_drake.io.outputs import atomic_output_dir, write_json
+from softarm_drake.io.outputs import BackgroundWriter, atomic_output_dir, write_json
 
 EXAMPLES = """\
   python -m softarm_drake.fit_arm experiment --out out/excitation            # on the simulated station
@@ -42,7 +44,8 @@ def build_parser():
         "--resume",
         action="store_true",
         help="finish an interrupted experiment (Ctrl-C, SIGTERM, a lost rig link: what it recorded is "
-        "kept in OUT.partial/) from the step it stopped at, after a settle of its own",
+        "kept in OUT.partial/; kill -9 or a crash: its last checkpoint, every 15 s) from the step it "
+        "stopped at, after a settle of its own",
     )
     cli.add_lcm_url(e)
     cli.add_lcm_log(e)
@@ -168,6 +171,7 @@ def cmd_experiment(args) -> int:
     limits = scenario.controller.pressure_limit_pa
     fingerprint = _fingerprint(scenario, design, args.seed)
     partial = partial_dir(args.out)
+    _recover_partial(partial)
     kept, progress = None, {"fingerprint": fingerprint, "resume_from_s": 0.0, "parts": [], "sections": []}
     if args.resume:
         if not (partial / "progress.json").is_file():
@@ -178,8 +182,14 @@ def cmd_experiment(args) -> int:
                 f"--resume: {partial} holds an experiment with other settings (scenario, seed, limits or "
                 "periods); rerun with the same ones, or delete it and start afresh without --resume"
             )
+        if args.lcm_log is not None and args.lcm_log.exists():
+            raise InputError(
+                f"--lcm-log {args.lcm_log} exists (a part before may have written it): give this part "
+                "a file of its own, or leave --lcm-log out to keep each part's run log with the experiment"
+            )
         kept = read_csv(partial / "excitation.csv", limits)
         part_design = excitation.resumed(design, progress["resume_from_s"], limits)
+        _adopt_killed_part_log(args, partial, progress)
     else:
         if partial.exists():
             raise InputError(
@@ -211,11 +221,6 @@ def cmd_experiment(args) -> int:
 
         header = scenario_header(scenario, "fit_arm experiment", scenario_file=str(scenario_file))
         run_log = cli.open_lcm_log(args, ad.station.bus, header)
-    t0 = time.perf_counter()
-    with cli.stop_requests() as stop:
-        run = runs.run_task(scenario, task, ad, quiet=args.quiet, stop=stop)
-    result = run.trials[0]
-    rec = ex.record_from_run(result, part_design, scenario)
     start = float(progress["resume_from_s"])  # the part's start in the design (s)
     offset = 0.0 if kept is None else float(kept.t[-1] + kept.dt)  # and in the joined record
     settle = 0.0 if kept is None else excitation.SETTLE_SECTION_S  # the part's own settle, in its time
@@ -223,6 +228,27 @@ def cmd_experiment(args) -> int:
     def design_time(t_part: float) -> float:
         return start + t_part - settle
 
+    t0 = time.perf_counter()
+
+    writer = BackgroundWriter("the experiment's checkpoint")
+
+    def checkpoint(trial, root):  # what a run killed from here on would leave (written all or nothing)
+        rec = ex.record_so_far(ad, root, trial, part_design, scenario)  # the logs as they are; built later
+        ended = (
+            f"unfinished: last checkpoint {root.get_time():.0f} s in (then killed, crashed or powered off)"
+        )
+        part = {"design_from_s": start, "record_from_s": offset, "ended": ended}
+        part["wall_time_s"] = time.perf_counter() - t0
+        snapshot = copy.deepcopy(progress)
+        writer.submit(lambda: _save_part(partial, snapshot, part, kept, rec(), part_design, design_time))
+
+    try:
+        with cli.stop_requests() as stop:
+            run = runs.run_task(scenario, task, ad, quiet=args.quiet, stop=stop, checkpoint=checkpoint)
+    finally:
+        writer.close()  # before anything else touches the partial
+    result = run.trials[0]
+    rec = ex.record_from_run(result, part_design, scenario)
     complete = result.duration_s >= part_design.duration_s - 0.5 * part_design.dt
     part = {
         "design_from_s": start,
@@ -237,33 +263,49 @@ def cmd_experiment(args) -> int:
     sections = progress["sections"] + [[n, a + offset, b + offset] for n, a, b in part_design.sections]
     progress["parts"].append(part)
     _write_experiment(args, scenario, scenario_file, joined, design, sections, progress, result, run_log, t0)
-    if args.resume:
-        import shutil
-
-        shutil.rmtree(partial, ignore_errors=True)
+    shutil.rmtree(partial, ignore_errors=True)  # the parts before, or this part's checkpoints
     return EXIT_OK
 
 
-def _keep_part(args, partial, progress, part, kept, rec, part_design, design_time, run_log, stop) -> int:
-    """An interrupted part: what it recorded up to the step or hold it
-    resumes from, joined to the parts before, into ``partial`` (all or
-    nothing); the exit code of what stopped it (``stop``: the run's
-    :class:`~softarm_drake.cli.StopRequests`)."""
+def _recover_partial(partial: Path) -> None:
+    """A run killed in the instant a checkpoint swapped its new ``partial``
+    in (:func:`~softarm_drake.io.outputs.atomic_output_dir` moves the old one
+    aside first) left the old one aside: it stands again."""
+    if partial.exists():
+        return
+    aside = sorted(partial.parent.glob(f".{partial.name}.old-*"), key=lambda p: p.stat().st_mtime)
+    if aside and (aside[-1] / "progress.json").is_file():
+        aside[-1].replace(partial)
+
+
+def _adopt_killed_part_log(args, partial: Path, progress: dict) -> None:
+    """A part that ended without a word (its last checkpoint stands in
+    ``partial``) left its run log where it was being written (beside
+    ``--out``, :func:`~softarm_drake.cli.open_lcm_log`): it is that part's
+    ``run_partK.lcmlog`` now, before this part's log takes the place. The
+    log may end in a torn event (the file was cut mid-write)."""
+    parts = progress["parts"]
+    running = args.out.with_name(f".{args.out.name}.run.lcmlog.partial")
+    if not parts or not parts[-1]["ended"].startswith("unfinished") or args.lcm_log or not running.is_file():
+        return
+    target = partial / f"run_part{len(parts)}.lcmlog"
+    if not target.exists():
+        running.replace(target)
+
+
+def _save_part(partial, progress, part, kept, rec, part_design, design_time, run_log=None) -> float | None:
+    """What the part ``rec`` recorded up to the step or hold it resumes
+    from, joined to the parts before (``kept``), into ``partial`` with
+    ``progress`` (which gains ``part``), all or nothing; the parts' run logs
+    before are kept, and ``run_log`` (closed here) becomes this part's.
+    Returns where in the design it resumes, or None (nothing past the
+    part's settle: ``partial`` is left as it was)."""
     from softarm_drake.modelfit import experiment as ex
     from softarm_drake.modelfit.records import write_csv
 
     point = ex.resume_from(part_design, rec)
-    stopped = bool(stop.reason)
-    code = stop.exit_code if stopped else EXIT_FAULT
-    if point is None:  # nothing past the part's settle: the last saved part stands
-        if run_log is not None:
-            run_log.close()
-        where = f"; {partial} is as it was: resume with --resume" if kept is not None else "; nothing kept"
-        print(
-            f"{'FAULT' if not stopped else 'stopped'}: {part['ended']} within the settle{where}",
-            file=sys.stderr,
-        )
-        return code
+    if point is None:
+        return None
     new = ex.cut(rec, point)
     joined = new if kept is None else ex.join(kept, new)
     resume_s = design_time(point)
@@ -275,19 +317,39 @@ def _keep_part(args, partial, progress, part, kept, rec, part_design, design_tim
     ]
     progress["parts"].append(part)
     progress["resume_from_s"] = resume_s
+    progress["kept_s"] = float(joined.t[-1] + joined.dt)
     k = len(progress["parts"])
     with atomic_output_dir(partial) as out:
         if partial.exists():
             for old in partial.glob("run_part*.lcmlog"):  # the parts before: kept as they are
-                os.link(old, out / old.name)
+                if old.name != f"run_part{k}.lcmlog":
+                    os.link(old, out / old.name)
         write_csv(out / "excitation.csv", joined)
         if run_log is not None:
             run_log.close()
             if run_log.into_out:
                 run_log.path.replace(out / f"run_part{k}.lcmlog")
         write_json(out / "progress.json", progress)
+    return resume_s
+
+
+def _keep_part(args, partial, progress, part, kept, rec, part_design, design_time, run_log, stop) -> int:
+    """An interrupted part: :func:`_save_part`; the exit code of what
+    stopped it (``stop``: the run's :class:`~softarm_drake.cli.StopRequests`)."""
+    stopped = bool(stop.reason)
+    code = stop.exit_code if stopped else EXIT_FAULT
+    resume_s = _save_part(partial, progress, part, kept, rec, part_design, design_time, run_log)
+    if resume_s is None:  # nothing past the part's settle: the last saved part stands
+        if run_log is not None:
+            run_log.close()
+        where = f"; {partial} is as it was: resume with --resume" if kept is not None else "; nothing kept"
+        print(
+            f"{'FAULT' if not stopped else 'stopped'}: {part['ended']} within the settle{where}",
+            file=sys.stderr,
+        )
+        return code
     print(
-        f"{'stopped' if stopped else 'FAULT'}: {part['ended']}; kept {joined.t[-1] + joined.dt:.0f} s of the "
+        f"{'stopped' if stopped else 'FAULT'}: {part['ended']}; kept {progress['kept_s']:.0f} s of the "
         f"excitation in {partial} (to {resume_s:.1f} s of its design); finish it with the same command and "
         "--resume",
         file=sys.stderr,

@@ -10,13 +10,24 @@ import time
 from softarm_drake import cli
 
 
-def run_task(scenario, task, ad, *, quiet: bool, meshcat=None, desc: str | None = None, view=None, stop=None):
+def run_task(
+    scenario,
+    task,
+    ad,
+    *,
+    quiet: bool,
+    meshcat=None,
+    desc: str | None = None,
+    view=None,
+    stop=None,
+    checkpoint=None,
+):
     """:func:`~softarm_drake.simulation.trials.run_trials` with the task's
     hooks and a progress bar in simulated seconds; returns the RunResult.
     ``view``: a live view (:class:`~softarm_drake.viz.rerun_view.LiveView`)
     fed from the Diagram's logs as the run goes on (its ``tick`` is the
     Diagram's observer, :func:`~softarm_drake.simulation.diagram.build_diagram`).
-    ``stop``: as :func:`~softarm_drake.simulation.trials.run_trials`'s."""
+    ``stop``, ``checkpoint``: as :func:`~softarm_drake.simulation.trials.run_trials`'s."""
     from softarm_drake.simulation.trials import run_trials
 
     total = scenario.task.trials * scenario.task.trial_duration_s
@@ -39,7 +50,10 @@ def run_task(scenario, task, ad, *, quiet: bool, meshcat=None, desc: str | None 
             return task.collect(ad, root)
 
         def on_trial(result):
-            done["s"] += scenario.task.trial_duration_s
+            # a trial that ends the run (a stop asked for, a lost station) leaves the bar
+            # where it ended; one a target source ended early moves it to the next trial's start
+            last = bool(result.stopped or result.link_fault)
+            done["s"] += result.duration_s if last else scenario.task.trial_duration_s
             done["run_s"] += result.duration_s
             bar.n = round(done["s"], 1)
             bar.refresh()
@@ -55,6 +69,7 @@ def run_task(scenario, task, ad, *, quiet: bool, meshcat=None, desc: str | None 
             collect=collect,
             progress=None if quiet else progress,
             stop=stop,
+            checkpoint=checkpoint,
         )
 
 

@@ -354,3 +354,57 @@ def test_graphviz_draws_the_diagram_that_ran_for_tracking_too(tmp_path):
     for text in (dot.read_text(), (tmp_path / "o" / "diagram.dot").read_text()):
         assert "TimedPathSource" in text  # the timed path source (timing: !Timed) drives the target
         assert "body_monitor" in text  # the obstacles' monitor is in the Diagram that ran
+
+
+def test_a_background_writer_writes_the_latest_and_reports_a_failure_once(capsys):
+    """While one write runs, later submissions replace each other: only the
+    latest runs after it; a write that raises is reported once on stderr and
+    the writer goes on; ``close`` waits for the running write and drops the
+    waiting one. Driven by events, not times."""
+    import threading
+    import time
+
+    from softarm_drake.io.outputs import BackgroundWriter
+
+    started, release, done = threading.Event(), threading.Event(), []
+    w = BackgroundWriter("the test's checkpoint")
+
+    def first():
+        started.set()
+        assert release.wait(timeout=60)
+        done.append(1)
+
+    w.submit(first)
+    assert started.wait(timeout=60)
+    for k in (2, 3, 4):  # while the first runs: each replaces the one waiting
+        w.submit(lambda k=k: done.append(k))
+    ran = threading.Event()
+
+    def fails():
+        ran.set()
+        raise OSError("disk full")
+
+    w.submit(fails)
+    release.set()
+    assert ran.wait(timeout=60)
+    again = threading.Event()
+    w.submit(lambda: (done.append(5), again.set()))
+    assert again.wait(timeout=60)
+    assert done == [1, 5]
+    blocked, release = threading.Event(), threading.Event()
+    w.submit(lambda: (blocked.set(), release.wait(timeout=60), done.append(6)))
+    assert blocked.wait(timeout=60)
+    w.submit(lambda: done.append(7))  # waiting when close comes: dropped
+
+    def release_once_closing():  # the running write ends only once close is waiting for it
+        deadline = time.monotonic() + 60
+        while not w._closed and time.monotonic() < deadline:
+            time.sleep(0.01)
+        release.set()
+
+    threading.Thread(target=release_once_closing).start()
+    assert w.close() == "OSError: disk full"
+    assert done == [1, 5, 6]  # close waited for the running write
+    w.submit(lambda: done.append(8))  # after close: ignored
+    err = capsys.readouterr().err
+    assert err.count("warning: the test's checkpoint failed (OSError: disk full); the run goes on") == 1

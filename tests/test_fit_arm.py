@@ -482,13 +482,72 @@ def test_an_arm_outside_the_models_family_is_called_inadequate(tmp_path):
     _check_report_lists_every_change(fit, s)
 
 
-def _progress_at_least(log, percent: int) -> bool:
-    """Whether the tqdm bar in ``log`` has reached ``percent`` %."""
+def _progress(log) -> list[int]:
+    """Every percentage the experiment's tqdm bar in ``log`` has shown, in order."""
     import re
 
     text = log.read_text(errors="replace") if log.exists() else ""
-    done = [int(m) for m in re.findall(r"excitation experiment:\s+(\d+)%", text)]
+    return [int(m) for m in re.findall(r"excitation experiment:\s+(\d+)%", text)]
+
+
+def _progress_at_least(log, percent: int) -> bool:
+    """Whether the tqdm bar in ``log`` has reached ``percent`` %."""
+    done = _progress(log)
     return bool(done) and max(done) >= percent
+
+
+def _stop_at(log, proc, percent: int, stop, *others) -> int:
+    """Wait until the experiment ``proc`` (its output in ``log``) has
+    reached ``percent`` % of its progress bar (or ended), then ``stop()``;
+    returns its exit code. ``proc`` and ``others`` are killed whatever happens."""
+    import time
+
+    try:
+        deadline = time.monotonic() + 600
+        while not _progress_at_least(log, percent) and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+        stop()
+        return proc.wait(timeout=300)
+    finally:
+        for p in (proc, *others):
+            p.kill()
+
+
+def _paced_experiment(out, log):
+    """``fit_arm experiment`` into ``out`` on the simulated station, paced at
+    20x real time (a signal lands mid-run on any machine), output in ``log``."""
+    import subprocess
+    import sys
+
+    paced = "{simulator_config: {target_realtime_rate: 20.0}}"
+    cmd = [
+        sys.executable,
+        "-m",
+        "softarm_drake.fit_arm",
+        "experiment",
+        "--out",
+        str(out),
+        "--scenario-text",
+        paced,
+    ]
+    with log.open("w") as f:
+        return subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT)
+
+
+def _experiment_against_emulator(tmp_path, out, log):
+    """(url, emulator, experiment): ``fit_arm experiment`` over LCM into
+    ``out`` against a rig emulator of one trial, output in ``log``."""
+    from .test_rig import _spawn
+
+    url = _free_url()
+    emu = _emulator(url, "--trials", 1, "--out", tmp_path / "emu1", text=LENIENT)
+    exp = _spawn(
+        "softarm_drake.fit_arm",
+        *("experiment", "--scenario", DIAGRAMS / "rig.yaml", "--scenario-text", LENIENT),
+        *("--lcm-url", url, "--out", out),
+        log=log,
+    )
+    return url, emu, exp
 
 
 @pytest.mark.slow
@@ -502,28 +561,16 @@ def test_an_interrupted_experiment_keeps_its_record_and_resumes_where_it_stopped
     real time, so the signal arrives mid-run on any machine (the test waits
     for the progress bar, not a time)."""
     import signal
-    import subprocess
-    import sys
-    import time
 
     from softarm_drake.modelfit import excitation
     from softarm_drake.modelfit.records import read_csv
 
     out, log = tmp_path / "exc", tmp_path / "exp.log"
-    paced = "{simulator_config: {target_realtime_rate: 20.0}}"
-    cmd = [sys.executable, "-m", "softarm_drake.fit_arm", "experiment", "--out", str(out)]
-    with log.open("w") as f:
-        proc = subprocess.Popen([*cmd, "--scenario-text", paced], stdout=f, stderr=subprocess.STDOUT)
-    try:
-        deadline = time.monotonic() + 600
-        while not _progress_at_least(log, 20) and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.2)
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=300) == 130, log.read_text()
-    finally:
-        proc.kill()
+    proc = _paced_experiment(out, log)
+    assert _stop_at(log, proc, 20, lambda: proc.send_signal(signal.SIGINT)) == 130, log.read_text()
     text = log.read_text()
     assert "stopped: interrupted (SIGINT); kept" in text and "--resume" in text, text
+    assert 20 <= _progress(log)[-1] < 100, text  # the bar ends where the run stopped, not at 100 %
     partial = tmp_path / "exc.partial"
     assert not out.exists() and (partial / "excitation.csv").is_file()
     progress = json.loads((partial / "progress.json").read_text())
@@ -561,6 +608,52 @@ def test_an_interrupted_experiment_keeps_its_record_and_resumes_where_it_stopped
     assert np.isfinite(rec.tip[second & ~rec.settle]).all(axis=1).sum() > 100
 
 
+def _check_checkpoint(part: dict, resume_s: float, killed_at: float) -> None:
+    """The part of an experiment killed at ``killed_at`` of its progress bar
+    ended at its last checkpoint (every 15 s of the run), and resumes from
+    the last step or hold that started a second before it (holds last up to
+    10 s)."""
+    assert part["ended"].startswith("unfinished: last checkpoint"), part
+    at = float(part["ended"].split("checkpoint ")[1].split(" s")[0])  # the checkpoint's time in the part
+    assert killed_at * 454 - 17 <= at, at
+    assert at - 11.5 <= resume_s <= at - 1.0, (at, resume_s)
+
+
+@pytest.mark.slow
+def test_an_experiment_killed_without_a_word_resumes_from_its_last_checkpoint(tmp_path):
+    """``kill -9`` mid-experiment (no handler runs): the checkpoint the run
+    wrote as it went (every 15 s of its time, all or nothing) is in
+    ``OUT.partial/``, its part marked unfinished; ``--resume`` finishes the
+    experiment from there into one record. Paced at 20x real time; the test
+    waits for the progress bar, not a time."""
+    import signal
+
+    from softarm_drake.modelfit.records import read_csv
+
+    out, log = tmp_path / "exc", tmp_path / "exp.log"
+    proc = _paced_experiment(out, log)
+    assert _stop_at(log, proc, 50, lambda: proc.send_signal(signal.SIGKILL)) == -signal.SIGKILL, (
+        log.read_text()
+    )
+    partial = tmp_path / "exc.partial"
+    assert not out.exists() and (partial / "excitation.csv").is_file(), log.read_text()
+    progress = json.loads((partial / "progress.json").read_text())
+    (part,) = progress["parts"]
+    stopped_at = progress["resume_from_s"]
+    _check_checkpoint(part, stopped_at, 0.5)
+    kept = read_csv(partial / "excitation.csv")
+    assert kept.t[-1] + kept.dt == pytest.approx(stopped_at, abs=0.06)
+    assert np.isfinite(kept.tip).all(axis=1).sum() > 0.2 * len(kept.t) and kept.chamber is not None
+    p = run_module("softarm_drake.fit_arm", "experiment", "--out", out, "--resume", "--quiet")
+    assert p.returncode == 0, p.stderr
+    assert "in 2 parts" in p.stdout and not partial.exists()
+    first, second = json.loads((out / "experiment.json").read_text())["parts"]
+    assert first["ended"] == part["ended"] and second["design_from_s"] == stopped_at
+    rec = read_csv(out / "excitation.csv")
+    np.testing.assert_array_equal(rec.tip[: len(kept.t)], kept.tip)  # the checkpoint's rows, as they were
+    assert rec.chamber is not None
+
+
 @pytest.mark.slow
 @needs_multicast
 def test_an_experiment_whose_rig_is_lost_resumes_over_lcm_on_the_rig_restarted(tmp_path):
@@ -568,30 +661,11 @@ def test_an_experiment_whose_rig_is_lost_resumes_over_lcm_on_the_rig_restarted(t
     experiment exits 3 naming the lost link and keeps what it recorded
     before it, with its run log; on the rig restarted, ``--resume``
     finishes it into one record and both parts' run logs."""
-    import time
-
     from softarm_drake.modelfit.records import read_csv
 
-    from .test_rig import _spawn
-
-    url = _free_url()
     out, log = tmp_path / "exc", tmp_path / "exp.log"
-    emu = _emulator(url, "--trials", 1, "--out", tmp_path / "emu1", text=LENIENT)
-    exp = _spawn(
-        "softarm_drake.fit_arm",
-        *("experiment", "--scenario", DIAGRAMS / "rig.yaml", "--scenario-text", LENIENT),
-        *("--lcm-url", url, "--out", out),
-        log=log,
-    )
-    try:
-        deadline = time.monotonic() + 600
-        while not _progress_at_least(log, 20) and exp.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.2)
-        emu.kill()
-        assert exp.wait(timeout=300) == 3, log.read_text()
-    finally:
-        emu.kill()
-        exp.kill()
+    url, emu, exp = _experiment_against_emulator(tmp_path, out, log)
+    assert _stop_at(log, exp, 20, emu.kill, emu) == 3, log.read_text()
     text = log.read_text()
     assert "FAULT: " in text and "lost link" in text and "--resume" in text, text
     partial = tmp_path / "exc.partial"
@@ -609,3 +683,43 @@ def test_an_experiment_whose_rig_is_lost_resumes_over_lcm_on_the_rig_restarted(t
     rec = read_csv(out / "excitation.csv")
     assert rec.chamber is not None and rec.settle[rec.t >= stopped_at - 1e-9][:10].all()
     assert np.isfinite(rec.tip[rec.t < stopped_at - 1e-9]).all(axis=1).sum() > 0.8 * stopped_at / 0.2
+
+
+@pytest.mark.slow
+@needs_multicast
+def test_an_experiment_killed_over_lcm_keeps_its_checkpoint_with_the_rigs_telemetry_and_run_log(tmp_path):
+    """``kill -9`` of the experiment on the controller's side of LCM: the
+    checkpoint holds the rig's chamber telemetry received so far, and on
+    ``--resume`` the killed part's run log (left where it was being written)
+    becomes ``run_part1.lcmlog`` of the finished experiment."""
+    import signal
+
+    from softarm_drake.modelfit.records import read_csv
+
+    out, log = tmp_path / "exc", tmp_path / "exp.log"
+    url, emu, exp = _experiment_against_emulator(tmp_path, out, log)
+    code = _stop_at(log, exp, 30, lambda: exp.send_signal(signal.SIGKILL), emu)
+    assert code == -signal.SIGKILL, log.read_text()
+    partial = tmp_path / "exc.partial"
+    progress = json.loads((partial / "progress.json").read_text())
+    stopped_at = progress["resume_from_s"]
+    _check_checkpoint(progress["parts"][0], stopped_at, 0.3)
+    kept = read_csv(partial / "excitation.csv")
+    assert kept.chamber is not None and np.isfinite(kept.chamber[~kept.settle]).all()  # the rig's telemetry
+    taken = tmp_path / "part1.lcmlog"
+    taken.write_bytes(b"a part's log")
+    p = run_module(
+        "softarm_drake.fit_arm",
+        *("experiment", "--scenario", DIAGRAMS / "rig.yaml", "--scenario-text", LENIENT, "--lcm-url", url),
+        *("--out", out, "--resume", "--lcm-log", taken, "--quiet"),
+    )
+    assert p.returncode == 2 and "exists" in p.stderr and taken.read_bytes() == b"a part's log", p.stderr
+    _experiment_over_lcm(
+        url, _emulator(url, "--trials", 1, "--out", tmp_path / "emu2", text=LENIENT), out, "--resume"
+    )
+    first, second = json.loads((out / "experiment.json").read_text())["parts"]
+    assert first["lcm_log"] == "run_part1.lcmlog" and (out / "run_part1.lcmlog").stat().st_size > 0
+    assert second["ended"] == "complete" and (out / "run.lcmlog").stat().st_size > 0
+    assert not partial.exists() and not (tmp_path / ".exc.run.lcmlog.partial").exists()
+    rec = read_csv(out / "excitation.csv")
+    np.testing.assert_array_equal(rec.chamber[: len(kept.t)], kept.chamber)

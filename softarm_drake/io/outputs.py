@@ -79,3 +79,66 @@ def atomic_write_file(path: str | os.PathLike, data: bytes | str) -> None:
     with os.fdopen(fd, mode) as f:
         f.write(data)
     os.replace(tmp, path)
+
+
+class BackgroundWriter:
+    """Writes, one at a time, on a thread of its own, so that a loop that
+    must keep time (a run's step, the rig waiting for its next command) only
+    hands over what to write. The latest wins: :meth:`submit` while a write
+    runs replaces the one waiting, if any. A write that raises is reported
+    once on stderr (naming ``what``) and does not stop the loop; the next
+    write is tried as usual. :meth:`close` waits for the running write and
+    drops the waiting one (the caller writes the final state itself).
+
+    Written by hand: ``concurrent.futures`` would queue every submission
+    (a slow disk would fall further and further behind) where a checkpoint
+    only needs the latest."""
+
+    def __init__(self, what: str):
+        import threading
+
+        self._what = what
+        self._cv = threading.Condition()
+        self._pending = None
+        self._busy = self._closed = False
+        self._failed = ""
+        self._thread = threading.Thread(target=self._loop, name=f"writer: {what}", daemon=True)
+        self._thread.start()
+
+    def submit(self, write) -> None:
+        """Run ``write()`` when the writer is free (replacing a waiting one)."""
+        with self._cv:
+            if not self._closed:
+                self._pending = write
+                self._cv.notify()
+
+    def _loop(self) -> None:
+        import sys
+
+        while True:
+            with self._cv:
+                while self._pending is None and not self._closed:
+                    self._cv.wait()
+                if self._closed:
+                    return
+                write, self._pending, self._busy = self._pending, None, True
+            try:
+                write()
+            except Exception as exc:  # noqa: BLE001 (reported; the loop goes on)
+                if not self._failed:
+                    self._failed = f"{type(exc).__name__}: {exc}"
+                    print(f"warning: {self._what} failed ({self._failed}); the run goes on", file=sys.stderr)
+            with self._cv:
+                self._busy = False
+                self._cv.notify_all()
+
+    def close(self) -> str:
+        """Wait for the running write; the waiting one is dropped. Returns
+        the first failure ('' = none)."""
+        with self._cv:
+            self._closed, self._pending = True, None
+            self._cv.notify_all()
+            while self._busy:
+                self._cv.wait()
+        self._thread.join()
+        return self._failed

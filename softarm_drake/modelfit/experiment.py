@@ -16,7 +16,10 @@ or hold that started :data:`RESUME_MARGIN_S` before its last frame
 (:func:`resume_from`, :func:`cut`); the rest runs later as a part of its own
 (:func:`~softarm_drake.modelfit.excitation.resumed`: a settle, then the
 design from there) and the parts are joined into one record
-(:func:`join`), each part's settle marked for the fit to leave out.
+(:func:`join`), each part's settle marked for the fit to leave out. A run
+killed without a word (``kill -9``, a crash) leaves its last checkpoint,
+the same kind of part taken from the logs as the run goes
+(:func:`record_so_far`).
 """
 
 from __future__ import annotations
@@ -117,19 +120,52 @@ def make_design(scenario, *, seed: int = 0) -> excitation.Design:
 
 def record_from_run(result, design: excitation.Design, scenario) -> Record:
     """The excitation record on the log grid (module docstring)."""
+    extra = result.extra
+    return _record(
+        result.t,
+        result.measured_tip,
+        extra["tip_timestamp_log"],
+        extra["tip_valid_log"],
+        result.chamber_pressure,
+        design,
+        scenario,
+    )
+
+
+def record_so_far(ad, root_context, trial: int, design: excitation.Design, scenario):
+    """A function of no arguments that gives the record of the part running
+    in ``root_context`` up to now, as :func:`record_from_run` will give
+    those rows (a checkpoint). The Diagram's logs are copied and the
+    station's :meth:`~softarm_drake.stations.interface.Station.truth_so_far`
+    taken now, inside the step; the function builds the record and may run
+    on another thread."""
+    log_t, _ = read_log(ad.loggers["command_log"], root_context)
+    names = ("measured_tip_log", "tip_timestamp_log", "tip_valid_log")
+    logs = [read_log(ad.loggers[k], root_context)[1] for k in names]
+    truth_of = ad.station.truth_so_far(root_context, trial, root_context.get_time(), log_t)
+
+    def build() -> Record:
+        truth = truth_of()
+        n = min(len(truth.t), *(len(v) for v in logs))
+        meas, stamp, valid = (v[:n] for v in logs)
+        return _record(truth.t[:n], meas, stamp, valid, truth["chamber_pressure"][:n], design, scenario)
+
+    return build
+
+
+def _record(t, measured_tip, stamp, valid, chamber, design: excitation.Design, scenario) -> Record:
     c = scenario.controller
     dt = scenario.simulation.log_period_s
-    t = np.asarray(result.t, dtype=float)
+    t = np.asarray(t, dtype=float)
     n = len(t)
     # the command in effect at each row: row 0 of the design before the first
     # update, row k + 1 from update k on
     k = np.floor((t - c.offset_s) / c.period_s + 1e-9).astype(int)
     rows = np.clip(np.where(t + 1e-9 >= c.offset_s, k + 1, 0), 0, len(design.commands) - 1)
     commands = design.commands[rows]
-    extra = result.extra
-    stamp = np.asarray(extra["tip_timestamp_log"], dtype=float)[:n, 0]
-    valid = np.asarray(extra["tip_valid_log"], dtype=float)[:n, 0] > 0.5
-    meas = np.asarray(result.measured_tip, dtype=float)[:n]
+    stamp = np.asarray(stamp, dtype=float)[:n, 0]
+    valid = np.asarray(valid, dtype=float)[:n, 0] > 0.5
+    meas = np.asarray(measured_tip, dtype=float)[:n]
     tip = np.full((n, 3), np.nan)
     seen = set()
     for i in range(n):  # the first row that shows a frame places it at its capture time
@@ -142,7 +178,7 @@ def record_from_run(result, design: excitation.Design, scenario) -> Record:
             tip[row] = meas[i]
     # the station's pressure readings at their own sample times (the rig's
     # telemetry carries them; the simulated station's are its chamber state)
-    chamber = np.asarray(result.chamber_pressure, dtype=float)[:n]
+    chamber = np.asarray(chamber, dtype=float)[:n]
     if not np.any(np.all(np.isfinite(chamber), axis=1)):
         chamber = None
     rec = Record(t=t, commands=commands, tip=tip, chamber=chamber)

@@ -57,6 +57,7 @@ class TrialResult:
     records: np.ndarray  # (N, 6) controller's per-step errors and outputs
     duration_s: float  # simulated time the trial ran
     terminated: str = ""  # why the target source ended the trial early ('' = it ran its length)
+    stopped: str = ""  # why the run was asked to stop in this trial ('' = it was not): the run's last trial
     link_fault: str = ""  # the station's fault ('' = none), e.g. a lost rig link
     truth_source: str = "simulation"  # where the ground truth came from
     extra: dict = dc.field(default_factory=dict)  # what the run's ``collect`` returned
@@ -134,6 +135,8 @@ def run_trials(
     progress=None,
     progress_period_s: float = 1.0,
     stop=None,
+    checkpoint=None,
+    checkpoint_period_s: float = 15.0,
 ) -> RunResult:
     """Run ``scenario.task.trials`` trials of ``scenario.task.trial_duration_s``.
 
@@ -153,6 +156,13 @@ def run_trials(
             (``TrialResult.terminated``), and the run after it
             (:func:`softarm_drake.cli.stop_requests`: a signal that asks a
             resumable job to stop and keep what it recorded).
+        checkpoint: ``f(trial, root_context)`` every ``checkpoint_period_s``
+            of simulated time from that far into each trial: a long job
+            saves what it has recorded so far (the station's
+            :meth:`~softarm_drake.stations.interface.Station.truth_so_far`),
+            so that a run killed without a word (``kill -9``, a crash, a
+            power cut) leaves it behind. It runs inside the step, so it
+            must be quick (the rig waits for the next command meanwhile).
 
     A station fault (e.g. a lost rig link) ends the trial at the step it is
     found (a station whose ``faults_mid_trial``) and the run after it.
@@ -164,13 +174,16 @@ def run_trials(
     target_ctx = ad.target.GetMyContextFromRoot(context)
     faults = ad.station.faults_mid_trial
     terminates = hasattr(ad.target, "termination") or ad.safety is not None or faults
-    state = {"trial": 0, "next_progress": 0.0, "terminated": "", "stopped": ""}
+    state = {"trial": 0, "next_progress": 0.0, "next_checkpoint": 0.0, "terminated": "", "stopped": ""}
 
     def monitor(root):
         t = root.get_time()
         if progress is not None and t >= state["next_progress"]:
             progress(state["trial"], t, root)
             state["next_progress"] = t + progress_period_s
+        if checkpoint is not None and t >= state["next_checkpoint"]:
+            checkpoint(state["trial"], root)
+            state["next_checkpoint"] = t + checkpoint_period_s
         if faults and (fault := ad.station.trial_fault(root)):
             # the station is gone or unsafe and has vented: the trial ends here, the
             # runner reports the fault (TrialResult.link_fault) and runs no more trials
@@ -186,13 +199,13 @@ def run_trials(
             return EventStatus.ReachedTermination(ad.target, why)
         return EventStatus.Succeeded()
 
-    if progress is not None or terminates or stop is not None:
+    if progress is not None or terminates or stop is not None or checkpoint is not None:
         simulator.set_monitor(monitor)
     results = []
     wall0 = time.perf_counter()
     try:
         for trial in range(1, task.trials + 1):
-            state.update(trial=trial, next_progress=0.0, terminated="")
+            state.update(trial=trial, next_progress=0.0, next_checkpoint=checkpoint_period_s, terminated="")
             context.SetTime(0.0)
             ad.set_trial(context, trial)
             if before_trial is not None:
@@ -230,6 +243,7 @@ def run_trials(
                 records=ad.controller.records(ctrl_ctx),
                 duration_s=t_end,
                 terminated=state["terminated"],
+                stopped=state["stopped"],
                 link_fault=link_fault,
                 truth_source=truth.source,
                 extra={} if collect is None else collect(context),
@@ -248,7 +262,7 @@ def run_trials(
             ad.station.trial_outcome(context, trial, t_end, res.vented, vent_reason(res) or "", note)
             if on_trial is not None:
                 on_trial(res)
-            if res.link_fault or state["stopped"]:
+            if res.link_fault or res.stopped:
                 break  # the station is gone or unsafe, or the run was asked to stop: no further trials
         wall = time.perf_counter() - wall0  # the trials, not the station's teardown
     finally:

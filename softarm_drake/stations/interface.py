@@ -124,6 +124,18 @@ class Station(abc.ABC):
     def end_trial(self, root_context, trial: int, t_end: float, log_times) -> GroundTruth:
         """After the trial: its ground truth on the controller's log grid."""
 
+    @abc.abstractmethod
+    def truth_so_far(self, root_context, trial: int, t_now: float, log_times):
+        """While the trial runs: a function of no arguments that gives its
+        :class:`GroundTruth` up to ``t_now`` on the controller's log grid
+        so far, as :meth:`end_trial` will give those rows (a long run's
+        checkpoint: :func:`~softarm_drake.simulation.trials.run_trials`'s
+        ``checkpoint``). What it needs is taken now, inside the step,
+        without ending the trial or waiting for anything; the function
+        assembles it and may run on another thread (the rig's telemetry of a
+        long trial takes tens of ms to assemble, and the rig waits for the
+        next command meanwhile)."""
+
     def fault(self, root_context) -> str:
         """Why the station is unusable ('' = it is fine); the runner stops
         after this trial."""

@@ -188,6 +188,16 @@ class LogStation(Station):
         )
         return GroundTruth(np.array(log_times, dtype=float), signals, source)
 
+    def truth_so_far(self, root_context, trial: int, t_now: float, log_times):
+        tr = self.record.trial(trial)
+        statuses, truths, grid = tr.sorted_statuses(), tr.sorted_truths(), np.array(log_times, dtype=float)
+
+        def assemble() -> GroundTruth:
+            signals, source = telemetry.ground_truth_on(grid, statuses, truths, t_now)
+            return GroundTruth(grid, signals, source)
+
+        return assemble
+
     def _trial_log(self, root_context):
         """The log's record of the trial in ``root_context`` (None beyond the log's trials)."""
         k = self.player.trial_index.get(self.player.GetMyContextFromRoot(root_context))

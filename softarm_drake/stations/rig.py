@@ -452,6 +452,19 @@ class RigStation(Station):
         signals, source = telemetry.ground_truth_on(log_times, *self.link.messages(trial), t_end)
         return GroundTruth(np.array(log_times, dtype=float), signals, source)
 
+    def truth_so_far(self, root_context, trial: int, t_now: float, log_times):
+        """The telemetry received so far: the lists of its messages are
+        taken now (the bus's handlers run inside the simulator's steps, and
+        a message is never changed once received), and assembled later."""
+        statuses, truths = self.link.messages(trial)
+        grid = np.array(log_times, dtype=float)
+
+        def assemble() -> GroundTruth:
+            signals, source = telemetry.ground_truth_on(grid, statuses, truths, t_now)
+            return GroundTruth(grid, signals, source)
+
+        return assemble
+
     def fault(self, root_context) -> str:
         return self.link.fault(self.link.GetMyContextFromRoot(root_context))
 

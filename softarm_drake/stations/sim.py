@@ -100,6 +100,10 @@ class SimStation(Station):
     def end_trial(self, root_context, trial: int, t_end: float, log_times) -> GroundTruth:
         return self.ground_truth(root_context)
 
+    def truth_so_far(self, root_context, trial: int, t_now: float, log_times):
+        truth = self.ground_truth(root_context)  # copies of the loggers' data
+        return lambda: truth
+
     def camera_diagnostics(self, root_context, trial: int) -> dict | None:
         """The tracker's outcome counts and records of the trial (rendered
         camera), read from ``root_context``, and its kept frame sets for the
