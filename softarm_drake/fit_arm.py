@@ -187,7 +187,7 @@ def cmd_experiment(args) -> int:
                 f"--lcm-log {args.lcm_log} exists (a part before may have written it): give this part "
                 "a file of its own, or leave --lcm-log out to keep each part's run log with the experiment"
             )
-        kept = read_csv(partial / "excitation.csv", limits)
+        kept = read_csv(partial / "excitation.csv", limits, min_duration_s=0.0)  # a part may be short
         part_design = excitation.resumed(design, progress["resume_from_s"], limits)
         _adopt_killed_part_log(args, partial, progress)
     else:
@@ -245,8 +245,17 @@ def cmd_experiment(args) -> int:
     try:
         with cli.stop_requests() as stop:
             run = runs.run_task(scenario, task, ad, quiet=args.quiet, stop=stop, checkpoint=checkpoint)
-    finally:
-        writer.close()  # before anything else touches the partial
+    except BaseException:  # the error is reported as usual; what the checkpoints kept is said first
+        writer.close()
+        if (partial / "progress.json").is_file():
+            kept_s = json.loads((partial / "progress.json").read_text()).get("kept_s", 0.0)
+            print(
+                f"the run failed; {partial} keeps {kept_s:.0f} s of the excitation (its last checkpoint): "
+                "finish it with the same command and --resume",
+                file=sys.stderr,
+            )
+        raise
+    writer.close()  # before anything else touches the partial
     result = run.trials[0]
     rec = ex.record_from_run(result, part_design, scenario)
     complete = result.duration_s >= part_design.duration_s - 0.5 * part_design.dt

@@ -655,6 +655,47 @@ def test_an_experiment_killed_without_a_word_resumes_from_its_last_checkpoint(tm
 
 
 @pytest.mark.slow
+def test_an_experiment_that_crashes_says_where_its_last_checkpoint_is(tmp_path, monkeypatch, capsys):
+    """An error mid-run (here the schedule's update raising 50 s in, as a
+    driver or a bug might): the error goes out as usual, the station is
+    finished, and the checkpoints the run wrote before it stand in
+    ``OUT.partial/``, which the command names for ``--resume``; the part
+    kept is shorter than a fit needs, and ``--resume`` still finishes it."""
+    from softarm_drake import fit_arm
+    from softarm_drake.modelfit import experiment as ex
+    from softarm_drake.modelfit.excitation import SETTLE_SECTION_S
+    from softarm_drake.modelfit.records import read_csv
+
+    update = ex.ScheduleController._update
+
+    def failing(self, context, state):
+        if context.get_time() > 50.0:
+            raise RuntimeError("the valve driver crashed")
+        update(self, context, state)
+
+    monkeypatch.setattr(ex.ScheduleController, "_update", failing)
+    out = tmp_path / "exc"
+    with pytest.raises(RuntimeError, match="valve driver crashed"):
+        fit_arm.main(["experiment", "--out", str(out), "--quiet"])
+    partial = tmp_path / "exc.partial"
+    progress = json.loads((partial / "progress.json").read_text())
+    _check_checkpoint(progress["parts"][0], progress["resume_from_s"], 45 / 454)
+    kept = read_csv(partial / "excitation.csv", min_duration_s=0.0)
+    assert kept.t[-1] + kept.dt == pytest.approx(progress["resume_from_s"], abs=0.06) and not out.exists()
+    err = capsys.readouterr().err
+    assert f"the run failed; {partial} keeps" in err and "--resume" in err, err
+    monkeypatch.undo()
+    assert fit_arm.main(["experiment", "--out", str(out), "--resume", "--quiet"]) == 0
+    rec = read_csv(out / "excitation.csv")
+    np.testing.assert_array_equal(rec.commands[: len(kept.t)], kept.commands)
+    remaining = (
+        ex.make_design(load_scenario(DIAGRAMS / "paper_control_test.yaml")).duration_s
+        - progress["resume_from_s"]
+    )
+    assert rec.t[-1] + rec.dt == pytest.approx(kept.t[-1] + kept.dt + SETTLE_SECTION_S + remaining, abs=0.2)
+
+
+@pytest.mark.slow
 @needs_multicast
 def test_an_experiment_whose_rig_is_lost_resumes_over_lcm_on_the_rig_restarted(tmp_path):
     """The rig (its emulator) dies mid-experiment: the station vents, the

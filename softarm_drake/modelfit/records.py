@@ -46,13 +46,15 @@ def write_csv(path: Path, rec: Record) -> None:
             w.writerow(row)
 
 
-def read_csv(path: Path, limits_pa=None) -> Record:
-    """Read and check a record; :class:`InputError` names the problem."""
+def read_csv(path: Path, limits_pa=None, *, min_duration_s: float = MIN_DURATION_S) -> Record:
+    """Read and check a record; :class:`InputError` names the problem.
+    ``min_duration_s``: the shortest record accepted (a fit's need; an
+    interrupted experiment's part, to be resumed, may be shorter)."""
     data, cols = read_columns(path, ("t_s", *CMD, *TIP), optional=(CHAMBER, SETTLE), empty_is_nan=True)
-    return check(data, cols, str(path), limits_pa)
+    return check(data, cols, str(path), limits_pa, min_duration_s=min_duration_s)
 
 
-def check(data, cols, source: str, limits_pa=None) -> Record:
+def check(data, cols, source: str, limits_pa=None, *, min_duration_s: float = MIN_DURATION_S) -> Record:
     t = data[:, 0]
     if len(t) < 3:
         raise InputError(f"{source}: too short ({len(t)} rows)")
@@ -66,10 +68,10 @@ def check(data, cols, source: str, limits_pa=None) -> Record:
     step = float(np.median(dt))
     if np.max(np.abs(dt - step)) > 0.01 * step:
         raise InputError(f"{source}: rows must be uniformly spaced (median dt {step:g} s, within 1 %)")
-    if t[-1] - t[0] < MIN_DURATION_S:
+    if t[-1] - t[0] < min_duration_s:
         raise InputError(
             f"{source}: too short ({t[-1] - t[0]:.1f} s); a fit needs at least "
-            f"{MIN_DURATION_S:g} s of excitation"
+            f"{min_duration_s:g} s of excitation"
         )
     commands = data[:, 1:6]
     for j, name in enumerate(CMD):
