@@ -266,7 +266,7 @@ def cmd_experiment(args) -> int:
         "wall_time_s": time.perf_counter() - t0,
     }
     if not complete:
-        return _keep_part(args, partial, progress, part, kept, rec, part_design, design_time, run_log, stop)
+        return _keep_part(partial, progress, part, kept, rec, part_design, design_time, run_log, stop)
     joined = rec if kept is None else ex.join(kept, rec)
     part |= {"design_to_s": design.duration_s, "rows": len(rec.t)}
     sections = progress["sections"] + [[n, a + offset, b + offset] for n, a, b in part_design.sections]
@@ -342,7 +342,7 @@ def _save_part(partial, progress, part, kept, rec, part_design, design_time, run
     return resume_s
 
 
-def _keep_part(args, partial, progress, part, kept, rec, part_design, design_time, run_log, stop) -> int:
+def _keep_part(partial, progress, part, kept, rec, part_design, design_time, run_log, stop) -> int:
     """An interrupted part: :func:`_save_part`; the exit code of what
     stopped it (``stop``: the run's :class:`~softarm_drake.cli.StopRequests`)."""
     stopped = bool(stop.reason)

@@ -359,8 +359,8 @@ def test_graphviz_draws_the_diagram_that_ran_for_tracking_too(tmp_path):
 def test_a_background_writer_writes_the_latest_and_reports_a_failure_once(capsys):
     """While one write runs, later submissions replace each other: only the
     latest runs after it; a write that raises is reported once on stderr and
-    the writer goes on; ``close`` waits for the running write and drops the
-    waiting one. Driven by events, not times."""
+    the writer goes on; ``close`` waits for the running write and then the
+    waiting one, and ignores later ones. Driven by events, not times."""
     import threading
     import time
 
@@ -394,7 +394,7 @@ def test_a_background_writer_writes_the_latest_and_reports_a_failure_once(capsys
     blocked, release = threading.Event(), threading.Event()
     w.submit(lambda: (blocked.set(), release.wait(timeout=60), done.append(6)))
     assert blocked.wait(timeout=60)
-    w.submit(lambda: done.append(7))  # waiting when close comes: dropped
+    w.submit(lambda: done.append(7))  # waiting when close comes: written after the running one
 
     def release_once_closing():  # the running write ends only once close is waiting for it
         deadline = time.monotonic() + 60
@@ -404,7 +404,8 @@ def test_a_background_writer_writes_the_latest_and_reports_a_failure_once(capsys
 
     threading.Thread(target=release_once_closing).start()
     assert w.close() == "OSError: disk full"
-    assert done == [1, 5, 6]  # close waited for the running write
+    assert done == [1, 5, 6, 7]  # close waited for the running write and the waiting one
     w.submit(lambda: done.append(8))  # after close: ignored
+    assert done == [1, 5, 6, 7]
     err = capsys.readouterr().err
     assert err.count("warning: the test's checkpoint failed (OSError: disk full); the run goes on") == 1

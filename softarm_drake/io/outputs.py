@@ -88,7 +88,7 @@ class BackgroundWriter:
     runs replaces the one waiting, if any. A write that raises is reported
     once on stderr (naming ``what``) and does not stop the loop; the next
     write is tried as usual. :meth:`close` waits for the running write and
-    drops the waiting one (the caller writes the final state itself).
+    then the waiting one (a run that fails keeps its latest checkpoint).
 
     Written by hand: ``concurrent.futures`` would queue every submission
     (a slow disk would fall further and further behind) where a checkpoint
@@ -100,7 +100,7 @@ class BackgroundWriter:
         self._what = what
         self._cv = threading.Condition()
         self._pending = None
-        self._busy = self._closed = False
+        self._closed = False
         self._failed = ""
         self._thread = threading.Thread(target=self._loop, name=f"writer: {what}", daemon=True)
         self._thread.start()
@@ -119,26 +119,21 @@ class BackgroundWriter:
             with self._cv:
                 while self._pending is None and not self._closed:
                     self._cv.wait()
-                if self._closed:
+                if self._pending is None:  # closed, nothing waiting
                     return
-                write, self._pending, self._busy = self._pending, None, True
+                write, self._pending = self._pending, None
             try:
                 write()
             except Exception as exc:  # noqa: BLE001 (reported; the loop goes on)
                 if not self._failed:
                     self._failed = f"{type(exc).__name__}: {exc}"
                     print(f"warning: {self._what} failed ({self._failed}); the run goes on", file=sys.stderr)
-            with self._cv:
-                self._busy = False
-                self._cv.notify_all()
 
     def close(self) -> str:
-        """Wait for the running write; the waiting one is dropped. Returns
-        the first failure ('' = none)."""
+        """Wait for the running write, then the waiting one; later
+        submissions are ignored. Returns the first failure ('' = none)."""
         with self._cv:
-            self._closed, self._pending = True, None
+            self._closed = True
             self._cv.notify_all()
-            while self._busy:
-                self._cv.wait()
         self._thread.join()
         return self._failed
