@@ -87,6 +87,17 @@ class GroundTruth:
         return self.signals[name]
 
     @classmethod
+    def from_telemetry(cls, log_times, statuses, truths, t_end: float) -> GroundTruth:
+        """A rig trial's ground truth from its status and emulator-truth
+        messages up to ``t_end`` (each in sequence order), on the log grid
+        (:func:`~softarm_drake.rig.telemetry.ground_truth_on`)."""
+        from softarm_drake.rig import telemetry
+
+        grid = np.array(log_times, dtype=float)
+        signals, source = telemetry.ground_truth_on(grid, statuses, truths, t_end)
+        return cls(grid, signals, source)
+
+    @classmethod
     def missing(cls, t) -> GroundTruth:
         """No ground truth (a real rig): every signal NaN."""
         t = np.asarray(t, dtype=float)

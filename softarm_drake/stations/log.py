@@ -183,20 +183,12 @@ class LogStation(Station):
             self.computed[(trial, seq)] = np.array(self.player.get_input_port(0).Eval(ctx), dtype=float)
         self.missing_commands.extend((trial, seq) for seq in played.missing)
         tr = self.record.trial(trial)
-        signals, source = telemetry.ground_truth_on(
-            log_times, tr.sorted_statuses(), tr.sorted_truths(), t_end
-        )
-        return GroundTruth(np.array(log_times, dtype=float), signals, source)
+        return GroundTruth.from_telemetry(log_times, tr.sorted_statuses(), tr.sorted_truths(), t_end)
 
     def truth_so_far(self, root_context, trial: int, t_now: float, log_times):
         tr = self.record.trial(trial)
         statuses, truths, grid = tr.sorted_statuses(), tr.sorted_truths(), np.array(log_times, dtype=float)
-
-        def assemble() -> GroundTruth:
-            signals, source = telemetry.ground_truth_on(grid, statuses, truths, t_now)
-            return GroundTruth(grid, signals, source)
-
-        return assemble
+        return lambda: GroundTruth.from_telemetry(grid, statuses, truths, t_now)
 
     def _trial_log(self, root_context):
         """The log's record of the trial in ``root_context`` (None beyond the log's trials)."""

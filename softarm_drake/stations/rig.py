@@ -449,8 +449,7 @@ class RigStation(Station):
             self.link.latch_external(self.link.GetMyMutableContextFromRoot(root_context), pending)
         # on the controller's log grid (the same period as the rig's
         # telemetry), NaN where telemetry never arrived (a lost link)
-        signals, source = telemetry.ground_truth_on(log_times, *self.link.messages(trial), t_end)
-        return GroundTruth(np.array(log_times, dtype=float), signals, source)
+        return GroundTruth.from_telemetry(log_times, *self.link.messages(trial), t_end)
 
     def truth_so_far(self, root_context, trial: int, t_now: float, log_times):
         """The telemetry received so far: the lists of its messages are
@@ -458,12 +457,7 @@ class RigStation(Station):
         a message is never changed once received), and assembled later."""
         statuses, truths = self.link.messages(trial)
         grid = np.array(log_times, dtype=float)
-
-        def assemble() -> GroundTruth:
-            signals, source = telemetry.ground_truth_on(grid, statuses, truths, t_now)
-            return GroundTruth(grid, signals, source)
-
-        return assemble
+        return lambda: GroundTruth.from_telemetry(grid, statuses, truths, t_now)
 
     def fault(self, root_context) -> str:
         return self.link.fault(self.link.GetMyContextFromRoot(root_context))
