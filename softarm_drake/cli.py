@@ -291,11 +291,16 @@ def open_lcm_log(args, bus, header: dict):
         return None
     from softarm_drake.rig.runlog import RunLog
 
-    path = args.lcm_log or args.out.with_name(f".{args.out.name}.run.lcmlog.partial")
+    path = args.lcm_log or running_lcm_log(args.out)
     path.parent.mkdir(parents=True, exist_ok=True)
     log = RunLog(bus, path, header)
     log.into_out = args.lcm_log is None
     return log
+
+
+def running_lcm_log(out: Path) -> Path:
+    """Where the default run log is written while the run goes on (beside ``out``)."""
+    return out.with_name(f".{out.name}.run.lcmlog.partial")
 
 
 def place_lcm_log(log, out_dir: Path) -> dict | None:

@@ -230,15 +230,21 @@ def cmd_experiment(args) -> int:
 
     t0 = time.perf_counter()
 
+    def part_entry(ended: str) -> dict:  # this part in progress.json and experiment.json
+        return {
+            "design_from_s": start,
+            "record_from_s": offset,
+            "ended": ended,
+            "wall_time_s": time.perf_counter() - t0,
+        }
+
     writer = BackgroundWriter("the experiment's checkpoint")
 
     def checkpoint(trial, root):  # what a run killed from here on would leave (written all or nothing)
         rec = ex.record_so_far(ad, root, trial, part_design, scenario)  # the logs as they are; built later
-        ended = (
+        part = part_entry(
             f"unfinished: last checkpoint {root.get_time():.0f} s in (then killed, crashed or powered off)"
         )
-        part = {"design_from_s": start, "record_from_s": offset, "ended": ended}
-        part["wall_time_s"] = time.perf_counter() - t0
         snapshot = copy.deepcopy(progress)
         writer.submit(lambda: _save_part(partial, snapshot, part, kept, rec(), part_design, design_time))
 
@@ -259,12 +265,7 @@ def cmd_experiment(args) -> int:
     result = run.trials[0]
     rec = ex.record_from_run(result, part_design, scenario)
     complete = result.duration_s >= part_design.duration_s - 0.5 * part_design.dt
-    part = {
-        "design_from_s": start,
-        "record_from_s": offset,
-        "ended": "complete" if complete else stop.reason or result.link_fault or result.terminated,
-        "wall_time_s": time.perf_counter() - t0,
-    }
+    part = part_entry("complete" if complete else stop.reason or result.link_fault or result.terminated)
     if not complete:
         return _keep_part(partial, progress, part, kept, rec, part_design, design_time, run_log, stop)
     joined = rec if kept is None else ex.join(kept, rec)
@@ -294,7 +295,7 @@ def _adopt_killed_part_log(args, partial: Path, progress: dict) -> None:
     ``run_partK.lcmlog`` now, before this part's log takes the place. The
     log may end in a torn event (the file was cut mid-write)."""
     parts = progress["parts"]
-    running = args.out.with_name(f".{args.out.name}.run.lcmlog.partial")
+    running = cli.running_lcm_log(args.out)
     if not parts or not parts[-1]["ended"].startswith("unfinished") or args.lcm_log or not running.is_file():
         return
     target = partial / f"run_part{len(parts)}.lcmlog"
@@ -331,8 +332,7 @@ def _save_part(partial, progress, part, kept, rec, part_design, design_time, run
     with atomic_output_dir(partial) as out:
         if partial.exists():
             for old in partial.glob("run_part*.lcmlog"):  # the parts before: kept as they are
-                if old.name != f"run_part{k}.lcmlog":
-                    os.link(old, out / old.name)
+                os.link(old, out / old.name)
         write_csv(out / "excitation.csv", joined)
         if run_log is not None:
             run_log.close()

@@ -52,8 +52,7 @@ def run_task(
         def on_trial(result):
             # a trial that ends the run (a stop asked for, a lost station) leaves the bar
             # where it ended; one a target source ended early moves it to the next trial's start
-            last = bool(result.stopped or result.link_fault)
-            done["s"] += result.duration_s if last else scenario.task.trial_duration_s
+            done["s"] += result.duration_s if result.ends_run else scenario.task.trial_duration_s
             done["run_s"] += result.duration_s
             bar.n = round(done["s"], 1)
             bar.refresh()

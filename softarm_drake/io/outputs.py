@@ -12,7 +12,9 @@ import json
 import math
 import os
 import shutil
+import sys
 import tempfile
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -95,8 +97,6 @@ class BackgroundWriter:
     only needs the latest."""
 
     def __init__(self, what: str):
-        import threading
-
         self._what = what
         self._cv = threading.Condition()
         self._pending = None
@@ -113,8 +113,6 @@ class BackgroundWriter:
                 self._cv.notify()
 
     def _loop(self) -> None:
-        import sys
-
         while True:
             with self._cv:
                 while self._pending is None and not self._closed:

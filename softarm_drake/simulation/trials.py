@@ -74,6 +74,11 @@ class TrialResult:
     geofence: np.ndarray = dc.field(default_factory=lambda: np.zeros((0, 6)))
     """(n, 6) the geofence's output on the log grid (empty without one)."""
 
+    @property
+    def ends_run(self) -> bool:
+        """Does the run end with this trial (the station is gone or unsafe, or the run was asked to stop)?"""
+        return bool(self.link_fault or self.stopped)
+
 
 @dc.dataclass
 class RunResult:
@@ -262,8 +267,8 @@ def run_trials(
             ad.station.trial_outcome(context, trial, t_end, res.vented, vent_reason(res) or "", note)
             if on_trial is not None:
                 on_trial(res)
-            if res.link_fault or res.stopped:
-                break  # the station is gone or unsafe, or the run was asked to stop: no further trials
+            if res.ends_run:
+                break
         wall = time.perf_counter() - wall0  # the trials, not the station's teardown
     finally:
         ad.station.finish(context)  # every exit: the rig vents, the run ends
