@@ -4,7 +4,7 @@ python -m softarm_drake.fit_arm experiment [--scenario FILE|NAME] [--out DIR] [-
 python -m softarm_drake.fit_arm fit --data excitation.csv [--scenario FILE|NAME] [--initial FILE|NAME]
                                       [--[no-]hysteresis] [--[no-]correction] [--fit-also NAME,...]
                                       [--hold NAME,...] [--holdout 0.3] [--tip-sigma 0.0005]
-                                      [--max-evaluations 200] [--out DIR]
+                                      [--max-evaluations 200] [--workers N] [--out DIR]
 """
 
 import copy
@@ -127,6 +127,14 @@ def build_parser():
         type=int,
         default=200,
         help="simulation budget per fit stage (default 200); a fit that needs more did not converge",
+    )
+    f.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="threads the fit's independent candidates run on (default: 2 where the machine has two "
+        "cores and numba's threading layer is thread-safe, else 1); the figures are the same",
     )
     cli.add_outputs(f, "out/fit")
     return p
@@ -422,6 +430,8 @@ def cmd_fit(args) -> int:
         raise InputError(f"--holdout must be in [0.05, 0.5], got {args.holdout}")
     if args.max_evaluations < 1:
         raise InputError(f"--max-evaluations must be >= 1, got {args.max_evaluations}")
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers must be >= 1, got {args.workers}")
     tip_sigma = tip_sigma_of(args)
     if not (np.isfinite(tip_sigma) and 0 < tip_sigma < 0.05):
         raise InputError(f"--tip-sigma must be a noise level in m in (0, 0.05), got {args.tip_sigma}")
@@ -449,6 +459,7 @@ def cmd_fit(args) -> int:
             valves_from_data=args.fit_valves,
             holdout=args.holdout,
             max_nfev=args.max_evaluations,
+            workers=args.workers,
             tip_sigma_m=tip_sigma,
             also=also,
             hold=hold,
@@ -723,6 +734,7 @@ def calibration_summary(result, args, scenario_file, initial_file, plots) -> dic
         "stages": result.stages,
         "converged": result.converged,
         "wall_time_s": result.wall_time_s,
+        "workers": result.workers,
         "arm_file": "arm_fitted.yaml",
         "plots": plots,
     }

@@ -289,6 +289,7 @@ def test_a_starting_arm_the_step_cannot_integrate_is_slowed_or_exits_1_and_write
     [
         (["fit", "--data", "/nonexistent.csv"], "data file not found"),
         (["fit", "--data", "x.csv", "--holdout", "0.9"], "--holdout"),
+        (["fit", "--data", "x.csv", "--workers", "0"], "--workers must be >= 1, got 0"),
         (
             ["fit", "--data", "x.csv", "--fit-also", "colour"],
             "--fit-also: 'colour' is not a scalar arm parameter",

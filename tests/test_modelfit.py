@@ -357,20 +357,12 @@ def test_the_length_exponent_scales_the_bending_inertia_and_damping_and_is_fitte
         assert getattr(ArmParams(), name) + lo[0] == modelfit.ADDITIVE[name][0]
 
 
-@pytest.mark.slow
-def test_a_static_map_the_physics_cannot_follow_gets_a_learnt_correction():
-    """An arm whose bend angle grows with its extension (θ × l / 0.4 m): the
-    reduced model's physics cannot produce that (its gravity moment only
-    lowers a longer arm's bend), so its held-out error stays centimetres off;
-    with default options the fit learns a correction on top of it, keeps it
-    because the held-out error says so, and calls the model ``corrected`` at
-    the camera's noise. The physics refitted around the correction stays the
-    arm's (within 6 % where determined: the excitation's diagonal holds reach
-    bends where the correction's polynomial follows θ l / 0.4 less exactly,
-    and the full length gives 5.2 % of its value to the difference)."""
+def unfollowable_record(real: ArmParams):
+    """(record, the valves) of ``real`` whose bend angle grows with its
+    extension (θ × l / 0.4 m), a static map the reduced model's physics
+    cannot follow."""
     from softarm_drake.arm import kinematics
 
-    real = ArmParams()
     valves = ValveParams()
     d = excitation.design(LIMITS, dt=0.05)
     n_sub = openloop.steps_per_row(0.05, 0.025)
@@ -382,7 +374,23 @@ def test_a_static_map_the_physics_cannot_follow_gets_a_learnt_correction():
     rng = np.random.default_rng(7)
     meas = tip + rng.normal(0, 0.5e-3, tip.shape)
     meas[np.arange(len(d.t)) % 4 != 0] = np.nan
-    rec = modelfit.Record(d.t, d.commands, meas, x[:, dynamics.P] + rng.normal(0, 100, (len(d.t), 5)))
+    chamber = x[:, dynamics.P] + rng.normal(0, 100, (len(d.t), 5))
+    return modelfit.Record(d.t, d.commands, meas, chamber), valves
+
+
+@pytest.mark.slow
+def test_a_static_map_the_physics_cannot_follow_gets_a_learnt_correction():
+    """An arm whose bend angle grows with its extension (θ × l / 0.4 m): the
+    reduced model's physics cannot produce that (its gravity moment only
+    lowers a longer arm's bend), so its held-out error stays centimetres off;
+    with default options the fit learns a correction on top of it, keeps it
+    because the held-out error says so, and calls the model ``corrected`` at
+    the camera's noise. The physics refitted around the correction stays the
+    arm's (within 6 % where determined: the excitation's diagonal holds reach
+    bends where the correction's polynomial follows θ l / 0.4 less exactly,
+    and the full length gives 5.2 % of its value to the difference)."""
+    real = ArmParams()
+    rec, valves = unfollowable_record(real)
     r = modelfit.fit(rec, valves, ArmParams())
     cands = {c["structure"]: c for c in r.structure["candidates"]}
     assert max(cands["no hysteresis"]["holdout_rmse_m"]) > 5e-3  # the physics alone: centimetres off

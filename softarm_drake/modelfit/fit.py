@@ -56,7 +56,7 @@ from scipy import optimize
 
 from softarm_drake.arm import correction, dynamics, kinematics, statics
 from softarm_drake.arm.params import CHANNELS, MAX_VOLUME_COUPLING, ArmParams, derive_model
-from softarm_drake.modelfit import openloop
+from softarm_drake.modelfit import openloop, tasks
 from softarm_drake.modelfit.excitation import SETTLE_SECTION_S
 from softarm_drake.valves.proportional import (
     ValveChannel,
@@ -192,6 +192,7 @@ class FitResult:
     settled_holds: dict | None = None  # the estimation part's settled holds (settled_hold_errors)
     at_bound: dict = dc.field(default_factory=dict)  # parameters stopped by their range (ended_at_bounds)
     structured: FitResult | None = dc.field(default=None, repr=False)  # the physical structure before refine
+    workers: int = 1  # threads its candidates ran on (fit's workers)
 
 
 def _value(initial: ArmParams, name: str, th: float) -> float:
@@ -516,6 +517,7 @@ def solve(residual_sets, theta0, lo, hi, max_nfev: int, fallback=None):
     (:data:`BACK_OFF`, all tried in one batch) before the fit gives up."""
 
     def jac(theta):
+        tasks.check_cancelled()  # a candidate no longer needed stops here (tasks.Task.cancel)
         # forward steps, but backward where a forward one would leave the bounds (a
         # parameter at its upper bound: the arm may reject the value past it)
         h = np.where(theta + 1e-4 <= hi, 1e-4, -1e-4)
@@ -540,8 +542,13 @@ def solve(residual_sets, theta0, lo, hi, max_nfev: int, fallback=None):
             "the model at the fit's starting point does not simulate to finite values, or has modes "
             "stiffer than its step can integrate"
         )
+
+    def fun(theta):
+        tasks.check_cancelled()
+        return residual_sets([theta])[0]
+
     return optimize.least_squares(
-        lambda th: residual_sets([th])[0],
+        fun,
         theta0,
         jac=jac,
         bounds=(lo, hi),
@@ -629,9 +636,14 @@ def _fit_chambers(problem: Problem, base: ArmParams, names, max_nfev):
         ]
     )
     best = None
-    for label, start in (("the arm's couplings", own), ("rigid chambers", rigid)):
+    starts = (("the arm's couplings", own), ("rigid chambers", rigid))
+    runs = [
+        tasks.spawn(f"chambers from {label}", solve, residual_sets, start, lo, hi, max_nfev, own)
+        for label, start in starts
+    ]
+    for (label, _), run in zip(starts, runs, strict=True):
         try:
-            r = solve(residual_sets, start, lo, hi, max_nfev, fallback=own)
+            r = run.result()
         except NonFiniteStart:
             continue
         if best is None or r.cost < best[0].cost:
@@ -760,12 +772,17 @@ def fit_one(
     progress=None,
     also: tuple = (),
     hold: tuple = (),
+    statics_seen=None,
 ) -> FitResult:
     """Fit ``initial`` to ``rec`` in the three stages of the module docstring,
     in one structure (``hysteresis``: also fit the loop's width;
     ``mode_scaling``: also the bending modes' length exponent; ``elasticity``:
     also the nonlinear elasticity, from the statics on); ``progress(text)``,
-    if given, hears of each stage as it starts."""
+    if given, hears of each stage as it starts; ``statics_seen(scale)``, if
+    given, hears the robust scale (1.4826 × median |residual|, m) of the
+    statics stage's tip residuals per axis over the settled holds once that
+    stage ends (a few holds a model misses by millimetres, a slow chamber
+    still settling, do not move it)."""
     t0 = time.perf_counter()
     say = progress or (lambda text: None)
     split = int(round(len(rec.t) * (1 - holdout)))
@@ -782,6 +799,8 @@ def fit_one(
     say("stage 1/3: statics from the settled holds")
     r1, n_holds = _fit_statics(rec, valves, initial, s_names, est, tip_sigma_m)
     stages.append(_stage("statics (settled holds)", s_names, r1, n_holds))
+    if statics_seen is not None:
+        statics_seen(1.4826 * np.median(np.abs(r1.fun.reshape(-1, 3)), axis=0) * tip_sigma_m)
     statics_fitted = _with(initial, s_names, r1.x, initial)
     d_names = [n for n in DYNAMIC_PARAMETERS if n not in hold]
     if rec.chamber is not None:
@@ -1491,11 +1510,17 @@ def fit_correction(physical: FitResult, *, also: tuple = (), max_nfev: int = 200
 
     def lowest_cost(starts):  # the best solve from these starts, on the estimation part
         best = None
-        for start in starts:
+        runs = []
+        for i, start in enumerate(starts):
             theta0 = np.array([_theta(initial, k, getattr(start, k)) for k in names])
+            # a physical fit that ended on the wall of diverging models steps back towards the initial arm
+            fallback = np.zeros(len(names))
+            runs.append(
+                tasks.spawn(f"start {i + 1}", solve, residual_sets, theta0, lo, hi, max_nfev, fallback)
+            )
+        for run in runs:
             try:
-                # a physical fit that ended on the wall of diverging models steps back towards the initial arm
-                r = solve(residual_sets, theta0, lo, hi, max_nfev, fallback=np.zeros(len(names)))
+                r = run.result()
             except NonFiniteStart:  # a start whose mode the integrator cannot follow
                 continue
             best = r if best is None or r.cost < best.cost else best
@@ -1577,6 +1602,12 @@ def refine(physical: FitResult, options: dict, fit_richer, tip_sigma_m: float, m
     base_parts = ["hysteresis"] if "hysteresis_pressure_pa" in physical.names else []
     cands = {frozenset(): physical}
     why = {}
+    started = {}  # key -> tasks.Task: each candidate's fit, started once (speculatively or when needed)
+
+    def task(key, fn, *args, **kw):
+        if key not in started:
+            started[key] = tasks.spawn(" + ".join(key) if isinstance(key, tuple) else key, fn, *args, **kw)
+        return started[key]
 
     def within(r):
         return model_verdict(r, tip_sigma_m)["verdict"] == "within noise"
@@ -1592,54 +1623,91 @@ def refine(physical: FitResult, options: dict, fit_richer, tip_sigma_m: float, m
     def correct(r, also=()):
         return fit_correction(r, also=also, max_nfev=max_nfev, progress=progress)
 
+    # What runs side by side (tasks.side_by_side; in turn otherwise, the same figures): the
+    # mode scaling's fit and the corrections that need only the physics start at once, the
+    # corrections being likely wherever the physics is not within the noise; each later fit
+    # starts as soon as what it needs is known, and what turns out not to be needed (the
+    # physics with a refinement within the noise, a refinement that could not be fitted) is
+    # cancelled at the end.
+    scaling = not (options[SCALING] is None and within(physical)) and options[SCALING] is not False
+    likely = options[CORRECTION] is True or (options[CORRECTION] is None and not within(physical))
+    if scaling:
+        task(SCALING, fit_richer, scaling=True, elasticity=False)
+    if likely and options[SCALING] is not True:
+        task(CORRECTION, correct, physical)
+    if likely and scaling:
+        task("freed scaling", correct, physical, MODE_SCALING_PARAMETERS)
+
     if options[SCALING] is None and within(physical):
         why[SCALING] = "not tried: the physical model is within the noise"
     elif options[SCALING] is not False:
         say(f"structure: {label} + mode scaling")
         try:
-            add({SCALING}, fit_richer(scaling=True, elasticity=False))
+            add({SCALING}, started[SCALING].result())
         except NonFiniteStart as exc:
             why[SCALING] = f"could not be fitted: {exc}"
     best_physics = _select(cands, {SCALING: options[SCALING]}, why)
+    scaled = any(v is best_physics for k, v in cands.items() if SCALING in k)  # on the best physics
     elastic = None  # the parts of the nonlinear elasticity's candidate, if fitted
+    trying_elasticity = not (options[ELASTICITY] is None and within(best_physics))
+    trying_elasticity = trying_elasticity and options[ELASTICITY] is not False
+    if trying_elasticity:
+        task(ELASTICITY, fit_richer, scaling=scaled, elasticity=True)
+    if likely and frozenset({SCALING}) in cands:
+        task((SCALING, CORRECTION), correct, cands[frozenset({SCALING})])
+        if tasks.running_tasks() and trying_elasticity and not scaled and options[SCALING] is not False:
+            # the three together refit the scaled, corrected fit (below): side by side, it can
+            # start once that fit is known, before the elasticity's own is (in turn, it waits)
+            try:
+                both = min(
+                    (started[(SCALING, CORRECTION)].result(), started["freed scaling"].result()),
+                    key=estimation_rmse,
+                )
+            except NonFiniteStart:  # raised again below, where the original order needs them
+                pass
+            else:
+                task((SCALING, ELASTICITY, CORRECTION), correct, both, ELASTICITY_PARAMETERS)
     if options[ELASTICITY] is None and within(best_physics):
         why[ELASTICITY] = "not tried: the physical model is within the noise"
     elif options[ELASTICITY] is not False:
-        scaled = any(v is best_physics for k, v in cands.items() if SCALING in k)  # on the best physics
         elastic = frozenset({ELASTICITY, SCALING} if scaled else {ELASTICITY})
         say(f"structure: {label} + " + " + ".join(p for p in REFINEMENTS if p in elastic))
         try:
-            add(elastic, fit_richer(scaling=scaled, elasticity=True))
+            add(elastic, started[ELASTICITY].result())
         except NonFiniteStart as exc:
             why[ELASTICITY], elastic = f"could not be fitted: {exc}", None
         best_physics = _select(cands, {SCALING: options[SCALING], ELASTICITY: options[ELASTICITY]}, why)
+    if elastic is not None and not (options[CORRECTION] is None and within(best_physics)):
+        if options[CORRECTION] is not False:
+            task((ELASTICITY, CORRECTION), correct, cands[elastic])
     if options[CORRECTION] is None and within(best_physics):
         why[CORRECTION] = "not tried: the physical model is within the noise"
     elif options[CORRECTION] is not False:
-        scaled = cands.get(frozenset({SCALING}))
+        scaled_fit = cands.get(frozenset({SCALING}))
         if options[SCALING] is not True:
-            add({CORRECTION}, correct(physical))
-        if scaled is not None:
+            add({CORRECTION}, task(CORRECTION, correct, physical).result())
+        if scaled_fit is not None:
             say("structure: the learnt correction with the mode scaling")
-            on_scaled, freed = correct(scaled), correct(physical, MODE_SCALING_PARAMETERS)
-            lower = min((on_scaled, freed), key=estimation_rmse)
-            add({SCALING, CORRECTION}, lower)
+            on_scaled = task((SCALING, CORRECTION), correct, scaled_fit).result()
+            freed = task("freed scaling", correct, physical, MODE_SCALING_PARAMETERS).result()
+            add({SCALING, CORRECTION}, min((on_scaled, freed), key=estimation_rmse))
         if elastic is not None:
             # as for the scaling: the lower-cost of the correction on the elastic physics and
             # the corrected fit without the elasticity refitted with it freed (the
             # elasticity may pay only once the correction has the statics)
             say("structure: the learnt correction with the nonlinear elasticity")
-            starts = [(cands[elastic], ())]
+            tries = [task((ELASTICITY, CORRECTION), correct, cands[elastic])]
             without = cands.get((elastic - {ELASTICITY}) | {CORRECTION})
-            starts += [(without, ELASTICITY_PARAMETERS)] if without is not None else []
-            tries = []
-            for r, also in starts:
+            if without is not None:
+                tries.append(task("freed elasticity", correct, without, ELASTICITY_PARAMETERS))
+            fits = []
+            for t in tries:
                 try:
-                    tries.append(correct(r, also))
+                    fits.append(t.result())
                 except NonFiniteStart as exc:
                     why[ELASTICITY] = f"could not be fitted with the learnt correction: {exc}"
-            if tries:
-                add(elastic | {CORRECTION}, min(tries, key=estimation_rmse))
+            if fits:
+                add(elastic | {CORRECTION}, min(fits, key=estimation_rmse))
             both = cands.get(frozenset({SCALING, CORRECTION}))
             if SCALING not in elastic and both is not None and options[SCALING] is not False:
                 # the elasticity was tried without the scaling (which did not pay on the
@@ -1647,9 +1715,12 @@ def refine(physical: FitResult, options: dict, fit_richer, tip_sigma_m: float, m
                 # elasticity beside it: freed in the scaled, corrected fit's refit
                 say("structure: the learnt correction with the mode scaling and the nonlinear elasticity")
                 try:
-                    add({SCALING, ELASTICITY, CORRECTION}, correct(both, ELASTICITY_PARAMETERS))
+                    three = task((SCALING, ELASTICITY, CORRECTION), correct, both, ELASTICITY_PARAMETERS)
+                    add({SCALING, ELASTICITY, CORRECTION}, three.result())
                 except NonFiniteStart as exc:
                     why[ELASTICITY] = f"could not be fitted with the learnt correction: {exc}"
+    for t in started.values():  # started and not needed after all
+        t.cancel()
     kept = _select(cands, options, why)
     parts = next(k for k, v in cands.items() if v is kept)
     for part, (flag, key) in REFINEMENTS.items():
@@ -1709,6 +1780,31 @@ def _candidate(name: str, parts: list, r: FitResult) -> dict:
 
 
 def fit(
+    rec: Record, valves: ValveParams, initial: ArmParams, *, workers: int | None = None, progress=None, **kw
+):
+    """:func:`fit_structure`, its independent candidates side by side on
+    ``workers`` threads (:mod:`softarm_drake.modelfit.tasks`; default
+    :func:`openloop.kernel_threads`, 1: in turn). The figures are the same
+    either way; ``progress`` lines are prefixed with the candidate they
+    come from."""
+    from softarm_drake.errors import InputError
+
+    workers = openloop.kernel_threads() if workers is None else workers
+    if workers < 1:
+        raise InputError(f"--workers must be >= 1, got {workers}")
+    if workers > 1 and (layer := openloop.kernel_threading_layer()) not in openloop.THREAD_SAFE_LAYERS:
+        raise InputError(
+            f"--workers {workers}: numba's threading layer here is {layer!r}, which cannot run two "
+            f"fits at once (it needs one of {', '.join(openloop.THREAD_SAFE_LAYERS)}: install tbb); "
+            "use --workers 1"
+        )
+    with tasks.side_by_side(workers):
+        result = fit_structure(rec, valves, initial, progress=tasks.labelled(progress), **kw)
+    result.workers = workers
+    return result
+
+
+def fit_structure(
     rec: Record,
     valves: ValveParams,
     initial: ArmParams,
@@ -1765,7 +1861,9 @@ def fit(
         # the physical refinements only where forced: they barely move the chamber
         # volumes the valves are fitted against, and cost half of that fit
         light = dict(mode_scaling=mode_scaling or False, nonlinear_elasticity=nonlinear_elasticity or False)
-        pre = fit(rec, valves, initial, valves_from_data=False, progress=progress, **options, **light, **kw)
+        pre = fit_structure(
+            rec, valves, initial, valves_from_data=False, progress=progress, **options, **light, **kw
+        )
         say("valves: each channel's lags, dead zone and DAC resolution, with that model")
         scenario_valves = valves
         valves, found = fit_valves(pre, valves)
@@ -1812,9 +1910,23 @@ def fit(
         }
     else:
         say("structure 1/2: without hysteresis")
-        simple = fit_one(rec, valves, base, hysteresis=False, **kw)
+        richer_task = None
+
+        def statics_seen(scale):
+            # the statics already miss most settled holds beyond the noise: the structure
+            # without hysteresis will not be within it, and the one with it will be
+            # needed, so it starts now, beside (tasks.side_by_side)
+            nonlocal richer_task
+            if tasks.running_tasks() and not within_adequate_noise(scale, tip_sigma_m):
+                richer_task = tasks.spawn("hysteresis", fit_one, rec, valves, initial, hysteresis=True, **kw)
+
+        simple = tasks.spawn(
+            "no hysteresis", fit_one, rec, valves, base, hysteresis=False, statics_seen=statics_seen, **kw
+        ).result()
         candidates = [_candidate("no hysteresis", [], simple)]
         if at_noise_floor(simple, tip_sigma_m):
+            if richer_task is not None:
+                richer_task.cancel()
             r = simple
             a, sigma = holdout_norm(simple.rmse_after_m), selection_sigma(simple)
             choice = {
@@ -1825,7 +1937,9 @@ def fit(
             }
         else:
             say("structure 2/2: with a fitted hysteresis")
-            richer = fit_one(rec, valves, initial, hysteresis=True, **kw)
+            if richer_task is None:
+                richer_task = tasks.spawn("hysteresis", fit_one, rec, valves, initial, hysteresis=True, **kw)
+            richer = richer_task.result()
             candidates.append(_candidate("hysteresis", ["hysteresis"], richer))
             r, choice = select_structure(simple, richer, "hysteresis")
         r.structure = {

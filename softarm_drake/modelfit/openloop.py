@@ -70,7 +70,7 @@ def _asymmetric_lag(targets, v0, a_fill, a_exhaust):
     return out
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, nogil=True)  # nogil: fits side by side (kernel_threads)
 def _integrate(x0s, delivered, ks, h, n_sub, rows, out):
     n = x0s.shape[1]
     shared = delivered.shape[0] == 1
@@ -90,6 +90,32 @@ def _integrate(x0s, delivered, ks, h, n_sub, rows, out):
                 step += 1
             if r + 1 < out.shape[1]:
                 out[b, r + 1] = x
+
+
+#: numba's threading layers under which two threads may launch :func:`_integrate` at once
+#: (``workqueue``, its fallback where neither library is found, aborts the process then)
+THREAD_SAFE_LAYERS = ("omp", "tbb")
+
+
+def kernel_threading_layer() -> str:
+    """The threading layer numba runs :func:`_integrate` on (started by an
+    empty call if nothing ran it yet)."""
+    import numba
+
+    out = np.empty((0, 1, dynamics.NX))
+    _integrate(np.empty((0, dynamics.NX)), np.zeros((1, 1, 5)), np.empty((0, 1)), 0.01, 1, 1, out)
+    return numba.threading_layer()
+
+
+def kernel_threads() -> int:
+    """How many fits may run :func:`_integrate` side by side by default
+    (``modelfit.tasks``): 2 where the threading layer is thread-safe
+    (:data:`THREAD_SAFE_LAYERS`) and the process has two cores or more, else
+    1. Two, not more: measured on two cores (``docs/model_fit.md``)."""
+    import os
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return 2 if cores >= 2 and kernel_threading_layer() in THREAD_SAFE_LAYERS else 1
 
 
 def states(models: list[ArmModel], delivered, dt: float, n_sub: int, rows: int) -> np.ndarray:
