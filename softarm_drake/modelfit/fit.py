@@ -53,6 +53,7 @@ import time
 
 import numpy as np
 from scipy import optimize
+from threadpoolctl import threadpool_limits
 
 from softarm_drake.arm import correction, dynamics, kinematics, statics
 from softarm_drake.arm.params import CHANNELS, MAX_VOLUME_COUPLING, ArmParams, derive_model
@@ -1786,7 +1787,14 @@ def fit(
     ``workers`` threads (:mod:`softarm_drake.modelfit.tasks`; default
     :func:`openloop.kernel_threads`, 1: in turn). The figures are the same
     either way; ``progress`` lines are prefixed with the candidate they
-    come from."""
+    come from.
+
+    With one BLAS thread: the fit's linear algebra (trf's SVD of a Jacobian
+    of ~30,000 residuals by ~25 parameters) is too small to gain from
+    threads, and OpenBLAS's own, spinning between calls, took a core from
+    the compiled kernel's: on the Cosserat rod's record the fit took 97-116 s
+    with them and 59 s without, the figures the same to a billionth
+    (``docs/model_fit.md``, "Candidates side by side")."""
     from softarm_drake.errors import InputError
 
     workers = openloop.kernel_threads() if workers is None else workers
@@ -1798,7 +1806,7 @@ def fit(
             f"fits at once (it needs one of {', '.join(openloop.THREAD_SAFE_LAYERS)}: install tbb); "
             "use --workers 1"
         )
-    with tasks.side_by_side(workers):
+    with threadpool_limits(limits=1, user_api="blas"), tasks.side_by_side(workers):
         result = fit_structure(rec, valves, initial, progress=tasks.labelled(progress), **kw)
     result.workers = workers
     return result
