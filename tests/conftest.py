@@ -10,17 +10,20 @@ from pathlib import Path
 
 import pytest
 
-# One compiled-kernel thread per test worker when the workers already fill the
-# cores (``make test`` runs ``-n 2`` on two): numba's parallel loops would
-# otherwise start a thread per core in every worker (and in every command a
-# test starts), and the oversubscribed cores ran the model-fit tests 18 %
-# slower (2 min 41 s against 2 min 12 s, tests/test_modelfit.py, -n 2). Set
-# before numba is imported; a NUMBA_NUM_THREADS of the caller's own stays.
+# One compiled-kernel thread and one BLAS thread per test worker when the
+# workers already fill the cores (``make test`` runs ``-n 2`` on two): numba's
+# parallel loops and OpenBLAS would otherwise start a thread per core in every
+# worker (and in every command a test starts), and the oversubscribed cores ran
+# the model-fit tests 18 % slower (2 min 41 s against 2 min 12 s,
+# tests/test_modelfit.py, -n 2) and the knowledge, tracking and control-test
+# tests 25 % slower (60-78 s against 44-57 s, OpenBLAS's threads spinning
+# between calls; measured 2026-12-25). Set before numba and numpy are imported;
+# a NUMBA_NUM_THREADS or OPENBLAS_NUM_THREADS of the caller's own stays.
 if "PYTEST_XDIST_WORKER_COUNT" in os.environ:
     _cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    os.environ.setdefault(
-        "NUMBA_NUM_THREADS", str(max(1, _cores // int(os.environ["PYTEST_XDIST_WORKER_COUNT"])))
-    )
+    _per_worker = str(max(1, _cores // int(os.environ["PYTEST_XDIST_WORKER_COUNT"])))
+    os.environ.setdefault("NUMBA_NUM_THREADS", _per_worker)
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", _per_worker)
 
 REPO = Path(__file__).resolve().parents[1]
 DIAGRAMS = REPO / "diagrams"
