@@ -194,9 +194,21 @@ def test_where_numbas_threading_layer_is_not_thread_safe_the_fit_runs_in_turn_or
         "except InputError as exc:\n"
         "    print(exc)\n"
     )
-    env = {**os.environ, "NUMBA_THREADING_LAYER": "workqueue"}
+    env = {**os.environ, "NUMBA_THREADING_LAYER": "workqueue", "NUMBA_NUM_THREADS": "2"}
     p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
     first, second = p.stdout.splitlines()[:2]
     assert first == "workqueue 1"
     assert "--workers 2: numba's threading layer here is 'workqueue'" in second and "--workers 1" in second
+
+
+def test_a_process_told_to_use_one_core_fits_in_turn_by_default():
+    # each of two test workers on two cores runs with NUMBA_NUM_THREADS=1 (tests/conftest.py)
+    code = "from softarm_drake.modelfit import openloop\nprint(openloop.kernel_threads())\n"
+    for threads, workers in (("1", "1"), ("2", "2")):
+        env = {**os.environ, "NUMBA_NUM_THREADS": threads}
+        p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
+        assert p.returncode == 0, p.stderr
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+        expected = workers if cores >= 2 else "1"
+        assert p.stdout.split() == [expected]

@@ -110,11 +110,16 @@ def kernel_threading_layer() -> str:
 def kernel_threads() -> int:
     """How many fits may run :func:`_integrate` side by side by default
     (``modelfit.tasks``): 2 where the threading layer is thread-safe
-    (:data:`THREAD_SAFE_LAYERS`) and the process has two cores or more, else
-    1. Two, not more: measured on two cores (``docs/model_fit.md``)."""
+    (:data:`THREAD_SAFE_LAYERS`) and the process may use two cores or more
+    (its CPU affinity, and numba's ``NUMBA_NUM_THREADS``: a process told to
+    use one core, as each of two test workers on two cores is, fits in
+    turn), else 1. Two, not more: measured on two cores (``docs/model_fit.md``)."""
     import os
 
+    import numba
+
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    cores = min(cores, numba.config.NUMBA_NUM_THREADS)
     return 2 if cores >= 2 and kernel_threading_layer() in THREAD_SAFE_LAYERS else 1
 
 
