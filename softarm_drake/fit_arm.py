@@ -133,8 +133,8 @@ def build_parser():
         type=int,
         default=None,
         metavar="N",
-        help="threads the fit's independent candidates run on (default: 2 where the machine has two "
-        "cores and numba's threading layer is thread-safe, else 1); the figures are the same",
+        help="threads the fit's independent candidates run on (default: 2 where the process may use "
+        "two cores and numba's threading layer is thread-safe, else 1); the figures are the same",
     )
     cli.add_outputs(f, "out/fit")
     return p

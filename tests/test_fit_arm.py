@@ -771,3 +771,30 @@ def test_an_experiment_killed_over_lcm_keeps_its_checkpoint_with_the_rigs_teleme
     assert not partial.exists() and not (tmp_path / ".exc.run.lcmlog.partial").exists()
     rec = read_csv(out / "excitation.csv")
     np.testing.assert_array_equal(rec.chamber[: len(kept.t)], kept.chamber)
+
+
+@pytest.mark.slow
+def test_a_fit_interrupted_while_its_candidates_run_side_by_side_stops_and_writes_nothing(tmp_path, good_csv):
+    """Ctrl-C in the chambers' stage, whose two starts run side by side
+    (``--workers 2``): the command stops them, exits 130 and writes nothing."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    data, out, log = tmp_path / "exc.csv", tmp_path / "fit", tmp_path / "fit.log"
+    data.write_text("\n".join(good_csv) + "\n")
+    cmd = [sys.executable, "-m", "softarm_drake.fit_arm", "fit", "--data", str(data), "--out", str(out)]
+    with open(log, "w") as f:
+        proc = subprocess.Popen([*cmd, "--workers", "2"], stdout=f, stderr=subprocess.STDOUT, cwd=tmp_path)
+    try:
+        deadline = time.monotonic() + 600
+        while "stage 2/3" not in log.read_text() and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert proc.poll() is None, log.read_text()
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=300) == 130, log.read_text()
+    finally:
+        proc.kill()
+    assert "interrupted" in log.read_text()
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["exc.csv", "fit.log"]
