@@ -111,7 +111,9 @@ class Task:
 
     def result(self):
         """The call's value (its exception raised again); :class:`Cancelled`
-        if it was cancelled first. A task no worker has taken runs here."""
+        if it was cancelled first. A task no worker has taken yet runs here
+        when the caller is itself a task (or there is no block); the block's
+        own thread waits for a worker."""
         if self._scheduler is None:
             if self._state == _QUEUED:
                 self._state = _RUNNING
