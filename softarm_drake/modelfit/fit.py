@@ -1797,10 +1797,11 @@ def fit(
     (``docs/model_fit.md``, "Candidates side by side")."""
     from softarm_drake.errors import InputError
 
-    workers = openloop.kernel_threads() if workers is None else workers
-    if workers < 1:
+    if workers is None:  # the default already allows for the threading layer
+        workers = openloop.kernel_threads()
+    elif workers < 1:
         raise InputError(f"--workers must be >= 1, got {workers}")
-    if workers > 1 and (layer := openloop.kernel_threading_layer()) not in openloop.THREAD_SAFE_LAYERS:
+    elif workers > 1 and (layer := openloop.kernel_threading_layer()) not in openloop.THREAD_SAFE_LAYERS:
         raise InputError(
             f"--workers {workers}: numba's threading layer here is {layer!r}, which cannot run two "
             f"fits at once (it needs one of {', '.join(openloop.THREAD_SAFE_LAYERS)}: install tbb); "

@@ -78,7 +78,6 @@ class Task:
         self._state = _QUEUED
         self._cancelled = False
         self._value = self._error = None
-        self._done = threading.Event()
 
     def _ancestor_cancelled(self) -> bool:
         task = self
@@ -105,7 +104,6 @@ class Task:
     def _finish(self) -> None:
         self._state = _DONE
         self._fn = self._args = self._kwargs = None  # let its inputs go
-        self._done.set()
         if self._scheduler is not None:
             self._scheduler.notify(self)
 
@@ -250,7 +248,6 @@ class _Scheduler:
         task._error = Cancelled(task.name)
         task._state = _DONE
         task._fn = task._args = task._kwargs = None
-        task._done.set()
         self._live.discard(task)
         self._cond.notify_all()
 
