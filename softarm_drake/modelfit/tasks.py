@@ -61,10 +61,8 @@ def check_cancelled() -> None:
     """Raise :class:`Cancelled` if the task this thread runs, or a task it
     was started by, has been cancelled; nothing outside a task."""
     task = _current()
-    while task is not None:
-        if task._cancelled:
-            raise Cancelled(task.name)
-        task = task.parent
+    if task is not None and task._ancestor_cancelled():
+        raise Cancelled(task.name)
 
 
 class Task:
