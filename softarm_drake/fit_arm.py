@@ -9,6 +9,7 @@ python -m softarm_drake.fit_arm fit --data excitation.csv [--scenario FILE|NAME]
 
 import copy
 import dataclasses as dc
+import math
 import os
 import shutil
 import sys
@@ -17,7 +18,7 @@ from pathlib import Path
 
 from softarm_drake import cli
 from softarm_drake.errors import EXIT_FAULT, EXIT_NO_SOLUTION, EXIT_OK, InputError
-from softarm_drake.io.outputs import BackgroundWriter, atomic_output_dir, write_json
+from softarm_drake.io.outputs import BackgroundWriter, atomic_output_dir, sweep_stale, write_json
 
 EXAMPLES = """\
   python -m softarm_drake.fit_arm experiment --out out/excitation            # on the simulated station
@@ -44,8 +45,18 @@ def build_parser():
         "--resume",
         action="store_true",
         help="finish an interrupted experiment (Ctrl-C, SIGTERM, a lost rig link: what it recorded is "
-        "kept in OUT.partial/; kill -9 or a crash: its last checkpoint, every 15 s) from the step it "
-        "stopped at, after a settle of its own",
+        "kept in OUT.partial/; kill -9 or a crash: its last checkpoint, see --checkpoint-every) from the "
+        "step it stopped at, after a settle of its own",
+    )
+    e.add_argument(
+        "--checkpoint-every",
+        type=float,
+        default=CHECKPOINT_PERIOD_S,
+        metavar="S",
+        help=f"save what the experiment has recorded to OUT.partial/ every S seconds of its time, so that "
+        f"kill -9, a crash or a power cut loses at most S s and the hold then running (default "
+        f"{CHECKPOINT_PERIOD_S:g}; 0: never, for a disk too slow to write a checkpoint within the "
+        "rig's step)",
     )
     cli.add_lcm_url(e)
     cli.add_lcm_log(e)
@@ -140,6 +151,12 @@ def build_parser():
     return p
 
 
+#: how often (s of the experiment's time) ``fit_arm experiment`` saves a checkpoint by default:
+#: a kill loses at most this and the hold then running; a checkpoint holds the rig's step for
+#: tens of ms (``docs/model_fit.md``, "An interrupted experiment")
+CHECKPOINT_PERIOD_S = 15.0
+
+
 def partial_dir(out: Path) -> Path:
     """Where an interrupted experiment keeps its parts: beside ``--out``."""
     return out.with_name(f"{out.name}.partial")
@@ -172,6 +189,9 @@ def cmd_experiment(args) -> int:
     from softarm_drake.modelfit import experiment as ex
     from softarm_drake.modelfit.records import read_csv
 
+    every = args.checkpoint_every
+    if not (math.isfinite(every) and every >= 0):
+        raise InputError(f"--checkpoint-every must be a period in s >= 0 (0: never), got {every}")
     scenario_file = cli.resolve_file("scenario", args.scenario)
     scenario = load_scenario(scenario_file, cli.scenario_text(args))
     scenario = cli.apply_rig_options(scenario, args)
@@ -179,7 +199,7 @@ def cmd_experiment(args) -> int:
     limits = scenario.controller.pressure_limit_pa
     fingerprint = _fingerprint(scenario, design, args.seed)
     partial = partial_dir(args.out)
-    _recover_partial(partial)
+    sweep_stale(partial)  # a run killed mid-checkpoint: its checkpoint before stands again
     kept, progress = None, {"fingerprint": fingerprint, "resume_from_s": 0.0, "parts": [], "sections": []}
     if args.resume:
         if not (partial / "progress.json").is_file():
@@ -258,7 +278,15 @@ def cmd_experiment(args) -> int:
 
     try:
         with cli.stop_requests() as stop:
-            run = runs.run_task(scenario, task, ad, quiet=args.quiet, stop=stop, checkpoint=checkpoint)
+            run = runs.run_task(
+                scenario,
+                task,
+                ad,
+                quiet=args.quiet,
+                stop=stop,
+                checkpoint=checkpoint if every > 0 else None,
+                checkpoint_period_s=every or CHECKPOINT_PERIOD_S,
+            )
     except BaseException:  # the error is reported as usual; what the checkpoints kept is said first
         writer.close()
         if (partial / "progress.json").is_file():
@@ -283,17 +311,6 @@ def cmd_experiment(args) -> int:
     _write_experiment(args, scenario, scenario_file, joined, design, sections, progress, result, run_log, t0)
     shutil.rmtree(partial, ignore_errors=True)  # the parts before, or this part's checkpoints
     return EXIT_OK
-
-
-def _recover_partial(partial: Path) -> None:
-    """A run killed in the instant a checkpoint swapped its new ``partial``
-    in (:func:`~softarm_drake.io.outputs.atomic_output_dir` moves the old one
-    aside first) left the old one aside: it stands again."""
-    if partial.exists():
-        return
-    aside = sorted(partial.parent.glob(f".{partial.name}.old-*"), key=lambda p: p.stat().st_mtime)
-    if aside and (aside[-1] / "progress.json").is_file():
-        aside[-1].replace(partial)
 
 
 def _adopt_killed_part_log(args, partial: Path, progress: dict) -> None:
@@ -401,6 +418,7 @@ def _write_experiment(
             "sections": [{"name": n, "start_s": a, "end_s": b} for n, a, b in sections],
             "parts": progress["parts"],
             "seed": progress["fingerprint"]["seed"],
+            "checkpoint_every_s": args.checkpoint_every,  # the last part's (0: none)
             "ground_truth": result.truth_source,
             "plots": ["excitation.png"],
             "wall_time_s": time.perf_counter() - t0,

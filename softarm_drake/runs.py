@@ -21,13 +21,15 @@ def run_task(
     view=None,
     stop=None,
     checkpoint=None,
+    checkpoint_period_s: float = 15.0,
 ):
     """:func:`~softarm_drake.simulation.trials.run_trials` with the task's
     hooks and a progress bar in simulated seconds; returns the RunResult.
     ``view``: a live view (:class:`~softarm_drake.viz.rerun_view.LiveView`)
     fed from the Diagram's logs as the run goes on (its ``tick`` is the
     Diagram's observer, :func:`~softarm_drake.simulation.diagram.build_diagram`).
-    ``stop``, ``checkpoint``: as :func:`~softarm_drake.simulation.trials.run_trials`'s."""
+    ``stop``, ``checkpoint``, ``checkpoint_period_s``: as
+    :func:`~softarm_drake.simulation.trials.run_trials`'s."""
     from softarm_drake.simulation.trials import run_trials
 
     total = scenario.task.trials * scenario.task.trial_duration_s
@@ -69,6 +71,7 @@ def run_task(
             progress=None if quiet else progress,
             stop=stop,
             checkpoint=checkpoint,
+            checkpoint_period_s=checkpoint_period_s,
         )
 
 

@@ -318,6 +318,8 @@ def test_a_starting_arm_the_step_cannot_integrate_is_slowed_or_exits_1_and_write
         (["fit", "--data", "x.csv", "--tip-sigma", "nan"], "--tip-sigma must be a noise level in m"),
         (["experiment", "--lcm-url", "udpm://239.255.76.67:7667?ttl=0"], "--lcm-url applies to"),
         (["experiment", "--scenario", "no_such_scenario"], "no_such_scenario"),
+        (["experiment", "--checkpoint-every", "-1"], "--checkpoint-every must be a period in s >= 0"),
+        (["experiment", "--checkpoint-every", "nan"], "--checkpoint-every must be a period in s >= 0"),
     ],
 )
 @pytest.mark.slow
@@ -613,14 +615,14 @@ def test_an_interrupted_experiment_keeps_its_record_and_resumes_where_it_stopped
     assert np.isfinite(rec.tip[second & ~rec.settle]).all(axis=1).sum() > 100
 
 
-def _check_checkpoint(part: dict, resume_s: float, at_least_s: float) -> None:
+def _check_checkpoint(part: dict, resume_s: float, at_least_s: float, at_most_s: float = np.inf) -> None:
     """The part of an experiment that ended without a word ended at a
-    checkpoint (every 15 s of the run) ``at_least_s`` or more into it, and
-    resumes from the last step or hold that started a second before it
-    (holds last up to 10 s)."""
+    checkpoint (every 15 s of the run by default) ``at_least_s`` to
+    ``at_most_s`` into it, and resumes from the last step or hold that
+    started a second before it (holds last up to 10 s)."""
     assert part["ended"].startswith("unfinished: last checkpoint"), part
     at = float(part["ended"].split("checkpoint ")[1].split(" s")[0])  # the checkpoint's time in the part
-    assert at >= at_least_s, at
+    assert at_least_s <= at <= at_most_s, at
     assert at - 11.5 <= resume_s <= at - 1.0, (at, resume_s)
 
 
@@ -660,12 +662,16 @@ def test_an_experiment_killed_without_a_word_resumes_from_its_last_checkpoint(tm
 
 
 @pytest.mark.slow
-def test_an_experiment_that_crashes_says_where_its_last_checkpoint_is(tmp_path, monkeypatch, capsys):
+@pytest.mark.parametrize("every", [None, "20", "0"])
+def test_an_experiment_that_crashes_says_where_its_last_checkpoint_is(tmp_path, monkeypatch, capsys, every):
     """An error mid-run (here the schedule's update raising 50 s in, as a
     driver or a bug might): the error goes out as usual, the station is
-    finished, and the checkpoints the run wrote before it stand in
+    finished, and the checkpoints the run wrote before it (every 15 s by
+    default, every 20 s with ``--checkpoint-every 20``) stand in
     ``OUT.partial/``, which the command names for ``--resume``; the part
-    kept is shorter than a fit needs, and ``--resume`` still finishes it."""
+    kept is shorter than a fit needs, and ``--resume`` still finishes it.
+    With ``--checkpoint-every 0`` there is no checkpoint, and nothing is
+    said of one."""
     from softarm_drake import fit_arm
     from softarm_drake.modelfit import experiment as ex
     from softarm_drake.modelfit.excitation import SETTLE_SECTION_S
@@ -680,12 +686,19 @@ def test_an_experiment_that_crashes_says_where_its_last_checkpoint_is(tmp_path, 
 
     monkeypatch.setattr(ex.ScheduleController, "_update", failing)
     out = tmp_path / "exc"
+    period = [] if every is None else ["--checkpoint-every", every]
     with pytest.raises(RuntimeError, match="valve driver crashed"):
-        fit_arm.main(["experiment", "--out", str(out), "--quiet"])
+        fit_arm.main(["experiment", "--out", str(out), "--quiet", *period])
     partial = tmp_path / "exc.partial"
+    if every == "0":
+        assert not partial.exists() and not out.exists() and list(tmp_path.iterdir()) == []
+        assert "keeps" not in capsys.readouterr().err
+        return
     progress = json.loads((partial / "progress.json").read_text())
-    # its last checkpoint, 45 s in (written before the error: the writer finishes what waits)
-    _check_checkpoint(progress["parts"][0], progress["resume_from_s"], 44.0)
+    # its last checkpoint, 45 s in at the default period, 40 s at 20 s (written before the
+    # error: the writer finishes what waits)
+    last = 45.0 if every is None else 40.0
+    _check_checkpoint(progress["parts"][0], progress["resume_from_s"], last - 1.0, last + 1.0)
     kept = read_csv(partial / "excitation.csv", min_duration_s=0.0)
     assert kept.t[-1] + kept.dt == pytest.approx(progress["resume_from_s"], abs=0.06) and not out.exists()
     err = capsys.readouterr().err

@@ -2,7 +2,11 @@
 
 Commands write into a temporary sibling of the output directory and rename
 it into place when everything succeeded, so an error or Ctrl-C never leaves a
-half-written result (``docs/architecture.md``).
+half-written result (``docs/architecture.md``). A process killed without a
+word (SIGKILL, a crash, the power) cannot clean up after itself: its
+temporary siblings carry its process id, and the next write of the same
+output removes those of a process that is no longer running
+(:func:`sweep_stale`).
 """
 
 from __future__ import annotations
@@ -11,6 +15,7 @@ import contextlib
 import json
 import math
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -51,12 +56,73 @@ def write_json(path: Path, data) -> None:
     path.write_text(json.dumps(to_jsonable(data), indent=2, allow_nan=False) + "\n")
 
 
+def _running(pid: int) -> bool:
+    """Is process ``pid`` still running (on this machine)?"""
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's: running
+        return True
+    return True
+
+
+def _stale_name(name: str) -> re.Pattern:
+    """The siblings a writer of ``name`` leaves while it works, with its pid:
+    ``.NAME.tmp-PID-XXXX`` (being written), ``.NAME.old-PID`` (the result
+    before, moved aside for an instant) and ``.NAME.trash-PID`` (the result
+    before, being deleted)."""
+    return re.compile(rf"\.{re.escape(name)}\.(tmp|old|trash)-(\d+)(-[^/]*)?")
+
+
+def sweep_stale(out: str | os.PathLike, *, quiet: bool = False) -> list:
+    """Clean up after writers of ``out`` that were killed without a word:
+    what a process no longer running left beside ``out`` is removed, except
+    the result before that it had moved aside in the instant between its two
+    renames (``.NAME.old-PID``), which stands again as ``out`` where ``out``
+    is missing. Each is reported on stderr (``quiet``: not). A writer still
+    running is left alone, and so is anything else beside ``out``.
+    Returns [(path, what was done)]."""
+    out = Path(out)
+    if not out.parent.is_dir():
+        return []
+    pattern, done = _stale_name(out.name), []
+    for path in sorted(out.parent.iterdir(), key=lambda p: p.name):
+        m = pattern.fullmatch(path.name)
+        if m is None or _running(int(m.group(2))):
+            continue
+        kind, pid = m.group(1), m.group(2)
+        if kind == "old" and not out.exists() and not out.is_symlink():
+            os.replace(path, out)
+            done.append((path, "restored"))
+            what = f"restored {out} from {path.name} (the result before it, left aside by process {pid})"
+        else:
+            _remove(path)
+            done.append((path, "removed"))
+            what = f"removed {path} (left half-way by process {pid}, which is no longer running)"
+        if not quiet:
+            print(f"note: {what}", file=sys.stderr)
+    return done
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
+
+
 @contextlib.contextmanager
 def atomic_output_dir(out: str | os.PathLike):
-    """Yield a temporary directory; on success it replaces ``out``."""
+    """Yield a temporary directory; on success it replaces ``out``. What a
+    killed writer of ``out`` left is cleaned up first (:func:`sweep_stale`)."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
+    sweep_stale(out)
+    pid = os.getpid()
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-{pid}-", dir=out.parent))
     os.chmod(tmp, 0o755)
     try:
         yield tmp
@@ -64,23 +130,33 @@ def atomic_output_dir(out: str | os.PathLike):
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     if out.exists():
-        old = out.with_name(f".{out.name}.old-{os.getpid()}")
+        old = out.with_name(f".{out.name}.old-{pid}")
         os.replace(out, old)
         os.replace(tmp, out)
-        shutil.rmtree(old, ignore_errors=True)
+        # renamed before it is deleted: a kill in the middle of a long delete
+        # leaves a ``trash`` sibling, never an ``old`` one that would stand again
+        trash = out.with_name(f".{out.name}.trash-{pid}")
+        os.replace(old, trash)
+        shutil.rmtree(trash, ignore_errors=True)
     else:
         os.replace(tmp, out)
 
 
 def atomic_write_file(path: str | os.PathLike, data: bytes | str) -> None:
-    """Write a single file via a temporary file and rename."""
+    """Write a single file via a temporary file and rename (what a killed
+    writer of ``path`` left is cleaned up first, :func:`sweep_stale`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.tmp-", dir=path.parent)
+    sweep_stale(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.tmp-{os.getpid()}-", dir=path.parent)
     mode = "wb" if isinstance(data, bytes) else "w"
-    with os.fdopen(fd, mode) as f:
-        f.write(data)
-    os.replace(tmp, path)
+    try:
+        with os.fdopen(fd, mode) as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 class BackgroundWriter:
