@@ -27,7 +27,7 @@ from pathlib import Path
 from softarm_drake import cli, runs
 from softarm_drake.config.scenario import load_scenario, validate_scenario
 from softarm_drake.errors import EXIT_FAULT, EXIT_OK, InputError
-from softarm_drake.io.outputs import atomic_output_dir, write_json
+from softarm_drake.io.outputs import atomic_output_dir, stale_prefix, write_json
 
 DEFAULT_SCENARIO = "paper_control_test"
 
@@ -346,7 +346,8 @@ def camera_video(args, scenario, ad):
     from softarm_drake.vision.video import VideoRecorder
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    folder = Path(tempfile.mkdtemp(prefix=f".{args.out.name}.video-", dir=args.out.parent))
+    # named for the sweep of what a killed run leaves (io.outputs.sweep_stale)
+    folder = Path(tempfile.mkdtemp(prefix=stale_prefix(args.out, "video"), dir=args.out.parent))
     recorder = VideoRecorder(folder, [c.name for c in ad.station.cameras], 1.0 / scenario.camera.period_s)
     try:
         yield recorder

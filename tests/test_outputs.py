@@ -126,3 +126,10 @@ def test_replacing_an_output_leaves_only_the_new_one(tmp_path):
         with atomic_output_dir(out) as d:
             (d / "k").write_text(str(k))
     assert (out / "k").read_text() == "1" and [p.name for p in tmp_path.iterdir()] == ["run"]
+
+
+def test_a_file_written_all_or_nothing_has_the_permissions_open_would_give(tmp_path):
+    umask = os.umask(0)
+    os.umask(umask)
+    atomic_write_file(tmp_path / "table.csv", "a,b\n")
+    assert (tmp_path / "table.csv").stat().st_mode & 0o777 == 0o666 & ~umask  # not mkstemp's 0600

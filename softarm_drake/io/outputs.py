@@ -122,7 +122,7 @@ def atomic_output_dir(out: str | os.PathLike):
     out.parent.mkdir(parents=True, exist_ok=True)
     sweep_stale(out)
     pid = os.getpid()
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-{pid}-", dir=out.parent))
+    tmp = Path(tempfile.mkdtemp(prefix=stale_prefix(out), dir=out.parent))
     os.chmod(tmp, 0o755)
     try:
         yield tmp
@@ -142,21 +142,40 @@ def atomic_output_dir(out: str | os.PathLike):
         os.replace(tmp, out)
 
 
-def atomic_write_file(path: str | os.PathLike, data: bytes | str) -> None:
-    """Write a single file via a temporary file and rename (what a killed
-    writer of ``path`` left is cleaned up first, :func:`sweep_stale`)."""
+def stale_prefix(out: str | os.PathLike, what: str = "") -> str:
+    """The name prefix of a temporary sibling of ``out`` that this process
+    works in (``what``: what it holds, for a reader of the directory), which
+    :func:`sweep_stale` removes once this process is no longer running."""
+    return f".{Path(out).name}.tmp-{os.getpid()}-{what + '-' if what else ''}"
+
+
+@contextlib.contextmanager
+def atomic_file(path: str | os.PathLike, mode: str = "wb"):
+    """Yield a file open for writing (``mode``: ``"wb"`` or ``"w"``) that
+    replaces ``path`` when the block succeeds, with the permissions
+    ``open`` would give it (the umask's, not ``mkstemp``'s private 0600: a
+    result is meant to be shared), and is removed if it fails; what a killed
+    writer of ``path`` left is cleaned up first (:func:`sweep_stale`)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     sweep_stale(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.tmp-{os.getpid()}-", dir=path.parent)
-    mode = "wb" if isinstance(data, bytes) else "w"
+    fd, tmp = tempfile.mkstemp(prefix=stale_prefix(path), dir=path.parent)
     try:
         with os.fdopen(fd, mode) as f:
-            f.write(data)
+            yield f
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def atomic_write_file(path: str | os.PathLike, data: bytes | str) -> None:
+    """Write a single file via a temporary file and rename (:func:`atomic_file`)."""
+    with atomic_file(path, "wb" if isinstance(data, bytes) else "w") as f:
+        f.write(data)
 
 
 class BackgroundWriter:

@@ -29,13 +29,12 @@ spacings; without one the model-built entry is used.
 import hashlib
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from softarm_drake.errors import InputError
+from softarm_drake.io.outputs import atomic_file
 
 MAGIC = b"SOFTKDB1"
 FORMAT_VERSION = 1
@@ -94,10 +93,7 @@ def write_store(path: Path, header: dict, flags: np.ndarray, data: np.ndarray, m
     blob = json.dumps(header, sort_keys=True, separators=(",", ":")).encode()
     if len(blob) + 12 > HEADER_BLOCK:
         raise ValueError("knowledge header too large")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.tmp-", dir=path.parent)
-    with os.fdopen(fd, "wb") as f:
+    with atomic_file(path) as f:
         f.write(MAGIC)
         f.write(np.uint32(len(blob)).tobytes())
         f.write(blob)
@@ -108,10 +104,6 @@ def write_store(path: Path, header: dict, flags: np.ndarray, data: np.ndarray, m
         if len(measured):
             f.write(b"\0" * (measured_offset(n, data.shape) - data_offset(n) - data.nbytes))
             f.write(measured.tobytes())
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a database is meant to be shared
-    os.replace(tmp, path)
 
 
 class KnowledgeStore:
