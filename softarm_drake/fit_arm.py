@@ -647,9 +647,10 @@ def settled_hold_warnings(holds: dict | None, tip_sigma_m: float) -> list[str]:
     more than :data:`HOLD_OUTLIER_SIGMA` camera σ: one region of the static map fails
     while the rest holds, which the held-out figures may never show. On a rod 26 mm
     longer than the scenario's arm these are its fold's holds, and giving the arm's rest
-    length, or freeing it, halves the error of a PID trial through the fold; so does
-    freeing the fold's softness, which the line also advises where every hold it names
-    is the extension's alone (the bellows vented) (docs/model_fit.md, "Two more rods")."""
+    length, or freeing it, halves the error of a PID trial through the fold; so do
+    freeing the PEA's actuation onset and the fold's softness, which the line also
+    advises where every hold it names is the extension's alone (the bellows vented)
+    (docs/model_fit.md, "Two more rods")."""
     if not holds or not holds["holds"]:
         return []
     median = holds["median_error_m"]
@@ -660,8 +661,10 @@ def settled_hold_warnings(holds: dict | None, tip_sigma_m: float) -> list[str]:
     fold = ""
     if all(not any(w["command_pa"][1:]) for w in far):  # pea alone: every bellows (b1..b4) vented
         fold = (
-            "; all of them are the extension's holds with the bellows vented, so free the fold's "
-            "softness too: --fit-also elongation_preload_softness_m"
+            "; all of them are the extension's holds with the bellows vented, so free the PEA's "
+            "actuation onset too (--fit-also elongation_onset_pa: an arm that sags when vented and "
+            "starts to extend at a set pressure), or the fold's softness: --fit-also "
+            "elongation_preload_softness_m"
         )
     return [
         f"the model misses settled holds by {holds_text(far)}, against a median hold's "

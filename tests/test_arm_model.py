@@ -31,7 +31,23 @@ def bending_pressures(seed: int, n: int, *, pea_from: float, pea_to: float = 20e
     return p
 
 
-ARMS = pytest.mark.parametrize("m", [MODEL, NONLINEAR], ids=["paper arm", "stiffened, power-law spring"])
+#: an arm whose pea pressure acts only past an onset (a rest-strain PEA), stiffened as well
+ONSET = derive_model(
+    dc.replace(
+        ArmParams(),
+        elongation_onset_pa=3500.0,
+        elongation_preload_pa=200.0,
+        elongation_spring_exponent=1.25,
+        elongation_pressure_stiffening=0.5,
+    )
+)
+
+
+ARMS = pytest.mark.parametrize(
+    "m",
+    [MODEL, NONLINEAR, ONSET],
+    ids=["paper arm", "stiffened, power-law spring", "actuation onset, stiffened"],
+)
 
 
 def settle(model, pressures, seconds=25.0, h=0.025, x0=None):
@@ -78,7 +94,7 @@ def test_home_is_held_above_the_valve_dead_zone():
 
 @ARMS
 def test_inverse_static_map_inverts_the_forward_map(m):
-    p = bending_pressures(3, 200, pea_from=5e3)
+    p = bending_pressures(3, 200, pea_from=5e3)  # past the onset arm's 3.5 kPa: one pressure per pose
     tips = statics.tip_from_pressures(m, p)
     back, _ = statics.pressures_for_tip(m, tips)
     np.testing.assert_allclose(back, p, atol=1e-3)
@@ -114,7 +130,8 @@ def test_the_compiled_forward_static_map_solves_both_equations_like_brentq(m):
 
     rated = m.params.rated_pressure_pa
     for idx in np.ndindex(2, 15):
-        a = statics.actuation_from_pressures(p[idx])
+        a = statics.actuation_from_pressures(p[idx], m.onset_e)
+        assert a[0] == max(p[idx][0] - m.params.elongation_onset_pa, 0.0)  # the docstring's law
         s_e = 1 + m.params.elongation_pressure_stiffening * p[idx][0] / rated
         s_b = 1 + m.params.bending_pressure_stiffening * p[idx][1:].sum() / rated
         e_ref = brentq(stretch, -0.2, 1.0, args=(a[0] + m.w_e * m.g / s_e,))
@@ -346,3 +363,61 @@ def test_a_pressure_stiffened_arm_rests_where_its_statics_say_and_sags_less():
     a = statics.equilibrium_from_pressures(plain, [15e3, 0, 14e3, 0, 0])[1]
     b = statics.equilibrium_from_pressures(plain, [15e3, 14e3 / np.sqrt(2), 14e3 / np.sqrt(2), 0, 0])[1]
     assert np.hypot(*a) == pytest.approx(np.hypot(*b), abs=1e-12)  # without it: isotropic
+
+
+def test_an_actuation_onset_leaves_the_vented_arm_sagging_and_does_not_move_with_its_weight():
+    """A PEA whose pressure acts only past an onset (``elongation_onset_pa``)
+    against one held folded by a preload: below the onset nothing moves
+    (unless the pressure stiffens the PEA, which then sags less);
+    the vented onset arm sags on its spring (it rests longer in gravity than
+    without, where the folded arm hangs on its fold); the pressure at which
+    each starts to extend moves with the weight only for the preload. The
+    calibration targets hold, the dynamics rest where the statics say
+    (across the onset too), and the inverse map gives a pressure past the
+    onset for any pose past the vented one."""
+    onset, fold = 4000.0, dc.replace(ArmParams(), elongation_preload_pa=4000.0)
+    rod_like = dc.replace(ArmParams(), elongation_preload_pa=100.0, elongation_onset_pa=onset)
+    for params in (fold, rod_like):
+        m = derive_model(params)
+        assert statics.tip_from_pressures(m, np.zeros(5))[2] == pytest.approx(0.574, abs=1e-9)
+        assert statics.tip_from_pressures(m, [20e3, 0, 0, 0, 0])[2] == pytest.approx(0.990, abs=1e-9)
+        assert statics.tip_from_pressures(m, [20e3, 0, 20e3, 0, 0])[0] == pytest.approx(0.202, abs=1e-9)
+
+    def onset_of(params):  # the pea pressure (Pa) at which the tip has risen 5 mm
+        m = derive_model(params)
+        p = np.zeros((2001, 5))
+        p[:, 0] = np.linspace(0.0, 10e3, 2001)
+        z = statics.tip_from_pressures(m, p)[:, 2]
+        return p[np.argmax(z > z[0] + 5e-3), 0]
+
+    def sag(params):  # how much longer the vented arm rests in gravity than without
+        lab = statics.tip_from_pressures(derive_model(params), np.zeros(5))[2]
+        space = statics.tip_from_pressures(derive_model(dc.replace(params, gravity_m_s2=0.0)), np.zeros(5))[2]
+        return lab - space
+
+    assert sag(rod_like) > 10 * sag(fold) > 0
+    heavy = {"elongation_gravity_load_pa": 1200.0}
+    assert onset_of(dc.replace(fold, **heavy)) < onset_of(fold) - 500  # the weight helps beat the fold
+    assert abs(onset_of(dc.replace(rod_like, **heavy)) - onset_of(rod_like)) < 30  # not the onset
+    assert onset <= onset_of(rod_like) < onset + 300
+    m = derive_model(rod_like)  # unstiffened: a pressure below the onset changes nothing at all
+    below = statics.tip_from_pressures(m, [0.9 * onset, 0, 0, 0, 0])
+    assert np.array_equal(below, statics.tip_from_pressures(m, np.zeros(5)))
+    m = ONSET  # stiffened: it stiffens the PEA, which then sags less
+    assert statics.tip_from_pressures(m, [0.9 * m.onset_e, 0, 0, 0, 0])[2] < 0.574 - 1e-4
+    p = bending_pressures(8, 300, pea_from=0.0, pea_to=25e3)
+    x = dynamics.equilibrium_state(m, p)
+    assert np.max(np.abs(dynamics.derivatives(m, x, p)[:, 3:6])) < 1e-6
+    x = settle(
+        m, [2.0 * m.onset_e, 0, 8e3, 0, 0]
+    )  # the RK4 step from the vented start comes to the same rest
+    np.testing.assert_allclose(
+        dynamics.tip_position(m, x), statics.tip_from_pressures(m, [2.0 * m.onset_e, 0, 8e3, 0, 0]), atol=1e-6
+    )
+    tips = statics.tip_from_pressures(m, p[p[:, 0] > m.onset_e + 100])
+    back, _ = statics.pressures_for_tip(m, tips)
+    np.testing.assert_allclose(back, p[p[:, 0] > m.onset_e + 100], atol=1e-3)
+    with pytest.raises(ValueError, match="arm.elongation_onset_pa"):
+        derive_model(dc.replace(ArmParams(), elongation_onset_pa=-1.0))
+    with pytest.raises(ValueError, match="must be below arm.rated_pressure_pa"):
+        derive_model(dc.replace(ArmParams(), elongation_onset_pa=20e3))

@@ -245,6 +245,46 @@ def test_geometry_is_fitted_only_when_asked_and_held_parameters_stay():
         modelfit.check_names(("full_length_m",), ("full_length_m",))
 
 
+@pytest.mark.slow
+def test_an_arm_whose_pressure_acts_past_an_onset_gets_it_when_asked():
+    """An arm whose PEA pressure acts only past 3.8 kPa and sags on its
+    spring when vented (a rest-strain PEA, as a Cosserat rod actuated
+    through intrinsic strain is), the default model's fold preload nearly
+    gone: with ``--fit-also elongation_onset_pa`` the fit (started from the
+    fold preload moved to the onset, :func:`modelfit.fit.onset_start`) finds
+    the onset within 5 % and follows the arm within the noise, through the
+    onset too (the statics of a slow pea ramp from vented), where the fit
+    without it misses by millimetres."""
+    from softarm_drake.arm import statics
+
+    real = dc.replace(
+        ArmParams(), elongation_onset_pa=3800.0, elongation_preload_pa=300.0, elongation_gravity_load_pa=600.0
+    )
+    rec, valves = _record(real, seed=5)
+    kw = dict(
+        hysteresis=False,
+        mode_scaling=False,
+        nonlinear_elasticity=False,
+        valves_from_data=False,
+        learnt_correction=False,
+    )
+    fold = modelfit.fit(rec, valves, ArmParams(), **kw)
+    onset = modelfit.fit(rec, valves, ArmParams(), also=("elongation_onset_pa",), **kw)
+    assert "elongation_onset_pa" in onset.names and "elongation_onset_pa" not in onset.undetermined
+    assert onset.fitted.elongation_onset_pa == pytest.approx(3800.0, rel=0.05)
+    assert max(onset.rmse_after_m) <= 1e-3, onset.rmse_after_m
+    ramp = np.zeros((161, 5))
+    ramp[:, 0] = np.linspace(0.0, 8e3, 161)  # across the onset, from vented
+
+    def worst(r):  # the fitted model's static tip against the arm's, over the ramp (m)
+        model = derive_model(r.fitted)
+        return np.abs(
+            statics.tip_from_pressures(model, ramp) - statics.tip_from_pressures(derive_model(real), ramp)
+        ).max()
+
+    assert worst(onset) < 1e-3 < 3e-3 < worst(fold), (worst(onset), worst(fold))
+
+
 #: an arm with a Bouc-Wen loop the default model lacks, a 2x faster elongation mode and pea line
 HYSTERETIC = {
     "hysteresis_pressure_pa": 300.0,
@@ -824,8 +864,8 @@ def test_the_settled_hold_a_model_misses_most_is_named_with_its_command():
     # a hold missed far beyond the others (and beyond 10 camera σ) is warned about, by name
     (warning,) = settled_hold_warnings(h, 0.5e-3)
     assert "10.0 mm at 12.0 s" in warning and "(pea 6.0 kPa)" in warning and "--fit-also" in warning
-    # an extension's hold, the bellows vented: the fold's softness is advised as well
-    assert "--fit-also elongation_preload_softness_m" in warning
+    # an extension's hold, the bellows vented: the actuation onset and the fold's softness as well
+    assert "--fit-also elongation_onset_pa" in warning and "elongation_preload_softness_m" in warning
     assert settled_hold_warnings(h, 1.5e-3) == []  # 10 mm is within 10 σ of a 1.5 mm camera
     bent = commands.copy()
     bent[(t >= 8.0) & (t < 12.0), 2] = 8000.0  # the same miss at a hold with a bellows full

@@ -129,21 +129,28 @@ def test_segment_box_test_is_exact_at_corners():
     assert not kernel.segment_hits_box(-1.0, 1.0, 0.5, 2.0, 1.0, 0.5, mn, mx)  # slides along a face
 
 
-@pytest.mark.parametrize("nonlinear", [False, True], ids=["paper arm", "stiffened, power-law spring"])
-def test_workspace_part_matches_the_statics_module(nonlinear):
+@pytest.mark.parametrize(
+    "variant", ["paper arm", "stiffened, power-law spring", "actuation onset, stiffened"]
+)
+def test_workspace_part_matches_the_statics_module(variant):
     """The planner's compiled workspace test and the statics' reachability
     agree point for point; with pressure stiffening (whose demand depends on
-    the bend's direction) and a power-law PEA spring too."""
+    the bend's direction) and a power-law PEA spring too, and with a PEA
+    whose pressure acts only past an onset (its stiffening counted from the
+    pressure, not the actuation)."""
     from softarm_drake.arm import statics
 
     scene = scene_named("paper_scene")
-    if nonlinear:
+    extra = {}
+    if variant != "paper arm":
         extra = dict(
             elongation_spring_exponent=1.3,
             elongation_pressure_stiffening=0.6,
             bending_pressure_stiffening=1.2,
         )
-        scene = dc.replace(scene, arm=dc.replace(scene.arm, **extra))
+    if variant == "actuation onset, stiffened":
+        extra |= dict(elongation_onset_pa=4000.0, elongation_preload_pa=300.0)
+    scene = dc.replace(scene, arm=dc.replace(scene.arm, **extra))
     checker = AnalyticChecker(dc.replace(scene, obstacles=[]))
     pts = random_points(scene, 20_000, seed=3)
     reach = statics.reachability(checker.model, pts, scene.max_pressure_pa).reachable

@@ -42,6 +42,7 @@ _SE, _SB = 32, 33  # pressure stiffening of the PEA and of the PBA, per Pa
 _NE, _EFULL = 34, 35  # the PEA spring's exponent and its reference elongation (full extension)
 _CPEA, _CBEL, _VPEA0 = 36, 37, 38  # the chambers' volume couplings, the pea chamber's rest volume
 _XPEA, _XBEL = 39, 40  # the lines' exhaust-to-fill resistance ratios
+_ONSET = 41  # the pea pressure's onset: the PEA's actuation is max(p_pea - onset, 0)
 
 
 @njit(cache=True)
@@ -52,7 +53,8 @@ def _derivative_one(x, u, k, out):
     th2 = bx * bx + by * by
     c_b = bending_load_coefficient(th2, l, k[_KB1], k[_KB3], k[_GBL])
     f_e = elongation_load(e, k[_P_PRE], k[_EPS], k[_KE1], k[_KE3], k[_NE], k[_EFULL])
-    force_e = x[6] + k[_GLE] - f_e - k[_CE] * ve
+    a_e = x[6] if k[_ONSET] == 0.0 else max(x[6] - k[_ONSET], 0.0)
+    force_e = a_e + k[_GLE] - f_e - k[_CE] * ve
     # the bending modes' inertia and damping: constant, or growing with the length
     scale = (l / k[_LMID]) ** k[_NINERTIA] if k[_NINERTIA] != 0.0 else 1.0
     force_x = (x[8] - x[10]) - c_b * bx - scale * k[_CB] * vbx
@@ -63,7 +65,7 @@ def _derivative_one(x, u, k, out):
         s_e = 1.0 + k[_SE] * max(x[6], 0.0)
         s_b = 1.0 + k[_SB] * (max(x[7], 0.0) + max(x[8], 0.0) + max(x[9], 0.0) + max(x[10], 0.0))
         elastic_b = bending_elastic_coefficient(th2, k[_KB1], k[_KB3])
-        force_e += (s_e - 1.0) * (x[6] - f_e)
+        force_e += (s_e - 1.0) * (a_e - f_e)
         force_x += (s_b - 1.0) * ((x[8] - x[10]) - elastic_b * bx)
         force_y += (s_b - 1.0) * ((x[7] - x[9]) - elastic_b * by)
     if k[_HYST] > 0:

@@ -29,6 +29,17 @@ and stays folded until the pressure beats the elastic energy stored in the
 folds), ``k_e3`` makes the spring stiffen. ``G_e = w_e * g`` is the weight
 hanging on the PEA.
 
+Optionally the PEA's pressure acts only past an onset ``p_on``
+(``elongation_onset_pa``, 0 by default): ``p_pea`` above is then
+``max(p_pea - p_on, 0)``, the actuation ``a_e``. The two onsets differ in
+what gravity does. The fold preload is a force the pressure must beat,
+so gravity helps it: the vented arm hangs on the fold (it does not sag),
+and the onset moves down by the weight. An actuation onset is a pressure
+below which the PEA does not act at all (an arm whose pressure sets its
+rest elongation, as a Cosserat-rod arm actuated by intrinsic strain is):
+the vented arm sags under its weight on its spring, and the onset stays at
+``p_on`` whatever the weight. The fit can hold both (``docs/model_fit.md``).
+
 Bending vector ``beta = (beta_x, beta_y)``, angle ``theta = |beta|``::
 
     mu_b * beta'' = a - F_b(beta) - G_b(beta, l) - c_b * beta'
@@ -134,6 +145,13 @@ class ArmParams:
 
     elongation_preload_softness_m: float = 0.002
     """Width of the smooth (tanh) fold stop around e = 0."""
+
+    elongation_onset_pa: float = 0.0
+    """Pressure below which the ``pea`` pressure does not act on the PEAs
+    at all: their actuation is ``max(p_pea - this, 0)`` (0: the pressure
+    itself, the paper's arm). Unlike the fold preload, which gravity helps
+    to beat, an onset leaves the vented arm sagging on its spring and does
+    not move with the weight (module docstring)."""
 
     elongation_hardening_fraction: float = 0.4
     """Share of the elastic pressure at full extension carried by the cubic
@@ -325,6 +343,7 @@ class ArmModel:
     v_pea_rest: float = 0.0  # the pea chamber's volume at the rest length (m^3)
     exhaust_ratio_pea: float = 1.0  # pea_gas_exhaust_ratio
     exhaust_ratio_b: float = 1.0  # bellows_gas_exhaust_ratio
+    onset_e: float = 0.0  # elongation_onset_pa: the PEA's actuation is max(p_pea - this, 0)
 
     @property
     def e_full(self) -> float:
@@ -372,6 +391,7 @@ class ArmModel:
             self.v_pea_rest,
             self.exhaust_ratio_pea,
             self.exhaust_ratio_b,
+            self.onset_e,
         ]
         return np.array(head + list(self.resistance) + tail, dtype=float)
 
@@ -445,6 +465,7 @@ def validate_arm_params(p: ArmParams) -> None:
             raise ValueError(f"arm.{name} must be > 0, got {getattr(p, name)!r}")
     nonneg = [
         "gravity_m_s2",
+        "elongation_onset_pa",
         "elongation_preload_pa",
         "elongation_gravity_load_pa",
         "bending_gravity_moment_pa",
@@ -458,6 +479,11 @@ def validate_arm_params(p: ArmParams) -> None:
     for name in ("elongation_hardening_fraction", "bending_hardening_fraction"):
         if not 0 <= getattr(p, name) < 1:
             raise ValueError(f"arm.{name} must be in [0, 1), got {getattr(p, name)!r}")
+    if p.elongation_onset_pa >= p.rated_pressure_pa:
+        raise ValueError(
+            f"arm.elongation_onset_pa ({p.elongation_onset_pa}) must be below arm.rated_pressure_pa "
+            f"({p.rated_pressure_pa}): the calibration extends the arm fully at the rated pressure"
+        )
     if p.full_length_m <= p.rest_length_m:
         raise ValueError(
             f"arm.full_length_m ({p.full_length_m}) must exceed arm.rest_length_m ({p.rest_length_m})"
@@ -485,6 +511,7 @@ def derive_model(p: ArmParams) -> ArmModel:
     eps = p.elongation_preload_softness_m
     p_pre = p.elongation_preload_pa
     rated = p.rated_pressure_pa
+    onset = p.elongation_onset_pa  # the rated pressure's actuation is rated - onset
 
     # Elongation springs: the rest length in lab gravity sits slightly off the
     # fold stop (the weight pulls against the preload); iterate to consistency.
@@ -494,7 +521,8 @@ def derive_model(p: ArmParams) -> ArmModel:
         l_fold = p.rest_length_m - e_rest
         e_full = p.full_length_m - l_fold
         # at the rated pressure the stiffened PEA carries the weight with s_e times the stiffness
-        elastic = rated + ge_cal / (1.0 + p.elongation_pressure_stiffening) - p_pre * math.tanh(e_full / eps)
+        load = ge_cal / (1.0 + p.elongation_pressure_stiffening)
+        elastic = rated - onset + load - p_pre * math.tanh(e_full / eps)
         k_e3 = p.elongation_hardening_fraction * elastic / e_full**3
         k_e1 = (1 - p.elongation_hardening_fraction) * elastic / e_full
 
@@ -528,7 +556,8 @@ def derive_model(p: ArmParams) -> ArmModel:
     # (stiffened by the pressure that holds it there, so the frequencies and
     # damping ratios keep their meaning whatever the stiffening).
     e_mid = 0.5 * e_full
-    p_mid = max(_elastic_e(e_mid, p_pre, eps, k_e1, k_e3, n_e, e_full) - ge_cal, 0.0)
+    a_mid = _elastic_e(e_mid, p_pre, eps, k_e1, k_e3, n_e, e_full) - ge_cal
+    p_mid = a_mid + onset if a_mid > 0 else 0.0  # the pressure that holds it: stiffening's
     s_e_mid = 1.0 + p.elongation_pressure_stiffening * p_mid / rated
     slope_e = s_e_mid * (n_e * k_e1 * (e_mid / e_full) ** (n_e - 1) + 3 * k_e3 * e_mid**2)
     mu_e = slope_e / p.elongation_natural_frequency_rad_s**2
@@ -589,4 +618,5 @@ def derive_model(p: ArmParams) -> ArmModel:
         v_pea_rest=v_pea_rest,
         exhaust_ratio_pea=p.pea_gas_exhaust_ratio,
         exhaust_ratio_b=p.bellows_gas_exhaust_ratio,
+        onset_e=onset,
     )

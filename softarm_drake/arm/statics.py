@@ -77,11 +77,15 @@ def bending_coefficient(m: ArmModel, beta, l):
 
 def elongation_demand(m: ArmModel, e):
     """The ``pea`` actuation (Pa) that holds elongation e at rest against the
-    weight below the PEA (negative: the arm needs vacuum there)."""
+    weight below the PEA (negative: the arm needs vacuum there). With an
+    onset ``p_on`` the stiffening ``1 + k p_pea`` is ``(1 + k p_on)(1 + k' a)``
+    in the actuation ``a = p_pea - p_on``, ``k' = k / (1 + k p_on)``: the
+    same closed form with ``k'`` and the load divided by ``1 + k p_on``."""
     f = elastic_elongation(m, e)
     if m.stiffening_e == 0.0:
         return f - m.w_e * m.g
-    return stiffened_demands(f, -m.w_e * m.g, m.stiffening_e)
+    base = 1.0 + m.stiffening_e * m.onset_e
+    return stiffened_demands(f, -m.w_e * m.g / base, m.stiffening_e / base)
 
 
 def actuation_for_config(m: ArmModel, l, beta):
@@ -93,14 +97,18 @@ def actuation_for_config(m: ArmModel, l, beta):
     return np.stack(np.broadcast_arrays(a_e, c * beta[..., 0], c * beta[..., 1]), axis=-1)
 
 
-def pressures_from_actuation(a) -> np.ndarray:
+def pressures_from_actuation(a, onset_pa: float = 0.0) -> np.ndarray:
     """Map (a_e, a_x, a_y) to the five channel pressures with the least
     pressure: the bending sign picks the bellows (b2/b4 for x, b1/b3 for y),
     which is exactly the quadrant rule of ``docs/model.md``. Negative demands clip to 0.
+    ``onset_pa``: the PEA's actuation onset (``ArmModel.onset_e``): a positive
+    ``a_e`` takes ``a_e + onset_pa`` of ``pea``; none takes it vented.
     """
     a = np.asarray(a, dtype=float)
     out = np.zeros(a.shape[:-1] + (N_CHANNELS,))
     out[..., 0] = np.maximum(a[..., 0], 0.0)
+    if onset_pa:
+        out[..., 0] = np.where(a[..., 0] > 0.0, a[..., 0] + onset_pa, 0.0)
     out[..., 2] = np.maximum(a[..., 1], 0.0)  # b2 bends toward +x
     out[..., 4] = np.maximum(-a[..., 1], 0.0)  # b4 bends toward -x
     out[..., 1] = np.maximum(a[..., 2], 0.0)  # b1 bends toward +y
@@ -108,10 +116,12 @@ def pressures_from_actuation(a) -> np.ndarray:
     return out
 
 
-def actuation_from_pressures(p) -> np.ndarray:
-    """(a_e, a_x, a_y) from the five channel pressures."""
+def actuation_from_pressures(p, onset_pa: float = 0.0) -> np.ndarray:
+    """(a_e, a_x, a_y) from the five channel pressures (``onset_pa``: the
+    PEA's actuation onset, ``ArmModel.onset_e``: ``a_e = max(p_pea - onset, 0)``)."""
     p = np.asarray(p, dtype=float)
-    return np.stack([p[..., 0], p[..., 2] - p[..., 4], p[..., 1] - p[..., 3]], axis=-1)
+    a_e = p[..., 0] if not onset_pa else np.maximum(p[..., 0] - onset_pa, 0.0)
+    return np.stack([a_e, p[..., 2] - p[..., 4], p[..., 1] - p[..., 3]], axis=-1)
 
 
 def tip_for_config(m: ArmModel, l, beta) -> np.ndarray:
@@ -135,7 +145,7 @@ def pressures_for_tip(m: ArmModel, tip):
     """
     l, beta = config_for_tip(m, tip)
     a = actuation_for_config(m, l, beta)
-    return pressures_from_actuation(a), a
+    return pressures_from_actuation(a, m.onset_e), a
 
 
 @dc.dataclass
@@ -207,7 +217,7 @@ def _equilibrium(a, target_e, elong, l_fold, k_b1, k_b3, gb_per_length, e_out, t
 def equilibrium_from_pressures(m: ArmModel, pressures):
     """Forward static map (no hysteresis): pressures (..., 5) -> (e, beta)."""
     p = np.asarray(pressures, dtype=float)
-    a = actuation_from_pressures(p)
+    a = actuation_from_pressures(p, m.onset_e)
     flat = np.ascontiguousarray(a.reshape(-1, 3))
     chambers = np.maximum(p.reshape(-1, N_CHANNELS), 0.0)
     s_e = 1.0 + m.stiffening_e * chambers[:, 0]  # the stiffening these pressures give (docs/model.md)

@@ -121,9 +121,15 @@ ADDITIVE = {
     "elongation_spring_exponent": (1.0, 3.0),
     "pea_volume_coupling": (0.0, MAX_VOLUME_COUPLING),
     "bellows_volume_coupling": (0.0, MAX_VOLUME_COUPLING),
+    "elongation_onset_pa": (0.0, 15e3),
 }
 #: where the length exponent starts: an arm of constant mass bending at constant curvature
 MODE_SCALING_START = 2.0
+#: an actuation onset freed on an arm without one (``--fit-also elongation_onset_pa``) starts
+#: at the initial arm's fold preload, and the preload at this fraction of it: the fold preload
+#: and the onset both explain where extension starts, so from the fold's start the fit keeps
+#: the fold (``docs/model_fit.md``, *The longer rod's fold*)
+ONSET_START_PRELOAD_FRACTION = 0.1
 #: relative standard error above which a parameter counts as not determined
 UNDETERMINED = 0.03
 #: the search range of a parameter fitted as a log-ratio: this factor of its initial value either way
@@ -490,6 +496,21 @@ def _fit_statics(rec, valves, initial, names, rows, tip_sigma):
     ), int(sel.sum())
 
 
+def onset_start(initial: ArmParams) -> ArmParams:
+    """Where a fit that frees the actuation onset of an arm without one
+    starts: the onset at the arm's fold preload, the preload at
+    :data:`ONSET_START_PRELOAD_FRACTION` of it (its search range is then
+    around that). Measured on a Cosserat rod actuated through rest strain
+    (``docs/model_fit.md``): from the fold's own start the onset ended at
+    370 Pa with the preload at 3 kPa, and the model's PID trial missed the
+    rod by 4.4 mm in z; from this one 3.9 mm."""
+    return dc.replace(
+        initial,
+        elongation_onset_pa=initial.elongation_preload_pa,
+        elongation_preload_pa=ONSET_START_PRELOAD_FRACTION * initial.elongation_preload_pa,
+    )
+
+
 class NonFiniteStart(ValueError):
     """The model at a fit's starting point does not simulate to finite values."""
 
@@ -797,6 +818,8 @@ def fit_one(
         initial = dc.replace(
             initial, **{n: v for n, v in ELASTICITY_START.items() if getattr(initial, n) == ADDITIVE[n][0]}
         )
+    if "elongation_onset_pa" in s_names and initial.elongation_onset_pa == 0.0:
+        initial = onset_start(initial)
     say("stage 1/3: statics from the settled holds")
     r1, n_holds = _fit_statics(rec, valves, initial, s_names, est, tip_sigma_m)
     stages.append(_stage("statics (settled holds)", s_names, r1, n_holds))
@@ -1311,9 +1334,10 @@ def folded_states(model) -> np.ndarray:
     1.5 times the preload, the bellows vented): where the fold stop makes
     the elongation stiffest, which a vented or homing arm passes whether or
     not a record's holds rest there (a fitted model that is stable at every
-    hold of its record can still chatter at the fold at the station's step)."""
+    hold of its record can still chatter at the fold at the station's step).
+    With an actuation onset the fold is that far past the onset."""
     p = np.zeros((len(FOLD_PROBES), len(CHANNELS)))
-    p[:, 0] = FOLD_PROBES * model.params.elongation_preload_pa
+    p[:, 0] = model.onset_e + FOLD_PROBES * model.params.elongation_preload_pa
     return dynamics.equilibrium_state(model, p)
 
 

@@ -82,6 +82,7 @@ REACH_FIELDS = (
     "stiffening_b",
     "n_e",
     "e_full",
+    "onset_e",
 )
 
 
@@ -111,6 +112,7 @@ def reach_parameters(model, max_pressure_pa: float) -> np.ndarray:
             model.stiffening_b,
             model.n_e,
             model.e_full,
+            model.onset_e,
         ],
         dtype=np.float64,
     )
@@ -317,11 +319,12 @@ def physical_reach_status(x, y, z, reach):
     if theta > math.pi / 2:
         return NO_SOLUTION
     f_e = elongation_load(l - reach[0], reach[1], reach[2], reach[3], reach[4], reach[13], reach[14])
-    a_e = stiffened_demand(f_e, -reach[5], reach[11])
+    base = 1.0 + reach[11] * reach[15]  # the stiffening at the onset (statics.elongation_demand)
+    a_e = stiffened_demand(f_e, -reach[5] / base, reach[11] / base)
     if a_e < -reach[10]:
         return NEEDS_VACUUM
     p_max = reach[9] * (1.0 + 1e-9)
-    if a_e > p_max:
+    if a_e + (reach[15] if a_e > 0.0 else 0.0) > p_max:
         return OVER_PRESSURE
     if r > 0.0:
         # the bellows' total pressure |a_x| + |a_y| stiffens the PBA: per unit demand, (|x| + |y|) / r
