@@ -662,9 +662,9 @@ def settled_hold_warnings(holds: dict | None, tip_sigma_m: float) -> list[str]:
     if all(not any(w["command_pa"][1:]) for w in far):  # pea alone: every bellows (b1..b4) vented
         fold = (
             "; all of them are the extension's holds with the bellows vented, so free the PEA's "
-            "actuation onset too (--fit-also elongation_onset_pa: an arm that sags when vented and "
-            "starts to extend at a set pressure), or the fold's softness: --fit-also "
-            "elongation_preload_softness_m"
+            "actuation onset too, with the nonlinear elasticity (--fit-also elongation_onset_pa "
+            "--nonlinear-elasticity: an arm that sags when vented and starts to extend at a set "
+            "pressure), or the fold's softness (--fit-also elongation_preload_softness_m)"
         )
     return [
         f"the model misses settled holds by {holds_text(far)}, against a median hold's "

@@ -865,7 +865,8 @@ def test_the_settled_hold_a_model_misses_most_is_named_with_its_command():
     (warning,) = settled_hold_warnings(h, 0.5e-3)
     assert "10.0 mm at 12.0 s" in warning and "(pea 6.0 kPa)" in warning and "--fit-also" in warning
     # an extension's hold, the bellows vented: the actuation onset and the fold's softness as well
-    assert "--fit-also elongation_onset_pa" in warning and "elongation_preload_softness_m" in warning
+    assert "--fit-also elongation_onset_pa --nonlinear-elasticity" in warning
+    assert "elongation_preload_softness_m" in warning
     assert settled_hold_warnings(h, 1.5e-3) == []  # 10 mm is within 10 σ of a 1.5 mm camera
     bent = commands.copy()
     bent[(t >= 8.0) & (t < 12.0), 2] = 8000.0  # the same miss at a hold with a bellows full
