@@ -10,7 +10,11 @@ import textwrap
 
 import pytest
 
+from softarm_drake.io import outputs
 from softarm_drake.io.outputs import atomic_output_dir, atomic_write_file, sweep_stale
+
+#: this machine as the temporary siblings name it (``PID@HOST``)
+HOST = outputs._writer().split("@")[1]
 
 
 def dead_pid() -> int:
@@ -23,32 +27,38 @@ def dead_pid() -> int:
 def test_what_a_killed_writer_left_is_removed_and_a_running_writers_is_not(tmp_path, capsys):
     out = tmp_path / "run"
     gone = dead_pid()
-    (tmp_path / f".run.tmp-{gone}-abc123").mkdir()
-    (tmp_path / f".run.tmp-{gone}-abc123" / "summary.json").write_text("{")  # half-written
-    (tmp_path / f".run.trash-{gone}").mkdir()
+    half = f".run.tmp-{gone}@{HOST}-abc123"
+    (tmp_path / half).mkdir()
+    (tmp_path / half / "summary.json").write_text("{")  # half-written
+    (tmp_path / f".run.trash-{gone}@{HOST}").mkdir()
     with subprocess.Popen(
         [sys.executable, "-c", "import sys; sys.stdin.read()"], stdin=subprocess.PIPE
     ) as alive:
-        (tmp_path / f".run.tmp-{alive.pid}-def456").mkdir()
-        (tmp_path / ".run.tmp-notapid").mkdir()  # not one of ours: left alone
-        (tmp_path / f".other.tmp-{gone}-abc123").mkdir()  # another output's: left alone
+        left = [
+            f".run.tmp-{alive.pid}@{HOST}-def456",  # a writer still running
+            f".run.tmp-{gone}@another_host-abc123",  # another machine's (a network share)
+            ".run.tmp-notapid",  # not one of ours
+            f".run.tmp-{gone}-abc123",  # no host: not one of ours either
+            f".other.tmp-{gone}@{HOST}-abc123",  # another output's
+        ]
+        for name in left:
+            (tmp_path / name).mkdir()
         with atomic_output_dir(out) as d:
             (d / "summary.json").write_text("{}")
         names = sorted(p.name for p in tmp_path.iterdir())
         alive.stdin.close()
-    assert names == sorted(
-        ["run", f".run.tmp-{alive.pid}-def456", ".run.tmp-notapid", f".other.tmp-{gone}-abc123"]
-    )
+    assert names == sorted(["run", *left])
     assert (out / "summary.json").read_text() == "{}"
     err = capsys.readouterr().err
-    assert f"removed {tmp_path / f'.run.tmp-{gone}-abc123'}" in err and f"process {gone}" in err
+    assert f"removed {tmp_path / half}" in err and f"process {gone}" in err
     assert "no longer running" in err
 
 
-def test_the_result_a_killed_writer_had_moved_aside_stands_again(tmp_path):
+@pytest.mark.parametrize("named", ["pid@host", "pid (an earlier version's)"])
+def test_the_result_a_killed_writer_had_moved_aside_stands_again(tmp_path, named):
     out = tmp_path / "run"
     gone = dead_pid()
-    aside = tmp_path / f".run.old-{gone}"
+    aside = tmp_path / (f".run.old-{gone}@{HOST}" if named == "pid@host" else f".run.old-{gone}")
     aside.mkdir()
     (aside / "summary.json").write_text('{"before": true}')
     assert sweep_stale(out, quiet=True) == [(aside, "restored")]
@@ -97,7 +107,7 @@ def test_an_output_whose_writer_was_sigkilled_is_written_cleanly_by_the_next(tmp
     try:
         assert child.stdout.readline().strip() == "writing"  # the writer is in the middle of its write
         left = [p.name for p in tmp_path.iterdir()]
-        assert len(left) == 1 and left[0].startswith(f".{out.name}.tmp-{child.pid}-")
+        assert len(left) == 1 and left[0].startswith(f".{out.name}.tmp-{child.pid}@{HOST}-")
         os.kill(child.pid, signal.SIGKILL)
         child.wait()
     finally:

@@ -4,9 +4,9 @@ Commands write into a temporary sibling of the output directory and rename
 it into place when everything succeeded, so an error or Ctrl-C never leaves a
 half-written result (``docs/architecture.md``). A process killed without a
 word (SIGKILL, a crash, the power) cannot clean up after itself: its
-temporary siblings carry its process id, and the next write of the same
-output removes those of a process that is no longer running
-(:func:`sweep_stale`).
+temporary siblings carry its process id and host, and the next write of
+the same output on that host removes those of a process that is no longer
+running (:func:`sweep_stale`).
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import math
 import os
 import re
 import shutil
+import socket
 import sys
 import tempfile
 import threading
@@ -69,29 +70,40 @@ def _running(pid: int) -> bool:
     return True
 
 
+def _writer() -> str:
+    """This process as its temporary siblings name it: ``PID@HOST`` (the host
+    with anything but letters and digits as ``_``). A directory several
+    machines write to (a lab's network share) holds other hosts' writers,
+    whose process ids mean nothing here."""
+    return f"{os.getpid()}@{re.sub(r'[^A-Za-z0-9]', '_', socket.gethostname())}"
+
+
 def _stale_name(name: str) -> re.Pattern:
-    """The siblings a writer of ``name`` leaves while it works, with its pid:
-    ``.NAME.tmp-PID-XXXX`` (being written), ``.NAME.old-PID`` (the result
-    before, moved aside for an instant) and ``.NAME.trash-PID`` (the result
-    before, being deleted)."""
-    return re.compile(rf"\.{re.escape(name)}\.(tmp|old|trash)-(\d+)(-[^/]*)?")
+    """The siblings a writer of ``name`` leaves while it works, named for it
+    (:func:`_writer`): ``.NAME.tmp-PID@HOST-XXXX`` (being written),
+    ``.NAME.old-PID@HOST`` (the result before, moved aside for an instant)
+    and ``.NAME.trash-PID@HOST`` (the result before, being deleted). An
+    ``old`` without a host is an earlier version's, of this host."""
+    return re.compile(rf"\.{re.escape(name)}\.(tmp|old|trash)-(\d+)(?:@([A-Za-z0-9_]+))?(-[^/]*)?")
 
 
 def sweep_stale(out: str | os.PathLike, *, quiet: bool = False) -> list:
     """Clean up after writers of ``out`` that were killed without a word:
-    what a process no longer running left beside ``out`` is removed, except
-    the result before that it had moved aside in the instant between its two
-    renames (``.NAME.old-PID``), which stands again as ``out`` where ``out``
-    is missing. Each is reported on stderr (``quiet``: not). A writer still
-    running is left alone, and so is anything else beside ``out``.
-    Returns [(path, what was done)]."""
+    what a process of this host no longer running left beside ``out`` is
+    removed, except the result before that it had moved aside in the
+    instant between its two renames (``.NAME.old-PID@HOST``), which stands
+    again as ``out`` where ``out`` is missing. Each is reported on stderr
+    (``quiet``: not). A writer still running, another host's and anything
+    else beside ``out`` are left alone. Returns [(path, what was done)]."""
     out = Path(out)
     if not out.parent.is_dir():
         return []
-    pattern, done = _stale_name(out.name), []
+    pattern, done, host = _stale_name(out.name), [], _writer().split("@")[1]
     for path in sorted(out.parent.iterdir(), key=lambda p: p.name):
         m = pattern.fullmatch(path.name)
-        if m is None or _running(int(m.group(2))):
+        if m is None or m.group(3) not in (None, host) or _running(int(m.group(2))):
+            continue
+        if m.group(3) is None and m.group(1) != "old":  # only an ``old`` may predate the host's name
             continue
         kind, pid = m.group(1), m.group(2)
         if kind == "old" and not out.exists() and not out.is_symlink():
@@ -121,7 +133,7 @@ def atomic_output_dir(out: str | os.PathLike):
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     sweep_stale(out)
-    pid = os.getpid()
+    writer = _writer()
     tmp = Path(tempfile.mkdtemp(prefix=stale_prefix(out), dir=out.parent))
     os.chmod(tmp, 0o755)
     try:
@@ -130,12 +142,12 @@ def atomic_output_dir(out: str | os.PathLike):
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     if out.exists():
-        old = out.with_name(f".{out.name}.old-{pid}")
+        old = out.with_name(f".{out.name}.old-{writer}")
         os.replace(out, old)
         os.replace(tmp, out)
         # renamed before it is deleted: a kill in the middle of a long delete
         # leaves a ``trash`` sibling, never an ``old`` one that would stand again
-        trash = out.with_name(f".{out.name}.trash-{pid}")
+        trash = out.with_name(f".{out.name}.trash-{writer}")
         os.replace(old, trash)
         shutil.rmtree(trash, ignore_errors=True)
     else:
@@ -146,7 +158,7 @@ def stale_prefix(out: str | os.PathLike, what: str = "") -> str:
     """The name prefix of a temporary sibling of ``out`` that this process
     works in (``what``: what it holds, for a reader of the directory), which
     :func:`sweep_stale` removes once this process is no longer running."""
-    return f".{Path(out).name}.tmp-{os.getpid()}-{what + '-' if what else ''}"
+    return f".{Path(out).name}.tmp-{_writer()}-{what + '-' if what else ''}"
 
 
 @contextlib.contextmanager
