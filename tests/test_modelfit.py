@@ -283,6 +283,12 @@ def test_an_arm_whose_pressure_acts_past_an_onset_gets_it_when_asked():
         ).max()
 
     assert worst(onset) < 1e-3 < 3e-3 < worst(fold), (worst(onset), worst(fold))
+    # a preload the lab holds at its value stays there: the onset then starts from 0
+    held = modelfit.fit(
+        rec, valves, ArmParams(), also=("elongation_onset_pa",), hold=("elongation_preload_pa",), **kw
+    )
+    assert held.fitted.elongation_preload_pa == ArmParams().elongation_preload_pa
+    assert "elongation_onset_pa" in held.names and "elongation_preload_pa" not in held.names
 
 
 #: an arm with a Bouc-Wen loop the default model lacks, a 2x faster elongation mode and pea line

@@ -818,8 +818,8 @@ def fit_one(
         initial = dc.replace(
             initial, **{n: v for n, v in ELASTICITY_START.items() if getattr(initial, n) == ADDITIVE[n][0]}
         )
-    if "elongation_onset_pa" in s_names and initial.elongation_onset_pa == 0.0:
-        initial = onset_start(initial)
+    if {"elongation_onset_pa", "elongation_preload_pa"} <= set(s_names) and initial.elongation_onset_pa == 0:
+        initial = onset_start(initial)  # (a preload held at the lab's value stays, the onset from 0)
     say("stage 1/3: statics from the settled holds")
     r1, n_holds = _fit_statics(rec, valves, initial, s_names, est, tip_sigma_m)
     stages.append(_stage("statics (settled holds)", s_names, r1, n_holds))
