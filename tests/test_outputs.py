@@ -14,7 +14,7 @@ from softarm_drake.io import outputs
 from softarm_drake.io.outputs import atomic_output_dir, atomic_write_file, sweep_stale
 
 #: this machine as the temporary siblings name it (``PID@HOST``)
-HOST = outputs._writer().split("@")[1]
+HOST = outputs._host()
 
 
 def dead_pid() -> int:

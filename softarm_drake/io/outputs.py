@@ -16,6 +16,7 @@ import json
 import math
 import os
 import re
+import secrets
 import shutil
 import socket
 import sys
@@ -70,12 +71,17 @@ def _running(pid: int) -> bool:
     return True
 
 
+def _host() -> str:
+    """This machine as temporary siblings name it: its host name with
+    anything but letters and digits as ``_``."""
+    return re.sub(r"[^A-Za-z0-9]", "_", socket.gethostname())
+
+
 def _writer() -> str:
-    """This process as its temporary siblings name it: ``PID@HOST`` (the host
-    with anything but letters and digits as ``_``). A directory several
-    machines write to (a lab's network share) holds other hosts' writers,
-    whose process ids mean nothing here."""
-    return f"{os.getpid()}@{re.sub(r'[^A-Za-z0-9]', '_', socket.gethostname())}"
+    """This process as its temporary siblings name it: ``PID@HOST``. A
+    directory several machines write to (a lab's network share) holds other
+    hosts' writers, whose process ids mean nothing here."""
+    return f"{os.getpid()}@{_host()}"
 
 
 def _stale_name(name: str) -> re.Pattern:
@@ -98,7 +104,7 @@ def sweep_stale(out: str | os.PathLike, *, quiet: bool = False) -> list:
     out = Path(out)
     if not out.parent.is_dir():
         return []
-    pattern, done, host = _stale_name(out.name), [], _writer().split("@")[1]
+    pattern, done, host = _stale_name(out.name), [], _host()
     for path in sorted(out.parent.iterdir(), key=lambda p: p.name):
         m = pattern.fullmatch(path.name)
         if m is None or m.group(3) not in (None, host) or _running(int(m.group(2))):
@@ -171,13 +177,16 @@ def atomic_file(path: str | os.PathLike, mode: str = "wb"):
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     sweep_stale(path)
-    fd, tmp = tempfile.mkstemp(prefix=stale_prefix(path), dir=path.parent)
+    while True:  # created as ``open`` would (0666 less the umask): mkstemp's is 0600
+        tmp = path.with_name(stale_prefix(path) + secrets.token_hex(4))
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            break
+        except FileExistsError:
+            continue
     try:
         with os.fdopen(fd, mode) as f:
             yield f
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
