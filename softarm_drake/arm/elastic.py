@@ -63,6 +63,17 @@ def stiffened_demand(elastic, load, k):
 
 
 @njit(cache=True)
+def past_onset(load, k, onset):
+    """(load, k) for :func:`stiffened_demand` of a PEA whose actuation
+    starts at ``onset`` (Pa): its stiffening ``1 + k p`` counts the
+    pressure ``p = a + onset``, which is ``(1 + k onset)(1 + k' a)`` in the
+    actuation with ``k' = k / (1 + k onset)``: the same closed form with
+    ``k'`` and the load divided by ``1 + k onset`` (both unchanged at 0)."""
+    base = 1.0 + k * onset
+    return load / base, k / base
+
+
+@njit(cache=True)
 def bending_demand(theta, l, k1, k3, gb_per_length, k):
     """|a| (Pa): the bending actuation that holds the bend angle ``theta``
     at PEA length l against the elastic and gravity loads, the PBA

@@ -19,6 +19,7 @@ from softarm_drake.arm.elastic import (
     bending_demand,
     bending_load_coefficient,
     elongation_load,
+    past_onset,
     stiffened_demand,
 )
 from softarm_drake.arm.params import N_CHANNELS, ArmModel
@@ -77,15 +78,12 @@ def bending_coefficient(m: ArmModel, beta, l):
 
 def elongation_demand(m: ArmModel, e):
     """The ``pea`` actuation (Pa) that holds elongation e at rest against the
-    weight below the PEA (negative: the arm needs vacuum there). With an
-    onset ``p_on`` the stiffening ``1 + k p_pea`` is ``(1 + k p_on)(1 + k' a)``
-    in the actuation ``a = p_pea - p_on``, ``k' = k / (1 + k p_on)``: the
-    same closed form with ``k'`` and the load divided by ``1 + k p_on``."""
+    weight below the PEA (negative: the arm needs vacuum there); past an
+    actuation onset, with its stiffening as :func:`~softarm_drake.arm.elastic.past_onset` says."""
     f = elastic_elongation(m, e)
     if m.stiffening_e == 0.0:
         return f - m.w_e * m.g
-    base = 1.0 + m.stiffening_e * m.onset_e
-    return stiffened_demands(f, -m.w_e * m.g / base, m.stiffening_e / base)
+    return stiffened_demands(f, *past_onset(-m.w_e * m.g, m.stiffening_e, m.onset_e))
 
 
 def actuation_for_config(m: ArmModel, l, beta):
@@ -106,9 +104,10 @@ def pressures_from_actuation(a, onset_pa: float = 0.0) -> np.ndarray:
     """
     a = np.asarray(a, dtype=float)
     out = np.zeros(a.shape[:-1] + (N_CHANNELS,))
-    out[..., 0] = np.maximum(a[..., 0], 0.0)
     if onset_pa:
         out[..., 0] = np.where(a[..., 0] > 0.0, a[..., 0] + onset_pa, 0.0)
+    else:
+        out[..., 0] = np.maximum(a[..., 0], 0.0)
     out[..., 2] = np.maximum(a[..., 1], 0.0)  # b2 bends toward +x
     out[..., 4] = np.maximum(-a[..., 1], 0.0)  # b4 bends toward -x
     out[..., 1] = np.maximum(a[..., 2], 0.0)  # b1 bends toward +y

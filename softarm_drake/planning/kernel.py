@@ -32,7 +32,7 @@ from numba import njit
 
 from softarm_drake.arm.correction import packed
 from softarm_drake.arm.correction_kernel import eq6_polar, eq6_tip, invert_packed
-from softarm_drake.arm.elastic import bending_demand, elongation_load, stiffened_demand
+from softarm_drake.arm.elastic import bending_demand, elongation_load, past_onset, stiffened_demand
 
 #: how deep (m) a point must be inside an alert region to count as inside
 BORDER_TOLERANCE_M = 1e-9
@@ -319,8 +319,8 @@ def physical_reach_status(x, y, z, reach):
     if theta > math.pi / 2:
         return NO_SOLUTION
     f_e = elongation_load(l - reach[0], reach[1], reach[2], reach[3], reach[4], reach[13], reach[14])
-    base = 1.0 + reach[11] * reach[15]  # the stiffening at the onset (statics.elongation_demand)
-    a_e = stiffened_demand(f_e, -reach[5] / base, reach[11] / base)
+    load, k = past_onset(-reach[5], reach[11], reach[15])  # as statics.elongation_demand
+    a_e = stiffened_demand(f_e, load, k)
     if a_e < -reach[10]:
         return NEEDS_VACUUM
     p_max = reach[9] * (1.0 + 1e-9)
