@@ -936,6 +936,33 @@ def test_a_correction_refit_that_frees_a_part_reports_every_parameter_it_fitted(
     assert set(r.undetermined) <= set(r.names)
 
 
+def test_a_correction_refit_whose_trial_diverges_meets_a_wall_not_a_crash(monkeypatch):
+    """A trial of the correction's refit that diverges (its tip non-finite on
+    every row: seen on a camera-only record of the Cosserat rod, whose fit
+    crashed with numpy's "zero-size array" from the correction's solve) is a
+    wall to the optimiser, as in every other stage: the refit goes on and
+    ends on a finite model and correction."""
+    rec, valves = _record(ArmParams(), seed=3)
+    rec = dc.replace(rec, chamber=None)  # a camera-only record, as the crash was found on
+    physical = modelfit.fit_one(rec, valves, ArmParams(), max_nfev=5)
+    problem = physical.problem
+    real = problem.trial_states
+    calls = []
+
+    def diverging_steps(param_sets):
+        out = real(param_sets)
+        calls.append(len(param_sets))
+        if len(param_sets) > 1 and calls.count(len(param_sets)) == 1:  # the first Jacobian's steps diverge
+            return out[:1] + [(m, np.full_like(x, np.nan)) for m, x in out[1:]]
+        return out
+
+    monkeypatch.setattr(problem, "trial_states", diverging_steps)
+    r = modelfit.fit_correction(physical, max_nfev=10)
+    assert len(calls) > 2  # the optimiser went on past the wall
+    assert np.all(np.isfinite(r.simulated_tip[1][problem.tip_rows]))
+    assert np.all(np.isfinite(r.fitted.tip_correction.radial_m + r.fitted.tip_correction.axial_m))
+
+
 def test_a_start_too_stiff_for_the_step_is_slowed_until_the_step_holds_it():
     """A statics stage can leave the arm's elongation mode stiffer than the
     station's 25 ms step holds (the fit's wall: every start would be refused

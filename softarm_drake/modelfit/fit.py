@@ -1527,6 +1527,9 @@ def fit_correction(physical: FitResult, *, also: tuple = (), max_nfev: int = 200
                 out.append(problem.wall())
                 continue
             lm, bm, tm = _physical_configuration(m, st)
+            if not np.all(np.isfinite(tm[rows])):  # a trial that diverged: a wall, nothing to correct
+                out.append(problem.wall())
+                continue
             c = correction.fit_offsets(lm, bm, rec.tip[:n] - tm, rows, *degrees)
             out.append(problem.residuals_of_states(m, st, tm + correction.offset(c, lm, bm)))
         return out

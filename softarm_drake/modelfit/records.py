@@ -8,6 +8,13 @@ frame); optionally ``chamber_pea_pa … chamber_b4_pa`` (pressure readings)
 and ``settle`` (1 on the rows of a settle the fit leaves out: the start-up
 section, and in a resumed experiment each part's own; without the column,
 the first :data:`~softarm_drake.modelfit.excitation.SETTLE_SECTION_S`).
+
+A rig's own log keeps its units where its header declares them in the
+column's suffix instead of the SI one (``t_ms``, ``tip_x_mm``,
+``cmd_pea_kpa``, ``chamber_b1_bar``, ``…_psi``; :data:`UNITS`, the suffix in
+any case): each column is converted to SI as it is read, so the fit and
+everything after it work in SI. A column named twice (``tip_x_m`` and
+``tip_x_mm``) is an error naming both.
 """
 
 from __future__ import annotations
@@ -28,6 +35,29 @@ CHAMBER = [f"chamber_{c}_pa" for c in CHANNELS]
 SETTLE = ["settle"]
 #: shortest record a fit accepts
 MIN_DURATION_S = 60.0
+#: the units a column may declare by its suffix (compared in lower case), per quantity: factor to SI
+UNITS = {
+    "time": {"s": 1.0, "ms": 1e-3},
+    "length": {"m": 1.0, "cm": 1e-2, "mm": 1e-3},
+    "pressure": {"pa": 1.0, "hpa": 1e2, "mbar": 1e2, "kpa": 1e3, "bar": 1e5, "psi": 6894.757293168},
+}
+
+
+def _quantity(si_name: str) -> str:
+    return {"s": "time", "m": "length", "pa": "pressure"}[si_name.rsplit("_", 1)[1]]
+
+
+def _declared(path, header, si_name: str) -> tuple[str, float]:
+    """(the header's column for ``si_name`` in whichever unit it declares, its factor to SI);
+    ``si_name`` itself, factor 1, where the header has no such column (missing: read_columns says so)."""
+    base = si_name.rsplit("_", 1)[0]
+    units = UNITS[_quantity(si_name)]
+    found = [h for h in header if h.startswith(base + "_") and h[len(base) + 1 :].lower() in units]
+    if len(found) > 1:
+        raise InputError(f"{path}: {' and '.join(found)} are the same column in two units; give one")
+    if not found:
+        return si_name, 1.0
+    return found[0], units[found[0][len(base) + 1 :].lower()]
 
 
 def write_csv(path: Path, rec: Record) -> None:
@@ -50,8 +80,30 @@ def read_csv(path: Path, limits_pa=None, *, min_duration_s: float = MIN_DURATION
     """Read and check a record; :class:`InputError` names the problem.
     ``min_duration_s``: the shortest record accepted (a fit's need; an
     interrupted experiment's part, to be resumed, may be shorter)."""
-    data, cols = read_columns(path, ("t_s", *CMD, *TIP), optional=(CHAMBER, SETTLE), empty_is_nan=True)
+    header = _header(path)
+    named = [_declared(path, header, c) for c in ("t_s", *CMD, *TIP)]
+    chamber = [_declared(path, header, c) for c in CHAMBER]
+    hint = (
+        " (or the same quantity in another unit: "
+        + ", ".join(f"{q} {'/'.join(u)}" for q, u in UNITS.items())
+        + ")"
+    )
+    data, cols = read_columns(
+        path, [n for n, _ in named], optional=([n for n, _ in chamber], SETTLE), hint=hint, empty_is_nan=True
+    )
+    factors = [f for _, f in named] + ([f for _, f in chamber] if chamber[0][0] in cols else [])
+    data[:, : len(factors)] *= np.array(factors)
+    cols = [*("t_s", *CMD, *TIP), *(CHAMBER if chamber[0][0] in cols else []), *cols[len(factors) :]]
     return check(data, cols, str(path), limits_pa, min_duration_s=min_duration_s)
+
+
+def _header(path) -> list[str]:
+    """The CSV's header cells, stripped ([] for a file that is not there or empty: read_columns says why)."""
+    try:
+        with Path(path).open(newline="") as f:
+            return [h.strip() for h in next(csv.reader(f), [])]
+    except (OSError, UnicodeDecodeError):
+        return []
 
 
 def check(data, cols, source: str, limits_pa=None, *, min_duration_s: float = MIN_DURATION_S) -> Record:
