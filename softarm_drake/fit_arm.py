@@ -92,6 +92,14 @@ def build_parser():
             "of pressure)",
         ),
         (
+            "actuation_onset",
+            "actuation-onset",
+            "always fit the PEA's actuation onset, a pressure below which the PEAs do not extend at all "
+            "(default: only where the model misses settled holds at the fold far beyond the others, and "
+            "kept only if it mends them)",
+            "never fit an actuation onset (the fold preload alone sets where the PEAs extend)",
+        ),
+        (
             "fit_valves",
             "fit-valves",
             "fit each channel's valve dead zone, DAC resolution and lags (default: when the record has "
@@ -456,6 +464,7 @@ def cmd_fit(args) -> int:
     also = tuple(n.strip() for n in args.fit_also.split(",") if n.strip())
     hold = tuple(n.strip() for n in args.hold.split(",") if n.strip())
     mf.check_names(also, hold)
+    mf.check_onset(args.actuation_onset, hold)
     scenario_file = cli.resolve_file("scenario", args.scenario)
     scenario = load_scenario(scenario_file, cli.scenario_text(args))
     initial_file = cli.resolve_file("scenario", args.initial) if args.initial else scenario_file
@@ -473,6 +482,7 @@ def cmd_fit(args) -> int:
             hysteresis=args.hysteresis,
             mode_scaling=args.mode_scaling,
             nonlinear_elasticity=args.nonlinear_elasticity,
+            actuation_onset=args.actuation_onset,
             learnt_correction=args.correction,
             valves_from_data=args.fit_valves,
             holdout=args.holdout,
@@ -529,7 +539,12 @@ def cmd_fit(args) -> int:
     else:
         print(f"  valves: {vr['why']}")
     print(f"kept: {result.structure['kept']} ({result.structure['why']})")
-    for part, key in (("mode scaling", "mode_scaling"), ("nonlinear elasticity", "nonlinear_elasticity")):
+    parts = (
+        ("mode scaling", "mode_scaling"),
+        ("nonlinear elasticity", "nonlinear_elasticity"),
+        ("actuation onset", "actuation_onset"),
+    )
+    for part, key in parts:
         entry = result.structure[key]
         print(f"{part}: {'kept' if entry['kept'] else 'none'} ({entry['why']})")
     print(
@@ -635,36 +650,28 @@ def fit_warnings(result, tip_sigma_m: float) -> list[str]:
     )
 
 
-#: a settled hold missed by more than this many times the median hold's error ...
-HOLD_OUTLIER_FACTOR = 4.0
-#: ... and by more than this many camera σ is a pose the model's static map does not follow
-HOLD_OUTLIER_SIGMA = 10.0
-
-
 def settled_hold_warnings(holds: dict | None, tip_sigma_m: float) -> list[str]:
     """One line naming the worst settled holds (``FitResult.settled_holds``) that the
-    model misses by more than :data:`HOLD_OUTLIER_FACTOR` times the median hold and by
-    more than :data:`HOLD_OUTLIER_SIGMA` camera σ: one region of the static map fails
-    while the rest holds, which the held-out figures may never show. On a rod 26 mm
-    longer than the scenario's arm these are its fold's holds, and giving the arm's rest
-    length, or freeing it, halves the error of a PID trial through the fold; so do
-    freeing the PEA's actuation onset and the fold's softness, which the line also
-    advises where every hold it names is the extension's alone (the bellows vented)
-    (docs/model_fit.md, "Two more rods")."""
-    if not holds or not holds["holds"]:
-        return []
-    median = holds["median_error_m"]
-    limit = max(HOLD_OUTLIER_FACTOR * median, HOLD_OUTLIER_SIGMA * tip_sigma_m)
-    far = [w for w in holds["worst"] if w["error_norm_m"] > limit]
+    model misses far beyond the others (:func:`~softarm_drake.modelfit.fit.far_holds`):
+    one region of the static map fails while the rest holds, which the held-out
+    figures may never show. On a rod 26 mm longer than the scenario's arm these are its
+    fold's holds, and giving the arm's rest length, or freeing it, halves the error of a
+    PID trial through the fold; so do the PEA's actuation onset (which the fit then
+    tries by itself: a warning still here means it did not mend them, or was forbidden)
+    and the fold's softness, which the line names where every hold it names is the
+    extension's alone (the bellows vented) (docs/model_fit.md, "Two more rods")."""
+    from softarm_drake.modelfit.fit import at_the_fold, far_holds
+
+    far = far_holds(holds, tip_sigma_m)
     if not far:
         return []
+    median = holds["median_error_m"]
     fold = ""
-    if all(not any(w["command_pa"][1:]) for w in far):  # pea alone: every bellows (b1..b4) vented
+    if at_the_fold(far):  # pea alone: every bellows (b1..b4) vented
         fold = (
-            "; all of them are the extension's holds with the bellows vented, so free the PEA's "
-            "actuation onset too, with the nonlinear elasticity (--fit-also elongation_onset_pa "
-            "--nonlinear-elasticity: an arm that sags when vented and starts to extend at a set "
-            "pressure), or the fold's softness (--fit-also elongation_preload_softness_m)"
+            "; all of them are the extension's holds with the bellows vented, where the PEA starts to "
+            "extend: the fit's actuation onset did not mend them (its line above says why), so free the "
+            "fold's softness (--fit-also elongation_preload_softness_m)"
         )
     return [
         f"the model misses settled holds by {holds_text(far)}, against a median hold's "

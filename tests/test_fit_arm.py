@@ -314,6 +314,14 @@ def test_a_starting_arm_the_step_cannot_integrate_is_slowed_or_exits_1_and_write
             ["fit", "--data", "x.csv", "--fit-also", "bending_pressure_stiffening"],
             "part of the nonlinear elasticity: use --nonlinear-elasticity",
         ),
+        (
+            ["fit", "--data", "x.csv", "--actuation-onset", "--hold", "elongation_onset_pa"],
+            "--actuation-onset fits elongation_onset_pa, which --hold keeps",
+        ),
+        (
+            ["fit", "--data", "x.csv", "--actuation-onset", "--no-actuation-onset"],
+            "argument --no-actuation-onset: not allowed with argument --actuation-onset",
+        ),
         (["fit", "--data", "x.csv", "--tip-sigma", "0"], "--tip-sigma must be a noise level in m"),
         (["fit", "--data", "x.csv", "--tip-sigma", "nan"], "--tip-sigma must be a noise level in m"),
         (["experiment", "--lcm-url", "udpm://239.255.76.67:7667?ttl=0"], "--lcm-url applies to"),

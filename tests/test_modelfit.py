@@ -291,6 +291,43 @@ def test_an_arm_whose_pressure_acts_past_an_onset_gets_it_when_asked():
     assert "elongation_onset_pa" in held.names and "elongation_preload_pa" not in held.names
 
 
+@pytest.mark.slow
+def test_an_arm_whose_fold_holds_show_an_onset_gets_it_without_being_asked():
+    """An arm whose PEAs extend only past 5 kPa and sag under twice the
+    default weight when vented: the default model misses its 5 kPa hold
+    (just at the onset) by 8 mm, far beyond its other holds, while the
+    held-out part (which never visits the fold) is within the noise. With
+    default options the fit tries the actuation onset there by itself, finds
+    it within 2 %, and keeps it because it mends that hold; on an arm with no
+    onset it is not tried, and ``actuation_onset=False`` forbids it."""
+    real = dc.replace(
+        ArmParams(), elongation_onset_pa=5000.0, elongation_preload_pa=0.0, elongation_gravity_load_pa=1200.0
+    )
+    rec, valves = _record(real, seed=5)
+    kw = dict(
+        hysteresis=False,
+        mode_scaling=False,
+        nonlinear_elasticity=False,
+        valves_from_data=False,
+        learnt_correction=False,
+    )
+    r = modelfit.fit(rec, valves, ArmParams(), **kw)
+    onset = r.structure["actuation_onset"]
+    assert onset["kept"], onset
+    assert "settled holds" in onset["why"] and "held-out" in onset["why"]
+    assert r.fitted.elongation_onset_pa == pytest.approx(5000.0, rel=0.02)
+    assert modelfit.far_holds(r.settled_holds, 0.5e-3) == []  # the fold's hold is mended
+    assert max(r.rmse_after_m) <= 1e-3, r.rmse_after_m
+    assert r.structure["candidates"][-1]["structure"].endswith("+ actuation onset")
+    forbidden = modelfit.fit(rec, valves, ArmParams(), actuation_onset=False, **kw)
+    assert forbidden.fitted.elongation_onset_pa == 0.0 and not forbidden.structure["actuation_onset"]["kept"]
+    assert modelfit.at_the_fold(modelfit.far_holds(forbidden.settled_holds, 0.5e-3))
+    plain, _ = _record(ArmParams(), seed=5)
+    r = modelfit.fit(plain, valves, ArmParams(), **kw)
+    assert r.structure["actuation_onset"]["why"].startswith("not tried")
+    assert r.fitted.elongation_onset_pa == 0.0
+
+
 #: an arm with a Bouc-Wen loop the default model lacks, a 2x faster elongation mode and pea line
 HYSTERETIC = {
     "hysteresis_pressure_pa": 300.0,
@@ -870,8 +907,8 @@ def test_the_settled_hold_a_model_misses_most_is_named_with_its_command():
     # a hold missed far beyond the others (and beyond 10 camera σ) is warned about, by name
     (warning,) = settled_hold_warnings(h, 0.5e-3)
     assert "10.0 mm at 12.0 s" in warning and "(pea 6.0 kPa)" in warning and "--fit-also" in warning
-    # an extension's hold, the bellows vented: the actuation onset and the fold's softness as well
-    assert "--fit-also elongation_onset_pa --nonlinear-elasticity" in warning
+    # an extension's hold, the bellows vented: the fit's actuation onset did not mend it; the fold's softness
+    assert "actuation onset did not mend them" in warning
     assert "elongation_preload_softness_m" in warning
     assert settled_hold_warnings(h, 1.5e-3) == []  # 10 mm is within 10 σ of a 1.5 mm camera
     bent = commands.copy()

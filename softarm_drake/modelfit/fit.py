@@ -778,6 +778,29 @@ def settled_hold_errors(rec: Record, simulated_tip, split: int, count: int = WOR
     }
 
 
+#: a settled hold missed by more than this many times the median hold's error ...
+HOLD_OUTLIER_FACTOR = 4.0
+#: ... and by more than this many camera σ is a pose the model's static map does not follow
+HOLD_OUTLIER_SIGMA = 10.0
+
+
+def far_holds(holds: dict | None, tip_sigma_m: float) -> list[dict]:
+    """The worst settled holds (:func:`settled_hold_errors`) the model misses
+    by more than :data:`HOLD_OUTLIER_FACTOR` times the median hold and by more
+    than :data:`HOLD_OUTLIER_SIGMA` camera σ: one region of the static map
+    fails while the rest holds, which the held-out figures may never show."""
+    if not holds or not holds["holds"]:
+        return []
+    limit = max(HOLD_OUTLIER_FACTOR * holds["median_error_m"], HOLD_OUTLIER_SIGMA * tip_sigma_m)
+    return [w for w in holds["worst"] if w["error_norm_m"] > limit]
+
+
+def at_the_fold(far: list[dict]) -> bool:
+    """Are these holds (:func:`far_holds`) all the extension's alone, every bellows
+    vented? Then it is where the PEAs start to extend that the model fails."""
+    return bool(far) and all(not any(w["command_pa"][1:]) for w in far)
+
+
 def fit_one(
     rec: Record,
     valves: ValveParams,
@@ -1208,7 +1231,9 @@ def check_names(also, hold) -> None:
 
     fields = {f.name: f for f in dc.fields(ArmParams)}
     fittable = set(STATIC_PARAMETERS) | set(DYNAMIC_PARAMETERS) | set(MODE_SCALING_PARAMETERS)
-    fittable |= set(ELASTICITY_PARAMETERS) | set(CHAMBER_PARAMETERS)
+    fittable |= (
+        set(ELASTICITY_PARAMETERS) | set(CHAMBER_PARAMETERS) | {ONSET}
+    )  # the onset: where the fold asks
     for flag, names in (("--fit-also", also), ("--hold", hold)):
         for n in names:
             if n not in fields or fields[n].type not in (float, "float"):
@@ -1840,7 +1865,125 @@ def fit(
     return result
 
 
+ONSET = "elongation_onset_pa"
+#: the actuation onset is kept where it takes the far holds at the fold to this fraction of their error
+ONSET_HOLD_GAIN = 0.5
+
+
 def fit_structure(
+    rec: Record, valves: ValveParams, initial: ArmParams, *, actuation_onset: bool | None = None, **kw
+) -> FitResult:
+    """:func:`structure_fit` (the structure, the valves, the refinements),
+    then the PEA's actuation onset (``arm.elongation_onset_pa``) where the
+    data ask for it. ``actuation_onset`` True fits it in every structure
+    (as ``also`` naming it does), False never; None (the default) fits it
+    where the kept model misses settled holds at the fold far beyond the
+    others (:func:`far_holds`, :func:`at_the_fold`), a region the held-out
+    part seldom visits and a PID trial from home always crosses, and keeps it
+    by :func:`onset_if_the_fold_asks`. ``also`` or ``hold`` naming it decide
+    for the user, as they do for any parameter."""
+    also, hold = tuple(kw.get("also", ())), tuple(kw.get("hold", ()))
+    check_onset(actuation_onset, hold)
+    if actuation_onset and ONSET not in also:
+        kw["also"] = (*also, ONSET)
+    r = structure_fit(rec, valves, initial, **kw)
+    if actuation_onset is None and ONSET not in also and ONSET not in hold:
+        return onset_if_the_fold_asks(r, rec, initial, kw)
+    why = {True: "forced by --actuation-onset", False: "forbidden by --no-actuation-onset"}.get(
+        actuation_onset, "fitted as asked (--fit-also)" if ONSET in also else "held as asked (--hold)"
+    )
+    r.structure["actuation_onset"] = {"kept": ONSET in r.names, "why": why}
+    return r
+
+
+def check_onset(actuation_onset: bool | None, hold) -> None:
+    """An onset forced (``--actuation-onset``) cannot be held too; raises :class:`InputError`."""
+    if actuation_onset and ONSET in hold:
+        from softarm_drake.errors import InputError
+
+        raise InputError(f"--actuation-onset fits {ONSET}, which --hold keeps: give one of them")
+
+
+def onset_if_the_fold_asks(r: FitResult, rec: Record, initial: ArmParams, kw: dict) -> FitResult:
+    """``r``, or the same structure with the actuation onset fitted too
+    where ``r`` misses settled holds at the fold (:func:`at_the_fold`). The
+    onset's fit keeps ``r``'s parts and valves, and frees the nonlinear
+    elasticity beside it unless it is forbidden (on a Cosserat rod actuated
+    through rest strain the onset paid only beside it: docs/model_fit.md).
+    It is kept when it brings those holds' error (RMS of their norms) to
+    :data:`ONSET_HOLD_GAIN` of ``r``'s or less *and* its held-out RMSE is no
+    higher than ``r``'s by more than :data:`KEEP_NOISE` of the record's tip
+    noise: the held-out rule cannot judge a part that acts where the
+    held-out part does not go, so the holds judge it, and the held-out part
+    only vetoes it. Where the held-out rule keeps it by itself
+    (:func:`select_structure`), as it would any part, it is kept too."""
+    say = kw.get("progress") or (lambda text: None)
+    tip_sigma = kw.get("tip_sigma_m", TIP_SIGMA_M)
+    far = far_holds(r.settled_holds, tip_sigma)
+    if not at_the_fold(far):
+        r.structure["actuation_onset"] = {
+            "kept": False,
+            "why": "not tried: no settled hold at the fold is missed far beyond the others",
+        }
+        return r
+    st = r.structure
+    say("structure: the actuation onset (the model misses the fold's settled holds)")
+    elastic = kw.get("nonlinear_elasticity") is not False
+    opts = dict(kw)
+    opts.update(
+        hysteresis="hysteresis_pressure_pa" in r.names,
+        mode_scaling=st["mode_scaling"]["kept"],
+        nonlinear_elasticity=elastic,
+        learnt_correction=st["correction"]["kept"],
+        valves_from_data=False,
+        also=(*kw.get("also", ()), ONSET),
+    )
+    try:
+        f = structure_fit(rec, r.valves, initial, **opts)
+    except NonFiniteStart as exc:
+        st["actuation_onset"] = {"kept": False, "why": f"could not be fitted: {exc}"}
+        return r
+    rows = np.array([int(np.argmin(np.abs(rec.t - w["t_s"]))) for w in far])
+
+    def hold_error(x: FitResult) -> float:
+        return float(np.sqrt(np.mean(np.sum((x.simulated_tip[1][rows] - rec.tip[rows]) ** 2, axis=1))))
+
+    a, b = hold_error(r), hold_error(f)
+    ha, hb = holdout_norm(r.rmse_after_m), holdout_norm(f.rmse_after_m)
+    veto = ha + KEEP_NOISE * selection_sigma(r)
+    _, by_holdout = select_structure(r, f, "actuation onset")  # or the held-out rule keeps it, as any part
+    earned = by_holdout["kept"] == "actuation onset"
+    keep = f.converged and ((b <= ONSET_HOLD_GAIN * a and hb <= veto) or earned)
+    with_e = " with the nonlinear elasticity" if elastic and not st["nonlinear_elasticity"]["kept"] else ""
+    why = (
+        f"actuation onset{with_e}: the fold's {len(far)} worst settled holds "
+        f"{a * 1e3:.1f} -> {b * 1e3:.1f} mm "
+        f"(needs <= {100 * ONSET_HOLD_GAIN:.0f} %), held-out RMSE {ha * 1e3:.2f} -> {hb * 1e3:.2f} mm "
+        f"(needs <= {veto * 1e3:.2f} mm)"
+    )
+    if earned:
+        why += f"; and by the held-out rule: {by_holdout['why']}"
+    if not f.converged:
+        why = f"actuation onset is not eligible: its fit did not converge ({f.stages[-1]['message']}); " + why
+    base_parts = ["hysteresis"] if "hysteresis_pressure_pa" in r.names else []
+    names = [p for p, (_, key) in REFINEMENTS.items() if st[key]["kept"] or (p == ELASTICITY and elastic)]
+    names.append("actuation onset")
+    entry = _candidate(" + ".join([st["kept"], *names]), base_parts + names, f)
+    st["candidates"].append(entry)
+    st["actuation_onset"] = {"kept": bool(keep), "why": why}
+    if not keep:
+        return r
+    if with_e:
+        st["nonlinear_elasticity"] = {"kept": True, "why": "fitted beside the actuation onset"}
+    f.structure = st
+    f.valves, f.valve_report, f.structured = r.valves, r.valve_report, r.structured
+    f.rmse_before_m = r.rmse_before_m  # "before": the initial model, as without the onset
+    f.simulated_tip[0], f.simulated_pressure[0] = r.simulated_tip[0], r.simulated_pressure[0]
+    f.wall_time_s = r.wall_time_s + f.wall_time_s
+    return f
+
+
+def structure_fit(
     rec: Record,
     valves: ValveParams,
     initial: ArmParams,
@@ -1897,7 +2040,7 @@ def fit_structure(
         # the physical refinements only where forced: they barely move the chamber
         # volumes the valves are fitted against, and cost half of that fit
         light = dict(mode_scaling=mode_scaling or False, nonlinear_elasticity=nonlinear_elasticity or False)
-        pre = fit_structure(
+        pre = structure_fit(
             rec, valves, initial, valves_from_data=False, progress=progress, **options, **light, **kw
         )
         say("valves: each channel's lags, dead zone and DAC resolution, with that model")
