@@ -1928,21 +1928,34 @@ def onset_if_the_fold_asks(r: FitResult, rec: Record, initial: ArmParams, kw: di
         return r
     st = r.structure
     say("structure: the actuation onset (the model misses the fold's settled holds)")
+    t0 = time.perf_counter()
     elastic = kw.get("nonlinear_elasticity") is not False
-    opts = dict(kw)
-    opts.update(
-        hysteresis="hysteresis_pressure_pa" in r.names,
-        mode_scaling=st["mode_scaling"]["kept"],
-        nonlinear_elasticity=elastic,
-        learnt_correction=st["correction"]["kept"],
-        valves_from_data=False,
-        also=(*kw.get("also", ()), ONSET),
-    )
-    try:
-        f = structure_fit(rec, r.valves, initial, **opts)
+    hyst = "hysteresis_pressure_pa" in r.names
+    one = {k: v for k, v in kw.items() if k not in STRUCTURE_OPTIONS}
+    one["also"] = (*kw.get("also", ()), ONSET)
+    arm0 = initial if hyst else dc.replace(initial, hysteresis_pressure_pa=0.0)
+    try:  # the kept structure alone, not its search again: the physics, then its correction
+        physical = fit_one(
+            rec,
+            r.valves,
+            arm0,
+            hysteresis=hyst,
+            mode_scaling=st["mode_scaling"]["kept"],
+            elasticity=elastic,
+            **one,
+        )
+        corrected = st["correction"]["kept"]
+        f = (
+            fit_correction(physical, max_nfev=one.get("max_nfev", 200), progress=one.get("progress"))
+            if corrected
+            else physical
+        )
     except NonFiniteStart as exc:
         st["actuation_onset"] = {"kept": False, "why": f"could not be fitted: {exc}"}
         return r
+    judge(f, physical, rec, tip_sigma)
+    f.wall_time_s = time.perf_counter() - t0
+    f.converged = f.converged and physical.converged
     rows = np.array([int(np.argmin(np.abs(rec.t - w["t_s"]))) for w in far])
 
     def hold_error(x: FitResult) -> float:
@@ -1981,6 +1994,35 @@ def onset_if_the_fold_asks(r: FitResult, rec: Record, initial: ArmParams, kw: di
     f.simulated_tip[0], f.simulated_pressure[0] = r.simulated_tip[0], r.simulated_pressure[0]
     f.wall_time_s = r.wall_time_s + f.wall_time_s
     return f
+
+
+def judge(r: FitResult, physical: FitResult, rec: Record, tip_sigma_m: float) -> None:
+    """What the report says of the kept fit ``r`` (``physical``: its physics
+    without the correction, or ``r`` itself), in place: the verdict
+    (:func:`model_verdict`), the step check at the record's settled holds and
+    at the fold (:func:`step_stability`), where the held-out error is
+    (:func:`holdout_breakdown`), the settled holds (:func:`settled_hold_errors`)
+    and the parameters stopped by their ranges (:func:`ended_at_bounds`)."""
+    r.verdict = model_verdict(r, tip_sigma_m, physical if r is not physical else None)
+    problem = r.problem
+    model = derive_model(r.fitted)
+    states = openloop.states([model], problem.delivered, rec.dt, problem.n_sub, len(rec.t))[0]
+    held = settled_rows(rec)  # the settled holds (rows with a frame)
+    poses = states[held] if held.any() else states
+    r.step_check = step_stability(model, poses, rec.dt / problem.n_sub, also=folded_states(model))
+    r.holdout_breakdown = holdout_breakdown(rec, r.simulated_tip[1], r.split_index)
+    r.settled_holds = settled_hold_errors(rec, r.simulated_tip[1], r.split_index)
+    r.at_bound = ended_at_bounds(r.names, r.initial, r.fitted)
+
+
+#: the options of :func:`structure_fit` that are not :func:`fit_one`'s
+STRUCTURE_OPTIONS = (
+    "hysteresis",
+    "mode_scaling",
+    "nonlinear_elasticity",
+    "learnt_correction",
+    "valves_from_data",
+)
 
 
 def structure_fit(
@@ -2142,17 +2184,8 @@ def structure_fit(
     r, physical = refine(r, options, fit_richer, tip_sigma_m, kw.get("max_nfev", 200), progress)
     r.structured = structured
     r.wall_time_s = time.perf_counter() - t0
-    r.verdict = model_verdict(r, tip_sigma_m, physical if r is not physical else None)
     r.valve_report = valve_report
-    problem = r.problem
-    model = derive_model(r.fitted)
-    states = openloop.states([model], problem.delivered, rec.dt, problem.n_sub, len(rec.t))[0]
-    held = settled_rows(rec)  # the settled holds (rows with a frame)
-    poses = states[held] if held.any() else states
-    r.step_check = step_stability(model, poses, rec.dt / problem.n_sub, also=folded_states(model))
-    r.holdout_breakdown = holdout_breakdown(rec, r.simulated_tip[1], r.split_index)
-    r.settled_holds = settled_hold_errors(rec, r.simulated_tip[1], r.split_index)
-    r.at_bound = ended_at_bounds(r.names, r.initial, r.fitted)
+    judge(r, physical, rec, tip_sigma_m)
     if valve_report["fitted"]:  # "before" is the initial model with the scenario's valves
         r.rmse_before_m = pre.rmse_before_m
         r.simulated_tip[0], r.simulated_pressure[0] = pre.simulated_tip[0], pre.simulated_pressure[0]
