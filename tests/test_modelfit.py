@@ -245,6 +245,16 @@ def test_geometry_is_fitted_only_when_asked_and_held_parameters_stay():
         modelfit.check_names(("full_length_m",), ("full_length_m",))
 
 
+#: the physics alone, in one structure, with the datasheet's valves: what the onset's tests fit
+ONE_STRUCTURE = dict(
+    hysteresis=False,
+    mode_scaling=False,
+    nonlinear_elasticity=False,
+    valves_from_data=False,
+    learnt_correction=False,
+)
+
+
 @pytest.mark.slow
 def test_an_arm_whose_pressure_acts_past_an_onset_gets_it_when_asked():
     """An arm whose PEA pressure acts only past 3.8 kPa and sags on its
@@ -261,13 +271,7 @@ def test_an_arm_whose_pressure_acts_past_an_onset_gets_it_when_asked():
         ArmParams(), elongation_onset_pa=3800.0, elongation_preload_pa=300.0, elongation_gravity_load_pa=600.0
     )
     rec, valves = _record(real, seed=5)
-    kw = dict(
-        hysteresis=False,
-        mode_scaling=False,
-        nonlinear_elasticity=False,
-        valves_from_data=False,
-        learnt_correction=False,
-    )
+    kw = ONE_STRUCTURE
     fold = modelfit.fit(rec, valves, ArmParams(), **kw)
     onset = modelfit.fit(rec, valves, ArmParams(), also=("elongation_onset_pa",), **kw)
     assert "elongation_onset_pa" in onset.names and "elongation_onset_pa" not in onset.undetermined
@@ -304,13 +308,7 @@ def test_an_arm_whose_fold_holds_show_an_onset_gets_it_without_being_asked():
         ArmParams(), elongation_onset_pa=5000.0, elongation_preload_pa=0.0, elongation_gravity_load_pa=1200.0
     )
     rec, valves = _record(real, seed=5)
-    kw = dict(
-        hysteresis=False,
-        mode_scaling=False,
-        nonlinear_elasticity=False,
-        valves_from_data=False,
-        learnt_correction=False,
-    )
+    kw = ONE_STRUCTURE
     r = modelfit.fit(rec, valves, ArmParams(), **kw)
     onset = r.structure["actuation_onset"]
     assert onset["kept"], onset

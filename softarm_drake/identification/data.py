@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from softarm_drake.errors import InputError
-from softarm_drake.io.csvfile import read_columns
+from softarm_drake.io.csvfile import read_columns, read_header
 
 COLUMNS = ("t", "u", "y")
 
@@ -96,7 +96,7 @@ def read_csv(path: Path, units: dict | None = None) -> Record:
     """A record from ``path`` (module docstring); ``units`` (``--units``)
     take precedence over the header's."""
     path = Path(path)
-    header = _header(path)
+    header = read_header(path)
     names, declared = {}, {}
     for cell in header:
         m = _CELL.match(cell)
@@ -112,16 +112,6 @@ def read_csv(path: Path, units: dict | None = None) -> Record:
     declared.update(units or {})
     declared["t"] = "s"
     return validate_record(data[:, 0] * TIME_UNITS[t_unit], data[:, 1], data[:, 2], str(path), declared)
-
-
-def _header(path: Path) -> list:
-    if not path.is_file():
-        raise InputError(f"data file not found: {path}")
-    try:
-        with path.open(newline="") as f:
-            return [h.strip() for h in next(csv.reader(f), [])]
-    except UnicodeDecodeError as exc:
-        raise InputError(f"{path}: not a text CSV file ({exc})") from exc
 
 
 def write_csv(path: Path, rec: Record) -> None:

@@ -11,6 +11,19 @@ import numpy as np
 from softarm_drake.errors import InputError
 
 
+def read_header(path) -> list[str]:
+    """The CSV's header cells, stripped ([] for an empty file); the errors of
+    :func:`read_columns` for a file that is not there or not text."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"data file not found: {path}")
+    try:
+        with path.open(newline="") as f:
+            return [h.strip() for h in next(csv.reader(f), [])]
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not a text CSV file ({exc})") from exc
+
+
 def read_columns(path, columns, *, optional=(), hint: str = "", empty_is_nan: bool = False):
     """(data (n, k), header) of ``columns`` plus whichever of the
     ``optional`` groups the header has all of (each a sequence of names).

@@ -130,6 +130,8 @@ MODE_SCALING_START = 2.0
 #: and the onset both explain where extension starts, so from the fold's start the fit keeps
 #: the fold (``docs/model_fit.md``, *The longer rod's fold*)
 ONSET_START_PRELOAD_FRACTION = 0.1
+#: the actuation onset's parameter (fitted where the fold asks: :func:`fit_structure`)
+ONSET = "elongation_onset_pa"
 #: relative standard error above which a parameter counts as not determined
 UNDETERMINED = 0.03
 #: the search range of a parameter fitted as a log-ratio: this factor of its initial value either way
@@ -841,7 +843,7 @@ def fit_one(
         initial = dc.replace(
             initial, **{n: v for n, v in ELASTICITY_START.items() if getattr(initial, n) == ADDITIVE[n][0]}
         )
-    if {"elongation_onset_pa", "elongation_preload_pa"} <= set(s_names) and initial.elongation_onset_pa == 0:
+    if {ONSET, "elongation_preload_pa"} <= set(s_names) and initial.elongation_onset_pa == 0:
         initial = onset_start(initial)  # (a preload held at the lab's value stays, the onset from 0)
     say("stage 1/3: statics from the settled holds")
     r1, n_holds = _fit_statics(rec, valves, initial, s_names, est, tip_sigma_m)
@@ -1231,9 +1233,7 @@ def check_names(also, hold) -> None:
 
     fields = {f.name: f for f in dc.fields(ArmParams)}
     fittable = set(STATIC_PARAMETERS) | set(DYNAMIC_PARAMETERS) | set(MODE_SCALING_PARAMETERS)
-    fittable |= (
-        set(ELASTICITY_PARAMETERS) | set(CHAMBER_PARAMETERS) | {ONSET}
-    )  # the onset: where the fold asks
+    fittable |= set(ELASTICITY_PARAMETERS) | set(CHAMBER_PARAMETERS) | {ONSET}
     for flag, names in (("--fit-also", also), ("--hold", hold)):
         for n in names:
             if n not in fields or fields[n].type not in (float, "float"):
@@ -1865,7 +1865,6 @@ def fit(
     return result
 
 
-ONSET = "elongation_onset_pa"
 #: the actuation onset is kept where it takes the far holds at the fold to this fraction of their error
 ONSET_HOLD_GAIN = 0.5
 
@@ -1978,7 +1977,7 @@ def onset_if_the_fold_asks(r: FitResult, rec: Record, initial: ArmParams, kw: di
         why += f"; and by the held-out rule: {by_holdout['why']}"
     if not f.converged:
         why = f"actuation onset is not eligible: its fit did not converge ({f.stages[-1]['message']}); " + why
-    base_parts = ["hysteresis"] if "hysteresis_pressure_pa" in r.names else []
+    base_parts = ["hysteresis"] if hyst else []
     names = [p for p, (_, key) in REFINEMENTS.items() if st[key]["kept"] or (p == ELASTICITY and elastic)]
     names.append("actuation onset")
     entry = _candidate(" + ".join([st["kept"], *names]), base_parts + names, f)

@@ -26,7 +26,7 @@ import numpy as np
 
 from softarm_drake.arm.params import CHANNELS
 from softarm_drake.errors import InputError
-from softarm_drake.io.csvfile import read_columns
+from softarm_drake.io.csvfile import read_columns, read_header
 from softarm_drake.modelfit.fit import Record
 
 CMD = [f"cmd_{c}_pa" for c in CHANNELS]
@@ -80,7 +80,7 @@ def read_csv(path: Path, limits_pa=None, *, min_duration_s: float = MIN_DURATION
     """Read and check a record; :class:`InputError` names the problem.
     ``min_duration_s``: the shortest record accepted (a fit's need; an
     interrupted experiment's part, to be resumed, may be shorter)."""
-    header = _header(path)
+    header = read_header(path)
     named = [_declared(path, header, c) for c in ("t_s", *CMD, *TIP)]
     chamber = [_declared(path, header, c) for c in CHAMBER]
     hint = (
@@ -95,15 +95,6 @@ def read_csv(path: Path, limits_pa=None, *, min_duration_s: float = MIN_DURATION
     data[:, : len(factors)] *= np.array(factors)
     cols = [*("t_s", *CMD, *TIP), *(CHAMBER if chamber[0][0] in cols else []), *cols[len(factors) :]]
     return check(data, cols, str(path), limits_pa, min_duration_s=min_duration_s)
-
-
-def _header(path) -> list[str]:
-    """The CSV's header cells, stripped ([] for a file that is not there or empty: read_columns says why)."""
-    try:
-        with Path(path).open(newline="") as f:
-            return [h.strip() for h in next(csv.reader(f), [])]
-    except (OSError, UnicodeDecodeError):
-        return []
 
 
 def check(data, cols, source: str, limits_pa=None, *, min_duration_s: float = MIN_DURATION_S) -> Record:
