@@ -95,9 +95,8 @@ def build_parser():
             "actuation_onset",
             "actuation-onset",
             "always fit the PEA's actuation onset, a pressure below which the PEAs do not extend at all "
-            "(default: only where the model misses settled holds at the fold far beyond the others, and "
-            "kept only if it mends them)",
-            "never fit an actuation onset (the fold preload alone sets where the PEAs extend)",
+            "(default: never; --actuation-onset-auto fits it where the fold asks)",
+            "never fit an actuation onset (the default: the fold preload alone sets where the PEAs extend)",
         ),
         (
             "fit_valves",
@@ -117,6 +116,17 @@ def build_parser():
         g = f.add_mutually_exclusive_group()
         g.add_argument(f"--{part}", dest=dest, action="store_const", const=True, help=on)
         g.add_argument(f"--no-{part}", dest=dest, action="store_const", const=False, help=off)
+        if dest == "actuation_onset":  # not chosen from the data by default (docs/model_fit.md)
+            g.add_argument(
+                "--actuation-onset-auto",
+                dest=dest,
+                action="store_const",
+                const=None,
+                help="fit the actuation onset only where the model misses settled holds at the fold far "
+                "beyond the others, and keep it only if it mends them; the learning controller's z "
+                "learning does not yet follow a model with an onset (docs/model_fit.md)",
+            )
+    f.set_defaults(actuation_onset=False)
     f.add_argument(
         "--holdout", type=float, default=0.3, help="last fraction kept for validation (default 0.3)"
     )
@@ -656,10 +666,9 @@ def settled_hold_warnings(holds: dict | None, tip_sigma_m: float) -> list[str]:
     one region of the static map fails while the rest holds, which the held-out
     figures may never show. On a rod 26 mm longer than the scenario's arm these are its
     fold's holds, and giving the arm's rest length, or freeing it, halves the error of a
-    PID trial through the fold; so do the PEA's actuation onset (which the fit then
-    tries by itself: a warning still here means it did not mend them, or was forbidden)
-    and the fold's softness, which the line names where every hold it names is the
-    extension's alone (the bellows vented) (docs/model_fit.md, "Two more rods")."""
+    PID trial through the fold; so do the PEA's actuation onset and the fold's
+    softness, which the line names where every hold it names is the extension's alone
+    (the bellows vented) (docs/model_fit.md, "Two more rods")."""
     from softarm_drake.modelfit.fit import at_the_fold, far_holds
 
     far = far_holds(holds, tip_sigma_m)
@@ -670,8 +679,8 @@ def settled_hold_warnings(holds: dict | None, tip_sigma_m: float) -> list[str]:
     if at_the_fold(far):  # pea alone: every bellows (b1..b4) vented
         fold = (
             "; all of them are the extension's holds with the bellows vented, where the PEA starts to "
-            "extend: the fit's actuation onset did not mend them (its line above says why), so free the "
-            "fold's softness (--fit-also elongation_preload_softness_m)"
+            "extend: try the PEA's actuation onset (--actuation-onset-auto, or --actuation-onset), or free "
+            "the fold's softness (--fit-also elongation_preload_softness_m)"
         )
     return [
         f"the model misses settled holds by {holds_text(far)}, against a median hold's "

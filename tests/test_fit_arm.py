@@ -322,6 +322,10 @@ def test_a_starting_arm_the_step_cannot_integrate_is_slowed_or_exits_1_and_write
             ["fit", "--data", "x.csv", "--actuation-onset", "--no-actuation-onset"],
             "argument --no-actuation-onset: not allowed with argument --actuation-onset",
         ),
+        (
+            ["fit", "--data", "x.csv", "--actuation-onset-auto", "--actuation-onset"],
+            "argument --actuation-onset: not allowed with argument --actuation-onset-auto",
+        ),
         (["fit", "--data", "x.csv", "--tip-sigma", "0"], "--tip-sigma must be a noise level in m"),
         (["fit", "--data", "x.csv", "--tip-sigma", "nan"], "--tip-sigma must be a noise level in m"),
         (["experiment", "--lcm-url", "udpm://239.255.76.67:7667?ttl=0"], "--lcm-url applies to"),

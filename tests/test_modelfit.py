@@ -296,20 +296,21 @@ def test_an_arm_whose_pressure_acts_past_an_onset_gets_it_when_asked():
 
 
 @pytest.mark.slow
-def test_an_arm_whose_fold_holds_show_an_onset_gets_it_without_being_asked():
+def test_an_arm_whose_fold_holds_show_an_onset_gets_it_where_the_fold_asks():
     """An arm whose PEAs extend only past 5 kPa and sag under twice the
     default weight when vented: the default model misses its 5 kPa hold
     (just at the onset) by 8 mm, far beyond its other holds, while the
     held-out part (which never visits the fold) is within the noise. With
-    default options the fit tries the actuation onset there by itself, finds
-    it within 2 %, and keeps it because it mends that hold; on an arm with no
-    onset it is not tried, and ``actuation_onset=False`` forbids it."""
+    ``actuation_onset=None`` (``--actuation-onset-auto``) the fit tries the
+    actuation onset there by itself, finds it within 2 %, and keeps it because
+    it mends that hold; on an arm with no onset it is not tried;
+    ``actuation_onset=False`` forbids it, and is the default."""
     real = dc.replace(
         ArmParams(), elongation_onset_pa=5000.0, elongation_preload_pa=0.0, elongation_gravity_load_pa=1200.0
     )
     rec, valves = _record(real, seed=5)
     kw = ONE_STRUCTURE
-    r = modelfit.fit(rec, valves, ArmParams(), **kw)
+    r = modelfit.fit(rec, valves, ArmParams(), actuation_onset=None, **kw)
     onset = r.structure["actuation_onset"]
     assert onset["kept"], onset
     assert "settled holds" in onset["why"] and "held-out" in onset["why"]
@@ -321,8 +322,11 @@ def test_an_arm_whose_fold_holds_show_an_onset_gets_it_without_being_asked():
     assert forbidden.fitted.elongation_onset_pa == 0.0 and not forbidden.structure["actuation_onset"]["kept"]
     assert modelfit.at_the_fold(modelfit.far_holds(forbidden.settled_holds, 0.5e-3))
     plain, _ = _record(ArmParams(), seed=5)
-    r = modelfit.fit(plain, valves, ArmParams(), **kw)
-    assert r.structure["actuation_onset"]["why"].startswith("not tried")
+    r = modelfit.fit(plain, valves, ArmParams(), actuation_onset=None, **kw)
+    assert r.structure["actuation_onset"]["why"].startswith("not tried: no settled hold")
+    default = modelfit.fit(rec, valves, ArmParams(), **kw)  # not chosen from the data unless asked
+    assert default.fitted.elongation_onset_pa == 0.0
+    assert default.structure["actuation_onset"]["why"].startswith("not tried (the default")
     assert r.fitted.elongation_onset_pa == 0.0
 
 
@@ -905,8 +909,8 @@ def test_the_settled_hold_a_model_misses_most_is_named_with_its_command():
     # a hold missed far beyond the others (and beyond 10 camera σ) is warned about, by name
     (warning,) = settled_hold_warnings(h, 0.5e-3)
     assert "10.0 mm at 12.0 s" in warning and "(pea 6.0 kPa)" in warning and "--fit-also" in warning
-    # an extension's hold, the bellows vented: the fit's actuation onset did not mend it; the fold's softness
-    assert "actuation onset did not mend them" in warning
+    # an extension's hold, the bellows vented: the actuation onset and the fold's softness as well
+    assert "--actuation-onset-auto" in warning
     assert "elongation_preload_softness_m" in warning
     assert settled_hold_warnings(h, 1.5e-3) == []  # 10 mm is within 10 σ of a 1.5 mm camera
     bent = commands.copy()

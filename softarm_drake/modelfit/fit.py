@@ -1870,17 +1870,21 @@ ONSET_HOLD_GAIN = 0.5
 
 
 def fit_structure(
-    rec: Record, valves: ValveParams, initial: ArmParams, *, actuation_onset: bool | None = None, **kw
+    rec: Record, valves: ValveParams, initial: ArmParams, *, actuation_onset: bool | None = False, **kw
 ) -> FitResult:
     """:func:`structure_fit` (the structure, the valves, the refinements),
-    then the PEA's actuation onset (``arm.elongation_onset_pa``) where the
-    data ask for it. ``actuation_onset`` True fits it in every structure
-    (as ``also`` naming it does), False never; None (the default) fits it
-    where the kept model misses settled holds at the fold far beyond the
-    others (:func:`far_holds`, :func:`at_the_fold`), a region the held-out
-    part seldom visits and a PID trial from home always crosses, and keeps it
-    by :func:`onset_if_the_fold_asks`. ``also`` or ``hold`` naming it decide
-    for the user, as they do for any parameter."""
+    then, if asked, the PEA's actuation onset (``arm.elongation_onset_pa``).
+    ``actuation_onset`` True fits it in every structure (as ``also`` naming
+    it does); None fits it where the kept model misses settled holds at the
+    fold far beyond the others (:func:`far_holds`, :func:`at_the_fold`), a
+    region the held-out part seldom visits and a PID trial from home always
+    crosses, and keeps it by :func:`onset_if_the_fold_asks`; False (the
+    default) never. Not chosen from the data by default: on the longer
+    Cosserat rod the onset model predicts a PID trial within 1.7 mm where the
+    fit without it misses by 6.5 mm, but the learning controller designed on
+    it does not learn along z (its midpoint linearisation gives the pea
+    channel no learning gain there: docs/model_fit.md). ``also`` or ``hold``
+    naming it decide for the user, as they do for any parameter."""
     also, hold = tuple(kw.get("also", ())), tuple(kw.get("hold", ()))
     check_onset(actuation_onset, hold)
     if actuation_onset and ONSET not in also:
@@ -1888,9 +1892,15 @@ def fit_structure(
     r = structure_fit(rec, valves, initial, **kw)
     if actuation_onset is None and ONSET not in also and ONSET not in hold:
         return onset_if_the_fold_asks(r, rec, initial, kw)
-    why = {True: "forced by --actuation-onset", False: "forbidden by --no-actuation-onset"}.get(
-        actuation_onset, "fitted as asked (--fit-also)" if ONSET in also else "held as asked (--hold)"
-    )
+    if actuation_onset:
+        why = "forced by --actuation-onset"
+    elif ONSET in also or ONSET in hold:
+        why = "fitted as asked (--fit-also)" if ONSET in also else "held as asked (--hold)"
+    else:
+        why = (
+            "not tried (the default: --actuation-onset-auto tries it where the fold's settled holds ask "
+            "for it, --actuation-onset always)"
+        )
     r.structure["actuation_onset"] = {"kept": ONSET in r.names, "why": why}
     return r
 
